@@ -1,0 +1,35 @@
+cmake_minimum_required(VERSION 3.25)
+project(trunnion VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(TRUNNION_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(TRUNNION_FUZZ "Build the libFuzzer targets (needs clang)" OFF)
+option(TRUNNION_BENCH "Build the benchmarks" ON)
+option(TRUNNION_TESTS "Build the tests" ON)
+
+include(cmake/TrunnionTargets.cmake)
+
+# Debian 12 packages only, see docs/dependencies.md for why each is here.
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(yaml-cpp REQUIRED)
+find_package(fmt REQUIRED)
+find_package(CLI11 REQUIRED)
+
+# Libraries, lowest first: dependencies only point down this list.
+add_subdirectory(motion)
+add_subdirectory(machine_profiles)
+add_subdirectory(host)
+add_subdirectory(tools)
+
+if(TRUNNION_TESTS OR TRUNNION_FUZZ)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(TRUNNION_BENCH AND NOT TRUNNION_FUZZ)
+  find_package(benchmark REQUIRED)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,62 @@
+# The BC-table printer of the original curved-layer motion-planning tool
+# (MultiAxis_3DP_MotionPlanning, Tianyu Zhang, 2020). B tilts the table about Y, C turns it
+# about Z; both axes pass through the table origin and the part sits 40.5 mm above it:
+#   machine tip = Ry(B) * Rz(C) * (p + (0, 0, 40.5))
+# Feeds, temperature, retraction and priming are those of its G-code for model_1.
+name: bc-table-reference
+description: BC-table 5-axis FDM printer of the Reinforced FDM motion-planning tool
+
+kinematics:
+  type: table-table
+  tilt_axis: B
+  tilt_direction: right-handed
+  c_direction: right-handed
+  c_axis_point: [0, 0, 0]
+  tilt_axis_point: [0, 0, 0]
+  part_origin: [0, 0, 40.5]
+
+joints:
+  x: { min: -200, max: 200, max_velocity: 100, max_acceleration: 1500 }
+  y: { min: -200, max: 200, max_velocity: 100, max_acceleration: 1500 }
+  z: { min: -60, max: 230, max_velocity: 100, max_acceleration: 1500 }
+  b: { min: -100, max: 100, max_velocity: 90, max_acceleration: 1350 }
+  c: { continuous: true, max_velocity: 90, max_acceleration: 1350 }
+
+extruders:
+  model:
+    nozzle_diameter: 0.4
+    filament_diameter: 1.75
+    temperature: 205
+    retract_length: 6
+    retract_speed: 80
+    prime_length: 9
+  support:
+    nozzle_diameter: 0.4
+    filament_diameter: 1.75
+    offset: [0, 0, 0]
+    temperature: 215
+    standby_temperature: 150
+    retract_length: 6
+    retract_speed: 80
+    prime_length: 9
+
+feeds:
+  model: 25
+  support: 25
+  first_layer: 25
+  travel: 87.5
+
+layers:
+  min_thickness: 0.3
+  max_thickness: 1.2
+
+planning:
+  singular_cone: 6
+  max_normal_deviation: 6
+  tip_tolerance: 0.01
+  travel_clearance: 5
+
+board:
+  dialect: marlin
+  port: /dev/ttyACM0
+  baud: 115200

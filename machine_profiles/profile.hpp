@@ -1,0 +1,100 @@
+// A machine profile: everything trunnion knows about one printer. Loaded from YAML
+// (docs/machine-profile.md); all values here are in internal units (mm, s, rad, °C).
+#pragma once
+
+#include <Eigen/Core>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "machine_profiles/diagnostic.hpp"
+#include "motion/kinematics.hpp"
+#include "motion/limits.hpp"
+
+namespace trunnion::profile {
+
+enum class Dialect { marlin, reprapfirmware, grblhal };
+
+struct Extruder {
+  double nozzle_diameter_mm = 0.4;
+  double filament_diameter_mm = 1.75;
+  // Where this nozzle's tip is relative to the model nozzle's, machine frame.
+  Eigen::Vector3d offset_mm = Eigen::Vector3d::Zero();
+  double temperature_c = 200.0;
+  double standby_temperature_c = 0.0;
+  double retract_length_mm = 1.0;
+  double retract_speed_mm_s = 35.0;
+  double prime_length_mm = 1.0;
+};
+
+struct Feeds {
+  double model_mm_s = 25.0;
+  double support_mm_s = 25.0;
+  double first_layer_mm_s = 15.0;
+  double travel_mm_s = 80.0;
+};
+
+struct LayerThickness {
+  double min_mm = 0.2;  // t_min
+  double max_mm = 1.2;  // t_max
+};
+
+struct PlanningTolerances {
+  double singular_cone_rad = 0.0;  // λ
+  double max_normal_deviation_rad = 0.0;
+  double tip_tolerance_mm = 0.01;
+  double travel_clearance_mm = 5.0;  // travel lifts this far above what is printed
+};
+
+struct Board {
+  Dialect dialect = Dialect::marlin;
+  std::string port = "/dev/ttyACM0";
+  unsigned baud = 115200;
+};
+
+struct GpioLine {
+  std::string chip;
+  unsigned line = 0;
+  bool active_low = false;
+};
+
+struct Gpio {
+  std::optional<GpioLine> estop;
+  std::optional<GpioLine> board_reset;
+  std::optional<GpioLine> psu;
+  std::optional<GpioLine> filament_runout;
+};
+
+struct MachineProfile {
+  std::string name;
+  std::string description;
+  motion::MachineGeometry geometry;
+  motion::MachineLimits limits;
+  Extruder model_extruder;
+  std::optional<Extruder> support_extruder;
+  Feeds feeds;
+  LayerThickness layers;
+  PlanningTolerances planning;
+  Board board;
+  Gpio gpio;
+};
+
+// The G-code letter of the tilt joint: 'A' or 'B' ('B' for cartesian, where it is unused).
+char tilt_letter(const MachineProfile& profile);
+
+std::string_view dialect_name(Dialect dialect);
+
+struct LoadResult {
+  std::optional<MachineProfile> profile;  // set only when `errors` is empty
+  std::vector<Diagnostic> errors;
+};
+
+// Parses YAML text; `source_name` is what the diagnostics call the file.
+LoadResult parse_profile(std::string_view yaml_text, std::string_view source_name);
+
+// Reads and parses a profile file.
+LoadResult load_profile(const std::filesystem::path& path);
+
+}  // namespace trunnion::profile

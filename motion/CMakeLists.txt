@@ -1,0 +1,3 @@
+trunnion_library(trunnion_motion
+  SOURCES kinematics.cpp
+  DEPENDS Eigen3::Eigen)

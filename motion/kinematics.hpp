@@ -1,0 +1,94 @@
+// Machine kinematics of a five-axis printer: pure functions of a geometry value.
+//
+// Frames. The machine frame is fixed to the printer; with every joint at zero the table
+// frame coincides with it. The part frame is the table frame moved by `part_origin_mm`:
+// job coordinates are part-frame coordinates. The nozzle axis is a unit vector pointing
+// from the tip up into the nozzle (the "printing direction" of curved-layer jobs).
+//
+// Units: mm and radians. Degrees exist only at the I/O edges.
+#pragma once
+
+#include <Eigen/Core>
+#include <array>
+
+namespace trunnion::motion {
+
+enum class KinematicsType {
+  table_table,  // tilt (A about X or B about Y) carries a rotary C table
+  head_table,   // the head tilts about its pivot, the table rotates about C
+  cartesian,    // planar three-axis: the nozzle axis is always +Z
+};
+
+enum class TiltAxis { a_about_x, b_about_y };
+
+// Direction of a rotary joint: +1 when a positive joint value turns its body (the table,
+// or the head for head-table) right-handed about the positive machine axis, -1 otherwise.
+enum class RotationSense { right_handed = 1, left_handed = -1 };
+
+struct MachineGeometry {
+  KinematicsType type = KinematicsType::cartesian;
+  TiltAxis tilt_axis = TiltAxis::b_about_y;
+  // Where the C axis crosses the table plane, machine frame, all joints zero.
+  Eigen::Vector3d c_axis_point_mm = Eigen::Vector3d::Zero();
+  // Any point on the table-table tilt axis, machine frame, all joints zero.
+  Eigen::Vector3d tilt_axis_point_mm = Eigen::Vector3d::Zero();
+  // Origin of the part frame in the table frame.
+  Eigen::Vector3d part_origin_mm = Eigen::Vector3d::Zero();
+  RotationSense tilt_sense = RotationSense::right_handed;
+  RotationSense c_sense = RotationSense::right_handed;
+  // head-table: distance from the tilt pivot down to the nozzle tip.
+  double tool_length_mm = 0.0;
+};
+
+// The five joints. For table-table and cartesian machines x, y, z place the nozzle tip in
+// the machine frame; for head-table they place the tip as it would be with tilt at zero,
+// so that a head-table machine with tilt zero behaves like a three-axis one.
+struct JointPosition {
+  Eigen::Vector3d linear_mm = Eigen::Vector3d::Zero();
+  double tilt_rad = 0.0;
+  double c_rad = 0.0;
+};
+
+// Tool tip and nozzle axis in the part frame.
+struct ToolPose {
+  Eigen::Vector3d tip_mm = Eigen::Vector3d::Zero();
+  Eigen::Vector3d axis = Eigen::Vector3d::UnitZ();
+};
+
+struct InverseOptions {
+  // A nozzle axis within this angle of the C axis is singular: C is not determined by it,
+  // so `c_to_keep_rad` is held and the tilt realises the axis as closely as it can.
+  double singular_cone_rad = 0.0;
+  double c_to_keep_rad = 0.0;
+  // Outside the cone, both solutions' C is unwrapped to lie within half a turn of this.
+  double c_near_rad = 0.0;
+};
+
+// The two closed-form solutions: branch[1] is branch[0] with tilt negated and C turned by
+// half a turn. Both realise the same nozzle axis and tip. For a cartesian machine both
+// branches are the same and the realised axis is always +Z.
+struct InverseSolution {
+  std::array<JointPosition, 2> branch;
+  bool singular = false;
+};
+
+ToolPose forward(const MachineGeometry& geometry, const JointPosition& joints);
+
+InverseSolution inverse(const MachineGeometry& geometry, const ToolPose& pose,
+                        const InverseOptions& options = {});
+
+// The linear joints that put the part-frame point `tip_mm` under the nozzle for the given
+// rotary joints: the position half of the inverse, used wherever the rotaries are chosen.
+Eigen::Vector3d linear_joints_for_tip(const MachineGeometry& geometry,
+                                      const Eigen::Vector3d& tip_mm, double tilt_rad, double c_rad);
+
+// The nozzle axis in the part frame that the rotary joints realise.
+Eigen::Vector3d realised_axis(const MachineGeometry& geometry, double tilt_rad, double c_rad);
+
+// True when the unit `axis` is within `cone_rad` of the C axis (+Z of the part frame).
+bool within_singular_cone(const Eigen::Vector3d& axis, double cone_rad);
+
+// `angle_rad` moved by whole turns to lie within half a turn of `near_rad`.
+double unwrap_near(double angle_rad, double near_rad);
+
+}  // namespace trunnion::motion

@@ -1,0 +1,33 @@
+if(TRUNNION_TESTS)
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+
+  add_executable(trunnion_unit_tests
+    kinematics_test.cpp
+    reference_gcode_test.cpp
+    profile_test.cpp
+    kin_command_test.cpp)
+  target_link_libraries(trunnion_unit_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main)
+  target_compile_definitions(trunnion_unit_tests PRIVATE
+    TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  gtest_discover_tests(trunnion_unit_tests DISCOVERY_TIMEOUT 60)
+
+  # The executable itself: exit codes and messages as a user sees them.
+  add_test(NAME cli.profile_check_shipped
+           COMMAND trunnion profile check
+                   ${PROJECT_SOURCE_DIR}/machine_profiles/bc-table-reference.yaml
+                   ${PROJECT_SOURCE_DIR}/machine_profiles/ac-table-trt.yaml
+                   ${PROJECT_SOURCE_DIR}/machine_profiles/head-table.yaml
+                   ${PROJECT_SOURCE_DIR}/machine_profiles/cartesian.yaml)
+  add_test(NAME cli.profile_check_rejects_bad
+           COMMAND trunnion profile check ${CMAKE_CURRENT_SOURCE_DIR}/data/profiles/several_errors.yaml)
+  set_tests_properties(cli.profile_check_rejects_bad PROPERTIES WILL_FAIL TRUE)
+  add_test(NAME cli.help COMMAND trunnion --help)
+  add_test(NAME cli.kin_lines
+           COMMAND ${CMAKE_COMMAND} -DTRUNNION=$<TARGET_FILE:trunnion>
+                   -DPROFILE=${PROJECT_SOURCE_DIR}/machine_profiles/ac-table-trt.yaml
+                   -DWORK=${CMAKE_CURRENT_BINARY_DIR}
+                   -P ${CMAKE_CURRENT_SOURCE_DIR}/cli_kin_lines.cmake)
+endif()
+
+add_subdirectory(fuzz)

@@ -1,0 +1,237 @@
+#include "motion/kinematics.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+#include <random>
+#include <vector>
+
+namespace trunnion::motion {
+namespace {
+
+using Eigen::Vector3d;
+constexpr double kDeg = std::numbers::pi / 180.0;
+
+struct NamedGeometry {
+  const char* name;
+  MachineGeometry geometry;
+};
+
+std::vector<NamedGeometry> geometries() {
+  std::vector<NamedGeometry> all;
+  for (TiltAxis axis : {TiltAxis::a_about_x, TiltAxis::b_about_y}) {
+    for (RotationSense tilt_sense : {RotationSense::right_handed, RotationSense::left_handed}) {
+      for (RotationSense c_sense : {RotationSense::right_handed, RotationSense::left_handed}) {
+        MachineGeometry table;
+        table.type = KinematicsType::table_table;
+        table.tilt_axis = axis;
+        table.tilt_sense = tilt_sense;
+        table.c_sense = c_sense;
+        table.c_axis_point_mm = {152.4, 101.6, 38.1};
+        table.tilt_axis_point_mm = {-7.0, 88.9, 12.7};
+        table.part_origin_mm = {150.0, 99.0, 41.1};
+        all.push_back({"table-table offset", table});
+
+        MachineGeometry head;
+        head.type = KinematicsType::head_table;
+        head.tilt_axis = axis;
+        head.tilt_sense = tilt_sense;
+        head.c_sense = c_sense;
+        head.tool_length_mm = 77.36;
+        head.c_axis_point_mm = {150.0, 140.0, -3.0};
+        head.part_origin_mm = {148.0, 151.0, 2.0};
+        all.push_back({"head-table", head});
+      }
+    }
+  }
+  MachineGeometry centred;
+  centred.type = KinematicsType::table_table;
+  all.push_back({"table-table centred", centred});
+  return all;
+}
+
+Vector3d random_axis_outside_cone(std::mt19937_64& rng, double cone) {
+  std::uniform_real_distribution<double> polar(cone + 1e-3, 100.0 * kDeg);
+  std::uniform_real_distribution<double> azimuth(-std::numbers::pi, std::numbers::pi);
+  const double t = polar(rng);
+  const double a = azimuth(rng);
+  return {std::sin(t) * std::cos(a), std::sin(t) * std::sin(a), std::cos(t)};
+}
+
+TEST(Kinematics, ForwardOfInverseReturnsThePoseForEveryGeometry) {
+  std::mt19937_64 rng(20261213);
+  std::uniform_real_distribution<double> coordinate(-120.0, 120.0);
+  for (const auto& [name, g] : geometries()) {
+    double worst_tip = 0.0;
+    double worst_axis = 0.0;
+    for (int i = 0; i < 2000; ++i) {
+      const ToolPose pose{{coordinate(rng), coordinate(rng), coordinate(rng)},
+                          random_axis_outside_cone(rng, 0.5 * kDeg)};
+      const InverseSolution solution = inverse(g, pose, {});
+      ASSERT_FALSE(solution.singular);
+      for (const JointPosition& branch : solution.branch) {
+        const ToolPose back = forward(g, branch);
+        worst_tip = std::max(worst_tip, (back.tip_mm - pose.tip_mm).norm());
+        worst_axis = std::max(worst_axis, (back.axis - pose.axis).norm());
+      }
+    }
+    EXPECT_LT(worst_tip, 1e-9) << name;
+    EXPECT_LT(worst_axis, 1e-12) << name;
+  }
+}
+
+TEST(Kinematics, InverseOfForwardFindsTheJointsOnOneBranch) {
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> coordinate(-150.0, 150.0);
+  std::uniform_real_distribution<double> tilt(2.0 * kDeg, 95.0 * kDeg);
+  std::uniform_real_distribution<double> c(-720.0 * kDeg, 720.0 * kDeg);
+  std::bernoulli_distribution negative(0.5);
+  for (const auto& [name, g] : geometries()) {
+    for (int i = 0; i < 2000; ++i) {
+      const double t = negative(rng) ? -tilt(rng) : tilt(rng);
+      const JointPosition joints{{coordinate(rng), coordinate(rng), coordinate(rng)}, t, c(rng)};
+      const InverseSolution solution = inverse(g, forward(g, joints), {0.0, 0.0, joints.c_rad});
+      const bool first = std::abs(solution.branch[0].tilt_rad - joints.tilt_rad) < 1e-9;
+      const JointPosition& match = solution.branch[first ? 0 : 1];
+      ASSERT_NEAR(match.tilt_rad, joints.tilt_rad, 1e-9) << name;
+      ASSERT_NEAR(match.c_rad, joints.c_rad, 1e-9) << name << ": C unwrapped near the hint";
+      ASSERT_LT((match.linear_mm - joints.linear_mm).norm(), 1e-9) << name;
+    }
+  }
+}
+
+TEST(Kinematics, CartesianKeepsTheNozzleVerticalAndMapsThePartOrigin) {
+  MachineGeometry g;
+  g.type = KinematicsType::cartesian;
+  g.part_origin_mm = {100.0, 50.0, 0.3};
+  const InverseSolution solution = inverse(g, ToolPose{{1.0, 2.0, 3.0}, {0.3, 0.0, 0.95}});
+  EXPECT_TRUE((solution.branch[0].linear_mm - Vector3d(101.0, 52.0, 3.3)).norm() < 1e-12);
+  EXPECT_EQ(solution.branch[0].tilt_rad, 0.0);
+  const ToolPose back = forward(g, solution.branch[0]);
+  EXPECT_TRUE((back.tip_mm - Vector3d(1.0, 2.0, 3.0)).norm() < 1e-12);
+  EXPECT_TRUE((back.axis - Vector3d::UnitZ()).norm() < 1e-15);
+}
+
+// The reference BC machine, written out as its tool does: X = Ry(B) Rz(C) (p + (0,0,40.5)).
+TEST(Kinematics, TableTableMatchesTheReferenceToolsClosedForm) {
+  MachineGeometry g;
+  g.type = KinematicsType::table_table;
+  g.part_origin_mm = {0.0, 0.0, 40.5};
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> coordinate(-50.0, 50.0);
+  std::uniform_real_distribution<double> angle(-3.0, 3.0);
+  for (int i = 0; i < 500; ++i) {
+    const Vector3d p(coordinate(rng), coordinate(rng), coordinate(rng));
+    const double b = angle(rng);
+    const double c = angle(rng);
+    const Vector3d q = p + Vector3d(0, 0, 40.5);
+    const Vector3d expected(
+        std::cos(b) * std::cos(c) * q.x() - std::cos(b) * std::sin(c) * q.y() + std::sin(b) * q.z(),
+        std::sin(c) * q.x() + std::cos(c) * q.y(),
+        -std::sin(b) * std::cos(c) * q.x() + std::sin(b) * std::sin(c) * q.y() +
+            std::cos(b) * q.z());
+    EXPECT_LT((linear_joints_for_tip(g, p, b, c) - expected).norm(), 1e-12);
+    // The nozzle (machine +Z) seen from the part.
+    const Vector3d axis(-std::sin(b) * std::cos(c), std::sin(b) * std::sin(c), std::cos(b));
+    EXPECT_LT((realised_axis(g, b, c) - axis).norm(), 1e-12);
+  }
+}
+
+// LinuxCNC's xyzac-trt-kins and xyzbc-trt-kins forward transforms with their default
+// (table right-handed) directions, written out from their documented form: rot-point is the
+// C-axis point, the offsets are the tilt-axis point minus it, world = our table frame.
+Vector3d linuxcnc_xyzac_forward(const Vector3d& rot, double dy, double dz, const Vector3d& j,
+                                double a, double c) {
+  const double x = j.x() - rot.x(), y = j.y() - dy - rot.y(), z = j.z() - dz - rot.z();
+  return {std::cos(c) * x + std::sin(c) * std::cos(a) * y + std::sin(c) * std::sin(a) * z +
+              std::sin(c) * dy + rot.x(),
+          -std::sin(c) * x + std::cos(c) * std::cos(a) * y + std::cos(c) * std::sin(a) * z +
+              std::cos(c) * dy + rot.y(),
+          -std::sin(a) * y + std::cos(a) * z + dz + rot.z()};
+}
+
+Vector3d linuxcnc_xyzbc_forward(const Vector3d& rot, double dx, double dz, const Vector3d& j,
+                                double b, double c) {
+  const double x = j.x() - dx - rot.x(), y = j.y() - rot.y(), z = j.z() - dz - rot.z();
+  return {std::cos(c) * std::cos(b) * x + std::sin(c) * y - std::cos(c) * std::sin(b) * z +
+              std::cos(c) * dx + rot.x(),
+          -std::sin(c) * std::cos(b) * x + std::cos(c) * y + std::sin(c) * std::sin(b) * z -
+              std::sin(c) * dx + rot.y(),
+          std::sin(b) * x + std::cos(b) * z + dz + rot.z()};
+}
+
+TEST(Kinematics, TableTableAgreesWithLinuxCncTrtKins) {
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> coordinate(-200.0, 200.0);
+  std::uniform_real_distribution<double> angle(-4.0, 4.0);
+  const Vector3d rot(152.4, 101.6, 38.1);
+  const double d1 = -12.7, dz = -25.4;
+  for (TiltAxis axis : {TiltAxis::a_about_x, TiltAxis::b_about_y}) {
+    MachineGeometry g;
+    g.type = KinematicsType::table_table;
+    g.tilt_axis = axis;
+    g.c_axis_point_mm = rot;
+    g.tilt_axis_point_mm =
+        axis == TiltAxis::a_about_x ? rot + Vector3d(33.0, d1, dz) : rot + Vector3d(d1, -41.0, dz);
+    for (int i = 0; i < 500; ++i) {
+      const JointPosition j{
+          {coordinate(rng), coordinate(rng), coordinate(rng)}, angle(rng), angle(rng)};
+      const Vector3d expected =
+          axis == TiltAxis::a_about_x
+              ? linuxcnc_xyzac_forward(rot, d1, dz, j.linear_mm, j.tilt_rad, j.c_rad)
+              : linuxcnc_xyzbc_forward(rot, d1, dz, j.linear_mm, j.tilt_rad, j.c_rad);
+      EXPECT_LT((forward(g, j).tip_mm - expected).norm(), 1e-9);
+    }
+  }
+}
+
+TEST(Kinematics, HeadTableTiltsAboutThePivotAboveTheTip) {
+  MachineGeometry g;
+  g.type = KinematicsType::head_table;
+  g.tool_length_mm = 77.36;
+  // B = +90 deg right-handed about Y swings the tip from below the pivot to -X of it.
+  const JointPosition j{{10.0, 20.0, 30.0}, 90.0 * kDeg, 0.0};
+  const ToolPose pose = forward(g, j);
+  EXPECT_LT((pose.tip_mm - Vector3d(10.0 - 77.36, 20.0, 30.0 + 77.36)).norm(), 1e-9);
+  EXPECT_LT((pose.axis - Vector3d::UnitX()).norm(), 1e-12);
+}
+
+TEST(Kinematics, SingularConeHoldsTheGivenCAndStaysWithinTheCone) {
+  const double cone = 6.0 * kDeg;
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> polar(0.0, cone * 0.999);
+  std::uniform_real_distribution<double> azimuth(-std::numbers::pi, std::numbers::pi);
+  for (const auto& [name, g] : geometries()) {
+    for (int i = 0; i < 500; ++i) {
+      const double t = polar(rng), a = azimuth(rng);
+      const ToolPose pose{{5.0, -3.0, 2.0},
+                          {std::sin(t) * std::cos(a), std::sin(t) * std::sin(a), std::cos(t)}};
+      const double keep = azimuth(rng) * 3.0;
+      const InverseSolution solution = inverse(g, pose, {cone, keep, 0.0});
+      ASSERT_TRUE(solution.singular);
+      EXPECT_DOUBLE_EQ(solution.branch[0].c_rad, keep) << name;
+      for (const JointPosition& branch : solution.branch) {
+        const ToolPose back = forward(g, branch);
+        EXPECT_LT((back.tip_mm - pose.tip_mm).norm(), 1e-9) << name;
+        EXPECT_LE(std::acos(std::clamp(back.axis.dot(pose.axis), -1.0, 1.0)), cone + 1e-12) << name;
+      }
+    }
+  }
+}
+
+TEST(Kinematics, UnwrapNearMovesByWholeTurns) {
+  EXPECT_NEAR(unwrap_near(0.1, 4.0 * std::numbers::pi), 0.1 + 4.0 * std::numbers::pi, 1e-12);
+  EXPECT_NEAR(unwrap_near(3.0, -3.0), 3.0 - 2.0 * std::numbers::pi, 1e-12);
+  EXPECT_DOUBLE_EQ(unwrap_near(1.0, 1.2), 1.0);
+}
+
+TEST(Kinematics, SingularConeTestUsesTheAngleFromZ) {
+  EXPECT_TRUE(within_singular_cone(Vector3d::UnitZ(), 0.0));
+  const double t = 5.0 * kDeg;
+  EXPECT_TRUE(within_singular_cone({std::sin(t), 0.0, std::cos(t)}, 6.0 * kDeg));
+  EXPECT_FALSE(within_singular_cone({std::sin(t), 0.0, std::cos(t)}, 4.0 * kDeg));
+}
+
+}  // namespace
+}  // namespace trunnion::motion

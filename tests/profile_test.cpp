@@ -1,0 +1,200 @@
+#include "machine_profiles/profile.hpp"
+
+#include <gtest/gtest.h>
+
+#include <numbers>
+#include <string>
+
+namespace trunnion::profile {
+namespace {
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+const std::string kSource = TRUNNION_SOURCE_DIR;
+
+MachineProfile load_shipped(const std::string& name) {
+  LoadResult result = load_profile(kSource + "/machine_profiles/" + name + ".yaml");
+  EXPECT_TRUE(result.profile) << format_diagnostics(result.errors);
+  return result.profile.value_or(MachineProfile{});
+}
+
+// The minimal valid profile; tests break one thing at a time in copies of it.
+const std::string kMinimal = R"(name: minimal
+kinematics:
+  type: table-table
+  tilt_axis: B
+joints:
+  x: { min: -100, max: 100, max_velocity: 100, max_acceleration: 1000 }
+  y: { min: -100, max: 100, max_velocity: 100, max_acceleration: 1000 }
+  z: { min: 0, max: 200, max_velocity: 100, max_acceleration: 1000 }
+  b: { min: -90, max: 90, max_velocity: 90, max_acceleration: 900 }
+  c: { continuous: true, max_velocity: 90, max_acceleration: 900 }
+extruders:
+  model: { nozzle_diameter: 0.4 }
+board:
+  dialect: marlin
+)";
+
+std::vector<std::string> messages(const LoadResult& result) {
+  std::vector<std::string> lines;
+  for (const Diagnostic& d : result.errors) lines.push_back(format_diagnostic(d));
+  return lines;
+}
+
+TEST(Profile, ShippedProfilesLoadWithTheirGeometry) {
+  const MachineProfile bc = load_shipped("bc-table-reference");
+  EXPECT_EQ(bc.geometry.type, motion::KinematicsType::table_table);
+  EXPECT_EQ(bc.geometry.tilt_axis, motion::TiltAxis::b_about_y);
+  EXPECT_DOUBLE_EQ(bc.geometry.part_origin_mm.z(), 40.5);
+  EXPECT_NEAR(bc.limits[motion::Joint::c].max_velocity, 90.0 * kDeg, 1e-15);
+  EXPECT_TRUE(bc.limits[motion::Joint::c].continuous);
+  EXPECT_NEAR(bc.planning.singular_cone_rad, 6.0 * kDeg, 1e-15);
+  EXPECT_DOUBLE_EQ(bc.feeds.model_mm_s, 25.0);
+  EXPECT_EQ(tilt_letter(bc), 'B');
+
+  const MachineProfile ac = load_shipped("ac-table-trt");
+  EXPECT_EQ(ac.geometry.tilt_axis, motion::TiltAxis::a_about_x);
+  EXPECT_EQ(tilt_letter(ac), 'A');
+  const Eigen::Vector3d offset = ac.geometry.tilt_axis_point_mm - ac.geometry.c_axis_point_mm;
+  EXPECT_NE(offset.y(), 0.0);
+  EXPECT_NE(offset.z(), 0.0);
+  for (int i = 0; i < 3; ++i) EXPECT_NE(ac.geometry.c_axis_point_mm[i], 0.0);
+  ASSERT_TRUE(ac.gpio.estop);
+  EXPECT_TRUE(ac.gpio.estop->active_low);
+  EXPECT_EQ(ac.gpio.estop->line, 17u);
+  EXPECT_EQ(ac.board.baud, 250000u);
+
+  const MachineProfile head = load_shipped("head-table");
+  EXPECT_EQ(head.geometry.type, motion::KinematicsType::head_table);
+  EXPECT_DOUBLE_EQ(head.geometry.tool_length_mm, 77.36);
+  EXPECT_EQ(head.board.dialect, Dialect::reprapfirmware);
+
+  const MachineProfile cartesian = load_shipped("cartesian");
+  EXPECT_EQ(cartesian.geometry.type, motion::KinematicsType::cartesian);
+  EXPECT_EQ(cartesian.board.dialect, Dialect::grblhal);
+  ASSERT_TRUE(cartesian.support_extruder);
+  EXPECT_DOUBLE_EQ(cartesian.support_extruder->offset_mm.x(), 18.0);
+}
+
+TEST(Profile, MinimalProfileGetsTheDocumentedDefaults) {
+  const LoadResult result = parse_profile(kMinimal, "minimal.yaml");
+  ASSERT_TRUE(result.profile) << format_diagnostics(result.errors);
+  const MachineProfile& p = *result.profile;
+  EXPECT_NEAR(p.planning.singular_cone_rad, 6.0 * kDeg, 1e-15);
+  EXPECT_NEAR(p.planning.max_normal_deviation_rad, 6.0 * kDeg, 1e-15);
+  EXPECT_DOUBLE_EQ(p.planning.tip_tolerance_mm, 0.01);
+  EXPECT_EQ(p.geometry.tilt_sense, motion::RotationSense::right_handed);
+  EXPECT_EQ(p.board.baud, 115200u);
+  EXPECT_FALSE(p.support_extruder);
+}
+
+TEST(Profile, UnknownKeyIsReportedAtItsLineAndColumnWithTheExpectedKeys) {
+  std::string text = kMinimal;
+  text.replace(text.find("  dialect: marlin"), 17, "  dialect: marlin\n  baudrate: 9600");
+  const auto errors = messages(parse_profile(text, "p.yaml"));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0],
+            "p.yaml:15:3: unknown key 'baudrate' in 'board', expected one of: dialect, port, baud");
+}
+
+TEST(Profile, WrongTypeIsReportedAtTheValue) {
+  std::string text = kMinimal;
+  text.replace(text.find("max_velocity: 100"), 17, "max_velocity: fast");
+  const auto errors = messages(parse_profile(text, "p.yaml"));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0], "p.yaml:6:43: 'joints.x.max_velocity' is 'fast', expected a number > 0");
+}
+
+TEST(Profile, OutOfRangeIsReportedWithTheRange) {
+  std::string text = kMinimal + "planning:\n  singular_cone: 60\n";
+  const auto errors = messages(parse_profile(text, "p.yaml"));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0],
+            "p.yaml:16:18: 'planning.singular_cone' is '60', expected a number from 0 to 45");
+}
+
+TEST(Profile, EveryErrorIsReportedAtOnce) {
+  const LoadResult result = load_profile(kSource + "/tests/data/profiles/several_errors.yaml");
+  EXPECT_FALSE(result.profile);
+  const std::string file = kSource + "/tests/data/profiles/several_errors.yaml";
+  const auto errors = messages(result);
+  const std::vector<std::string> expected = {
+      file +
+          ":5:17: 'kinematics.c_axis_point' is a list, expected a list of three numbers [x, y, z] "
+          "in mm",
+      file + ":8:43: 'joints.y.max_velocity' is 'fast', expected a number > 0",
+      file +
+          ":13:34: unknown key 'filament_diamter' in 'extruders.model', expected one of: "
+          "nozzle_diameter, filament_diameter, temperature, standby_temperature, retract_length, "
+          "retract_speed, prime_length, offset",
+      file + ":15:18: 'planning.singular_cone' is '60', expected a number from 0 to 45",
+  };
+  EXPECT_EQ(errors, expected);
+}
+
+TEST(Profile, MissingRequiredKeysAreEachNamed) {
+  const auto errors =
+      messages(parse_profile("name: x\nkinematics:\n  type: head-table\n", "p.yaml"));
+  const std::vector<std::string> expected = {
+      "p.yaml:2:1: missing key 'tilt_axis' in 'kinematics'",
+      "p.yaml:2:1: missing key 'tool_length' in 'kinematics'",
+      "p.yaml:1:1: missing key 'joints'",
+      "p.yaml:1:1: missing key 'extruders'",
+      "p.yaml:1:1: missing key 'board'",
+  };
+  EXPECT_EQ(errors, expected);
+}
+
+TEST(Profile, CrossFieldRulesAreChecked) {
+  std::string text = kMinimal;
+  text.replace(text.find("b: { min: -90, max: 90"), 22, "b: { min: 90, max: -90");
+  text.replace(text.find("c: { continuous: true,"), 22, "c: { continuous: true, min: 0,");
+  text += "layers: { min_thickness: 0.8, max_thickness: 0.4 }\n";
+  const auto errors = messages(parse_profile(text, "p.yaml"));
+  const std::vector<std::string> expected = {
+      "p.yaml:9:22: 'joints.b.max' must be greater than min (90 deg)",
+      "p.yaml:10:26: key 'min' in 'joints.c' does not apply to a continuous axis",
+      "p.yaml:15:46: 'layers.max_thickness' (0.4 mm) must not be less than layers.min_thickness "
+      "(0.8 mm)",
+  };
+  EXPECT_EQ(errors, expected);
+}
+
+TEST(Profile, KeysThatDoNotApplyToTheKinematicsAreRejected) {
+  std::string text = kMinimal;
+  text.replace(text.find("  tilt_axis: B"), 14, "  tilt_axis: B\n  tool_length: 50");
+  text.replace(text.find("  b: {"), 6, "  a: {");
+  const auto errors = messages(parse_profile(text, "p.yaml"));
+  const std::vector<std::string> expected = {
+      "p.yaml:5:3: key 'tool_length' in 'kinematics' applies to head-table machines only",
+      "p.yaml:6:1: missing key 'b' in 'joints'",
+      "p.yaml:10:3: key 'a' in 'joints' does not match kinematics.tilt_axis, which names B",
+  };
+  EXPECT_EQ(errors, expected);
+}
+
+TEST(Profile, BrokenYamlAndNonMappingsGetOneClearError) {
+  auto errors = messages(parse_profile("name: [unclosed\n", "p.yaml"));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_NE(errors[0].find("p.yaml:2:1: not valid YAML"), std::string::npos) << errors[0];
+  errors = messages(parse_profile("- a\n- b\n", "p.yaml"));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0].rfind("p.yaml:1:1: a profile must be a YAML mapping", 0), 0u) << errors[0];
+  errors = messages(parse_profile("", "p.yaml"));
+  ASSERT_EQ(errors.size(), 1u);
+}
+
+TEST(Profile, DuplicateKeysAreErrors) {
+  const auto errors = messages(parse_profile(kMinimal + "name: again\n", "p.yaml"));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0], "p.yaml:15:1: duplicate key 'name'");
+}
+
+TEST(Profile, MissingFileIsAnError) {
+  const LoadResult result = load_profile("/nonexistent/profile.yaml");
+  ASSERT_EQ(result.errors.size(), 1u);
+  EXPECT_EQ(format_diagnostic(result.errors[0]),
+            "/nonexistent/profile.yaml: cannot open the profile for reading");
+}
+
+}  // namespace
+}  // namespace trunnion::profile

@@ -1,0 +1,72 @@
+// trunnion: the command line. Thin: each subcommand parses its options and calls host/.
+#include <CLI/CLI.hpp>
+#include <iostream>
+
+#include "host/kin_command.hpp"
+#include "host/profile_command.hpp"
+#include "machine_profiles/profile.hpp"
+
+namespace {
+
+// Loads the profile a subcommand was given, or prints why it cannot and returns nullopt.
+std::optional<trunnion::profile::MachineProfile> load_or_report(const std::string& path) {
+  trunnion::profile::LoadResult result = trunnion::profile::load_profile(path);
+  if (!result.profile) std::cerr << trunnion::format_diagnostics(result.errors);
+  return std::move(result.profile);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"trunnion: controller host for multi-axis curved-layer FDM printers"};
+  app.require_subcommand(1);
+  int status = 0;
+
+  CLI::App* profile = app.add_subcommand("profile", "Machine profiles");
+  profile->require_subcommand(1);
+  std::vector<std::string> profile_files;
+  CLI::App* check =
+      profile->add_subcommand("check", "Validate profiles; exit 0 when all are valid");
+  check->add_option("files", profile_files, "Profile YAML files")
+      ->required()
+      ->check(CLI::ExistingFile);
+  check->callback([&] {
+    status = trunnion::host::check_profiles({profile_files.begin(), profile_files.end()}, std::cout,
+                                            std::cerr);
+  });
+
+  CLI::App* kin = app.add_subcommand("kin", "Kinematics of a profile as a line filter on stdin");
+  kin->require_subcommand(1);
+  std::string kin_profile;
+  CLI::App* forward = kin->add_subcommand(
+      "forward",
+      "Read 'X Y Z T C' (mm, deg; T is the tilt joint), print 'x y z nx ny nz' (part frame)");
+  CLI::App* inverse = kin->add_subcommand(
+      "inverse", "Read 'x y z nx ny nz' (part frame), print both solutions 'X Y Z T C X Y Z T C'");
+  for (CLI::App* sub : {forward, inverse}) {
+    sub->add_option("--profile,-p", kin_profile, "Machine profile")
+        ->required()
+        ->check(CLI::ExistingFile);
+  }
+  forward->callback([&] {
+    if (auto p = load_or_report(kin_profile)) {
+      status = trunnion::host::kin_forward(*p, std::cin, std::cout, std::cerr);
+    } else {
+      status = 1;
+    }
+  });
+  inverse->callback([&] {
+    if (auto p = load_or_report(kin_profile)) {
+      status = trunnion::host::kin_inverse(*p, std::cin, std::cout, std::cerr);
+    } else {
+      status = 1;
+    }
+  });
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  return status;
+}
