@@ -19,6 +19,7 @@ enum class Dialect { marlin, reprapfirmware, grblhal };
 
 struct Extruder {
   double nozzle_diameter_mm = 0.4;
+  double line_width_mm = 0.4;  // bead width where the job gives none
   double filament_diameter_mm = 1.75;
   // Where this nozzle's tip is relative to the model nozzle's, machine frame.
   Eigen::Vector3d offset_mm = Eigen::Vector3d::Zero();

@@ -378,6 +378,7 @@ void read_joints(Section& s, MachineProfile& p) {
 Extruder read_extruder(Section& s, bool is_support) {
   Extruder e;
   e.nozzle_diameter_mm = s.number("nozzle_diameter", e.nozzle_diameter_mm, Range{0.05, 5.0});
+  e.line_width_mm = s.number("line_width", e.nozzle_diameter_mm, Range{0.05, 10.0});
   e.filament_diameter_mm = s.number("filament_diameter", e.filament_diameter_mm, Range{0.5, 5.0});
   e.temperature_c = s.number("temperature", e.temperature_c, Range{0.0, 500.0});
   e.standby_temperature_c =

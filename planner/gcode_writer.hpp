@@ -1,0 +1,46 @@
+// Absolute G-code (G90, relative E with M83) for the profile's board dialect. Each move takes
+// its planned duration on the board: G93 inverse time where the firmware has it
+// (RepRapFirmware, grblHAL), otherwise G94 with F from the firmware's feed rule (Marlin: XYZ
+// length, or degrees when only rotary axes move). docs/gcode.md has the rules and sources.
+#pragma once
+
+#include <array>
+#include <optional>
+#include <ostream>
+#include <string>
+
+#include "machine_profiles/profile.hpp"
+#include "planner/plan.hpp"
+
+namespace trunnion::planner {
+
+class GcodeWriter final : public MoveSink {
+ public:
+  GcodeWriter(const profile::MachineProfile& profile, std::ostream& out);
+
+  void begin(const std::string& job_name);
+  void layer_started(const Layer& layer) override;
+  void move(const Move& move) override;
+  void end();
+
+  std::uint64_t lines() const { return lines_; }
+
+ private:
+  void line(const std::string& text);
+  void tool_change(Tool tool);
+
+  const profile::MachineProfile& profile_;
+  std::ostream& out_;
+  bool inverse_time_ = false;
+  char tilt_letter_ = 'B';
+  // Last value written per word X Y Z T C, rounded as written, for omitting repeats and
+  // for the feed rule, which the board applies to what it was given.
+  std::array<std::optional<double>, 5> last_;
+  std::optional<Tool> tool_;
+  std::uint64_t lines_ = 0;
+};
+
+// Number formatting of the output: fixed decimals, trailing zeros and point trimmed.
+std::string format_number(double value, int decimals);
+
+}  // namespace trunnion::planner

@@ -1,0 +1,312 @@
+#include "planner/plan.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <fmt/format.h>
+#include <numbers>
+
+#include "planner/rotary_path.hpp"
+
+namespace trunnion::planner {
+namespace {
+
+using Eigen::Vector3d;
+using motion::Joint;
+using motion::JointPosition;
+
+constexpr double kDegree = std::numbers::pi / 180.0;
+constexpr int kMaxSubdivisionDepth = 24;
+
+double distance_to_segment(const Vector3d& p, const Vector3d& a, const Vector3d& b) {
+  const Vector3d ab = b - a;
+  const double length2 = ab.squaredNorm();
+  const double t = length2 > 0.0 ? std::clamp((p - a).dot(ab) / length2, 0.0, 1.0) : 0.0;
+  return (p - (a + t * ab)).norm();
+}
+
+JointPosition lerp(const JointPosition& a, const JointPosition& b, double s) {
+  return {a.linear_mm + s * (b.linear_mm - a.linear_mm), a.tilt_rad + s * (b.tilt_rad - a.tilt_rad),
+          a.c_rad + s * (b.c_rad - a.c_rad)};
+}
+
+std::uint64_t grid_key(const Vector3d& p, double cell) {
+  const auto q = [cell](double v) {
+    return static_cast<std::uint64_t>(static_cast<std::int64_t>(std::floor(v / cell)) + (1 << 20)) &
+           0x1FFFFF;
+  };
+  return (q(p.x()) << 42) | (q(p.y()) << 21) | q(p.z());
+}
+
+const profile::Extruder& extruder_of(const profile::MachineProfile& p, Tool tool) {
+  return tool == Tool::support && p.support_extruder ? *p.support_extruder : p.model_extruder;
+}
+
+}  // namespace
+
+void DeviationHistogram::add(double deviation_rad) {
+  const double degrees = deviation_rad / kDegree;
+  const auto bin = static_cast<std::size_t>(std::clamp(degrees * 100.0, 0.0, 4500.0));
+  ++bins_[bin];
+  ++count_;
+  max_ = std::max(max_, deviation_rad);
+}
+
+double DeviationHistogram::percentile(double fraction) const {
+  if (count_ == 0) return 0.0;
+  const auto rank = static_cast<std::uint64_t>(std::ceil(fraction * static_cast<double>(count_)));
+  std::uint64_t seen = 0;
+  for (std::size_t bin = 0; bin < bins_.size(); ++bin) {
+    seen += bins_[bin];
+    if (seen >= rank) return std::min(max_, (static_cast<double>(bin) + 1.0) / 100.0 * kDegree);
+  }
+  return max_;
+}
+
+Planner::Planner(const profile::MachineProfile& profile, MoveSink& sink)
+    : profile_(profile), sink_(sink) {
+  previous_layer_.cell = std::max(profile.layers.max_mm, 0.1);
+}
+
+// Joints that put the active tool's tip on `tip_mm`: the support nozzle sits at its offset
+// from the model nozzle, so the carriage goes the other way (machine frame).
+JointPosition Planner::tip_joints(const Vector3d& tip_mm, double tilt_rad, double c_rad) const {
+  Vector3d linear = motion::linear_joints_for_tip(profile_.geometry, tip_mm, tilt_rad, c_rad);
+  if (tool_ == Tool::support && profile_.support_extruder) linear -= profile_.support_extruder->offset_mm;
+  return {linear, tilt_rad, c_rad};
+}
+
+void Planner::emit(Move move) {
+  if (at_ && move.kind != MoveKind::tool_change) {
+    stats_.rotary_travel_rad +=
+        std::abs(move.end.tilt_rad - at_->tilt_rad) + std::abs(move.end.c_rad - at_->c_rad);
+  }
+  if (move.kind != MoveKind::tool_change) at_ = move.end;
+  stats_.estimated_time_s += move.duration_s;
+  stats_.filament_mm[static_cast<std::size_t>(move.tool)] += move.extrusion_mm;
+  ++stats_.moves;
+  if (move.kind == MoveKind::print) ++stats_.print_moves;
+  sink_.move(move);
+}
+
+double Planner::joint_time(const JointPosition& a, const JointPosition& b) const {
+  const auto& l = profile_.limits;
+  double t = 0.0;
+  for (int k = 0; k < 3; ++k) {
+    t = std::max(t, std::abs(b.linear_mm[k] - a.linear_mm[k]) / l.joint[static_cast<std::size_t>(k)].max_velocity);
+  }
+  if (profile_.geometry.type != motion::KinematicsType::cartesian) {
+    t = std::max(t, std::abs(b.tilt_rad - a.tilt_rad) / l[Joint::tilt].max_velocity);
+    t = std::max(t, std::abs(b.c_rad - a.c_rad) / l[Joint::c].max_velocity);
+  }
+  return t;
+}
+
+// Any printed point, under any rotation of the table, stays within printed radius plus the
+// C-to-tilt axis distance of the tilt axis point: above that the nozzle can rotate freely.
+double Planner::safe_height_mm() const {
+  const auto& g = profile_.geometry;
+  const double clearance = profile_.planning.travel_clearance_mm;
+  double height = 0.0;
+  if (g.type == motion::KinematicsType::table_table) {
+    const double arm = (g.c_axis_point_mm - g.tilt_axis_point_mm).norm();
+    height = g.tilt_axis_point_mm.z() + printed_radius_mm_ + arm + clearance;
+  } else {
+    height = printed_top_mm_ + clearance;
+  }
+  return std::clamp(height, profile_.limits[Joint::z].min, profile_.limits[Joint::z].max);
+}
+
+void Planner::travel_to(const Pose& target, Tool tool, std::uint32_t layer) {
+  const profile::Extruder& extruder = extruder_of(profile_, tool);
+  const double travel_feed = profile_.feeds.travel_mm_s;
+  const auto linear_time = [&](const JointPosition& a, const JointPosition& b) {
+    return std::max((b.linear_mm - a.linear_mm).norm() / travel_feed, joint_time(a, b));
+  };
+  ++stats_.travels;
+  if (at_) {
+    emit(Move{MoveKind::retract, tool, *at_, -extruder.retract_length_mm, 0.0,
+              extruder.retract_length_mm / extruder.retract_speed_mm_s, layer});
+  }
+  const double safe_z = safe_height_mm();
+  // Up: only Z moves (from an unknown position, the first move names Z alone).
+  JointPosition up = at_.value_or(target.joints);
+  const JointPosition from = up;
+  up.linear_mm.z() = std::max(up.linear_mm.z(), safe_z);
+  emit(Move{MoveKind::travel, tool, up, 0.0, 0.0, at_ ? linear_time(from, up) : 0.0, layer});
+  // Over: rotaries and XY at the safe height.
+  JointPosition over = target.joints;
+  over.linear_mm.z() = std::max(target.joints.linear_mm.z(), safe_z);
+  emit(Move{MoveKind::travel, tool, over, 0.0, 0.0, linear_time(up, over), layer});
+  // Down onto the start of the section, then prime.
+  emit(Move{MoveKind::travel, tool, target.joints, 0.0, 0.0, linear_time(over, target.joints), layer});
+  emit(Move{MoveKind::prime, tool, target.joints, extruder.prime_length_mm, 0.0,
+            extruder.prime_length_mm / extruder.retract_speed_mm_s, layer});
+}
+
+void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_per_mm, double feed,
+                            std::uint32_t layer, int depth) {
+  // The board interpolates joints linearly; check the tip against the part-frame segment.
+  double worst = 0.0;
+  for (double s : {0.25, 0.5, 0.75}) {
+    const Vector3d tip = motion::forward(profile_.geometry, lerp(from.joints, to.joints, s)).tip_mm;
+    worst = std::max(worst, distance_to_segment(tip, from.tip_mm, to.tip_mm));
+  }
+  if (worst > 0.8 * profile_.planning.tip_tolerance_mm && depth < kMaxSubdivisionDepth) {
+    Pose middle;
+    middle.tip_mm = 0.5 * (from.tip_mm + to.tip_mm);
+    middle.joints = lerp(from.joints, to.joints, 0.5);
+    middle.joints = tip_joints(middle.tip_mm, middle.joints.tilt_rad, middle.joints.c_rad);
+    print_segment(from, middle, extrusion_per_mm, feed, layer, depth + 1);
+    print_segment(middle, to, extrusion_per_mm, feed, layer, depth + 1);
+    return;
+  }
+  stats_.max_tip_error_mm = std::max(stats_.max_tip_error_mm, worst);
+  const double length = (to.tip_mm - from.tip_mm).norm();
+  emit(Move{MoveKind::print, tool_, to.joints, extrusion_per_mm * length, length,
+            std::max(length / feed, joint_time(from.joints, to.joints)), layer});
+}
+
+double Planner::bead_height(const Vector3d& point) const {
+  const double lo = profile_.layers.min_mm, hi = profile_.layers.max_mm;
+  if (previous_layer_.points.empty()) {
+    const auto& g = profile_.geometry;
+    const double above_table = point.z() + g.part_origin_mm.z() - g.c_axis_point_mm.z();
+    return std::clamp(above_table, lo, hi);
+  }
+  const double cell = previous_layer_.cell;
+  double nearest2 = hi * hi;
+  for (int dx = -1; dx <= 1; ++dx) {
+    for (int dy = -1; dy <= 1; ++dy) {
+      for (int dz = -1; dz <= 1; ++dz) {
+        const std::uint64_t key = grid_key(point + cell * Vector3d(dx, dy, dz), cell);
+        auto it = std::lower_bound(previous_layer_.points.begin(), previous_layer_.points.end(), key,
+                                   [](const auto& entry, std::uint64_t k) { return entry.first < k; });
+        for (; it != previous_layer_.points.end() && it->first == key; ++it) {
+          nearest2 = std::min(nearest2, (it->second - point).squaredNorm());
+        }
+      }
+    }
+  }
+  return std::clamp(std::sqrt(nearest2), lo, hi);
+}
+
+void Planner::remember_printed(const Layer& layer) {
+  const auto& g = profile_.geometry;
+  previous_layer_.points.clear();
+  for (const Waypoint& w : layer.waypoints) {
+    const Vector3d table = w.position_mm + g.part_origin_mm;
+    printed_radius_mm_ = std::max(printed_radius_mm_, (table - g.c_axis_point_mm).norm());
+    printed_top_mm_ = std::max(printed_top_mm_, table.z());
+    previous_layer_.points.emplace_back(grid_key(w.position_mm, previous_layer_.cell), w.position_mm);
+  }
+  std::sort(previous_layer_.points.begin(), previous_layer_.points.end(),
+            [](const auto& a, const auto& b) { return a.first < b.first; });
+}
+
+bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
+  const auto& g = profile_.geometry;
+  const std::size_t error_count = errors.size();
+  // Validate the whole layer first: nothing of it is planned if any waypoint is unprintable.
+  const double table_plane = g.c_axis_point_mm.z();
+  for (const Waypoint& w : layer.waypoints) {
+    if (w.position_mm.z() + g.part_origin_mm.z() < table_plane - 1e-9) {
+      errors.push_back({layer.file.string(), w.source_line, 0,
+                        fmt::format("waypoint is {:.3f} mm below the platform, expected it on or above",
+                                    table_plane - w.position_mm.z() - g.part_origin_mm.z())});
+    }
+  }
+  if (layer.tool == Tool::support && !profile_.support_extruder) {
+    errors.push_back({layer.file.string(), 0, 0,
+                      "support layer, but the profile has no support extruder (extruders.support)"});
+  }
+  if (errors.size() != error_count) return false;
+
+  const std::uint32_t index = static_cast<std::uint32_t>(layer.index);
+  sink_.layer_started(layer);
+  ++stats_.layers;
+  stats_.waypoints += layer.waypoints.size();
+  stats_.repaired_normals += layer.repaired_normals;
+  stats_.flipped_normals += layer.flipped_normals;
+
+  if (!tool_selected_ || layer.tool != tool_) {
+    if (tool_selected_) ++stats_.tool_changes;
+    tool_ = layer.tool;
+    tool_selected_ = true;
+    emit(Move{MoveKind::tool_change, tool_, at_.value_or(JointPosition{}), 0.0, 0.0, 0.0, index});
+  }
+
+  const profile::Extruder& extruder = extruder_of(profile_, tool_);
+  const double filament_area = std::numbers::pi * 0.25 * extruder.filament_diameter_mm * extruder.filament_diameter_mm;
+  const double feed = layer.index == 0 ? profile_.feeds.first_layer_mm_s
+                      : tool_ == Tool::support ? profile_.feeds.support_mm_s
+                                               : profile_.feeds.model_mm_s;
+  RotaryPathOptions options;
+  options.max_deviation_rad = profile_.planning.max_normal_deviation_rad;
+  options.singular_cone_rad = profile_.planning.singular_cone_rad;
+  options.feed_mm_s = feed;
+  options.tilt = profile_.limits[Joint::tilt];
+  options.c = profile_.limits[Joint::c];
+  const bool rotary = g.type != motion::KinematicsType::cartesian;
+
+  const auto& points = layer.waypoints;
+  std::size_t start = 0;
+  while (start < points.size()) {
+    std::size_t end = start + 1;
+    while (end < points.size() && !points[end].travel_before) ++end;
+    const std::span<const Waypoint> section(points.data() + start, end - start);
+
+    std::vector<RotaryChoice> choices(section.size());
+    std::size_t usable = section.size();
+    if (rotary) {
+      RotaryPath path = choose_rotaries(g, section, at_ ? at_->c_rad : 0.0, options);
+      if (path.choices.empty()) {
+        errors.push_back({layer.file.string(), section.front().source_line, 0,
+                          "no tilt within the joint limits realises this nozzle axis within the "
+                          "deviation bound, expected an axis the machine can reach"});
+        return false;
+      }
+      usable = path.choices.size();
+      choices = std::move(path.choices);
+    }
+    const double width = extruder.line_width_mm;
+    for (std::size_t i = 0; i < usable; ++i) {
+      const Waypoint& w = section[i];
+      Pose pose;
+      pose.tip_mm = w.position_mm;
+      pose.joints = tip_joints(w.position_mm, choices[i].tilt_rad, choices[i].c_rad);
+      stats_.deviation.add(rotary ? choices[i].deviation_rad : 0.0);
+      if (choices[i].singular) ++stats_.singular_waypoints;
+      if (i == 0) {
+        travel_to(pose, tool_, index);
+      } else {
+        const Waypoint& previous = section[i - 1];
+        const double bead_width = w.width_mm > 0.0 ? w.width_mm : width;
+        const double bead = w.height_mm > 0.0 ? w.height_mm : bead_height(w.position_mm);
+        Pose from;
+        from.tip_mm = previous.position_mm;
+        from.joints = *at_;
+        print_segment(from, pose, bead_width * bead / filament_area, feed, index, 0);
+      }
+    }
+    if (usable < section.size()) {
+      ++stats_.breaks;  // the rest of the section starts again after a travel
+      start += usable;  // the break waypoint starts a new section after a travel
+      continue;
+    }
+    start = end;
+  }
+  remember_printed(layer);
+  return true;
+}
+
+void Planner::finish() {
+  if (!at_) return;
+  const profile::Extruder& extruder = extruder_of(profile_, tool_);
+  emit(Move{MoveKind::retract, tool_, *at_, -extruder.retract_length_mm, 0.0,
+            extruder.retract_length_mm / extruder.retract_speed_mm_s, 0});
+  JointPosition up = *at_;
+  up.linear_mm.z() = std::max(up.linear_mm.z(), safe_height_mm());
+  emit(Move{MoveKind::travel, tool_, up, 0.0, 0.0, joint_time(*at_, up), 0});
+}
+
+}  // namespace trunnion::planner

@@ -1,0 +1,100 @@
+// The planner: a job's layers, in order, become joint-space moves that keep the tip within
+// the profile's tolerance of the part-frame path, with volumetric extrusion along it, safe
+// travel between sections and velocity-level timing (no joint above its max velocity).
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <vector>
+
+#include "machine_profiles/profile.hpp"
+#include "planner/job.hpp"
+#include "planner/program.hpp"
+
+namespace trunnion::planner {
+
+class MoveSink {
+ public:
+  virtual ~MoveSink() = default;
+  virtual void layer_started(const Layer& layer) = 0;
+  virtual void move(const Move& move) = 0;
+};
+
+// Normal deviations in 0.01° bins: p99 without keeping every value.
+class DeviationHistogram {
+ public:
+  void add(double deviation_rad);
+  double percentile(double fraction) const;  // radians
+  double max() const { return max_; }
+  std::uint64_t count() const { return count_; }
+
+ private:
+  std::vector<std::uint64_t> bins_ = std::vector<std::uint64_t>(4501, 0);
+  std::uint64_t count_ = 0;
+  double max_ = 0.0;
+};
+
+struct PlanStatistics {
+  std::uint64_t waypoints = 0;
+  std::uint64_t layers = 0;
+  std::uint64_t moves = 0;
+  std::uint64_t print_moves = 0;
+  std::uint64_t breaks = 0;
+  std::uint64_t tool_changes = 0;
+  std::uint64_t travels = 0;
+  std::uint64_t singular_waypoints = 0;
+  std::uint64_t repaired_normals = 0;
+  std::uint64_t flipped_normals = 0;
+  DeviationHistogram deviation;
+  double max_tip_error_mm = 0.0;  // the planner's own check at the subdivision samples
+  double rotary_travel_rad = 0.0;  // |Δtilt| + |ΔC| summed
+  double estimated_time_s = 0.0;
+  std::array<double, 2> filament_mm{0.0, 0.0};  // per tool
+};
+
+class Planner {
+ public:
+  Planner(const profile::MachineProfile& profile, MoveSink& sink);
+
+  // Plans the next layer. On error nothing of the layer reaches the sink, the errors
+  // (file:line) are appended and false is returned.
+  bool plan_layer(const Layer& layer, std::vector<Diagnostic>& errors);
+
+  // Retract and lift clear at the end of the job.
+  void finish();
+
+  const PlanStatistics& statistics() const { return stats_; }
+
+ private:
+  struct Pose {
+    motion::JointPosition joints;
+    Eigen::Vector3d tip_mm;  // part frame
+  };
+
+  motion::JointPosition tip_joints(const Eigen::Vector3d& tip_mm, double tilt_rad, double c_rad) const;
+  void emit(Move move);
+  void travel_to(const Pose& target, Tool tool, std::uint32_t layer);
+  void print_segment(const Pose& from, const Pose& to, double extrusion_per_mm, double feed,
+                     std::uint32_t layer, int depth);
+  double joint_time(const motion::JointPosition& from, const motion::JointPosition& to) const;
+  double safe_height_mm() const;
+  double bead_height(const Eigen::Vector3d& point) const;
+  void remember_printed(const Layer& layer);
+
+  const profile::MachineProfile& profile_;
+  MoveSink& sink_;
+  PlanStatistics stats_;
+  std::optional<motion::JointPosition> at_;  // unknown until the first move
+  Tool tool_ = Tool::model;
+  bool tool_selected_ = false;
+  double printed_radius_mm_ = 0.0;  // farthest printed point from the C axis point
+  double printed_top_mm_ = -1e9;    // highest printed table-frame z (head-table, cartesian)
+  // The previous layer, hashed on a grid, for bead heights from the layer spacing.
+  struct Grid {
+    double cell = 1.0;
+    std::vector<std::pair<std::uint64_t, Eigen::Vector3d>> points;  // sorted by key
+  } previous_layer_;
+};
+
+}  // namespace trunnion::planner

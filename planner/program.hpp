@@ -1,0 +1,30 @@
+// The joint-space program: what the planner hands to the G-code writer (and, later, the
+// trajectory planner). One Move is one straight line in joint space.
+#pragma once
+
+#include <cstdint>
+
+#include "motion/kinematics.hpp"
+#include "planner/job.hpp"
+
+namespace trunnion::planner {
+
+enum class MoveKind : std::uint8_t {
+  print,    // extruding along the part-frame path
+  travel,   // nozzle up and over, no extrusion
+  retract,  // filament only, backwards
+  prime,    // filament only, forwards
+  tool_change,  // switch to `tool`: park, heat, select; `end` is unchanged
+};
+
+struct Move {
+  MoveKind kind = MoveKind::print;
+  Tool tool = Tool::model;
+  motion::JointPosition end;
+  double extrusion_mm = 0.0;   // filament fed during the move (negative: retract)
+  double tip_length_mm = 0.0;  // part-frame tip path length (print moves)
+  double duration_s = 0.0;     // planned, within every joint's velocity limit
+  std::uint32_t layer = 0;
+};
+
+}  // namespace trunnion::planner

@@ -1,0 +1,147 @@
+#include "planner/rotary_path.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numbers>
+
+namespace trunnion::planner {
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+struct Interval {
+  double lo = -kInf;
+  double hi = kInf;
+  bool empty() const { return lo > hi; }
+  double clamp(double v) const { return std::clamp(v, lo, hi); }
+};
+
+Interval intersect(const Interval& a, const Interval& b) {
+  return {std::max(a.lo, b.lo), std::min(a.hi, b.hi)};
+}
+
+// Where the axis is within `bound` of vertical every C works; otherwise C may miss the
+// azimuth by asin(sin(bound) / sin(polar)) and keep the deviation within the bound.
+double c_half_width(const Eigen::Vector3d& n, double bound) {
+  const double sin_polar = std::hypot(n.x(), n.y());
+  if (sin_polar <= std::sin(bound) || n.z() >= std::cos(bound)) return kInf;
+  return std::asin(std::sin(bound) / sin_polar);
+}
+
+Interval c_range(const motion::JointLimits& c) {
+  return c.continuous ? Interval{} : Interval{c.min, c.max};
+}
+
+}  // namespace
+
+RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
+                           std::span<const Waypoint> section, double c_start_rad,
+                           const RotaryPathOptions& options) {
+  const std::size_t n = section.size();
+  RotaryPath path;
+  path.break_at = n;
+  if (n == 0) return path;
+
+  const Interval limits = c_range(options.c);
+  const double c_speed = options.c.max_velocity;
+
+  // 1. Each waypoint's admissible C interval, unwrapped along the section: after a free
+  //    stretch (near vertical) the copy of either branch that is cheapest to reach wins;
+  //    between constrained neighbours the branch is kept, and a flip means a break.
+  std::vector<Interval> admissible(n);
+  double reference = c_start_rad;
+  bool constrained_before = false;
+  for (std::size_t i = 0; i < n; ++i) {
+    const Eigen::Vector3d& normal = section[i].normal;
+    const double half = c_half_width(normal, options.max_deviation_rad);
+    if (std::isinf(half)) {
+      admissible[i] = limits;
+      constrained_before = false;
+      continue;
+    }
+    const motion::InverseSolution exact =
+        motion::inverse(geometry, motion::ToolPose{section[i].position_mm, normal}, {0.0, 0.0, reference});
+    // Candidates: the nearest copy of each branch, and for bounded C the copies in range.
+    double best_centre = 0.0;
+    double best_cost = kInf;
+    for (int branch = 0; branch < 2; ++branch) {
+      const double centre = exact.branch[branch].c_rad;
+      for (double shift : {0.0, -2.0 * kPi, 2.0 * kPi}) {
+        const double c = centre + shift;
+        if (!options.c.continuous && (c + half < limits.lo || c - half > limits.hi)) continue;
+        const double tilt = exact.branch[branch].tilt_rad;
+        if (!options.tilt.contains(tilt)) continue;
+        const double turn = std::max(0.0, std::abs(c - reference) - half);
+        const double cost = turn / c_speed;
+        if (cost < best_cost) {
+          best_cost = cost;
+          best_centre = c;
+        }
+      }
+    }
+    const bool flip = constrained_before && std::abs(best_centre - reference) > 0.5 * kPi;
+    if (!std::isfinite(best_cost) || flip) {
+      // i == 0 with nothing reachable: the limits exclude this axis altogether, and the
+      // caller reports it; otherwise the section breaks here and starts afresh.
+      path.break_at = i;
+      if (i == 0) return path;
+      admissible.resize(i);
+      break;
+    }
+    admissible[i] = intersect(Interval{best_centre - half, best_centre + half}, limits);
+    reference = best_centre;
+    constrained_before = true;
+  }
+  const std::size_t m = admissible.size();
+
+  // 2. Free rotation per move: what C can turn while the tip moves at feed.
+  std::vector<double> budget(m, 0.0);
+  for (std::size_t i = 0; i + 1 < m; ++i) {
+    const double length = (section[i + 1].position_mm - section[i].position_mm).norm();
+    budget[i] = c_speed * length / options.feed_mm_s;
+  }
+
+  // 3. Backward: from which C each waypoint can still follow the rest within budget.
+  std::vector<Interval> reachable(m);
+  reachable[m - 1] = admissible[m - 1];
+  for (std::size_t i = m - 1; i-- > 0;) {
+    const Interval grown{reachable[i + 1].lo - budget[i], reachable[i + 1].hi + budget[i]};
+    Interval r = intersect(admissible[i], grown);
+    if (r.empty()) {
+      // Over budget: the move will be slower; aim at the nearest admissible point.
+      const double point = admissible[i].clamp(grown.lo > admissible[i].hi ? grown.lo : grown.hi);
+      r = {point, point};
+    }
+    reachable[i] = r;
+  }
+
+  // 4. Forward: turn C as little as possible, within budget where the backward pass allows.
+  path.choices.resize(m);
+  double c = reachable[0].clamp(c_start_rad);
+  for (std::size_t i = 0; i < m; ++i) {
+    if (i > 0) {
+      const Interval window = intersect(reachable[i], {c - budget[i - 1], c + budget[i - 1]});
+      c = window.empty() ? reachable[i].clamp(c) : window.clamp(c);
+    }
+    const Waypoint& w = section[i];
+    // Holding C, the inverse gives the tilt that realises the axis best.
+    const motion::InverseSolution held =
+        motion::inverse(geometry, motion::ToolPose{w.position_mm, w.normal}, {kPi, c, c});
+    RotaryChoice& choice = path.choices[i];
+    choice.tilt_rad = held.branch[0].tilt_rad;
+    choice.c_rad = c;
+    const Eigen::Vector3d realised = motion::realised_axis(geometry, choice.tilt_rad, c);
+    choice.deviation_rad = std::acos(std::clamp(realised.dot(w.normal), -1.0, 1.0));
+    choice.singular = motion::within_singular_cone(w.normal, options.singular_cone_rad);
+    if (!options.tilt.contains(choice.tilt_rad)) {
+      path.break_at = i;
+      path.choices.resize(i);
+      break;
+    }
+  }
+  return path;
+}
+
+}  // namespace trunnion::planner

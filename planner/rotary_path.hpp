@@ -1,0 +1,48 @@
+// Choosing the rotary joints along one toolpath section (no travel inside it).
+//
+// The nozzle may deviate from the requested axis by up to the profile's bound, so each
+// waypoint admits an interval of C (the whole turn where the axis is within the bound of
+// vertical). Within these intervals the path of C is chosen so that, where it can, C turns
+// no faster than the tip feed lets it for free (rotation budget = C's max velocity times the
+// move's time at feed), and otherwise as little as it must. The tilt then follows from C
+// exactly (the best tilt for that C). After each pass near vertical the branch, (T, C) or
+// (-T, C+180°), is chosen again by what it costs to get there.
+#pragma once
+
+#include <span>
+#include <vector>
+
+#include "motion/kinematics.hpp"
+#include "motion/limits.hpp"
+#include "planner/job.hpp"
+
+namespace trunnion::planner {
+
+struct RotaryChoice {
+  double tilt_rad = 0.0;
+  double c_rad = 0.0;
+  double deviation_rad = 0.0;  // realised axis vs requested
+  bool singular = false;       // requested axis within the singular cone
+};
+
+struct RotaryPathOptions {
+  double max_deviation_rad = 0.0;
+  double singular_cone_rad = 0.0;
+  double feed_mm_s = 25.0;
+  motion::JointLimits tilt;
+  motion::JointLimits c;
+};
+
+struct RotaryPath {
+  std::vector<RotaryChoice> choices;  // one per waypoint of the section
+  // Index of the first waypoint that could not continue the section (C would flip or leave
+  // its limits, or the tilt its limits): the section must break there. size() when none.
+  std::size_t break_at = 0;
+};
+
+// `c_start_rad` is where C is when the section starts (the previous section's end).
+RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
+                           std::span<const Waypoint> section, double c_start_rad,
+                           const RotaryPathOptions& options);
+
+}  // namespace trunnion::planner
