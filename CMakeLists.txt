@@ -22,6 +22,7 @@ find_package(CLI11 REQUIRED)
 # Libraries, lowest first: dependencies only point down this list.
 add_subdirectory(motion)
 add_subdirectory(machine_profiles)
+add_subdirectory(planner)
 add_subdirectory(host)
 add_subdirectory(tools)
 

@@ -1,3 +1,3 @@
 trunnion_library(trunnion_host
-  SOURCES line_numbers.cpp profile_command.cpp kin_command.cpp
-  DEPENDS trunnion_profiles trunnion_motion fmt::fmt)
+  SOURCES profile_command.cpp kin_command.cpp
+  DEPENDS trunnion_planner trunnion_profiles trunnion_motion fmt::fmt)

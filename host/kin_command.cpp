@@ -7,7 +7,7 @@
 #include <numbers>
 #include <string>
 
-#include "host/line_numbers.hpp"
+#include "machine_profiles/line_numbers.hpp"
 #include "motion/kinematics.hpp"
 
 namespace trunnion::host {

@@ -1,3 +1,3 @@
 trunnion_library(trunnion_profiles
-  SOURCES diagnostic.cpp profile_loader.cpp
+  SOURCES diagnostic.cpp line_numbers.cpp profile_loader.cpp
   DEPENDS trunnion_motion yaml-cpp fmt::fmt)

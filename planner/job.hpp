@@ -31,6 +31,11 @@ struct Layer {
   std::filesystem::path file;  // where it was read from
   std::size_t index = 0;       // 0-based position in print order
   Tool tool = Tool::model;
+  // Where the layer sits in its source's own numbering: for the research tools' names,
+  // layer*100+piece ("10201" = layer 102, piece 1) when any name of the set is 100 or more,
+  // else the plain number and piece 0; for native jobs, the manifest position and piece 0.
+  int source_layer = 0;
+  int source_piece = 0;
   std::vector<Waypoint> waypoints;
   std::size_t repaired_normals = 0;  // isolated bad normals replaced from their neighbours
   std::size_t flipped_normals = 0;   // normals reversed by the whole-file flip rule

@@ -4,7 +4,7 @@
 
 #include <sstream>
 
-#include "host/line_numbers.hpp"
+#include "machine_profiles/line_numbers.hpp"
 
 namespace trunnion::host {
 namespace {

@@ -1,0 +1,54 @@
+// Whitespace-separated numbers on one line of text, the format of every line-oriented input.
+#pragma once
+
+#include <cstddef>
+#include <filesystem>
+#include <optional>
+#include <span>
+#include <string>
+#include <string_view>
+
+namespace trunnion {
+
+// Whether "nan", "inf" and overflowing values are accepted. Readers that repair bad values
+// themselves (waypoint normals) accept them, so that they can tell a repairable normal from
+// a broken line.
+enum class NonFinite { reject, accept };
+
+// Fills `out` with exactly out.size() numbers from `line`. Returns an empty string on
+// success, otherwise what is wrong ("expected 5 numbers, found 4", "'1.2.3' is not a number").
+std::string parse_numbers(std::string_view line, std::span<double> out,
+                          NonFinite non_finite = NonFinite::reject);
+
+// True for lines with nothing but white space, or a comment starting with '#'.
+bool is_blank_or_comment(std::string_view line);
+
+// The next whitespace-separated field of `line` at or after `position`, which is moved past
+// it; nullopt when only white space is left. The field's 0-based offset in the line is
+// `field.data() - line.data()`.
+std::optional<std::string_view> next_field(std::string_view line, std::size_t& position);
+
+// One number field (a leading '+' allowed); nullopt when it is not a number, or when it is not
+// finite and `non_finite` is reject.
+std::optional<double> parse_number(std::string_view field,
+                                   NonFinite non_finite = NonFinite::reject);
+
+// Calls visit(line, number) for every line of `text`, numbered from 1, without the '\n'
+// (a '\r' before it stays and counts as white space). A last line without '\n' is visited.
+template <typename Visit>
+void for_each_line(std::string_view text, Visit&& visit) {
+  int number = 0;
+  std::size_t start = 0;
+  while (start < text.size()) {
+    std::size_t end = text.find('\n', start);
+    if (end == std::string_view::npos) end = text.size();
+    visit(text.substr(start, end - start), ++number);
+    start = end + 1;
+  }
+}
+
+// Replaces `text` with the bytes of the file; false when it cannot be read. Reusing one
+// string across files keeps its capacity, so reading many files allocates little.
+bool read_text_file(const std::filesystem::path& path, std::string& text);
+
+}  // namespace trunnion

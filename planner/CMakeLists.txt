@@ -1,0 +1,3 @@
+trunnion_library(trunnion_planner
+  SOURCES layer_normals.cpp waypoint_job.cpp native_job.cpp
+  DEPENDS trunnion_profiles trunnion_motion yaml-cpp fmt::fmt)
