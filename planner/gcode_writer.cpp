@@ -1,15 +1,16 @@
 #include "planner/gcode_writer.hpp"
 
-#include <cmath>
 #include <fmt/format.h>
+
+#include <cmath>
 #include <numbers>
 
 namespace trunnion::planner {
 namespace {
 
 constexpr double kDegree = std::numbers::pi / 180.0;
-constexpr int kLinearDecimals = 3;   // 1 µm
-constexpr int kAngleDecimals = 4;    // 0.0001°: 0.17 µm at 100 mm from the axis
+constexpr int kLinearDecimals = 3;  // 1 µm
+constexpr int kAngleDecimals = 4;   // 0.0001°: 0.17 µm at 100 mm from the axis
 constexpr int kExtrusionDecimals = 5;
 
 double rounded(double value, int decimals) {
@@ -17,7 +18,9 @@ double rounded(double value, int decimals) {
   return std::round(value * scale) / scale;
 }
 
-int tool_number(Tool tool) { return tool == Tool::support ? 1 : 0; }
+int tool_number(Tool tool) {
+  return tool == Tool::support ? 1 : 0;
+}
 
 }  // namespace
 
@@ -60,13 +63,11 @@ void GcodeWriter::layer_started(const Layer& layer) {
 
 void GcodeWriter::tool_change(Tool tool) {
   const auto& model = profile_.model_extruder;
-  const profile::Extruder& next = tool == Tool::support && profile_.support_extruder
-                                      ? *profile_.support_extruder
-                                      : model;
+  const profile::Extruder& next =
+      tool == Tool::support && profile_.support_extruder ? *profile_.support_extruder : model;
   if (tool_) {
-    const profile::Extruder& previous = *tool_ == Tool::support && profile_.support_extruder
-                                            ? *profile_.support_extruder
-                                            : model;
+    const profile::Extruder& previous =
+        *tool_ == Tool::support && profile_.support_extruder ? *profile_.support_extruder : model;
     line(fmt::format("M104 S{} T{}", format_number(previous.standby_temperature_c, 1),
                      tool_number(*tool_)));
   }
@@ -81,10 +82,11 @@ void GcodeWriter::move(const Move& m) {
     return;
   }
   const bool rotary = profile_.geometry.type != motion::KinematicsType::cartesian;
-  const std::array<double, 5> target = {
-      rounded(m.end.linear_mm.x(), kLinearDecimals), rounded(m.end.linear_mm.y(), kLinearDecimals),
-      rounded(m.end.linear_mm.z(), kLinearDecimals),
-      rounded(m.end.tilt_rad / kDegree, kAngleDecimals), rounded(m.end.c_rad / kDegree, kAngleDecimals)};
+  const std::array<double, 5> target = {rounded(m.end.linear_mm.x(), kLinearDecimals),
+                                        rounded(m.end.linear_mm.y(), kLinearDecimals),
+                                        rounded(m.end.linear_mm.z(), kLinearDecimals),
+                                        rounded(m.end.tilt_rad / kDegree, kAngleDecimals),
+                                        rounded(m.end.c_rad / kDegree, kAngleDecimals)};
   const char letters[5] = {'X', 'Y', 'Z', tilt_letter_, 'C'};
   // G1 for travel too: a rapid (G0) would ignore the planned duration.
   std::string text = "G1";
@@ -95,7 +97,8 @@ void GcodeWriter::move(const Move& m) {
     if (last_[k] && *last_[k] == target[k]) continue;
     const double delta = last_[k] ? target[k] - *last_[k] : 0.0;
     (k < 3 ? linear2 : angular2) += delta * delta;
-    text += fmt::format(" {}{}", letters[k], format_number(target[k], k < 3 ? kLinearDecimals : kAngleDecimals));
+    text += fmt::format(" {}{}", letters[k],
+                        format_number(target[k], k < 3 ? kLinearDecimals : kAngleDecimals));
     last_[k] = target[k];
     changed = true;
   }
@@ -103,12 +106,21 @@ void GcodeWriter::move(const Move& m) {
   if (e != 0.0) text += " E" + format_number(e, kExtrusionDecimals);
   if (!changed && e == 0.0) return;  // nothing for the board to do
 
-  // The board must take m.duration_s; in inverse time mode every G1 carries its F.
-  const double minutes = std::max(m.duration_s, 1e-6) / 60.0;
+  // The board must take m.duration_s; in inverse time mode every G1 carries its F. A move
+  // from an unknown position (the first one, after homing) has no planned duration: it
+  // runs at the travel feed in units-per-minute mode.
+  if (m.duration_s <= 0.0) {
+    const std::string feed = " F" + format_number(profile_.feeds.travel_mm_s * 60.0, 2);
+    if (inverse_time_) line("G94");
+    line(text + feed);
+    if (inverse_time_) line("G93");
+    return;
+  }
+  const double minutes = m.duration_s / 60.0;
   if (inverse_time_) {
     text += " F" + format_number(1.0 / minutes, 4);
   } else {
-    const double length = linear2 > 0.0 ? std::sqrt(linear2)
+    const double length = linear2 > 0.0    ? std::sqrt(linear2)
                           : angular2 > 0.0 ? std::sqrt(angular2)
                                            : std::abs(e);
     text += " F" + format_number(length / minutes, 2);

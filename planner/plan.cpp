@@ -1,8 +1,9 @@
 #include "planner/plan.hpp"
 
+#include <fmt/format.h>
+
 #include <algorithm>
 #include <cmath>
-#include <fmt/format.h>
 #include <numbers>
 
 #include "planner/rotary_path.hpp"
@@ -71,7 +72,8 @@ Planner::Planner(const profile::MachineProfile& profile, MoveSink& sink)
 // from the model nozzle, so the carriage goes the other way (machine frame).
 JointPosition Planner::tip_joints(const Vector3d& tip_mm, double tilt_rad, double c_rad) const {
   Vector3d linear = motion::linear_joints_for_tip(profile_.geometry, tip_mm, tilt_rad, c_rad);
-  if (tool_ == Tool::support && profile_.support_extruder) linear -= profile_.support_extruder->offset_mm;
+  if (tool_ == Tool::support && profile_.support_extruder)
+    linear -= profile_.support_extruder->offset_mm;
   return {linear, tilt_rad, c_rad};
 }
 
@@ -92,7 +94,8 @@ double Planner::joint_time(const JointPosition& a, const JointPosition& b) const
   const auto& l = profile_.limits;
   double t = 0.0;
   for (int k = 0; k < 3; ++k) {
-    t = std::max(t, std::abs(b.linear_mm[k] - a.linear_mm[k]) / l.joint[static_cast<std::size_t>(k)].max_velocity);
+    t = std::max(t, std::abs(b.linear_mm[k] - a.linear_mm[k]) /
+                        l.joint[static_cast<std::size_t>(k)].max_velocity);
   }
   if (profile_.geometry.type != motion::KinematicsType::cartesian) {
     t = std::max(t, std::abs(b.tilt_rad - a.tilt_rad) / l[Joint::tilt].max_velocity);
@@ -138,7 +141,8 @@ void Planner::travel_to(const Pose& target, Tool tool, std::uint32_t layer) {
   over.linear_mm.z() = std::max(target.joints.linear_mm.z(), safe_z);
   emit(Move{MoveKind::travel, tool, over, 0.0, 0.0, linear_time(up, over), layer});
   // Down onto the start of the section, then prime.
-  emit(Move{MoveKind::travel, tool, target.joints, 0.0, 0.0, linear_time(over, target.joints), layer});
+  emit(Move{MoveKind::travel, tool, target.joints, 0.0, 0.0, linear_time(over, target.joints),
+            layer});
   emit(Move{MoveKind::prime, tool, target.joints, extruder.prime_length_mm, 0.0,
             extruder.prime_length_mm / extruder.retract_speed_mm_s, layer});
 }
@@ -179,8 +183,9 @@ double Planner::bead_height(const Vector3d& point) const {
     for (int dy = -1; dy <= 1; ++dy) {
       for (int dz = -1; dz <= 1; ++dz) {
         const std::uint64_t key = grid_key(point + cell * Vector3d(dx, dy, dz), cell);
-        auto it = std::lower_bound(previous_layer_.points.begin(), previous_layer_.points.end(), key,
-                                   [](const auto& entry, std::uint64_t k) { return entry.first < k; });
+        auto it =
+            std::lower_bound(previous_layer_.points.begin(), previous_layer_.points.end(), key,
+                             [](const auto& entry, std::uint64_t k) { return entry.first < k; });
         for (; it != previous_layer_.points.end() && it->first == key; ++it) {
           nearest2 = std::min(nearest2, (it->second - point).squaredNorm());
         }
@@ -197,7 +202,8 @@ void Planner::remember_printed(const Layer& layer) {
     const Vector3d table = w.position_mm + g.part_origin_mm;
     printed_radius_mm_ = std::max(printed_radius_mm_, (table - g.c_axis_point_mm).norm());
     printed_top_mm_ = std::max(printed_top_mm_, table.z());
-    previous_layer_.points.emplace_back(grid_key(w.position_mm, previous_layer_.cell), w.position_mm);
+    previous_layer_.points.emplace_back(grid_key(w.position_mm, previous_layer_.cell),
+                                        w.position_mm);
   }
   std::sort(previous_layer_.points.begin(), previous_layer_.points.end(),
             [](const auto& a, const auto& b) { return a.first < b.first; });
@@ -210,14 +216,16 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
   const double table_plane = g.c_axis_point_mm.z();
   for (const Waypoint& w : layer.waypoints) {
     if (w.position_mm.z() + g.part_origin_mm.z() < table_plane - 1e-9) {
-      errors.push_back({layer.file.string(), w.source_line, 0,
-                        fmt::format("waypoint is {:.3f} mm below the platform, expected it on or above",
-                                    table_plane - w.position_mm.z() - g.part_origin_mm.z())});
+      errors.push_back(
+          {layer.file.string(), w.source_line, 0,
+           fmt::format("waypoint is {:.3f} mm below the platform, expected it on or above",
+                       table_plane - w.position_mm.z() - g.part_origin_mm.z())});
     }
   }
   if (layer.tool == Tool::support && !profile_.support_extruder) {
-    errors.push_back({layer.file.string(), 0, 0,
-                      "support layer, but the profile has no support extruder (extruders.support)"});
+    errors.push_back(
+        {layer.file.string(), 0, 0,
+         "support layer, but the profile has no support extruder (extruders.support)"});
   }
   if (errors.size() != error_count) return false;
 
@@ -236,8 +244,9 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
   }
 
   const profile::Extruder& extruder = extruder_of(profile_, tool_);
-  const double filament_area = std::numbers::pi * 0.25 * extruder.filament_diameter_mm * extruder.filament_diameter_mm;
-  const double feed = layer.index == 0 ? profile_.feeds.first_layer_mm_s
+  const double filament_area =
+      std::numbers::pi * 0.25 * extruder.filament_diameter_mm * extruder.filament_diameter_mm;
+  const double feed = layer.index == 0         ? profile_.feeds.first_layer_mm_s
                       : tool_ == Tool::support ? profile_.feeds.support_mm_s
                                                : profile_.feeds.model_mm_s;
   RotaryPathOptions options;

@@ -47,7 +47,7 @@ struct PlanStatistics {
   std::uint64_t repaired_normals = 0;
   std::uint64_t flipped_normals = 0;
   DeviationHistogram deviation;
-  double max_tip_error_mm = 0.0;  // the planner's own check at the subdivision samples
+  double max_tip_error_mm = 0.0;   // the planner's own check at the subdivision samples
   double rotary_travel_rad = 0.0;  // |Δtilt| + |ΔC| summed
   double estimated_time_s = 0.0;
   std::array<double, 2> filament_mm{0.0, 0.0};  // per tool
@@ -72,7 +72,8 @@ class Planner {
     Eigen::Vector3d tip_mm;  // part frame
   };
 
-  motion::JointPosition tip_joints(const Eigen::Vector3d& tip_mm, double tilt_rad, double c_rad) const;
+  motion::JointPosition tip_joints(const Eigen::Vector3d& tip_mm, double tilt_rad,
+                                   double c_rad) const;
   void emit(Move move);
   void travel_to(const Pose& target, Tool tool, std::uint32_t layer);
   void print_segment(const Pose& from, const Pose& to, double extrusion_per_mm, double feed,

@@ -10,10 +10,10 @@
 namespace trunnion::planner {
 
 enum class MoveKind : std::uint8_t {
-  print,    // extruding along the part-frame path
-  travel,   // nozzle up and over, no extrusion
-  retract,  // filament only, backwards
-  prime,    // filament only, forwards
+  print,        // extruding along the part-frame path
+  travel,       // nozzle up and over, no extrusion
+  retract,      // filament only, backwards
+  prime,        // filament only, forwards
   tool_change,  // switch to `tool`: park, heat, select; `end` is unchanged
 };
 

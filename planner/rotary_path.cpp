@@ -61,8 +61,8 @@ RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
       constrained_before = false;
       continue;
     }
-    const motion::InverseSolution exact =
-        motion::inverse(geometry, motion::ToolPose{section[i].position_mm, normal}, {0.0, 0.0, reference});
+    const motion::InverseSolution exact = motion::inverse(
+        geometry, motion::ToolPose{section[i].position_mm, normal}, {0.0, 0.0, reference});
     // Candidates: the nearest copy of each branch, and for bounded C the copies in range.
     double best_centre = 0.0;
     double best_cost = kInf;

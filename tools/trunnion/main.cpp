@@ -3,6 +3,7 @@
 #include <iostream>
 
 #include "host/kin_command.hpp"
+#include "host/plan_command.hpp"
 #include "host/profile_command.hpp"
 #include "machine_profiles/profile.hpp"
 
@@ -61,6 +62,38 @@ int main(int argc, char** argv) {
     } else {
       status = 1;
     }
+  });
+
+  CLI::App* plan =
+      app.add_subcommand("plan", "Plan a curved-layer job into G-code for the profile's board");
+  std::string plan_profile;
+  trunnion::host::PlanRequest request;
+  std::string job, gcode_out, report_out;
+  std::vector<double> translation;
+  plan->add_option("--profile,-p", plan_profile, "Machine profile")
+      ->required()
+      ->check(CLI::ExistingFile);
+  plan->add_option("job", job, "Native job directory (with job.yaml) or waypoint directory")
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  plan->add_option("-o,--output", gcode_out, "G-code file to write")->required();
+  plan->add_option("--report", report_out, "JSON report to write (docs/plan-report.md)");
+  plan->add_flag("--y-up", request.y_up, "Waypoint files are Y-up: map y' = -z, z' = y");
+  plan->add_option("--translate", translation,
+                   "Extra placement x y z in mm, added to every waypoint")
+      ->expected(3);
+  plan->callback([&] {
+    auto p = load_or_report(plan_profile);
+    if (!p) {
+      status = 1;
+      return;
+    }
+    request.job = job;
+    request.gcode_out = gcode_out;
+    if (!report_out.empty()) request.report_out = report_out;
+    if (translation.size() == 3)
+      request.translation_mm = {translation[0], translation[1], translation[2]};
+    status = trunnion::host::plan_job(*p, request, std::cout, std::cerr);
   });
 
   try {

@@ -1,0 +1,32 @@
+// `trunnion plan --profile P JOB -o OUT.gcode [--report R.json]`
+#pragma once
+
+#include <Eigen/Core>
+#include <filesystem>
+#include <optional>
+#include <ostream>
+
+#include "machine_profiles/profile.hpp"
+#include "planner/plan.hpp"
+
+namespace trunnion::host {
+
+struct PlanRequest {
+  std::filesystem::path job;  // a native job (with job.yaml) or a waypoint directory
+  std::filesystem::path gcode_out;
+  std::optional<std::filesystem::path> report_out;
+  bool y_up = false;  // waypoint directories only
+  Eigen::Vector3d translation_mm = Eigen::Vector3d::Zero();
+};
+
+// Plans the whole job. The G-code appears at `gcode_out` only when every layer planned;
+// otherwise every error is printed to `err` and nothing is left behind. Returns 0 or 1.
+int plan_job(const profile::MachineProfile& profile, const PlanRequest& request, std::ostream& out,
+             std::ostream& err);
+
+// The report as JSON text (docs/plan-report.md).
+std::string plan_report_json(const profile::MachineProfile& profile, const PlanRequest& request,
+                             const planner::PlanStatistics& stats, double planning_time_s,
+                             std::uint64_t gcode_lines);
+
+}  // namespace trunnion::host
