@@ -16,7 +16,9 @@ bool is_digit(char c) {
   return c >= '0' && c <= '9';
 }
 
-constexpr std::string_view kColumns = "'x y z nx ny nz' (mm, then the nozzle axis)";
+// What every message about a line's shape ends with: the expected form.
+constexpr std::string_view kColumns =
+    "a waypoint line is 'x y z nx ny nz' (mm, then the nozzle axis)";
 
 }  // namespace
 
@@ -65,8 +67,7 @@ bool parse_waypoint_layer(std::string_view text, const WaypointJobOptions& optio
     // Normals may be nan or inf here: that is a bad normal, repaired below when it can be.
     const std::string problem = parse_numbers(line, v, NonFinite::accept);
     if (!problem.empty()) {
-      errors.push_back(
-          Diagnostic{file, number, 0, fmt::format("{}, expected {}", problem, kColumns)});
+      errors.push_back(Diagnostic{file, number, 0, fmt::format("{}; {}", problem, kColumns)});
       return;
     }
     Waypoint w;
@@ -89,8 +90,8 @@ bool parse_waypoint_layer(std::string_view text, const WaypointJobOptions& optio
   });
   if (errors.size() != errors_before) return false;
   if (layer.waypoints.empty()) {
-    errors.push_back(Diagnostic{
-        file, 0, 0, fmt::format("the layer has no waypoints, expected lines {}", kColumns)});
+    errors.push_back(
+        Diagnostic{file, 0, 0, fmt::format("the layer has no waypoints; {}", kColumns)});
     return false;
   }
 

@@ -6,7 +6,9 @@ if(TRUNNION_TESTS)
     kinematics_test.cpp
     reference_gcode_test.cpp
     profile_test.cpp
-    kin_command_test.cpp)
+    kin_command_test.cpp
+    waypoint_job_test.cpp
+    native_job_test.cpp)
   target_link_libraries(trunnion_unit_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main)
   target_compile_definitions(trunnion_unit_tests PRIVATE
     TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
