@@ -1,0 +1,5 @@
+format: trunnion-job
+version: 1
+name: y
+frame: y-up
+layers: []
