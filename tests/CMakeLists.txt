@@ -7,6 +7,8 @@ if(TRUNNION_TESTS)
     reference_gcode_test.cpp
     profile_test.cpp
     kin_command_test.cpp
+    waypoint_job_test.cpp
+    native_job_test.cpp
     plan_replay_test.cpp)
   target_link_libraries(trunnion_unit_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main)
   target_compile_definitions(trunnion_unit_tests PRIVATE
