@@ -283,7 +283,9 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
       Pose pose;
       pose.tip_mm = w.position_mm;
       pose.joints = tip_joints(w.position_mm, choices[i].tilt_rad, choices[i].c_rad);
-      stats_.deviation.add(rotary ? choices[i].deviation_rad : 0.0);
+      // A cartesian nozzle is always vertical: its deviation is the requested tilt.
+      stats_.deviation.add(rotary ? choices[i].deviation_rad
+                                  : std::acos(std::clamp(w.normal.z(), -1.0, 1.0)));
       if (choices[i].singular) ++stats_.singular_waypoints;
       if (i == 0) {
         travel_to(pose, tool_, index);
