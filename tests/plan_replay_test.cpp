@@ -170,6 +170,9 @@ TEST(PlanReplay, Model1OnTheReferenceMachineMeetsTheTargets) {
   // any plan can have here is about 1,251 s.
   EXPECT_LT(r.rotary_travel_deg, 131459.0);
   EXPECT_LT(r.time_s, 1.05 * 1251.0);
+  RecordProperty("max_chord_error_mm", std::to_string(r.max_chord_error_mm));
+  RecordProperty("max_velocity_ratio", std::to_string(r.max_velocity_ratio));
+  RecordProperty("worst_deviation_deg", std::to_string(worst_deviation / kDeg));
   RecordProperty("time_s", std::to_string(r.time_s));
   RecordProperty("rotary_travel_deg", std::to_string(r.rotary_travel_deg));
 }
