@@ -91,11 +91,13 @@ void GcodeWriter::move(const Move& m) {
   // G1 for travel too: a rapid (G0) would ignore the planned duration.
   std::string text = "G1";
   double linear2 = 0.0;
+  std::array<double, 5> deltas{};
   double angular2 = 0.0;
   bool changed = false;
   for (std::size_t k = 0; k < (rotary ? 5u : 3u); ++k) {
     if (last_[k] && *last_[k] == target[k]) continue;
     const double delta = last_[k] ? target[k] - *last_[k] : 0.0;
+    deltas[k] = delta;
     (k < 3 ? linear2 : angular2) += delta * delta;
     text += fmt::format(" {}{}", letters[k],
                         format_number(target[k], k < 3 ? kLinearDecimals : kAngleDecimals));
@@ -116,14 +118,27 @@ void GcodeWriter::move(const Move& m) {
     if (inverse_time_) line("G93");
     return;
   }
-  const double minutes = m.duration_s / 60.0;
+  // Rounding the words may lengthen a joint's step a little: never ask the board for
+  // more than a joint's limit because of it, and round F down, never up.
+  double seconds = m.duration_s;
+  const std::array<motion::Joint, 5> joints = {motion::Joint::x, motion::Joint::y, motion::Joint::z,
+                                               motion::Joint::tilt, motion::Joint::c};
+  for (std::size_t k = 0; k < (rotary ? 5u : 3u); ++k) {
+    const double step = std::abs(deltas[k]) * (k < 3 ? 1.0 : kDegree);
+    seconds = std::max(seconds, step / profile_.limits[joints[k]].max_velocity);
+  }
+  const double minutes = seconds / 60.0;
+  const auto floored = [](double value, int decimals) {
+    const double scale = std::pow(10.0, decimals);
+    return std::floor(value * scale) / scale;
+  };
   if (inverse_time_) {
-    text += " F" + format_number(1.0 / minutes, 4);
+    text += " F" + format_number(floored(1.0 / minutes, 4), 4);
   } else {
     const double length = linear2 > 0.0    ? std::sqrt(linear2)
                           : angular2 > 0.0 ? std::sqrt(angular2)
                                            : std::abs(e);
-    text += " F" + format_number(length / minutes, 2);
+    text += " F" + format_number(floored(length / minutes, 2), 2);
   }
   line(text);
 }

@@ -120,8 +120,8 @@ TEST(PlanReplay, Model1OnTheReferenceMachineMeetsTheTargets) {
   // Every point of every print move within the tip tolerance of its straight segment
   // (plus the G-code's own rounding, 0.5 µm and 0.00005°).
   EXPECT_LE(r.max_chord_error_mm, profile.planning.tip_tolerance_mm + 0.001);
-  // No joint above its velocity limit (F is written to 0.01, positions to 1 µm).
-  EXPECT_LE(r.max_velocity_ratio, 1.0 + 1e-3);
+  // No joint above its velocity limit, as the board reads the rounded words.
+  EXPECT_LE(r.max_velocity_ratio, 1.0 + 1e-9);
 
   // Every waypoint printed, in order, within 0.05 mm, with the nozzle within the bound.
   std::vector<Diagnostic> errors;
