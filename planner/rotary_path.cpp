@@ -34,6 +34,40 @@ Interval c_range(const motion::JointLimits& c) {
   return c.continuous ? Interval{} : Interval{c.min, c.max};
 }
 
+// The path through `admissible` (one interval per waypoint) that moves the joint least. Where
+// it can, each move turns at most speed * move_time[i] (what the move allows for free at
+// feed): a backward pass finds from where the rest stays reachable within those budgets, a
+// forward pass then moves only as far as it must. Where no path fits the budgets, the move
+// aims at the nearest admissible point and takes longer.
+std::vector<double> least_motion_path(const std::vector<Interval>& admissible,
+                                      const std::vector<double>& move_time, double speed,
+                                      double start) {
+  const std::size_t m = admissible.size();
+  std::vector<Interval> reachable(m);
+  reachable[m - 1] = admissible[m - 1];
+  for (std::size_t i = m - 1; i-- > 0;) {
+    const double budget = speed * move_time[i];
+    const Interval grown{reachable[i + 1].lo - budget, reachable[i + 1].hi + budget};
+    Interval r = intersect(admissible[i], grown);
+    if (r.empty()) {
+      const double point = admissible[i].clamp(grown.lo > admissible[i].hi ? grown.lo : grown.hi);
+      r = {point, point};
+    }
+    reachable[i] = r;
+  }
+  std::vector<double> path(m);
+  double value = reachable[0].clamp(start);
+  for (std::size_t i = 0; i < m; ++i) {
+    if (i > 0) {
+      const double budget = speed * move_time[i - 1];
+      const Interval window = intersect(reachable[i], {value - budget, value + budget});
+      value = window.empty() ? reachable[i].clamp(value) : window.clamp(value);
+    }
+    path[i] = value;
+  }
+  return path;
+}
+
 }  // namespace
 
 RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
@@ -96,43 +130,46 @@ RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
   }
   const std::size_t m = admissible.size();
 
-  // 2. Free rotation per move: what C can turn while the tip moves at feed.
-  std::vector<double> budget(m, 0.0);
+  // 2. Free rotation per move: what a joint can turn while the tip moves at feed.
+  std::vector<double> move_time(m, 0.0);
   for (std::size_t i = 0; i + 1 < m; ++i) {
-    const double length = (section[i + 1].position_mm - section[i].position_mm).norm();
-    budget[i] = c_speed * length / options.feed_mm_s;
+    move_time[i] = (section[i + 1].position_mm - section[i].position_mm).norm() / options.feed_mm_s;
   }
+  const std::vector<double> c_path =
+      least_motion_path(admissible, move_time, options.c.max_velocity, c_start_rad);
 
-  // 3. Backward: from which C each waypoint can still follow the rest within budget.
-  std::vector<Interval> reachable(m);
-  reachable[m - 1] = admissible[m - 1];
-  for (std::size_t i = m - 1; i-- > 0;) {
-    const Interval grown{reachable[i + 1].lo - budget[i], reachable[i + 1].hi + budget[i]};
-    Interval r = intersect(admissible[i], grown);
-    if (r.empty()) {
-      // Over budget: the move will be slower; aim at the nearest admissible point.
-      const double point = admissible[i].clamp(grown.lo > admissible[i].hi ? grown.lo : grown.hi);
-      r = {point, point};
-    }
-    reachable[i] = r;
-  }
-
-  // 4. Forward: turn C as little as possible, within budget where the backward pass allows.
+  // 3. The tilt follows: for each C the best tilt realises the axis at some deviation d; any
+  //    tilt within acos(cos(bound) / cos(d)) of it stays within the bound, so the tilt too
+  //    takes the least motion through those intervals.
   path.choices.resize(m);
-  double c = reachable[0].clamp(c_start_rad);
+  std::vector<Interval> tilt_admissible(m);
+  std::vector<double> best_tilt(m);
   for (std::size_t i = 0; i < m; ++i) {
-    if (i > 0) {
-      const Interval window = intersect(reachable[i], {c - budget[i - 1], c + budget[i - 1]});
-      c = window.empty() ? reachable[i].clamp(c) : window.clamp(c);
-    }
     const Waypoint& w = section[i];
     // Holding C, the inverse gives the tilt that realises the axis best.
-    const motion::InverseSolution held =
-        motion::inverse(geometry, motion::ToolPose{w.position_mm, w.normal}, {kPi, c, c});
+    const motion::InverseSolution held = motion::inverse(
+        geometry, motion::ToolPose{w.position_mm, w.normal}, {kPi, c_path[i], c_path[i]});
+    best_tilt[i] = held.branch[0].tilt_rad;
+    const Eigen::Vector3d realised = motion::realised_axis(geometry, best_tilt[i], c_path[i]);
+    const double closest = std::acos(std::clamp(realised.dot(w.normal), -1.0, 1.0));
+    // A hair inside the bound, so that rounding never takes the deviation past it.
+    const double bound = options.max_deviation_rad * (1.0 - 1e-6);
+    const double slack = closest < bound ? std::acos(std::cos(bound) / std::cos(closest)) : 0.0;
+    tilt_admissible[i] = {best_tilt[i] - slack, best_tilt[i] + slack};
+    if (!options.tilt.continuous) {
+      const Interval within = intersect(tilt_admissible[i], {options.tilt.min, options.tilt.max});
+      tilt_admissible[i] = within.empty() ? Interval{best_tilt[i], best_tilt[i]} : within;
+    }
+  }
+  const std::vector<double> tilt_path =
+      least_motion_path(tilt_admissible, move_time, options.tilt.max_velocity, best_tilt[0]);
+
+  for (std::size_t i = 0; i < m; ++i) {
+    const Waypoint& w = section[i];
     RotaryChoice& choice = path.choices[i];
-    choice.tilt_rad = held.branch[0].tilt_rad;
-    choice.c_rad = c;
-    const Eigen::Vector3d realised = motion::realised_axis(geometry, choice.tilt_rad, c);
+    choice.tilt_rad = tilt_path[i];
+    choice.c_rad = c_path[i];
+    const Eigen::Vector3d realised = motion::realised_axis(geometry, choice.tilt_rad, choice.c_rad);
     choice.deviation_rad = std::acos(std::clamp(realised.dot(w.normal), -1.0, 1.0));
     choice.singular = motion::within_singular_cone(w.normal, options.singular_cone_rad);
     if (!options.tilt.contains(choice.tilt_rad)) {
