@@ -5,6 +5,7 @@
 #include <chrono>
 #include <fstream>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <numbers>
 
 #include "planner/gcode_writer.hpp"
@@ -27,44 +28,47 @@ std::unique_ptr<planner::JobSource> open_job(const PlanRequest& request,
   return planner::WaypointJob::open(request.job, options, errors);
 }
 
-std::string json_string(const std::string& text) {
-  std::string quoted = "\"";
-  for (char c : text) {
-    if (c == '"' || c == '\\') quoted += '\\';
-    if (static_cast<unsigned char>(c) < 0x20) {
-      quoted += fmt::format("\\u{:04x}", c);
-      continue;
-    }
-    quoted += c;
-  }
-  return quoted + "\"";
-}
-
 }  // namespace
 
 std::string plan_report_json(const profile::MachineProfile& profile, const PlanRequest& request,
                              const planner::PlanStatistics& s, double planning_time_s,
                              std::uint64_t gcode_lines) {
-  return fmt::format(
-      "{{\n"
-      "  \"job\": {},\n  \"profile\": {},\n  \"gcode\": {},\n"
-      "  \"waypoints\": {},\n  \"layers\": {},\n  \"moves\": {},\n  \"print_moves\": {},\n"
-      "  \"gcode_lines\": {},\n  \"travels\": {},\n  \"breaks\": {},\n  \"tool_changes\": {},\n"
-      "  \"singular_waypoints\": {},\n  \"repaired_normals\": {},\n  \"flipped_normals\": {},\n"
-      "  \"normal_deviation_deg\": {{ \"max\": {:.4f}, \"p99\": {:.4f}, \"p50\": {:.4f}, "
-      "\"bound\": {:.4f} }},\n"
-      "  \"max_tip_error_mm\": {:.6f},\n  \"tip_tolerance_mm\": {},\n"
-      "  \"rotary_travel_deg\": {:.1f},\n  \"estimated_time_s\": {:.2f},\n"
-      "  \"filament_mm\": {{ \"model\": {:.2f}, \"support\": {:.2f} }},\n"
-      "  \"planning_time_s\": {:.3f}\n"
-      "}}\n",
-      json_string(request.job.string()), json_string(profile.name),
-      json_string(request.gcode_out.string()), s.waypoints, s.layers, s.moves, s.print_moves,
-      gcode_lines, s.travels, s.breaks, s.tool_changes, s.singular_waypoints, s.repaired_normals,
-      s.flipped_normals, s.deviation.max() / kDegree, s.deviation.percentile(0.99) / kDegree,
-      s.deviation.percentile(0.5) / kDegree, profile.planning.max_normal_deviation_rad / kDegree,
-      s.max_tip_error_mm, profile.planning.tip_tolerance_mm, s.rotary_travel_rad / kDegree,
-      s.estimated_time_s, s.filament_mm[0], s.filament_mm[1], planning_time_s);
+  const auto degrees = [](double radians) { return radians / kDegree; };
+  const auto time_of = [&s](planner::MoveKind kind) {
+    return s.time_s[static_cast<std::size_t>(kind)];
+  };
+  nlohmann::ordered_json report;
+  report["job"] = request.job.string();
+  report["profile"] = profile.name;
+  report["gcode"] = request.gcode_out.string();
+  report["waypoints"] = s.waypoints;
+  report["layers"] = s.layers;
+  report["moves"] = s.moves;
+  report["print_moves"] = s.print_moves;
+  report["gcode_lines"] = gcode_lines;
+  report["travels"] = s.travels;
+  report["breaks"] = s.breaks;
+  report["tool_changes"] = s.tool_changes;
+  report["singular_waypoints"] = s.singular_waypoints;
+  report["repaired_normals"] = s.repaired_normals;
+  report["flipped_normals"] = s.flipped_normals;
+  report["normal_deviation_deg"] = {{"max", degrees(s.deviation.max())},
+                                    {"p99", degrees(s.deviation.percentile(0.99))},
+                                    {"p50", degrees(s.deviation.percentile(0.5))},
+                                    {"bound", degrees(profile.planning.max_normal_deviation_rad)}};
+  report["max_tip_error_mm"] = s.max_tip_error_mm;
+  report["tip_tolerance_mm"] = profile.planning.tip_tolerance_mm;
+  report["rotary_travel_deg"] = {{"tilt", degrees(s.tilt_travel_rad)},
+                                 {"c", degrees(s.c_travel_rad)},
+                                 {"total", degrees(s.tilt_travel_rad + s.c_travel_rad)}};
+  report["estimated_time_s"] = s.estimated_time_s;
+  report["time_s"] = {
+      {"print", time_of(planner::MoveKind::print)},
+      {"travel", time_of(planner::MoveKind::travel)},
+      {"retract_prime", time_of(planner::MoveKind::retract) + time_of(planner::MoveKind::prime)}};
+  report["filament_mm"] = {{"model", s.filament_mm[0]}, {"support", s.filament_mm[1]}};
+  report["planning_time_s"] = planning_time_s;
+  return report.dump(2) + "\n";
 }
 
 int plan_job(const profile::MachineProfile& profile, const PlanRequest& request, std::ostream& out,

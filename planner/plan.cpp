@@ -78,16 +78,49 @@ JointPosition Planner::tip_joints(const Vector3d& tip_mm, double tilt_rad, doubl
 }
 
 void Planner::emit(Move move) {
-  if (at_ && move.kind != MoveKind::tool_change) {
-    stats_.rotary_travel_rad +=
-        std::abs(move.end.tilt_rad - at_->tilt_rad) + std::abs(move.end.c_rad - at_->c_rad);
+  if (move.kind != MoveKind::tool_change) {
+    if (at_) {
+      stats_.tilt_travel_rad += std::abs(move.end.tilt_rad - at_->tilt_rad);
+      stats_.c_travel_rad += std::abs(move.end.c_rad - at_->c_rad);
+    }
+    at_ = move.end;
+    check_soft_limits(move.end);
   }
-  if (move.kind != MoveKind::tool_change) at_ = move.end;
+  stats_.time_s[static_cast<std::size_t>(move.kind)] += move.duration_s;
   stats_.estimated_time_s += move.duration_s;
   stats_.filament_mm[static_cast<std::size_t>(move.tool)] += move.extrusion_mm;
   ++stats_.moves;
   if (move.kind == MoveKind::print) ++stats_.print_moves;
   sink_.move(move);
+}
+
+// Every move's end inside the soft limits; joints interpolate linearly, so the whole move is.
+void Planner::check_soft_limits(const JointPosition& j) {
+  const auto& l = profile_.limits;
+  const std::array<std::pair<Joint, double>, 5> values = {{{Joint::x, j.linear_mm.x()},
+                                                           {Joint::y, j.linear_mm.y()},
+                                                           {Joint::z, j.linear_mm.z()},
+                                                           {Joint::tilt, j.tilt_rad},
+                                                           {Joint::c, j.c_rad}}};
+  const bool rotary = profile_.geometry.type != motion::KinematicsType::cartesian;
+  for (const auto& [joint, value] : values) {
+    if (!rotary && (joint == Joint::tilt || joint == Joint::c)) continue;
+    const motion::JointLimits& limit = l[joint];
+    if (limit.contains(value)) continue;
+    ++stats_.limit_violations;
+    if (limit_errors_.size() < 20) {
+      const bool angle = joint == Joint::tilt || joint == Joint::c;
+      const double shown = angle ? value / kDegree : value;
+      const char* names[] = {"X", "Y", "Z", "tilt", "C"};
+      limit_errors_.push_back(
+          {current_file_, current_line_, 0,
+           fmt::format(
+               "the move to this waypoint takes {} to {:.3f} {}, outside its soft limits "
+               "[{:.3f}, {:.3f}]; expected a placement (part_origin, --translate) that fits",
+               names[static_cast<std::size_t>(joint)], shown, angle ? "deg" : "mm",
+               angle ? limit.min / kDegree : limit.min, angle ? limit.max / kDegree : limit.max)});
+    }
+  }
 }
 
 double Planner::joint_time(const JointPosition& a, const JointPosition& b) const {
@@ -119,32 +152,44 @@ double Planner::safe_height_mm() const {
   return std::clamp(height, profile_.limits[Joint::z].min, profile_.limits[Joint::z].max);
 }
 
-void Planner::travel_to(const Pose& target, Tool tool, std::uint32_t layer) {
-  const profile::Extruder& extruder = extruder_of(profile_, tool);
-  const double travel_feed = profile_.feeds.travel_mm_s;
-  const auto linear_time = [&](const JointPosition& a, const JointPosition& b) {
-    return std::max((b.linear_mm - a.linear_mm).norm() / travel_feed, joint_time(a, b));
-  };
+void Planner::retract() {
+  if (!at_ || retracted_) return;
+  const profile::Extruder& extruder = extruder_of(profile_, tool_);
+  emit(Move{MoveKind::retract, tool_, *at_, -extruder.retract_length_mm, 0.0,
+            extruder.retract_length_mm / extruder.retract_speed_mm_s, layer_});
+  retracted_ = true;
+}
+
+// Straight up to the safe height, nothing else moving. From an unknown position (the first
+// move of a job) there is nothing to lift from.
+void Planner::lift_clear() {
+  if (!at_ || at_->linear_mm.z() >= safe_height_mm()) return;
+  JointPosition up = *at_;
+  up.linear_mm.z() = safe_height_mm();
+  emit(Move{MoveKind::travel, tool_, up, 0.0, 0.0, travel_time(*at_, up), layer_});
+}
+
+double Planner::travel_time(const JointPosition& a, const JointPosition& b) const {
+  return std::max((b.linear_mm - a.linear_mm).norm() / profile_.feeds.travel_mm_s,
+                  joint_time(a, b));
+}
+
+void Planner::travel_to(const Pose& target) {
   ++stats_.travels;
-  if (at_) {
-    emit(Move{MoveKind::retract, tool, *at_, -extruder.retract_length_mm, 0.0,
-              extruder.retract_length_mm / extruder.retract_speed_mm_s, layer});
-  }
+  retract();
+  lift_clear();
   const double safe_z = safe_height_mm();
-  // Up: only Z moves (from an unknown position, the first move names Z alone).
-  JointPosition up = at_.value_or(target.joints);
-  const JointPosition from = up;
-  up.linear_mm.z() = std::max(up.linear_mm.z(), safe_z);
-  emit(Move{MoveKind::travel, tool, up, 0.0, 0.0, at_ ? linear_time(from, up) : 0.0, layer});
-  // Over: rotaries and XY at the safe height.
+  // Over: rotaries and XY at the safe height (the first move of a job names everything).
   JointPosition over = target.joints;
   over.linear_mm.z() = std::max(target.joints.linear_mm.z(), safe_z);
-  emit(Move{MoveKind::travel, tool, over, 0.0, 0.0, linear_time(up, over), layer});
+  emit(Move{MoveKind::travel, tool_, over, 0.0, 0.0, at_ ? travel_time(*at_, over) : 0.0, layer_});
   // Down onto the start of the section, then prime.
-  emit(Move{MoveKind::travel, tool, target.joints, 0.0, 0.0, linear_time(over, target.joints),
-            layer});
-  emit(Move{MoveKind::prime, tool, target.joints, extruder.prime_length_mm, 0.0,
-            extruder.prime_length_mm / extruder.retract_speed_mm_s, layer});
+  emit(Move{MoveKind::travel, tool_, target.joints, 0.0, 0.0, travel_time(over, target.joints),
+            layer_});
+  const profile::Extruder& extruder = extruder_of(profile_, tool_);
+  emit(Move{MoveKind::prime, tool_, target.joints, extruder.prime_length_mm, 0.0,
+            extruder.prime_length_mm / extruder.retract_speed_mm_s, layer_});
+  retracted_ = false;
 }
 
 void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_per_mm, double feed,
@@ -236,10 +281,17 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
   stats_.repaired_normals += layer.repaired_normals;
   stats_.flipped_normals += layer.flipped_normals;
 
+  layer_ = index;
+  current_file_ = layer.file.string();
   if (!tool_selected_ || layer.tool != tool_) {
+    // The old nozzle retracts and lifts clear before the change: parked at the safe height
+    // while the temperatures change, the new one travels in and primes.
     if (tool_selected_) ++stats_.tool_changes;
+    retract();
+    lift_clear();
     tool_ = layer.tool;
     tool_selected_ = true;
+    retracted_ = true;  // the new nozzle primes after its travel
     emit(Move{MoveKind::tool_change, tool_, at_.value_or(JointPosition{}), 0.0, 0.0, 0.0, index});
   }
 
@@ -280,6 +332,7 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
     const double width = extruder.line_width_mm;
     for (std::size_t i = 0; i < usable; ++i) {
       const Waypoint& w = section[i];
+      current_line_ = w.source_line;
       Pose pose;
       pose.tip_mm = w.position_mm;
       pose.joints = tip_joints(w.position_mm, choices[i].tilt_rad, choices[i].c_rad);
@@ -288,7 +341,7 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
                                   : std::acos(std::clamp(w.normal.z(), -1.0, 1.0)));
       if (choices[i].singular) ++stats_.singular_waypoints;
       if (i == 0) {
-        travel_to(pose, tool_, index);
+        travel_to(pose);
       } else {
         const Waypoint& previous = section[i - 1];
         const double bead_width = w.width_mm > 0.0 ? w.width_mm : width;
@@ -307,17 +360,17 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
     start = end;
   }
   remember_printed(layer);
+  if (!limit_errors_.empty()) {
+    errors.insert(errors.end(), limit_errors_.begin(), limit_errors_.end());
+    limit_errors_.clear();
+    return false;
+  }
   return true;
 }
 
 void Planner::finish() {
-  if (!at_) return;
-  const profile::Extruder& extruder = extruder_of(profile_, tool_);
-  emit(Move{MoveKind::retract, tool_, *at_, -extruder.retract_length_mm, 0.0,
-            extruder.retract_length_mm / extruder.retract_speed_mm_s, 0});
-  JointPosition up = *at_;
-  up.linear_mm.z() = std::max(up.linear_mm.z(), safe_height_mm());
-  emit(Move{MoveKind::travel, tool_, up, 0.0, 0.0, joint_time(*at_, up), 0});
+  retract();
+  lift_clear();
 }
 
 }  // namespace trunnion::planner

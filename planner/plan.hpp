@@ -47,9 +47,12 @@ struct PlanStatistics {
   std::uint64_t repaired_normals = 0;
   std::uint64_t flipped_normals = 0;
   DeviationHistogram deviation;
-  double max_tip_error_mm = 0.0;   // the planner's own check at the subdivision samples
-  double rotary_travel_rad = 0.0;  // |Δtilt| + |ΔC| summed
+  double max_tip_error_mm = 0.0;  // the planner's own check at the subdivision samples
+  double tilt_travel_rad = 0.0;   // Σ |Δtilt|
+  double c_travel_rad = 0.0;      // Σ |ΔC|
+  std::uint64_t limit_violations = 0;
   double estimated_time_s = 0.0;
+  std::array<double, 5> time_s{};               // per MoveKind
   std::array<double, 2> filament_mm{0.0, 0.0};  // per tool
 };
 
@@ -75,7 +78,11 @@ class Planner {
   motion::JointPosition tip_joints(const Eigen::Vector3d& tip_mm, double tilt_rad,
                                    double c_rad) const;
   void emit(Move move);
-  void travel_to(const Pose& target, Tool tool, std::uint32_t layer);
+  void check_soft_limits(const motion::JointPosition& joints);
+  void retract();
+  void lift_clear();
+  double travel_time(const motion::JointPosition& from, const motion::JointPosition& to) const;
+  void travel_to(const Pose& target);
   void print_segment(const Pose& from, const Pose& to, double extrusion_per_mm, double feed,
                      std::uint32_t layer, int depth);
   double joint_time(const motion::JointPosition& from, const motion::JointPosition& to) const;
@@ -89,6 +96,12 @@ class Planner {
   std::optional<motion::JointPosition> at_;  // unknown until the first move
   Tool tool_ = Tool::model;
   bool tool_selected_ = false;
+  bool retracted_ = false;
+  std::uint32_t layer_ = 0;
+  // Where the waypoint being planned comes from, for errors found while emitting its moves.
+  std::string current_file_;
+  int current_line_ = 0;
+  std::vector<Diagnostic> limit_errors_;
   double printed_radius_mm_ = 0.0;  // farthest printed point from the C axis point
   double printed_top_mm_ = -1e9;    // highest printed table-frame z (head-table, cartesian)
   // The previous layer, hashed on a grid, for bead heights from the layer spacing.

@@ -9,8 +9,10 @@ if(TRUNNION_TESTS)
     kin_command_test.cpp
     waypoint_job_test.cpp
     native_job_test.cpp
-    plan_replay_test.cpp)
-  target_link_libraries(trunnion_unit_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main)
+    plan_replay_test.cpp
+    plan_test.cpp)
+  target_link_libraries(trunnion_unit_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main
+                                            nlohmann_json::nlohmann_json)
   target_compile_definitions(trunnion_unit_tests PRIVATE
     TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   gtest_discover_tests(trunnion_unit_tests DISCOVERY_TIMEOUT 60)

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <numbers>
 #include <sstream>
 
@@ -27,7 +28,9 @@ struct Replay {
   double max_chord_error_mm = 0.0;
   double max_velocity_ratio = 0.0;  // worst joint speed / its limit
   double time_s = 0.0;
-  double rotary_travel_deg = 0.0;
+  double print_time_s = 0.0;
+  double tilt_travel_deg = 0.0;
+  double c_travel_deg = 0.0;
   std::vector<motion::JointPosition> print_ends;
 };
 
@@ -71,7 +74,9 @@ Replay replay(const profile::MachineProfile& profile, const std::string& path) {
                                         : std::abs(e);
     const double seconds = inverse_time ? 60.0 / f : 60.0 * length / f;
     r.time_s += seconds;
-    r.rotary_travel_deg += std::abs(next[3] - at[3]) + std::abs(next[4] - at[4]);
+    r.tilt_travel_deg += std::abs(next[3] - at[3]);
+    r.c_travel_deg += std::abs(next[4] - at[4]);
+    if (e > 0.0 && linear + angular > 0.0) r.print_time_s += seconds;
     const std::array<motion::Joint, 5> joints = {motion::Joint::x, motion::Joint::y,
                                                  motion::Joint::z, motion::Joint::tilt,
                                                  motion::Joint::c};
@@ -129,21 +134,30 @@ TEST(PlanReplay, Model1OnTheReferenceMachineMeetsTheTargets) {
   ASSERT_TRUE(job);
   std::size_t cursor = 0, missed = 0, waypoints = 0;
   double worst_deviation = 0.0;
+  double worst_miss_mm = 0.0;
   planner::Layer layer;
   while (job->next(layer, errors)) {
     for (const planner::Waypoint& w : layer.waypoints) {
       ++waypoints;
       if (w.travel_before) continue;  // reached by travel, printed from onwards
-      bool found = false;
+      // The nearest print end ahead (subdivision adds ends between waypoints).
+      std::size_t best = r.print_ends.size();
+      double best_distance = 0.05;
       for (std::size_t k = cursor; k < std::min(r.print_ends.size(), cursor + 64); ++k) {
-        const motion::ToolPose pose = motion::forward(profile.geometry, r.print_ends[k]);
-        if ((pose.tip_mm - w.position_mm).norm() < 0.05) {
-          worst_deviation =
-              std::max(worst_deviation, std::acos(std::clamp(pose.axis.dot(w.normal), -1.0, 1.0)));
-          cursor = k + 1;
-          found = true;
-          break;
+        const double d =
+            (motion::forward(profile.geometry, r.print_ends[k]).tip_mm - w.position_mm).norm();
+        if (d < best_distance) {
+          best_distance = d;
+          best = k;
         }
+      }
+      const bool found = best < r.print_ends.size();
+      if (found) {
+        const motion::ToolPose pose = motion::forward(profile.geometry, r.print_ends[best]);
+        worst_deviation =
+            std::max(worst_deviation, std::acos(std::clamp(pose.axis.dot(w.normal), -1.0, 1.0)));
+        worst_miss_mm = std::max(worst_miss_mm, best_distance);
+        cursor = best + 1;
       }
       if (!found) ++missed;
     }
@@ -154,27 +168,31 @@ TEST(PlanReplay, Model1OnTheReferenceMachineMeetsTheTargets) {
 
   // The report says what the replay measured.
   std::ifstream report_file(*request.report_out);
-  const std::string report((std::istreambuf_iterator<char>(report_file)),
-                           std::istreambuf_iterator<char>());
-  const auto field = [&](const std::string& key) {
-    const auto at = report.find("\"" + key + "\": ");
-    EXPECT_NE(at, std::string::npos) << key;
-    return std::stod(report.substr(at + key.size() + 4));
-  };
-  EXPECT_EQ(field("waypoints"), 34114.0);
-  EXPECT_EQ(field("layers"), 17.0);
-  EXPECT_NEAR(field("estimated_time_s"), r.time_s, 0.002 * r.time_s);
-  EXPECT_NEAR(field("rotary_travel_deg"), r.rotary_travel_deg, 0.002 * r.rotary_travel_deg);
-  EXPECT_LE(field("max_tip_error_mm"), profile.planning.tip_tolerance_mm);
-  // Against the original tool: rotary travel 131,459 deg; the least velocity-limited time
-  // any plan can have here is about 1,251 s.
-  EXPECT_LT(r.rotary_travel_deg, 131459.0);
+  const nlohmann::json report = nlohmann::json::parse(report_file);
+  EXPECT_EQ(report["waypoints"], 34114);
+  EXPECT_EQ(report["layers"], 17);
+  EXPECT_EQ(report["breaks"], 0);
+  EXPECT_NEAR(report["estimated_time_s"].get<double>(), r.time_s, 0.002 * r.time_s);
+  EXPECT_NEAR(report["time_s"]["print"].get<double>(), r.print_time_s, 0.002 * r.print_time_s);
+  EXPECT_NEAR(report["rotary_travel_deg"]["c"].get<double>(), r.c_travel_deg,
+              0.002 * r.c_travel_deg);
+  EXPECT_NEAR(report["rotary_travel_deg"]["tilt"].get<double>(), r.tilt_travel_deg,
+              0.002 * r.tilt_travel_deg);
+  EXPECT_LE(report["max_tip_error_mm"].get<double>(), profile.planning.tip_tolerance_mm);
+  EXPECT_LE(report["normal_deviation_deg"]["max"].get<double>(), 6.0 + 1e-6);
+  // Against the original tool (rotary travel 131,459 deg) and the least velocity-limited
+  // print time any plan can have under these limits and this bound, about 1,251 s.
+  EXPECT_LT(r.c_travel_deg, 0.6 * 131459.0);
+  EXPECT_LT(r.print_time_s, 1.02 * 1251.0);
   EXPECT_LT(r.time_s, 1.05 * 1251.0);
   RecordProperty("max_chord_error_mm", std::to_string(r.max_chord_error_mm));
   RecordProperty("max_velocity_ratio", std::to_string(r.max_velocity_ratio));
+  RecordProperty("worst_waypoint_miss_mm", std::to_string(worst_miss_mm));
   RecordProperty("worst_deviation_deg", std::to_string(worst_deviation / kDeg));
   RecordProperty("time_s", std::to_string(r.time_s));
-  RecordProperty("rotary_travel_deg", std::to_string(r.rotary_travel_deg));
+  RecordProperty("print_time_s", std::to_string(r.print_time_s));
+  RecordProperty("c_travel_deg", std::to_string(r.c_travel_deg));
+  RecordProperty("tilt_travel_deg", std::to_string(r.tilt_travel_deg));
 }
 
 TEST(PlanReplay, AFailedPlanLeavesNoGcode) {

@@ -1,0 +1,180 @@
+// The planner on synthetic layers whose right answer is known: C held in the singular cone,
+// breaks where a bounded C must unwind, soft limits, tool changes, extrusion per mm.
+#include "planner/plan.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+
+namespace trunnion::planner {
+namespace {
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+
+profile::MachineProfile reference_profile() {
+  auto loaded = profile::load_profile(std::string(TRUNNION_SOURCE_DIR) +
+                                      "/machine_profiles/bc-table-reference.yaml");
+  EXPECT_TRUE(loaded.profile) << format_diagnostics(loaded.errors);
+  return loaded.profile.value_or(profile::MachineProfile{});
+}
+
+struct Recorder final : MoveSink {
+  std::vector<Move> moves;
+  std::size_t layers = 0;
+  void layer_started(const Layer&) override { ++layers; }
+  void move(const Move& m) override { moves.push_back(m); }
+};
+
+// `loops` turns around a circle of radius 20 mm at height z, the nozzle tilted `tilt`
+// outwards, one section (no travel inside).
+Layer ring(double z, double tilt, int loops, std::size_t index = 0, Tool tool = Tool::model) {
+  Layer layer;
+  layer.name = "ring";
+  layer.file = "ring.txt";
+  layer.index = index;
+  layer.tool = tool;
+  const int per_loop = 120;
+  for (int i = 0; i <= loops * per_loop; ++i) {
+    const double a = 2.0 * std::numbers::pi * i / per_loop;
+    Waypoint w;
+    w.position_mm = {20.0 * std::cos(a), 20.0 * std::sin(a), z};
+    w.normal = {std::sin(tilt) * std::cos(a), std::sin(tilt) * std::sin(a), std::cos(tilt)};
+    w.travel_before = i == 0;
+    w.source_line = i + 1;
+    layer.waypoints.push_back(w);
+  }
+  return layer;
+}
+
+TEST(Planner, HoldsCInsideTheSingularCone) {
+  const auto profile = reference_profile();
+  Recorder sink;
+  Planner planner(profile, sink);
+  std::vector<Diagnostic> errors;
+  ASSERT_TRUE(planner.plan_layer(ring(0.4, 3.0 * kDeg, 1), errors)) << format_diagnostics(errors);
+  // Every print move: C never moves, the deviation stays within the bound.
+  for (const Move& m : sink.moves) {
+    if (m.kind == MoveKind::print) {
+      EXPECT_EQ(m.end.c_rad, sink.moves[1].end.c_rad);
+    }
+  }
+  EXPECT_EQ(planner.statistics().singular_waypoints, 121u);
+  EXPECT_LE(planner.statistics().deviation.max(), profile.planning.max_normal_deviation_rad + 1e-9);
+}
+
+TEST(Planner, FollowsTheAzimuthOutsideTheConeWithinTheBound) {
+  const auto profile = reference_profile();
+  Recorder sink;
+  Planner planner(profile, sink);
+  std::vector<Diagnostic> errors;
+  ASSERT_TRUE(planner.plan_layer(ring(0.4, 20.0 * kDeg, 2), errors)) << format_diagnostics(errors);
+  double c_min = 1e9, c_max = -1e9;
+  for (const Move& m : sink.moves) {
+    if (m.kind != MoveKind::print) continue;
+    c_min = std::min(c_min, m.end.c_rad);
+    c_max = std::max(c_max, m.end.c_rad);
+  }
+  // Two loops: C turns two full turns less what the deviation bound lets it skip.
+  EXPECT_GT(c_max - c_min, 2.0 * (360.0 - 2.0 * 18.0) * kDeg);
+  EXPECT_EQ(planner.statistics().breaks, 0u);
+  EXPECT_LE(planner.statistics().deviation.max(), profile.planning.max_normal_deviation_rad + 1e-9);
+}
+
+TEST(Planner, ABoundedCBreaksAndUnwindsDuringTravelNeverWhileExtruding) {
+  auto profile = reference_profile();
+  profile.limits[motion::Joint::c] =
+      motion::JointLimits{-200.0 * kDeg, 200.0 * kDeg, false, 90.0 * kDeg, 900.0 * kDeg};
+  Recorder sink;
+  Planner planner(profile, sink);
+  std::vector<Diagnostic> errors;
+  ASSERT_TRUE(planner.plan_layer(ring(0.4, 20.0 * kDeg, 3), errors)) << format_diagnostics(errors);
+  EXPECT_GE(planner.statistics().breaks, 2u);
+  const Move* previous = nullptr;
+  for (const Move& m : sink.moves) {
+    EXPECT_TRUE(profile.limits[motion::Joint::c].contains(m.end.c_rad));
+    if (previous && m.kind == MoveKind::print) {
+      EXPECT_LT(std::abs(m.end.c_rad - previous->end.c_rad), 20.0 * kDeg)
+          << "C swings while extruding";
+    }
+    previous = &m;
+  }
+  EXPECT_EQ(planner.statistics().limit_violations, 0u);
+}
+
+TEST(Planner, AnAxisBeyondTheTiltLimitIsAnErrorWithItsLine) {
+  auto profile = reference_profile();
+  profile.limits[motion::Joint::tilt] =
+      motion::JointLimits{-30.0 * kDeg, 30.0 * kDeg, false, 90.0 * kDeg, 900.0 * kDeg};
+  Recorder sink;
+  Planner planner(profile, sink);
+  std::vector<Diagnostic> errors;
+  EXPECT_FALSE(planner.plan_layer(ring(0.4, 50.0 * kDeg, 1), errors));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(format_diagnostic(errors[0]).rfind("ring.txt:1: no tilt within the joint limits", 0),
+            0u)
+      << format_diagnostic(errors[0]);
+}
+
+TEST(Planner, SoftLimitsAreCheckedOnEveryMove) {
+  Recorder sink;
+  const auto profile = reference_profile();
+  Planner planner(profile, sink);
+  Layer layer = ring(0.4, 0.0, 1);
+  layer.waypoints[60].position_mm.x() = 260.0;  // X limit is 200 mm
+  std::vector<Diagnostic> errors;
+  EXPECT_FALSE(planner.plan_layer(layer, errors));
+  ASSERT_FALSE(errors.empty());
+  EXPECT_EQ(
+      format_diagnostic(errors[0]).rfind("ring.txt:61: the move to this waypoint takes X to "
+                                         "260.000 mm, outside its soft limits [-200.000, 200.000]",
+                                         0),
+      0u)
+      << format_diagnostic(errors[0]);
+}
+
+TEST(Planner, ToolChangeRetractsLiftsSwitchesThenTravelsAndPrimes) {
+  const auto profile = reference_profile();
+  Recorder sink;
+  Planner planner(profile, sink);
+  std::vector<Diagnostic> errors;
+  ASSERT_TRUE(planner.plan_layer(ring(0.4, 0.0, 1, 0, Tool::model), errors));
+  const std::size_t first = sink.moves.size();
+  ASSERT_TRUE(planner.plan_layer(ring(0.8, 0.0, 1, 1, Tool::support), errors));
+  std::vector<MoveKind> kinds;
+  for (std::size_t i = first; i < first + 6; ++i) kinds.push_back(sink.moves[i].kind);
+  EXPECT_EQ(kinds,
+            (std::vector<MoveKind>{MoveKind::retract, MoveKind::travel, MoveKind::tool_change,
+                                   MoveKind::travel, MoveKind::travel, MoveKind::prime}));
+  EXPECT_EQ(sink.moves[first].tool, Tool::model);
+  EXPECT_EQ(sink.moves[first + 5].tool, Tool::support);
+  EXPECT_GT(sink.moves[first + 1].end.linear_mm.z(), sink.moves[first].end.linear_mm.z());
+  EXPECT_EQ(planner.statistics().tool_changes, 1u);
+}
+
+TEST(Planner, ExtrusionIsVolumetricAlongThePartFramePath) {
+  const auto profile = reference_profile();
+  Recorder sink;
+  Planner planner(profile, sink);
+  std::vector<Diagnostic> errors;
+  Layer layer = ring(0.5, 20.0 * kDeg, 1);
+  for (Waypoint& w : layer.waypoints) {
+    w.width_mm = 0.5;
+    w.height_mm = 0.3;
+  }
+  ASSERT_TRUE(planner.plan_layer(layer, errors));
+  const double area = std::numbers::pi * 0.25 * 1.75 * 1.75;
+  double length = 0.0, filament = 0.0;
+  for (const Move& m : sink.moves) {
+    if (m.kind != MoveKind::print) continue;
+    EXPECT_NEAR(m.extrusion_mm, 0.5 * 0.3 * m.tip_length_mm / area, 1e-12);
+    length += m.tip_length_mm;
+    filament += m.extrusion_mm;
+  }
+  // The polygon's length, whatever the subdivision and however far the rotaries turned.
+  EXPECT_NEAR(length, 120 * 2.0 * 20.0 * std::sin(std::numbers::pi / 120), 1e-9);
+  EXPECT_NEAR(filament, 0.5 * 0.3 * length / area, 1e-9);
+}
+
+}  // namespace
+}  // namespace trunnion::planner
