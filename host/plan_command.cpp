@@ -17,6 +17,8 @@ namespace {
 
 constexpr double kDegree = std::numbers::pi / 180.0;
 
+}  // namespace
+
 std::unique_ptr<planner::JobSource> open_job(const PlanRequest& request,
                                              std::vector<Diagnostic>& errors) {
   if (std::filesystem::exists(request.job / "job.yaml")) {
@@ -27,8 +29,6 @@ std::unique_ptr<planner::JobSource> open_job(const PlanRequest& request,
   options.translation_mm = request.translation_mm;
   return planner::WaypointJob::open(request.job, options, errors);
 }
-
-}  // namespace
 
 std::string plan_report_json(const profile::MachineProfile& profile, const PlanRequest& request,
                              const planner::PlanStatistics& s, double planning_time_s,

@@ -3,6 +3,7 @@
 
 #include <Eigen/Core>
 #include <filesystem>
+#include <memory>
 #include <optional>
 #include <ostream>
 
@@ -18,6 +19,11 @@ struct PlanRequest {
   bool y_up = false;  // waypoint directories only
   Eigen::Vector3d translation_mm = Eigen::Vector3d::Zero();
 };
+
+// The job reader for `request.job`: a native job when it holds job.yaml, otherwise a
+// waypoint directory. Returns nullptr, with errors, when it cannot be read.
+std::unique_ptr<planner::JobSource> open_job(const PlanRequest& request,
+                                             std::vector<Diagnostic>& errors);
 
 // Plans the whole job. The G-code appears at `gcode_out` only when every layer planned;
 // otherwise every error is printed to `err` and nothing is left behind. Returns 0 or 1.

@@ -31,7 +31,8 @@ struct Replay {
   double print_time_s = 0.0;
   double tilt_travel_deg = 0.0;
   double c_travel_deg = 0.0;
-  std::vector<motion::JointPosition> print_ends;
+  std::size_t tool_changes = 0;
+  std::vector<motion::ToolPose> print_ends;  // part frame, the active nozzle's tip
 };
 
 // Runs the G-code like a Marlin board (G94, F rule: XYZ length, else rotary degrees, else E).
@@ -42,10 +43,16 @@ Replay replay(const profile::MachineProfile& profile, const std::string& path) {
   std::array<double, 5> at{};
   bool known = false;
   bool inverse_time = false;
+  int tool = -1;
   std::string line;
   while (std::getline(in, line)) {
     if (line == "G93") inverse_time = true;
     if (line == "G94") inverse_time = false;
+    if (line == "T0" || line == "T1") {
+      const int next_tool = line[1] - '0';
+      if (tool >= 0 && next_tool != tool) ++r.tool_changes;
+      tool = next_tool;
+    }
     if (line.rfind("G1 ", 0) != 0) continue;
     std::array<double, 5> next = at;
     double e = 0.0, f = 0.0;
@@ -85,8 +92,14 @@ Replay replay(const profile::MachineProfile& profile, const std::string& path) {
       r.max_velocity_ratio =
           std::max(r.max_velocity_ratio, delta / seconds / profile.limits[joints[k]].max_velocity);
     }
-    const motion::JointPosition a{{at[0], at[1], at[2]}, at[3] * kDeg, at[4] * kDeg};
-    const motion::JointPosition b{{next[0], next[1], next[2]}, next[3] * kDeg, next[4] * kDeg};
+    // The support nozzle's tip is its offset from where the model nozzle's would be.
+    const Eigen::Vector3d offset = tool == 1 && profile.support_extruder
+                                       ? profile.support_extruder->offset_mm
+                                       : Eigen::Vector3d::Zero();
+    const motion::JointPosition a{Eigen::Vector3d(at[0], at[1], at[2]) + offset, at[3] * kDeg,
+                                  at[4] * kDeg};
+    const motion::JointPosition b{Eigen::Vector3d(next[0], next[1], next[2]) + offset,
+                                  next[3] * kDeg, next[4] * kDeg};
     if (e > 0.0 && linear + angular > 0.0) {
       ++r.print_moves;
       const Eigen::Vector3d pa = motion::forward(profile.geometry, a).tip_mm;
@@ -101,85 +114,121 @@ Replay replay(const profile::MachineProfile& profile, const std::string& path) {
         const double t = std::clamp((p - pa).dot(ab) / std::max(ab.squaredNorm(), 1e-30), 0.0, 1.0);
         r.max_chord_error_mm = std::max(r.max_chord_error_mm, (p - (pa + t * ab)).norm());
       }
-      r.print_ends.push_back(b);
+      r.print_ends.push_back(motion::forward(profile.geometry, b));
     }
     at = next;
   }
   return r;
 }
 
-TEST(PlanReplay, Model1OnTheReferenceMachineMeetsTheTargets) {
-  const auto loaded = profile::load_profile(kSource + "/machine_profiles/bc-table-reference.yaml");
-  ASSERT_TRUE(loaded.profile) << format_diagnostics(loaded.errors);
-  const profile::MachineProfile& profile = *loaded.profile;
+struct Checked {
+  Replay replay;
+  nlohmann::json report;
+  std::size_t waypoints = 0;
+  std::size_t missed = 0;
+  double worst_deviation_rad = 0.0;
+  double worst_miss_mm = 0.0;
+};
+
+// Plans `job`, replays the G-code and checks what holds for every job: the tip on its
+// segments, joints within their velocity limits, every waypoint printed in order with the
+// nozzle within the deviation bound, and the report agreeing with the replay.
+Checked plan_and_check(const profile::MachineProfile& profile, const std::string& job, bool y_up,
+                       const std::string& name) {
+  Checked c;
   const auto dir = std::filesystem::temp_directory_path() / "trunnion_plan_replay";
   std::filesystem::create_directories(dir);
   host::PlanRequest request;
-  request.job = kSource + "/examples/model_1/waypoint";
-  request.gcode_out = dir / "model_1.gcode";
-  request.report_out = dir / "model_1.json";
+  request.job = job;
+  request.y_up = y_up;
+  request.gcode_out = dir / (name + ".gcode");
+  request.report_out = dir / (name + ".json");
   std::ostringstream out, err;
-  ASSERT_EQ(host::plan_job(profile, request, out, err), 0) << err.str();
+  EXPECT_EQ(host::plan_job(profile, request, out, err), 0) << err.str();
 
-  const Replay r = replay(profile, request.gcode_out.string());
+  c.replay = replay(profile, request.gcode_out.string());
+  const Replay& r = c.replay;
   // Every point of every print move within the tip tolerance of its straight segment
   // (plus the G-code's own rounding, 0.5 µm and 0.00005°).
-  EXPECT_LE(r.max_chord_error_mm, profile.planning.tip_tolerance_mm + 0.001);
+  EXPECT_LE(r.max_chord_error_mm, profile.planning.tip_tolerance_mm + 0.001) << name;
   // No joint above its velocity limit, as the board reads the rounded words.
-  EXPECT_LE(r.max_velocity_ratio, 1.0 + 1e-9);
+  EXPECT_LE(r.max_velocity_ratio, 1.0 + 1e-9) << name;
 
   // Every waypoint printed, in order, within 0.05 mm, with the nozzle within the bound.
   std::vector<Diagnostic> errors;
-  auto job = planner::WaypointJob::open(request.job, {}, errors);
-  ASSERT_TRUE(job);
-  std::size_t cursor = 0, missed = 0, waypoints = 0;
-  double worst_deviation = 0.0;
-  double worst_miss_mm = 0.0;
+  auto source = host::open_job(request, errors);
+  EXPECT_TRUE(source) << format_diagnostics(errors);
+  if (!source) return c;
+  std::size_t cursor = 0;
   planner::Layer layer;
-  while (job->next(layer, errors)) {
+  while (source->next(layer, errors)) {
     for (const planner::Waypoint& w : layer.waypoints) {
-      ++waypoints;
+      ++c.waypoints;
       if (w.travel_before) continue;  // reached by travel, printed from onwards
       // The nearest print end ahead (subdivision adds ends between waypoints).
       std::size_t best = r.print_ends.size();
       double best_distance = 0.05;
-      for (std::size_t k = cursor; k < std::min(r.print_ends.size(), cursor + 64); ++k) {
-        const double d =
-            (motion::forward(profile.geometry, r.print_ends[k]).tip_mm - w.position_mm).norm();
+      // A waypoint that repeats its predecessor (bunnyHead has some 0.1 µm apart) shares its end.
+      for (std::size_t k = cursor > 0 ? cursor - 1 : 0;
+           k < std::min(r.print_ends.size(), cursor + 64); ++k) {
+        const double d = (r.print_ends[k].tip_mm - w.position_mm).norm();
         if (d < best_distance) {
           best_distance = d;
           best = k;
         }
       }
-      const bool found = best < r.print_ends.size();
-      if (found) {
-        const motion::ToolPose pose = motion::forward(profile.geometry, r.print_ends[best]);
-        worst_deviation =
-            std::max(worst_deviation, std::acos(std::clamp(pose.axis.dot(w.normal), -1.0, 1.0)));
-        worst_miss_mm = std::max(worst_miss_mm, best_distance);
-        cursor = best + 1;
+      if (best == r.print_ends.size()) {
+        ++c.missed;
+        ADD_FAILURE() << name << ": waypoint " << layer.file.string() << ":" << w.source_line
+                      << " not printed within 0.05 mm";
+        continue;
       }
-      if (!found) ++missed;
+      c.worst_deviation_rad =
+          std::max(c.worst_deviation_rad,
+                   std::acos(std::clamp(r.print_ends[best].axis.dot(w.normal), -1.0, 1.0)));
+      c.worst_miss_mm = std::max(c.worst_miss_mm, best_distance);
+      cursor = std::max(cursor, best + 1);
     }
   }
-  EXPECT_EQ(waypoints, 34114u);
-  EXPECT_EQ(missed, 0u);
-  EXPECT_LE(worst_deviation, profile.planning.max_normal_deviation_rad + 0.5 * kDeg);
+  EXPECT_EQ(c.missed, 0u) << name;
+  EXPECT_LE(c.worst_deviation_rad, profile.planning.max_normal_deviation_rad + 0.5 * kDeg) << name;
 
   // The report says what the replay measured.
   std::ifstream report_file(*request.report_out);
-  const nlohmann::json report = nlohmann::json::parse(report_file);
-  EXPECT_EQ(report["waypoints"], 34114);
-  EXPECT_EQ(report["layers"], 17);
-  EXPECT_EQ(report["breaks"], 0);
-  EXPECT_NEAR(report["estimated_time_s"].get<double>(), r.time_s, 0.002 * r.time_s);
-  EXPECT_NEAR(report["time_s"]["print"].get<double>(), r.print_time_s, 0.002 * r.print_time_s);
+  c.report = nlohmann::json::parse(report_file);
+  const nlohmann::json& report = c.report;
+  EXPECT_EQ(report["waypoints"], c.waypoints) << name;
+  EXPECT_NEAR(report["estimated_time_s"].get<double>(), r.time_s, 0.002 * r.time_s) << name;
+  EXPECT_NEAR(report["time_s"]["print"].get<double>(), r.print_time_s, 0.002 * r.print_time_s)
+      << name;
   EXPECT_NEAR(report["rotary_travel_deg"]["c"].get<double>(), r.c_travel_deg,
-              0.002 * r.c_travel_deg);
+              0.002 * r.c_travel_deg + 1e-6)
+      << name;
   EXPECT_NEAR(report["rotary_travel_deg"]["tilt"].get<double>(), r.tilt_travel_deg,
-              0.002 * r.tilt_travel_deg);
-  EXPECT_LE(report["max_tip_error_mm"].get<double>(), profile.planning.tip_tolerance_mm);
-  EXPECT_LE(report["normal_deviation_deg"]["max"].get<double>(), 6.0 + 1e-6);
+              0.002 * r.tilt_travel_deg + 1e-6)
+      << name;
+  EXPECT_EQ(report["tool_changes"], r.tool_changes) << name;
+  EXPECT_LE(report["max_tip_error_mm"].get<double>(), profile.planning.tip_tolerance_mm) << name;
+  EXPECT_LE(report["normal_deviation_deg"]["max"].get<double>(),
+            profile.planning.max_normal_deviation_rad / kDeg + 1e-6)
+      << name;
+  return c;
+}
+
+profile::MachineProfile reference_profile() {
+  const auto loaded = profile::load_profile(kSource + "/machine_profiles/bc-table-reference.yaml");
+  EXPECT_TRUE(loaded.profile) << format_diagnostics(loaded.errors);
+  return loaded.profile.value_or(profile::MachineProfile{});
+}
+
+TEST(PlanReplay, Model1OnTheReferenceMachineMeetsTheTargets) {
+  const profile::MachineProfile profile = reference_profile();
+  const Checked c =
+      plan_and_check(profile, kSource + "/examples/model_1/waypoint", false, "model_1");
+  const Replay& r = c.replay;
+  EXPECT_EQ(c.waypoints, 34114u);
+  EXPECT_EQ(c.report["layers"], 17);
+  EXPECT_EQ(c.report["breaks"], 0);
   // Against the original tool (rotary travel 131,459 deg) and the least velocity-limited
   // print time any plan can have under these limits and this bound, about 1,251 s.
   EXPECT_LT(r.c_travel_deg, 0.6 * 131459.0);
@@ -187,12 +236,62 @@ TEST(PlanReplay, Model1OnTheReferenceMachineMeetsTheTargets) {
   EXPECT_LT(r.time_s, 1.05 * 1251.0);
   RecordProperty("max_chord_error_mm", std::to_string(r.max_chord_error_mm));
   RecordProperty("max_velocity_ratio", std::to_string(r.max_velocity_ratio));
-  RecordProperty("worst_waypoint_miss_mm", std::to_string(worst_miss_mm));
-  RecordProperty("worst_deviation_deg", std::to_string(worst_deviation / kDeg));
+  RecordProperty("worst_waypoint_miss_mm", std::to_string(c.worst_miss_mm));
+  RecordProperty("worst_deviation_deg", std::to_string(c.worst_deviation_rad / kDeg));
   RecordProperty("time_s", std::to_string(r.time_s));
   RecordProperty("print_time_s", std::to_string(r.print_time_s));
   RecordProperty("c_travel_deg", std::to_string(r.c_travel_deg));
   RecordProperty("tilt_travel_deg", std::to_string(r.tilt_travel_deg));
+}
+
+// The full bunnyHead job of the Reinforced FDM paper, with its support layers, where the
+// shared reference data is beside the project (CI has it); without it, a synthetic job of
+// the same shape (Y-up files, support layers between model layers).
+TEST(PlanReplay, BunnyHeadWithSupportLayers) {
+  const profile::MachineProfile profile = reference_profile();
+  const std::filesystem::path bunny =
+      kSource +
+      "/../shared/data/reference/MultiAxis_3DP_MotionPlanning/DataSet/Sorce/bunnyHead/waypoint";
+  if (std::filesystem::is_directory(bunny)) {
+    const Checked c = plan_and_check(profile, bunny.string(), true, "bunnyHead");
+    EXPECT_EQ(c.waypoints, 296168u);
+    EXPECT_EQ(c.report["layers"], 250);
+    EXPECT_GT(c.replay.tool_changes, 0u);
+    EXPECT_GT(c.report["filament_mm"]["support"].get<double>(), 0.0);
+    RecordProperty("job", "bunnyHead");
+    RecordProperty("time_s", std::to_string(c.replay.time_s));
+    RecordProperty("tool_changes", std::to_string(c.replay.tool_changes));
+    RecordProperty("worst_deviation_deg", std::to_string(c.worst_deviation_rad / kDeg));
+  } else {
+    // The same shape of job, made here: Y-up files, support layers between model layers.
+    const auto dir = std::filesystem::temp_directory_path() / "trunnion_bunny_like";
+    std::filesystem::remove_all(dir);
+    std::filesystem::create_directories(dir);
+    for (int layer = 1; layer <= 6; ++layer) {
+      const bool support = layer % 2 == 1;
+      std::ofstream file(dir / (std::to_string(layer * 100) + (support ? "S" : "") + ".txt"));
+      for (int i = 0; i <= 90; ++i) {
+        const double a = 2.0 * std::numbers::pi * i / 90.0, tilt = 0.05 * layer;
+        // Y-up: height in y, the part frame's y is -z.
+        file << 15.0 * std::cos(a) << ' ' << 0.4 * layer << ' ' << -15.0 * std::sin(a) << ' '
+             << std::sin(tilt) * std::cos(a) << ' ' << std::cos(tilt) << ' '
+             << -std::sin(tilt) * std::sin(a) << '\n';
+      }
+    }
+    const Checked c = plan_and_check(profile, dir.string(), true, "bunny_like");
+    EXPECT_EQ(c.waypoints, 6u * 91u);
+    EXPECT_EQ(c.replay.tool_changes, 5u);
+    EXPECT_GT(c.report["filament_mm"]["support"].get<double>(), 0.0);
+    RecordProperty("job", "synthetic (../shared is not beside the project)");
+  }
+}
+
+TEST(PlanReplay, NativeDemoWithAToolChange) {
+  const Checked c =
+      plan_and_check(reference_profile(), kSource + "/examples/native_demo", false, "native_demo");
+  EXPECT_EQ(c.waypoints, 203u);
+  EXPECT_EQ(c.replay.tool_changes, 1u);
+  EXPECT_GT(c.report["filament_mm"]["support"].get<double>(), 0.0);
 }
 
 TEST(PlanReplay, AFailedPlanLeavesNoGcode) {
