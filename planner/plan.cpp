@@ -77,6 +77,15 @@ JointPosition Planner::tip_joints(const Vector3d& tip_mm, double tilt_rad, doubl
   return {linear, tilt_rad, c_rad};
 }
 
+// Where the active tool's tip is, part frame: tip_joints() undone.
+Vector3d Planner::tool_tip(const JointPosition& joints) const {
+  JointPosition model_nozzle = joints;
+  if (tool_ == Tool::support && profile_.support_extruder) {
+    model_nozzle.linear_mm += profile_.support_extruder->offset_mm;
+  }
+  return motion::forward(profile_.geometry, model_nozzle).tip_mm;
+}
+
 void Planner::emit(Move move) {
   if (move.kind != MoveKind::tool_change) {
     if (at_) {
@@ -197,7 +206,7 @@ void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_p
   // The board interpolates joints linearly; check the tip against the part-frame segment.
   double worst = 0.0;
   for (double s : {0.25, 0.5, 0.75}) {
-    const Vector3d tip = motion::forward(profile_.geometry, lerp(from.joints, to.joints, s)).tip_mm;
+    const Vector3d tip = tool_tip(lerp(from.joints, to.joints, s));
     worst = std::max(worst, distance_to_segment(tip, from.tip_mm, to.tip_mm));
   }
   if (worst > 0.8 * profile_.planning.tip_tolerance_mm && depth < kMaxSubdivisionDepth) {

@@ -77,6 +77,7 @@ class Planner {
 
   motion::JointPosition tip_joints(const Eigen::Vector3d& tip_mm, double tilt_rad,
                                    double c_rad) const;
+  Eigen::Vector3d tool_tip(const motion::JointPosition& joints) const;
   void emit(Move move);
   void check_soft_limits(const motion::JointPosition& joints);
   void retract();
