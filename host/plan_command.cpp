@@ -7,6 +7,7 @@
 #include <memory>
 #include <numbers>
 
+#include "planner/gcode_job.hpp"
 #include "planner/gcode_writer.hpp"
 #include "planner/native_job.hpp"
 #include "planner/waypoint_job.hpp"
@@ -18,6 +19,11 @@ constexpr double kDegree = std::numbers::pi / 180.0;
 
 std::unique_ptr<planner::JobSource> open_job(const PlanRequest& request,
                                              std::vector<Diagnostic>& errors) {
+  if (planner::is_gcode_file(request.job)) {
+    planner::GcodeJobOptions options;
+    options.translation_mm = request.translation_mm;
+    return planner::GcodeJob::open(request.job, options, errors);
+  }
   if (std::filesystem::exists(request.job / "job.yaml")) {
     return planner::NativeJob::open(request.job, errors);
   }

@@ -12,7 +12,7 @@
 namespace trunnion::host {
 
 struct PlanRequest {
-  std::filesystem::path job;  // a native job (with job.yaml) or a waypoint directory
+  std::filesystem::path job;  // native job (job.yaml), waypoint directory or .gcode file
   std::filesystem::path gcode_out;
   std::optional<std::filesystem::path> report_out;
   bool y_up = false;  // waypoint directories only

@@ -73,9 +73,11 @@ int main(int argc, char** argv) {
   plan->add_option("--profile,-p", plan_profile, "Machine profile")
       ->required()
       ->check(CLI::ExistingFile);
-  plan->add_option("job", job, "Native job directory (with job.yaml) or waypoint directory")
+  plan->add_option("job", job,
+                   "Native job directory (with job.yaml), waypoint directory or planar G-code "
+                   "file (.gcode, .gco, .g)")
       ->required()
-      ->check(CLI::ExistingDirectory);
+      ->check(CLI::ExistingPath);
   plan->add_option("-o,--output", gcode_out, "G-code file to write")->required();
   plan->add_option("--report", report_out, "JSON report to write (docs/plan-report.md)");
   plan->add_flag("--y-up", request.y_up, "Waypoint files are Y-up: map y' = -z, z' = y");
