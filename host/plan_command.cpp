@@ -20,11 +20,14 @@ constexpr double kDegree = std::numbers::pi / 180.0;
 
 }  // namespace
 
-std::unique_ptr<planner::JobSource> open_job(const PlanRequest& request,
+std::unique_ptr<planner::JobSource> open_job(const profile::MachineProfile& profile,
+                                             const PlanRequest& request,
                                              std::vector<Diagnostic>& errors) {
   if (planner::is_gcode_file(request.job)) {
     planner::GcodeJobOptions options;
     options.translation_mm = request.translation_mm;
+    // E in a slicer's G-code is length of the filament it sliced for: the profile's.
+    options.filament_diameter_mm = profile.model_extruder.filament_diameter_mm;
     return planner::GcodeJob::open(request.job, options, errors);
   }
   if (std::filesystem::exists(request.job / "job.yaml")) {
@@ -81,7 +84,7 @@ int plan_job(const profile::MachineProfile& profile, const PlanRequest& request,
              std::ostream& err) {
   const auto started = std::chrono::steady_clock::now();
   std::vector<Diagnostic> errors;
-  std::unique_ptr<planner::JobSource> job = open_job(request, errors);
+  std::unique_ptr<planner::JobSource> job = open_job(profile, request, errors);
   if (!job) {
     err << format_diagnostics(errors);
     return 1;

@@ -22,7 +22,8 @@ struct PlanRequest {
 
 // The job reader for `request.job`: a native job when it holds job.yaml, otherwise a
 // waypoint directory. Returns nullptr, with errors, when it cannot be read.
-std::unique_ptr<planner::JobSource> open_job(const PlanRequest& request,
+std::unique_ptr<planner::JobSource> open_job(const profile::MachineProfile& profile,
+                                             const PlanRequest& request,
                                              std::vector<Diagnostic>& errors);
 
 // Plans the whole job. The G-code appears at `gcode_out` only when every layer planned;

@@ -421,9 +421,8 @@ TEST(GcodeJob, PlansOnTheCartesianProfileWithTheSlicersFilament) {
   const auto loaded =
       profile::load_profile(std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/cartesian.yaml");
   ASSERT_TRUE(loaded.profile) << format_diagnostics(loaded.errors);
-  // Five PrusaSlicer-style layers: a 20 mm square perimeter, a travel, an infill zigzag. Model
-  // only: the planner's tip check does not yet know the support nozzle's offset (it subdivides
-  // support moves to its depth limit), so T1 is covered by the reader tests above.
+  // Five PrusaSlicer-style layers: a 20 mm square perimeter, a travel, an infill zigzag; the
+  // third also prints a support island with T1, whose nozzle sits 18 mm off the model one.
   std::string text = "G28\nG21\nG90\nM83\nG1 Z5 F720\nG1 X40 Y40\n";
   for (int k = 0; k < 5; ++k) {
     const double z = 0.2 * (k + 1);
@@ -437,6 +436,7 @@ TEST(GcodeJob, PlansOnTheCartesianProfileWithTheSlicersFilament) {
       text += fmt::format("G1 X{} Y{:.0f} E0.5321\nG1 X{} Y{:.0f} E0.0665\n", i % 2 ? 52 : 68, y,
                           i % 2 ? 52 : 68, y + 2);
     }
+    if (k == 2) text += "T1\nG1 X30 Y30\nG1 E.8\nG1 X40 Y30 E0.3\nG1 X40 Y32 E0.06\nG1 E-.8\nT0\n";
   }
   text += "G1 E-.8\nG1 Z10\nM104 S0\n";
 
@@ -451,7 +451,7 @@ TEST(GcodeJob, PlansOnTheCartesianProfileWithTheSlicersFilament) {
 
   const double input = print_filament(text);
   const double output = print_filament(gcode);
-  EXPECT_NEAR(input, 5 * (4 * 0.6651 + 8 * (0.5321 + 0.0665)), 1e-9);
+  EXPECT_NEAR(input, 5 * (4 * 0.6651 + 8 * (0.5321 + 0.0665)) + 0.36, 1e-9);
   EXPECT_NEAR(output, input, 1e-3 * input);
   RecordProperty("input_print_e_mm", std::to_string(input));
   RecordProperty("output_print_e_mm", std::to_string(output));
@@ -467,7 +467,8 @@ TEST(GcodeJob, PlansOnTheCartesianProfileWithTheSlicersFilament) {
     }
   }
   EXPECT_GT(print_lines, 5u * 28u);
-  EXPECT_NE(out.str().find("in 5 layers"), std::string::npos) << out.str();
+  EXPECT_NE(out.str().find("in 6 layers"), std::string::npos) << out.str();
+  EXPECT_NE(out.str().find("2 tool changes"), std::string::npos) << out.str();
   EXPECT_NE(out.str().find("max normal deviation 0.00 deg"), std::string::npos) << out.str();
 }
 

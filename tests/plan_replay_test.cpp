@@ -156,7 +156,7 @@ Checked plan_and_check(const profile::MachineProfile& profile, const std::string
 
   // Every waypoint printed, in order, within 0.05 mm, with the nozzle within the bound.
   std::vector<Diagnostic> errors;
-  auto source = host::open_job(request, errors);
+  auto source = host::open_job(profile, request, errors);
   EXPECT_TRUE(source) << format_diagnostics(errors);
   if (!source) return c;
   std::size_t cursor = 0;
