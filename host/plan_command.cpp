@@ -65,6 +65,14 @@ std::string plan_report_json(const profile::MachineProfile& profile, const PlanR
                                     {"p99", degrees(s.deviation.percentile(0.99))},
                                     {"p50", degrees(s.deviation.percentile(0.5))},
                                     {"bound", degrees(profile.planning.max_normal_deviation_rad)}};
+  // Every waypoint's deviation, counted in half-degree bins: what the rotary savings cost.
+  nlohmann::ordered_json histogram = nlohmann::ordered_json::array();
+  for (double lo = 0.0; lo < std::max(degrees(s.deviation.max()), 0.5); lo += 0.5) {
+    histogram.push_back({{"from_deg", lo},
+                         {"to_deg", lo + 0.5},
+                         {"waypoints", s.deviation.count_between(lo, lo + 0.5)}});
+  }
+  report["normal_deviation_histogram"] = histogram;
   report["max_tip_error_mm"] = s.max_tip_error_mm;
   report["tip_tolerance_mm"] = profile.planning.tip_tolerance_mm;
   report["rotary_travel_deg"] = {{"tilt", degrees(s.tilt_travel_rad)},

@@ -52,6 +52,15 @@ void DeviationHistogram::add(double deviation_rad) {
   max_ = std::max(max_, deviation_rad);
 }
 
+std::uint64_t DeviationHistogram::count_between(double lo_deg, double hi_deg) const {
+  std::uint64_t total = 0;
+  for (std::size_t bin = 0; bin < bins_.size(); ++bin) {
+    const double from = static_cast<double>(bin) / 100.0;
+    if (from >= lo_deg && from < hi_deg) total += bins_[bin];
+  }
+  return total;
+}
+
 double DeviationHistogram::percentile(double fraction) const {
   if (count_ == 0) return 0.0;
   const auto rank = static_cast<std::uint64_t>(std::ceil(fraction * static_cast<double>(count_)));

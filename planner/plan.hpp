@@ -28,6 +28,8 @@ class DeviationHistogram {
   double percentile(double fraction) const;  // radians
   double max() const { return max_; }
   std::uint64_t count() const { return count_; }
+  // How many deviations fall in [lo, hi) degrees.
+  std::uint64_t count_between(double lo_deg, double hi_deg) const;
 
  private:
   std::vector<std::uint64_t> bins_ = std::vector<std::uint64_t>(4501, 0);

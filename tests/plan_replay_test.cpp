@@ -208,6 +208,10 @@ Checked plan_and_check(const profile::MachineProfile& profile, const std::string
               0.002 * r.tilt_travel_deg + 1e-6)
       << name;
   EXPECT_EQ(report["tool_changes"], r.tool_changes) << name;
+  std::uint64_t binned = 0;
+  for (const auto& bin : report["normal_deviation_histogram"])
+    binned += bin["waypoints"].get<std::uint64_t>();
+  EXPECT_EQ(binned, c.waypoints) << name << ": every waypoint's deviation is counted";
   EXPECT_LE(report["max_tip_error_mm"].get<double>(), profile.planning.tip_tolerance_mm) << name;
   EXPECT_LE(report["normal_deviation_deg"]["max"].get<double>(),
             profile.planning.max_normal_deviation_rad / kDeg + 1e-6)
