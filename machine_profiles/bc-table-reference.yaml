@@ -56,6 +56,19 @@ planning:
   tip_tolerance: 0.01
   travel_clearance: 5
 
+# The head as the original tool models it (DataSet/Sorce/CNCmodel/extruderHead.obj, mm, tip at
+# the origin, axis +Z): a cone with its apex at the tip, radius = height (45 deg half angle) up
+# to 20 mm, then a 20 mm radius cylinder up to 30 mm. Here the bare nozzle below 2 mm is 0.5 mm
+# in radius; above it the 45 deg cone (2 mm at 2 mm) goes on to 30 mm, which over-covers the
+# mesh's cylinder top (30 mm instead of 20 mm radius at the top): conservative.
+head:
+  shape: cone
+  nozzle_length: 2
+  nozzle_radius: 0.5
+  radius: 2
+  half_angle: 45
+  height: 30
+
 board:
   dialect: marlin
   port: /dev/ttyACM0

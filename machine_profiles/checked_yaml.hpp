@@ -7,7 +7,9 @@
 #include <yaml-cpp/yaml.h>
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <cmath>
+#include <cstddef>
 #include <initializer_list>
 #include <optional>
 #include <string>
@@ -219,8 +221,14 @@ class Section {
       for (const std::string& e : expected_) known = known || e == entry.key;
       if (known) continue;  // a duplicate, already reported
       std::string names;
-      for (const std::string& e : expected_) {
-        if (names.find(e) == std::string::npos) names += (names.empty() ? "" : ", ") + e;
+      for (std::size_t i = 0; i < expected_.size(); ++i) {
+        // Each key once (forbid() and take() may both have named it), by exact match: a
+        // substring test would drop 'radius' after 'nozzle_radius'.
+        if (std::find(expected_.begin(), expected_.begin() + static_cast<std::ptrdiff_t>(i),
+                      expected_[i]) != expected_.begin() + static_cast<std::ptrdiff_t>(i)) {
+          continue;
+        }
+        names += (names.empty() ? "" : ", ") + expected_[i];
       }
       reporter_.error(entry.key_node.Mark(), fmt::format("unknown key '{}'{}, expected one of: {}",
                                                          entry.key, where(), names));

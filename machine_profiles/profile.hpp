@@ -4,6 +4,7 @@
 
 #include <Eigen/Core>
 #include <filesystem>
+#include <numbers>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -49,6 +50,22 @@ struct PlanningTolerances {
   double travel_clearance_mm = 5.0;  // travel lifts this far above what is printed
 };
 
+enum class HeadShape { cone, cylinder };
+
+// The print head as a solid of revolution about the nozzle axis, apex at the tip, for
+// collision checks against printed material (planner/collision.hpp, docs/collision.md).
+// At a height h above the tip along the axis, the head's radius is nozzle_radius_mm for
+// h <= nozzle_length_mm, above it radius_mm (cylinder) or radius_mm + (h - nozzle_length_mm)
+// * tan(half_angle_rad) (cone); nothing of the head is above height_mm.
+struct HeadModel {
+  HeadShape shape = HeadShape::cone;
+  double nozzle_length_mm = 2.0;  // the bare nozzle tip below the heater block
+  double nozzle_radius_mm = 0.5;  // the bare nozzle's radius
+  double radius_mm = 3.0;         // at nozzle_length_mm above the tip
+  double half_angle_rad = 40.0 * std::numbers::pi / 180.0;  // cone only
+  double height_mm = 40.0;                                  // how far up the model extends
+};
+
 struct Board {
   Dialect dialect = Dialect::marlin;
   std::string port = "/dev/ttyACM0";
@@ -78,6 +95,7 @@ struct MachineProfile {
   Feeds feeds;
   LayerThickness layers;
   PlanningTolerances planning;
+  HeadModel head;
   Board board;
   Gpio gpio;
 };

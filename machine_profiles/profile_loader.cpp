@@ -150,6 +150,35 @@ Extruder read_extruder(Section& s, bool is_support) {
   return e;
 }
 
+HeadModel read_head(Section& s) {
+  HeadModel h;
+  h.shape = s.choice<HeadShape>(
+                 "shape", {{"cone", HeadShape::cone}, {"cylinder", HeadShape::cylinder}}, false)
+                .value_or(HeadShape::cone);
+  h.nozzle_length_mm = s.number("nozzle_length", h.nozzle_length_mm, Range{0.0, 100.0});
+  h.nozzle_radius_mm = s.number("nozzle_radius", h.nozzle_radius_mm, Range{0.0, 10.0});
+  h.radius_mm = s.number("radius", h.radius_mm, Range{0.0, 200.0, true});
+  if (h.shape == HeadShape::cone) {
+    h.half_angle_rad = s.number("half_angle", h.half_angle_rad, Range{0.0, 80.0}, kDegree);
+  } else {
+    s.forbid("half_angle", "applies to shape: cone only");
+    h.half_angle_rad = 0.0;
+  }
+  h.height_mm = s.number("height", h.height_mm, Range{0.0, 1000.0, true});
+  if (h.nozzle_radius_mm > h.radius_mm) {
+    s.reporter().error(s.value_mark("nozzle_radius"),
+                       fmt::format("'{}' ({} mm) must not exceed radius ({} mm)",
+                                   s.child_path("nozzle_radius"), h.nozzle_radius_mm, h.radius_mm));
+  }
+  if (h.nozzle_length_mm >= h.height_mm) {
+    s.reporter().error(s.value_mark("height"),
+                       fmt::format("'{}' ({} mm) must be greater than nozzle_length ({} mm)",
+                                   s.child_path("height"), h.height_mm, h.nozzle_length_mm));
+  }
+  s.finish();
+  return h;
+}
+
 std::optional<GpioLine> read_gpio_line(Section& parent, std::string_view key) {
   if (!parent.has(key)) {
     parent.take(key, false);
@@ -215,6 +244,9 @@ void read_profile(Section& root, MachineProfile& p) {
   p.planning.tip_tolerance_mm = planning.number("tip_tolerance", 0.01, Range{0.0, 1.0, true});
   p.planning.travel_clearance_mm = planning.number("travel_clearance", 5.0, Range{0.0, 500.0});
   planning.finish();
+
+  Section head = root.child("head", false);
+  p.head = read_head(head);
 
   Section board = root.child("board", true);
   p.board.dialect = board

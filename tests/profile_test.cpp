@@ -189,6 +189,46 @@ TEST(Profile, DuplicateKeysAreErrors) {
   EXPECT_EQ(errors[0], "p.yaml:15:1: duplicate key 'name'");
 }
 
+TEST(Profile, HeadModelDefaultsShippedValuesAndErrors) {
+  const LoadResult minimal = parse_profile(kMinimal, "minimal.yaml");
+  ASSERT_TRUE(minimal.profile) << format_diagnostics(minimal.errors);
+  const HeadModel& d = minimal.profile->head;
+  EXPECT_EQ(d.shape, HeadShape::cone);
+  EXPECT_DOUBLE_EQ(d.nozzle_length_mm, 2.0);
+  EXPECT_DOUBLE_EQ(d.nozzle_radius_mm, 0.5);
+  EXPECT_DOUBLE_EQ(d.radius_mm, 3.0);
+  EXPECT_NEAR(d.half_angle_rad, 40.0 * kDeg, 1e-15);
+  EXPECT_DOUBLE_EQ(d.height_mm, 40.0);
+
+  // The reference machine's head, from the original tool's extruderHead.obj.
+  const HeadModel bc = load_shipped("bc-table-reference").head;
+  EXPECT_EQ(bc.shape, HeadShape::cone);
+  EXPECT_DOUBLE_EQ(bc.nozzle_length_mm, 2.0);
+  EXPECT_DOUBLE_EQ(bc.nozzle_radius_mm, 0.5);
+  EXPECT_DOUBLE_EQ(bc.radius_mm, 2.0);
+  EXPECT_NEAR(bc.half_angle_rad, 45.0 * kDeg, 1e-15);
+  EXPECT_DOUBLE_EQ(bc.height_mm, 30.0);
+
+  const LoadResult cylinder =
+      parse_profile(kMinimal + "head: { shape: cylinder, radius: 12, height: 25 }\n", "p.yaml");
+  ASSERT_TRUE(cylinder.profile) << format_diagnostics(cylinder.errors);
+  EXPECT_EQ(cylinder.profile->head.shape, HeadShape::cylinder);
+  EXPECT_DOUBLE_EQ(cylinder.profile->head.radius_mm, 12.0);
+  EXPECT_DOUBLE_EQ(cylinder.profile->head.half_angle_rad, 0.0);
+
+  const auto errors = messages(parse_profile(
+      kMinimal + "head:\n  shape: cylinder\n  half_angle: 30\n  radius: 0\n  hieght: 20\n",
+      "p.yaml"));
+  const std::vector<std::string> expected = {
+      "p.yaml:18:11: 'head.radius' is '0', expected a number from 0 to 200 (exclusive of the low "
+      "end)",
+      "p.yaml:17:3: key 'half_angle' in 'head' applies to shape: cone only",
+      "p.yaml:19:3: unknown key 'hieght' in 'head', expected one of: shape, nozzle_length, "
+      "nozzle_radius, radius, half_angle, height",
+  };
+  EXPECT_EQ(errors, expected);
+}
+
 TEST(Profile, MissingFileIsAnError) {
   const LoadResult result = load_profile("/nonexistent/profile.yaml");
   ASSERT_EQ(result.errors.size(), 1u);
