@@ -1,3 +1,3 @@
 trunnion_library(trunnion_planner
-  SOURCES layer_normals.cpp waypoint_job.cpp native_job.cpp rotary_path.cpp plan.cpp gcode_writer.cpp
+  SOURCES collision.cpp layer_normals.cpp waypoint_job.cpp native_job.cpp rotary_path.cpp plan.cpp gcode_writer.cpp
   DEPENDS trunnion_profiles trunnion_motion yaml-cpp fmt::fmt)

@@ -9,7 +9,8 @@ if(TRUNNION_TESTS)
     kin_command_test.cpp
     waypoint_job_test.cpp
     native_job_test.cpp
-    plan_replay_test.cpp)
+    plan_replay_test.cpp
+    collision_test.cpp)
   target_link_libraries(trunnion_unit_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main)
   target_compile_definitions(trunnion_unit_tests PRIVATE
     TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

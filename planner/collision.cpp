@@ -1,0 +1,132 @@
+#include "planner/collision.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace trunnion::planner {
+namespace {
+
+using Eigen::Vector3d;
+
+// The radius of the part above the bare nozzle, at h >= nozzle_length.
+double upper_radius(const profile::HeadModel& head, double h_mm) {
+  if (head.shape == profile::HeadShape::cylinder) return head.radius_mm;
+  return head.radius_mm + (h_mm - head.nozzle_length_mm) * std::tan(head.half_angle_rad);
+}
+
+// The largest radius of the solid at any height up to h: the radius never shrinks upwards
+// except where the bare nozzle is wider than the part above it (a profile forbids that, code
+// may not), hence the max.
+double max_radius_up_to(const profile::HeadModel& head, double h_mm) {
+  if (h_mm <= head.nozzle_length_mm) return head.nozzle_radius_mm;
+  return std::max(head.nozzle_radius_mm, upper_radius(head, std::min(h_mm, head.height_mm)));
+}
+
+}  // namespace
+
+double head_radius_at(const profile::HeadModel& head, double h_mm) {
+  return h_mm <= head.nozzle_length_mm ? head.nozzle_radius_mm : upper_radius(head, h_mm);
+}
+
+PrintedVolume::PrintedVolume(double cell_mm) : cell_(cell_mm > 0.0 ? cell_mm : 2.0) {}
+
+PrintedVolume::CellIndex PrintedVolume::cell_of(const Vector3d& p) const {
+  return {static_cast<std::int64_t>(std::floor(p.x() / cell_)),
+          static_cast<std::int64_t>(std::floor(p.y() / cell_)),
+          static_cast<std::int64_t>(std::floor(p.z() / cell_))};
+}
+
+// 21 bits a coordinate, ±2^20 cells (±2 km with 2 mm cells). Cells farther out share keys
+// with others; that only puts more points in front of the exact test, never hides one.
+Vector3d PrintedVolume::origin_of(const CellIndex& c) const {
+  return cell_ *
+         Vector3d(static_cast<double>(c[0]), static_cast<double>(c[1]), static_cast<double>(c[2]));
+}
+
+std::uint64_t PrintedVolume::key_of(const CellIndex& c) {
+  const auto q = [](std::int64_t v) {
+    return static_cast<std::uint64_t>(v + (std::int64_t{1} << 20)) & 0x1FFFFF;
+  };
+  return (q(c[0]) << 42) | (q(c[1]) << 21) | q(c[2]);
+}
+
+void PrintedVolume::add(const Vector3d& point) {
+  const CellIndex c = cell_of(point);
+  cells_[key_of(c)].push_back((point - origin_of(c)).cast<float>());
+  if (size_ == 0) {
+    lo_ = hi_ = c;
+  } else {
+    for (std::size_t k = 0; k < 3; ++k) {
+      lo_[k] = std::min(lo_[k], c[k]);
+      hi_[k] = std::max(hi_[k], c[k]);
+    }
+  }
+  ++size_;
+}
+
+bool PrintedVolume::head_touches(const profile::HeadModel& head, const Vector3d& tip,
+                                 const Vector3d& axis, double ignore_below_mm) const {
+  return touching_point(head, tip, axis, ignore_below_mm).has_value();
+}
+
+std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& head,
+                                                      const Vector3d& tip, const Vector3d& axis,
+                                                      double ignore_below_mm) const {
+  const double axis_norm = axis.norm();
+  if (size_ == 0 || !(axis_norm > 0.0) || !std::isfinite(axis_norm)) return std::nullopt;
+  const Vector3d a = axis / axis_norm;
+  // Nothing of the head is below its tip, whatever band the caller asks to ignore.
+  const double h_lo = std::max(ignore_below_mm, 0.0);
+  const double h_hi = head.height_mm;
+  if (!(h_lo < h_hi)) return std::nullopt;
+
+  // Bounding box: the solid lies within the frustum between the disks at h_lo and h_hi with
+  // the radii below (its radius is linear in h above the nozzle and at most r_lo below it),
+  // and a frustum lies within the box of its two end disks. A disk of radius r about a
+  // unit normal a spans r·sqrt(1 - a_k²) along axis k.
+  // (Just above nozzle_length the radius is the upper part's, not the nozzle's.)
+  const double r_lo =
+      std::max(head.nozzle_radius_mm, upper_radius(head, std::max(h_lo, head.nozzle_length_mm)));
+  const double r_hi = std::max(r_lo, upper_radius(head, h_hi));
+  const Vector3d spread = (Vector3d::Ones() - a.cwiseAbs2()).cwiseMax(0.0).cwiseSqrt();
+  const Vector3d c_lo = tip + h_lo * a, c_hi = tip + h_hi * a;
+  const Vector3d box_lo = (c_lo - r_lo * spread).cwiseMin(c_hi - r_hi * spread);
+  const Vector3d box_hi = (c_lo + r_lo * spread).cwiseMax(c_hi + r_hi * spread);
+  CellIndex from = cell_of(box_lo), to = cell_of(box_hi);
+  for (std::size_t k = 0; k < 3; ++k) {
+    from[k] = std::max(from[k], lo_[k]);
+    to[k] = std::min(to[k], hi_[k]);
+    if (from[k] > to[k]) return std::nullopt;
+  }
+
+  // A cell lies within `reach` of its centre, and h and r (the distance from the axis line)
+  // change by at most the distance moved, so a cell whose centre is farther than `reach`
+  // outside the solid holds no point inside it.
+  const double reach = 0.5 * std::sqrt(3.0) * cell_ * (1.0 + 1e-6);
+  for (std::int64_t ix = from[0]; ix <= to[0]; ++ix) {
+    for (std::int64_t iy = from[1]; iy <= to[1]; ++iy) {
+      for (std::int64_t iz = from[2]; iz <= to[2]; ++iz) {
+        const Vector3d origin = origin_of({ix, iy, iz});
+        const Vector3d d = origin + Vector3d::Constant(0.5 * cell_) - tip;
+        const double h = d.dot(a);
+        if (h + reach <= h_lo || h - reach > h_hi) continue;
+        const double r = std::sqrt(std::max(0.0, d.squaredNorm() - h * h));
+        if (r - reach >= max_radius_up_to(head, h + reach)) continue;
+        const auto cell = cells_.find(key_of({ix, iy, iz}));
+        if (cell == cells_.end()) continue;
+        const Vector3d origin_from_tip = origin - tip;
+        for (const Eigen::Vector3f& offset : cell->second) {
+          const Vector3d dq = origin_from_tip + offset.cast<double>();
+          const double hq = dq.dot(a);
+          if (hq <= h_lo || hq > h_hi) continue;
+          const double rq2 = std::max(0.0, dq.squaredNorm() - hq * hq);
+          const double radius = head_radius_at(head, hq);
+          if (rq2 < radius * radius) return tip + dq;
+        }
+      }
+    }
+  }
+  return std::nullopt;
+}
+
+}  // namespace trunnion::planner

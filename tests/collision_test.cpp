@@ -1,0 +1,239 @@
+#include "planner/collision.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <numbers>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "machine_profiles/profile.hpp"
+#include "planner/waypoint_job.hpp"
+
+namespace trunnion::planner {
+namespace {
+
+using Eigen::Vector3d;
+using profile::HeadModel;
+using profile::HeadShape;
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+const std::string kSource = TRUNNION_SOURCE_DIR;
+
+// Default cone: bare nozzle 0.5 mm radius up to 2 mm, then 3 mm widening by tan 40° up to 40 mm.
+HeadModel cone() {
+  return HeadModel{};
+}
+
+HeadModel cylinder() {
+  HeadModel h;
+  h.shape = HeadShape::cylinder;
+  h.radius_mm = 5.0;
+  h.half_angle_rad = 0.0;
+  h.height_mm = 20.0;
+  return h;
+}
+
+// One point against one head: the volume holds only that point.
+bool touches(const HeadModel& head, const Vector3d& point, const Vector3d& tip = Vector3d::Zero(),
+             const Vector3d& axis = Vector3d::UnitZ(), double ignore = 0.0, double cell = 2.0) {
+  PrintedVolume volume(cell);
+  volume.add(point);
+  return volume.head_touches(head, tip, axis, ignore);
+}
+
+// The definition, point by point.
+bool inside_by_definition(const HeadModel& head, const Vector3d& q, const Vector3d& tip,
+                          const Vector3d& axis, double ignore) {
+  const Vector3d a = axis.normalized();
+  const double h = (q - tip).dot(a);
+  if (h <= std::max(ignore, 0.0) || h > head.height_mm) return false;
+  const double r = (q - tip - h * a).norm();
+  return r < head_radius_at(head, h);
+}
+
+TEST(Collision, ConeRadiusFollowsTheProfileFormula) {
+  const HeadModel h = cone();
+  EXPECT_DOUBLE_EQ(head_radius_at(h, 1.0), 0.5);
+  EXPECT_DOUBLE_EQ(head_radius_at(h, 2.0), 0.5);  // the nozzle up to and including 2 mm
+  EXPECT_NEAR(head_radius_at(h, 10.0), 3.0 + 8.0 * std::tan(40.0 * kDeg), 1e-12);
+  EXPECT_NEAR(head_radius_at(h, 10.0), 9.7128, 1e-4);
+  EXPECT_DOUBLE_EQ(head_radius_at(cylinder(), 15.0), 5.0);
+}
+
+TEST(Collision, PointsInsideAndOutsideTheCone) {
+  const HeadModel h = cone();
+  EXPECT_TRUE(touches(h, {0.0, 0.0, 1.0}));    // on the nozzle's axis
+  EXPECT_TRUE(touches(h, {0.45, 0.0, 1.9}));   // in the bare nozzle (r 0.45 < 0.5)
+  EXPECT_FALSE(touches(h, {0.6, 0.0, 1.0}));   // beside the bare nozzle
+  EXPECT_TRUE(touches(h, {2.9, 0.0, 2.5}));    // r(2.5) = 3.4195
+  EXPECT_FALSE(touches(h, {3.5, 0.0, 2.5}));   //
+  EXPECT_TRUE(touches(h, {0.0, 9.70, 10.0}));  // r(10) = 9.7128
+  EXPECT_FALSE(touches(h, {0.0, 9.73, 10.0}));
+  EXPECT_TRUE(touches(h, {-6.0, -6.8, 10.0}));   // |r| = 9.069
+  EXPECT_FALSE(touches(h, {-6.9, -6.9, 10.0}));  // |r| = 9.758
+  EXPECT_TRUE(touches(h, {0.0, 34.8, 40.0}));    // r(40) = 34.886, h = height still inside
+  EXPECT_FALSE(touches(h, {0.0, 0.0, 40.01}));   // above the head
+  EXPECT_FALSE(touches(h, {0.0, 0.0, -0.1}));    // below the tip
+  EXPECT_FALSE(touches(h, {0.0, 0.0, 0.0}));     // the tip itself: h = 0 is not above it
+}
+
+TEST(Collision, PointsInsideAndOutsideTheCylinder) {
+  const HeadModel h = cylinder();
+  EXPECT_TRUE(touches(h, {0.4, 0.0, 1.5}));  // the bare nozzle below 2 mm
+  EXPECT_FALSE(touches(h, {0.6, 0.0, 1.5}));
+  EXPECT_TRUE(touches(h, {4.9, 0.0, 3.0}));
+  EXPECT_FALSE(touches(h, {5.1, 0.0, 3.0}));
+  EXPECT_TRUE(touches(h, {3.0, -3.9, 19.9}));  // r 4.92, just under the top
+  EXPECT_FALSE(touches(h, {4.9, 0.0, 20.1}));  // above the top
+  EXPECT_FALSE(touches(h, {9.0, 0.0, 15.0}));  // where the 40° cone would be
+  EXPECT_TRUE(touches(cone(), {9.0, 0.0, 15.0}));
+}
+
+TEST(Collision, TheIgnoreBandAlongTheAxis) {
+  const HeadModel h = cone();
+  EXPECT_TRUE(touches(h, {0.0, 0.0, 0.5}, Vector3d::Zero(), Vector3d::UnitZ(), 0.4));
+  EXPECT_FALSE(touches(h, {0.0, 0.0, 0.5}, Vector3d::Zero(), Vector3d::UnitZ(), 0.6));
+  EXPECT_FALSE(touches(h, {0.0, 0.0, 0.59}, Vector3d::Zero(), Vector3d::UnitZ(), 0.6));
+  // The band is a slab across the whole head, not a cylinder about the axis.
+  EXPECT_FALSE(touches(h, {3.2, 0.0, 2.5}, Vector3d::Zero(), Vector3d::UnitZ(), 2.6));
+  EXPECT_TRUE(touches(h, {3.2, 0.0, 2.5}, Vector3d::Zero(), Vector3d::UnitZ(), 2.4));
+  // A band above the head's top leaves nothing; a negative band ignores nothing below the tip.
+  EXPECT_FALSE(touches(h, {0.0, 0.0, 30.0}, Vector3d::Zero(), Vector3d::UnitZ(), 41.0));
+  EXPECT_FALSE(touches(h, {0.0, 0.0, -0.2}, Vector3d::Zero(), Vector3d::UnitZ(), -1.0));
+}
+
+TEST(Collision, TiltedAxis) {
+  const HeadModel h = cone();
+  const Vector3d tip(10.0, -5.0, 3.0);
+  const Vector3d a(std::sin(30.0 * kDeg), 0.0, std::cos(30.0 * kDeg));
+  const Vector3d across(std::cos(30.0 * kDeg), 0.0, -std::sin(30.0 * kDeg));  // ⊥ a, in XZ
+  EXPECT_TRUE(touches(h, tip + 10.0 * a + 9.70 * across, tip, a));
+  EXPECT_FALSE(touches(h, tip + 10.0 * a + 9.73 * across, tip, a));
+  EXPECT_TRUE(touches(h, tip + 10.0 * a - 9.70 * across, tip, a));
+  EXPECT_TRUE(touches(h, tip + 10.0 * a + Vector3d(0.0, 9.70, 0.0), tip, a));
+  EXPECT_FALSE(touches(h, tip + 10.0 * a + Vector3d(0.0, -9.73, 0.0), tip, a));
+  // 1.5 mm up the tilted nozzle: inside it, but beside a vertical one (h 1.30, r 0.75).
+  EXPECT_TRUE(touches(h, tip + 1.5 * a, tip, a));
+  EXPECT_FALSE(touches(h, tip + 1.5 * a, tip, Vector3d::UnitZ()));
+  // The axis need not be unit length.
+  EXPECT_TRUE(touches(h, tip + 1.5 * a, tip, 3.0 * a));
+  // A zero axis names no head.
+  EXPECT_FALSE(touches(h, tip + 1.5 * a, tip, Vector3d::Zero()));
+}
+
+TEST(Collision, EmptyVolumeTouchesNothing) {
+  const PrintedVolume volume;
+  EXPECT_EQ(volume.size(), 0u);
+  EXPECT_TRUE(volume.empty());
+  EXPECT_FALSE(volume.head_touches(cone(), Vector3d::Zero(), Vector3d::UnitZ(), 0.0));
+  EXPECT_FALSE(volume.touching_point(cone(), Vector3d::Zero(), Vector3d::UnitZ(), 0.0));
+}
+
+TEST(Collision, CellBoundariesAndNegativeCoordinates) {
+  // Points on and beside the boundaries of 2 mm cells around the origin, tip in another cell.
+  const HeadModel h = cone();
+  const Vector3d tip(-0.05, -0.05, -3.0);
+  EXPECT_TRUE(touches(h, {0.0, 0.0, -2.0}, tip));     // on a corner shared by 8 cells
+  EXPECT_TRUE(touches(h, {-2.0, 0.0, 0.0}, tip));     // r 1.95 at h 3 < r(3) 3.84
+  EXPECT_TRUE(touches(h, {0.3, 0.1, -2.0}, tip));     // r 0.38 in the nozzle
+  EXPECT_FALSE(touches(h, {0.6, -0.05, -2.0}, tip));  // r 0.65 beside it
+  EXPECT_TRUE(touches(h, {-4.0, -4.0, 4.0}, tip));    // r 5.59 at h 7 < r(7) 7.2
+  EXPECT_FALSE(touches(h, {-4.0, -4.0, 0.0}, tip));   // r 5.59 at h 3 > r(3)
+  EXPECT_TRUE(touches(h, {-0.1, -0.1, -2.0}, tip, Vector3d::UnitZ(), 0.0, 0.3));
+
+  // The grid against the definition, every point and head for several cell sizes.
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> coordinate(-12.0, 12.0);
+  std::uniform_real_distribution<double> component(-1.0, 1.0);
+  std::vector<Vector3d> points(1500);
+  for (Vector3d& p : points) p = {coordinate(rng), coordinate(rng), coordinate(rng)};
+  HeadModel small = cone();
+  small.height_mm = 6.0;
+  small.radius_mm = 1.0;
+  small.half_angle_rad = 20.0 * kDeg;
+  HeadModel thin = cylinder();
+  thin.radius_mm = 2.0;
+  thin.height_mm = 9.0;
+  for (const HeadModel& head : {small, thin}) {
+    for (double cell : {0.3, 1.0, 2.0, 7.0}) {
+      PrintedVolume volume(cell);
+      for (const Vector3d& p : points) volume.add(p);
+      ASSERT_EQ(volume.size(), points.size());
+      int agreed_touching = 0;
+      for (int k = 0; k < 300; ++k) {
+        const Vector3d query_tip(coordinate(rng), coordinate(rng), coordinate(rng));
+        const Vector3d axis(component(rng), component(rng), component(rng));
+        const double ignore = 0.5 * (component(rng) + 1.0);
+        bool expected = false;
+        for (const Vector3d& p : points)
+          expected = expected || inside_by_definition(head, p, query_tip, axis, ignore);
+        const auto found = volume.touching_point(head, query_tip, axis, ignore);
+        ASSERT_EQ(found.has_value(), expected) << "cell " << cell << " query " << k;
+        if (found) {
+          EXPECT_TRUE(inside_by_definition(head, *found, query_tip, axis, ignore));
+          ++agreed_touching;
+        }
+      }
+      // Both answers occur, so the comparison means something.
+      EXPECT_GT(agreed_touching, 20) << "cell " << cell;
+      EXPECT_LT(agreed_touching, 280) << "cell " << cell;
+    }
+  }
+}
+
+// model_1 (the reference machine's job): layers 1..16 printed, then layer 17's waypoints with
+// their own normals and the reference machine's head (a 45° cone from 2 mm at 2 mm above the
+// tip, 30 mm high). The part is a low dome (about 48 mm across, 11 mm high, normals within
+// 26.7° of vertical), so its surface never rises steeper than the cone: no waypoint touches.
+// A 20 mm cylinder head (the mesh's top part taken all the way down to the nozzle) touches at
+// about half of them, which shows the query sees the part at all.
+TEST(Collision, Model1Layer17ClearsTheReferenceHead) {
+  const profile::LoadResult loaded =
+      profile::load_profile(kSource + "/machine_profiles/bc-table-reference.yaml");
+  ASSERT_TRUE(loaded.profile) << format_diagnostics(loaded.errors);
+  const profile::MachineProfile& machine = *loaded.profile;
+  std::vector<Diagnostic> errors;
+  auto job = WaypointJob::open(kSource + "/examples/model_1/waypoint", {}, errors);
+  ASSERT_TRUE(job) << format_diagnostics(errors);
+  ASSERT_EQ(job->layer_count(), 17u);
+
+  PrintedVolume volume;
+  Layer layer, previous;
+  for (int k = 0; k < 16; ++k) {
+    ASSERT_TRUE(job->next(layer, errors)) << format_diagnostics(errors);
+    for (const Waypoint& w : layer.waypoints) volume.add(w.position_mm);
+    previous = layer;
+  }
+  EXPECT_EQ(volume.size(), 31704u);
+  ASSERT_TRUE(job->next(layer, errors));
+  ASSERT_EQ(layer.name, "17");
+
+  HeadModel wide;
+  wide.shape = HeadShape::cylinder;
+  wide.radius_mm = 20.0;
+  wide.half_angle_rad = 0.0;
+  wide.height_mm = 30.0;
+  int touching = 0, touching_wide = 0;
+  for (const Waypoint& w : layer.waypoints) {
+    // The bead height as the planner takes it: the distance to the previous layer, clamped.
+    double nearest = machine.layers.max_mm;
+    for (const Waypoint& below : previous.waypoints)
+      nearest = std::min(nearest, (below.position_mm - w.position_mm).norm());
+    const double band = 1.5 * std::clamp(nearest, machine.layers.min_mm, machine.layers.max_mm);
+    touching += volume.head_touches(machine.head, w.position_mm, w.normal, band) ? 1 : 0;
+    touching_wide += volume.head_touches(wide, w.position_mm, w.normal, band) ? 1 : 0;
+  }
+  EXPECT_EQ(touching, 0);
+  EXPECT_EQ(touching_wide, 1221);  // as a brute-force Python count over the same data found
+  RecordProperty("layer17_waypoints", static_cast<int>(layer.waypoints.size()));
+  RecordProperty("layer17_touching_wide_cylinder", touching_wide);
+  std::printf("model_1 layer 17: %zu waypoints, %d touch the reference head, %d a 20 mm cylinder\n",
+              layer.waypoints.size(), touching, touching_wide);
+}
+
+}  // namespace
+}  // namespace trunnion::planner
