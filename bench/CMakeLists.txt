@@ -1,2 +1,6 @@
 add_executable(kinematics_bench kinematics_bench.cpp)
 target_link_libraries(kinematics_bench PRIVATE trunnion_motion benchmark::benchmark benchmark::benchmark_main)
+
+add_executable(collision_bench collision_bench.cpp)
+target_link_libraries(collision_bench PRIVATE trunnion_planner benchmark::benchmark benchmark::benchmark_main)
+target_compile_definitions(collision_bench PRIVATE TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -43,6 +43,13 @@ Vector3d PrintedVolume::origin_of(const CellIndex& c) const {
          Vector3d(static_cast<double>(c[0]), static_cast<double>(c[1]), static_cast<double>(c[2]));
 }
 
+PrintedVolume::CellIndex PrintedVolume::block_of(const CellIndex& c) {
+  const auto down = [](std::int64_t v) {
+    return v >= 0 ? v / kBlock : -((-v + kBlock - 1) / kBlock);
+  };
+  return {down(c[0]), down(c[1]), down(c[2])};
+}
+
 std::uint64_t PrintedVolume::key_of(const CellIndex& c) {
   const auto q = [](std::int64_t v) {
     return static_cast<std::uint64_t>(v + (std::int64_t{1} << 20)) & 0x1FFFFF;
@@ -53,6 +60,7 @@ std::uint64_t PrintedVolume::key_of(const CellIndex& c) {
 void PrintedVolume::add(const Vector3d& point) {
   const CellIndex c = cell_of(point);
   cells_[key_of(c)].push_back((point - origin_of(c)).cast<float>());
+  blocks_.insert(key_of(block_of(c)));
   if (size_ == 0) {
     lo_ = hi_ = c;
   } else {
@@ -99,29 +107,51 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
     if (from[k] > to[k]) return std::nullopt;
   }
 
-  // A cell lies within `reach` of its centre, and h and r (the distance from the axis line)
-  // change by at most the distance moved, so a cell whose centre is farther than `reach`
-  // outside the solid holds no point inside it.
-  const double reach = 0.5 * std::sqrt(3.0) * cell_ * (1.0 + 1e-6);
-  for (std::int64_t ix = from[0]; ix <= to[0]; ++ix) {
-    for (std::int64_t iy = from[1]; iy <= to[1]; ++iy) {
-      for (std::int64_t iz = from[2]; iz <= to[2]; ++iz) {
-        const Vector3d origin = origin_of({ix, iy, iz});
-        const Vector3d d = origin + Vector3d::Constant(0.5 * cell_) - tip;
-        const double h = d.dot(a);
-        if (h + reach <= h_lo || h - reach > h_hi) continue;
-        const double r = std::sqrt(std::max(0.0, d.squaredNorm() - h * h));
-        if (r - reach >= max_radius_up_to(head, h + reach)) continue;
-        const auto cell = cells_.find(key_of({ix, iy, iz}));
-        if (cell == cells_.end()) continue;
-        const Vector3d origin_from_tip = origin - tip;
-        for (const Eigen::Vector3f& offset : cell->second) {
-          const Vector3d dq = origin_from_tip + offset.cast<double>();
-          const double hq = dq.dot(a);
-          if (hq <= h_lo || hq > h_hi) continue;
-          const double rq2 = std::max(0.0, dq.squaredNorm() - hq * hq);
-          const double radius = head_radius_at(head, hq);
-          if (rq2 < radius * radius) return tip + dq;
+  // A box lies within half its diagonal of its centre, and h and r (the distance from the
+  // axis line) change by at most the distance moved, so a box whose centre is farther than
+  // that outside the solid holds no point inside it. Blocks of kBlock³ cells are tested so
+  // first (and skipped when nothing was printed in them), then their cells.
+  const auto may_hold_inside = [&](const Vector3d& centre, double reach) {
+    const Vector3d d = centre - tip;
+    const double h = d.dot(a);
+    if (h + reach <= h_lo || h - reach > h_hi) return false;
+    const double r = std::sqrt(std::max(0.0, d.squaredNorm() - h * h));
+    return r - reach < max_radius_up_to(head, h + reach);
+  };
+  const double cell_reach = 0.5 * std::sqrt(3.0) * cell_ * (1.0 + 1e-6);
+  const double block_reach = kBlock * cell_reach;
+  const Vector3d half_cell = Vector3d::Constant(0.5 * cell_);
+  const Vector3d half_block = Vector3d::Constant(0.5 * kBlock * cell_);
+  const CellIndex block_from = block_of(from), block_to = block_of(to);
+  for (std::int64_t bx = block_from[0]; bx <= block_to[0]; ++bx) {
+    for (std::int64_t by = block_from[1]; by <= block_to[1]; ++by) {
+      for (std::int64_t bz = block_from[2]; bz <= block_to[2]; ++bz) {
+        const CellIndex first{bx * kBlock, by * kBlock, bz * kBlock};
+        if (!may_hold_inside(origin_of(first) + half_block, block_reach)) continue;
+        if (!blocks_.contains(key_of({bx, by, bz}))) continue;
+        const CellIndex start{std::max(first[0], from[0]), std::max(first[1], from[1]),
+                              std::max(first[2], from[2])};
+        const CellIndex stop{std::min(first[0] + kBlock - 1, to[0]),
+                             std::min(first[1] + kBlock - 1, to[1]),
+                             std::min(first[2] + kBlock - 1, to[2])};
+        for (std::int64_t ix = start[0]; ix <= stop[0]; ++ix) {
+          for (std::int64_t iy = start[1]; iy <= stop[1]; ++iy) {
+            for (std::int64_t iz = start[2]; iz <= stop[2]; ++iz) {
+              const Vector3d origin = origin_of({ix, iy, iz});
+              if (!may_hold_inside(origin + half_cell, cell_reach)) continue;
+              const auto cell = cells_.find(key_of({ix, iy, iz}));
+              if (cell == cells_.end()) continue;
+              const Vector3d origin_from_tip = origin - tip;
+              for (const Eigen::Vector3f& offset : cell->second) {
+                const Vector3d dq = origin_from_tip + offset.cast<double>();
+                const double hq = dq.dot(a);
+                if (hq <= h_lo || hq > h_hi) continue;
+                const double rq2 = std::max(0.0, dq.squaredNorm() - hq * hq);
+                const double radius = head_radius_at(head, hq);
+                if (rq2 < radius * radius) return tip + dq;
+              }
+            }
+          }
         }
       }
     }

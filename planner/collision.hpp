@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <optional>
 #include <unordered_map>
+#include <unordered_set>
 #include <vector>
 
 #include "machine_profiles/profile.hpp"
@@ -67,11 +68,17 @@ class PrintedVolume {
   using CellIndex = std::array<std::int64_t, 3>;
   CellIndex cell_of(const Eigen::Vector3d& p) const;
   Eigen::Vector3d origin_of(const CellIndex& c) const;  // the cell's lowest corner
+  static CellIndex block_of(const CellIndex& c);        // the block holding a cell
   static std::uint64_t key_of(const CellIndex& c);
+
+  // Blocks of kBlock³ cells that hold any point: a query tests a block before its cells, so
+  // empty space (above the part, where most of the head is) costs one test per block.
+  static constexpr std::int64_t kBlock = 4;
 
   double cell_;
   // Each point as its offset from its cell's origin: exact cell, float error ~1e-7 mm.
   std::unordered_map<std::uint64_t, std::vector<Eigen::Vector3f>> cells_;
+  std::unordered_set<std::uint64_t> blocks_;
   std::size_t size_ = 0;
   // The occupied cells' bounds: a query never visits a cell outside them.
   CellIndex lo_{0, 0, 0};
