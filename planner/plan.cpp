@@ -204,9 +204,21 @@ void Planner::remember_printed(const Layer& layer) {
     printed_top_mm_ = std::max(printed_top_mm_, table.z());
     previous_layer_.points.emplace_back(grid_key(w.position_mm, previous_layer_.cell),
                                         w.position_mm);
+    printed_.add(w.position_mm);
   }
   std::sort(previous_layer_.points.begin(), previous_layer_.points.end(),
             [](const auto& a, const auto& b) { return a.first < b.first; });
+}
+
+// The head at this waypoint against the earlier layers, about its realised axis; the bead
+// being printed and the layer under it are ignored up to 1.5 bead heights above the tip.
+void Planner::check_head(const Layer& layer, const Waypoint& w, double tilt_rad, double c_rad) {
+  const Vector3d axis = motion::realised_axis(profile_.geometry, tilt_rad, c_rad);
+  const double bead = w.height_mm > 0.0 ? w.height_mm : bead_height(w.position_mm);
+  if (!printed_.head_touches(profile_.head, w.position_mm, axis, 1.5 * bead)) return;
+  ++stats_.head_collisions;
+  if (stats_.first_head_collisions.size() < kReportedHeadCollisions)
+    stats_.first_head_collisions.push_back({layer.index, w.source_line});
 }
 
 bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
@@ -287,6 +299,7 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
       stats_.deviation.add(rotary ? choices[i].deviation_rad
                                   : std::acos(std::clamp(w.normal.z(), -1.0, 1.0)));
       if (choices[i].singular) ++stats_.singular_waypoints;
+      check_head(layer, w, choices[i].tilt_rad, choices[i].c_rad);
       if (i == 0) {
         travel_to(pose, tool_, index);
       } else {

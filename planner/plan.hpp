@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "machine_profiles/profile.hpp"
+#include "planner/collision.hpp"
 #include "planner/job.hpp"
 #include "planner/program.hpp"
 
@@ -51,6 +52,9 @@ struct PlanStatistics {
   double rotary_travel_rad = 0.0;  // |Δtilt| + |ΔC| summed
   double estimated_time_s = 0.0;
   std::array<double, 2> filament_mm{0.0, 0.0};  // per tool
+  // Printed waypoints where the head (profile.head) touched what earlier layers printed.
+  std::uint64_t head_collisions = 0;
+  std::vector<HeadCollision> first_head_collisions;  // at most kReportedHeadCollisions
 };
 
 class Planner {
@@ -82,6 +86,7 @@ class Planner {
   double safe_height_mm() const;
   double bead_height(const Eigen::Vector3d& point) const;
   void remember_printed(const Layer& layer);
+  void check_head(const Layer& layer, const Waypoint& w, double tilt_rad, double c_rad);
 
   const profile::MachineProfile& profile_;
   MoveSink& sink_;
@@ -96,6 +101,7 @@ class Planner {
     double cell = 1.0;
     std::vector<std::pair<std::uint64_t, Eigen::Vector3d>> points;  // sorted by key
   } previous_layer_;
+  PrintedVolume printed_;  // every printed waypoint, part frame, for the head collision check
 };
 
 }  // namespace trunnion::planner

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "machine_profiles/profile.hpp"
+#include "planner/plan.hpp"
 #include "planner/waypoint_job.hpp"
 
 namespace trunnion::planner {
@@ -233,6 +234,49 @@ TEST(Collision, Model1Layer17ClearsTheReferenceHead) {
   RecordProperty("layer17_touching_wide_cylinder", touching_wide);
   std::printf("model_1 layer 17: %zu waypoints, %d touch the reference head, %d a 20 mm cylinder\n",
               layer.waypoints.size(), touching, touching_wide);
+}
+
+class NullSink final : public MoveSink {
+ public:
+  void layer_started(const Layer&) override {}
+  void move(const Move&) override {}
+};
+
+PlanStatistics plan_model_1(const profile::MachineProfile& machine) {
+  std::vector<Diagnostic> errors;
+  auto job = WaypointJob::open(kSource + "/examples/model_1/waypoint", {}, errors);
+  EXPECT_TRUE(job) << format_diagnostics(errors);
+  NullSink sink;
+  Planner planner(machine, sink);
+  Layer layer;
+  while (job && job->next(layer, errors)) EXPECT_TRUE(planner.plan_layer(layer, errors));
+  EXPECT_TRUE(errors.empty()) << format_diagnostics(errors);
+  planner.finish();
+  return planner.statistics();
+}
+
+// The planner's hooks: every printed waypoint is checked about its realised axis against the
+// layers before it, and the first 20 are kept.
+TEST(Collision, PlannerCountsHeadCollisionsOnModel1) {
+  const profile::LoadResult loaded =
+      profile::load_profile(kSource + "/machine_profiles/bc-table-reference.yaml");
+  ASSERT_TRUE(loaded.profile) << format_diagnostics(loaded.errors);
+  profile::MachineProfile machine = *loaded.profile;
+  const PlanStatistics clear = plan_model_1(machine);
+  EXPECT_EQ(clear.waypoints, 34114u);
+  EXPECT_EQ(clear.head_collisions, 0u);
+  EXPECT_TRUE(clear.first_head_collisions.empty());
+
+  machine.head.shape = HeadShape::cylinder;
+  machine.head.radius_mm = 20.0;
+  machine.head.half_angle_rad = 0.0;
+  const PlanStatistics wide = plan_model_1(machine);
+  EXPECT_GT(wide.head_collisions, 1000u);
+  ASSERT_EQ(wide.first_head_collisions.size(), kReportedHeadCollisions);
+  EXPECT_GE(wide.first_head_collisions.front().layer_index, 1u);  // nothing under layer 0
+  EXPECT_GT(wide.first_head_collisions.front().source_line, 0);
+  std::printf("model_1 planned: %llu waypoints touch a 20 mm cylinder head\n",
+              static_cast<unsigned long long>(wide.head_collisions));
 }
 
 }  // namespace
