@@ -1,0 +1,172 @@
+#include "motion/trajectory.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace trunnion::motion {
+namespace {
+
+constexpr double kTiny = 1e-12;
+
+// Duration of a trapezoid in w over length λ: from `entry` up to at most `ceiling` and down
+// to `exit` at `acceleration`.
+TimedSegment time_segment(double length, double entry, double exit, double ceiling,
+                          double acceleration) {
+  TimedSegment t;
+  t.length = length;
+  t.entry_speed = entry;
+  t.exit_speed = exit;
+  t.acceleration = acceleration;
+  const double reachable = std::sqrt(std::max(0.0, (2.0 * acceleration * length + entry * entry + exit * exit) / 2.0));
+  const double peak = std::max({std::min(ceiling, reachable), entry, exit});
+  t.peak_speed = peak;
+  const double up = (peak * peak - entry * entry) / (2.0 * acceleration);
+  const double down = (peak * peak - exit * exit) / (2.0 * acceleration);
+  const double cruise = std::max(0.0, length - up - down);
+  t.duration_s = (peak - entry) / acceleration + (peak - exit) / acceleration + (peak > kTiny ? cruise / peak : 0.0);
+  return t;
+}
+
+}  // namespace
+
+TrajectoryLimits trajectory_limits(const MachineLimits& limits, double jerk_fraction) {
+  TrajectoryLimits t;
+  for (std::size_t j = 0; j < kJointCount; ++j) {
+    t.max_velocity[j] = limits.joint[j].max_velocity;
+    t.max_acceleration[j] = limits.joint[j].max_acceleration;
+    t.max_jerk[j] = jerk_fraction * limits.joint[j].max_velocity;
+  }
+  return t;
+}
+
+double fraction_at(const TimedSegment& s, double t) {
+  if (s.length <= 0.0 || s.duration_s <= 0.0) return std::clamp(t / std::max(s.duration_s, kTiny), 0.0, 1.0);
+  const double a = s.acceleration;
+  const double t_up = (s.peak_speed - s.entry_speed) / a;
+  const double t_down = (s.peak_speed - s.exit_speed) / a;
+  const double d_up = (s.peak_speed * s.peak_speed - s.entry_speed * s.entry_speed) / (2.0 * a);
+  const double d_down = (s.peak_speed * s.peak_speed - s.exit_speed * s.exit_speed) / (2.0 * a);
+  const double t_cruise = std::max(0.0, s.duration_s - t_up - t_down);
+  double d = 0.0;
+  if (t <= t_up) {
+    d = s.entry_speed * t + 0.5 * a * t * t;
+  } else if (t <= t_up + t_cruise) {
+    d = d_up + s.peak_speed * (t - t_up);
+  } else {
+    const double u = std::min(t - t_up - t_cruise, t_down);
+    d = s.length - d_down + s.peak_speed * u - 0.5 * a * u * u;
+  }
+  return std::clamp(d / s.length, 0.0, 1.0);
+}
+
+double speed_at(const TimedSegment& s, double t) {
+  if (s.length <= 0.0 || s.acceleration <= 0.0) return 0.0;
+  const double t_up = (s.peak_speed - s.entry_speed) / s.acceleration;
+  const double t_down = (s.peak_speed - s.exit_speed) / s.acceleration;
+  const double t_cruise = std::max(0.0, s.duration_s - t_up - t_down);
+  if (t <= t_up) return s.entry_speed + s.acceleration * t;
+  if (t <= t_up + t_cruise) return s.peak_speed;
+  return std::max(s.exit_speed, s.peak_speed - s.acceleration * (t - t_up - t_cruise));
+}
+
+TrajectoryPlanner::TrajectoryPlanner(const TrajectoryLimits& limits, std::size_t window,
+                                     std::function<void(const TimedSegment&)> on_ready)
+    : limits_(limits), window_(window), on_ready_(std::move(on_ready)) {}
+
+void TrajectoryPlanner::push(const PathSegment& path) {
+  Pending p;
+  p.path = path;
+  JointVector direction{};
+  for (std::size_t j = 0; j < kJointCount; ++j) {
+    p.length = std::max(p.length, std::abs(path.delta[j]) / limits_.max_velocity[j]);
+  }
+  const bool moves = p.length > kTiny && path.fixed_duration_s <= 0.0;
+  if (moves) {
+    p.ceiling = 1.0;
+    if (path.feed_mm_s > 0.0 && path.tip_length_mm > kTiny) {
+      p.ceiling = std::min(1.0, path.feed_mm_s * p.length / path.tip_length_mm);
+    }
+    p.acceleration = std::numeric_limits<double>::infinity();
+    for (std::size_t j = 0; j < kJointCount; ++j) {
+      direction[j] = path.delta[j] / p.length;  // joint velocity at w = 1
+      if (std::abs(path.delta[j]) > kTiny) {
+        p.acceleration = std::min(p.acceleration, limits_.max_acceleration[j] * p.length / std::abs(path.delta[j]));
+      }
+    }
+    // The junction: joint velocities jump from last_direction*w to direction*w.
+    p.junction = 0.0;
+    if (have_last_direction_) {
+      p.junction = std::numeric_limits<double>::infinity();
+      for (std::size_t j = 0; j < kJointCount; ++j) {
+        const double jump = std::abs(direction[j] - last_direction_[j]);
+        if (jump > kTiny) p.junction = std::min(p.junction, limits_.max_jerk[j] / jump);
+      }
+    }
+    last_direction_ = direction;
+    have_last_direction_ = !path.stop_after;
+  } else {
+    p.length = 0.0;
+    p.ceiling = 0.0;
+    p.acceleration = 1.0;
+    p.junction = 0.0;
+    have_last_direction_ = false;
+  }
+  segments_.push_back(p);
+  if (window_ > 0 && segments_.size() > window_) {
+    plan();
+    release_front(std::min(segments_[1].entry, segments_[0].ceiling));
+  }
+}
+
+// Backward from an assumed stop at the end of the window, then forward from the fixed
+// entry of the front: each entry is the most its junction, ceilings and the braking distance
+// to everything after it allow.
+void TrajectoryPlanner::plan() {
+  const std::size_t n = segments_.size();
+  double next_entry = 0.0;  // the window ends at rest
+  for (std::size_t k = n; k-- > 0;) {
+    Pending& s = segments_[k];
+    const double exit_limit = s.path.stop_after ? 0.0 : next_entry;
+    const double braking = std::sqrt(exit_limit * exit_limit + 2.0 * s.acceleration * s.length);
+    s.entry = std::min({s.junction, s.ceiling, braking});
+    if (k > 0) s.entry = std::min(s.entry, segments_[k - 1].ceiling);
+    next_entry = s.entry;
+  }
+  double entry = entry_of_front_;
+  for (std::size_t k = 0; k < n; ++k) {
+    Pending& s = segments_[k];
+    s.entry = std::min(s.entry, entry);
+    if (k == 0) s.entry = entry_of_front_;
+    const double accelerating = std::sqrt(s.entry * s.entry + 2.0 * s.acceleration * s.length);
+    entry = s.path.stop_after ? 0.0 : accelerating;
+  }
+}
+
+void TrajectoryPlanner::release_front(double exit_speed) {
+  Pending& s = segments_.front();
+  TimedSegment timed;
+  if (s.length <= 0.0) {
+    timed.duration_s = s.path.fixed_duration_s;
+    exit_speed = 0.0;
+  } else {
+    const double reach = std::sqrt(entry_of_front_ * entry_of_front_ + 2.0 * s.acceleration * s.length);
+    exit_speed = s.path.stop_after ? 0.0 : std::min(exit_speed, reach);
+    timed = time_segment(s.length, entry_of_front_, exit_speed, s.ceiling, s.acceleration);
+  }
+  timed.id = s.path.id;
+  entry_of_front_ = exit_speed;
+  segments_.pop_front();
+  on_ready_(timed);
+}
+
+void TrajectoryPlanner::flush() {
+  plan();
+  while (!segments_.empty()) {
+    const double exit = segments_.size() > 1 ? segments_[1].entry : 0.0;
+    release_front(exit);
+  }
+  have_last_direction_ = false;
+}
+
+}  // namespace trunnion::motion

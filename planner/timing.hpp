@@ -1,0 +1,56 @@
+// Between the planner and the G-code: the moves' durations from the trajectory planner
+// (acceleration, junctions, lookahead), and optionally the trajectory sampled at a fixed step.
+#pragma once
+
+#include <array>
+#include <deque>
+#include <optional>
+#include <ostream>
+
+#include "motion/trajectory.hpp"
+#include "planner/plan.hpp"
+
+namespace trunnion::planner {
+
+class TrajectoryTiming final : public MoveSink {
+ public:
+  // Moves reach `downstream` in order, each with its timed duration, at most `window` moves
+  // after they arrive.
+  TrajectoryTiming(const profile::MachineProfile& profile, MoveSink& downstream, std::size_t window = 256);
+
+  // Writes "t_s,x_mm,y_mm,z_mm,tilt_deg,c_deg,e_mm,tip_speed_mm_s" every `step_s`.
+  void sample_to(std::ostream& csv, double step_s);
+
+  void layer_started(const Layer& layer) override;
+  void move(const Move& move) override;
+  void finish();  // the path ends at rest: everything pending is timed and passed on
+
+  double total_time_s() const { return clock_s_; }
+  double time_s(MoveKind kind) const { return time_by_kind_[static_cast<std::size_t>(kind)]; }
+
+ private:
+  void timed(const motion::TimedSegment& segment);
+  void sample(const motion::JointPosition& start, const Move& move, const motion::TimedSegment& segment);
+
+  const profile::MachineProfile& profile_;
+  MoveSink& downstream_;
+  motion::TrajectoryPlanner trajectory_;
+  // Moves (and layer starts, as moves with no id) waiting for their timing, in order.
+  struct Held {
+    std::optional<Layer> layer_start;  // the layer header only, without waypoints
+    Move move;
+    motion::JointPosition start;
+    bool timed_move = false;
+  };
+  std::deque<Held> held_;
+  std::optional<motion::JointPosition> at_;
+  std::size_t next_id_ = 0;
+  double clock_s_ = 0.0;
+  std::array<double, 5> time_by_kind_{};
+  std::ostream* csv_ = nullptr;
+  double step_s_ = 0.01;
+  double next_sample_s_ = 0.0;
+  double e_mm_ = 0.0;
+};
+
+}  // namespace trunnion::planner
