@@ -11,6 +11,7 @@
 #include "planner/gcode_job.hpp"
 #include "planner/gcode_writer.hpp"
 #include "planner/native_job.hpp"
+#include "planner/timing.hpp"
 #include "planner/waypoint_job.hpp"
 
 namespace trunnion::host {
@@ -40,11 +41,13 @@ std::unique_ptr<planner::JobSource> open_job(const profile::MachineProfile& prof
 }
 
 std::string plan_report_json(const profile::MachineProfile& profile, const PlanRequest& request,
-                             const planner::PlanStatistics& s, double planning_time_s,
-                             std::uint64_t gcode_lines) {
+                             const PlanOutcome& outcome) {
+  const planner::PlanStatistics& s = outcome.stats;
+  const double planning_time_s = outcome.planning_time_s;
+  const std::uint64_t gcode_lines = outcome.gcode_lines;
   const auto degrees = [](double radians) { return radians / kDegree; };
-  const auto time_of = [&s](planner::MoveKind kind) {
-    return s.time_s[static_cast<std::size_t>(kind)];
+  const auto time_of = [&outcome](planner::MoveKind kind) {
+    return outcome.time_by_kind[static_cast<std::size_t>(kind)];
   };
   nlohmann::ordered_json report;
   report["job"] = request.job.string();
@@ -78,7 +81,10 @@ std::string plan_report_json(const profile::MachineProfile& profile, const PlanR
   report["rotary_travel_deg"] = {{"tilt", degrees(s.tilt_travel_rad)},
                                  {"c", degrees(s.c_travel_rad)},
                                  {"total", degrees(s.tilt_travel_rad + s.c_travel_rad)}};
-  report["estimated_time_s"] = s.estimated_time_s;
+  report["estimated_time_s"] = outcome.time_s;
+  // Each move at the most its joints' velocities and the feed allow, as if acceleration
+  // were free: what the trajectory's acceleration adds is the difference.
+  report["velocity_limited_time_s"] = s.estimated_time_s;
   report["time_s"] = {
       {"print", time_of(planner::MoveKind::print)},
       {"travel", time_of(planner::MoveKind::travel)},
@@ -105,7 +111,17 @@ int plan_job(const profile::MachineProfile& profile, const PlanRequest& request,
     return 1;
   }
   planner::GcodeWriter writer(profile, gcode);
-  planner::Planner planner(profile, writer);
+  planner::TrajectoryTiming timing(profile, writer);
+  std::ofstream trajectory_csv;
+  if (request.trajectory_out) {
+    trajectory_csv.open(*request.trajectory_out, std::ios::trunc);
+    if (!trajectory_csv) {
+      err << fmt::format("{}: cannot write the trajectory\n", request.trajectory_out->string());
+      return 1;
+    }
+    timing.sample_to(trajectory_csv, request.trajectory_step_s);
+  }
+  planner::Planner planner(profile, timing);
   writer.begin(request.job.filename().string());
   planner::Layer layer;
   bool ok = true;
@@ -118,6 +134,7 @@ int plan_job(const profile::MachineProfile& profile, const PlanRequest& request,
   }
   if (ok) {
     planner.finish();
+    timing.finish();
     writer.end();
   }
   gcode.close();
@@ -131,9 +148,13 @@ int plan_job(const profile::MachineProfile& profile, const PlanRequest& request,
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   const planner::PlanStatistics& s = planner.statistics();
+  PlanOutcome outcome{s, timing.total_time_s(), {}, seconds, writer.lines()};
+  for (std::size_t k = 0; k < outcome.time_by_kind.size(); ++k) {
+    outcome.time_by_kind[k] = timing.time_s(static_cast<planner::MoveKind>(k));
+  }
   if (request.report_out) {
     std::ofstream report(*request.report_out, std::ios::trunc);
-    report << plan_report_json(profile, request, s, seconds, writer.lines());
+    report << plan_report_json(profile, request, outcome);
     if (!report) {
       err << fmt::format("{}: cannot write the report\n", request.report_out->string());
       return 1;
@@ -144,7 +165,7 @@ int plan_job(const profile::MachineProfile& profile, const PlanRequest& request,
       "deviation "
       "{:.2f} deg (p99 {:.2f}), max tip error {:.4f} mm, estimated {:.0f} s, in {:.2f} s\n",
       s.waypoints, s.layers, s.moves, s.breaks, s.tool_changes, s.deviation.max() / kDegree,
-      s.deviation.percentile(0.99) / kDegree, s.max_tip_error_mm, s.estimated_time_s, seconds);
+      s.deviation.percentile(0.99) / kDegree, s.max_tip_error_mm, outcome.time_s, seconds);
   return 0;
 }
 

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <array>
 #include <filesystem>
 #include <memory>
 #include <optional>
@@ -16,6 +17,8 @@ struct PlanRequest {
   std::filesystem::path job;  // native job (job.yaml), waypoint directory or .gcode file
   std::filesystem::path gcode_out;
   std::optional<std::filesystem::path> report_out;
+  std::optional<std::filesystem::path> trajectory_out;  // CSV sampled every trajectory_step_s
+  double trajectory_step_s = 0.01;
   bool y_up = false;  // waypoint directories only
   Eigen::Vector3d translation_mm = Eigen::Vector3d::Zero();
 };
@@ -31,9 +34,17 @@ std::unique_ptr<planner::JobSource> open_job(const profile::MachineProfile& prof
 int plan_job(const profile::MachineProfile& profile, const PlanRequest& request, std::ostream& out,
              std::ostream& err);
 
+// What a plan came to, for the report.
+struct PlanOutcome {
+  planner::PlanStatistics stats;
+  double time_s = 0.0;                   // with acceleration (the trajectory)
+  std::array<double, 5> time_by_kind{};  // per planner::MoveKind
+  double planning_time_s = 0.0;
+  std::uint64_t gcode_lines = 0;
+};
+
 // The report as JSON text (docs/plan-report.md).
 std::string plan_report_json(const profile::MachineProfile& profile, const PlanRequest& request,
-                             const planner::PlanStatistics& stats, double planning_time_s,
-                             std::uint64_t gcode_lines);
+                             const PlanOutcome& outcome);
 
 }  // namespace trunnion::host

@@ -1,3 +1,3 @@
 trunnion_library(trunnion_motion
-  SOURCES kinematics.cpp
+  SOURCES kinematics.cpp trajectory.cpp
   DEPENDS Eigen3::Eigen)

@@ -18,13 +18,15 @@ TimedSegment time_segment(double length, double entry, double exit, double ceili
   t.entry_speed = entry;
   t.exit_speed = exit;
   t.acceleration = acceleration;
-  const double reachable = std::sqrt(std::max(0.0, (2.0 * acceleration * length + entry * entry + exit * exit) / 2.0));
+  const double reachable =
+      std::sqrt(std::max(0.0, (2.0 * acceleration * length + entry * entry + exit * exit) / 2.0));
   const double peak = std::max({std::min(ceiling, reachable), entry, exit});
   t.peak_speed = peak;
   const double up = (peak * peak - entry * entry) / (2.0 * acceleration);
   const double down = (peak * peak - exit * exit) / (2.0 * acceleration);
   const double cruise = std::max(0.0, length - up - down);
-  t.duration_s = (peak - entry) / acceleration + (peak - exit) / acceleration + (peak > kTiny ? cruise / peak : 0.0);
+  t.duration_s = (peak - entry) / acceleration + (peak - exit) / acceleration +
+                 (peak > kTiny ? cruise / peak : 0.0);
   return t;
 }
 
@@ -41,7 +43,8 @@ TrajectoryLimits trajectory_limits(const MachineLimits& limits, double jerk_frac
 }
 
 double fraction_at(const TimedSegment& s, double t) {
-  if (s.length <= 0.0 || s.duration_s <= 0.0) return std::clamp(t / std::max(s.duration_s, kTiny), 0.0, 1.0);
+  if (s.length <= 0.0 || s.duration_s <= 0.0)
+    return std::clamp(t / std::max(s.duration_s, kTiny), 0.0, 1.0);
   const double a = s.acceleration;
   const double t_up = (s.peak_speed - s.entry_speed) / a;
   const double t_down = (s.peak_speed - s.exit_speed) / a;
@@ -91,7 +94,8 @@ void TrajectoryPlanner::push(const PathSegment& path) {
     for (std::size_t j = 0; j < kJointCount; ++j) {
       direction[j] = path.delta[j] / p.length;  // joint velocity at w = 1
       if (std::abs(path.delta[j]) > kTiny) {
-        p.acceleration = std::min(p.acceleration, limits_.max_acceleration[j] * p.length / std::abs(path.delta[j]));
+        p.acceleration = std::min(p.acceleration,
+                                  limits_.max_acceleration[j] * p.length / std::abs(path.delta[j]));
       }
     }
     // The junction: joint velocities jump from last_direction*w to direction*w.
@@ -150,7 +154,8 @@ void TrajectoryPlanner::release_front(double exit_speed) {
     timed.duration_s = s.path.fixed_duration_s;
     exit_speed = 0.0;
   } else {
-    const double reach = std::sqrt(entry_of_front_ * entry_of_front_ + 2.0 * s.acceleration * s.length);
+    const double reach =
+        std::sqrt(entry_of_front_ * entry_of_front_ + 2.0 * s.acceleration * s.length);
     exit_speed = s.path.stop_after ? 0.0 : std::min(exit_speed, reach);
     timed = time_segment(s.length, entry_of_front_, exit_speed, s.ceiling, s.acceleration);
   }

@@ -30,12 +30,12 @@ struct TrajectoryLimits {
 TrajectoryLimits trajectory_limits(const MachineLimits& limits, double jerk_fraction = 0.05);
 
 struct PathSegment {
-  JointVector delta{};           // joint displacement
-  double tip_length_mm = 0.0;    // part-frame tip path, for the feed ceiling
-  double feed_mm_s = 0.0;        // tip feed ceiling; 0 for none
-  double fixed_duration_s = 0.0; // for moves without joint motion (retract, prime): as is
-  bool stop_after = false;       // exact stop at the end (breaks, tool changes, travel ends)
-  std::size_t id = 0;            // the caller's, handed back
+  JointVector delta{};            // joint displacement
+  double tip_length_mm = 0.0;     // part-frame tip path, for the feed ceiling
+  double feed_mm_s = 0.0;         // tip feed ceiling; 0 for none
+  double fixed_duration_s = 0.0;  // for moves without joint motion (retract, prime): as is
+  bool stop_after = false;        // exact stop at the end (breaks, tool changes, travel ends)
+  std::size_t id = 0;             // the caller's, handed back
 };
 
 struct TimedSegment {
@@ -68,11 +68,11 @@ class TrajectoryPlanner {
  private:
   struct Pending {
     PathSegment path;
-    double length = 0.0;      // λ
-    double ceiling = 1.0;     // max w
+    double length = 0.0;   // λ
+    double ceiling = 1.0;  // max w
     double acceleration = 0.0;
-    double junction = 0.0;    // max w entering from the previous segment
-    double entry = 0.0;       // planned w at the start
+    double junction = 0.0;  // max w entering from the previous segment
+    double entry = 0.0;     // planned w at the start
   };
 
   void plan();

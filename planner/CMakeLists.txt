@@ -1,3 +1,4 @@
 trunnion_library(trunnion_planner
-  SOURCES collision.cpp layer_normals.cpp waypoint_job.cpp native_job.cpp gcode_job.cpp rotary_path.cpp plan.cpp gcode_writer.cpp
+  SOURCES collision.cpp layer_normals.cpp waypoint_job.cpp native_job.cpp gcode_job.cpp rotary_path.cpp
+          plan.cpp timing.cpp gcode_writer.cpp
   DEPENDS trunnion_profiles trunnion_motion yaml-cpp fmt::fmt)

@@ -96,6 +96,8 @@ Vector3d Planner::tool_tip(const JointPosition& joints) const {
 }
 
 void Planner::emit(Move move) {
+  if (move.kind == MoveKind::print) move.feed_mm_s = feed_;
+  if (move.kind == MoveKind::travel) move.feed_mm_s = profile_.feeds.travel_mm_s;
   if (move.kind != MoveKind::tool_change) {
     if (at_) {
       stats_.tilt_travel_rad += std::abs(move.end.tilt_rad - at_->tilt_rad);
@@ -331,6 +333,7 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
   const double feed = layer.index == 0         ? profile_.feeds.first_layer_mm_s
                       : tool_ == Tool::support ? profile_.feeds.support_mm_s
                                                : profile_.feeds.model_mm_s;
+  feed_ = feed;
   RotaryPathOptions options;
   options.max_deviation_rad = profile_.planning.max_normal_deviation_rad;
   options.singular_cone_rad = profile_.planning.singular_cone_rad;

@@ -105,6 +105,7 @@ class Planner {
   Tool tool_ = Tool::model;
   bool tool_selected_ = false;
   bool retracted_ = false;
+  double feed_ = 0.0;  // the current layer's tip feed
   std::uint32_t layer_ = 0;
   // Where the waypoint being planned comes from, for errors found while emitting its moves.
   std::string current_file_;

@@ -23,8 +23,10 @@ struct Move {
   motion::JointPosition end;
   double extrusion_mm = 0.0;   // filament fed during the move (negative: retract)
   double tip_length_mm = 0.0;  // part-frame tip path length (print moves)
-  double duration_s = 0.0;     // planned, within every joint's velocity limit
+  double duration_s =
+      0.0;  // planned: within every joint's velocity (and, once timed, acceleration) limit
   std::uint32_t layer = 0;
+  double feed_mm_s = 0.0;  // the feature's tip feed (print) or the travel feed; a ceiling
 };
 
 }  // namespace trunnion::planner

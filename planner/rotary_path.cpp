@@ -34,38 +34,59 @@ Interval c_range(const motion::JointLimits& c) {
   return c.continuous ? Interval{} : Interval{c.min, c.max};
 }
 
-// The path through `admissible` (one interval per waypoint) that moves the joint least. Where
-// it can, each move turns at most speed * move_time[i] (what the move allows for free at
-// feed): a backward pass finds from where the rest stays reachable within those budgets, a
-// forward pass then moves only as far as it must. Where no path fits the budgets, the move
-// aims at the nearest admissible point and takes longer.
-std::vector<double> least_motion_path(const std::vector<Interval>& admissible,
-                                      const std::vector<double>& move_time, double speed,
-                                      double start) {
-  const std::size_t m = admissible.size();
-  std::vector<Interval> reachable(m);
-  reachable[m - 1] = admissible[m - 1];
-  for (std::size_t i = m - 1; i-- > 0;) {
-    const double budget = speed * move_time[i];
-    const Interval grown{reachable[i + 1].lo - budget, reachable[i + 1].hi + budget};
-    Interval r = intersect(admissible[i], grown);
-    if (r.empty()) {
-      const double point = admissible[i].clamp(grown.lo > admissible[i].hi ? grown.lo : grown.hi);
-      r = {point, point};
+// The taut string through `admissible` (one interval per waypoint, at `x`: the time each
+// waypoint is reached at feed): the shortest path a string pulled tight through the gates
+// would take, from `start` (clamped into the first gate). It moves the joint least (the
+// least total variation) and, of all such paths, spreads the motion most evenly: its slope
+// changes only where it touches a gate, so the joint's speed is as even as the bound allows
+// and the trajectory need not stop and start it. Gates are visited funnel-fashion from the
+// last bend.
+std::vector<double> taut_string(const std::vector<double>& x,
+                                const std::vector<Interval>& admissible, double start) {
+  const std::size_t n = admissible.size();
+  std::vector<double> y(n);
+  std::size_t apex = 0;
+  double apex_y = admissible[0].clamp(start);
+  y[0] = apex_y;
+  const auto run_to = [&](std::size_t last, double slope) {
+    for (std::size_t k = apex + 1; k <= last; ++k) y[k] = apex_y + slope * (x[k] - x[apex]);
+  };
+  while (apex + 1 < n) {
+    double slope_min = -kInf, slope_max = kInf;
+    std::size_t at_min = apex, at_max = apex;
+    bool bent = false;
+    for (std::size_t i = apex + 1; i < n && !bent; ++i) {
+      const double dx = x[i] - x[apex];
+      const double lo = (admissible[i].lo - apex_y) / dx;
+      const double hi = (admissible[i].hi - apex_y) / dx;
+      if (lo > slope_max) {  // the string bends down over the gate that set slope_max
+        run_to(at_max, slope_max);
+        apex_y = admissible[at_max].hi;
+        apex = at_max;
+        bent = true;
+      } else if (hi < slope_min) {  // or up under the one that set slope_min
+        run_to(at_min, slope_min);
+        apex_y = admissible[at_min].lo;
+        apex = at_min;
+        bent = true;
+      } else {
+        if (lo > slope_min) {
+          slope_min = lo;
+          at_min = i;
+        }
+        if (hi < slope_max) {
+          slope_max = hi;
+          at_max = i;
+        }
+      }
     }
-    reachable[i] = r;
-  }
-  std::vector<double> path(m);
-  double value = reachable[0].clamp(start);
-  for (std::size_t i = 0; i < m; ++i) {
-    if (i > 0) {
-      const double budget = speed * move_time[i - 1];
-      const Interval window = intersect(reachable[i], {value - budget, value + budget});
-      value = window.empty() ? reachable[i].clamp(value) : window.clamp(value);
+    if (!bent) {
+      // Free to the end: as flat as the gates allow.
+      run_to(n - 1, std::clamp(0.0, slope_min, slope_max));
+      break;
     }
-    path[i] = value;
   }
-  return path;
+  return y;
 }
 
 }  // namespace
@@ -130,13 +151,14 @@ RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
   }
   const std::size_t m = admissible.size();
 
-  // 2. Free rotation per move: what a joint can turn while the tip moves at feed.
-  std::vector<double> move_time(m, 0.0);
-  for (std::size_t i = 0; i + 1 < m; ++i) {
-    move_time[i] = (section[i + 1].position_mm - section[i].position_mm).norm() / options.feed_mm_s;
+  // 2. Each waypoint's time at feed along the section (a hair apart where waypoints repeat).
+  std::vector<double> at_feed(m, 0.0);
+  for (std::size_t i = 1; i < m; ++i) {
+    const double step =
+        (section[i].position_mm - section[i - 1].position_mm).norm() / options.feed_mm_s;
+    at_feed[i] = at_feed[i - 1] + std::max(step, 1e-9);
   }
-  const std::vector<double> c_path =
-      least_motion_path(admissible, move_time, options.c.max_velocity, c_start_rad);
+  const std::vector<double> c_path = taut_string(at_feed, admissible, c_start_rad);
 
   // 3. The tilt follows: for each C the best tilt realises the axis at some deviation d; any
   //    tilt within acos(cos(bound) / cos(d)) of it stays within the bound, so the tilt too
@@ -161,8 +183,7 @@ RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
       tilt_admissible[i] = within.empty() ? Interval{best_tilt[i], best_tilt[i]} : within;
     }
   }
-  const std::vector<double> tilt_path =
-      least_motion_path(tilt_admissible, move_time, options.tilt.max_velocity, best_tilt[0]);
+  const std::vector<double> tilt_path = taut_string(at_feed, tilt_admissible, best_tilt[0]);
 
   for (std::size_t i = 0; i < m; ++i) {
     const Waypoint& w = section[i];

@@ -1,7 +1,8 @@
 #include "planner/timing.hpp"
 
-#include <cmath>
 #include <fmt/format.h>
+
+#include <cmath>
 #include <numbers>
 
 namespace trunnion::planner {
@@ -70,7 +71,8 @@ void TrajectoryTiming::move(const Move& m) {
   }
   const bool filament_only = m.kind == MoveKind::retract || m.kind == MoveKind::prime;
   segment.fixed_duration_s = filament_only ? m.duration_s : 0.0;
-  segment.tip_length_mm = m.kind == MoveKind::print ? m.tip_length_mm : (m.end.linear_mm - at_->linear_mm).norm();
+  segment.tip_length_mm =
+      m.kind == MoveKind::print ? m.tip_length_mm : (m.end.linear_mm - at_->linear_mm).norm();
   segment.feed_mm_s = m.feed_mm_s;
   // Travel legs (up, over, down) meet at right angles: stop between them.
   segment.stop_after = m.kind == MoveKind::travel;
@@ -121,8 +123,9 @@ void TrajectoryTiming::sample(const motion::JointPosition& start, const Move& m,
       const double f = motion::fraction_at(segment, t);
       motion::JointVector q{};
       for (std::size_t j = 0; j < motion::kJointCount; ++j) q[j] = a[j] + f * (b[j] - a[j]);
-      *csv_ << fmt::format("{:.4f},{:.4f},{:.4f},{:.4f},{:.5f},{:.5f},{:.5f},{:.4f}\n", next_sample_s_,
-                           q[0], q[1], q[2], q[3] / kDegree, q[4] / kDegree, e_mm_ + f * m.extrusion_mm,
+      *csv_ << fmt::format("{:.4f},{:.4f},{:.4f},{:.4f},{:.5f},{:.5f},{:.5f},{:.4f}\n",
+                           next_sample_s_, q[0], q[1], q[2], q[3] / kDegree, q[4] / kDegree,
+                           e_mm_ + f * m.extrusion_mm,
                            motion::speed_at(segment, t) * tip_per_length);
     }
   }
@@ -134,8 +137,10 @@ void TrajectoryTiming::finish() {
   while (!held_.empty()) {
     Held h = std::move(held_.front());
     held_.pop_front();
-    if (h.layer_start) downstream_.layer_started(*h.layer_start);
-    else downstream_.move(h.move);
+    if (h.layer_start)
+      downstream_.layer_started(*h.layer_start);
+    else
+      downstream_.move(h.move);
   }
 }
 

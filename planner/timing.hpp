@@ -16,7 +16,8 @@ class TrajectoryTiming final : public MoveSink {
  public:
   // Moves reach `downstream` in order, each with its timed duration, at most `window` moves
   // after they arrive.
-  TrajectoryTiming(const profile::MachineProfile& profile, MoveSink& downstream, std::size_t window = 256);
+  TrajectoryTiming(const profile::MachineProfile& profile, MoveSink& downstream,
+                   std::size_t window = 256);
 
   // Writes "t_s,x_mm,y_mm,z_mm,tilt_deg,c_deg,e_mm,tip_speed_mm_s" every `step_s`.
   void sample_to(std::ostream& csv, double step_s);
@@ -30,7 +31,8 @@ class TrajectoryTiming final : public MoveSink {
 
  private:
   void timed(const motion::TimedSegment& segment);
-  void sample(const motion::JointPosition& start, const Move& move, const motion::TimedSegment& segment);
+  void sample(const motion::JointPosition& start, const Move& move,
+              const motion::TimedSegment& segment);
 
   const profile::MachineProfile& profile_;
   MoveSink& downstream_;

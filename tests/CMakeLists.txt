@@ -12,7 +12,8 @@ if(TRUNNION_TESTS)
     gcode_job_test.cpp
     plan_replay_test.cpp
     plan_test.cpp
-    collision_test.cpp)
+    collision_test.cpp
+    trajectory_test.cpp)
   target_link_libraries(trunnion_unit_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main
                                             nlohmann_json::nlohmann_json)
   target_compile_definitions(trunnion_unit_tests PRIVATE

@@ -80,6 +80,13 @@ int main(int argc, char** argv) {
       ->check(CLI::ExistingPath);
   plan->add_option("-o,--output", gcode_out, "G-code file to write")->required();
   plan->add_option("--report", report_out, "JSON report to write (docs/plan-report.md)");
+  std::string trajectory_out;
+  plan->add_option(
+      "--trajectory-out", trajectory_out,
+      "CSV of the trajectory sampled every --trajectory-step s: t, joints, E, tip speed");
+  plan->add_option("--trajectory-step", request.trajectory_step_s,
+                   "Sampling step of --trajectory-out, s")
+      ->check(CLI::Range(1e-4, 10.0));
   plan->add_flag("--y-up", request.y_up, "Waypoint files are Y-up: map y' = -z, z' = y");
   plan->add_option("--translate", translation,
                    "Extra placement x y z in mm, added to every waypoint")
@@ -93,6 +100,7 @@ int main(int argc, char** argv) {
     request.job = job;
     request.gcode_out = gcode_out;
     if (!report_out.empty()) request.report_out = report_out;
+    if (!trajectory_out.empty()) request.trajectory_out = trajectory_out;
     if (translation.size() == 3)
       request.translation_mm = {translation[0], translation[1], translation[2]};
     status = trunnion::host::plan_job(*p, request, std::cout, std::cerr);

@@ -1,0 +1,201 @@
+// The trajectory planner, and the timed plan checked from its sampled trajectory alone.
+#include "motion/trajectory.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+#include <sstream>
+#include <vector>
+
+#include "machine_profiles/line_numbers.hpp"
+#include "motion/kinematics.hpp"
+#include "planner/plan.hpp"
+#include "planner/timing.hpp"
+
+namespace trunnion {
+namespace {
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+
+motion::TrajectoryLimits simple_limits() {
+  motion::TrajectoryLimits l;
+  l.max_velocity = {100, 100, 100, 90 * kDeg, 90 * kDeg};
+  l.max_acceleration = {1000, 1000, 1000, 900 * kDeg, 900 * kDeg};
+  l.max_jerk = {5, 5, 5, 4.5 * kDeg, 4.5 * kDeg};
+  return l;
+}
+
+std::vector<motion::TimedSegment> run(const std::vector<motion::PathSegment>& path,
+                                      std::size_t window) {
+  std::vector<motion::TimedSegment> out;
+  motion::TrajectoryPlanner planner(simple_limits(), window,
+                                    [&](const motion::TimedSegment& s) { out.push_back(s); });
+  for (const auto& s : path) planner.push(s);
+  planner.flush();
+  return out;
+}
+
+TEST(Trajectory, OneLongMoveIsATrapezoidFromRestToRest) {
+  motion::PathSegment s;
+  s.delta = {100.0, 0, 0, 0, 0};  // 1 s at 100 mm/s; 0.1 s to reach it at 1000 mm/s²
+  const auto timed = run({s}, 0);
+  ASSERT_EQ(timed.size(), 1u);
+  EXPECT_NEAR(timed[0].duration_s, 1.1, 1e-12);
+  EXPECT_NEAR(timed[0].peak_speed, 1.0, 1e-12);
+  EXPECT_NEAR(motion::fraction_at(timed[0], 0.1), 0.05, 1e-12);
+  EXPECT_NEAR(motion::fraction_at(timed[0], 1.1), 1.0, 1e-12);
+}
+
+TEST(Trajectory, TheFeedCapsTheTipAndAShortMoveNeverReachesIt) {
+  motion::PathSegment s;
+  s.delta = {10.0, 0, 0, 0, 0};
+  s.tip_length_mm = 10.0;
+  s.feed_mm_s = 25.0;
+  const auto timed = run({s}, 0);
+  // 25 mm/s is w = 0.25; up in 0.025 s over 0.3125 mm, the same down, cruise 9.375 mm.
+  EXPECT_NEAR(timed[0].duration_s, 0.025 + 0.025 + 9.375 / 25.0, 1e-12);
+  s.delta = {0.1, 0, 0, 0, 0};
+  s.tip_length_mm = 0.1;
+  const auto short_move = run({s}, 0);
+  EXPECT_NEAR(short_move[0].peak_speed, std::sqrt(10.0 * 0.001), 1e-12);  // sqrt(α λ)
+}
+
+TEST(Trajectory, JunctionsLimitTheSpeedByTheJerkAllowance) {
+  motion::PathSegment a, b;
+  a.delta = {50.0, 0, 0, 0, 0};
+  b.delta = {0, 50.0, 0, 0, 0};  // a right angle: X stops, Y starts
+  const auto timed = run({a, b}, 0);
+  // Each of X and Y may jump by 5 mm/s: w at the corner is 0.05.
+  EXPECT_NEAR(timed[0].exit_speed, 0.05, 1e-12);
+  EXPECT_NEAR(timed[1].entry_speed, 0.05, 1e-12);
+  a.stop_after = true;
+  EXPECT_EQ(run({a, b}, 0)[0].exit_speed, 0.0);
+}
+
+TEST(Trajectory, LookaheadOverAWindowMatchesTheOfflinePlan) {
+  // A long gentle curve: 4,000 short segments whose direction turns slowly.
+  std::vector<motion::PathSegment> path;
+  for (int i = 0; i < 4000; ++i) {
+    motion::PathSegment s;
+    const double a = 0.002 * i;
+    s.delta = {0.5 * std::cos(a), 0.5 * std::sin(a), 0.0, 0.0, 0.3 * kDeg * std::sin(0.01 * i)};
+    s.tip_length_mm = 0.5;
+    s.feed_mm_s = 40.0;
+    s.stop_after = i % 1000 == 999;
+    path.push_back(s);
+  }
+  double offline = 0.0, windowed = 0.0;
+  for (const auto& t : run(path, 0)) offline += t.duration_s;
+  for (const auto& t : run(path, 64)) windowed += t.duration_s;
+  EXPECT_NEAR(windowed, offline, 1e-9 * offline);
+  // A window too short for the braking distance is slower, never faster.
+  double tiny = 0.0;
+  for (const auto& t : run(path, 2)) tiny += t.duration_s;
+  EXPECT_GE(tiny, offline - 1e-9);
+}
+
+struct Discard final : planner::MoveSink {
+  void layer_started(const planner::Layer&) override {}
+  void move(const planner::Move&) override {}
+};
+
+planner::Layer ring(double z, double tilt, int loops) {
+  planner::Layer layer;
+  layer.file = "ring.txt";
+  const int per_loop = 90;
+  for (int i = 0; i <= loops * per_loop; ++i) {
+    const double a = 2.0 * std::numbers::pi * i / per_loop;
+    planner::Waypoint w;
+    w.position_mm = {20.0 * std::cos(a), 20.0 * std::sin(a), z};
+    w.normal = {std::sin(tilt) * std::cos(a), std::sin(tilt) * std::sin(a), std::cos(tilt)};
+    w.travel_before = i == 0;
+    w.width_mm = 0.5;
+    w.height_mm = 0.3;
+    w.source_line = i + 1;
+    layer.waypoints.push_back(w);
+  }
+  return layer;
+}
+
+struct Sample {
+  double t;
+  std::array<double, 5> q;  // mm, mm, mm, deg, deg
+  double e, tip_speed;
+};
+
+std::vector<Sample> parse_csv(const std::string& text) {
+  std::vector<Sample> samples;
+  std::istringstream in(text);
+  std::string line;
+  std::getline(in, line);  // header
+  while (std::getline(in, line)) {
+    for (char& c : line) c = c == ',' ? ' ' : c;
+    std::array<double, 8> v{};
+    EXPECT_EQ(parse_numbers(line, v), "") << line;
+    samples.push_back({v[0], {v[1], v[2], v[3], v[4], v[5]}, v[6], v[7]});
+  }
+  return samples;
+}
+
+// The sampled trajectory, on its own: no joint faster than its limit, no velocity change
+// between samples beyond acceleration times the step plus one junction's allowed jump, and
+// filament per millimetre of tip path constant along a feature of constant bead.
+TEST(Trajectory, SampledPlanStaysWithinEveryJointsLimits) {
+  const auto loaded = profile::load_profile(std::string(TRUNNION_SOURCE_DIR) +
+                                            "/machine_profiles/bc-table-reference.yaml");
+  ASSERT_TRUE(loaded.profile);
+  const profile::MachineProfile& p = *loaded.profile;
+  Discard discard;
+  planner::TrajectoryTiming timing(p, discard);
+  std::ostringstream csv;
+  const double dt = 0.002;
+  timing.sample_to(csv, dt);
+  planner::Planner planner(p, timing);
+  std::vector<Diagnostic> errors;
+  ASSERT_TRUE(planner.plan_layer(ring(0.5, 25.0 * kDeg, 3), errors)) << format_diagnostics(errors);
+  planner.finish();
+  timing.finish();
+  const auto samples = parse_csv(csv.str());
+  ASSERT_GT(samples.size(), 1000u);
+
+  const motion::TrajectoryLimits limits = motion::trajectory_limits(p.limits);
+  const std::array<double, 5> unit = {1, 1, 1, kDeg, kDeg};
+  double worst_velocity = 0.0, worst_change = 0.0;
+  for (std::size_t i = 2; i < samples.size(); ++i) {
+    for (std::size_t j = 0; j < 5; ++j) {
+      const double v1 = (samples[i - 1].q[j] - samples[i - 2].q[j]) * unit[j] / dt;
+      const double v2 = (samples[i].q[j] - samples[i - 1].q[j]) * unit[j] / dt;
+      worst_velocity = std::max(worst_velocity, std::abs(v2) / limits.max_velocity[j]);
+      // Rounding of the CSV (1e-4 mm, 1e-5 deg) allows a little on top.
+      const double allowed =
+          limits.max_acceleration[j] * dt + limits.max_jerk[j] + 2e-4 * unit[j] / dt;
+      worst_change = std::max(worst_change, std::abs(v2 - v1) / allowed);
+    }
+  }
+  EXPECT_LE(worst_velocity, 1.0 + 0.01);
+  EXPECT_LE(worst_change, 1.0);
+
+  // Filament per mm of tip path, wherever the tip prints.
+  const double per_mm = 0.5 * 0.3 / (std::numbers::pi * 0.25 * 1.75 * 1.75);
+  std::size_t checked = 0;
+  for (std::size_t i = 1; i < samples.size(); ++i) {
+    const double de = samples[i].e - samples[i - 1].e;
+    if (samples[i].tip_speed < 5.0 || samples[i - 1].tip_speed < 5.0 || de <= 0.0) continue;
+    const auto tip = [&](const Sample& s) {
+      return motion::forward(p.geometry, {{s.q[0], s.q[1], s.q[2]}, s.q[3] * kDeg, s.q[4] * kDeg})
+          .tip_mm;
+    };
+    const double ds = (tip(samples[i]) - tip(samples[i - 1])).norm();
+    if (ds < 0.02) continue;  // too short for the CSV's rounding
+    EXPECT_NEAR(de / ds, per_mm, 0.03 * per_mm) << "t=" << samples[i].t;
+    ++checked;
+  }
+  EXPECT_GT(checked, 500u);
+  RecordProperty("samples", std::to_string(samples.size()));
+  RecordProperty("worst_velocity_ratio", std::to_string(worst_velocity));
+  RecordProperty("worst_velocity_change_ratio", std::to_string(worst_change));
+}
+
+}  // namespace
+}  // namespace trunnion
