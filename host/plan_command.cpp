@@ -76,6 +76,14 @@ std::string plan_report_json(const profile::MachineProfile& profile, const PlanR
                          {"waypoints", s.deviation.count_between(lo, lo + 0.5)}});
   }
   report["normal_deviation_histogram"] = histogram;
+  report["head_collisions"] = {{"touching", s.head_collisions},
+                               {"avoided", s.head_collisions_avoided},
+                               {"unavoidable", s.head_collisions_unavoidable}};
+  nlohmann::ordered_json touches = nlohmann::ordered_json::array();
+  for (const planner::HeadCollision& touch : s.first_head_collisions) {
+    touches.push_back({{"layer", touch.layer_index}, {"line", touch.source_line}});
+  }
+  report["first_head_collisions"] = touches;
   report["max_tip_error_mm"] = s.max_tip_error_mm;
   report["tip_tolerance_mm"] = profile.planning.tip_tolerance_mm;
   report["rotary_travel_deg"] = {{"tilt", degrees(s.tilt_travel_rad)},

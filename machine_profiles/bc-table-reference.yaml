@@ -55,6 +55,11 @@ planning:
   max_normal_deviation: 6
   tip_tolerance: 0.01
   travel_clearance: 5
+  # The research jobs print some support layers nearly sideways: in bunnyHead this head's
+  # 45-degree cone would brush the support layer below at 10 waypoints; another axis within
+  # 6 degrees clears 4 of them, none clears the other 6. Plan them and list them in the report
+  # rather than refuse the job.
+  on_head_collision: warn
 
 # The head as the original tool models it (DataSet/Sorce/CNCmodel/extruderHead.obj, mm, tip at
 # the origin, axis +Z): a cone with its apex at the tip, radius = height (45 deg half angle) up

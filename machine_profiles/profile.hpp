@@ -48,6 +48,8 @@ struct PlanningTolerances {
   double max_normal_deviation_rad = 0.0;
   double tip_tolerance_mm = 0.01;
   double travel_clearance_mm = 5.0;  // travel lifts this far above what is printed
+  // What a head collision that no axis within the bound avoids does to the plan.
+  enum class OnHeadCollision { fail, warn } on_head_collision = OnHeadCollision::fail;
 };
 
 enum class HeadShape { cone, cylinder };

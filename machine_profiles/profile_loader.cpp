@@ -243,6 +243,13 @@ void read_profile(Section& root, MachineProfile& p) {
       planning.number("max_normal_deviation", 6.0 * kDegree, Range{0.0, 45.0}, kDegree);
   p.planning.tip_tolerance_mm = planning.number("tip_tolerance", 0.01, Range{0.0, 1.0, true});
   p.planning.travel_clearance_mm = planning.number("travel_clearance", 5.0, Range{0.0, 500.0});
+  using OnHeadCollision = PlanningTolerances::OnHeadCollision;
+  p.planning.on_head_collision =
+      planning
+          .choice<OnHeadCollision>(
+              "on_head_collision",
+              {{"fail", OnHeadCollision::fail}, {"warn", OnHeadCollision::warn}}, false)
+          .value_or(OnHeadCollision::fail);
   planning.finish();
 
   Section head = root.child("head", false);

@@ -2,8 +2,10 @@
 
 #include <fmt/format.h>
 
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 
 #include "planner/rotary_path.hpp"
@@ -277,13 +279,62 @@ void Planner::remember_printed(const Layer& layer) {
 
 // The head at this waypoint against the earlier layers, about its realised axis; the bead
 // being printed and the layer under it are ignored up to 1.5 bead heights above the tip.
-void Planner::check_head(const Layer& layer, const Waypoint& w, double tilt_rad, double c_rad) {
-  const Vector3d axis = motion::realised_axis(profile_.geometry, tilt_rad, c_rad);
+// Where it would touch, other axes within the deviation bound are tried, the nearest to the
+// chosen rotaries first; where none clears, the waypoint cannot be printed from here.
+bool Planner::clear_head(const Layer& layer, const Waypoint& w, RotaryChoice& choice) {
+  const auto& g = profile_.geometry;
   const double bead = w.height_mm > 0.0 ? w.height_mm : bead_height(w.position_mm);
-  if (!printed_.head_touches(profile_.head, w.position_mm, axis, 1.5 * bead)) return;
+  const auto touches = [&](double tilt, double c) {
+    return printed_.head_touches(profile_.head, w.position_mm, motion::realised_axis(g, tilt, c),
+                                 1.5 * bead);
+  };
+  if (!touches(choice.tilt_rad, choice.c_rad)) return true;
   ++stats_.head_collisions;
-  if (stats_.first_head_collisions.size() < kReportedHeadCollisions)
+  if (stats_.first_head_collisions.size() < kReportedHeadCollisions) {
     stats_.first_head_collisions.push_back({layer.index, w.source_line});
+  }
+  // Candidates: the requested axis, then rings around it out to the bound.
+  const double bound = profile_.planning.max_normal_deviation_rad * (1.0 - 1e-6);
+  const Vector3d n = w.normal;
+  const Vector3d side =
+      (std::abs(n.z()) < 0.9 ? Vector3d::UnitZ() : Vector3d::UnitX()).cross(n).normalized();
+  const Vector3d other = n.cross(side);
+  std::vector<Vector3d> axes{n};
+  for (double ring : {bound / 3.0, 2.0 * bound / 3.0, bound}) {
+    for (int k = 0; k < 12; ++k) {
+      const double a = 2.0 * std::numbers::pi * k / 12.0;
+      axes.push_back(std::cos(ring) * n +
+                     std::sin(ring) * (std::cos(a) * side + std::sin(a) * other));
+    }
+  }
+  double best_cost = std::numeric_limits<double>::infinity();
+  RotaryChoice best = choice;
+  for (const Vector3d& axis : axes) {
+    const motion::InverseSolution ik = motion::inverse(g, motion::ToolPose{w.position_mm, axis},
+                                                       {0.0, choice.c_rad, choice.c_rad});
+    for (const motion::JointPosition& branch : ik.branch) {
+      if (!profile_.limits[Joint::tilt].contains(branch.tilt_rad) ||
+          touches(branch.tilt_rad, branch.c_rad)) {
+        continue;
+      }
+      const double cost =
+          std::abs(branch.tilt_rad - choice.tilt_rad) + std::abs(branch.c_rad - choice.c_rad);
+      if (cost < best_cost) {
+        best_cost = cost;
+        best.tilt_rad = branch.tilt_rad;
+        best.c_rad = branch.c_rad;
+        best.deviation_rad = std::acos(
+            std::clamp(motion::realised_axis(g, branch.tilt_rad, branch.c_rad).dot(n), -1.0, 1.0));
+      }
+    }
+  }
+  if (!std::isfinite(best_cost)) {
+    ++stats_.head_collisions_unavoidable;
+    return false;
+  }
+  ++stats_.head_collisions_avoided;
+  choice = best;
+  return true;
 }
 
 bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
@@ -366,14 +417,21 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
     for (std::size_t i = 0; i < usable; ++i) {
       const Waypoint& w = section[i];
       current_line_ = w.source_line;
-      Pose pose;
-      pose.tip_mm = w.position_mm;
-      pose.joints = tip_joints(w.position_mm, choices[i].tilt_rad, choices[i].c_rad);
       // A cartesian nozzle is always vertical: its deviation is the requested tilt.
       stats_.deviation.add(rotary ? choices[i].deviation_rad
                                   : std::acos(std::clamp(w.normal.z(), -1.0, 1.0)));
+      if (rotary && !clear_head(layer, w, choices[i]) &&
+          profile_.planning.on_head_collision ==
+              profile::PlanningTolerances::OnHeadCollision::fail) {
+        head_errors_.push_back({layer.file.string(), w.source_line, 0,
+                                "the print head would touch printed material here, and no nozzle "
+                                "axis within the deviation bound clears it; expected a job whose "
+                                "layers leave the head room (docs/collision.md)"});
+      }
       if (choices[i].singular) ++stats_.singular_waypoints;
-      check_head(layer, w, choices[i].tilt_rad, choices[i].c_rad);
+      Pose pose;
+      pose.tip_mm = w.position_mm;
+      pose.joints = tip_joints(w.position_mm, choices[i].tilt_rad, choices[i].c_rad);
       if (i == 0) {
         travel_to(pose);
       } else {
@@ -394,9 +452,13 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
     start = end;
   }
   remember_printed(layer);
-  if (!limit_errors_.empty()) {
+  if (!limit_errors_.empty() || !head_errors_.empty()) {
     errors.insert(errors.end(), limit_errors_.begin(), limit_errors_.end());
+    const std::size_t shown = std::min<std::size_t>(head_errors_.size(), 20);
+    errors.insert(errors.end(), head_errors_.begin(),
+                  head_errors_.begin() + static_cast<std::ptrdiff_t>(shown));
     limit_errors_.clear();
+    head_errors_.clear();
     return false;
   }
   return true;

@@ -12,6 +12,7 @@
 #include "planner/collision.hpp"
 #include "planner/job.hpp"
 #include "planner/program.hpp"
+#include "planner/rotary_path.hpp"
 
 namespace trunnion::planner {
 
@@ -58,7 +59,9 @@ struct PlanStatistics {
   std::array<double, 5> time_s{};               // per MoveKind
   std::array<double, 2> filament_mm{0.0, 0.0};  // per tool
   // Printed waypoints where the head (profile.head) touched what earlier layers printed.
-  std::uint64_t head_collisions = 0;
+  std::uint64_t head_collisions = 0;                 // waypoints where the chosen axis would touch
+  std::uint64_t head_collisions_avoided = 0;         // cleared by another axis within the bound
+  std::uint64_t head_collisions_unavoidable = 0;     // none clears: the plan fails
   std::vector<HeadCollision> first_head_collisions;  // at most kReportedHeadCollisions
 };
 
@@ -96,7 +99,7 @@ class Planner {
   double safe_height_mm() const;
   double bead_height(const Eigen::Vector3d& point) const;
   void remember_printed(const Layer& layer);
-  void check_head(const Layer& layer, const Waypoint& w, double tilt_rad, double c_rad);
+  bool clear_head(const Layer& layer, const Waypoint& w, RotaryChoice& choice);
 
   const profile::MachineProfile& profile_;
   MoveSink& sink_;
@@ -111,6 +114,7 @@ class Planner {
   std::string current_file_;
   int current_line_ = 0;
   std::vector<Diagnostic> limit_errors_;
+  std::vector<Diagnostic> head_errors_;
   double printed_radius_mm_ = 0.0;  // farthest printed point from the C axis point
   double printed_top_mm_ = -1e9;    // highest printed table-frame z (head-table, cartesian)
   // The previous layer, hashed on a grid, for bead heights from the layer spacing.

@@ -199,5 +199,44 @@ TEST(Planner, SupportMovesAreCheckedAtTheSupportNozzle) {
   }
 }
 
+// A ring printed first, 3 mm above where the next ring goes and `offset` mm outside it: the
+// head (a 45-degree cone, 2 mm wide 2 mm up) over the lower ring meets it.
+Layer overhang(double radius) {
+  Layer layer = ring(3.4, 0.0, 1);
+  for (Waypoint& w : layer.waypoints) w.position_mm.head<2>() *= radius / 20.0;
+  return layer;
+}
+
+TEST(Planner, AnotherAxisWithinTheBoundClearsTheHead) {
+  auto profile = reference_profile();
+  Recorder sink;
+  Planner planner(profile, sink);
+  std::vector<Diagnostic> errors;
+  ASSERT_TRUE(planner.plan_layer(overhang(22.5), errors)) << format_diagnostics(errors);
+  Layer below = ring(0.4, 0.0, 1, 1);
+  ASSERT_TRUE(planner.plan_layer(below, errors)) << format_diagnostics(errors);
+  const PlanStatistics& s = planner.statistics();
+  EXPECT_GT(s.head_collisions, 0u);
+  EXPECT_EQ(s.head_collisions_avoided, s.head_collisions);
+  EXPECT_EQ(s.head_collisions_unavoidable, 0u);
+  EXPECT_LE(s.deviation.max(), profile.planning.max_normal_deviation_rad);
+}
+
+TEST(Planner, AHeadCollisionNoAxisClearsFailsWithItsLine) {
+  auto profile = reference_profile();
+  profile.planning.on_head_collision = profile::PlanningTolerances::OnHeadCollision::fail;
+  Recorder sink;
+  Planner planner(profile, sink);
+  std::vector<Diagnostic> errors;
+  ASSERT_TRUE(planner.plan_layer(overhang(20.5), errors)) << format_diagnostics(errors);
+  EXPECT_FALSE(planner.plan_layer(ring(0.4, 0.0, 1, 1), errors));
+  ASSERT_FALSE(errors.empty());
+  EXPECT_EQ(format_diagnostic(errors[0]).rfind(
+                "ring.txt:1: the print head would touch printed material", 0),
+            0u)
+      << format_diagnostic(errors[0]);
+  EXPECT_GT(planner.statistics().head_collisions_unavoidable, 0u);
+}
+
 }  // namespace
 }  // namespace trunnion::planner
