@@ -117,15 +117,18 @@ void TrajectoryPlanner::push(const PathSegment& path) {
     have_last_direction_ = false;
   }
   segments_.push_back(p);
+  plan();
   if (window_ > 0 && segments_.size() > window_) {
-    plan();
     release_front(std::min(segments_[1].entry, segments_[0].ceiling));
   }
 }
 
-// Backward from an assumed stop at the end of the window, then forward from the fixed
-// entry of the front: each entry is the most its junction, ceilings and the braking distance
-// to everything after it allow.
+// Backward from an assumed stop at the end of the window: each entry is the most its
+// junction, its own and its predecessor's ceilings and the braking distance to everything
+// after it allow. A new segment only ever raises the entries before it, and once one stays
+// the same so do all before it, so the pass stops there: constant work per segment on
+// smooth paths. The forward limit (what the front can reach from its fixed entry) is applied
+// as segments are released.
 void TrajectoryPlanner::plan() {
   const std::size_t n = segments_.size();
   double next_entry = 0.0;  // the window ends at rest
@@ -133,17 +136,11 @@ void TrajectoryPlanner::plan() {
     Pending& s = segments_[k];
     const double exit_limit = s.path.stop_after ? 0.0 : next_entry;
     const double braking = std::sqrt(exit_limit * exit_limit + 2.0 * s.acceleration * s.length);
-    s.entry = std::min({s.junction, s.ceiling, braking});
-    if (k > 0) s.entry = std::min(s.entry, segments_[k - 1].ceiling);
-    next_entry = s.entry;
-  }
-  double entry = entry_of_front_;
-  for (std::size_t k = 0; k < n; ++k) {
-    Pending& s = segments_[k];
-    s.entry = std::min(s.entry, entry);
-    if (k == 0) s.entry = entry_of_front_;
-    const double accelerating = std::sqrt(s.entry * s.entry + 2.0 * s.acceleration * s.length);
-    entry = s.path.stop_after ? 0.0 : accelerating;
+    double entry = std::min({s.junction, s.ceiling, braking});
+    if (k > 0) entry = std::min(entry, segments_[k - 1].ceiling);
+    if (k + 1 < n && entry == s.entry) break;
+    s.entry = entry;
+    next_entry = entry;
   }
 }
 
@@ -166,7 +163,6 @@ void TrajectoryPlanner::release_front(double exit_speed) {
 }
 
 void TrajectoryPlanner::flush() {
-  plan();
   while (!segments_.empty()) {
     const double exit = segments_.size() > 1 ? segments_[1].entry : 0.0;
     release_front(exit);

@@ -8,24 +8,30 @@ namespace {
 
 using Eigen::Vector3d;
 
+// How fast the radius grows with height above the bare nozzle: tan(half_angle) for a cone.
+// Computed once per query, not per point (tan was a sixth of planning time).
+double radius_slope(const profile::HeadModel& head) {
+  return head.shape == profile::HeadShape::cylinder ? 0.0 : std::tan(head.half_angle_rad);
+}
+
 // The radius of the part above the bare nozzle, at h >= nozzle_length.
-double upper_radius(const profile::HeadModel& head, double h_mm) {
-  if (head.shape == profile::HeadShape::cylinder) return head.radius_mm;
-  return head.radius_mm + (h_mm - head.nozzle_length_mm) * std::tan(head.half_angle_rad);
+double upper_radius(const profile::HeadModel& head, double h_mm, double slope) {
+  return head.radius_mm + (h_mm - head.nozzle_length_mm) * slope;
 }
 
 // The largest radius of the solid at any height up to h: the radius never shrinks upwards
 // except where the bare nozzle is wider than the part above it (a profile forbids that, code
 // may not), hence the max.
-double max_radius_up_to(const profile::HeadModel& head, double h_mm) {
+double max_radius_up_to(const profile::HeadModel& head, double h_mm, double slope) {
   if (h_mm <= head.nozzle_length_mm) return head.nozzle_radius_mm;
-  return std::max(head.nozzle_radius_mm, upper_radius(head, std::min(h_mm, head.height_mm)));
+  return std::max(head.nozzle_radius_mm, upper_radius(head, std::min(h_mm, head.height_mm), slope));
 }
 
 }  // namespace
 
 double head_radius_at(const profile::HeadModel& head, double h_mm) {
-  return h_mm <= head.nozzle_length_mm ? head.nozzle_radius_mm : upper_radius(head, h_mm);
+  return h_mm <= head.nozzle_length_mm ? head.nozzle_radius_mm
+                                       : upper_radius(head, h_mm, radius_slope(head));
 }
 
 PrintedVolume::PrintedVolume(double cell_mm) : cell_(cell_mm > 0.0 ? cell_mm : 2.0) {}
@@ -93,9 +99,10 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
   // and a frustum lies within the box of its two end disks. A disk of radius r about a
   // unit normal a spans r·sqrt(1 - a_k²) along axis k.
   // (Just above nozzle_length the radius is the upper part's, not the nozzle's.)
-  const double r_lo =
-      std::max(head.nozzle_radius_mm, upper_radius(head, std::max(h_lo, head.nozzle_length_mm)));
-  const double r_hi = std::max(r_lo, upper_radius(head, h_hi));
+  const double slope = radius_slope(head);
+  const double r_lo = std::max(head.nozzle_radius_mm,
+                               upper_radius(head, std::max(h_lo, head.nozzle_length_mm), slope));
+  const double r_hi = std::max(r_lo, upper_radius(head, h_hi, slope));
   const Vector3d spread = (Vector3d::Ones() - a.cwiseAbs2()).cwiseMax(0.0).cwiseSqrt();
   const Vector3d c_lo = tip + h_lo * a, c_hi = tip + h_hi * a;
   const Vector3d box_lo = (c_lo - r_lo * spread).cwiseMin(c_hi - r_hi * spread);
@@ -116,7 +123,7 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
     const double h = d.dot(a);
     if (h + reach <= h_lo || h - reach > h_hi) return false;
     const double r = std::sqrt(std::max(0.0, d.squaredNorm() - h * h));
-    return r - reach < max_radius_up_to(head, h + reach);
+    return r - reach < max_radius_up_to(head, h + reach, slope);
   };
   const double cell_reach = 0.5 * std::sqrt(3.0) * cell_ * (1.0 + 1e-6);
   const double block_reach = kBlock * cell_reach;
@@ -147,7 +154,8 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
                 const double hq = dq.dot(a);
                 if (hq <= h_lo || hq > h_hi) continue;
                 const double rq2 = std::max(0.0, dq.squaredNorm() - hq * hq);
-                const double radius = head_radius_at(head, hq);
+                const double radius = hq <= head.nozzle_length_mm ? head.nozzle_radius_mm
+                                                                  : upper_radius(head, hq, slope);
                 if (rq2 < radius * radius) return tip + dq;
               }
             }
