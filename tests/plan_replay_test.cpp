@@ -35,6 +35,7 @@ struct Replay {
   double tilt_travel_deg = 0.0;
   double c_travel_deg = 0.0;
   std::size_t tool_changes = 0;
+  std::size_t longest_line = 0;
   std::vector<motion::ToolPose> print_ends;  // part frame, the active nozzle's tip
 };
 
@@ -49,6 +50,7 @@ Replay replay(const profile::MachineProfile& profile, const std::string& path) {
   int tool = -1;
   std::string line;
   while (std::getline(in, line)) {
+    r.longest_line = std::max(r.longest_line, line.size());
     if (line == "G93") inverse_time = true;
     if (line == "G94") inverse_time = false;
     if (line == "T0" || line == "T1") {
@@ -160,6 +162,8 @@ Checked plan_and_check(const profile::MachineProfile& profile, const std::string
   // Every point of every print move within the tip tolerance of its straight segment
   // (plus the G-code's own rounding, 0.5 µm and 0.00005°).
   EXPECT_LE(r.max_chord_error_mm, profile.planning.tip_tolerance_mm + 0.001) << name;
+  // Marlin's default MAX_CMD_SIZE is 96, and the streamer adds "N<line> " and "*<sum>".
+  EXPECT_LE(r.longest_line, 96u - 16u) << name;
   // No joint above its velocity limit, as the board reads the rounded words.
   EXPECT_LE(r.max_velocity_ratio, 1.0 + 1e-9) << name;
 
@@ -299,6 +303,17 @@ TEST(PlanReplay, BunnyHeadWithSupportLayers) {
     EXPECT_GT(c.report["filament_mm"]["support"].get<double>(), 0.0);
     RecordProperty("job", "synthetic (../shared is not beside the project)");
   }
+}
+
+// RepRapFirmware's inverse-time G93 on the head-table machine: the replay takes each move's
+// time from 1/F and must find the same figures.
+TEST(PlanReplay, HeadTableInverseTime) {
+  const auto loaded = profile::load_profile(kSource + "/machine_profiles/head-table.yaml");
+  ASSERT_TRUE(loaded.profile) << format_diagnostics(loaded.errors);
+  const Checked c =
+      plan_and_check(*loaded.profile, kSource + "/examples/model_1/waypoint", false, "head_table");
+  EXPECT_EQ(c.waypoints, 34114u);
+  EXPECT_GT(c.replay.print_moves, 34000u);
 }
 
 TEST(PlanReplay, NativeDemoWithAToolChange) {
