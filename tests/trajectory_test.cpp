@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <sstream>
@@ -195,6 +196,75 @@ TEST(Trajectory, SampledPlanStaysWithinEveryJointsLimits) {
   RecordProperty("samples", std::to_string(samples.size()));
   RecordProperty("worst_velocity_ratio", std::to_string(worst_velocity));
   RecordProperty("worst_velocity_change_ratio", std::to_string(worst_change));
+}
+
+// A tight curl (radius 2 mm, nozzle tilted 20 degrees outwards, so C must turn a full turn
+// every 12.6 mm) then a straight line with the nozzle held: the rotary joint limits the tip
+// in the curl and nowhere else.
+TEST(Trajectory, RotariesSlowTheTipOnlyWhereTheyMustTurnFast) {
+  const auto loaded = profile::load_profile(std::string(TRUNNION_SOURCE_DIR) +
+                                            "/machine_profiles/bc-table-reference.yaml");
+  ASSERT_TRUE(loaded.profile);
+  const profile::MachineProfile& p = *loaded.profile;
+  planner::Layer layer;
+  layer.file = "curl.txt";
+  const double tilt = 20.0 * kDeg;
+  int line = 0;
+  for (int i = 0; i <= 4 * 60; ++i) {  // four turns of the curl
+    const double a = 2.0 * std::numbers::pi * i / 60.0;
+    planner::Waypoint w;
+    w.position_mm = {2.0 * std::cos(a), 2.0 * std::sin(a), 0.5};
+    w.normal = {std::sin(tilt) * std::cos(a), std::sin(tilt) * std::sin(a), std::cos(tilt)};
+    w.travel_before = i == 0;
+    w.source_line = ++line;
+    layer.waypoints.push_back(w);
+  }
+  for (int i = 1; i <= 400; ++i) {  // then 40 mm straight on, the nozzle as it was
+    planner::Waypoint w = layer.waypoints.back();
+    w.position_mm = {2.0 + 0.1 * i, 0.0, 0.5};
+    w.travel_before = false;
+    w.source_line = ++line;
+    layer.waypoints.push_back(w);
+  }
+  Discard discard;
+  planner::TrajectoryTiming timing(p, discard);
+  std::ostringstream csv;
+  timing.sample_to(csv, 0.005);
+  planner::Planner planner(p, timing);
+  std::vector<Diagnostic> errors;
+  ASSERT_TRUE(planner.plan_layer(layer, errors)) << format_diagnostics(errors);
+  planner.finish();
+  timing.finish();
+  const auto samples = parse_csv(csv.str());
+  double curl_fastest = 0.0, line_fastest = 0.0, c_fastest = 0.0;
+  std::vector<double> curl_speeds;
+  for (std::size_t i = 1; i < samples.size(); ++i) {
+    const Sample& s = samples[i];
+    if (s.e <= samples[i - 1].e) continue;  // printing only
+    const auto tip =
+        motion::forward(p.geometry, {{s.q[0], s.q[1], s.q[2]}, s.q[3] * kDeg, s.q[4] * kDeg})
+            .tip_mm;
+    const bool in_curl = tip.head<2>().norm() < 2.2 && tip.x() < 2.05;
+    (in_curl ? curl_fastest : line_fastest) =
+        std::max(in_curl ? curl_fastest : line_fastest, s.tip_speed);
+    if (in_curl) curl_speeds.push_back(s.tip_speed);
+    if (in_curl) c_fastest = std::max(c_fastest, std::abs(s.q[4] - samples[i - 1].q[4]) / 0.005);
+  }
+  // In the curl C runs at its limit (90 deg/s) and the tip far below feed (a turn in 4 s is
+  // 3.1 mm/s; the bound's freedom lets the ends run faster); on the straight, the feed.
+  ASSERT_FALSE(curl_speeds.empty());
+  std::nth_element(curl_speeds.begin(), curl_speeds.begin() + curl_speeds.size() / 2,
+                   curl_speeds.end());
+  const double curl_median = curl_speeds[curl_speeds.size() / 2];
+  EXPECT_LT(curl_median, 0.2 * p.feeds.model_mm_s);
+  EXPECT_LT(curl_fastest, 0.5 * p.feeds.model_mm_s);
+  RecordProperty("curl_median_tip_speed_mm_s", std::to_string(curl_median));
+  EXPECT_GT(c_fastest, 0.8 * 90.0);
+  EXPECT_GT(line_fastest, 0.99 * p.feeds.model_mm_s);
+  EXPECT_LE(line_fastest, p.feeds.model_mm_s * 1.001);
+  RecordProperty("curl_tip_speed_mm_s", std::to_string(curl_fastest));
+  RecordProperty("curl_c_speed_deg_s", std::to_string(c_fastest));
+  RecordProperty("line_tip_speed_mm_s", std::to_string(line_fastest));
 }
 
 }  // namespace
