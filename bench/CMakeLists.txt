@@ -4,3 +4,7 @@ target_link_libraries(kinematics_bench PRIVATE trunnion_motion benchmark::benchm
 add_executable(collision_bench collision_bench.cpp)
 target_link_libraries(collision_bench PRIVATE trunnion_planner benchmark::benchmark benchmark::benchmark_main)
 target_compile_definitions(collision_bench PRIVATE TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+add_executable(plan_bench plan_bench.cpp)
+target_link_libraries(plan_bench PRIVATE trunnion_planner benchmark::benchmark benchmark::benchmark_main)
+target_compile_definitions(plan_bench PRIVATE TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

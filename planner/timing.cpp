@@ -39,9 +39,9 @@ void TrajectoryTiming::layer_started(const Layer& layer) {
     downstream_.layer_started(header);
     return;
   }
-  Held h;
-  h.layer_start = std::move(header);
-  held_.push_back(std::move(h));
+  // Built in place: assigning into a default optional<Layer> trips GCC 12's
+  // maybe-uninitialized at -O1.
+  held_.push_back(Held{std::move(header), Move{}, motion::JointPosition{}, false});
 }
 
 void TrajectoryTiming::move(const Move& m) {

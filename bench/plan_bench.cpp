@@ -1,0 +1,136 @@
+// Planning throughput end to end: job read -> rotary path -> subdivision -> trajectory ->
+// G-code written (to a counting sink), waypoints per second on one core, and peak memory.
+// Jobs: a synthetic one of 1,000,000 waypoints (1,000 curved layers generated on the fly, so
+// reading costs nothing and memory shows the planner's own), and the full bunnyHead job when
+// the shared reference data is beside the project.
+#include <benchmark/benchmark.h>
+#include <sys/resource.h>
+
+#include <cmath>
+#include <filesystem>
+#include <numbers>
+#include <ostream>
+#include <streambuf>
+
+#include "machine_profiles/profile.hpp"
+#include "planner/gcode_writer.hpp"
+#include "planner/plan.hpp"
+#include "planner/timing.hpp"
+#include "planner/waypoint_job.hpp"
+
+namespace {
+
+using namespace trunnion;
+
+// Counts the bytes written and keeps none.
+class CountingBuffer final : public std::streambuf {
+ public:
+  std::size_t bytes = 0;
+
+ protected:
+  std::streamsize xsputn(const char*, std::streamsize n) override {
+    bytes += static_cast<std::size_t>(n);
+    return n;
+  }
+  int overflow(int c) override {
+    ++bytes;
+    return c;
+  }
+};
+
+// Rings of 1,000 waypoints on a dome, the nozzle tilting outwards as it rises, one layer each.
+class SyntheticDome final : public planner::JobSource {
+ public:
+  explicit SyntheticDome(std::size_t layers) : layers_(layers) {}
+  std::size_t layer_count() const override { return layers_; }
+  bool next(planner::Layer& layer, std::vector<Diagnostic>&) override {
+    if (index_ == layers_) return false;
+    layer.index = index_;
+    layer.name = std::to_string(index_);
+    layer.file = "synthetic";
+    layer.tool = planner::Tool::model;
+    layer.waypoints.resize(1000);
+    // A dome 150 mm tall: each ring 0.15 mm above the last, narrowing as it rises.
+    const double z = 0.15 * (static_cast<double>(index_) + 1.0);
+    const double radius = 10.0 + 15.0 * std::cos(static_cast<double>(index_) * 0.0012);
+    for (std::size_t i = 0; i < 1000; ++i) {
+      const double a = 2.0 * std::numbers::pi * static_cast<double>(i) / 999.0;
+      const double tilt = 0.4 * static_cast<double>(index_) / 1000.0;
+      planner::Waypoint& w = layer.waypoints[i];
+      w.position_mm = {radius * std::cos(a), radius * std::sin(a), z};
+      w.normal = {std::sin(tilt) * std::cos(a), std::sin(tilt) * std::sin(a), std::cos(tilt)};
+      w.travel_before = i == 0;
+      w.source_line = static_cast<int>(i) + 1;
+    }
+    ++index_;
+    return true;
+  }
+
+ private:
+  std::size_t layers_;
+  std::size_t index_ = 0;
+};
+
+profile::MachineProfile reference_profile() {
+  auto loaded = profile::load_profile(std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/bc-table-reference.yaml");
+  if (!loaded.profile) throw std::runtime_error(format_diagnostics(loaded.errors));
+  return *loaded.profile;
+}
+
+double peak_rss_mb() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  return static_cast<double>(usage.ru_maxrss) / 1024.0;
+}
+
+void plan_all(benchmark::State& state, planner::JobSource& job, const profile::MachineProfile& profile) {
+  CountingBuffer buffer;
+  std::ostream out(&buffer);
+  planner::GcodeWriter writer(profile, out);
+  planner::TrajectoryTiming timing(profile, writer);
+  planner::Planner planner(profile, timing);
+  writer.begin("bench");
+  planner::Layer layer;
+  std::vector<Diagnostic> errors;
+  while (job.next(layer, errors)) {
+    if (!planner.plan_layer(layer, errors)) state.SkipWithError(format_diagnostics(errors).c_str());
+  }
+  planner.finish();
+  timing.finish();
+  writer.end();
+  state.counters["waypoints"] = static_cast<double>(planner.statistics().waypoints);
+  state.counters["gcode_MB"] = static_cast<double>(buffer.bytes) / 1e6;
+  state.SetItemsProcessed(state.items_processed() + static_cast<int64_t>(planner.statistics().waypoints));
+}
+
+void BM_PlanSyntheticMillion(benchmark::State& state) {
+  const profile::MachineProfile profile = reference_profile();
+  for (auto _ : state) {
+    SyntheticDome job(1000);
+    plan_all(state, job, profile);
+  }
+  state.counters["peak_rss_MB"] = peak_rss_mb();
+}
+
+void BM_PlanBunnyHead(benchmark::State& state) {
+  const std::filesystem::path dir = std::string(TRUNNION_SOURCE_DIR) +
+      "/../shared/data/reference/MultiAxis_3DP_MotionPlanning/DataSet/Sorce/bunnyHead/waypoint";
+  if (!std::filesystem::is_directory(dir)) {
+    state.SkipWithError("bunnyHead data not beside the project (../shared)");
+    return;
+  }
+  const profile::MachineProfile profile = reference_profile();
+  for (auto _ : state) {
+    std::vector<Diagnostic> errors;
+    planner::WaypointJobOptions options;
+    options.y_up = true;
+    auto job = planner::WaypointJob::open(dir, options, errors);
+    plan_all(state, *job, profile);
+  }
+  state.counters["peak_rss_MB"] = peak_rss_mb();
+}
+
+BENCHMARK(BM_PlanBunnyHead)->Unit(benchmark::kSecond)->Iterations(1);
+BENCHMARK(BM_PlanSyntheticMillion)->Unit(benchmark::kSecond)->Iterations(1);
+
+}  // namespace
