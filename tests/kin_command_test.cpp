@@ -5,15 +5,13 @@
 #include <sstream>
 
 #include "machine_profiles/line_numbers.hpp"
+#include "shipped_profile.hpp"
 
 namespace trunnion::host {
 namespace {
 
 profile::MachineProfile reference_profile() {
-  const auto loaded = profile::load_profile(std::string(TRUNNION_SOURCE_DIR) +
-                                            "/machine_profiles/bc-table-reference.yaml");
-  EXPECT_TRUE(loaded.profile) << format_diagnostics(loaded.errors);
-  return loaded.profile.value_or(profile::MachineProfile{});
+  return testing::shipped_profile("bc-table-reference");
 }
 
 TEST(KinCommand, ForwardPrintsTipAndAxisInThePartFrame) {

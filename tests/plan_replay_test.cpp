@@ -16,6 +16,7 @@
 #include "machine_profiles/line_numbers.hpp"
 #include "motion/kinematics.hpp"
 #include "planner/waypoint_job.hpp"
+#include "shipped_profile.hpp"
 
 namespace trunnion {
 namespace {
@@ -233,9 +234,7 @@ Checked plan_and_check(const profile::MachineProfile& profile, const std::string
 }
 
 profile::MachineProfile reference_profile() {
-  const auto loaded = profile::load_profile(kSource + "/machine_profiles/bc-table-reference.yaml");
-  EXPECT_TRUE(loaded.profile) << format_diagnostics(loaded.errors);
-  return loaded.profile.value_or(profile::MachineProfile{});
+  return testing::shipped_profile("bc-table-reference");
 }
 
 TEST(PlanReplay, Model1OnTheReferenceMachineMeetsTheTargets) {
@@ -308,10 +307,8 @@ TEST(PlanReplay, BunnyHeadWithSupportLayers) {
 // RepRapFirmware's inverse-time G93 on the head-table machine: the replay takes each move's
 // time from 1/F and must find the same figures.
 TEST(PlanReplay, HeadTableInverseTime) {
-  const auto loaded = profile::load_profile(kSource + "/machine_profiles/head-table.yaml");
-  ASSERT_TRUE(loaded.profile) << format_diagnostics(loaded.errors);
-  const Checked c =
-      plan_and_check(*loaded.profile, kSource + "/examples/model_1/waypoint", false, "head_table");
+  const Checked c = plan_and_check(testing::shipped_profile("head-table"),
+                                   kSource + "/examples/model_1/waypoint", false, "head_table");
   EXPECT_EQ(c.waypoints, 34114u);
   EXPECT_GT(c.replay.print_moves, 34000u);
 }

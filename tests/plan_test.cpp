@@ -7,16 +7,15 @@
 #include <cmath>
 #include <numbers>
 
+#include "shipped_profile.hpp"
+
 namespace trunnion::planner {
 namespace {
 
 constexpr double kDeg = std::numbers::pi / 180.0;
 
 profile::MachineProfile reference_profile() {
-  auto loaded = profile::load_profile(std::string(TRUNNION_SOURCE_DIR) +
-                                      "/machine_profiles/bc-table-reference.yaml");
-  EXPECT_TRUE(loaded.profile) << format_diagnostics(loaded.errors);
-  return loaded.profile.value_or(profile::MachineProfile{});
+  return testing::shipped_profile("bc-table-reference");
 }
 
 struct Recorder final : MoveSink {
@@ -179,22 +178,20 @@ TEST(Planner, ExtrusionIsVolumetricAlongThePartFramePath) {
 // The support nozzle sits at an offset: the subdivision must check its tip, not the model
 // nozzle's, or every support move would look 18 mm off and split without end.
 TEST(Planner, SupportMovesAreCheckedAtTheSupportNozzle) {
-  auto loaded = profile::load_profile(std::string(TRUNNION_SOURCE_DIR) +
-                                      "/machine_profiles/ac-table-trt.yaml");
-  ASSERT_TRUE(loaded.profile);
+  const profile::MachineProfile trunnion_table = testing::shipped_profile("ac-table-trt");
   Recorder sink;
-  Planner planner(*loaded.profile, sink);
+  Planner planner(trunnion_table, sink);
   std::vector<Diagnostic> errors;
   ASSERT_TRUE(planner.plan_layer(ring(0.4, 20.0 * kDeg, 1, 0, Tool::support), errors))
       << format_diagnostics(errors);
-  EXPECT_LE(planner.statistics().max_tip_error_mm, loaded.profile->planning.tip_tolerance_mm);
+  EXPECT_LE(planner.statistics().max_tip_error_mm, trunnion_table.planning.tip_tolerance_mm);
   EXPECT_LT(planner.statistics().print_moves, 2000u);
   // The support tip lands on the waypoints.
   for (const Move& m : sink.moves) {
     if (m.kind != MoveKind::print) continue;
     motion::JointPosition nozzle = m.end;
-    nozzle.linear_mm += loaded.profile->support_extruder->offset_mm;
-    const Eigen::Vector3d tip = motion::forward(loaded.profile->geometry, nozzle).tip_mm;
+    nozzle.linear_mm += trunnion_table.support_extruder->offset_mm;
+    const Eigen::Vector3d tip = motion::forward(trunnion_table.geometry, nozzle).tip_mm;
     EXPECT_NEAR(std::hypot(tip.x(), tip.y()), 20.0, 0.011);
   }
 }

@@ -124,7 +124,8 @@ TEST(Profile, EveryErrorIsReportedAtOnce) {
       file + ":8:43: 'joints.y.max_velocity' is 'fast', expected a number > 0",
       file +
           ":13:34: unknown key 'filament_diamter' in 'extruders.model', expected one of: "
-          "nozzle_diameter, line_width, filament_diameter, temperature, standby_temperature, retract_length, "
+          "nozzle_diameter, line_width, filament_diameter, temperature, standby_temperature, "
+          "retract_length, "
           "retract_speed, prime_length, offset",
       file + ":15:18: 'planning.singular_cone' is '60', expected a number from 0 to 45",
   };

@@ -13,6 +13,7 @@
 #include "motion/kinematics.hpp"
 #include "planner/plan.hpp"
 #include "planner/timing.hpp"
+#include "shipped_profile.hpp"
 
 namespace trunnion {
 namespace {
@@ -143,10 +144,7 @@ std::vector<Sample> parse_csv(const std::string& text) {
 // between samples beyond acceleration times the step plus one junction's allowed jump, and
 // filament per millimetre of tip path constant along a feature of constant bead.
 TEST(Trajectory, SampledPlanStaysWithinEveryJointsLimits) {
-  const auto loaded = profile::load_profile(std::string(TRUNNION_SOURCE_DIR) +
-                                            "/machine_profiles/bc-table-reference.yaml");
-  ASSERT_TRUE(loaded.profile);
-  const profile::MachineProfile& p = *loaded.profile;
+  const profile::MachineProfile p = testing::shipped_profile("bc-table-reference");
   Discard discard;
   planner::TrajectoryTiming timing(p, discard);
   std::ostringstream csv;
@@ -202,10 +200,7 @@ TEST(Trajectory, SampledPlanStaysWithinEveryJointsLimits) {
 // every 12.6 mm) then a straight line with the nozzle held: the rotary joint limits the tip
 // in the curl and nowhere else.
 TEST(Trajectory, RotariesSlowTheTipOnlyWhereTheyMustTurnFast) {
-  const auto loaded = profile::load_profile(std::string(TRUNNION_SOURCE_DIR) +
-                                            "/machine_profiles/bc-table-reference.yaml");
-  ASSERT_TRUE(loaded.profile);
-  const profile::MachineProfile& p = *loaded.profile;
+  const profile::MachineProfile p = testing::shipped_profile("bc-table-reference");
   planner::Layer layer;
   layer.file = "curl.txt";
   const double tilt = 20.0 * kDeg;
