@@ -19,10 +19,16 @@ find_package(yaml-cpp REQUIRED)
 find_package(fmt REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+find_package(Boost 1.74 REQUIRED)  # Asio, header-only
+find_package(Threads REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBSERIALPORT REQUIRED IMPORTED_TARGET libserialport)
 
 # Libraries, lowest first: dependencies only point down this list.
+add_subdirectory(hal)
 add_subdirectory(motion)
 add_subdirectory(machine_profiles)
+add_subdirectory(drivers)
 add_subdirectory(planner)
 add_subdirectory(host)
 add_subdirectory(tools)
