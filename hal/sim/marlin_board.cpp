@@ -1,0 +1,596 @@
+#include "hal/sim/marlin_board.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <map>
+
+namespace trunnion::hal::sim {
+namespace {
+
+std::string_view trim(std::string_view text) {
+  while (!text.empty() && (text.front() == ' ' || text.front() == '\t')) text.remove_prefix(1);
+  while (!text.empty() && (text.back() == ' ' || text.back() == '\t')) text.remove_suffix(1);
+  return text;
+}
+
+// Words of a command: letter → number. The first word is the command itself (G1, M104, T0).
+struct Words {
+  char letter = 0;
+  long code = -1;
+  std::map<char, double> values;
+  bool malformed = false;
+
+  bool has(char c) const { return values.count(c) != 0; }
+  double get(char c, double fallback) const {
+    auto found = values.find(c);
+    return found == values.end() ? fallback : found->second;
+  }
+};
+
+Words parse_words(std::string_view text) {
+  Words words;
+  std::size_t i = 0;
+  bool first = true;
+  while (i < text.size()) {
+    if (text[i] == ' ' || text[i] == '\t') {
+      ++i;
+      continue;
+    }
+    char letter = text[i];
+    if (letter >= 'a' && letter <= 'z') letter = static_cast<char>(letter - 'a' + 'A');
+    ++i;
+    std::size_t end = i;
+    while (end < text.size() && text[end] != ' ' && text[end] != '\t') ++end;
+    const std::string_view number = text.substr(i, end - i);
+    double value = 0.0;
+    if (!number.empty()) {
+      const char* begin = number.data();
+      if (*begin == '+') ++begin;
+      const auto [stop, ec] = std::from_chars(begin, number.data() + number.size(), value);
+      if (ec != std::errc{} || stop != number.data() + number.size() || !std::isfinite(value)) {
+        words.malformed = true;
+      }
+    }
+    if (first) {
+      words.letter = letter;
+      words.code = static_cast<long>(value);
+      first = false;
+    } else {
+      words.values[letter] = value;
+    }
+    i = end;
+  }
+  return words;
+}
+
+// A trapezoid from rest to rest: the board's own acceleration, the feed as cruise speed.
+double trapezoid_seconds(double length, double speed, double acceleration) {
+  if (length <= 0.0 || speed <= 0.0) return 0.0;
+  const double ramp = speed * speed / acceleration;  // accelerating plus braking distance
+  if (ramp >= length) return 2.0 * std::sqrt(length / acceleration);
+  return 2.0 * speed / acceleration + (length - ramp) / speed;
+}
+
+}  // namespace
+
+std::string format_log_entry(const LogEntry& entry, char tilt_letter) {
+  const std::string number = entry.line_number ? fmt::format("N{}", *entry.line_number) : "-";
+  const JointPosition& p = entry.position;
+  return fmt::format("{:.6f}\t{}\t{}\tX:{:.3f} Y:{:.3f} Z:{:.3f} {}:{:.4f} C:{:.4f} E:{:.5f}",
+                     entry.time, number, entry.command, p[0], p[1], p[2], tilt_letter, p[3], p[4],
+                     p[5]);
+}
+
+ReceivedLine split_received_line(std::string_view line) {
+  ReceivedLine result;
+  std::string_view rest = trim(line);
+  const std::size_t star = rest.find('*');
+  std::string_view body = rest.substr(0, star);
+  // Marlin's checksum covers every byte before '*' as it arrived.
+  const std::string_view summed = star == std::string_view::npos ? rest : rest.substr(0, star);
+  for (char c : summed) result.computed_checksum ^= static_cast<unsigned char>(c);
+  if (star != std::string_view::npos) {
+    const std::string_view digits = trim(rest.substr(star + 1));
+    int value = -1;
+    const auto [end, ec] = std::from_chars(digits.data(), digits.data() + digits.size(), value);
+    if (ec != std::errc{} || end != digits.data() + digits.size() || value < 0 || value > 255) {
+      result.checksum_malformed = true;
+    } else {
+      result.checksum = value;
+    }
+  }
+  if (!body.empty() && (body.front() == 'N' || body.front() == 'n')) {
+    std::size_t end = 1;
+    if (end < body.size() && body[end] == '-') ++end;
+    while (end < body.size() && body[end] >= '0' && body[end] <= '9') ++end;
+    long number = 0;
+    const auto [stop, ec] = std::from_chars(body.data() + 1, body.data() + end, number);
+    if (ec == std::errc{} && stop == body.data() + end) result.line_number = number;
+    body.remove_prefix(end);
+  }
+  const std::size_t comment = body.find(';');
+  result.command = std::string(trim(body.substr(0, comment)));
+  return result;
+}
+
+MarlinBoard::MarlinBoard(BoardConfig config) : config_(std::move(config)), random_(config_.seed) {
+  boot(0.0);
+}
+
+void MarlinBoard::boot(Seconds now) {
+  rx_.clear();
+  emergency_line_.clear();
+  queue_.clear();
+  planner_.clear();
+  last_line_ = 0;
+  position_ = {};
+  absolute_ = true;
+  extruder_relative_ = false;
+  inverse_time_ = false;
+  feed_mm_min_ = config_.default_feed_mm_min;
+  tool_ = 0;
+  heaters_.assign(static_cast<std::size_t>(std::max(1, config_.extruders)),
+                  Heater{config_.ambient_c, now, 0.0});
+  bed_ = Heater{config_.ambient_c, now, 0.0};
+  execute_stage_ = 0;
+  next_keepalive_.reset();
+  job_started_ = false;
+  starving_ = false;
+  // Marlin's boot banner: hosts take `start` as the sign the board (re)booted.
+  send("start");
+  send("echo:Marlin 2.1 (trunnion-simboard)");
+}
+
+bool MarlinBoard::chance(double probability) {
+  if (probability <= 0.0) return false;
+  return std::uniform_real_distribution<double>(0.0, 1.0)(random_) < probability;
+}
+
+void MarlinBoard::send(std::string_view line) {
+  output_.append(line);
+  output_.push_back('\n');
+}
+
+std::string MarlinBoard::take_output() {
+  std::string out;
+  out.swap(output_);
+  return out;
+}
+
+void MarlinBoard::send_ok(const Command& command) {
+  if (chance(config_.faults.lose_ok_per_reply)) {
+    ++stats_.lost_oks;
+    return;
+  }
+  if (!config_.advanced_ok) {
+    send("ok");
+    return;
+  }
+  // Marlin's ok_to_send() with ADVANCED_OK: the command's own N, planner and buffer room.
+  const std::size_t queued = queue_.empty() ? 0 : queue_.size() - 1;  // the acked one leaves
+  std::string ok = "ok";
+  if (command.line_number) ok += fmt::format(" N{}", *command.line_number);
+  ok += fmt::format(" P{} B{}", config_.planner_blocks - planner_.size(),
+                    config_.command_buffer - queued);
+  send(ok);
+}
+
+void MarlinBoard::line_error(std::string_view message) {
+  // Marlin's gcode_line_error(): the error, then flush_and_request_resend(): Resend and ok.
+  send(fmt::format("Error:{}, Last Line: {}", message, last_line_));
+  send(fmt::format("Resend: {}", last_line_ + 1));
+  ++stats_.resends_requested;
+  if (chance(config_.faults.lose_ok_per_reply)) {
+    ++stats_.lost_oks;
+  } else {
+    send("ok");
+  }
+}
+
+void MarlinBoard::receive(std::string_view bytes, Seconds now) {
+  advance(now);
+  for (char original : bytes) {
+    ++stats_.bytes_received;
+    char c = original;
+    if (chance(config_.faults.corrupt_per_byte)) {
+      const int flip = std::uniform_int_distribution<int>(1, 255)(random_);
+      c = static_cast<char>(static_cast<unsigned char>(c) ^ flip);
+      ++stats_.corrupted_bytes;
+    }
+    if (stalled_ || killed_) continue;
+    // EMERGENCY_PARSER: M112 acts as it arrives, ahead of everything queued.
+    if (c == '\n' || c == '\r') {
+      if (split_received_line(emergency_line_).command == "M112") {
+        killed_ = true;
+        stats_.killed = true;
+        queue_.clear();
+        planner_.clear();
+        rx_.clear();
+        log_.push_back({now, std::nullopt, "M112", position_});
+        if (log_sink_) log_sink_(log_.back());
+        send("Error:Printer halted. kill() called!");
+        emergency_line_.clear();
+        continue;
+      }
+      emergency_line_.clear();
+    } else if (emergency_line_.size() < 2 * config_.max_line) {
+      emergency_line_.push_back(c);
+    }
+    if (rx_.size() >= config_.rx_buffer_bytes) {
+      ++stats_.rx_overflow_bytes;
+      continue;
+    }
+    rx_.push_back(c);
+  }
+  process(now);
+}
+
+void MarlinBoard::count_accepted_line() {
+  ++stats_.lines_accepted;
+  const FaultSpec& f = config_.faults;
+  if (f.stall_after_lines && !stall_done_ && stats_.lines_accepted >= *f.stall_after_lines) {
+    stall_done_ = true;
+    stalled_ = true;
+    stats_.stalled = true;
+  }
+  if (f.disconnect_after_lines && !disconnect_done_ &&
+      stats_.lines_accepted >= *f.disconnect_after_lines) {
+    disconnect_done_ = true;
+    wants_disconnect_ = true;
+  }
+}
+
+void MarlinBoard::take_line(std::string line) {
+  ++stats_.lines_received;
+  if (chance(config_.faults.drop_per_line)) {
+    ++stats_.dropped_lines;
+    return;
+  }
+  if (trim(line).empty()) return;
+  if (line.size() > config_.max_line - 1) {
+    ++stats_.other_line_errors;
+    line_error(fmt::format("Line too long (over {} characters)", config_.max_line - 1));
+    return;
+  }
+  ReceivedLine parsed = split_received_line(line);
+  if (parsed.line_number) {
+    const long number = *parsed.line_number;
+    const bool is_m110 = parsed.command.rfind("M110", 0) == 0;
+    // The checksum first (Marlin checks the number first): a duplicate is only dropped
+    // silently when the line is intact, so a corrupted N never hides a new line.
+    if (!parsed.checksum && !parsed.checksum_malformed) {
+      ++stats_.other_line_errors;
+      line_error("No Checksum with line number");
+      return;
+    }
+    if (parsed.checksum_malformed || *parsed.checksum != parsed.computed_checksum) {
+      ++stats_.checksum_errors;
+      line_error("checksum mismatch");
+      return;
+    }
+    if (!is_m110 && number <= last_line_) {
+      // Already received: the host resent it after a lost ok or a spurious Resend.
+      ++stats_.duplicates_dropped;
+      send_ok(Command{number, parsed.command});
+      return;
+    }
+    if (!is_m110 && number != last_line_ + 1) {
+      ++stats_.line_number_errors;
+      line_error("Line Number is not Last Line Number+1");
+      return;
+    }
+    last_line_ = number;
+    if (is_m110) {
+      // The line number takes effect as the line is read, not when M110 runs, so the
+      // next line is checked against it already.
+      const Words words = parse_words(parsed.command);
+      if (words.has('N')) last_line_ = static_cast<long>(words.get('N', 0.0));
+    }
+    queue_.push_back(Command{number, parsed.command});
+    count_accepted_line();
+    if (chance(config_.faults.resend_per_line)) {
+      ++stats_.spurious_resends;
+      send(fmt::format("Resend: {}", number));
+    }
+    const FaultSpec& f = config_.faults;
+    if (f.reset_after_lines && !reset_done_ && stats_.lines_accepted >= *f.reset_after_lines) {
+      reset_done_ = true;
+      ++stats_.resets;
+      boot(now_);
+    }
+    return;
+  }
+  if (parsed.command.empty()) return;
+  if (parsed.command.rfind("M110", 0) == 0) {
+    const Words words = parse_words(parsed.command);
+    if (words.has('N')) last_line_ = static_cast<long>(words.get('N', 0.0));
+  }
+  queue_.push_back(Command{std::nullopt, parsed.command});
+}
+
+void MarlinBoard::retire_blocks(Seconds now) {
+  while (!planner_.empty() && planner_.front().end_time <= now) {
+    planner_.pop_front();
+    // The planner ran dry while a job streams and nothing waits in the buffer: the host
+    // did not keep up. Counted when the next move arrives, so the job's end is not one.
+    if (planner_.empty() && job_started_ && queue_.empty()) starving_ = true;
+  }
+}
+
+void MarlinBoard::advance(Seconds now) {
+  now_ = std::max(now_, now);
+  if (stalled_ || killed_) return;
+  retire_blocks(now_);
+  process(now_);
+}
+
+std::optional<Seconds> MarlinBoard::next_event() const {
+  if (stalled_ || killed_) return std::nullopt;
+  std::optional<Seconds> next;
+  const auto consider = [&](Seconds t) {
+    if (!next || t < *next) next = t;
+  };
+  if (!planner_.empty()) consider(planner_.front().end_time);
+  if (next_keepalive_) consider(*next_keepalive_);
+  if (!queue_.empty() && execute_stage_ == 1) {
+    const Words words = parse_words(queue_.front().text);
+    if (words.letter == 'M' && words.code == 109) {
+      const int extruder = static_cast<int>(words.get('T', tool_));
+      consider(heated_time(extruder));
+    }
+  }
+  return next;
+}
+
+double MarlinBoard::temperature(int extruder, Seconds now) const {
+  const Heater& h = heaters_.at(static_cast<std::size_t>(extruder));
+  const double aim = std::max(h.target_c, config_.ambient_c);
+  return aim + (h.reference_c - aim) *
+                   std::exp(-(now - h.reference_time) / config_.heater_time_constant_s);
+}
+
+void MarlinBoard::set_heater(int extruder, double target_c, Seconds now) {
+  Heater& h = heaters_.at(static_cast<std::size_t>(extruder));
+  h.reference_c = temperature(extruder, now);
+  h.reference_time = now;
+  h.target_c = target_c;
+}
+
+Seconds MarlinBoard::heated_time(int extruder) const {
+  // First-order heater: T(t) = aim + (T0 - aim) e^(-t/tau); reached within the window.
+  const Heater& h = heaters_.at(static_cast<std::size_t>(extruder));
+  const double gap = h.target_c - h.reference_c;
+  if (gap <= config_.temperature_window_c) return h.reference_time;
+  return h.reference_time +
+         config_.heater_time_constant_s * std::log(gap / config_.temperature_window_c);
+}
+
+std::string MarlinBoard::temperatures(Seconds now) const {
+  std::string text = fmt::format("T:{:.1f} /{:.1f}", temperature(tool_, now),
+                                 heaters_[static_cast<std::size_t>(tool_)].target_c);
+  text += fmt::format(" B:{:.1f} /{:.1f}", bed_.reference_c, bed_.target_c);
+  for (std::size_t e = 0; e < heaters_.size(); ++e) {
+    text += fmt::format(" T{}:{:.1f} /{:.1f}", e, temperature(static_cast<int>(e), now),
+                        heaters_[e].target_c);
+  }
+  return text + " @:0 B@:0";
+}
+
+void MarlinBoard::record(const Command& command, Seconds now) {
+  ++stats_.commands_executed;
+  log_.push_back({now, command.line_number, command.text, position_});
+  if (log_sink_) log_sink_(log_.back());
+}
+
+void MarlinBoard::process(Seconds now) {
+  if (stalled_ || killed_) return;
+  for (;;) {
+    // Read lines from the serial buffer while the command buffer has room.
+    while (queue_.size() < config_.command_buffer) {
+      const std::size_t end = rx_.find_first_of("\r\n");
+      if (end == std::string::npos) break;
+      std::string line = rx_.substr(0, end);
+      rx_.erase(0, end + 1);
+      const std::uint64_t resets = stats_.resets;
+      take_line(std::move(line));
+      if (stalled_ || killed_) return;
+      if (stats_.resets != resets) break;
+    }
+    if (queue_.empty()) return;
+    const Command command = queue_.front();
+    if (execute(command, now) == Step::wait) return;
+    execute_stage_ = 0;
+    next_keepalive_.reset();
+    record(command, now);
+    const Words words = parse_words(command.text);
+    if (!(words.letter == 'M' && words.code == 105)) send_ok(command);  // M105 sent its own
+    queue_.pop_front();
+  }
+}
+
+MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
+  const Words words = parse_words(command.text);
+  if (words.malformed) {
+    send(fmt::format("echo:Malformed number in \"{}\"", command.text));
+    return Step::done;
+  }
+  const auto keep_alive = [&] {
+    // HOST_KEEPALIVE_FEATURE: `busy: processing` while a command holds the buffer.
+    if (!next_keepalive_) next_keepalive_ = now + config_.keepalive_interval_s;
+    while (*next_keepalive_ <= now) {
+      send("busy: processing");
+      *next_keepalive_ += config_.keepalive_interval_s;
+    }
+    return Step::wait;
+  };
+  const auto synchronize = [&] { return planner_.empty(); };
+  if (words.letter == 'G') {
+    switch (words.code) {
+      case 0:
+      case 1:
+        return move(command, now);
+      case 4:
+        return Step::done;
+      case 20:
+        send("echo:Inches are not supported; ignored G20");
+        return Step::done;
+      case 21:
+        return Step::done;
+      case 28: {
+        if (execute_stage_ == 0) {
+          if (!synchronize()) return Step::wait;
+          // Drive every axis to its simulated endstop at the homing feed, longest first.
+          double longest = 0.0;
+          for (std::size_t k = 0; k < 5; ++k) {
+            longest = std::max(longest, std::abs(config_.home_position[k] - position_[k]));
+          }
+          for (std::size_t k = 0; k < 5; ++k) position_[k] = config_.home_position[k];
+          planner_.push_back({now + trapezoid_seconds(longest, config_.homing_feed_mm_s,
+                                                      config_.linear_acceleration_mm_s2)});
+          execute_stage_ = 1;
+        }
+        if (!synchronize()) return keep_alive();
+        return Step::done;
+      }
+      case 90:
+        absolute_ = true;
+        extruder_relative_ = false;
+        return Step::done;
+      case 91:
+        absolute_ = false;
+        extruder_relative_ = true;
+        return Step::done;
+      case 92: {
+        const char letters[kJoints] = {'X', 'Y', 'Z', config_.tilt_letter, 'C', 'E'};
+        bool any = false;
+        for (std::size_t k = 0; k < kJoints; ++k) {
+          if (words.has(letters[k])) {
+            position_[k] = words.get(letters[k], 0.0);
+            any = true;
+          }
+        }
+        if (!any) position_ = {};
+        return Step::done;
+      }
+      case 93:
+        inverse_time_ = true;
+        return Step::done;
+      case 94:
+        inverse_time_ = false;
+        return Step::done;
+      default:
+        break;
+    }
+  } else if (words.letter == 'M') {
+    switch (words.code) {
+      case 82:
+        extruder_relative_ = false;
+        return Step::done;
+      case 83:
+        extruder_relative_ = true;
+        return Step::done;
+      case 84:
+      case 107:
+      case 106:
+      case 110:
+        return Step::done;
+      case 104:
+      case 109: {
+        const int extruder = static_cast<int>(words.get('T', tool_));
+        if (extruder < 0 || extruder >= static_cast<int>(heaters_.size())) {
+          send(fmt::format("echo:Invalid extruder {}", extruder));
+          return Step::done;
+        }
+        if (execute_stage_ == 0) {
+          if (words.has('S')) set_heater(extruder, words.get('S', 0.0), now);
+          execute_stage_ = 1;
+        }
+        if (words.code == 109 && now < heated_time(extruder)) return keep_alive();
+        return Step::done;
+      }
+      case 140:
+        bed_.target_c = words.get('S', 0.0);
+        return Step::done;
+      case 105:
+        send("ok " + temperatures(now));
+        return Step::done;
+      case 114:
+        send(fmt::format("X:{:.3f} Y:{:.3f} Z:{:.3f} {}:{:.4f} C:{:.4f} E:{:.5f}", position_[0],
+                         position_[1], position_[2], config_.tilt_letter, position_[3],
+                         position_[4], position_[5]));
+        return Step::done;
+      case 400:
+        return synchronize() ? Step::done : keep_alive();
+      default:
+        break;
+    }
+  } else if (words.letter == 'T') {
+    // Marlin's tool_change() finishes the queued moves first.
+    if (words.code < 0 || words.code >= static_cast<long>(heaters_.size())) {
+      send(fmt::format("echo:Invalid extruder {}", words.code));
+      return Step::done;
+    }
+    if (!synchronize()) return Step::wait;
+    tool_ = static_cast<int>(words.code);
+    send(fmt::format("echo:Active Extruder: {}", tool_));
+    return Step::done;
+  }
+  ++stats_.unknown_commands;
+  send(fmt::format("echo:Unknown command: \"{}\"", command.text));
+  return Step::done;
+}
+
+MarlinBoard::Step MarlinBoard::move(const Command& command, Seconds now) {
+  if (planner_.size() >= config_.planner_blocks) return Step::wait;  // ok when it gets in
+  const Words words = parse_words(command.text);
+  const char letters[kJoints] = {'X', 'Y', 'Z', config_.tilt_letter, 'C', 'E'};
+  JointPosition target = position_;
+  for (std::size_t k = 0; k < kJoints; ++k) {
+    if (!words.has(letters[k])) continue;
+    const double value = words.get(letters[k], 0.0);
+    const bool relative = k == 5 ? extruder_relative_ : !absolute_;
+    target[k] = relative ? position_[k] + value : value;
+  }
+  for (std::size_t k = 0; k < 5; ++k) {
+    const AxisRange& range = config_.soft_limits[k];
+    if (range.limited && (target[k] < range.min || target[k] > range.max)) {
+      ++stats_.limit_errors;
+      send(fmt::format("Error:Move out of soft limits: {}{:.4f} outside [{}, {}]; move skipped",
+                       letters[k], target[k], range.min, range.max));
+      return Step::done;
+    }
+  }
+  if (words.has('F')) feed_mm_min_ = words.get('F', feed_mm_min_);
+  double linear2 = 0.0, angular2 = 0.0;
+  for (std::size_t k = 0; k < 3; ++k) linear2 += std::pow(target[k] - position_[k], 2);
+  for (std::size_t k = 3; k < 5; ++k) angular2 += std::pow(target[k] - position_[k], 2);
+  const double extruded = std::abs(target[5] - position_[5]);
+  double seconds = 0.0;
+  if (inverse_time_) {
+    seconds = feed_mm_min_ > 0.0 ? 60.0 / feed_mm_min_ : 0.0;
+  } else {
+    // Marlin's feed rule: F is XYZ length per minute; degrees when only rotary axes move;
+    // the E length for an extrusion-only move.
+    const double speed = feed_mm_min_ / 60.0;
+    if (linear2 > 0.0) {
+      seconds = trapezoid_seconds(std::sqrt(linear2), speed, config_.linear_acceleration_mm_s2);
+    } else if (angular2 > 0.0) {
+      seconds = trapezoid_seconds(std::sqrt(angular2), speed, config_.rotary_acceleration_deg_s2);
+    } else {
+      seconds = trapezoid_seconds(extruded, speed, config_.extruder_acceleration_mm_s2);
+    }
+  }
+  position_ = target;
+  if (seconds <= 0.0) return Step::done;
+  if (starving_ && planner_.empty()) ++stats_.underruns;
+  starving_ = false;
+  job_started_ = true;
+  const Seconds start = planner_.empty() ? now : planner_.back().end_time;
+  planner_.push_back({start + seconds});
+  return Step::done;
+}
+
+}  // namespace trunnion::hal::sim
