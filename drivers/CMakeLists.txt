@@ -1,0 +1,5 @@
+# Board protocols over hal byte streams. Above hal (and hal/sim, for the simulated board's
+# profile-based configuration) and machine_profiles.
+trunnion_library(trunnion_drivers
+  SOURCES marlin_reply.cpp line_streamer.cpp stream_session.cpp board_profile.cpp
+  DEPENDS trunnion_hal trunnion_hal_sim trunnion_profiles fmt::fmt)

@@ -1,5 +1,7 @@
-// A real serial port: opened and configured by libserialport (baud, 8N1, no flow control),
-// then its descriptor driven by asio like any other.
+// A serial port: opened and configured by libserialport (baud, 8N1, no flow control), then
+// its descriptor driven by asio like any other. Pseudo-terminals (/dev/pts/N, or a symlink to
+// one such as trunnion-simboard's) get the same settings through termios: libserialport 0.1.1
+// looks every port up in sysfs, where ptys have no entry, and refuses them.
 #pragma once
 
 #include <boost/asio/io_context.hpp>
@@ -22,7 +24,7 @@ class SerialPort final : public DescriptorStream {
 
  private:
   SerialPort(boost::asio::io_context& io, sp_port* port, int fd);
-  sp_port* port_;
+  sp_port* port_;  // null for a pty, whose descriptor this object owns
 };
 
 }  // namespace trunnion::hal

@@ -1,2 +1,5 @@
 add_executable(trunnion trunnion/main.cpp)
 target_link_libraries(trunnion PRIVATE trunnion_host CLI11::CLI11)
+
+add_executable(trunnion-simboard trunnion-simboard/main.cpp)
+target_link_libraries(trunnion-simboard PRIVATE trunnion_drivers trunnion_hal_sim CLI11::CLI11)

@@ -431,6 +431,8 @@ MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
     switch (words.code) {
       case 0:
       case 1:
+        // A move waits for room in the planner, with keep-alives like any busy command.
+        if (planner_.size() >= config_.planner_blocks) return keep_alive();
         return move(command, now);
       case 4:
         return Step::done;
@@ -544,7 +546,6 @@ MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
 }
 
 MarlinBoard::Step MarlinBoard::move(const Command& command, Seconds now) {
-  if (planner_.size() >= config_.planner_blocks) return Step::wait;  // ok when it gets in
   const Words words = parse_words(command.text);
   const char letters[kJoints] = {'X', 'Y', 'Z', config_.tilt_letter, 'C', 'E'};
   JointPosition target = position_;

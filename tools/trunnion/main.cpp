@@ -5,6 +5,7 @@
 #include "host/kin_command.hpp"
 #include "host/plan_command.hpp"
 #include "host/profile_command.hpp"
+#include "host/stream_command.hpp"
 #include "machine_profiles/profile.hpp"
 
 namespace {
@@ -96,6 +97,37 @@ int main(int argc, char** argv) {
     if (translation.size() == 3)
       request.translation_mm = {translation[0], translation[1], translation[2]};
     status = trunnion::host::plan_job(*p, request, std::cout, std::cerr);
+  });
+
+  CLI::App* stream =
+      app.add_subcommand("stream",
+                         "Stream a G-code file to the board; exit 0 when every line was "
+                         "acknowledged");
+  std::string stream_profile, stream_dialect, stream_port, stream_file;
+  unsigned stream_baud = 0;
+  stream->add_option("--profile,-p", stream_profile, "Machine profile")
+      ->required()
+      ->check(CLI::ExistingFile);
+  stream->add_option("--dialect", stream_dialect, "Board dialect (the profile's unless given)")
+      ->check(CLI::IsMember({"marlin", "reprapfirmware", "grblhal"}));
+  stream->add_option("--port", stream_port, "Serial port (the profile's unless given)");
+  stream->add_option("--baud", stream_baud, "Baud rate (the profile's unless given)");
+  stream->add_option("file", stream_file, "G-code file")->required()->check(CLI::ExistingFile);
+  stream->callback([&] {
+    auto p = load_or_report(stream_profile);
+    if (!p) {
+      status = 1;
+      return;
+    }
+    trunnion::host::StreamRequest stream_request;
+    stream_request.gcode = stream_file;
+    if (!stream_port.empty()) stream_request.port = stream_port;
+    if (stream_baud != 0) stream_request.baud = stream_baud;
+    if (stream_dialect == "marlin") stream_request.dialect = trunnion::profile::Dialect::marlin;
+    if (stream_dialect == "reprapfirmware")
+      stream_request.dialect = trunnion::profile::Dialect::reprapfirmware;
+    if (stream_dialect == "grblhal") stream_request.dialect = trunnion::profile::Dialect::grblhal;
+    status = trunnion::host::stream_gcode(*p, stream_request, std::cerr);
   });
 
   try {

@@ -1,0 +1,272 @@
+#include "drivers/line_streamer.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+
+#include "drivers/marlin_reply.hpp"
+
+namespace trunnion::drivers {
+namespace {
+
+std::string_view trim(std::string_view text) {
+  while (!text.empty() && static_cast<unsigned char>(text.front()) <= ' ') text.remove_prefix(1);
+  while (!text.empty() && static_cast<unsigned char>(text.back()) <= ' ') text.remove_suffix(1);
+  return text;
+}
+
+}  // namespace
+
+int line_checksum(std::string_view bytes) {
+  int sum = 0;
+  for (char c : bytes) sum ^= static_cast<unsigned char>(c);
+  return sum;
+}
+
+std::string numbered_line(long number, std::string_view command) {
+  std::string line = fmt::format("N{} {}", number, command);
+  return fmt::format("{}*{}", line, line_checksum(line));
+}
+
+PreparedGcode prepare_gcode(std::string_view text, std::size_t max_line_length) {
+  PreparedGcode prepared;
+  std::size_t line_number = 0;
+  while (!text.empty()) {
+    const std::size_t end = text.find('\n');
+    std::string_view line = text.substr(0, end);
+    text = end == std::string_view::npos ? std::string_view{} : text.substr(end + 1);
+    ++line_number;
+    line = trim(line.substr(0, line.find(';')));
+    if (line.empty()) continue;
+    // The largest number the stream will give a line is the command count; allow for it.
+    const std::string numbered =
+        numbered_line(static_cast<long>(prepared.commands.size() + 1), line);
+    if (numbered.size() > max_line_length) {
+      prepared.errors.push_back(
+          fmt::format("line {}: {} characters once numbered and checksummed; the board takes {}",
+                      line_number, numbered.size(), max_line_length));
+    }
+    prepared.commands.emplace_back(line);
+    prepared.source_lines.push_back(line_number);
+  }
+  return prepared;
+}
+
+LineStreamer::LineStreamer(std::vector<std::string> commands, StreamerConfig config)
+    : config_(config) {
+  // Line 0 is `M110`: Marlin takes an M110 line whatever its number and continues from it,
+  // so the stream starts cleanly after any earlier session.
+  commands_.reserve(commands.size() + 1);
+  commands_.emplace_back("M110");
+  for (std::string& command : commands) commands_.push_back(std::move(command));
+}
+
+void LineStreamer::fail(std::string message) {
+  if (state_ != StreamState::streaming) return;
+  state_ = StreamState::failed;
+  failure_ = std::move(message);
+}
+
+void LineStreamer::link_lost(std::string_view reason) {
+  fail(fmt::format("the link to the board was lost ({}) after {} of {} lines were confirmed",
+                   reason, confirmed_lines(), total_lines()));
+}
+
+void LineStreamer::emergency_stop() {
+  stop_requested_ = true;
+}
+
+bool LineStreamer::window_open() const {
+  // With ADVANCED_OK every ok names the last line the board took, so the lines in flight are
+  // counted exactly; otherwise each ok retires the oldest transmission.
+  if (advanced_ok_) return next_ - 1 - confirmed_ < static_cast<long>(config_.window);
+  return in_flight_.size() < config_.window;
+}
+
+void LineStreamer::confirm(long number) {
+  if (number <= confirmed_) return;
+  confirmed_ = std::min(number, high_water_ - 1);
+  pokes_unanswered_ = 0;
+  if (confirmed_ >= static_cast<long>(commands_.size()) - 1) state_ = StreamState::done;
+}
+
+std::string LineStreamer::next_bytes(Seconds now) {
+  if (stop_requested_) {
+    // Out of band: no number, no checksum, no window. Marlin's EMERGENCY_PARSER acts on
+    // it as the bytes arrive, ahead of its full buffer.
+    stop_requested_ = false;
+    if (state_ == StreamState::streaming || state_ == StreamState::done) {
+      state_ = StreamState::stopped;
+      failure_ = "emergency stop (M112) sent";
+    }
+    stats_.bytes_sent += 5;
+    return "M112\n";
+  }
+  if (state_ != StreamState::streaming) return {};
+  std::string bytes;
+  if (poke_due_) {
+    poke_due_ = false;
+    poke_in_flight_ = true;
+    in_flight_.push_back({-1});
+    ++stats_.pokes;
+    bytes = "M105\n";
+  }
+  if (poke_in_flight_) {
+    stats_.bytes_sent += bytes.size();
+    return bytes;  // hold the stream until the board shows it is alive
+  }
+  const bool was_idle = in_flight_.empty();
+  while (next_ < static_cast<long>(commands_.size()) && window_open()) {
+    const std::string line = numbered_line(next_, commands_[static_cast<std::size_t>(next_)]);
+    bytes += line;
+    bytes += '\n';
+    in_flight_.push_back({next_});
+    ++stats_.lines_sent;
+    if (next_ < high_water_) ++stats_.lines_resent;
+    ++next_;
+    high_water_ = std::max(high_water_, next_);
+  }
+  if (was_idle && !bytes.empty()) last_activity_ = now;
+  stats_.bytes_sent += bytes.size();
+  return bytes;
+}
+
+void LineStreamer::on_ok(const MarlinReply& reply) {
+  ++stats_.oks;
+  const bool poke_outstanding = std::any_of(in_flight_.begin(), in_flight_.end(),
+                                            [](const Transmission& t) { return t.number < 0; });
+  if (reply.temperatures && poke_outstanding) {
+    // The poke's answer: the board is alive and has answered everything sent before it,
+    // so transmissions still counted in flight lost their ok (or never arrived). Resend
+    // from the first line not confirmed; a line it already has is a duplicate, dropped
+    // with an ok.
+    while (!in_flight_.empty()) {
+      const bool poke = in_flight_.front().number < 0;
+      in_flight_.pop_front();
+      if (poke) break;
+    }
+    poke_in_flight_ = std::any_of(in_flight_.begin(), in_flight_.end(),
+                                  [](const Transmission& t) { return t.number < 0; });
+    pokes_unanswered_ = 0;
+    error_oks_expected_ = 0;
+    stale_resends_expected_ = 0;
+    if (confirmed_ + 1 < next_) next_ = confirmed_ + 1;
+    return;
+  }
+  std::optional<Transmission> answered;
+  if (!in_flight_.empty()) {
+    answered = in_flight_.front();
+    in_flight_.pop_front();
+  }
+  if (reply.line || reply.buffer_free) advanced_ok_ = true;
+  if (advanced_ok_) {
+    // Every ok names the board's progress; an ok without N (after a line error) says nothing.
+    error_oks_expected_ = 0;
+    if (reply.line) confirm(*reply.line);
+    return;
+  }
+  if (error_oks_expected_ > 0) {
+    --error_oks_expected_;  // the ok after Error/Resend confirms nothing
+    return;
+  }
+  if (answered && answered->number >= 0) confirm(answered->number);
+}
+
+void LineStreamer::on_resend(long number) {
+  if (number < 1 || number > high_water_) {
+    // A board asking for a line never sent is not in our numbering (e.g. it rebooted).
+    fail(fmt::format("the board asked for line {}, but only lines 1..{} were sent", number,
+                     high_water_ - 1));
+    return;
+  }
+  if (number == rewind_target_ && stale_resends_expected_ > 0) {
+    // Lines already on the wire when we rewound fail their number check one by one and
+    // each asks for the same line again: answered already.
+    --stale_resends_expected_;
+    ++stats_.stale_resends_ignored;
+    return;
+  }
+  ++stats_.resend_requests;
+  // Resend from the asked line, keeping the numbers. The board's last line is number-1.
+  rewind_target_ = number;
+  stale_resends_expected_ = in_flight_.empty() ? 0 : in_flight_.size() - 1;
+  next_ = number;
+  confirmed_ = std::min(confirmed_, number - 1);
+}
+
+void LineStreamer::on_reply(std::string_view line, Seconds now) {
+  if (state_ != StreamState::streaming) return;
+  const MarlinReply reply = parse_marlin_reply(line);
+  last_activity_ = now;
+  switch (reply.kind) {
+    case ReplyKind::ok:
+      on_ok(reply);
+      break;
+    case ReplyKind::resend:
+      on_resend(*reply.line);
+      break;
+    case ReplyKind::line_error:
+      ++stats_.line_errors;
+      ++error_oks_expected_;
+      break;
+    case ReplyKind::error:
+      if (reply.halted) {
+        fail(fmt::format("the board halted: \"{}\"", reply.text));
+        break;
+      }
+      ++stats_.board_errors;
+      // Marlin answers the command with its ok as usual after such an error.
+      board_error_messages_.push_back(
+          fmt::format("after line {}: {}", std::max(0L, confirmed_), reply.text));
+      break;
+    case ReplyKind::busy:
+      ++stats_.busy_replies;  // the board is working on a long command: the timeout restarts
+      break;
+    case ReplyKind::start:
+      // `start` before the board's first ok is its boot banner (many boards reboot when
+      // the port opens, or the banner waited in the pty): whatever was sent before may
+      // have been lost in the boot, so the stream begins again. After an ok, the board
+      // reset and lost its buffer, planner and position: nothing more may be sent.
+      if (stats_.oks == 0) {
+        next_ = 0;
+        in_flight_.clear();
+        error_oks_expected_ = 0;
+        stale_resends_expected_ = 0;
+      } else {
+        fail(
+            fmt::format("the board reset (it printed 'start') after {} of {} lines were "
+                        "confirmed; streaming stopped, nothing more was sent",
+                        confirmed_lines(), total_lines()));
+      }
+      break;
+    default:
+      break;
+  }
+}
+
+std::optional<Seconds> LineStreamer::deadline() const {
+  if (state_ != StreamState::streaming) return std::nullopt;
+  const bool awaiting = !in_flight_.empty() || poke_in_flight_ || confirmed_ + 1 < next_;
+  if (!awaiting) return std::nullopt;
+  return last_activity_ + config_.reply_timeout_s;
+}
+
+void LineStreamer::on_time(Seconds now) {
+  const std::optional<Seconds> due = deadline();
+  if (!due || now < *due) return;
+  ++stats_.timeouts;
+  last_activity_ = now;
+  if (pokes_unanswered_ >= config_.max_pokes) {
+    fail(
+        fmt::format("no reply from the board for {:.1f} s after {} pokes with M105; {} of {} "
+                    "lines confirmed",
+                    config_.reply_timeout_s * (config_.max_pokes + 1), config_.max_pokes,
+                    confirmed_lines(), total_lines()));
+    return;
+  }
+  ++pokes_unanswered_;
+  poke_due_ = true;
+  poke_in_flight_ = false;
+}
+
+}  // namespace trunnion::drivers

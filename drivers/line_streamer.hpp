@@ -1,0 +1,116 @@
+// The Marlin line-protocol streamer, pure: fed the board's reply lines and the time, asked
+// for the bytes to send next. No threads, no sockets; StreamSession (stream_session.hpp)
+// drives it over a ByteStream. The rules, with the Marlin behaviour each relies on, are in
+// docs/links.md.
+#pragma once
+
+#include <cstdint>
+#include <deque>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace trunnion::drivers {
+
+using Seconds = double;
+
+// The commands of a G-code text as the board should get them: comments and blank lines
+// gone, each with the line of the file it came from. `errors` names lines the board could
+// never take (too long once numbered and checksummed).
+struct PreparedGcode {
+  std::vector<std::string> commands;
+  std::vector<std::size_t> source_lines;  // 1-based, per command
+  std::vector<std::string> errors;
+};
+PreparedGcode prepare_gcode(std::string_view text, std::size_t max_line_length = 95);
+
+// `N<number> <command>*<checksum>`: the checksum is the XOR of every byte before '*'.
+std::string numbered_line(long number, std::string_view command);
+int line_checksum(std::string_view bytes);
+
+struct StreamerConfig {
+  std::size_t window = 4;         // lines in flight: Marlin's BUFSIZE
+  Seconds reply_timeout_s = 5.0;  // silence that makes the streamer poke
+  int max_pokes = 3;              // unanswered pokes in a row before it gives up
+};
+
+struct StreamerStatistics {
+  std::uint64_t lines_sent = 0;    // transmissions of numbered lines, resends included
+  std::uint64_t lines_resent = 0;  // transmissions of a line sent before
+  std::uint64_t bytes_sent = 0;
+  std::uint64_t resend_requests = 0;  // honoured
+  std::uint64_t stale_resends_ignored = 0;
+  std::uint64_t line_errors = 0;  // checksum, line number... (each followed by a resend)
+  std::uint64_t timeouts = 0;
+  std::uint64_t pokes = 0;
+  std::uint64_t busy_replies = 0;
+  std::uint64_t oks = 0;
+  std::uint64_t board_errors = 0;  // errors that are not about the line
+};
+
+enum class StreamState { streaming, done, failed, stopped };
+
+class LineStreamer {
+ public:
+  LineStreamer(std::vector<std::string> commands, StreamerConfig config = {});
+
+  // A reply line from the board (without its newline), received at `now`.
+  void on_reply(std::string_view line, Seconds now);
+  // The bytes to write now; empty when the window is full or nothing is left.
+  std::string next_bytes(Seconds now);
+  // Time passes: a timeout may make the streamer poke or give up.
+  void on_time(Seconds now);
+  // When on_time() next has something to decide, if anything is awaited.
+  std::optional<Seconds> deadline() const;
+  // Emergency stop: the next bytes are `M112` alone, ahead of anything queued; then
+  // nothing more is sent.
+  void emergency_stop();
+  // The link went away: the stream fails with `reason`.
+  void link_lost(std::string_view reason);
+
+  StreamState state() const { return state_; }
+  const std::string& failure() const { return failure_; }
+  // Errors the board reported about commands (soft limits...): the stream completes, but
+  // the job did not run as written.
+  const std::vector<std::string>& board_errors() const { return board_error_messages_; }
+  std::size_t total_lines() const { return commands_.size() - 1; }
+  // Lines the board is known to have taken, in order from the first.
+  std::size_t confirmed_lines() const {
+    return confirmed_ < 0 ? 0 : static_cast<std::size_t>(confirmed_);
+  }
+  const StreamerStatistics& statistics() const { return stats_; }
+  bool uses_advanced_ok() const { return advanced_ok_; }
+
+ private:
+  struct Transmission {
+    long number;  // -1: the M105 poke
+  };
+  void fail(std::string message);
+  void on_ok(const struct MarlinReply& reply);
+  void on_resend(long number);
+  bool window_open() const;
+  void confirm(long number);
+
+  std::vector<std::string> commands_;  // [0] is the M110 that sets the line number
+  StreamerConfig config_;
+  StreamState state_ = StreamState::streaming;
+  std::string failure_;
+  std::vector<std::string> board_error_messages_;
+  StreamerStatistics stats_;
+  long next_ = 0;                       // number of the next line to send
+  long high_water_ = 0;                 // one past the highest number ever sent
+  long confirmed_ = -1;                 // highest number the board is known to have taken
+  std::deque<Transmission> in_flight_;  // sent, no ok yet, in order
+  bool advanced_ok_ = false;
+  std::uint64_t error_oks_expected_ = 0;  // oks that answer a line error, not a command
+  long rewind_target_ = -1;
+  std::uint64_t stale_resends_expected_ = 0;
+  bool poke_due_ = false;
+  bool poke_in_flight_ = false;
+  int pokes_unanswered_ = 0;
+  Seconds last_activity_ = 0.0;
+  bool stop_requested_ = false;
+};
+
+}  // namespace trunnion::drivers

@@ -1,0 +1,104 @@
+#include "drivers/stream_session.hpp"
+
+#include <boost/asio/error.hpp>
+
+namespace trunnion::drivers {
+
+StreamSession::StreamSession(hal::ByteStream& stream, hal::Clock& clock, LineStreamer& streamer)
+    : stream_(stream), clock_(clock), streamer_(streamer) {}
+
+StreamSession::~StreamSession() {
+  *alive_ = false;
+  if (timer_) clock_.cancel(*timer_);
+}
+
+void StreamSession::start(std::function<void()> finished, std::function<void()> progress) {
+  on_finished_ = std::move(finished);
+  on_progress_ = std::move(progress);
+  read();
+  pump();
+}
+
+void StreamSession::emergency_stop() {
+  streamer_.emergency_stop();
+  pump();
+}
+
+void StreamSession::read() {
+  std::weak_ptr<bool> alive = alive_;
+  stream_.async_read_some(
+      buffer_, [this, alive](const boost::system::error_code& ec, std::size_t n) {
+        if (alive.expired()) return;
+        if (ec) {
+          if (ec != boost::asio::error::operation_aborted) {
+            streamer_.link_lost(hal::is_disconnect(ec) ? "the board's end closed" : ec.message());
+          }
+          check_finished();
+          return;
+        }
+        const hal::Seconds now = clock_.now();
+        for (std::size_t i = 0; i < n; ++i) {
+          const char c = static_cast<char>(buffer_[i]);
+          if (c == '\n' || c == '\r') {
+            if (!partial_line_.empty()) streamer_.on_reply(partial_line_, now);
+            partial_line_.clear();
+          } else if (partial_line_.size() < 4096) {  // a babbling board cannot exhaust memory
+            partial_line_.push_back(c);
+          }
+        }
+        if (on_progress_ && streamer_.confirmed_lines() != last_confirmed_) {
+          last_confirmed_ = streamer_.confirmed_lines();
+          on_progress_();
+        }
+        pump();
+        if (streamer_.state() == StreamState::streaming || write_busy_) read();
+      });
+}
+
+void StreamSession::pump() {
+  if (!write_busy_ && !finished_) {
+    writing_ = streamer_.next_bytes(clock_.now());
+    if (!writing_.empty()) {
+      write_busy_ = true;
+      std::weak_ptr<bool> alive = alive_;
+      stream_.async_write(
+          std::span(reinterpret_cast<const std::uint8_t*>(writing_.data()), writing_.size()),
+          [this, alive](const boost::system::error_code& ec, std::size_t) {
+            if (alive.expired()) return;
+            write_busy_ = false;
+            if (ec && ec != boost::asio::error::operation_aborted) {
+              streamer_.link_lost(hal::is_disconnect(ec) ? "the board's end closed" : ec.message());
+            }
+            pump();
+          });
+    }
+  }
+  schedule();
+  check_finished();
+}
+
+void StreamSession::schedule() {
+  const std::optional<hal::Seconds> due = streamer_.deadline();
+  if (due == timer_at_) return;
+  if (timer_) clock_.cancel(*timer_);
+  timer_.reset();
+  timer_at_ = due;
+  if (!due) return;
+  timer_ = clock_.call_at(*due, [this] {
+    timer_.reset();
+    timer_at_.reset();
+    streamer_.on_time(clock_.now());
+    pump();
+  });
+}
+
+void StreamSession::check_finished() {
+  if (finished_ || write_busy_ || streamer_.state() == StreamState::streaming) return;
+  finished_ = true;
+  if (timer_) clock_.cancel(*timer_);
+  timer_.reset();
+  timer_at_.reset();
+  if (on_finished_) on_finished_();
+}
+
+}  // namespace trunnion::drivers

@@ -1,0 +1,55 @@
+// Drives a LineStreamer over a ByteStream on a Clock: reads reply bytes into lines, writes
+// what the streamer asks for (one write at a time), and wakes it at its deadlines. Thin on
+// purpose: every decision is the streamer's.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+
+#include "drivers/line_streamer.hpp"
+#include "hal/byte_stream.hpp"
+#include "hal/clock.hpp"
+
+namespace trunnion::drivers {
+
+class StreamSession {
+ public:
+  StreamSession(hal::ByteStream& stream, hal::Clock& clock, LineStreamer& streamer);
+  ~StreamSession();
+  StreamSession(const StreamSession&) = delete;
+  StreamSession& operator=(const StreamSession&) = delete;
+
+  // `finished` runs once, when the streamer is no longer streaming and its last bytes
+  // are written. `progress` (optional) runs whenever more lines are confirmed.
+  void start(std::function<void()> finished, std::function<void()> progress = {});
+  // M112 on the wire as soon as the current write (at most one line batch) is out.
+  void emergency_stop();
+  bool finished() const { return finished_; }
+
+ private:
+  void read();
+  void pump();
+  void schedule();
+  void check_finished();
+
+  hal::ByteStream& stream_;
+  hal::Clock& clock_;
+  LineStreamer& streamer_;
+  std::array<std::uint8_t, 1024> buffer_{};
+  std::string partial_line_;
+  std::string writing_;
+  bool write_busy_ = false;
+  bool finished_ = false;
+  std::size_t last_confirmed_ = 0;
+  std::optional<hal::TimerId> timer_;
+  std::optional<hal::Seconds> timer_at_;
+  std::function<void()> on_finished_;
+  std::function<void()> on_progress_;
+  std::shared_ptr<bool> alive_ = std::make_shared<bool>(true);
+};
+
+}  // namespace trunnion::drivers

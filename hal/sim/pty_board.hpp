@@ -1,0 +1,23 @@
+// trunnion-simboard's body: the simulated board on a pseudo-terminal, in real time, until a
+// SIGINT or SIGTERM.
+#pragma once
+
+#include <filesystem>
+#include <optional>
+#include <ostream>
+
+#include "hal/sim/marlin_board.hpp"
+
+namespace trunnion::hal::sim {
+
+struct PtyBoardOptions {
+  std::filesystem::path link_path;  // symlink to the pty slave, for clients to open
+  BoardConfig board;
+  std::optional<std::filesystem::path> log_path;
+  double reconnect_delay_s = 1.0;  // after a disconnect fault, a new pty appears at link_path
+};
+
+// Returns the process exit status; reports what went wrong on `err`.
+int serve_board_on_pty(const PtyBoardOptions& options, std::ostream& err);
+
+}  // namespace trunnion::hal::sim

@@ -1,0 +1,49 @@
+// trunnion-simboard: the simulated motor board on a pty, for any serial client. Thin: the
+// board and its pty live in hal/sim, the profile's limits come through drivers/.
+#include <CLI/CLI.hpp>
+#include <iostream>
+
+#include "drivers/board_profile.hpp"
+#include "hal/sim/fault_spec.hpp"
+#include "hal/sim/pty_board.hpp"
+#include "machine_profiles/profile.hpp"
+
+int main(int argc, char** argv) {
+  CLI::App app{"trunnion-simboard: a simulated motor board on a pseudo-terminal"};
+  std::string link_path, dialect = "marlin", faults, log_path, profile_path;
+  unsigned baud = 115200;
+  std::uint64_t seed = 1;
+  app.add_option("--pty", link_path, "Symlink to create for the pty (clients open this)")
+      ->required();
+  app.add_option("--dialect", dialect, "Firmware dialect to simulate")
+      ->check(CLI::IsMember({"marlin"}));
+  app.add_option("--baud", baud, "Baud the board is configured for (a pty carries any)");
+  app.add_option("--faults", faults,
+                 "Faults: corrupt=R,drop=R,resend=R,lose-ok=R,stall-after=N,reset-after=N,"
+                 "disconnect-after=N");
+  app.add_option("--log", log_path, "Write one line per executed command here");
+  app.add_option("--seed", seed, "Seed of the fault generator");
+  app.add_option("--profile", profile_path, "Machine profile for soft limits and acceleration")
+      ->check(CLI::ExistingFile);
+  CLI11_PARSE(app, argc, argv);
+
+  trunnion::hal::sim::PtyBoardOptions options;
+  options.link_path = link_path;
+  if (!profile_path.empty()) {
+    trunnion::profile::LoadResult loaded = trunnion::profile::load_profile(profile_path);
+    if (!loaded.profile) {
+      std::cerr << trunnion::format_diagnostics(loaded.errors);
+      return 1;
+    }
+    options.board = trunnion::drivers::simulated_board_config(*loaded.profile);
+  }
+  const trunnion::hal::sim::FaultSpecResult parsed = trunnion::hal::sim::parse_fault_spec(faults);
+  if (!parsed.spec) {
+    std::cerr << "trunnion-simboard: --faults: " << parsed.error << '\n';
+    return 2;
+  }
+  options.board.faults = *parsed.spec;
+  options.board.seed = seed;
+  if (!log_path.empty()) options.log_path = log_path;
+  return trunnion::hal::sim::serve_board_on_pty(options, std::cerr);
+}
