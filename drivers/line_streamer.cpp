@@ -76,11 +76,19 @@ void LineStreamer::emergency_stop() {
   stop_requested_ = true;
 }
 
-bool LineStreamer::window_open() const {
+bool LineStreamer::window_open(std::size_t line_bytes) const {
+  // Bytes first, as Repetier-Host counts its "receive cache": lines the board cannot take
+  // yet wait in its serial buffer, and what overflows it is lost.
+  if (in_flight_bytes_ + line_bytes > config_.receive_buffer_bytes) return false;
   // With ADVANCED_OK every ok names the last line the board took, so the lines in flight are
   // counted exactly; otherwise each ok retires the oldest transmission.
   if (advanced_ok_) return next_ - 1 - confirmed_ < static_cast<long>(config_.window);
   return in_flight_.size() < config_.window;
+}
+
+void LineStreamer::pop_front_transmission() {
+  in_flight_bytes_ -= in_flight_.front().bytes;
+  in_flight_.pop_front();
 }
 
 void LineStreamer::confirm(long number) {
@@ -106,21 +114,28 @@ std::string LineStreamer::next_bytes(Seconds now) {
   std::string bytes;
   if (poke_due_) {
     poke_due_ = false;
-    poke_in_flight_ = true;
-    in_flight_.push_back({-1});
+    // The leading newline ends whatever half line the board holds (a line whose newline
+    // was corrupted), so the poke is read on its own; Marlin skips empty lines.
+    bytes = "\nM105\n";
+    in_flight_.push_back({-1, bytes.size()});
+    in_flight_bytes_ += bytes.size();
     ++stats_.pokes;
-    bytes = "M105\n";
   }
-  if (poke_in_flight_) {
+  if (poke_in_flight()) {
     stats_.bytes_sent += bytes.size();
     return bytes;  // hold the stream until the board shows it is alive
   }
   const bool was_idle = in_flight_.empty();
-  while (next_ < static_cast<long>(commands_.size()) && window_open()) {
-    const std::string line = numbered_line(next_, commands_[static_cast<std::size_t>(next_)]);
+  // Only the M110 until the board has answered it: a board that boots as the port opens
+  // loses what arrives meanwhile, and repeating an M110 is harmless where a move is not.
+  const long limit = confirmed_ < 0 ? 1 : static_cast<long>(commands_.size());
+  while (next_ < limit) {
+    const std::string line =
+        numbered_line(next_, commands_[static_cast<std::size_t>(next_)]) + '\n';
+    if (!window_open(line.size())) break;
     bytes += line;
-    bytes += '\n';
-    in_flight_.push_back({next_});
+    in_flight_.push_back({next_, line.size()});
+    in_flight_bytes_ += line.size();
     ++stats_.lines_sent;
     if (next_ < high_water_) ++stats_.lines_resent;
     ++next_;
@@ -131,38 +146,49 @@ std::string LineStreamer::next_bytes(Seconds now) {
   return bytes;
 }
 
+bool LineStreamer::poke_in_flight() const {
+  return std::any_of(in_flight_.begin(), in_flight_.end(),
+                     [](const Transmission& t) { return t.number < 0; });
+}
+
+void LineStreamer::poke_answered() {
+  // The board is alive and has answered everything sent before the poke, so transmissions
+  // still counted ahead of it lost their ok (or never arrived). Resend from the first line
+  // not confirmed; a line the board already has is a duplicate, dropped with an ok. Any
+  // earlier poke that went unanswered (garbled, dropped) is settled by this answer too.
+  while (poke_in_flight()) pop_front_transmission();
+  pokes_unanswered_ = 0;
+  error_oks_expected_ = 0;
+  stale_resends_expected_ = 0;
+  if (confirmed_ + 1 < next_) next_ = confirmed_ + 1;
+}
+
 void LineStreamer::on_ok(const MarlinReply& reply) {
   ++stats_.oks;
-  const bool poke_outstanding = std::any_of(in_flight_.begin(), in_flight_.end(),
-                                            [](const Transmission& t) { return t.number < 0; });
-  if (reply.temperatures && poke_outstanding) {
-    // The poke's answer: the board is alive and has answered everything sent before it,
-    // so transmissions still counted in flight lost their ok (or never arrived). Resend
-    // from the first line not confirmed; a line it already has is a duplicate, dropped
-    // with an ok.
-    while (!in_flight_.empty()) {
-      const bool poke = in_flight_.front().number < 0;
-      in_flight_.pop_front();
-      if (poke) break;
-    }
-    poke_in_flight_ = std::any_of(in_flight_.begin(), in_flight_.end(),
-                                  [](const Transmission& t) { return t.number < 0; });
-    pokes_unanswered_ = 0;
-    error_oks_expected_ = 0;
-    stale_resends_expected_ = 0;
-    if (confirmed_ + 1 < next_) next_ = confirmed_ + 1;
+  if (!in_flight_.empty() && (reply.temperatures || in_flight_.front().number < 0) &&
+      poke_in_flight()) {
+    // The answer to M105 (or, its bytes garbled on the way, some other ok in its place).
+    poke_answered();
     return;
   }
   std::optional<Transmission> answered;
   if (!in_flight_.empty()) {
     answered = in_flight_.front();
-    in_flight_.pop_front();
+    pop_front_transmission();
   }
   if (reply.line || reply.buffer_free) advanced_ok_ = true;
   if (advanced_ok_) {
     // Every ok names the board's progress; an ok without N (after a line error) says nothing.
     error_oks_expected_ = 0;
-    if (reply.line) confirm(*reply.line);
+    if (!reply.line) return;
+    confirm(*reply.line);
+    // The board works in order: transmissions of lines up to this one still counted at the
+    // front were answered already or lost (a dropped line, a lost ok). Without this they
+    // would hold the window shut until a timeout.
+    while (!in_flight_.empty() && in_flight_.front().number >= 0 &&
+           in_flight_.front().number <= *reply.line) {
+      pop_front_transmission();
+    }
     return;
   }
   if (error_oks_expected_ > 0) {
@@ -189,7 +215,10 @@ void LineStreamer::on_resend(long number) {
   ++stats_.resend_requests;
   // Resend from the asked line, keeping the numbers. The board's last line is number-1.
   rewind_target_ = number;
-  stale_resends_expected_ = in_flight_.empty() ? 0 : in_flight_.size() - 1;
+  // Each later line already on the wire will fail its number check and ask again.
+  stale_resends_expected_ = static_cast<std::uint64_t>(
+      std::count_if(in_flight_.begin(), in_flight_.end(),
+                    [number](const Transmission& t) { return t.number > number; }));
   next_ = number;
   confirmed_ = std::min(confirmed_, number - 1);
 }
@@ -230,6 +259,7 @@ void LineStreamer::on_reply(std::string_view line, Seconds now) {
       if (stats_.oks == 0) {
         next_ = 0;
         in_flight_.clear();
+        in_flight_bytes_ = 0;
         error_oks_expected_ = 0;
         stale_resends_expected_ = 0;
       } else {
@@ -244,9 +274,18 @@ void LineStreamer::on_reply(std::string_view line, Seconds now) {
   }
 }
 
+std::string LineStreamer::describe() const {
+  return fmt::format(
+      "next line {}, confirmed {}, highest sent {}, {} transmissions in flight ({} bytes), "
+      "poke {}, {} stale resends expected, {} error oks expected",
+      next_, confirmed_, high_water_ - 1, in_flight_.size(), in_flight_bytes_,
+      poke_in_flight() ? "in flight" : (poke_due_ ? "due" : "none"), stale_resends_expected_,
+      error_oks_expected_);
+}
+
 std::optional<Seconds> LineStreamer::deadline() const {
   if (state_ != StreamState::streaming) return std::nullopt;
-  const bool awaiting = !in_flight_.empty() || poke_in_flight_ || confirmed_ + 1 < next_;
+  const bool awaiting = !in_flight_.empty() || confirmed_ + 1 < next_;
   if (!awaiting) return std::nullopt;
   return last_activity_ + config_.reply_timeout_s;
 }
@@ -266,7 +305,6 @@ void LineStreamer::on_time(Seconds now) {
   }
   ++pokes_unanswered_;
   poke_due_ = true;
-  poke_in_flight_ = false;
 }
 
 }  // namespace trunnion::drivers

@@ -30,7 +30,11 @@ std::string numbered_line(long number, std::string_view command);
 int line_checksum(std::string_view bytes);
 
 struct StreamerConfig {
-  std::size_t window = 4;         // lines in flight: Marlin's BUFSIZE
+  std::size_t window = 4;  // lines in flight: Marlin's BUFSIZE
+  // Bytes in flight: what the board's serial buffer holds while its command buffer is full
+  // (Marlin's RX_BUFFER_SIZE: 128 on AVR boards, 256 or more on 32-bit ones; a ring buffer
+  // keeps one byte free).
+  std::size_t receive_buffer_bytes = 255;
   Seconds reply_timeout_s = 5.0;  // silence that makes the streamer poke
   int max_pokes = 3;              // unanswered pokes in a row before it gives up
 };
@@ -81,15 +85,21 @@ class LineStreamer {
   }
   const StreamerStatistics& statistics() const { return stats_; }
   bool uses_advanced_ok() const { return advanced_ok_; }
+  // The bookkeeping in one line, for failure reports and debugging.
+  std::string describe() const;
 
  private:
   struct Transmission {
-    long number;  // -1: the M105 poke
+    long number;        // -1: the M105 poke
+    std::size_t bytes;  // with its newline
   };
   void fail(std::string message);
   void on_ok(const struct MarlinReply& reply);
   void on_resend(long number);
-  bool window_open() const;
+  bool window_open(std::size_t line_bytes) const;
+  void pop_front_transmission();
+  bool poke_in_flight() const;
+  void poke_answered();
   void confirm(long number);
 
   std::vector<std::string> commands_;  // [0] is the M110 that sets the line number
@@ -102,12 +112,12 @@ class LineStreamer {
   long high_water_ = 0;                 // one past the highest number ever sent
   long confirmed_ = -1;                 // highest number the board is known to have taken
   std::deque<Transmission> in_flight_;  // sent, no ok yet, in order
+  std::size_t in_flight_bytes_ = 0;
   bool advanced_ok_ = false;
   std::uint64_t error_oks_expected_ = 0;  // oks that answer a line error, not a command
   long rewind_target_ = -1;
   std::uint64_t stale_resends_expected_ = 0;
   bool poke_due_ = false;
-  bool poke_in_flight_ = false;
   int pokes_unanswered_ = 0;
   Seconds last_activity_ = 0.0;
   bool stop_requested_ = false;

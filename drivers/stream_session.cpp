@@ -40,7 +40,10 @@ void StreamSession::read() {
         for (std::size_t i = 0; i < n; ++i) {
           const char c = static_cast<char>(buffer_[i]);
           if (c == '\n' || c == '\r') {
-            if (!partial_line_.empty()) streamer_.on_reply(partial_line_, now);
+            if (!partial_line_.empty()) {
+              if (trace_) trace_('<', now, partial_line_);
+              streamer_.on_reply(partial_line_, now);
+            }
             partial_line_.clear();
           } else if (partial_line_.size() < 4096) {  // a babbling board cannot exhaust memory
             partial_line_.push_back(c);
@@ -59,6 +62,7 @@ void StreamSession::pump() {
   if (!write_busy_ && !finished_) {
     writing_ = streamer_.next_bytes(clock_.now());
     if (!writing_.empty()) {
+      if (trace_) trace_('>', clock_.now(), writing_);
       write_busy_ = true;
       std::weak_ptr<bool> alive = alive_;
       stream_.async_write(

@@ -29,6 +29,10 @@ class StreamSession {
   // M112 on the wire as soon as the current write (at most one line batch) is out.
   void emergency_stop();
   bool finished() const { return finished_; }
+  // Sees every reply line ('<') and every write ('>') with the time, for --trace and tests.
+  void trace(std::function<void(char, hal::Seconds, std::string_view)> sink) {
+    trace_ = std::move(sink);
+  }
 
  private:
   void read();
@@ -49,6 +53,7 @@ class StreamSession {
   std::optional<hal::Seconds> timer_at_;
   std::function<void()> on_finished_;
   std::function<void()> on_progress_;
+  std::function<void(char, hal::Seconds, std::string_view)> trace_;
   std::shared_ptr<bool> alive_ = std::make_shared<bool>(true);
 };
 

@@ -70,7 +70,8 @@ int open_pty_like_serial(const std::string& path, unsigned baud) {
     settings.c_cc[VTIME] = 0;
     cfsetispeed(&settings, speed);
     cfsetospeed(&settings, speed);
-    if (tcsetattr(fd, TCSANOW, &settings) == 0) return fd;
+    // Bytes from before we opened (a stale boot banner) belong to no one: discard them.
+    if (tcsetattr(fd, TCSANOW, &settings) == 0 && tcflush(fd, TCIOFLUSH) == 0) return fd;
   }
   const std::string reason = std::strerror(errno);
   ::close(fd);
@@ -95,6 +96,7 @@ std::unique_ptr<SerialPort> SerialPort::open(boost::asio::io_context& io, const 
   check(sp_set_parity(port, SP_PARITY_NONE), port, path, "cannot set no parity");
   check(sp_set_stopbits(port, 1), port, path, "cannot set 1 stop bit");
   check(sp_set_flowcontrol(port, SP_FLOWCONTROL_NONE), port, path, "cannot disable flow control");
+  check(sp_flush(port, SP_BUF_BOTH), port, path, "cannot flush");
   int fd = -1;
   check(sp_get_port_handle(port, &fd), port, path, "no descriptor");
   return std::unique_ptr<SerialPort>(new SerialPort(io, port, fd));

@@ -122,6 +122,7 @@ MarlinBoard::MarlinBoard(BoardConfig config) : config_(std::move(config)), rando
 
 void MarlinBoard::boot(Seconds now) {
   rx_.clear();
+  discarding_long_line_ = false;
   emergency_line_.clear();
   queue_.clear();
   planner_.clear();
@@ -303,6 +304,13 @@ void MarlinBoard::take_line(std::string line) {
     }
     return;
   }
+  if (parsed.checksum || parsed.checksum_malformed) {
+    // A checksum without a line number: the N was lost on the way (Marlin's "No Line
+    // Number with checksum"); running it unchecked could run a corrupted command.
+    ++stats_.other_line_errors;
+    line_error("No Line Number with checksum");
+    return;
+  }
   if (parsed.command.empty()) return;
   if (parsed.command.rfind("M110", 0) == 0) {
     const Words words = parse_words(parsed.command);
@@ -379,6 +387,14 @@ std::string MarlinBoard::temperatures(Seconds now) const {
   return text + " @:0 B@:0";
 }
 
+std::string MarlinBoard::describe() const {
+  return fmt::format(
+      "last line {}, {} commands buffered (head \"{}\", stage {}), {} planner blocks, {} bytes "
+      "unparsed{}{}",
+      last_line_, queue_.size(), queue_.empty() ? "" : queue_.front().text, execute_stage_,
+      planner_.size(), rx_.size(), stalled_ ? ", stalled" : "", killed_ ? ", killed" : "");
+}
+
 void MarlinBoard::record(const Command& command, Seconds now) {
   ++stats_.commands_executed;
   log_.push_back({now, command.line_number, command.text, position_});
@@ -391,9 +407,23 @@ void MarlinBoard::process(Seconds now) {
     // Read lines from the serial buffer while the command buffer has room.
     while (queue_.size() < config_.command_buffer) {
       const std::size_t end = rx_.find_first_of("\r\n");
-      if (end == std::string::npos) break;
+      if (end == std::string::npos) {
+        // Marlin reads an over-long line to its end, keeping only MAX_CMD_SIZE characters:
+        // the serial buffer never jams on a line that lost its newline.
+        if (rx_.size() >= config_.max_line) {
+          std::string line = rx_;
+          rx_.clear();
+          discarding_long_line_ = true;
+          take_line(std::move(line));
+        }
+        break;
+      }
       std::string line = rx_.substr(0, end);
       rx_.erase(0, end + 1);
+      if (discarding_long_line_) {
+        discarding_long_line_ = false;  // the rest of a line already refused
+        continue;
+      }
       const std::uint64_t resets = stats_.resets;
       take_line(std::move(line));
       if (stalled_ || killed_) return;
@@ -401,12 +431,12 @@ void MarlinBoard::process(Seconds now) {
     }
     if (queue_.empty()) return;
     const Command command = queue_.front();
-    if (execute(command, now) == Step::wait) return;
+    const Step step = execute(command, now);
+    if (step == Step::wait) return;
     execute_stage_ = 0;
     next_keepalive_.reset();
     record(command, now);
-    const Words words = parse_words(command.text);
-    if (!(words.letter == 'M' && words.code == 105)) send_ok(command);  // M105 sent its own
+    if (step == Step::done) send_ok(command);
     queue_.pop_front();
   }
 }
@@ -517,8 +547,9 @@ MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
         bed_.target_c = words.get('S', 0.0);
         return Step::done;
       case 105:
+        // Marlin's M105 answers with its own ok, the temperatures on the same line.
         send("ok " + temperatures(now));
-        return Step::done;
+        return Step::replied;
       case 114:
         send(fmt::format("X:{:.3f} Y:{:.3f} Z:{:.3f} {}:{:.4f} C:{:.4f} E:{:.5f}", position_[0],
                          position_[1], position_[2], config_.tilt_letter, position_[3],

@@ -126,6 +126,8 @@ class MarlinBoard {
   JointPosition position() const { return position_; }
   double temperature(int extruder, Seconds now) const;
   std::size_t planner_depth() const { return planner_.size(); }
+  // The board's inner state in one line, for test failure messages.
+  std::string describe() const;
   // The job has ended: an empty planner from now on is not an underrun.
   void job_finished() { job_started_ = false; }
 
@@ -142,7 +144,7 @@ class MarlinBoard {
     Seconds reference_time = 0.0;
     double target_c = 0.0;
   };
-  enum class Step { done, wait };
+  enum class Step { done, replied, wait };  // replied: done, and it sent its own ok
 
   void boot(Seconds now);
   void process(Seconds now);
@@ -164,7 +166,8 @@ class MarlinBoard {
   std::mt19937_64 random_;
   BoardStatistics stats_;
   std::string output_;
-  std::string rx_;              // received bytes not yet parsed into lines
+  std::string rx_;  // received bytes not yet parsed into lines
+  bool discarding_long_line_ = false;
   std::string emergency_line_;  // the emergency parser's view of the incoming line
   std::deque<Command> queue_;   // the command buffer
   std::deque<Block> planner_;
