@@ -11,11 +11,17 @@ if(TRUNNION_TESTS)
     native_job_test.cpp
     gcode_job_test.cpp
     plan_replay_test.cpp
-    plan_test.cpp)
+    plan_test.cpp
+    links_streamer_test.cpp
+    links_board_test.cpp
+    links_end_to_end_test.cpp
+    links_pty_test.cpp)
   target_link_libraries(trunnion_unit_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main
                                             nlohmann_json::nlohmann_json)
   target_compile_definitions(trunnion_unit_tests PRIVATE
-    TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+    TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    TRUNNION_SIMBOARD="$<TARGET_FILE:trunnion-simboard>")
+  add_dependencies(trunnion_unit_tests trunnion-simboard)
   gtest_discover_tests(trunnion_unit_tests DISCOVERY_TIMEOUT 60)
 
   # The executable itself: exit codes and messages as a user sees them.

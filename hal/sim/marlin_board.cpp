@@ -122,6 +122,7 @@ MarlinBoard::MarlinBoard(BoardConfig config) : config_(std::move(config)), rando
 
 void MarlinBoard::boot(Seconds now) {
   rx_.clear();
+  rx_corrupted_.clear();
   discarding_long_line_ = false;
   emergency_line_.clear();
   queue_.clear();
@@ -210,6 +211,7 @@ void MarlinBoard::receive(std::string_view bytes, Seconds now) {
         queue_.clear();
         planner_.clear();
         rx_.clear();
+        rx_corrupted_.clear();
         log_.push_back({now, std::nullopt, "M112", position_});
         if (log_sink_) log_sink_(log_.back());
         send("Error:Printer halted. kill() called!");
@@ -225,6 +227,7 @@ void MarlinBoard::receive(std::string_view bytes, Seconds now) {
       continue;
     }
     rx_.push_back(c);
+    rx_corrupted_.push_back(c != original);
   }
   process(now);
 }
@@ -290,7 +293,8 @@ void MarlinBoard::take_line(std::string line) {
       const Words words = parse_words(parsed.command);
       if (words.has('N')) last_line_ = static_cast<long>(words.get('N', 0.0));
     }
-    queue_.push_back(Command{number, parsed.command});
+    queue_.push_back(Command{number, parsed.command, line_corrupted_});
+    if (line_corrupted_) ++stats_.corrupted_lines_accepted;
     count_accepted_line();
     if (chance(config_.faults.resend_per_line)) {
       ++stats_.spurious_resends;
@@ -316,7 +320,7 @@ void MarlinBoard::take_line(std::string line) {
     const Words words = parse_words(parsed.command);
     if (words.has('N')) last_line_ = static_cast<long>(words.get('N', 0.0));
   }
-  queue_.push_back(Command{std::nullopt, parsed.command});
+  queue_.push_back(Command{std::nullopt, parsed.command, line_corrupted_});
 }
 
 void MarlinBoard::retire_blocks(Seconds now) {
@@ -397,7 +401,7 @@ std::string MarlinBoard::describe() const {
 
 void MarlinBoard::record(const Command& command, Seconds now) {
   ++stats_.commands_executed;
-  log_.push_back({now, command.line_number, command.text, position_});
+  log_.push_back({now, command.line_number, command.text, position_, command.corrupted});
   if (log_sink_) log_sink_(log_.back());
 }
 
@@ -413,6 +417,8 @@ void MarlinBoard::process(Seconds now) {
         if (rx_.size() >= config_.max_line) {
           std::string line = rx_;
           rx_.clear();
+          rx_corrupted_.clear();
+          line_corrupted_ = false;
           discarding_long_line_ = true;
           take_line(std::move(line));
         }
@@ -420,6 +426,11 @@ void MarlinBoard::process(Seconds now) {
       }
       std::string line = rx_.substr(0, end);
       rx_.erase(0, end + 1);
+      // Whether the fault injector touched this line: the board knows what its checksum
+      // could not (two corruptions whose XOR cancels pass it).
+      line_corrupted_ = std::find(rx_corrupted_.begin(), rx_corrupted_.begin() + end + 1, true) !=
+                        rx_corrupted_.begin() + end + 1;
+      rx_corrupted_.erase(rx_corrupted_.begin(), rx_corrupted_.begin() + end + 1);
       if (discarding_long_line_) {
         discarding_long_line_ = false;  // the rest of a line already refused
         continue;

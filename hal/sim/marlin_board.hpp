@@ -65,10 +65,11 @@ struct BoardStatistics {
   std::uint64_t other_line_errors = 0;  // no checksum, too long
   std::uint64_t duplicates_dropped = 0;
   std::uint64_t resends_requested = 0;
-  std::uint64_t corrupted_bytes = 0;   // fault
-  std::uint64_t dropped_lines = 0;     // fault
-  std::uint64_t spurious_resends = 0;  // fault
-  std::uint64_t lost_oks = 0;          // fault
+  std::uint64_t corrupted_bytes = 0;           // fault
+  std::uint64_t corrupted_lines_accepted = 0;  // passed the checksum with a corrupted byte
+  std::uint64_t dropped_lines = 0;             // fault
+  std::uint64_t spurious_resends = 0;          // fault
+  std::uint64_t lost_oks = 0;                  // fault
   std::uint64_t rx_overflow_bytes = 0;
   std::uint64_t underruns = 0;
   std::uint64_t limit_errors = 0;
@@ -86,6 +87,9 @@ struct LogEntry {
   std::optional<long> line_number;
   std::string command;
   JointPosition position{};
+  // The corrupt fault changed a byte of it and the board's checks still let it through
+  // (Marlin's XOR checksum misses two changes that cancel): the board ran a wrong command.
+  bool corrupted = false;
 };
 
 // `12.345678\tN42\tG1 X1 Y2 F3000\tX:1.000 Y:2.000 Z:0.000 B:0.0000 C:0.0000 E:0.00000`
@@ -135,6 +139,7 @@ class MarlinBoard {
   struct Command {
     std::optional<long> line_number;
     std::string text;
+    bool corrupted = false;
   };
   struct Block {
     Seconds end_time = 0.0;
@@ -166,7 +171,9 @@ class MarlinBoard {
   std::mt19937_64 random_;
   BoardStatistics stats_;
   std::string output_;
-  std::string rx_;  // received bytes not yet parsed into lines
+  std::string rx_;                  // received bytes not yet parsed into lines
+  std::vector<bool> rx_corrupted_;  // per byte of rx_: changed by the corrupt fault
+  bool line_corrupted_ = false;     // the line being taken held a corrupted byte
   bool discarding_long_line_ = false;
   std::string emergency_line_;  // the emergency parser's view of the incoming line
   std::deque<Command> queue_;   // the command buffer

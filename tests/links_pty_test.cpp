@@ -1,0 +1,119 @@
+// trunnion-simboard as a separate process on a real pty, streamed to through the serial
+// backend and Boost.Asio in wall time. Bounded: the stream must end within a few seconds and
+// the board process is always killed and reaped.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <boost/asio/io_context.hpp>
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "drivers/line_streamer.hpp"
+#include "drivers/stream_session.hpp"
+#include "hal/clock.hpp"
+#include "hal/serial_port.hpp"
+
+namespace trunnion::test {
+namespace {
+
+// A child process killed and reaped when this goes out of scope, whatever the test did.
+class ChildProcess {
+ public:
+  explicit ChildProcess(std::vector<std::string> arguments) {
+    pid_ = fork();
+    if (pid_ == 0) {
+      std::vector<char*> argv;
+      for (std::string& a : arguments) argv.push_back(a.data());
+      argv.push_back(nullptr);
+      execv(argv[0], argv.data());
+      _exit(127);
+    }
+  }
+  ~ChildProcess() { stop(); }
+  // Terminates the child (SIGTERM, the board flushes and removes its link) and reaps it.
+  int stop() {
+    if (pid_ <= 0) return status_;
+    kill(pid_, SIGTERM);
+    waitpid(pid_, &status_, 0);
+    pid_ = -1;
+    return status_;
+  }
+  bool running() const { return pid_ > 0 && waitpid(pid_, nullptr, WNOHANG) == 0; }
+
+ private:
+  pid_t pid_ = -1;
+  int status_ = 0;
+};
+
+TEST(LinksPty, StreamsToTrunnionSimboardOnAPseudoTerminal) {
+  const std::filesystem::path dir =
+      std::filesystem::temp_directory_path() / ("trunnion_pty_" + std::to_string(getpid()));
+  std::filesystem::create_directories(dir);
+  const std::filesystem::path link = dir / "board";
+  const std::filesystem::path log = dir / "board.log";
+  ChildProcess board({TRUNNION_SIMBOARD, "--pty", link.string(), "--dialect", "marlin", "--log",
+                      log.string(), "--faults", "corrupt=0.002,drop=0.01,resend=0.01", "--seed",
+                      "3"});
+  // The board is another process: waiting for its pty to appear is the one wall-clock wait.
+  const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+  while (!std::filesystem::exists(link) && std::chrono::steady_clock::now() < give_up &&
+         board.running()) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  ASSERT_TRUE(std::filesystem::exists(link)) << "trunnion-simboard made no pty";
+
+  std::vector<std::string> commands = {"G28", "G90", "M83", "G92 E0"};
+  // Short fast moves (about 30 ms each): the board's real-time execution stays well
+  // inside the test's bound.
+  for (int i = 0; i < 120; ++i) {
+    commands.push_back(std::string("G1 X") + (i % 2 ? "0.3" : "0") + " C" + std::to_string(i * 3) +
+                       " E0.01 F30000");
+  }
+  boost::asio::io_context io;
+  hal::SteadyClock clock(io);
+  auto port = hal::SerialPort::open(io, link.string(), 115200);
+  drivers::StreamerConfig config;
+  config.reply_timeout_s = 1.0;
+  drivers::LineStreamer streamer(commands, config);
+  drivers::StreamSession session(*port, clock, streamer);
+  bool finished = false;
+  session.start([&] {
+    finished = true;
+    io.stop();
+  });
+  clock.call_at(8.0, [&] { io.stop(); });  // the bound: a hung stream fails, never hangs
+  io.run();
+  const double seconds = clock.now();
+  port->close();
+  board.stop();
+
+  ASSERT_TRUE(finished) << "no end after " << seconds << " s: " << streamer.describe();
+  ASSERT_EQ(streamer.state(), drivers::StreamState::done) << streamer.failure();
+  std::ifstream in(log);
+  std::string line;
+  std::size_t next = 1;
+  while (std::getline(in, line)) {
+    // time \t N<k> \t command \t position
+    const std::size_t first = line.find('\t');
+    const std::size_t second = line.find('\t', first + 1);
+    const std::string number = line.substr(first + 1, second - first - 1);
+    if (number == "-" || number == "N0") continue;
+    ASSERT_EQ(number, "N" + std::to_string(next));
+    const std::size_t third = line.find('\t', second + 1);
+    ASSERT_EQ(line.substr(second + 1, third - second - 1), commands[next - 1]);
+    ++next;
+  }
+  EXPECT_EQ(next - 1, commands.size());
+  std::cout << "pty: " << commands.size() << " lines in " << seconds << " s, "
+            << streamer.statistics().lines_resent << " resent\n";
+  std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace trunnion::test
