@@ -16,6 +16,12 @@ std::string_view trim(std::string_view text) {
   return text;
 }
 
+// A G-code number as a whole number, clamped: a line may say T1e300, and converting
+// an out-of-range double is undefined.
+long whole(double value) {
+  return static_cast<long>(std::clamp(value, -1e15, 1e15));
+}
+
 // Words of a command: letter → number. The first word is the command itself (G1, M104, T0).
 struct Words {
   char letter = 0;
@@ -56,7 +62,7 @@ Words parse_words(std::string_view text) {
     }
     if (first) {
       words.letter = letter;
-      words.code = static_cast<long>(value);
+      words.code = whole(value);
       first = false;
     } else {
       words.values[letter] = value;
@@ -291,7 +297,7 @@ void MarlinBoard::take_line(std::string line) {
       // The line number takes effect as the line is read, not when M110 runs, so the
       // next line is checked against it already.
       const Words words = parse_words(parsed.command);
-      if (words.has('N')) last_line_ = static_cast<long>(words.get('N', 0.0));
+      if (words.has('N')) last_line_ = whole(words.get('N', 0.0));
     }
     queue_.push_back(Command{number, parsed.command, line_corrupted_});
     if (line_corrupted_) ++stats_.corrupted_lines_accepted;
@@ -318,7 +324,7 @@ void MarlinBoard::take_line(std::string line) {
   if (parsed.command.empty()) return;
   if (parsed.command.rfind("M110", 0) == 0) {
     const Words words = parse_words(parsed.command);
-    if (words.has('N')) last_line_ = static_cast<long>(words.get('N', 0.0));
+    if (words.has('N')) last_line_ = whole(words.get('N', 0.0));
   }
   queue_.push_back(Command{std::nullopt, parsed.command, line_corrupted_});
 }
@@ -350,8 +356,10 @@ std::optional<Seconds> MarlinBoard::next_event() const {
   if (!queue_.empty() && execute_stage_ == 1) {
     const Words words = parse_words(queue_.front().text);
     if (words.letter == 'M' && words.code == 109) {
-      const int extruder = static_cast<int>(words.get('T', tool_));
-      consider(heated_time(extruder));
+      const long extruder = whole(words.get('T', tool_));
+      if (extruder >= 0 && extruder < static_cast<long>(heaters_.size())) {
+        consider(heated_time(static_cast<int>(extruder)));
+      }
     }
   }
   return next;
@@ -542,16 +550,16 @@ MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
         return Step::done;
       case 104:
       case 109: {
-        const int extruder = static_cast<int>(words.get('T', tool_));
-        if (extruder < 0 || extruder >= static_cast<int>(heaters_.size())) {
+        const long extruder = whole(words.get('T', tool_));
+        if (extruder < 0 || extruder >= static_cast<long>(heaters_.size())) {
           send(fmt::format("echo:Invalid extruder {}", extruder));
           return Step::done;
         }
         if (execute_stage_ == 0) {
-          if (words.has('S')) set_heater(extruder, words.get('S', 0.0), now);
+          if (words.has('S')) set_heater(static_cast<int>(extruder), words.get('S', 0.0), now);
           execute_stage_ = 1;
         }
-        if (words.code == 109 && now < heated_time(extruder)) return keep_alive();
+        if (words.code == 109 && now < heated_time(static_cast<int>(extruder))) return keep_alive();
         return Step::done;
       }
       case 140:
