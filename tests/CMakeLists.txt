@@ -20,8 +20,9 @@ if(TRUNNION_TESTS)
                                             nlohmann_json::nlohmann_json)
   target_compile_definitions(trunnion_unit_tests PRIVATE
     TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-    TRUNNION_SIMBOARD="$<TARGET_FILE:trunnion-simboard>")
-  add_dependencies(trunnion_unit_tests trunnion-simboard)
+    TRUNNION_SIMBOARD="$<TARGET_FILE:trunnion-simboard>"
+    TRUNNION_CLI="$<TARGET_FILE:trunnion>")
+  add_dependencies(trunnion_unit_tests trunnion-simboard trunnion)
   gtest_discover_tests(trunnion_unit_tests DISCOVERY_TIMEOUT 60)
 
   # The executable itself: exit codes and messages as a user sees them.

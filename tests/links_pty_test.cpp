@@ -45,11 +45,47 @@ class ChildProcess {
     return status_;
   }
   bool running() const { return pid_ > 0 && waitpid(pid_, nullptr, WNOHANG) == 0; }
+  // Waits up to `limit` for the child to exit by itself; returns its exit code, or -1 when
+  // it had to be killed.
+  int wait_for_exit(std::chrono::milliseconds limit) {
+    const auto give_up = std::chrono::steady_clock::now() + limit;
+    while (pid_ > 0 && std::chrono::steady_clock::now() < give_up) {
+      if (waitpid(pid_, &status_, WNOHANG) == pid_) {
+        pid_ = -1;
+        return WIFEXITED(status_) ? WEXITSTATUS(status_) : -1;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    stop();
+    return -1;
+  }
 
  private:
   pid_t pid_ = -1;
   int status_ = 0;
 };
+
+// Waits for trunnion-simboard's pty link: the board is another process, so this is the one
+// wall-clock wait.
+bool wait_for_link(const std::filesystem::path& link, const ChildProcess& board) {
+  const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+  while (!std::filesystem::exists(link) && std::chrono::steady_clock::now() < give_up &&
+         board.running()) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  return std::filesystem::exists(link);
+}
+
+std::vector<std::string> short_fast_moves() {
+  std::vector<std::string> commands = {"G28", "G90", "M83", "G92 E0"};
+  // Short fast moves (about 30 ms each): the board's real-time execution stays well
+  // inside the tests' bounds.
+  for (int i = 0; i < 120; ++i) {
+    commands.push_back(std::string("G1 X") + (i % 2 ? "0.3" : "0") + " C" + std::to_string(i * 3) +
+                       " E0.01 F30000");
+  }
+  return commands;
+}
 
 TEST(LinksPty, StreamsToTrunnionSimboardOnAPseudoTerminal) {
   const std::filesystem::path dir =
@@ -60,21 +96,8 @@ TEST(LinksPty, StreamsToTrunnionSimboardOnAPseudoTerminal) {
   ChildProcess board({TRUNNION_SIMBOARD, "--pty", link.string(), "--dialect", "marlin", "--log",
                       log.string(), "--faults", "corrupt=0.002,drop=0.01,resend=0.01", "--seed",
                       "3"});
-  // The board is another process: waiting for its pty to appear is the one wall-clock wait.
-  const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(5);
-  while (!std::filesystem::exists(link) && std::chrono::steady_clock::now() < give_up &&
-         board.running()) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  }
-  ASSERT_TRUE(std::filesystem::exists(link)) << "trunnion-simboard made no pty";
-
-  std::vector<std::string> commands = {"G28", "G90", "M83", "G92 E0"};
-  // Short fast moves (about 30 ms each): the board's real-time execution stays well
-  // inside the test's bound.
-  for (int i = 0; i < 120; ++i) {
-    commands.push_back(std::string("G1 X") + (i % 2 ? "0.3" : "0") + " C" + std::to_string(i * 3) +
-                       " E0.01 F30000");
-  }
+  ASSERT_TRUE(wait_for_link(link, board)) << "trunnion-simboard made no pty";
+  const std::vector<std::string> commands = short_fast_moves();
   boost::asio::io_context io;
   hal::SteadyClock clock(io);
   auto port = hal::SerialPort::open(io, link.string(), 115200);
@@ -112,6 +135,37 @@ TEST(LinksPty, StreamsToTrunnionSimboardOnAPseudoTerminal) {
   EXPECT_EQ(next - 1, commands.size());
   std::cout << "pty: " << commands.size() << " lines in " << seconds << " s, "
             << streamer.statistics().lines_resent << " resent\n";
+  std::filesystem::remove_all(dir);
+}
+
+// `trunnion stream` as a user runs it, against trunnion-simboard: exit 0 when every line
+// was acknowledged, 1 with the reason when the board stops answering.
+TEST(LinksCli, TrunnionStreamExitStatusSaysWhetherEveryLineWasAcknowledged) {
+  const std::filesystem::path dir =
+      std::filesystem::temp_directory_path() / ("trunnion_cli_" + std::to_string(getpid()));
+  std::filesystem::create_directories(dir);
+  const std::string profile =
+      std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/bc-table-reference.yaml";
+  const std::filesystem::path gcode = dir / "job.gcode";
+  {
+    std::ofstream out(gcode);
+    // No G28: homing from the profile's endstops takes seconds, longer than the short
+    // reply timeout that keeps the stalled case quick.
+    out << "; a short job\n";
+    for (const std::string& command : short_fast_moves()) {
+      if (command != "G28") out << command << '\n';
+    }
+  }
+  for (const bool stall : {false, true}) {
+    const std::filesystem::path link = dir / (stall ? "stalling" : "board");
+    ChildProcess board({TRUNNION_SIMBOARD, "--pty", link.string(), "--profile", profile, "--faults",
+                        stall ? "stall-after=20" : "corrupt=0.002,drop=0.01"});
+    ASSERT_TRUE(wait_for_link(link, board));
+    ChildProcess stream({TRUNNION_CLI, "stream", "--profile", profile, "--port", link.string(),
+                         "--reply-timeout", "0.5", gcode.string()});
+    EXPECT_EQ(stream.wait_for_exit(std::chrono::seconds(8)), stall ? 1 : 0)
+        << (stall ? "stalled board" : "healthy board");
+  }
   std::filesystem::remove_all(dir);
 }
 

@@ -112,6 +112,11 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"marlin", "reprapfirmware", "grblhal"}));
   stream->add_option("--port", stream_port, "Serial port (the profile's unless given)");
   stream->add_option("--baud", stream_baud, "Baud rate (the profile's unless given)");
+  double stream_timeout = 5.0;
+  stream
+      ->add_option("--reply-timeout", stream_timeout,
+                   "Seconds of silence before poking the board with M105 (3 pokes, then give up)")
+      ->check(CLI::PositiveNumber);
   stream->add_option("file", stream_file, "G-code file")->required()->check(CLI::ExistingFile);
   stream->callback([&] {
     auto p = load_or_report(stream_profile);
@@ -121,6 +126,7 @@ int main(int argc, char** argv) {
     }
     trunnion::host::StreamRequest stream_request;
     stream_request.gcode = stream_file;
+    stream_request.streamer.reply_timeout_s = stream_timeout;
     if (!stream_port.empty()) stream_request.port = stream_port;
     if (stream_baud != 0) stream_request.baud = stream_baud;
     if (stream_dialect == "marlin") stream_request.dialect = trunnion::profile::Dialect::marlin;
