@@ -72,6 +72,27 @@ void LineStreamer::link_lost(std::string_view reason) {
                    reason, confirmed_lines(), total_lines()));
 }
 
+void LineStreamer::hold_for_reconnect() {
+  if (state_ != StreamState::streaming) return;
+  holding_ = true;
+  // Whatever was on the wire is gone with the link; what the board took is known from its
+  // oks, the rest is sent again.
+  in_flight_.clear();
+  in_flight_bytes_ = 0;
+  poke_due_ = false;
+  pokes_unanswered_ = 0;
+  error_oks_expected_ = 0;
+  stale_resends_expected_ = 0;
+  next_ = confirmed_ + 1;
+}
+
+void LineStreamer::resume(Seconds now) {
+  if (!holding_) return;
+  holding_ = false;
+  ++stats_.reconnects;
+  last_activity_ = now;
+}
+
 void LineStreamer::emergency_stop() {
   stop_requested_ = true;
 }
@@ -110,7 +131,7 @@ std::string LineStreamer::next_bytes(Seconds now) {
     stats_.bytes_sent += 5;
     return "M112\n";
   }
-  if (state_ != StreamState::streaming) return {};
+  if (state_ != StreamState::streaming || holding_) return {};
   std::string bytes;
   if (poke_due_) {
     poke_due_ = false;
@@ -284,7 +305,7 @@ std::string LineStreamer::describe() const {
 }
 
 std::optional<Seconds> LineStreamer::deadline() const {
-  if (state_ != StreamState::streaming) return std::nullopt;
+  if (state_ != StreamState::streaming || holding_) return std::nullopt;
   const bool awaiting = !in_flight_.empty() || confirmed_ + 1 < next_;
   if (!awaiting) return std::nullopt;
   return last_activity_ + config_.reply_timeout_s;

@@ -51,6 +51,7 @@ struct StreamerStatistics {
   std::uint64_t busy_replies = 0;
   std::uint64_t oks = 0;
   std::uint64_t board_errors = 0;  // errors that are not about the line
+  std::uint64_t reconnects = 0;
 };
 
 enum class StreamState { streaming, done, failed, stopped };
@@ -72,6 +73,12 @@ class LineStreamer {
   void emergency_stop();
   // The link went away: the stream fails with `reason`.
   void link_lost(std::string_view reason);
+  // The link went away but may come back: hold (nothing to send, no timeouts) and, on
+  // resume(), resend from the first line not confirmed; lines the board already has are
+  // duplicates it drops with an ok, so nothing is lost or doubled.
+  void hold_for_reconnect();
+  void resume(Seconds now);
+  bool holding() const { return holding_; }
 
   StreamState state() const { return state_; }
   const std::string& failure() const { return failure_; }
@@ -121,6 +128,7 @@ class LineStreamer {
   int pokes_unanswered_ = 0;
   Seconds last_activity_ = 0.0;
   bool stop_requested_ = false;
+  bool holding_ = false;
 };
 
 }  // namespace trunnion::drivers

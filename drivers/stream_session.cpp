@@ -5,11 +5,58 @@
 namespace trunnion::drivers {
 
 StreamSession::StreamSession(hal::ByteStream& stream, hal::Clock& clock, LineStreamer& streamer)
-    : stream_(stream), clock_(clock), streamer_(streamer) {}
+    : stream_(&stream), clock_(clock), streamer_(streamer) {}
 
 StreamSession::~StreamSession() {
   *alive_ = false;
   if (timer_) clock_.cancel(*timer_);
+  if (retry_timer_) clock_.cancel(*retry_timer_);
+}
+
+void StreamSession::reconnect_with(std::function<hal::ByteStream*()> reopen, hal::Seconds retry_s,
+                                   hal::Seconds give_up_s) {
+  reopen_ = std::move(reopen);
+  retry_s_ = retry_s;
+  give_up_s_ = give_up_s;
+}
+
+void StreamSession::link_failed(const boost::system::error_code& ec) {
+  if (ec == boost::asio::error::operation_aborted || streamer_.holding()) return;
+  const std::string reason = hal::is_disconnect(ec) ? "the board's end closed" : ec.message();
+  if (!reopen_ || !hal::is_disconnect(ec) || streamer_.state() != StreamState::streaming) {
+    streamer_.link_lost(reason);
+    return;
+  }
+  // Hold: the board may come back (a USB replug, trunnion-simboard's new pty).
+  streamer_.hold_for_reconnect();
+  stream_->close();
+  write_busy_ = false;
+  held_since_ = clock_.now();
+  retry_timer_ = clock_.call_at(clock_.now() + retry_s_, [this] {
+    retry_timer_.reset();
+    retry_reconnect();
+  });
+}
+
+void StreamSession::retry_reconnect() {
+  if (hal::ByteStream* reopened = reopen_()) {
+    stream_ = reopened;
+    partial_line_.clear();
+    held_since_.reset();
+    streamer_.resume(clock_.now());
+    read();
+    pump();
+    return;
+  }
+  if (clock_.now() - *held_since_ >= give_up_s_) {
+    streamer_.link_lost("not back after " + std::to_string(static_cast<int>(give_up_s_)) + " s");
+    check_finished();
+    return;
+  }
+  retry_timer_ = clock_.call_at(clock_.now() + retry_s_, [this] {
+    retry_timer_.reset();
+    retry_reconnect();
+  });
 }
 
 void StreamSession::start(std::function<void()> finished, std::function<void()> progress) {
@@ -26,13 +73,12 @@ void StreamSession::emergency_stop() {
 
 void StreamSession::read() {
   std::weak_ptr<bool> alive = alive_;
-  stream_.async_read_some(
-      buffer_, [this, alive](const boost::system::error_code& ec, std::size_t n) {
-        if (alive.expired()) return;
+  hal::ByteStream* stream = stream_;
+  stream->async_read_some(
+      buffer_, [this, alive, stream](const boost::system::error_code& ec, std::size_t n) {
+        if (alive.expired() || stream != stream_) return;  // replaced after a reconnect
         if (ec) {
-          if (ec != boost::asio::error::operation_aborted) {
-            streamer_.link_lost(hal::is_disconnect(ec) ? "the board's end closed" : ec.message());
-          }
+          link_failed(ec);
           check_finished();
           return;
         }
@@ -65,14 +111,13 @@ void StreamSession::pump() {
       if (trace_) trace_('>', clock_.now(), writing_);
       write_busy_ = true;
       std::weak_ptr<bool> alive = alive_;
-      stream_.async_write(
+      hal::ByteStream* stream = stream_;
+      stream->async_write(
           std::span(reinterpret_cast<const std::uint8_t*>(writing_.data()), writing_.size()),
-          [this, alive](const boost::system::error_code& ec, std::size_t) {
-            if (alive.expired()) return;
+          [this, alive, stream](const boost::system::error_code& ec, std::size_t) {
+            if (alive.expired() || stream != stream_) return;
             write_busy_ = false;
-            if (ec && ec != boost::asio::error::operation_aborted) {
-              streamer_.link_lost(hal::is_disconnect(ec) ? "the board's end closed" : ec.message());
-            }
+            if (ec) link_failed(ec);
             pump();
           });
     }
@@ -99,6 +144,8 @@ void StreamSession::schedule() {
 void StreamSession::check_finished() {
   if (finished_ || write_busy_ || streamer_.state() == StreamState::streaming) return;
   finished_ = true;
+  if (retry_timer_) clock_.cancel(*retry_timer_);
+  retry_timer_.reset();
   if (timer_) clock_.cancel(*timer_);
   timer_.reset();
   timer_at_.reset();

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <array>
+#include <boost/system/error_code.hpp>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -26,6 +27,11 @@ class StreamSession {
   // `finished` runs once, when the streamer is no longer streaming and its last bytes
   // are written. `progress` (optional) runs whenever more lines are confirmed.
   void start(std::function<void()> finished, std::function<void()> progress = {});
+  // When the link is lost, hold and call `reopen` every `retry_s` until it returns a stream
+  // (the owner keeps it alive), then continue on it; give up after `give_up_s`. Without
+  // this, a lost link fails the stream.
+  void reconnect_with(std::function<hal::ByteStream*()> reopen, hal::Seconds retry_s = 0.5,
+                      hal::Seconds give_up_s = 30.0);
   // M112 on the wire as soon as the current write (at most one line batch) is out.
   void emergency_stop();
   bool finished() const { return finished_; }
@@ -39,8 +45,10 @@ class StreamSession {
   void pump();
   void schedule();
   void check_finished();
+  void link_failed(const boost::system::error_code& ec);
+  void retry_reconnect();
 
-  hal::ByteStream& stream_;
+  hal::ByteStream* stream_;
   hal::Clock& clock_;
   LineStreamer& streamer_;
   std::array<std::uint8_t, 1024> buffer_{};
@@ -54,6 +62,11 @@ class StreamSession {
   std::function<void()> on_finished_;
   std::function<void()> on_progress_;
   std::function<void(char, hal::Seconds, std::string_view)> trace_;
+  std::function<hal::ByteStream*()> reopen_;
+  hal::Seconds retry_s_ = 0.5;
+  hal::Seconds give_up_s_ = 30.0;
+  std::optional<hal::Seconds> held_since_;
+  std::optional<hal::TimerId> retry_timer_;
   std::shared_ptr<bool> alive_ = std::make_shared<bool>(true);
 };
 

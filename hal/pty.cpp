@@ -61,6 +61,12 @@ PtyMaster::~PtyMaster() {
   if (held_slave_fd_ >= 0) ::close(held_slave_fd_);
 }
 
+void PtyMaster::hang_up() {
+  close();
+  if (held_slave_fd_ >= 0) ::close(held_slave_fd_);
+  held_slave_fd_ = -1;
+}
+
 std::unique_ptr<DescriptorStream> open_terminal(boost::asio::io_context& io,
                                                 const std::string& path) {
   const int fd = ::open(path.c_str(), O_RDWR | O_NOCTTY);

@@ -19,6 +19,8 @@ class PtyMaster final : public DescriptorStream {
   ~PtyMaster() override;
 
   const std::string& slave_path() const { return slave_path_; }
+  // Closes the master and the held slave: clients see a hangup and cannot reopen this pty.
+  void hang_up();
 
  private:
   PtyMaster(boost::asio::io_context& io, int master_fd, std::string slave_path, int held_slave_fd);

@@ -58,6 +58,21 @@ int stream_gcode(const profile::MachineProfile& profile, const StreamRequest& re
   }
   drivers::LineStreamer streamer(std::move(prepared.commands), request.streamer);
   drivers::StreamSession session(*serial, clock, streamer);
+  // A board that goes away (USB replugged, trunnion-simboard's disconnect fault) is waited
+  // for: the stream holds and continues on the reopened port. Old ports stay alive until
+  // the end, for handlers still pending on them.
+  std::vector<std::unique_ptr<hal::SerialPort>> retired;
+  session.reconnect_with([&]() -> hal::ByteStream* {
+    try {
+      auto reopened = hal::SerialPort::open(io, port, baud);
+      retired.push_back(std::move(serial));
+      serial = std::move(reopened);
+      err << "stream: reconnected to " << port << '\n';
+      return serial.get();
+    } catch (const std::exception&) {
+      return nullptr;
+    }
+  });
   double last_progress = -request.progress_interval_s;
   const auto progress = [&] {
     const double now = clock.now();

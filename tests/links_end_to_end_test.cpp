@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <optional>
 #include <sstream>
 
 #include "drivers/board_profile.hpp"
@@ -159,6 +160,37 @@ TEST(LinksEndToEnd, AStalledBoardMakesTheHostGiveUpWithAClearError) {
             std::string::npos)
       << rig.streamer.failure();
   EXPECT_EQ(rig.streamer.statistics().pokes, 3u);
+}
+
+TEST(LinksEndToEnd, ADisconnectHoldsThenContinuesWithNothingLostOrDoubled) {
+  hal::sim::BoardConfig config;
+  config.faults = *hal::sim::parse_fault_spec("disconnect-after=80").spec;
+  const std::vector<std::string> commands = long_moves(200);
+  SimulatedRig rig(config, commands);
+  // The link comes back a second after it went: a new cable, the same board.
+  std::optional<hal::SimulatedLink> second;
+  rig.runner.on_fault_disconnect([&] {
+    rig.clock.call_at(rig.clock.now() + 1.0, [&] {
+      second.emplace(rig.io, rig.clock, 115200);
+      rig.runner.attach(second->b());
+    });
+  });
+  rig.session.reconnect_with([&]() -> hal::ByteStream* { return second ? &second->a() : nullptr; });
+  ASSERT_TRUE(rig.run(10000.0)) << rig.streamer.describe();
+  ASSERT_EQ(rig.streamer.state(), drivers::StreamState::done) << rig.streamer.failure();
+  EXPECT_EQ(rig.streamer.statistics().reconnects, 1u);
+  expect_log_holds_every_line_once_in_order(rig.board, commands);
+}
+
+TEST(LinksEndToEnd, ALinkThatStaysAwayFailsTheStream) {
+  hal::sim::BoardConfig config;
+  config.faults = *hal::sim::parse_fault_spec("disconnect-after=30").spec;
+  SimulatedRig rig(config, long_moves(100));
+  rig.session.reconnect_with([]() -> hal::ByteStream* { return nullptr; }, 0.5, 5.0);
+  ASSERT_TRUE(rig.run(10000.0));
+  EXPECT_EQ(rig.streamer.state(), drivers::StreamState::failed);
+  EXPECT_NE(rig.streamer.failure().find("not back after 5 s"), std::string::npos)
+      << rig.streamer.failure();
 }
 
 TEST(LinksEndToEnd, LostOksAreRecoveredByPokes) {

@@ -87,24 +87,39 @@ std::vector<std::string> short_fast_moves() {
   return commands;
 }
 
-TEST(LinksPty, StreamsToTrunnionSimboardOnAPseudoTerminal) {
-  const std::filesystem::path dir =
-      std::filesystem::temp_directory_path() / ("trunnion_pty_" + std::to_string(getpid()));
+// Streams short_fast_moves() to a trunnion-simboard process with `faults`, then checks the
+// board's log: every line exactly once, in order.
+void stream_to_simboard(const std::string& name, const std::string& faults, bool reconnect) {
+  const std::filesystem::path dir = std::filesystem::temp_directory_path() /
+                                    ("trunnion_" + name + "_" + std::to_string(getpid()));
   std::filesystem::create_directories(dir);
   const std::filesystem::path link = dir / "board";
   const std::filesystem::path log = dir / "board.log";
   ChildProcess board({TRUNNION_SIMBOARD, "--pty", link.string(), "--dialect", "marlin", "--log",
-                      log.string(), "--faults", "corrupt=0.002,drop=0.01,resend=0.01", "--seed",
-                      "3"});
+                      log.string(), "--faults", faults, "--seed", "3"});
   ASSERT_TRUE(wait_for_link(link, board)) << "trunnion-simboard made no pty";
   const std::vector<std::string> commands = short_fast_moves();
   boost::asio::io_context io;
   hal::SteadyClock clock(io);
-  auto port = hal::SerialPort::open(io, link.string(), 115200);
+  std::vector<std::unique_ptr<hal::SerialPort>> ports;
+  ports.push_back(hal::SerialPort::open(io, link.string(), 115200));
   drivers::StreamerConfig config;
   config.reply_timeout_s = 1.0;
   drivers::LineStreamer streamer(commands, config);
-  drivers::StreamSession session(*port, clock, streamer);
+  drivers::StreamSession session(*ports.back(), clock, streamer);
+  if (reconnect) {
+    // trunnion-simboard puts a new pty at the same path a second after the old one went.
+    session.reconnect_with(
+        [&]() -> hal::ByteStream* {
+          try {
+            ports.push_back(hal::SerialPort::open(io, link.string(), 115200));
+            return ports.back().get();
+          } catch (const std::exception&) {
+            return nullptr;
+          }
+        },
+        0.1, 5.0);
+  }
   bool finished = false;
   session.start([&] {
     finished = true;
@@ -113,11 +128,18 @@ TEST(LinksPty, StreamsToTrunnionSimboardOnAPseudoTerminal) {
   clock.call_at(8.0, [&] { io.stop(); });  // the bound: a hung stream fails, never hangs
   io.run();
   const double seconds = clock.now();
-  port->close();
+  for (auto& port : ports) port->close();
   board.stop();
 
   ASSERT_TRUE(finished) << "no end after " << seconds << " s: " << streamer.describe();
   ASSERT_EQ(streamer.state(), drivers::StreamState::done) << streamer.failure();
+  // The new pty has been seen to hang up a few times right after it appears (reads of
+  // end-of-file, then it settles); each is one more hold and reconnect, harmless.
+  if (reconnect) {
+    EXPECT_GE(streamer.statistics().reconnects, 1u);
+  } else {
+    EXPECT_EQ(streamer.statistics().reconnects, 0u);
+  }
   std::ifstream in(log);
   std::string line;
   std::size_t next = 1;
@@ -133,9 +155,18 @@ TEST(LinksPty, StreamsToTrunnionSimboardOnAPseudoTerminal) {
     ++next;
   }
   EXPECT_EQ(next - 1, commands.size());
-  std::cout << "pty: " << commands.size() << " lines in " << seconds << " s, "
-            << streamer.statistics().lines_resent << " resent\n";
+  std::cout << name << ": " << commands.size() << " lines in " << seconds << " s, "
+            << streamer.statistics().lines_resent << " resent, " << streamer.statistics().reconnects
+            << " reconnects\n";
   std::filesystem::remove_all(dir);
+}
+
+TEST(LinksPty, StreamsToTrunnionSimboardOnAPseudoTerminal) {
+  stream_to_simboard("pty", "corrupt=0.002,drop=0.01,resend=0.01", false);
+}
+
+TEST(LinksPty, HoldsWhenThePtyGoesAwayAndContinuesOnTheNewOne) {
+  stream_to_simboard("pty_disconnect", "disconnect-after=40", true);
 }
 
 // `trunnion stream` as a user runs it, against trunnion-simboard: exit 0 when every line

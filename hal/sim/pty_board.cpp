@@ -61,6 +61,7 @@ int serve_board_on_pty(const PtyBoardOptions& options, std::ostream& err) {
     // The pty goes away; a new one appears at the same path after the delay.
     std::error_code ec;
     std::filesystem::remove(options.link_path, ec);
+    pty->hang_up();
     clock.call_at(clock.now() + options.reconnect_delay_s, [&] {
       try {
         retired = std::move(pty);
