@@ -117,6 +117,23 @@ TEST(LinksEndToEnd, Model1PlanSurvivesCorruptionDropsAndSpuriousResends) {
   EXPECT_TRUE(rig.streamer.board_errors().empty());
 }
 
+TEST(LinksEndToEnd, EveryRateFaultAtOnceOnAPlanLikeJob) {
+  // The first 6000 lines of model_1 with lost oks added to corruption, drops and spurious
+  // resends.
+  const std::vector<std::string>& plan = model_1_commands();
+  const std::vector<std::string> commands(plan.begin(), plan.begin() + 6000);
+  hal::sim::BoardConfig config = drivers::simulated_board_config(reference_profile());
+  config.faults =
+      *hal::sim::parse_fault_spec("corrupt=0.01,drop=0.005,resend=0.005,lose-ok=0.01").spec;
+  config.seed = 11;
+  SimulatedRig rig(config, commands);
+  ASSERT_TRUE(rig.run(20000.0)) << rig.streamer.describe() << " / " << rig.board.describe();
+  ASSERT_EQ(rig.streamer.state(), drivers::StreamState::done) << rig.streamer.failure();
+  EXPECT_GT(rig.board.statistics().lost_oks, 50u);
+  std::cout << "6000 lines, every rate fault: " << figures(rig) << '\n';
+  expect_log_holds_every_line_once_in_order(rig.board, commands);
+}
+
 TEST(LinksEndToEnd, Model1PlanStreamsWithoutUnderrunsAt115200) {
   const std::vector<std::string>& commands = model_1_commands();
   SimulatedRig rig(drivers::simulated_board_config(reference_profile()), commands);
