@@ -133,13 +133,7 @@ void stream_to_simboard(const std::string& name, const std::string& faults, bool
 
   ASSERT_TRUE(finished) << "no end after " << seconds << " s: " << streamer.describe();
   ASSERT_EQ(streamer.state(), drivers::StreamState::done) << streamer.failure();
-  // The new pty has been seen to hang up a few times right after it appears (reads of
-  // end-of-file, then it settles); each is one more hold and reconnect, harmless.
-  if (reconnect) {
-    EXPECT_GE(streamer.statistics().reconnects, 1u);
-  } else {
-    EXPECT_EQ(streamer.statistics().reconnects, 0u);
-  }
+  EXPECT_EQ(streamer.statistics().reconnects, reconnect ? 1u : 0u);
   std::ifstream in(log);
   std::string line;
   std::size_t next = 1;

@@ -22,7 +22,6 @@ void BoardRunner::attach(ByteStream& stream) {
   stream_ = &stream;
   write_busy_ = false;
   writing_.clear();
-  board_.link_restored();
   start();
 }
 
@@ -44,8 +43,10 @@ void BoardRunner::read() {
 void BoardRunner::flush() {
   waiting_ += board_.take_output();
   if (board_.wants_disconnect()) {
-    // The disconnect fault: the link goes away with whatever was still to be said.
+    // The disconnect fault: the link goes away with whatever was still to be said. Once:
+    // later flushes (the board keeps running) must not close a reconnected link again.
     waiting_.clear();
+    board_.acknowledge_disconnect();
     stream_->close();
     if (disconnected_) disconnected_();
     return;

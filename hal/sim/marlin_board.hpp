@@ -119,9 +119,9 @@ class MarlinBoard {
   // When advance() next has something to do, if anything is pending.
   std::optional<Seconds> next_event() const;
 
-  // A disconnect fault fired: the runner closes the link, then calls link_restored().
+  // A disconnect fault fired: the runner closes the link and acknowledges it, once.
   bool wants_disconnect() const { return wants_disconnect_; }
-  void link_restored() { wants_disconnect_ = false; }
+  void acknowledge_disconnect() { wants_disconnect_ = false; }
 
   const BoardStatistics& statistics() const { return stats_; }
   const std::vector<LogEntry>& log() const { return log_; }
