@@ -8,3 +8,7 @@ target_compile_definitions(collision_bench PRIVATE TRUNNION_SOURCE_DIR="${PROJEC
 add_executable(plan_bench plan_bench.cpp)
 target_link_libraries(plan_bench PRIVATE trunnion_planner benchmark::benchmark benchmark::benchmark_main)
 target_compile_definitions(plan_bench PRIVATE TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+add_executable(links_bench links_bench.cpp)
+target_link_libraries(links_bench PRIVATE trunnion_drivers benchmark::benchmark
+                                          benchmark::benchmark_main)

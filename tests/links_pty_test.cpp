@@ -1,0 +1,198 @@
+// trunnion-simboard as a separate process on a real pty, streamed to through the serial
+// backend and Boost.Asio in wall time. Bounded: the stream must end within a few seconds and
+// the board process is always killed and reaped.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <boost/asio/io_context.hpp>
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "drivers/line_streamer.hpp"
+#include "drivers/stream_session.hpp"
+#include "hal/clock.hpp"
+#include "hal/serial_port.hpp"
+
+namespace trunnion::test {
+namespace {
+
+// A child process killed and reaped when this goes out of scope, whatever the test did.
+class ChildProcess {
+ public:
+  explicit ChildProcess(std::vector<std::string> arguments) {
+    pid_ = fork();
+    if (pid_ == 0) {
+      std::vector<char*> argv;
+      for (std::string& a : arguments) argv.push_back(a.data());
+      argv.push_back(nullptr);
+      execv(argv[0], argv.data());
+      _exit(127);
+    }
+  }
+  ~ChildProcess() { stop(); }
+  // Terminates the child (SIGTERM, the board flushes and removes its link) and reaps it.
+  int stop() {
+    if (pid_ <= 0) return status_;
+    kill(pid_, SIGTERM);
+    waitpid(pid_, &status_, 0);
+    pid_ = -1;
+    return status_;
+  }
+  bool running() const { return pid_ > 0 && waitpid(pid_, nullptr, WNOHANG) == 0; }
+  // Waits up to `limit` for the child to exit by itself; returns its exit code, or -1 when
+  // it had to be killed.
+  int wait_for_exit(std::chrono::milliseconds limit) {
+    const auto give_up = std::chrono::steady_clock::now() + limit;
+    while (pid_ > 0 && std::chrono::steady_clock::now() < give_up) {
+      if (waitpid(pid_, &status_, WNOHANG) == pid_) {
+        pid_ = -1;
+        return WIFEXITED(status_) ? WEXITSTATUS(status_) : -1;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    stop();
+    return -1;
+  }
+
+ private:
+  pid_t pid_ = -1;
+  int status_ = 0;
+};
+
+// Waits for trunnion-simboard's pty link: the board is another process, so this is the one
+// wall-clock wait.
+bool wait_for_link(const std::filesystem::path& link, const ChildProcess& board) {
+  const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+  while (!std::filesystem::exists(link) && std::chrono::steady_clock::now() < give_up &&
+         board.running()) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  return std::filesystem::exists(link);
+}
+
+std::vector<std::string> short_fast_moves() {
+  std::vector<std::string> commands = {"G28", "G90", "M83", "G92 E0"};
+  // Short fast moves (about 30 ms each): the board's real-time execution stays well
+  // inside the tests' bounds.
+  for (int i = 0; i < 120; ++i) {
+    commands.push_back(std::string("G1 X") + (i % 2 ? "0.3" : "0") + " C" + std::to_string(i * 3) +
+                       " E0.01 F30000");
+  }
+  return commands;
+}
+
+// Streams short_fast_moves() to a trunnion-simboard process with `faults`, then checks the
+// board's log: every line exactly once, in order.
+void stream_to_simboard(const std::string& name, const std::string& faults, bool reconnect) {
+  const std::filesystem::path dir = std::filesystem::temp_directory_path() /
+                                    ("trunnion_" + name + "_" + std::to_string(getpid()));
+  std::filesystem::create_directories(dir);
+  const std::filesystem::path link = dir / "board";
+  const std::filesystem::path log = dir / "board.log";
+  ChildProcess board({TRUNNION_SIMBOARD, "--pty", link.string(), "--dialect", "marlin", "--log",
+                      log.string(), "--faults", faults, "--seed", "3"});
+  ASSERT_TRUE(wait_for_link(link, board)) << "trunnion-simboard made no pty";
+  const std::vector<std::string> commands = short_fast_moves();
+  boost::asio::io_context io;
+  hal::SteadyClock clock(io);
+  std::vector<std::unique_ptr<hal::SerialPort>> ports;
+  ports.push_back(hal::SerialPort::open(io, link.string(), 115200));
+  drivers::StreamerConfig config;
+  config.reply_timeout_s = 1.0;
+  drivers::LineStreamer streamer(commands, config);
+  drivers::StreamSession session(*ports.back(), clock, streamer);
+  if (reconnect) {
+    // trunnion-simboard puts a new pty at the same path a second after the old one went.
+    session.reconnect_with(
+        [&]() -> hal::ByteStream* {
+          try {
+            ports.push_back(hal::SerialPort::open(io, link.string(), 115200));
+            return ports.back().get();
+          } catch (const std::exception&) {
+            return nullptr;
+          }
+        },
+        0.1, 5.0);
+  }
+  bool finished = false;
+  session.start([&] {
+    finished = true;
+    io.stop();
+  });
+  clock.call_at(8.0, [&] { io.stop(); });  // the bound: a hung stream fails, never hangs
+  io.run();
+  const double seconds = clock.now();
+  for (auto& port : ports) port->close();
+  board.stop();
+
+  ASSERT_TRUE(finished) << "no end after " << seconds << " s: " << streamer.describe();
+  ASSERT_EQ(streamer.state(), drivers::StreamState::done) << streamer.failure();
+  EXPECT_EQ(streamer.statistics().reconnects, reconnect ? 1u : 0u);
+  std::ifstream in(log);
+  std::string line;
+  std::size_t next = 1;
+  while (std::getline(in, line)) {
+    // time \t N<k> \t command \t position
+    const std::size_t first = line.find('\t');
+    const std::size_t second = line.find('\t', first + 1);
+    const std::string number = line.substr(first + 1, second - first - 1);
+    if (number == "-" || number == "N0") continue;
+    ASSERT_EQ(number, "N" + std::to_string(next));
+    const std::size_t third = line.find('\t', second + 1);
+    ASSERT_EQ(line.substr(second + 1, third - second - 1), commands[next - 1]);
+    ++next;
+  }
+  EXPECT_EQ(next - 1, commands.size());
+  std::cout << name << ": " << commands.size() << " lines in " << seconds << " s, "
+            << streamer.statistics().lines_resent << " resent, " << streamer.statistics().reconnects
+            << " reconnects\n";
+  std::filesystem::remove_all(dir);
+}
+
+TEST(LinksPty, StreamsToTrunnionSimboardOnAPseudoTerminal) {
+  stream_to_simboard("pty", "corrupt=0.002,drop=0.01,resend=0.01", false);
+}
+
+TEST(LinksPty, HoldsWhenThePtyGoesAwayAndContinuesOnTheNewOne) {
+  stream_to_simboard("pty_disconnect", "disconnect-after=40", true);
+}
+
+// `trunnion stream` as a user runs it, against trunnion-simboard: exit 0 when every line
+// was acknowledged, 1 with the reason when the board stops answering.
+TEST(LinksCli, TrunnionStreamExitStatusSaysWhetherEveryLineWasAcknowledged) {
+  const std::filesystem::path dir =
+      std::filesystem::temp_directory_path() / ("trunnion_cli_" + std::to_string(getpid()));
+  std::filesystem::create_directories(dir);
+  const std::string profile =
+      std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/bc-table-reference.yaml";
+  const std::filesystem::path gcode = dir / "job.gcode";
+  {
+    std::ofstream out(gcode);
+    // No G28: homing from the profile's endstops takes seconds, longer than the short
+    // reply timeout that keeps the stalled case quick.
+    out << "; a short job\n";
+    for (const std::string& command : short_fast_moves()) {
+      if (command != "G28") out << command << '\n';
+    }
+  }
+  for (const bool stall : {false, true}) {
+    const std::filesystem::path link = dir / (stall ? "stalling" : "board");
+    ChildProcess board({TRUNNION_SIMBOARD, "--pty", link.string(), "--profile", profile, "--faults",
+                        stall ? "stall-after=20" : "corrupt=0.002,drop=0.01"});
+    ASSERT_TRUE(wait_for_link(link, board));
+    ChildProcess stream({TRUNNION_CLI, "stream", "--profile", profile, "--port", link.string(),
+                         "--reply-timeout", "0.5", gcode.string()});
+    EXPECT_EQ(stream.wait_for_exit(std::chrono::seconds(8)), stall ? 1 : 0)
+        << (stall ? "stalled board" : "healthy board");
+  }
+  std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace trunnion::test
