@@ -103,7 +103,7 @@ std::string plan_report_json(const profile::MachineProfile& profile, const PlanR
 }
 
 int plan_job(const profile::MachineProfile& profile, const PlanRequest& request, std::ostream& out,
-             std::ostream& err) {
+             std::ostream& err, PlanOutcome* outcome_out) {
   const auto started = std::chrono::steady_clock::now();
   std::vector<Diagnostic> errors;
   std::unique_ptr<planner::JobSource> job = open_job(profile, request, errors);
@@ -160,6 +160,7 @@ int plan_job(const profile::MachineProfile& profile, const PlanRequest& request,
   for (std::size_t k = 0; k < outcome.time_by_kind.size(); ++k) {
     outcome.time_by_kind[k] = timing.time_s(static_cast<planner::MoveKind>(k));
   }
+  if (outcome_out) *outcome_out = outcome;
   if (request.report_out) {
     std::ofstream report(*request.report_out, std::ios::trunc);
     report << plan_report_json(profile, request, outcome);

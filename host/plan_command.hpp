@@ -29,11 +29,6 @@ std::unique_ptr<planner::JobSource> open_job(const profile::MachineProfile& prof
                                              const PlanRequest& request,
                                              std::vector<Diagnostic>& errors);
 
-// Plans the whole job. The G-code appears at `gcode_out` only when every layer planned;
-// otherwise every error is printed to `err` and nothing is left behind. Returns 0 or 1.
-int plan_job(const profile::MachineProfile& profile, const PlanRequest& request, std::ostream& out,
-             std::ostream& err);
-
 // What a plan came to, for the report.
 struct PlanOutcome {
   planner::PlanStatistics stats;
@@ -42,6 +37,12 @@ struct PlanOutcome {
   double planning_time_s = 0.0;
   std::uint64_t gcode_lines = 0;
 };
+
+// Plans the whole job. The G-code appears at `gcode_out` only when every layer planned;
+// otherwise every error is printed to `err` and nothing is left behind. Returns 0 or 1.
+// With `outcome`, what the plan came to is also handed back.
+int plan_job(const profile::MachineProfile& profile, const PlanRequest& request, std::ostream& out,
+             std::ostream& err, PlanOutcome* outcome = nullptr);
 
 // The report as JSON text (docs/plan-report.md).
 std::string plan_report_json(const profile::MachineProfile& profile, const PlanRequest& request,

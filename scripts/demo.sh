@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Sets everything up and runs the main job on the bundled example (model_1, 17 curved
-# layers, 34,114 waypoints) for the reference BC-table machine: checks the shipped profiles,
-# plans the job into G-code and writes the plan's report to out/. It grows into a dry-run
-# print on the simulated board as the board and the runtime land.
+# Sets everything up and runs the main job: a dry-run print of the bundled example (model_1,
+# 17 curved layers, 34,114 waypoints) for the reference BC-table machine on the simulated
+# Marlin board. It checks the shipped profiles, plans the job, streams the G-code to the board
+# in simulated time and writes the report to out/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -13,8 +13,8 @@ profile=machine_profiles/bc-table-reference.yaml
 mkdir -p out
 
 "$trunnion" profile check machine_profiles/*.yaml | tee out/profiles.txt
-"$trunnion" plan --profile "$profile" examples/model_1/waypoint -o out/model_1.gcode \
-  --report out/model_1.report.json | tee out/plan.txt
+"$trunnion" sim --profile "$profile" examples/model_1/waypoint -o out/model_1.gcode \
+  --report out/model_1.report.json --board-log out/board.log | tee out/plan.txt
 
 {
   echo "trunnion demo report: examples/model_1 on $(basename "$profile")"
@@ -23,7 +23,8 @@ mkdir -p out
   echo
   cat out/plan.txt
   echo
-  echo "G-code: out/model_1.gcode ($(wc -l < out/model_1.gcode) lines); figures: out/model_1.report.json"
+  echo "G-code: out/model_1.gcode ($(wc -l < out/model_1.gcode) lines); board log: out/board.log;"
+  echo "figures: out/model_1.report.json"
   cat out/model_1.report.json
 } > out/report.txt
 echo "report written to out/report.txt"

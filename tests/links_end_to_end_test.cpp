@@ -12,10 +12,11 @@
 
 #include "drivers/board_profile.hpp"
 #include "host/plan_command.hpp"
-#include "links_support.hpp"
+#include "host/simulated_rig.hpp"
 #include "machine_profiles/profile.hpp"
 
 namespace trunnion::test {
+using host::SimulatedRig;
 namespace {
 
 const std::string kSource = TRUNNION_SOURCE_DIR;

@@ -13,6 +13,7 @@
 #include <sstream>
 
 #include "host/plan_command.hpp"
+#include "host/sim_command.hpp"
 #include "machine_profiles/line_numbers.hpp"
 #include "motion/kinematics.hpp"
 #include "planner/waypoint_job.hpp"
@@ -339,6 +340,39 @@ TEST(PlanReplay, AFailedPlanLeavesNoGcode) {
       << err.str();
   EXPECT_FALSE(std::filesystem::exists(request.gcode_out));
   EXPECT_FALSE(std::filesystem::exists(dir / "out.gcode.partial"));
+}
+
+}  // namespace
+}  // namespace trunnion
+
+namespace trunnion {
+namespace {
+
+// `trunnion sim`: the plan printed on the in-process simulated board, every line executed.
+TEST(Sim, TheNativeDemoPrintsOnTheSimulatedBoard) {
+  const auto dir = std::filesystem::temp_directory_path() / "trunnion_sim_test";
+  std::filesystem::create_directories(dir);
+  host::SimRequest request;
+  request.plan.job = kSource + "/examples/native_demo";
+  request.plan.report_out = dir / "sim.json";
+  request.board_log = dir / "board.log";
+  std::ostringstream out, err;
+  ASSERT_EQ(host::simulate_job(testing::shipped_profile("bc-table-reference"), request, out, err),
+            0)
+      << err.str();
+  EXPECT_NE(out.str().find("1 tool changes, 0 underruns"), std::string::npos) << out.str();
+  std::ifstream report_file(*request.plan.report_out);
+  const nlohmann::json report = nlohmann::json::parse(report_file);
+  EXPECT_TRUE(report["simulation"]["finished"].get<bool>());
+  EXPECT_EQ(report["simulation"]["underruns"], 0);
+  // Every streamed line ran once: the log has one entry per command the board executed.
+  std::ifstream log(*request.board_log);
+  std::size_t entries = 0;
+  for (std::string line; std::getline(log, line);) ++entries;
+  EXPECT_EQ(entries, report["simulation"]["commands_executed"].get<std::size_t>());
+  EXPECT_GE(entries, report["simulation"]["lines"].get<std::size_t>());
+  EXPECT_GT(report["simulation"]["board_time_s"].get<double>(),
+            0.9 * report["estimated_time_s"].get<double>());
 }
 
 }  // namespace

@@ -5,6 +5,7 @@
 #include "host/kin_command.hpp"
 #include "host/plan_command.hpp"
 #include "host/profile_command.hpp"
+#include "host/sim_command.hpp"
 #include "host/stream_command.hpp"
 #include "machine_profiles/profile.hpp"
 
@@ -15,6 +16,43 @@ std::optional<trunnion::profile::MachineProfile> load_or_report(const std::strin
   trunnion::profile::LoadResult result = trunnion::profile::load_profile(path);
   if (!result.profile) std::cerr << trunnion::format_diagnostics(result.errors);
   return std::move(result.profile);
+}
+
+// The options `plan` and `sim` share: which profile and job, where the results go.
+struct JobOptions {
+  std::string profile, job, gcode_out, report_out, trajectory_out;
+  std::vector<double> translation;
+  trunnion::host::PlanRequest request;
+
+  const trunnion::host::PlanRequest& finish() {
+    request.job = job;
+    request.gcode_out = gcode_out;
+    if (!report_out.empty()) request.report_out = report_out;
+    if (!trajectory_out.empty()) request.trajectory_out = trajectory_out;
+    if (translation.size() == 3)
+      request.translation_mm = {translation[0], translation[1], translation[2]};
+    return request;
+  }
+};
+
+void add_job_options(CLI::App* command, JobOptions& o, bool output_required) {
+  command->add_option("--profile,-p", o.profile, "Machine profile")
+      ->required()
+      ->check(CLI::ExistingFile);
+  command
+      ->add_option("job", o.job,
+                   "Native job directory (with job.yaml), waypoint directory or planar G-code "
+                   "file (.gcode, .gco, .g)")
+      ->required()
+      ->check(CLI::ExistingPath);
+  auto* output = command->add_option("-o,--output", o.gcode_out, "G-code file to write");
+  if (output_required) output->required();
+  command->add_option("--report", o.report_out, "JSON report to write (docs/plan-report.md)");
+  command->add_flag("--y-up", o.request.y_up, "Waypoint files are Y-up: map y' = -z, z' = y");
+  command
+      ->add_option("--translate", o.translation,
+                   "Extra placement x y z in mm, added to every waypoint")
+      ->expected(3);
 }
 
 }  // namespace
@@ -67,44 +105,36 @@ int main(int argc, char** argv) {
 
   CLI::App* plan =
       app.add_subcommand("plan", "Plan a curved-layer job into G-code for the profile's board");
-  std::string plan_profile;
-  trunnion::host::PlanRequest request;
-  std::string job, gcode_out, report_out;
-  std::vector<double> translation;
-  plan->add_option("--profile,-p", plan_profile, "Machine profile")
-      ->required()
-      ->check(CLI::ExistingFile);
-  plan->add_option("job", job,
-                   "Native job directory (with job.yaml), waypoint directory or planar G-code "
-                   "file (.gcode, .gco, .g)")
-      ->required()
-      ->check(CLI::ExistingPath);
-  plan->add_option("-o,--output", gcode_out, "G-code file to write")->required();
-  plan->add_option("--report", report_out, "JSON report to write (docs/plan-report.md)");
-  std::string trajectory_out;
-  plan->add_option(
-      "--trajectory-out", trajectory_out,
-      "CSV of the trajectory sampled every --trajectory-step s: t, joints, E, tip speed");
-  plan->add_option("--trajectory-step", request.trajectory_step_s,
+  JobOptions plan_options;
+  add_job_options(plan, plan_options, true);
+  plan->add_option("--trajectory-step", plan_options.request.trajectory_step_s,
                    "Sampling step of --trajectory-out, s")
       ->check(CLI::Range(1e-4, 10.0));
-  plan->add_flag("--y-up", request.y_up, "Waypoint files are Y-up: map y' = -z, z' = y");
-  plan->add_option("--translate", translation,
-                   "Extra placement x y z in mm, added to every waypoint")
-      ->expected(3);
+  plan->add_option(
+      "--trajectory-out", plan_options.trajectory_out,
+      "CSV of the trajectory sampled every --trajectory-step s: t, joints, E, tip speed");
   plan->callback([&] {
-    auto p = load_or_report(plan_profile);
+    auto p = load_or_report(plan_options.profile);
+    status = p ? trunnion::host::plan_job(*p, plan_options.finish(), std::cout, std::cerr) : 1;
+  });
+
+  CLI::App* sim = app.add_subcommand(
+      "sim", "Plan a job and print it on the in-process simulated board, faster than real time");
+  JobOptions sim_options;
+  add_job_options(sim, sim_options, false);
+  trunnion::host::SimRequest sim_request;
+  std::string board_log;
+  sim->add_option("--board-log", board_log, "The board's log: one line per executed command");
+  sim->add_option("--baud", sim_request.baud, "Serial speed of the simulated link (the profile's)");
+  sim->callback([&] {
+    auto p = load_or_report(sim_options.profile);
     if (!p) {
       status = 1;
       return;
     }
-    request.job = job;
-    request.gcode_out = gcode_out;
-    if (!report_out.empty()) request.report_out = report_out;
-    if (!trajectory_out.empty()) request.trajectory_out = trajectory_out;
-    if (translation.size() == 3)
-      request.translation_mm = {translation[0], translation[1], translation[2]};
-    status = trunnion::host::plan_job(*p, request, std::cout, std::cerr);
+    sim_request.plan = sim_options.finish();
+    if (!board_log.empty()) sim_request.board_log = board_log;
+    status = trunnion::host::simulate_job(*p, sim_request, std::cout, std::cerr);
   });
 
   CLI::App* stream =

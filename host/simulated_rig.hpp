@@ -1,4 +1,5 @@
-// A board and a host on a simulated serial link, on simulated time.
+// A board and a host on a simulated serial link, on simulated time: what `trunnion sim`
+// prints on, and what the link tests stream through.
 #pragma once
 
 #include <boost/asio/io_context.hpp>
@@ -12,7 +13,7 @@
 #include "hal/sim/marlin_board.hpp"
 #include "hal/sim_link.hpp"
 
-namespace trunnion::test {
+namespace trunnion::host {
 
 struct SimulatedRig {
   SimulatedRig(hal::sim::BoardConfig board_config, std::vector<std::string> commands,
@@ -41,4 +42,4 @@ struct SimulatedRig {
   bool finished = false;
 };
 
-}  // namespace trunnion::test
+}  // namespace trunnion::host

@@ -1,0 +1,113 @@
+#include "host/sim_command.hpp"
+
+#include <fmt/format.h>
+
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "drivers/board_profile.hpp"
+#include "host/simulated_rig.hpp"
+#include "machine_profiles/line_numbers.hpp"
+
+namespace trunnion::host {
+namespace {
+
+// The lines a host streams: comments and blank lines stay on the host.
+std::vector<std::string> streamed_lines(const std::string& gcode) {
+  std::vector<std::string> lines;
+  std::istringstream in(gcode);
+  std::string line;
+  while (std::getline(in, line)) {
+    const auto comment = line.find(';');
+    if (comment != std::string::npos) line.erase(comment);
+    while (!line.empty() && (line.back() == ' ' || line.back() == '\r')) line.pop_back();
+    if (!line.empty()) lines.push_back(line);
+  }
+  return lines;
+}
+
+}  // namespace
+
+int simulate_job(const profile::MachineProfile& profile, SimRequest request, std::ostream& out,
+                 std::ostream& err) {
+  std::optional<std::filesystem::path> temporary;
+  if (request.plan.gcode_out.empty()) {
+    temporary = std::filesystem::temp_directory_path() /
+                fmt::format("trunnion-sim-{}.gcode", static_cast<unsigned long>(::getpid()));
+    request.plan.gcode_out = *temporary;
+  }
+  // The plan's own report is replaced by the one below, which adds the board's figures.
+  const std::optional<std::filesystem::path> report_out = request.plan.report_out;
+  request.plan.report_out.reset();
+  PlanOutcome outcome;
+  if (plan_job(profile, request.plan, out, err, &outcome) != 0) return 1;
+
+  std::string gcode;
+  if (!read_text_file(request.plan.gcode_out, gcode)) {
+    err << fmt::format("{}: cannot read the planned G-code\n", request.plan.gcode_out.string());
+    return 1;
+  }
+  if (temporary) std::filesystem::remove(*temporary);
+  const std::vector<std::string> lines = streamed_lines(gcode);
+
+  hal::sim::BoardConfig board = drivers::simulated_board_config(profile);
+  SimulatedRig rig(board, lines, {}, request.baud ? request.baud : profile.board.baud);
+  std::ofstream log;
+  if (request.board_log) {
+    log.open(*request.board_log, std::ios::trunc);
+    const char tilt = profile::tilt_letter(profile);
+    rig.board.on_log([&log, tilt](const hal::sim::LogEntry& e) {
+      log << hal::sim::format_log_entry(e, tilt) << '\n';
+    });
+  }
+  // Generous: the board may take longer than the plan (its moves start and end at rest).
+  const double limit_s = 20.0 * outcome.time_s + 600.0;
+  const bool finished = rig.run(limit_s);
+  const bool ok = finished && rig.streamer.state() == drivers::StreamState::done &&
+                  rig.board.statistics().limit_errors == 0;
+  const hal::sim::BoardStatistics& b = rig.board.statistics();
+  const drivers::StreamerStatistics& st = rig.streamer.statistics();
+  const planner::PlanStatistics& s = outcome.stats;
+  const std::uint64_t warnings =
+      s.head_collisions_unavoidable + s.repaired_normals + s.flipped_normals;
+
+  out << fmt::format(
+      "simulated {} layers on the {} board: {:.0f} s of board time (plan {:.0f} s), {} lines, "
+      "{} breaks, {} tool changes, {} underruns, {} resends, {} warnings\n",
+      s.layers, profile::dialect_name(profile.board.dialect), rig.clock.now(), outcome.time_s,
+      lines.size(), s.breaks, s.tool_changes, b.underruns, st.lines_resent, warnings);
+  if (!ok) {
+    err << (finished ? rig.streamer.failure()
+                     : std::string("the simulated board did not finish in time"))
+        << (b.limit_errors ? fmt::format(" ({} moves outside the board's limits)", b.limit_errors)
+                           : "")
+        << '\n';
+  }
+  if (report_out) {
+    nlohmann::ordered_json report =
+        nlohmann::ordered_json::parse(plan_report_json(profile, request.plan, outcome));
+    report["simulation"] = {{"finished", ok},
+                            {"board_time_s", rig.clock.now()},
+                            {"lines", lines.size()},
+                            {"commands_executed", b.commands_executed},
+                            {"underruns", b.underruns},
+                            {"resends", st.lines_resent},
+                            {"limit_errors", b.limit_errors},
+                            {"baud", request.baud ? request.baud : profile.board.baud}};
+    report["warnings"] = {{"head_collisions_unavoidable", s.head_collisions_unavoidable},
+                          {"repaired_normals", s.repaired_normals},
+                          {"flipped_normals", s.flipped_normals}};
+    std::ofstream file(*report_out, std::ios::trunc);
+    file << report.dump(2) << '\n';
+    if (!file) {
+      err << fmt::format("{}: cannot write the report\n", report_out->string());
+      return 1;
+    }
+  }
+  return ok ? 0 : 1;
+}
+
+}  // namespace trunnion::host
