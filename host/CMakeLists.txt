@@ -1,3 +1,3 @@
 trunnion_library(trunnion_host
-  SOURCES profile_command.cpp kin_command.cpp plan_command.cpp
+  SOURCES profile_command.cpp kin_command.cpp plan_command.cpp dry_run_report.cpp
   DEPENDS trunnion_planner trunnion_profiles trunnion_motion fmt::fmt nlohmann_json::nlohmann_json)

@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 #include <numbers>
 
+#include "host/dry_run_report.hpp"
 #include "planner/gcode_job.hpp"
 #include "planner/gcode_writer.hpp"
 #include "planner/native_job.hpp"
@@ -119,7 +120,15 @@ int plan_job(const profile::MachineProfile& profile, const PlanRequest& request,
     return 1;
   }
   planner::GcodeWriter writer(profile, gcode);
-  planner::TrajectoryTiming timing(profile, writer);
+  DryRunOptions dry_run_options;
+  dry_run_options.view_azimuth_deg = request.view_azimuth_deg;
+  dry_run_options.view_elevation_deg = request.view_elevation_deg;
+  dry_run_options.layers = request.preview_layers;
+  DryRunRecorder recorder(profile, dry_run_options);
+  FanOutSink fan_out(writer, recorder);
+  planner::MoveSink& timed_sink =
+      request.report_dir ? static_cast<planner::MoveSink&>(fan_out) : writer;
+  planner::TrajectoryTiming timing(profile, timed_sink);
   std::ofstream trajectory_csv;
   if (request.trajectory_out) {
     trajectory_csv.open(*request.trajectory_out, std::ios::trunc);
@@ -165,6 +174,13 @@ int plan_job(const profile::MachineProfile& profile, const PlanRequest& request,
     report << plan_report_json(profile, request, outcome);
     if (!report) {
       err << fmt::format("{}: cannot write the report\n", request.report_out->string());
+      return 1;
+    }
+  }
+  if (request.report_dir) {
+    std::string error;
+    if (!recorder.write(*request.report_dir, request, outcome, error)) {
+      err << error << "\n";
       return 1;
     }
   }

@@ -7,6 +7,7 @@
 #include <memory>
 #include <optional>
 #include <ostream>
+#include <utility>
 
 #include "machine_profiles/profile.hpp"
 #include "planner/plan.hpp"
@@ -21,6 +22,11 @@ struct PlanRequest {
   double trajectory_step_s = 0.01;
   bool y_up = false;  // waypoint directories only
   Eigen::Vector3d translation_mm = Eigen::Vector3d::Zero();
+  // The dry-run report (docs/dry-run-report.md): DIR/index.html and its SVG figures.
+  std::optional<std::filesystem::path> report_dir;
+  double view_azimuth_deg = 30.0;
+  double view_elevation_deg = 25.0;
+  std::optional<std::pair<std::size_t, std::size_t>> preview_layers;  // inclusive
 };
 
 // The job reader for `request.job`: a native job when it holds job.yaml, otherwise a

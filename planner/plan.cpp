@@ -100,6 +100,13 @@ Vector3d Planner::tool_tip(const JointPosition& joints) const {
 void Planner::emit(Move move) {
   if (move.kind == MoveKind::print) move.feed_mm_s = feed_;
   if (move.kind == MoveKind::travel) move.feed_mm_s = profile_.feeds.travel_mm_s;
+  move.source_line = current_line_;
+  move.deviation_rad = current_deviation_rad_;
+  move.singular = move.kind == MoveKind::print && current_singular_;
+  if (move.kind == MoveKind::travel && pending_break_) {
+    move.after_break = true;
+    pending_break_ = false;
+  }
   if (move.kind != MoveKind::tool_change) {
     if (at_) {
       stats_.tilt_travel_rad += std::abs(move.end.tilt_rad - at_->tilt_rad);
@@ -233,8 +240,10 @@ void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_p
   }
   stats_.max_tip_error_mm = std::max(stats_.max_tip_error_mm, worst);
   const double length = (to.tip_mm - from.tip_mm).norm();
-  emit(Move{MoveKind::print, tool_, to.joints, extrusion_per_mm * length, length,
-            std::max(length / feed, joint_time(from.joints, to.joints)), layer});
+  Move move{MoveKind::print, tool_, to.joints, extrusion_per_mm * length, length,
+            std::max(length / feed, joint_time(from.joints, to.joints)), layer};
+  move.tip_error_mm = worst;
+  emit(move);
 }
 
 double Planner::bead_height(const Vector3d& point) const {
@@ -418,8 +427,9 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
       const Waypoint& w = section[i];
       current_line_ = w.source_line;
       // A cartesian nozzle is always vertical: its deviation is the requested tilt.
-      stats_.deviation.add(rotary ? choices[i].deviation_rad
-                                  : std::acos(std::clamp(w.normal.z(), -1.0, 1.0)));
+      current_deviation_rad_ =
+          rotary ? choices[i].deviation_rad : std::acos(std::clamp(w.normal.z(), -1.0, 1.0));
+      stats_.deviation.add(current_deviation_rad_);
       if (rotary && !clear_head(layer, w, choices[i]) &&
           profile_.planning.on_head_collision ==
               profile::PlanningTolerances::OnHeadCollision::fail) {
@@ -429,6 +439,7 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
                                 "layers leave the head room (docs/collision.md)"});
       }
       if (choices[i].singular) ++stats_.singular_waypoints;
+      current_singular_ = choices[i].singular;
       Pose pose;
       pose.tip_mm = w.position_mm;
       pose.joints = tip_joints(w.position_mm, choices[i].tilt_rad, choices[i].c_rad);
@@ -446,6 +457,7 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
     }
     if (usable < section.size()) {
       ++stats_.breaks;  // the rest of the section starts again after a travel
+      pending_break_ = true;
       start += usable;  // the break waypoint starts a new section after a travel
       continue;
     }

@@ -113,6 +113,9 @@ class Planner {
   // Where the waypoint being planned comes from, for errors found while emitting its moves.
   std::string current_file_;
   int current_line_ = 0;
+  bool current_singular_ = false;
+  double current_deviation_rad_ = 0.0;
+  bool pending_break_ = false;  // the next travel move follows a break
   std::vector<Diagnostic> limit_errors_;
   std::vector<Diagnostic> head_errors_;
   double printed_radius_mm_ = 0.0;  // farthest printed point from the C axis point

@@ -35,6 +35,10 @@ void TrajectoryTiming::layer_started(const Layer& layer) {
   header.file = layer.file;
   header.index = layer.index;
   header.tool = layer.tool;
+  header.source_layer = layer.source_layer;
+  header.source_piece = layer.source_piece;
+  header.repaired_normals = layer.repaired_normals;
+  header.flipped_normals = layer.flipped_normals;
   if (held_.empty()) {
     downstream_.layer_started(header);
     return;

@@ -13,7 +13,8 @@ if(TRUNNION_TESTS)
     plan_replay_test.cpp
     plan_test.cpp
     collision_test.cpp
-    trajectory_test.cpp)
+    trajectory_test.cpp
+    dry_run_report_test.cpp)
   target_link_libraries(trunnion_unit_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main
                                             nlohmann_json::nlohmann_json)
   target_compile_definitions(trunnion_unit_tests PRIVATE

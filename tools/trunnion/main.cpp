@@ -1,6 +1,7 @@
 // trunnion: the command line. Thin: each subcommand parses its options and calls host/.
 #include <CLI/CLI.hpp>
 #include <iostream>
+#include <sstream>
 
 #include "host/kin_command.hpp"
 #include "host/plan_command.hpp"
@@ -87,6 +88,17 @@ int main(int argc, char** argv) {
   plan->add_option("--trajectory-step", request.trajectory_step_s,
                    "Sampling step of --trajectory-out, s")
       ->check(CLI::Range(1e-4, 10.0));
+  std::string report_dir, preview_layers;
+  plan->add_option("--report-dir", report_dir,
+                   "Directory for the dry-run report: index.html and SVG figures "
+                   "(docs/dry-run-report.md)");
+  plan->add_option("--view-azimuth", request.view_azimuth_deg,
+                   "Azimuth of the report's 3D preview, deg (default 30)");
+  plan->add_option("--view-elevation", request.view_elevation_deg,
+                   "Elevation of the report's 3D preview, deg (default 25)")
+      ->check(CLI::Range(-90.0, 90.0));
+  plan->add_option("--layers", preview_layers,
+                   "A:B, layers (0-based print order, inclusive) for an extra preview");
   plan->add_flag("--y-up", request.y_up, "Waypoint files are Y-up: map y' = -z, z' = y");
   plan->add_option("--translate", translation,
                    "Extra placement x y z in mm, added to every waypoint")
@@ -101,6 +113,18 @@ int main(int argc, char** argv) {
     request.gcode_out = gcode_out;
     if (!report_out.empty()) request.report_out = report_out;
     if (!trajectory_out.empty()) request.trajectory_out = trajectory_out;
+    if (!report_dir.empty()) request.report_dir = report_dir;
+    if (!preview_layers.empty()) {
+      std::size_t a = 0, b = 0;
+      char colon = 0;
+      std::istringstream in(preview_layers);
+      if (!(in >> a >> colon >> b) || colon != ':' || a > b) {
+        std::cerr << "--layers: expected A:B with A <= B, got " << preview_layers << "\n";
+        status = 1;
+        return;
+      }
+      request.preview_layers = std::pair{a, b};
+    }
     if (translation.size() == 3)
       request.translation_mm = {translation[0], translation[1], translation[2]};
     status = trunnion::host::plan_job(*p, request, std::cout, std::cerr);
