@@ -416,7 +416,10 @@ void DryRunRecorder::move(const planner::Move& m) {
   if (m.layer < layers_.size()) layers_[m.layer].time_s += m.duration_s;
   const std::size_t layer = std::min<std::size_t>(m.layer, layers_.empty() ? 0 : layers_.size() - 1);
   if (m.kind == MoveKind::tool_change) {
-    add_marker(tool_changes_, Marker{t0, t1, m.layer, m.source_line}, tool_stride_, tool_seen_);
+    if (tool_selected_) {
+      add_marker(tool_changes_, Marker{t0, t1, m.layer, m.source_line}, tool_stride_, tool_seen_);
+    }
+    tool_selected_ = true;
     pen_up();
     return;
   }

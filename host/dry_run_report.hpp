@@ -127,6 +127,7 @@ class DryRunRecorder final : public planner::MoveSink {
   std::size_t break_stride_ = 1, break_seen_ = 0, tool_stride_ = 1, tool_seen_ = 0,
               singular_stride_ = 1, singular_seen_ = 0;
   bool in_singular_ = false;
+  bool tool_selected_ = false;  // the first tool change only selects: no marker
   Marker singular_run_;
   std::vector<LayerRow> layers_;
   std::size_t layer_ = 0;

@@ -37,6 +37,19 @@ if(TRUNNION_TESTS)
                    -DPROFILE=${PROJECT_SOURCE_DIR}/machine_profiles/ac-table-trt.yaml
                    -DWORK=${CMAKE_CURRENT_BINARY_DIR}
                    -P ${CMAKE_CURRENT_SOURCE_DIR}/cli_kin_lines.cmake)
+  # The dry-run report from the command line, and a bad --layers.
+  add_test(NAME cli.plan_report_dir
+           COMMAND trunnion plan --profile ${PROJECT_SOURCE_DIR}/machine_profiles/bc-table-reference.yaml
+                   ${PROJECT_SOURCE_DIR}/examples/model_1/waypoint
+                   -o ${CMAKE_CURRENT_BINARY_DIR}/cli_report.gcode
+                   --report-dir ${CMAKE_CURRENT_BINARY_DIR}/cli_report --layers 2:5
+                   --view-azimuth 45 --view-elevation 30)
+  add_test(NAME cli.plan_bad_layers
+           COMMAND trunnion plan --profile ${PROJECT_SOURCE_DIR}/machine_profiles/bc-table-reference.yaml
+                   ${PROJECT_SOURCE_DIR}/examples/model_1/waypoint
+                   -o ${CMAKE_CURRENT_BINARY_DIR}/cli_bad.gcode
+                   --report-dir ${CMAKE_CURRENT_BINARY_DIR}/cli_bad --layers 5:2)
+  set_tests_properties(cli.plan_bad_layers PROPERTIES WILL_FAIL TRUE)
 endif()
 
 add_subdirectory(fuzz)

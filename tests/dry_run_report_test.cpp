@@ -335,5 +335,33 @@ TEST(DryRunReport, AKnownBreakIsMarkedAtItsTime) {
   EXPECT_NE(html.find("<td>breaks</td>"), std::string::npos);
 }
 
+// The native demo changes tool once: one tool-change marker (the first selection is not one),
+// support bars in the time per layer, and the support preview colour.
+TEST(DryRunReport, ToolChangesAreMarkedAndSupportIsColoured) {
+  const auto dir = std::filesystem::temp_directory_path() / "trunnion_dry_run_native";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  host::PlanRequest request;
+  request.job = kSource + "/examples/native_demo";
+  request.gcode_out = dir / "out.gcode";
+  request.report_out = dir / "report.json";
+  request.report_dir = dir / "report";
+  request.view_azimuth_deg = 120.0;
+  request.view_elevation_deg = 60.0;
+  std::ostringstream out, err;
+  ASSERT_EQ(host::plan_job(reference_profile(), request, out, err), 0) << err.str();
+  const nlohmann::json report = nlohmann::json::parse(read(dir / "report.json"));
+  ASSERT_EQ(report["tool_changes"], 1);
+  const std::string positions = read(dir / "report" / "joint_positions.svg");
+  EXPECT_EQ(count(positions, "data-marker=\"tool_change\""), 1u);
+  EXPECT_GT(count(read(dir / "report" / "layer_time.svg"), "fill=\"#ff7f0e\"><title>"), 0u);
+  const std::string preview = read(dir / "report" / "preview_tool.svg");
+  EXPECT_EQ(xml_problem(preview), "");
+  EXPECT_GT(count(preview, "data-class=\"1\""), 0u) << "support paths";
+  EXPECT_GT(count(preview, "data-class=\"0\""), 0u) << "model paths";
+  EXPECT_NE(preview.find("azimuth 120°, elevation 60°"), std::string::npos);
+  EXPECT_FALSE(std::filesystem::exists(dir / "report" / "preview_layers_tilt.svg"));
+}
+
 }  // namespace
 }  // namespace trunnion
