@@ -6,6 +6,7 @@
 #include <cmath>
 #include <fstream>
 #include <numbers>
+#include <string_view>
 
 #include "motion/kinematics.hpp"
 
@@ -81,7 +82,7 @@ struct MarkerSet {
   const std::vector<DryRunRecorder::Marker>* markers;
 };
 
-constexpr double kLeft = 70, kRight = 20, kTop = 30, kPanelH = 120, kGap = 30, kWidth = 960;
+constexpr double kLeft = 70, kRight = 20, kTop = 48, kPanelH = 120, kGap = 30, kWidth = 960;
 
 // Stacked time panels sharing one time axis, with the markers across all of them.
 std::string time_figure(const std::string& title, const std::vector<Panel>& panels,
@@ -154,14 +155,19 @@ std::string time_figure(const std::string& title, const std::vector<Panel>& pane
     svg += fmt::format("<text x=\"{:.1f}\" y=\"{:.1f}\" text-anchor=\"middle\">{:.0f} s</text>\n",
                        tx(t), bottom + 14, t);
   }
+  // Markers: breaks and tool changes as lines across every panel; singular-cone passages,
+  // which can be many and long, as a strip above the first panel.
   for (const MarkerSet& set : markers) {
+    const bool strip = std::string_view(set.kind) == "singular";
+    const double y0 = strip ? kTop - 26 : kTop, h = strip ? 8 : bottom - kTop;
     for (const DryRunRecorder::Marker& m : *set.markers) {
-      const double x0 = tx(m.t0_s), x1 = std::max(tx(m.t1_s), x0 + 0.5);
+      const double x0 = tx(m.t0_s), x1 = std::max(tx(m.t1_s), x0 + 0.6);
       svg += fmt::format(
           "<rect class=\"marker\" data-marker=\"{}\" data-t=\"{}\" data-layer=\"{}\" "
           "data-line=\"{}\" x=\"{:.1f}\" y=\"{}\" width=\"{:.1f}\" height=\"{:.1f}\" "
-          "fill=\"{}\" fill-opacity=\"0.5\"/>\n",
-          set.kind, m.t0_s, m.layer, m.line, x0, kTop, x1 - x0, bottom - kTop, set.colour);
+          "fill=\"{}\"{}/>\n",
+          set.kind, m.t0_s, m.layer, m.line, x0, y0, x1 - x0, h, set.colour,
+          strip ? "" : " fill-opacity=\"0.6\"");
     }
   }
   // Legend.
@@ -621,7 +627,9 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
       "</style>\n</head>\n<body>\n";
   html += fmt::format("<h1>Dry-run report: {}</h1>\n<p>Profile <b>{}</b>, G-code <code>{}</code>."
                       "</p>\n",
-                      escape(request.job.filename().string()), escape(profile_.name),
+                      escape((request.job.parent_path().filename() / request.job.filename())
+                                 .generic_string()),
+                      escape(profile_.name),
                       escape(request.gcode_out.filename().string()));
   html += "<h2>Summary</h2>\n<table id=\"summary\">\n";
   const auto row = [&html](const std::string& key, const std::string& label, auto value,
