@@ -14,7 +14,7 @@ mkdir -p out
 
 "$trunnion" profile check machine_profiles/*.yaml | tee out/profiles.txt
 "$trunnion" plan --profile "$profile" examples/model_1/waypoint -o out/model_1.gcode \
-  --report out/model_1.report.json | tee out/plan.txt
+  --report out/model_1.report.json --report-dir out/dry-run | tee out/plan.txt
 
 {
   echo "trunnion demo report: examples/model_1 on $(basename "$profile")"
@@ -25,5 +25,7 @@ mkdir -p out
   echo
   echo "G-code: out/model_1.gcode ($(wc -l < out/model_1.gcode) lines); figures: out/model_1.report.json"
   cat out/model_1.report.json
+  echo
+  echo "dry-run report (open in a browser): out/dry-run/index.html"
 } > out/report.txt
-echo "report written to out/report.txt"
+echo "report written to out/report.txt; dry-run report: out/dry-run/index.html"
