@@ -3,6 +3,7 @@
 // and figures that reflect the data (a known break shows at its time).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -12,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "host/dry_run_report.hpp"
 #include "host/plan_command.hpp"
 
 namespace trunnion {
@@ -361,6 +363,66 @@ TEST(DryRunReport, ToolChangesAreMarkedAndSupportIsColoured) {
   EXPECT_GT(count(preview, "data-class=\"0\""), 0u) << "model paths";
   EXPECT_NE(preview.find("azimuth 120°, elevation 60°"), std::string::npos);
   EXPECT_FALSE(std::filesystem::exists(dir / "report" / "preview_layers_tilt.svg"));
+}
+
+TEST(DryRunReport, ASeriesDoublesItsBinsAndKeepsTheEnvelope) {
+  host::DecimatedSeries series(2000, 0.5);
+  for (int i = 0; i < 100000; ++i) series.add(0.1 * i, i % 7);
+  EXPECT_LE(series.bins().size(), 2000u);
+  EXPECT_DOUBLE_EQ(series.bin_s(), 8.0);  // 0.5 s doubled until 10,000 s fit in 2,000 bins
+  for (const auto& bin : series.bins()) {
+    ASSERT_TRUE(bin.used);
+    EXPECT_EQ(bin.min, 0.0);
+    EXPECT_EQ(bin.max, 6.0);
+  }
+}
+
+// Many moves, small bounds: what is kept stays within them, whatever the job's size.
+TEST(DryRunReport, MemoryStaysBoundedForALongJob) {
+  const profile::MachineProfile profile = reference_profile();
+  host::DryRunOptions options;
+  options.max_bins = 100;
+  options.max_points = 500;
+  options.max_markers = 20;
+  host::DryRunRecorder recorder(profile, options);
+  planner::Layer layer;
+  layer.name = "1";
+  layer.file = "1.txt";
+  recorder.layer_started(layer);
+  for (int i = 0; i < 200000; ++i) {
+    planner::Move m;
+    m.kind = i % 1000 == 0 ? planner::MoveKind::travel : planner::MoveKind::print;
+    m.after_break = i % 1000 == 0;
+    m.end.linear_mm = {20.0 * std::cos(i * 0.01), 20.0 * std::sin(i * 0.01), 40.0 + i * 1e-4};
+    m.end.c_rad = i * 0.01;
+    m.tip_length_mm = 0.2;
+    m.extrusion_mm = 0.01;
+    m.duration_s = 0.01;
+    m.singular = i % 100 < 10;
+    recorder.move(m);
+  }
+  const auto dir = std::filesystem::temp_directory_path() / "trunnion_dry_run_bounded";
+  std::filesystem::remove_all(dir);
+  host::PlanRequest request;
+  request.job = "synthetic";
+  request.gcode_out = "synthetic.gcode";
+  host::PlanOutcome outcome;
+  outcome.time_s = recorder.time_s();
+  std::string error;
+  ASSERT_TRUE(recorder.write(dir, request, outcome, error)) << error;
+  const std::string positions = read(dir / "joint_positions.svg");
+  EXPECT_EQ(xml_problem(positions), "");
+  for (const std::string& points : attribute_values(positions, "points"))
+    EXPECT_LE(count(points, ","), 200u);
+  const auto kinds = attribute_values(positions, "data-marker");
+  EXPECT_LE(std::count(kinds.begin(), kinds.end(), "break"), 21);
+  EXPECT_GE(std::count(kinds.begin(), kinds.end(), "break"), 10);
+  EXPECT_LE(std::count(kinds.begin(), kinds.end(), "singular"), 21);
+  const std::string preview = read(dir / "preview_tilt.svg");
+  EXPECT_EQ(xml_problem(preview), "");
+  EXPECT_LE(std::stoul(attribute_values(preview, "data-points").at(0)), 500u);
+  EXPECT_GE(std::stoul(attribute_values(preview, "data-points").at(0)), 200u);
+  EXPECT_GT(std::stoul(attribute_values(preview, "data-stride").at(0)), 100u);
 }
 
 }  // namespace
