@@ -24,7 +24,9 @@ std::array<double, 5> display(const motion::JointPosition& j) {
           j.c_rad / kDegree};
 }
 
-bool is_rotary(std::size_t joint) { return joint >= 3; }
+bool is_rotary(std::size_t joint) {
+  return joint >= 3;
+}
 
 // Attribute-safe text.
 std::string escape(const std::string& text) {
@@ -32,11 +34,20 @@ std::string escape(const std::string& text) {
   out.reserve(text.size());
   for (char ch : text) {
     switch (ch) {
-      case '&': out += "&amp;"; break;
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '"': out += "&quot;"; break;
-      default: out += ch;
+      case '&':
+        out += "&amp;";
+        break;
+      case '<':
+        out += "&lt;";
+        break;
+      case '>':
+        out += "&gt;";
+        break;
+      case '"':
+        out += "&quot;";
+        break;
+      default:
+        out += ch;
     }
   }
   return out;
@@ -45,11 +56,8 @@ std::string escape(const std::string& text) {
 // Blue (0) → green → yellow → red (1).
 std::string ramp(double f) {
   f = std::clamp(f, 0.0, 1.0);
-  static constexpr std::array<std::array<double, 3>, 5> stops = {{{49, 54, 149},
-                                                                   {69, 117, 180},
-                                                                   {116, 196, 118},
-                                                                   {253, 174, 97},
-                                                                   {215, 48, 39}}};
+  static constexpr std::array<std::array<double, 3>, 5> stops = {
+      {{49, 54, 149}, {69, 117, 180}, {116, 196, 118}, {253, 174, 97}, {215, 48, 39}}};
   const double x = f * (stops.size() - 1);
   const std::size_t i = std::min<std::size_t>(static_cast<std::size_t>(x), stops.size() - 2);
   const double u = x - static_cast<double>(i);
@@ -91,9 +99,8 @@ std::string time_figure(const std::string& title, const std::vector<Panel>& pane
   const double height = kTop + panels.size() * (kPanelH + kGap) + 20;
   const double t_max = std::max(total_s, 1e-9);
   const auto tx = [&](double t) { return kLeft + plot_w * t / t_max; };
-  std::string svg =
-      svg_open(kWidth, height, title, fmt::format(" data-bin-s=\"{}\" data-total-s=\"{}\"", bin_s,
-                                                  total_s));
+  std::string svg = svg_open(kWidth, height, title,
+                             fmt::format(" data-bin-s=\"{}\" data-total-s=\"{}\"", bin_s, total_s));
   svg += fmt::format("<text x=\"{}\" y=\"18\" font-size=\"14\">{}</text>\n", kLeft, escape(title));
   for (std::size_t p = 0; p < panels.size(); ++p) {
     const Panel& panel = panels[p];
@@ -196,8 +203,8 @@ std::string bar_figure(const std::string& title, const std::string& x_label,
   for (const Bar& b : bars) hi = std::max(hi, b.value);
   if (hi <= 0.0) hi = 1.0;
   std::string svg = svg_open(kWidth, height, title);
-  svg += fmt::format("<text x=\"{}\" y=\"18\" font-size=\"14\">{}</text>\n{}", kLeft,
-                     escape(title), legend);
+  svg += fmt::format("<text x=\"{}\" y=\"18\" font-size=\"14\">{}</text>\n{}", kLeft, escape(title),
+                     legend);
   svg += fmt::format(
       "<rect x=\"{}\" y=\"{}\" width=\"{}\" height=\"{}\" fill=\"none\" stroke=\"#999\"/>\n"
       "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">{:.4g}</text>\n"
@@ -205,16 +212,16 @@ std::string bar_figure(const std::string& title, const std::string& x_label,
       "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{}</text>\n"
       "<text x=\"12\" y=\"{}\" transform=\"rotate(-90 12 {})\" text-anchor=\"middle\">{}</text>\n",
       kLeft, kTop, plot_w, plot_h, kLeft - 4, kTop + 10, hi, kLeft - 4, kTop + plot_h,
-      kLeft + plot_w / 2, kTop + plot_h + 36, escape(x_label), kTop + plot_h / 2,
-      kTop + plot_h / 2, escape(y_label));
+      kLeft + plot_w / 2, kTop + plot_h + 36, escape(x_label), kTop + plot_h / 2, kTop + plot_h / 2,
+      escape(y_label));
   const double w = plot_w / std::max<std::size_t>(bars.size(), 1);
   for (std::size_t i = 0; i < bars.size(); ++i) {
     const double h = plot_h * bars[i].value / hi;
     svg += fmt::format(
         "<rect class=\"bar\" data-value=\"{}\" x=\"{:.2f}\" y=\"{:.2f}\" width=\"{:.2f}\" "
         "height=\"{:.2f}\" fill=\"{}\"><title>{}</title></rect>\n",
-        bars[i].value, kLeft + i * w, kTop + plot_h - h, std::max(w * 0.9, 0.3), h,
-        bars[i].colour, escape(bars[i].label));
+        bars[i].value, kLeft + i * w, kTop + plot_h - h, std::max(w * 0.9, 0.3), h, bars[i].colour,
+        escape(bars[i].label));
   }
   if (!bars.empty()) {
     const std::size_t step = std::max<std::size_t>(1, bars.size() / 10);
@@ -235,8 +242,7 @@ std::string preview_figure(const std::string& title, const DryRunRecorder::Cloud
   const double size = 720, margin = 20, legend_w = 140;
   const auto project = [&](const DryRunRecorder::TipPoint& p) {
     const double u = -std::sin(az) * p.x + std::cos(az) * p.y;
-    const double v =
-        -std::sin(el) * (std::cos(az) * p.x + std::sin(az) * p.y) + std::cos(el) * p.z;
+    const double v = -std::sin(el) * (std::cos(az) * p.x + std::sin(az) * p.y) + std::cos(el) * p.z;
     return std::pair{u, v};
   };
   double u0 = std::numeric_limits<double>::infinity(), u1 = -u0, v0 = u0, v1 = -u0;
@@ -248,11 +254,10 @@ std::string preview_figure(const std::string& title, const DryRunRecorder::Cloud
   const double scale = (size - 2 * margin) / std::max({u1 - u0, v1 - v0, 1e-6});
   const auto sx = [&](double u) { return margin + (u - u0) * scale; };
   const auto sy = [&](double v) { return size - margin - (v - v0) * scale; };
-  std::string svg = svg_open(size + legend_w, size, title,
-                             fmt::format(" data-points=\"{}\" data-stride=\"{}\"",
-                                         cloud.points.size(), cloud.stride));
-  svg += fmt::format("<text x=\"{}\" y=\"16\" font-size=\"14\">{}</text>\n", margin,
-                     escape(title));
+  std::string svg = svg_open(
+      size + legend_w, size, title,
+      fmt::format(" data-points=\"{}\" data-stride=\"{}\"", cloud.points.size(), cloud.stride));
+  svg += fmt::format("<text x=\"{}\" y=\"16\" font-size=\"14\">{}</text>\n", margin, escape(title));
   constexpr int kClasses = 10;
   const auto class_of = [&](const DryRunRecorder::TipPoint& p) {
     if (by_tool) return static_cast<int>(p.tool);
@@ -270,8 +275,9 @@ std::string preview_figure(const std::string& title, const DryRunRecorder::Cloud
   const auto flush = [&] {
     if (count >= 2) {
       points.pop_back();
-      svg += fmt::format("<polyline data-class=\"{}\" fill=\"none\" stroke=\"{}\" points=\"{}\"/>\n",
-                         current, colour_of(current), points);
+      svg +=
+          fmt::format("<polyline data-class=\"{}\" fill=\"none\" stroke=\"{}\" points=\"{}\"/>\n",
+                      current, colour_of(current), points);
     }
     points.clear();
     count = 0;
@@ -420,7 +426,8 @@ void DryRunRecorder::move(const planner::Move& m) {
   const double t0 = t_s_, t1 = t_s_ + m.duration_s;
   t_s_ = t1;
   if (m.layer < layers_.size()) layers_[m.layer].time_s += m.duration_s;
-  const std::size_t layer = std::min<std::size_t>(m.layer, layers_.empty() ? 0 : layers_.size() - 1);
+  const std::size_t layer =
+      std::min<std::size_t>(m.layer, layers_.empty() ? 0 : layers_.size() - 1);
   if (m.kind == MoveKind::tool_change) {
     if (tool_selected_) {
       add_marker(tool_changes_, Marker{t0, t1, m.layer, m.source_line}, tool_stride_, tool_seen_);
@@ -482,8 +489,8 @@ void DryRunRecorder::move(const planner::Move& m) {
   }
   const double tol = profile_.planning.tip_tolerance_mm;
   const std::size_t bin =
-      tol > 0.0 ? std::min<std::size_t>(static_cast<std::size_t>(m.tip_error_mm / tol * kTipErrorBins),
-                                        kTipErrorBins)
+      tol > 0.0 ? std::min<std::size_t>(
+                      static_cast<std::size_t>(m.tip_error_mm / tol * kTipErrorBins), kTipErrorBins)
                 : 0;
   ++tip_error_[bin];
   if (m.singular) {
@@ -500,8 +507,8 @@ void DryRunRecorder::move(const planner::Move& m) {
     model_nozzle.linear_mm += profile_.support_extruder->offset_mm;
   }
   const Eigen::Vector3d tip = motion::forward(profile_.geometry, model_nozzle).tip_mm;
-  const TipPoint p{static_cast<float>(tip.x()), static_cast<float>(tip.y()),
-                   static_cast<float>(tip.z()), static_cast<float>(b[3]),
+  const TipPoint p{static_cast<float>(tip.x()),       static_cast<float>(tip.y()),
+                   static_cast<float>(tip.z()),       static_cast<float>(b[3]),
                    static_cast<std::uint8_t>(m.tool), true};
   add_point(all_, p);
   if (options_.layers && m.layer >= options_.layers->first && m.layer <= options_.layers->second) {
@@ -545,8 +552,8 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
                        time_figure("Joint positions over time, with soft limits", positions,
                                    markers, total, position_[0].bin_s()));
     files.emplace_back("joint_velocities.svg",
-                       time_figure("Joint velocities over time, against max velocity",
-                                   velocities, markers, total, velocity_[0].bin_s()));
+                       time_figure("Joint velocities over time, against max velocity", velocities,
+                                   markers, total, velocity_[0].bin_s()));
     files.emplace_back(
         "tip_speed.svg",
         time_figure("Tip speed and extrusion rate (print moves)",
@@ -567,8 +574,8 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
       time_bars.push_back({r.time_s, colour, fmt::format("{}", i)});
       c_bars.push_back({r.c_travel_rad / kDegree, colour, fmt::format("{}", i)});
     }
-    files.emplace_back("layer_time.svg", bar_figure("Time per layer", "layer (print order)",
-                                                    "s", time_bars, tool_legend));
+    files.emplace_back("layer_time.svg", bar_figure("Time per layer", "layer (print order)", "s",
+                                                    time_bars, tool_legend));
     files.emplace_back("c_travel.svg", bar_figure("C-axis travel per layer", "layer (print order)",
                                                   "deg", c_bars, tool_legend));
   }
@@ -581,14 +588,15 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
                       lo + 0.5 > 0.8 * bound ? "#d62728" : kModelColour,
                       fmt::format("{:.1f}", lo)});
     }
-    files.emplace_back("deviation_histogram.svg",
-                       bar_figure(fmt::format("Normal deviation per waypoint (bound {:.1f}°)",
-                                              bound),
-                                  "deviation (deg, 0.5° bins)", "waypoints", bars));
+    files.emplace_back(
+        "deviation_histogram.svg",
+        bar_figure(fmt::format("Normal deviation per waypoint (bound {:.1f}°)", bound),
+                   "deviation (deg, 0.5° bins)", "waypoints", bars));
     std::vector<Bar> tip;
     const double tol = profile_.planning.tip_tolerance_mm;
     for (std::size_t i = 0; i <= kTipErrorBins; ++i) {
-      tip.push_back({static_cast<double>(tip_error_[i]), i < kTipErrorBins ? kModelColour : "#d62728",
+      tip.push_back({static_cast<double>(tip_error_[i]),
+                     i < kTipErrorBins ? kModelColour : "#d62728",
                      i < kTipErrorBins ? fmt::format("{:.3f}", tol * i / kTipErrorBins)
                                        : std::string(">tol")});
     }
@@ -597,13 +605,14 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
                                   "worst tip distance from the segment (mm)", "moves", tip));
   }
   double max_tilt = 0.0;
-  for (const auto& p : all_.points) max_tilt = std::max(max_tilt, static_cast<double>(std::abs(p.tilt_deg)));
+  for (const auto& p : all_.points)
+    max_tilt = std::max(max_tilt, static_cast<double>(std::abs(p.tilt_deg)));
   if (max_tilt <= 0.0) max_tilt = 1.0;
   const double az = options_.view_azimuth_deg, el = options_.view_elevation_deg;
-  files.emplace_back("preview_tilt.svg", preview_figure("Tip paths coloured by tilt", all_, az, el,
-                                                        false, max_tilt));
-  files.emplace_back("preview_tool.svg", preview_figure("Tip paths coloured by tool", all_, az, el,
-                                                        true, max_tilt));
+  files.emplace_back("preview_tilt.svg",
+                     preview_figure("Tip paths coloured by tilt", all_, az, el, false, max_tilt));
+  files.emplace_back("preview_tool.svg",
+                     preview_figure("Tip paths coloured by tool", all_, az, el, true, max_tilt));
   std::string range_label;
   if (options_.layers) {
     range_label = fmt::format("layers {} to {}", options_.layers->first, options_.layers->second);
@@ -625,12 +634,11 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
       "text-align:left}th{background:#f3f3f3}td.num{text-align:right}\n"
       "img{max-width:100%;border:1px solid #eee;margin:0.5em 0}\n"
       "</style>\n</head>\n<body>\n";
-  html += fmt::format("<h1>Dry-run report: {}</h1>\n<p>Profile <b>{}</b>, G-code <code>{}</code>."
-                      "</p>\n",
-                      escape((request.job.parent_path().filename() / request.job.filename())
-                                 .generic_string()),
-                      escape(profile_.name),
-                      escape(request.gcode_out.filename().string()));
+  html += fmt::format(
+      "<h1>Dry-run report: {}</h1>\n<p>Profile <b>{}</b>, G-code <code>{}</code>."
+      "</p>\n",
+      escape((request.job.parent_path().filename() / request.job.filename()).generic_string()),
+      escape(profile_.name), escape(request.gcode_out.filename().string()));
   html += "<h2>Summary</h2>\n<table id=\"summary\">\n";
   const auto row = [&html](const std::string& key, const std::string& label, auto value,
                            const std::string& shown) {
@@ -649,8 +657,9 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
   row("waypoints", "waypoints", s.waypoints, fmt::format("{}", s.waypoints));
   row("tool_changes", "tool changes", s.tool_changes, fmt::format("{}", s.tool_changes));
   row("breaks", "breaks", s.breaks, fmt::format("{}", s.breaks));
-  html += "<tr><th>underruns</th><td data-key=\"underruns\">n/a (no simulated board in plan; "
-          "trunnion sim will fill this)</td></tr>\n</table>\n";
+  html +=
+      "<tr><th>underruns</th><td data-key=\"underruns\">n/a (no simulated board in plan; "
+      "trunnion sim will fill this)</td></tr>\n</table>\n";
 
   // Warnings.
   struct Warning {
@@ -680,13 +689,15 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
                    [](const Warning& a, const Warning& b) { return a.layer < b.layer; });
   html += fmt::format("<h2>Warnings</h2>\n<p>{} rows.", warnings.size());
   if (s.head_collisions > 0) {
-    html += fmt::format(" Head collisions: {} touching, {} avoided, {} unavoidable (the first {} "
-                        "listed).",
-                        s.head_collisions, s.head_collisions_avoided,
-                        s.head_collisions_unavoidable, s.first_head_collisions.size());
+    html += fmt::format(
+        " Head collisions: {} touching, {} avoided, {} unavoidable (the first {} "
+        "listed).",
+        s.head_collisions, s.head_collisions_avoided, s.head_collisions_unavoidable,
+        s.first_head_collisions.size());
   }
-  html += "</p>\n<table id=\"warnings\">\n<tr><th>layer</th><th>file</th><th>warning</th>"
-          "<th>count</th><th>first waypoint</th></tr>\n";
+  html +=
+      "</p>\n<table id=\"warnings\">\n<tr><th>layer</th><th>file</th><th>warning</th>"
+      "<th>count</th><th>first waypoint</th></tr>\n";
   constexpr std::size_t kShown = 1000;
   for (std::size_t k = 0; k < std::min(kShown, warnings.size()); ++k) {
     const Warning& w = warnings[k];
@@ -703,9 +714,10 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
   }
 
   const auto figure = [&html](const std::string& file, const std::string& caption) {
-    html += fmt::format("<figure><img src=\"{0}\" alt=\"{1}\"><figcaption>{1}</figcaption>"
-                        "</figure>\n",
-                        file, escape(caption));
+    html += fmt::format(
+        "<figure><img src=\"{0}\" alt=\"{1}\"><figcaption>{1}</figcaption>"
+        "</figure>\n",
+        file, escape(caption));
   };
   html += "<h2>Joints</h2>\n";
   figure("joint_positions.svg",

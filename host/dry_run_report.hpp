@@ -39,9 +39,9 @@ struct DryRunOptions {
   double view_azimuth_deg = 30.0;
   double view_elevation_deg = 25.0;
   std::optional<std::pair<std::size_t, std::size_t>> layers;  // print-order indices, inclusive
-  std::size_t max_bins = 2000;       // per time series
-  std::size_t max_points = 50000;    // per 3D preview
-  std::size_t max_markers = 2000;    // per marker kind
+  std::size_t max_bins = 2000;                                // per time series
+  std::size_t max_points = 50000;                             // per 3D preview
+  std::size_t max_markers = 2000;                             // per marker kind
 };
 
 // A value over time as min/max per fixed time bin; the bin width doubles when needed.

@@ -240,8 +240,13 @@ void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_p
   }
   stats_.max_tip_error_mm = std::max(stats_.max_tip_error_mm, worst);
   const double length = (to.tip_mm - from.tip_mm).norm();
-  Move move{MoveKind::print, tool_, to.joints, extrusion_per_mm * length, length,
-            std::max(length / feed, joint_time(from.joints, to.joints)), layer};
+  Move move{MoveKind::print,
+            tool_,
+            to.joints,
+            extrusion_per_mm * length,
+            length,
+            std::max(length / feed, joint_time(from.joints, to.joints)),
+            layer};
   move.tip_error_mm = worst;
   emit(move);
 }

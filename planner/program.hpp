@@ -28,11 +28,11 @@ struct Move {
   std::uint32_t layer = 0;
   double feed_mm_s = 0.0;  // the feature's tip feed (print) or the travel feed; a ceiling
   // For reports (host/dry_run_report): where the move comes from and what it cost.
-  int source_line = 0;          // the waypoint being planned when the move was emitted
-  bool singular = false;        // print move to a waypoint inside the singular cone
-  bool after_break = false;     // the first travel move after a section broke
-  double tip_error_mm = 0.0;    // print: worst tip distance from the segment at the samples
-  double deviation_rad = 0.0;   // realised vs requested nozzle axis of that waypoint
+  int source_line = 0;         // the waypoint being planned when the move was emitted
+  bool singular = false;       // print move to a waypoint inside the singular cone
+  bool after_break = false;    // the first travel move after a section broke
+  double tip_error_mm = 0.0;   // print: worst tip distance from the segment at the samples
+  double deviation_rad = 0.0;  // realised vs requested nozzle axis of that waypoint
 };
 
 }  // namespace trunnion::planner

@@ -1,6 +1,8 @@
 // The dry-run report (host/dry_run_report): well-formed SVG with the expected series, an
 // index.html that references only its own files, a summary that agrees with the JSON report,
 // and figures that reflect the data (a known break shows at its time).
+#include "host/dry_run_report.hpp"
+
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -13,7 +15,6 @@
 #include <string>
 #include <vector>
 
-#include "host/dry_run_report.hpp"
 #include "host/plan_command.hpp"
 
 namespace trunnion {
@@ -103,7 +104,8 @@ std::string xml_problem(const std::string& x) {
       if (std::find(attributes.begin(), attributes.end(), attribute) != attributes.end())
         return "duplicate attribute " + attribute;
       attributes.push_back(attribute);
-      if (a >= x.size() || x[a] != '=' || a + 1 >= x.size() || (x[a + 1] != '"' && x[a + 1] != '\''))
+      if (a >= x.size() || x[a] != '=' || a + 1 >= x.size() ||
+          (x[a + 1] != '"' && x[a + 1] != '\''))
         return "unquoted attribute " + attribute;
       const char quote = x[a + 1];
       const std::size_t end = x.find(quote, a + 2);
@@ -126,8 +128,7 @@ std::string xml_problem(const std::string& x) {
 
 std::size_t count(const std::string& text, const std::string& what) {
   std::size_t n = 0;
-  for (std::size_t at = text.find(what); at != std::string::npos; at = text.find(what, at + 1))
-    ++n;
+  for (std::size_t at = text.find(what); at != std::string::npos; at = text.find(what, at + 1)) ++n;
   return n;
 }
 
@@ -269,9 +270,8 @@ TEST(DryRunReport, AKnownBreakIsMarkedAtItsTime) {
     for (int i = 0; i <= 3 * 120; ++i) {
       const double a = 2.0 * std::numbers::pi * i / 120;
       ring << (20.0 * std::cos(a)) << ' ' << (20.0 * std::sin(a)) << " 0.4 "
-           << (std::sin(tilt) * std::cos(a)) << ' '
-           << (std::sin(tilt) * std::sin(a)) << ' ' << (std::cos(tilt))
-           << '\n';
+           << (std::sin(tilt) * std::cos(a)) << ' ' << (std::sin(tilt) * std::sin(a)) << ' '
+           << (std::cos(tilt)) << '\n';
     }
   }
   host::PlanRequest request;
