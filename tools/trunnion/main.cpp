@@ -1,6 +1,7 @@
 // trunnion: the command line. Thin: each subcommand parses its options and calls host/.
 #include <CLI/CLI.hpp>
 #include <iostream>
+#include <sstream>
 
 #include "host/kin_command.hpp"
 #include "host/plan_command.hpp"
@@ -20,18 +21,30 @@ std::optional<trunnion::profile::MachineProfile> load_or_report(const std::strin
 
 // The options `plan` and `sim` share: which profile and job, where the results go.
 struct JobOptions {
-  std::string profile, job, gcode_out, report_out, trajectory_out;
+  std::string profile, job, gcode_out, report_out, trajectory_out, report_dir, preview_layers;
   std::vector<double> translation;
   trunnion::host::PlanRequest request;
 
-  const trunnion::host::PlanRequest& finish() {
+  // The request, or nullptr with the problem printed.
+  const trunnion::host::PlanRequest* finish() {
     request.job = job;
     request.gcode_out = gcode_out;
     if (!report_out.empty()) request.report_out = report_out;
     if (!trajectory_out.empty()) request.trajectory_out = trajectory_out;
+    if (!report_dir.empty()) request.report_dir = report_dir;
     if (translation.size() == 3)
       request.translation_mm = {translation[0], translation[1], translation[2]};
-    return request;
+    if (!preview_layers.empty()) {
+      std::size_t a = 0, b = 0;
+      char colon = 0;
+      std::istringstream in(preview_layers);
+      if (!(in >> a >> colon >> b) || colon != ':' || a > b) {
+        std::cerr << "--layers: expected A:B with A <= B, got " << preview_layers << "\n";
+        return nullptr;
+      }
+      request.preview_layers = std::pair{a, b};
+    }
+    return &request;
   }
 };
 
@@ -48,6 +61,17 @@ void add_job_options(CLI::App* command, JobOptions& o, bool output_required) {
   auto* output = command->add_option("-o,--output", o.gcode_out, "G-code file to write");
   if (output_required) output->required();
   command->add_option("--report", o.report_out, "JSON report to write (docs/plan-report.md)");
+  command->add_option(
+      "--report-dir", o.report_dir,
+      "Directory for the dry-run report: index.html and SVG figures (docs/dry-run-report.md)");
+  command->add_option("--view-azimuth", o.request.view_azimuth_deg,
+                      "Azimuth of the report's 3D preview, deg (default 30)");
+  command
+      ->add_option("--view-elevation", o.request.view_elevation_deg,
+                   "Elevation of the report's 3D preview, deg (default 25)")
+      ->check(CLI::Range(-90.0, 90.0));
+  command->add_option("--layers", o.preview_layers,
+                      "A:B, layers (0-based print order, inclusive) for an extra preview");
   command->add_flag("--y-up", o.request.y_up, "Waypoint files are Y-up: map y' = -z, z' = y");
   command
       ->add_option("--translate", o.translation,
@@ -115,7 +139,8 @@ int main(int argc, char** argv) {
       "CSV of the trajectory sampled every --trajectory-step s: t, joints, E, tip speed");
   plan->callback([&] {
     auto p = load_or_report(plan_options.profile);
-    status = p ? trunnion::host::plan_job(*p, plan_options.finish(), std::cout, std::cerr) : 1;
+    const trunnion::host::PlanRequest* request = plan_options.finish();
+    status = p && request ? trunnion::host::plan_job(*p, *request, std::cout, std::cerr) : 1;
   });
 
   CLI::App* sim = app.add_subcommand(
@@ -132,7 +157,12 @@ int main(int argc, char** argv) {
       status = 1;
       return;
     }
-    sim_request.plan = sim_options.finish();
+    const trunnion::host::PlanRequest* request = sim_options.finish();
+    if (!request) {
+      status = 1;
+      return;
+    }
+    sim_request.plan = *request;
     if (!board_log.empty()) sim_request.board_log = board_log;
     status = trunnion::host::simulate_job(*p, sim_request, std::cout, std::cerr);
   });
