@@ -65,7 +65,10 @@ MarlinReply parse_marlin_reply(std::string_view line) {
   }
   if (starts_with_nocase(text, "resend:") || starts_with_nocase(text, "rs ")) {
     reply.kind = ReplyKind::resend;
-    reply.line = leading_number(text.substr(text.front() == 'r' && text[1] == 's' ? 3 : 7));
+    // Which prefix matched, case-insensitively as it was matched ("Rs 2" once fell to the
+    // 7-character branch and read past the end: found by the fuzzer).
+    const std::size_t prefix = starts_with_nocase(text, "rs ") ? 3 : 7;
+    reply.line = leading_number(text.substr(prefix));
     if (!reply.line) reply.kind = ReplyKind::other;
     return reply;
   }

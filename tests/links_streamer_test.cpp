@@ -64,6 +64,8 @@ TEST(LinksReply, ClassifiesMarlinLines) {
   EXPECT_FALSE(temperatures.buffer_free);  // B: is the bed, not the buffer
   EXPECT_EQ(parse_marlin_reply("Resend: 7").line, 7);
   EXPECT_EQ(parse_marlin_reply("rs 7").kind, ReplyKind::resend);
+  EXPECT_EQ(parse_marlin_reply("Rs 2").line, 2);  // the prefix matched without case
+  EXPECT_EQ(parse_marlin_reply("RESEND:").kind, ReplyKind::other);
   const MarlinReply mismatch = parse_marlin_reply("Error:checksum mismatch, Last Line: 6");
   EXPECT_EQ(mismatch.kind, ReplyKind::line_error);
   EXPECT_EQ(mismatch.line, 6);
