@@ -134,8 +134,6 @@ class DryRunRecorder final : public planner::MoveSink {
   int last_over_line_ = -1;
   std::array<std::uint64_t, kTipErrorBins + 1> tip_error_{};  // last bin: above the tolerance
   Cloud all_, range_;
-  std::array<double, 5> seen_min_{}, seen_max_{};
-  bool seen_any_ = false;
 };
 
 }  // namespace trunnion::host
