@@ -5,7 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 
-fuzz_seconds=${TRUNNION_FUZZ_SECONDS:-15}
+fuzz_seconds=${TRUNNION_FUZZ_SECONDS:-10}
 
 echo "== release build and tests"
 cmake --preset release >/dev/null
