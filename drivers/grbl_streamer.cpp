@@ -4,14 +4,10 @@
 
 #include <charconv>
 
+#include "machine_profiles/line_numbers.hpp"
+
 namespace trunnion::drivers {
 namespace {
-
-std::string_view trim(std::string_view text) {
-  while (!text.empty() && static_cast<unsigned char>(text.front()) <= ' ') text.remove_prefix(1);
-  while (!text.empty() && static_cast<unsigned char>(text.back()) <= ' ') text.remove_suffix(1);
-  return text;
-}
 
 std::optional<long> whole_number(std::string_view text) {
   long value = 0;
@@ -34,7 +30,7 @@ std::vector<std::string_view> split(std::string_view text, char separator) {
 
 GrblReply parse_grbl_reply(std::string_view line) {
   GrblReply reply;
-  const std::string_view text = trim(line);
+  const std::string_view text = trim_whitespace(line);
   reply.text = std::string(text);
   if (text == "ok") {
     reply.kind = GrblReplyKind::ok;

@@ -5,17 +5,9 @@
 #include <algorithm>
 
 #include "drivers/marlin_reply.hpp"
+#include "machine_profiles/line_numbers.hpp"
 
 namespace trunnion::drivers {
-namespace {
-
-std::string_view trim(std::string_view text) {
-  while (!text.empty() && static_cast<unsigned char>(text.front()) <= ' ') text.remove_prefix(1);
-  while (!text.empty() && static_cast<unsigned char>(text.back()) <= ' ') text.remove_suffix(1);
-  return text;
-}
-
-}  // namespace
 
 int line_checksum(std::string_view bytes) {
   int sum = 0;
@@ -36,7 +28,7 @@ PreparedGcode prepare_gcode(std::string_view text, std::size_t max_line_length) 
     std::string_view line = text.substr(0, end);
     text = end == std::string_view::npos ? std::string_view{} : text.substr(end + 1);
     ++line_number;
-    line = trim(line.substr(0, line.find(';')));
+    line = trim_whitespace(line.substr(0, line.find(';')));
     if (line.empty()) continue;
     // The largest number the stream will give a line is the command count; allow for it.
     const std::string numbered =

@@ -3,14 +3,10 @@
 #include <charconv>
 #include <limits>
 
+#include "machine_profiles/line_numbers.hpp"
+
 namespace trunnion::drivers {
 namespace {
-
-std::string_view trim(std::string_view text) {
-  while (!text.empty() && static_cast<unsigned char>(text.front()) <= ' ') text.remove_prefix(1);
-  while (!text.empty() && static_cast<unsigned char>(text.back()) <= ' ') text.remove_suffix(1);
-  return text;
-}
 
 bool starts_with_nocase(std::string_view text, std::string_view prefix) {
   if (text.size() < prefix.size()) return false;
@@ -24,7 +20,7 @@ bool starts_with_nocase(std::string_view text, std::string_view prefix) {
 
 // The whole number at the start of `text` (after blanks), if there is one.
 std::optional<long> leading_number(std::string_view text) {
-  text = trim(text);
+  text = trim_whitespace(text);
   long value = 0;
   const auto [end, ec] = std::from_chars(text.data(), text.data() + text.size(), value);
   if (ec != std::errc{} || end == text.data()) return std::nullopt;
@@ -39,14 +35,14 @@ bool contains(std::string_view text, std::string_view what) {
 
 MarlinReply parse_marlin_reply(std::string_view line) {
   MarlinReply reply;
-  const std::string_view text = trim(line);
+  const std::string_view text = trim_whitespace(line);
   reply.text = std::string(text);
   if (text == "ok" || starts_with_nocase(text, "ok ")) {
     reply.kind = ReplyKind::ok;
     // Words after ok: N<line> P<planner free> B<buffer free>, or the temperatures of M105.
     std::string_view rest = text.substr(2);
     while (!rest.empty()) {
-      rest = trim(rest);
+      rest = trim_whitespace(rest);
       const std::size_t space = rest.find(' ');
       const std::string_view word = rest.substr(0, space);
       rest = space == std::string_view::npos ? std::string_view{} : rest.substr(space);

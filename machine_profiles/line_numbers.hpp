@@ -23,6 +23,13 @@ std::string parse_numbers(std::string_view line, std::span<double> out,
 // True for lines with nothing but white space, or a comment starting with '#'.
 bool is_blank_or_comment(std::string_view line);
 
+// `text` without the spaces and control characters (CR, tabs...) around it.
+inline std::string_view trim_whitespace(std::string_view text) {
+  while (!text.empty() && static_cast<unsigned char>(text.front()) <= ' ') text.remove_prefix(1);
+  while (!text.empty() && static_cast<unsigned char>(text.back()) <= ' ') text.remove_suffix(1);
+  return text;
+}
+
 // The next whitespace-separated field of `line` at or after `position`, which is moved past
 // it; nullopt when only white space is left. The field's 0-based offset in the line is
 // `field.data() - line.data()`.
