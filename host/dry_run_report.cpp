@@ -657,9 +657,22 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
   row("waypoints", "waypoints", s.waypoints, fmt::format("{}", s.waypoints));
   row("tool_changes", "tool changes", s.tool_changes, fmt::format("{}", s.tool_changes));
   row("breaks", "breaks", s.breaks, fmt::format("{}", s.breaks));
-  html +=
-      "<tr><th>underruns</th><td data-key=\"underruns\">n/a (no simulated board in plan; "
-      "trunnion sim will fill this)</td></tr>\n</table>\n";
+  if (outcome.board) {
+    const BoardRun& b = *outcome.board;
+    row("simulation.board_time_s", "board time (simulated)", b.board_time_s,
+        fmt::format("{:.0f} s ({:.2f} h){}", b.board_time_s, b.board_time_s / 3600.0,
+                    b.finished ? "" : ", did not finish"));
+    row("simulation.underruns", "underruns", b.underruns, fmt::format("{}", b.underruns));
+    row("simulation.resends", "resends", b.resends, fmt::format("{}", b.resends));
+    row("simulation.limit_errors", "moves outside the board's limits", b.limit_errors,
+        fmt::format("{}", b.limit_errors));
+    html += "</table>\n";
+  } else {
+    html +=
+        "<tr><th>underruns</th><td data-key=\"underruns\">n/a (planned only; "
+        "<code>trunnion sim</code> runs the simulated board and fills this)</td></tr>\n"
+        "</table>\n";
+  }
 
   // Warnings.
   struct Warning {

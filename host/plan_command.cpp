@@ -100,7 +100,42 @@ std::string plan_report_json(const profile::MachineProfile& profile, const PlanR
       {"retract_prime", time_of(planner::MoveKind::retract) + time_of(planner::MoveKind::prime)}};
   report["filament_mm"] = {{"model", s.filament_mm[0]}, {"support", s.filament_mm[1]}};
   report["planning_time_s"] = planning_time_s;
+  if (outcome.board) {
+    const BoardRun& b = *outcome.board;
+    report["simulation"] = {{"finished", b.finished},
+                            {"board_time_s", b.board_time_s},
+                            {"lines", b.lines},
+                            {"commands_executed", b.commands_executed},
+                            {"underruns", b.underruns},
+                            {"resends", b.resends},
+                            {"limit_errors", b.limit_errors},
+                            {"baud", b.baud}};
+  }
+  report["warnings"] = {{"head_collisions_unavoidable", s.head_collisions_unavoidable},
+                        {"repaired_normals", s.repaired_normals},
+                        {"flipped_normals", s.flipped_normals}};
   return report.dump(2) + "\n";
+}
+
+int write_reports(const profile::MachineProfile& profile, const PlanRequest& request,
+                  const PlanOutcome& outcome, std::ostream& err) {
+  // The directory first: `--report DIR` puts the JSON report inside it.
+  if (request.report_dir && outcome.dry_run) {
+    std::string error;
+    if (!outcome.dry_run->write(*request.report_dir, request, outcome, error)) {
+      err << error << "\n";
+      return 1;
+    }
+  }
+  if (request.report_out) {
+    std::ofstream report(*request.report_out, std::ios::trunc);
+    report << plan_report_json(profile, request, outcome);
+    if (!report) {
+      err << fmt::format("{}: cannot write the report\n", request.report_out->string());
+      return 1;
+    }
+  }
+  return 0;
 }
 
 int plan_job(const profile::MachineProfile& profile, const PlanRequest& request, std::ostream& out,
@@ -124,8 +159,8 @@ int plan_job(const profile::MachineProfile& profile, const PlanRequest& request,
   dry_run_options.view_azimuth_deg = request.view_azimuth_deg;
   dry_run_options.view_elevation_deg = request.view_elevation_deg;
   dry_run_options.layers = request.preview_layers;
-  DryRunRecorder recorder(profile, dry_run_options);
-  FanOutSink fan_out(writer, recorder);
+  auto recorder = std::make_shared<DryRunRecorder>(profile, dry_run_options);
+  FanOutSink fan_out(writer, *recorder);
   planner::MoveSink& timed_sink =
       request.report_dir ? static_cast<planner::MoveSink&>(fan_out) : writer;
   planner::TrajectoryTiming timing(profile, timed_sink);
@@ -165,26 +200,17 @@ int plan_job(const profile::MachineProfile& profile, const PlanRequest& request,
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   const planner::PlanStatistics& s = planner.statistics();
-  PlanOutcome outcome{s, timing.total_time_s(), {}, seconds, writer.lines()};
+  PlanOutcome outcome;
+  outcome.stats = s;
+  outcome.time_s = timing.total_time_s();
+  outcome.planning_time_s = seconds;
+  outcome.gcode_lines = writer.lines();
   for (std::size_t k = 0; k < outcome.time_by_kind.size(); ++k) {
     outcome.time_by_kind[k] = timing.time_s(static_cast<planner::MoveKind>(k));
   }
+  if (request.report_dir) outcome.dry_run = std::move(recorder);
+  if (!request.defer_reports && write_reports(profile, request, outcome, err) != 0) return 1;
   if (outcome_out) *outcome_out = outcome;
-  if (request.report_out) {
-    std::ofstream report(*request.report_out, std::ios::trunc);
-    report << plan_report_json(profile, request, outcome);
-    if (!report) {
-      err << fmt::format("{}: cannot write the report\n", request.report_out->string());
-      return 1;
-    }
-  }
-  if (request.report_dir) {
-    std::string error;
-    if (!recorder.write(*request.report_dir, request, outcome, error)) {
-      err << error << "\n";
-      return 1;
-    }
-  }
   out << fmt::format(
       "planned {} waypoints in {} layers: {} moves, {} breaks, {} tool changes, max normal "
       "deviation "

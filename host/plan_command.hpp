@@ -27,6 +27,9 @@ struct PlanRequest {
   double view_azimuth_deg = 30.0;
   double view_elevation_deg = 25.0;
   std::optional<std::pair<std::size_t, std::size_t>> preview_layers;  // inclusive
+  // The caller writes the reports with write_reports(), e.g. after a simulated board ran the
+  // G-code, so they carry the board's figures too.
+  bool defer_reports = false;
 };
 
 // The job reader for `request.job`: a native job when it holds job.yaml, otherwise a
@@ -35,6 +38,16 @@ std::unique_ptr<planner::JobSource> open_job(const profile::MachineProfile& prof
                                              const PlanRequest& request,
                                              std::vector<Diagnostic>& errors);
 
+class DryRunRecorder;
+
+// What the simulated board made of the planned G-code (`trunnion sim`).
+struct BoardRun {
+  bool finished = false;  // every line executed without a board error
+  double board_time_s = 0.0;
+  std::uint64_t lines = 0, commands_executed = 0, underruns = 0, resends = 0, limit_errors = 0;
+  unsigned baud = 0;
+};
+
 // What a plan came to, for the report.
 struct PlanOutcome {
   planner::PlanStatistics stats;
@@ -42,6 +55,8 @@ struct PlanOutcome {
   std::array<double, 5> time_by_kind{};  // per planner::MoveKind
   double planning_time_s = 0.0;
   std::uint64_t gcode_lines = 0;
+  std::optional<BoardRun> board;                // filled by `trunnion sim`
+  std::shared_ptr<const DryRunRecorder> dry_run;  // the recorded moves, with report_dir
 };
 
 // Plans the whole job. The G-code appears at `gcode_out` only when every layer planned;
@@ -50,7 +65,13 @@ struct PlanOutcome {
 int plan_job(const profile::MachineProfile& profile, const PlanRequest& request, std::ostream& out,
              std::ostream& err, PlanOutcome* outcome = nullptr);
 
-// The report as JSON text (docs/plan-report.md).
+// Writes the JSON report and the dry-run report directory the request asks for (plan_job does
+// unless request.defer_reports). Returns 0, or 1 with the problem printed to `err`.
+int write_reports(const profile::MachineProfile& profile, const PlanRequest& request,
+                  const PlanOutcome& outcome, std::ostream& err);
+
+// The report as JSON text (docs/plan-report.md), with a "simulation" section when the outcome
+// holds a board run.
 std::string plan_report_json(const profile::MachineProfile& profile, const PlanRequest& request,
                              const PlanOutcome& outcome);
 

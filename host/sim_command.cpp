@@ -3,7 +3,6 @@
 #include <fmt/format.h>
 
 #include <fstream>
-#include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -39,9 +38,8 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
                 fmt::format("trunnion-sim-{}.gcode", static_cast<unsigned long>(::getpid()));
     request.plan.gcode_out = *temporary;
   }
-  // The plan's own report is replaced by the one below, which adds the board's figures.
-  const std::optional<std::filesystem::path> report_out = request.plan.report_out;
-  request.plan.report_out.reset();
+  // The reports are written after the board ran, so they carry its figures.
+  request.plan.defer_reports = true;
   PlanOutcome outcome;
   if (plan_job(profile, request.plan, out, err, &outcome) != 0) return 1;
 
@@ -54,7 +52,8 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
   const std::vector<std::string> lines = streamed_lines(gcode);
 
   hal::sim::BoardConfig board = drivers::simulated_board_config(profile);
-  SimulatedRig rig(board, lines, {}, request.baud ? request.baud : profile.board.baud);
+  const unsigned baud = request.baud ? request.baud : profile.board.baud;
+  SimulatedRig rig(board, lines, {}, baud);
   std::ofstream log;
   if (request.board_log) {
     log.open(*request.board_log, std::ios::trunc);
@@ -86,27 +85,9 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
                            : "")
         << '\n';
   }
-  if (report_out) {
-    nlohmann::ordered_json report =
-        nlohmann::ordered_json::parse(plan_report_json(profile, request.plan, outcome));
-    report["simulation"] = {{"finished", ok},
-                            {"board_time_s", rig.clock.now()},
-                            {"lines", lines.size()},
-                            {"commands_executed", b.commands_executed},
-                            {"underruns", b.underruns},
-                            {"resends", st.lines_resent},
-                            {"limit_errors", b.limit_errors},
-                            {"baud", request.baud ? request.baud : profile.board.baud}};
-    report["warnings"] = {{"head_collisions_unavoidable", s.head_collisions_unavoidable},
-                          {"repaired_normals", s.repaired_normals},
-                          {"flipped_normals", s.flipped_normals}};
-    std::ofstream file(*report_out, std::ios::trunc);
-    file << report.dump(2) << '\n';
-    if (!file) {
-      err << fmt::format("{}: cannot write the report\n", report_out->string());
-      return 1;
-    }
-  }
+  outcome.board = BoardRun{ok,           rig.clock.now(), lines.size(), b.commands_executed,
+                           b.underruns,  st.lines_resent, b.limit_errors, baud};
+  if (write_reports(profile, request.plan, outcome, err) != 0) return 1;
   return ok ? 0 : 1;
 }
 

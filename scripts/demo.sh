@@ -14,7 +14,7 @@ mkdir -p out
 
 "$trunnion" profile check machine_profiles/*.yaml | tee out/profiles.txt
 "$trunnion" sim --profile "$profile" examples/model_1/waypoint -o out/model_1.gcode \
-  --report out/model_1.report.json --board-log out/board.log --report-dir out/dry-run | tee out/plan.txt
+  --report out/dry-run --board-log out/board.log | tee out/plan.txt
 
 {
   echo "trunnion demo report: examples/model_1 on $(basename "$profile")"
@@ -24,8 +24,8 @@ mkdir -p out
   cat out/plan.txt
   echo
   echo "G-code: out/model_1.gcode ($(wc -l < out/model_1.gcode) lines); board log: out/board.log;"
-  echo "figures: out/model_1.report.json"
-  cat out/model_1.report.json
+  echo "figures: out/dry-run/report.json"
+  cat out/dry-run/report.json
   echo
   echo "dry-run report (open in a browser): out/dry-run/index.html"
 } > out/report.txt

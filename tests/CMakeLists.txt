@@ -58,6 +58,12 @@ if(TRUNNION_TESTS)
                    -o ${CMAKE_CURRENT_BINARY_DIR}/cli_bad.gcode
                    --report-dir ${CMAKE_CURRENT_BINARY_DIR}/cli_bad --layers 5:2)
   set_tests_properties(cli.plan_bad_layers PROPERTIES WILL_FAIL TRUE)
+  add_test(NAME cli.sim_report
+           COMMAND ${CMAKE_COMMAND} -DTRUNNION=$<TARGET_FILE:trunnion>
+                   -DPROFILE=${PROJECT_SOURCE_DIR}/machine_profiles/bc-table-reference.yaml
+                   -DJOB=${PROJECT_SOURCE_DIR}/examples/native_demo
+                   -DWORK=${CMAKE_CURRENT_BINARY_DIR}
+                   -P ${CMAKE_CURRENT_SOURCE_DIR}/cli_sim_report.cmake)
 endif()
 
 add_subdirectory(fuzz)

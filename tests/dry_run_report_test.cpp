@@ -250,7 +250,7 @@ TEST(DryRunReport, Model1FiguresAreWellFormedWithTheirSeriesAndTheSummaryMatches
   }
   EXPECT_EQ(keys, 8u);
   EXPECT_NE(html.find("underruns"), std::string::npos);
-  EXPECT_NE(html.find("n/a (no simulated board in plan"), std::string::npos);
+  EXPECT_NE(html.find("n/a (planned only"), std::string::npos);
 }
 
 // A C bounded to ±200° on a ring printed three times round: the plan breaks, travels to

@@ -355,6 +355,7 @@ TEST(Sim, TheNativeDemoPrintsOnTheSimulatedBoard) {
   host::SimRequest request;
   request.plan.job = kSource + "/examples/native_demo";
   request.plan.report_out = dir / "sim.json";
+  request.plan.report_dir = dir / "report";
   request.board_log = dir / "board.log";
   std::ostringstream out, err;
   ASSERT_EQ(host::simulate_job(testing::shipped_profile("bc-table-reference"), request, out, err),
@@ -373,6 +374,17 @@ TEST(Sim, TheNativeDemoPrintsOnTheSimulatedBoard) {
   EXPECT_GE(entries, report["simulation"]["lines"].get<std::size_t>());
   EXPECT_GT(report["simulation"]["board_time_s"].get<double>(),
             0.9 * report["estimated_time_s"].get<double>());
+  // The dry-run report was written after the board ran: its summary has the board's figures.
+  std::string html;
+  ASSERT_TRUE(read_text_file(dir / "report" / "index.html", html));
+  for (const char* key : {"board_time_s", "underruns", "resends", "limit_errors"}) {
+    const std::string cell = std::string("data-key=\"simulation.") + key + "\" data-value=\"";
+    const std::size_t at = html.find(cell);
+    ASSERT_NE(at, std::string::npos) << key;
+    const double shown = std::stod(html.substr(at + cell.size()));
+    EXPECT_DOUBLE_EQ(shown, report["simulation"][key].get<double>()) << key;
+  }
+  EXPECT_EQ(html.find("n/a (planned only"), std::string::npos);
 }
 
 }  // namespace

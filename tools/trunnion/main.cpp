@@ -1,5 +1,6 @@
 // trunnion: the command line. Thin: each subcommand parses its options and calls host/.
 #include <CLI/CLI.hpp>
+#include <filesystem>
 #include <iostream>
 #include <sstream>
 
@@ -29,6 +30,16 @@ struct JobOptions {
   const trunnion::host::PlanRequest* finish() {
     request.job = job;
     request.gcode_out = gcode_out;
+    // `--report DIR` is the whole dry-run report; `--report R.json` the JSON alone.
+    if (!report_out.empty() && std::filesystem::path(report_out).extension() != ".json") {
+      if (!report_dir.empty() && report_dir != report_out) {
+        std::cerr << "--report " << report_out << " is a directory; it and --report-dir "
+                  << report_dir << " name two places for one report\n";
+        return nullptr;
+      }
+      report_dir = report_out;
+      report_out = (std::filesystem::path(report_dir) / "report.json").string();
+    }
     if (!report_out.empty()) request.report_out = report_out;
     if (!trajectory_out.empty()) request.trajectory_out = trajectory_out;
     if (!report_dir.empty()) request.report_dir = report_dir;
@@ -60,7 +71,9 @@ void add_job_options(CLI::App* command, JobOptions& o, bool output_required) {
       ->check(CLI::ExistingPath);
   auto* output = command->add_option("-o,--output", o.gcode_out, "G-code file to write");
   if (output_required) output->required();
-  command->add_option("--report", o.report_out, "JSON report to write (docs/plan-report.md)");
+  command->add_option("--report", o.report_out,
+                      "FILE.json: the JSON report (docs/plan-report.md); any other path: a "
+                      "directory for the dry-run report with report.json in it");
   command->add_option(
       "--report-dir", o.report_dir,
       "Directory for the dry-run report: index.html and SVG figures (docs/dry-run-report.md)");
