@@ -13,6 +13,8 @@ packages=(
   libboost-dev libserialport-dev
   # tests, benchmarks, fuzzing
   libgtest-dev libgmock-dev libbenchmark-dev clang libclang-rt-14-dev
+  # the report's SVG checked by a real XML parser (xmllint)
+  libxml2-utils
 )
 
 missing=()

@@ -58,8 +58,10 @@ if(TRUNNION_TESTS)
                    -o ${CMAKE_CURRENT_BINARY_DIR}/cli_bad.gcode
                    --report-dir ${CMAKE_CURRENT_BINARY_DIR}/cli_bad --layers 5:2)
   set_tests_properties(cli.plan_bad_layers PROPERTIES WILL_FAIL TRUE)
+  # The report's SVG files are read by libxml2's parser too, not only by the test's own checker.
+  find_program(XMLLINT xmllint REQUIRED)
   add_test(NAME cli.sim_report
-           COMMAND ${CMAKE_COMMAND} -DTRUNNION=$<TARGET_FILE:trunnion>
+           COMMAND ${CMAKE_COMMAND} -DTRUNNION=$<TARGET_FILE:trunnion> -DXMLLINT=${XMLLINT}
                    -DPROFILE=${PROJECT_SOURCE_DIR}/machine_profiles/bc-table-reference.yaml
                    -DJOB=${PROJECT_SOURCE_DIR}/examples/native_demo
                    -DWORK=${CMAKE_CURRENT_BINARY_DIR}
