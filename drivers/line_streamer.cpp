@@ -150,7 +150,8 @@ std::string LineStreamer::next_bytes(Seconds now) {
     in_flight_.push_back({next_, line.size()});
     in_flight_bytes_ += line.size();
     ++stats_.lines_sent;
-    if (next_ < high_water_) ++stats_.lines_resent;
+    // A repeated M110 before the board answered is the handshake, not a resend.
+    if (next_ < high_water_ && confirmed_ >= 0) ++stats_.lines_resent;
     ++next_;
     high_water_ = std::max(high_water_, next_);
   }

@@ -145,8 +145,10 @@ TEST(LinksEndToEnd, Model1PlanStreamsWithoutUnderrunsAt115200) {
             << " bytes per line\n";
   EXPECT_EQ(rig.board.statistics().underruns, 0u);
   EXPECT_EQ(rig.streamer.statistics().resend_requests, 0u);
-  // Only the M110, repeated because the boot banner arrived after it had gone out.
-  EXPECT_EQ(rig.streamer.statistics().lines_resent, 1u);
+  // The M110 is repeated because the boot banner arrived after it had gone out; that is the
+  // handshake, not a resend, so a clean link shows none.
+  EXPECT_EQ(rig.streamer.statistics().lines_resent, 0u);
+  EXPECT_EQ(rig.streamer.statistics().lines_sent, commands.size() + 2);  // M110 twice
   expect_log_holds_every_line_once_in_order(rig.board, commands);
 }
 
