@@ -635,10 +635,13 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
       "img{max-width:100%;border:1px solid #eee;margin:0.5em 0}\n"
       "</style>\n</head>\n<body>\n";
   html += fmt::format(
-      "<h1>Dry-run report: {}</h1>\n<p>Profile <b>{}</b>, G-code <code>{}</code>."
+      "<h1>Dry-run report: {}</h1>\n<p>Profile <b>{}</b>, G-code {}."
       "</p>\n",
       escape((request.job.parent_path().filename() / request.job.filename()).generic_string()),
-      escape(profile_.name), escape(request.gcode_out.filename().string()));
+      escape(profile_.name),
+      request.gcode_out.empty() ? std::string("not kept (no <code>-o</code>)")
+                                : "<code>" + escape(request.gcode_out.filename().string()) +
+                                      "</code>");
   html += "<h2>Summary</h2>\n<table id=\"summary\">\n";
   const auto row = [&html](const std::string& key, const std::string& label, auto value,
                            const std::string& shown) {
@@ -700,30 +703,32 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
   }
   std::stable_sort(warnings.begin(), warnings.end(),
                    [](const Warning& a, const Warning& b) { return a.layer < b.layer; });
-  html += fmt::format("<h2>Warnings</h2>\n<p>{} rows.", warnings.size());
+  // The table goes after the figures: an operator looks first, then reads.
+  std::string warnings_html;
+  warnings_html += fmt::format("<h2>Warnings</h2>\n<p>{} rows.", warnings.size());
   if (s.head_collisions > 0) {
-    html += fmt::format(
+    warnings_html += fmt::format(
         " Head collisions: {} touching, {} avoided, {} unavoidable (the first {} "
         "listed).",
         s.head_collisions, s.head_collisions_avoided, s.head_collisions_unavoidable,
         s.first_head_collisions.size());
   }
-  html +=
+  warnings_html +=
       "</p>\n<table id=\"warnings\">\n<tr><th>layer</th><th>file</th><th>warning</th>"
       "<th>count</th><th>first waypoint</th></tr>\n";
   constexpr std::size_t kShown = 1000;
   for (std::size_t k = 0; k < std::min(kShown, warnings.size()); ++k) {
     const Warning& w = warnings[k];
     const std::string file = w.layer < layers_.size() ? layers_[w.layer].file : "";
-    html += fmt::format(
+    warnings_html += fmt::format(
         "<tr><td class=\"num\">{}</td><td>{}</td><td>{}</td><td class=\"num\">{}</td><td>{}</td>"
         "</tr>\n",
         w.layer, escape(file), escape(w.kind), w.count,
         w.line > 0 ? escape(fmt::format("{}:{}", file, w.line)) : std::string("—"));
   }
-  html += "</table>\n";
+  warnings_html += "</table>\n";
   if (warnings.size() > kShown) {
-    html += fmt::format("<p>{} more rows not shown.</p>\n", warnings.size() - kShown);
+    warnings_html += fmt::format("<p>{} more rows not shown.</p>\n", warnings.size() - kShown);
   }
 
   const auto figure = [&html](const std::string& file, const std::string& caption) {
@@ -751,6 +756,7 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
     figure("preview_layers_tilt.svg", "Tip paths of " + range_label + ", coloured by tilt");
     figure("preview_layers_tool.svg", "Tip paths of " + range_label + ", coloured by tool");
   }
+  html += warnings_html;
   html += "</body>\n</html>\n";
   files.emplace_back("index.html", std::move(html));
 

@@ -48,7 +48,10 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
     err << fmt::format("{}: cannot read the planned G-code\n", request.plan.gcode_out.string());
     return 1;
   }
-  if (temporary) std::filesystem::remove(*temporary);
+  if (temporary) {
+    std::filesystem::remove(*temporary);
+    request.plan.gcode_out.clear();  // the reports say it was not kept
+  }
   const std::vector<std::string> lines = streamed_lines(gcode);
 
   hal::sim::BoardConfig board = drivers::simulated_board_config(profile);
