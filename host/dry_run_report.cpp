@@ -639,9 +639,9 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
       "</p>\n",
       escape((request.job.parent_path().filename() / request.job.filename()).generic_string()),
       escape(profile_.name),
-      request.gcode_out.empty() ? std::string("not kept (no <code>-o</code>)")
-                                : "<code>" + escape(request.gcode_out.filename().string()) +
-                                      "</code>");
+      request.gcode_out.empty()
+          ? std::string("not kept (no <code>-o</code>)")
+          : "<code>" + escape(request.gcode_out.filename().string()) + "</code>");
   html += "<h2>Summary</h2>\n<table id=\"summary\">\n";
   const auto row = [&html](const std::string& key, const std::string& label, auto value,
                            const std::string& shown) {

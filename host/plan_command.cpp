@@ -104,6 +104,7 @@ std::string plan_report_json(const profile::MachineProfile& profile, const PlanR
     const BoardRun& b = *outcome.board;
     report["simulation"] = {{"finished", b.finished},
                             {"board_time_s", b.board_time_s},
+                            {"heater_wait_s", b.heater_wait_s},
                             {"lines", b.lines},
                             {"commands_executed", b.commands_executed},
                             {"underruns", b.underruns},

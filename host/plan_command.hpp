@@ -44,6 +44,7 @@ class DryRunRecorder;
 struct BoardRun {
   bool finished = false;  // every line executed without a board error
   double board_time_s = 0.0;
+  double heater_wait_s = 0.0;  // of board_time_s, M109 waiting for a temperature
   std::uint64_t lines = 0, commands_executed = 0, underruns = 0, resends = 0, limit_errors = 0;
   unsigned baud = 0;
 };
@@ -55,7 +56,7 @@ struct PlanOutcome {
   std::array<double, 5> time_by_kind{};  // per planner::MoveKind
   double planning_time_s = 0.0;
   std::uint64_t gcode_lines = 0;
-  std::optional<BoardRun> board;                // filled by `trunnion sim`
+  std::optional<BoardRun> board;                  // filled by `trunnion sim`
   std::shared_ptr<const DryRunRecorder> dry_run;  // the recorded moves, with report_dir
 };
 

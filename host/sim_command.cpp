@@ -77,10 +77,12 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
       s.head_collisions_unavoidable + s.repaired_normals + s.flipped_normals;
 
   out << fmt::format(
-      "simulated {} layers on the {} board: {:.0f} s of board time (plan {:.0f} s), {} lines, "
+      "simulated {} layers on the {} board: {:.0f} s of board time ({:.0f} s heating; plan "
+      "{:.0f} s), {} lines, "
       "{} breaks, {} tool changes, {} underruns, {} resends, {} warnings\n",
-      s.layers, profile::dialect_name(profile.board.dialect), rig.clock.now(), outcome.time_s,
-      lines.size(), s.breaks, s.tool_changes, b.underruns, st.lines_resent, warnings);
+      s.layers, profile::dialect_name(profile.board.dialect), rig.clock.now(), b.heater_wait_s,
+      outcome.time_s, lines.size(), s.breaks, s.tool_changes, b.underruns, st.lines_resent,
+      warnings);
   if (!ok) {
     err << (finished ? rig.streamer.failure()
                      : std::string("the simulated board did not finish in time"))
@@ -88,8 +90,16 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
                            : "")
         << '\n';
   }
-  outcome.board = BoardRun{ok,           rig.clock.now(), lines.size(), b.commands_executed,
-                           b.underruns,  st.lines_resent, b.limit_errors, baud};
+  BoardRun& run = outcome.board.emplace();
+  run.finished = ok;
+  run.board_time_s = rig.clock.now();
+  run.heater_wait_s = b.heater_wait_s;
+  run.lines = lines.size();
+  run.commands_executed = b.commands_executed;
+  run.underruns = b.underruns;
+  run.resends = st.lines_resent;
+  run.limit_errors = b.limit_errors;
+  run.baud = baud;
   if (write_reports(profile, request.plan, outcome, err) != 0) return 1;
   return ok ? 0 : 1;
 }

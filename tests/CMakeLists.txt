@@ -16,6 +16,7 @@ if(TRUNNION_TESTS)
     trajectory_test.cpp
     links_streamer_test.cpp
     links_board_test.cpp
+    board_planner_test.cpp
     links_end_to_end_test.cpp
     links_pty_test.cpp
     grbl_streamer_test.cpp

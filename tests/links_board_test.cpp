@@ -88,7 +88,9 @@ double move_seconds(const std::string& move) {
   Board b;
   b.send(0, "M110");
   b.send(1, move);
-  return *b.board.next_event();
+  const double start = *b.board.next_event();  // after the planner's first-move delay
+  b.board.advance(start);
+  return *b.board.next_event() - start;
 }
 
 TEST(LinksBoard, TimesMovesWithMarlinsFeedRuleAndItsAcceleration) {
@@ -186,6 +188,7 @@ TEST(LinksBoard, CountsAnUnderrunWhenThePlannerRunsDryMidJob) {
   Board b;
   b.send(0, "M110");
   b.send(1, "G1 X10 F600");
+  b.board.advance(*b.board.next_event());  // the move starts
   const double done = *b.board.next_event();
   b.board.advance(done + 0.5);  // the host is late with the next line
   b.send(2, "G1 X20 F600", done + 0.5);

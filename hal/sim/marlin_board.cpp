@@ -122,7 +122,8 @@ ReceivedLine split_received_line(std::string_view line) {
   return result;
 }
 
-MarlinBoard::MarlinBoard(BoardConfig config) : config_(std::move(config)), random_(config_.seed) {
+MarlinBoard::MarlinBoard(BoardConfig config)
+    : config_(std::move(config)), random_(config_.seed), planner_(config_.junction_deviation_mm) {
   boot(0.0);
 }
 
@@ -330,12 +331,11 @@ void MarlinBoard::take_line(std::string line) {
 }
 
 void MarlinBoard::retire_blocks(Seconds now) {
-  while (!planner_.empty() && planner_.front().end_time <= now) {
-    planner_.pop_front();
-    // The planner ran dry while a job streams and nothing waits in the buffer: the host
-    // did not keep up. Counted when the next move arrives, so the job's end is not one.
-    if (planner_.empty() && job_started_ && queue_.empty()) starving_ = true;
-  }
+  const bool had_blocks = !planner_.empty();
+  planner_.advance(now);
+  // The planner ran dry while a job streams and nothing waits in the buffer: the host
+  // did not keep up. Counted when the next move arrives, so the job's end is not one.
+  if (had_blocks && planner_.empty() && job_started_ && queue_.empty()) starving_ = true;
 }
 
 void MarlinBoard::advance(Seconds now) {
@@ -351,7 +351,7 @@ std::optional<Seconds> MarlinBoard::next_event() const {
   const auto consider = [&](Seconds t) {
     if (!next || t < *next) next = t;
   };
-  if (!planner_.empty()) consider(planner_.front().end_time);
+  if (const auto block_event = planner_.next_event()) consider(*block_event);
   if (next_keepalive_) consider(*next_keepalive_);
   if (!queue_.empty() && execute_stage_ == 1) {
     const Words words = parse_words(queue_.front().text);
@@ -499,8 +499,10 @@ MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
             longest = std::max(longest, std::abs(config_.home_position[k] - position_[k]));
           }
           for (std::size_t k = 0; k < 5; ++k) position_[k] = config_.home_position[k];
-          planner_.push_back({now + trapezoid_seconds(longest, config_.homing_feed_mm_s,
-                                                      config_.linear_acceleration_mm_s2)});
+          BoardPlanner::Move homing;
+          homing.duration = trapezoid_seconds(longest, config_.homing_feed_mm_s,
+                                              config_.linear_acceleration_mm_s2);
+          planner_.push(homing, now);
           execute_stage_ = 1;
         }
         if (!synchronize()) return keep_alive();
@@ -558,8 +560,10 @@ MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
         if (execute_stage_ == 0) {
           if (words.has('S')) set_heater(static_cast<int>(extruder), words.get('S', 0.0), now);
           execute_stage_ = 1;
+          stage_started_ = now;
         }
         if (words.code == 109 && now < heated_time(static_cast<int>(extruder))) return keep_alive();
+        if (words.code == 109) stats_.heater_wait_s += now - stage_started_;
         return Step::done;
       }
       case 140:
@@ -619,28 +623,36 @@ MarlinBoard::Step MarlinBoard::move(const Command& command, Seconds now) {
   for (std::size_t k = 0; k < 3; ++k) linear2 += std::pow(target[k] - position_[k], 2);
   for (std::size_t k = 3; k < 5; ++k) angular2 += std::pow(target[k] - position_[k], 2);
   const double extruded = std::abs(target[5] - position_[5]);
-  double seconds = 0.0;
+  BoardPlanner::Move block;
+  for (std::size_t k = 0; k < kJoints; ++k) block.delta[k] = target[k] - position_[k];
   if (inverse_time_) {
-    seconds = feed_mm_min_ > 0.0 ? 60.0 / feed_mm_min_ : 0.0;
+    // G93: F is 1 ÷ the move's minutes; the firmware keeps that time, no look-ahead.
+    if (feed_mm_min_ > 0.0) block.duration = 60.0 / feed_mm_min_;
   } else {
     // Marlin's feed rule: F is XYZ length per minute; degrees when only rotary axes move;
-    // the E length for an extrusion-only move.
-    const double speed = feed_mm_min_ / 60.0;
+    // the E length for an extrusion-only move. Its planner then accelerates each block.
+    block.nominal_speed = feed_mm_min_ / 60.0;
     if (linear2 > 0.0) {
-      seconds = trapezoid_seconds(std::sqrt(linear2), speed, config_.linear_acceleration_mm_s2);
+      block.length = std::sqrt(linear2);
+      block.acceleration = config_.linear_acceleration_mm_s2;
     } else if (angular2 > 0.0) {
-      seconds = trapezoid_seconds(std::sqrt(angular2), speed, config_.rotary_acceleration_deg_s2);
+      block.length = std::sqrt(angular2);
+      block.acceleration = config_.rotary_acceleration_deg_s2;
+      block.units = 1;
     } else {
-      seconds = trapezoid_seconds(extruded, speed, config_.extruder_acceleration_mm_s2);
+      block.length = extruded;
+      block.acceleration = config_.extruder_acceleration_mm_s2;
+      block.units = 2;
     }
   }
   position_ = target;
-  if (seconds <= 0.0) return Step::done;
+  const bool moves =
+      block.duration ? *block.duration > 0.0 : block.length > 0.0 && block.nominal_speed > 0.0;
+  if (!moves) return Step::done;
   if (starving_ && planner_.empty()) ++stats_.underruns;
   starving_ = false;
   job_started_ = true;
-  const Seconds start = planner_.empty() ? now : planner_.back().end_time;
-  planner_.push_back({start + seconds});
+  planner_.push(block, now);
   return Step::done;
 }
 

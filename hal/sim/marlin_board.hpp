@@ -16,11 +16,10 @@
 #include <string_view>
 #include <vector>
 
+#include "hal/sim/board_planner.hpp"
 #include "hal/sim/fault_spec.hpp"
 
 namespace trunnion::hal::sim {
-
-using Seconds = double;
 
 // Joint order everywhere in the board: X Y Z, tilt (B or A), C, E.
 constexpr std::size_t kJoints = 6;
@@ -39,6 +38,7 @@ struct BoardConfig {
   double linear_acceleration_mm_s2 = 1500.0;
   double rotary_acceleration_deg_s2 = 1350.0;
   double extruder_acceleration_mm_s2 = 3000.0;
+  double junction_deviation_mm = 0.013;  // Marlin JUNCTION_DEVIATION_MM
   double homing_feed_mm_s = 50.0;
   double default_feed_mm_min = 1500.0;
   std::size_t command_buffer = 4;     // Marlin BUFSIZE
@@ -72,6 +72,7 @@ struct BoardStatistics {
   std::uint64_t lost_oks = 0;                  // fault
   std::uint64_t rx_overflow_bytes = 0;
   std::uint64_t underruns = 0;
+  double heater_wait_s = 0.0;  // time M109 held the buffer waiting for a temperature
   std::uint64_t limit_errors = 0;
   std::uint64_t unknown_commands = 0;
   std::uint64_t resets = 0;
@@ -141,9 +142,6 @@ class MarlinBoard {
     std::string text;
     bool corrupted = false;
   };
-  struct Block {
-    Seconds end_time = 0.0;
-  };
   struct Heater {
     double reference_c = 25.0;
     Seconds reference_time = 0.0;
@@ -177,7 +175,7 @@ class MarlinBoard {
   bool discarding_long_line_ = false;
   std::string emergency_line_;  // the emergency parser's view of the incoming line
   std::deque<Command> queue_;   // the command buffer
-  std::deque<Block> planner_;
+  BoardPlanner planner_;
   std::vector<LogEntry> log_;
   std::function<void(const LogEntry&)> log_sink_;
   long last_line_ = 0;
@@ -190,6 +188,7 @@ class MarlinBoard {
   std::vector<Heater> heaters_;
   Heater bed_;
   int execute_stage_ = 0;  // progress of a command that waits (G28, M109)
+  Seconds stage_started_ = 0.0;
   std::optional<Seconds> next_keepalive_;
   bool job_started_ = false;
   bool starving_ = false;
