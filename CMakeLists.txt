@@ -23,6 +23,7 @@ find_package(Boost 1.74 REQUIRED)  # Asio, header-only
 find_package(Threads REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBSERIALPORT REQUIRED IMPORTED_TARGET libserialport)
+pkg_check_modules(LIBGPIOD REQUIRED IMPORTED_TARGET libgpiod>=1.6)
 
 # Libraries, lowest first: dependencies only point down this list.
 add_subdirectory(hal)

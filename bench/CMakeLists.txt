@@ -12,3 +12,7 @@ target_compile_definitions(plan_bench PRIVATE TRUNNION_SOURCE_DIR="${PROJECT_SOU
 add_executable(links_bench links_bench.cpp)
 target_link_libraries(links_bench PRIVATE trunnion_drivers benchmark::benchmark
                                           benchmark::benchmark_main)
+
+# A distribution, not a Google Benchmark figure: each trial is one edge.
+add_executable(estop_latency_bench estop_latency_bench.cpp)
+target_link_libraries(estop_latency_bench PRIVATE trunnion_drivers)

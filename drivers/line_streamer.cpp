@@ -85,8 +85,9 @@ void LineStreamer::resume(Seconds now) {
   last_activity_ = now;
 }
 
-void LineStreamer::emergency_stop() {
+void LineStreamer::emergency_stop(std::string_view reason) {
   stop_requested_ = true;
+  stop_reason_ = reason;
 }
 
 bool LineStreamer::window_open(std::size_t line_bytes) const {
@@ -119,9 +120,12 @@ std::string LineStreamer::next_bytes(Seconds now) {
     if (state_ == StreamState::streaming || state_ == StreamState::done) {
       state_ = StreamState::stopped;
       failure_ = "emergency stop (M112) sent";
+      if (!stop_reason_.empty()) failure_ += ": " + stop_reason_;
     }
-    stats_.bytes_sent += 5;
-    return "M112\n";
+    // The leading newline ends a half line on the board (one cut short by a discarded output
+    // buffer, or whose newline was corrupted), so the emergency parser sees M112 at a start.
+    stats_.bytes_sent += 6;
+    return "\nM112\n";
   }
   if (state_ != StreamState::streaming || holding_) return {};
   std::string bytes;
@@ -141,7 +145,8 @@ std::string LineStreamer::next_bytes(Seconds now) {
   const bool was_idle = in_flight_.empty();
   // Only the M110 until the board has answered it: a board that boots as the port opens
   // loses what arrives meanwhile, and repeating an M110 is harmless where a move is not.
-  const long limit = confirmed_ < 0 ? 1 : static_cast<long>(commands_.size());
+  long limit = confirmed_ < 0 ? 1 : static_cast<long>(commands_.size());
+  if (paused_) limit = std::min(limit, high_water_);  // resends only
   while (next_ < limit) {
     const std::string line =
         numbered_line(next_, commands_[static_cast<std::size_t>(next_)]) + '\n';

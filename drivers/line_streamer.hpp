@@ -69,8 +69,13 @@ class LineStreamer {
   // When on_time() next has something to decide, if anything is awaited.
   std::optional<Seconds> deadline() const;
   // Emergency stop: the next bytes are `M112` alone, ahead of anything queued; then
-  // nothing more is sent.
-  void emergency_stop();
+  // nothing more is sent. `reason` (an e-stop input, a signal) goes into failure().
+  void emergency_stop(std::string_view reason = {});
+  // Pause (a filament runout, the operator): no new line is sent; lines already sent are
+  // still answered, resent and timed out as usual. unpause() continues where it stopped.
+  void pause() { paused_ = true; }
+  void unpause() { paused_ = false; }
+  bool paused() const { return paused_; }
   // The link went away: the stream fails with `reason`.
   void link_lost(std::string_view reason);
   // The link went away but may come back: hold (nothing to send, no timeouts) and, on
@@ -128,7 +133,9 @@ class LineStreamer {
   int pokes_unanswered_ = 0;
   Seconds last_activity_ = 0.0;
   bool stop_requested_ = false;
+  std::string stop_reason_;
   bool holding_ = false;
+  bool paused_ = false;
 };
 
 }  // namespace trunnion::drivers

@@ -32,8 +32,12 @@ class StreamSession {
   // this, a lost link fails the stream.
   void reconnect_with(std::function<hal::ByteStream*()> reopen, hal::Seconds retry_s = 0.5,
                       hal::Seconds give_up_s = 30.0);
-  // M112 on the wire as soon as the current write (at most one line batch) is out.
-  void emergency_stop();
+  // M112 on the wire as soon as the current write (at most one line batch) is out, after
+  // discarding what the link still queues for the wire.
+  void emergency_stop(std::string_view reason = {});
+  // The streamer's pause()/unpause(), and the next lines written when unpaused.
+  void pause();
+  void unpause();
   bool finished() const { return finished_; }
   // Sees every reply line ('<') and every write ('>') with the time, for --trace and tests.
   void trace(std::function<void(char, hal::Seconds, std::string_view)> sink) {

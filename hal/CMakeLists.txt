@@ -1,6 +1,7 @@
-# The lowest library: byte streams and the clock. Only system libraries below it.
+# The lowest library: byte streams, GPIO lines and the clock. Only system libraries below it.
 trunnion_library(trunnion_hal
   SOURCES clock.cpp descriptor_stream.cpp pty.cpp serial_port.cpp sim_link.cpp
-  DEPENDS Boost::headers PkgConfig::LIBSERIALPORT Threads::Threads)
+          gpio.cpp gpiod_chip.cpp sim_gpio.cpp
+  DEPENDS Boost::headers PkgConfig::LIBSERIALPORT PkgConfig::LIBGPIOD fmt::fmt Threads::Threads)
 
 add_subdirectory(sim)

@@ -36,6 +36,9 @@ class ByteStream {
   virtual void async_write(std::span<const std::uint8_t> bytes, IoHandler handler) = 0;
   virtual void close() = 0;
   virtual bool is_open() const = 0;
+  // Drops bytes written but not yet sent (a terminal's output queue: tcflush TCOFLUSH), so
+  // an emergency stop does not wait behind them. Links without such a queue do nothing.
+  virtual void discard_output() {}
 
   void on_disconnect(std::function<void()> handler) { disconnect_handler_ = std::move(handler); }
 

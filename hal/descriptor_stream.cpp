@@ -24,6 +24,11 @@ DescriptorStream::~DescriptorStream() {
   close();
 }
 
+void DescriptorStream::discard_output() {
+  // Not a terminal (a pipe in a test): nothing to discard, and tcflush says so harmlessly.
+  if (descriptor_.is_open()) ::tcflush(descriptor_.native_handle(), TCOFLUSH);
+}
+
 void DescriptorStream::async_read_some(std::span<std::uint8_t> buffer, IoHandler handler) {
   descriptor_.async_read_some(
       boost::asio::buffer(buffer.data(), buffer.size()),

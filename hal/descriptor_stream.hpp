@@ -20,6 +20,7 @@ class DescriptorStream : public ByteStream {
   void async_write(std::span<const std::uint8_t> bytes, IoHandler handler) override;
   void close() override;
   bool is_open() const override { return descriptor_.is_open(); }
+  void discard_output() override;
 
  private:
   boost::asio::posix::stream_descriptor descriptor_;

@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 #include <yaml-cpp/yaml.h>
 
+#include <array>
 #include <cmath>
 #include <fstream>
 #include <numbers>
@@ -179,18 +180,34 @@ HeadModel read_head(Section& s) {
   return h;
 }
 
-std::optional<GpioLine> read_gpio_line(Section& parent, std::string_view key) {
+struct GpioEntry {
+  std::string_view device;
+  std::optional<GpioLine> line;
+  YAML::Mark mark;  // of its `line` value
+  std::string path;
+};
+
+GpioEntry read_gpio_line(Section& parent, std::string_view key) {
+  GpioEntry entry{key, std::nullopt, parent.mark(), {}};
   if (!parent.has(key)) {
     parent.take(key, false);
-    return std::nullopt;
+    return entry;
   }
   Section s = parent.child(key, false);
   GpioLine line;
   line.chip = s.text("chip", "", true);
-  line.line = static_cast<unsigned>(s.required_number("line", Range{0.0, 1023.0}).value_or(0.0));
+  const double offset = s.required_number("line", Range{0.0, 1023.0}).value_or(0.0);
+  entry.mark = s.value_mark("line");
+  entry.path = s.child_path("line");
+  if (offset != std::floor(offset)) {
+    s.reporter().error(
+        entry.mark, fmt::format("'{}' is '{}', expected a whole line offset", entry.path, offset));
+  }
+  line.line = static_cast<unsigned>(offset);
   line.active_low = s.boolean("active_low", false);
   s.finish();
-  return line;
+  entry.line = line;
+  return entry;
 }
 
 void read_profile(Section& root, MachineProfile& p) {
@@ -282,11 +299,25 @@ void read_profile(Section& root, MachineProfile& p) {
   board.finish();
 
   Section gpio = root.child("gpio", false);
-  p.gpio.estop = read_gpio_line(gpio, "estop");
-  p.gpio.board_reset = read_gpio_line(gpio, "board_reset");
-  p.gpio.psu = read_gpio_line(gpio, "psu");
-  p.gpio.filament_runout = read_gpio_line(gpio, "filament_runout");
+  const std::array<GpioEntry, 4> lines = {
+      read_gpio_line(gpio, "estop"), read_gpio_line(gpio, "board_reset"),
+      read_gpio_line(gpio, "psu"), read_gpio_line(gpio, "filament_runout")};
   gpio.finish();
+  p.gpio.estop = lines[0].line;
+  p.gpio.board_reset = lines[1].line;
+  p.gpio.psu = lines[2].line;
+  p.gpio.filament_runout = lines[3].line;
+  // One device per line: the kernel grants a line to one request.
+  for (std::size_t i = 0; i < lines.size(); ++i) {
+    for (std::size_t j = 0; j < i; ++j) {
+      if (lines[i].line && lines[j].line && lines[i].line->chip == lines[j].line->chip &&
+          lines[i].line->line == lines[j].line->line) {
+        root.reporter().error(
+            lines[i].mark, fmt::format("'{}' ({} line {}) is already gpio.{}'s line", lines[i].path,
+                                       lines[i].line->chip, lines[i].line->line, lines[j].device));
+      }
+    }
+  }
 
   root.finish();
 }

@@ -9,8 +9,8 @@ packages=(
   g++ cmake ninja-build pkg-config git
   # libraries
   libeigen3-dev libyaml-cpp-dev libcli11-dev libfmt-dev nlohmann-json3-dev
-  # links to the boards: the event loop (Boost.Asio) and serial ports
-  libboost-dev libserialport-dev
+  # links to the boards: the event loop (Boost.Asio), serial ports, GPIO lines
+  libboost-dev libserialport-dev libgpiod-dev
   # tests, benchmarks, fuzzing
   libgtest-dev libgmock-dev libbenchmark-dev clang libclang-rt-14-dev
 )

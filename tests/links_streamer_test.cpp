@@ -202,7 +202,7 @@ TEST(LinksStreamer, EmergencyStopGoesOutAheadOfAFullWindow) {
   streamer.next_bytes(0.0);
   EXPECT_EQ(streamer.next_bytes(0.0), "");  // window full
   streamer.emergency_stop();
-  EXPECT_EQ(streamer.next_bytes(0.0), "M112\n");
+  EXPECT_EQ(streamer.next_bytes(0.0), "\nM112\n");
   EXPECT_EQ(streamer.state(), StreamState::stopped);
   EXPECT_EQ(streamer.next_bytes(0.0), "");
 }

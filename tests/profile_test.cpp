@@ -184,6 +184,33 @@ TEST(Profile, BrokenYamlAndNonMappingsGetOneClearError) {
   ASSERT_EQ(errors.size(), 1u);
 }
 
+TEST(Profile, GpioLinesAreWholeOffsetsOneDeviceEach) {
+  const std::string gpio = R"(gpio:
+  estop: { chip: gpiochip0, line: 17, active_low: true }
+  psu: { chip: gpiochip0, line: 17 }
+  filament_runout: { chip: gpiochip1, line: 17 }
+  board_reset: { chip: gpiochip0, line: 4.5 }
+)";
+  const auto errors = messages(parse_profile(kMinimal + gpio, "p.yaml"));
+  const std::vector<std::string> expected = {
+      "p.yaml:19:41: 'gpio.board_reset.line' is '4.5', expected a whole line offset",
+      "p.yaml:17:33: 'gpio.psu.line' (gpiochip0 line 17) is already gpio.estop's line",
+  };
+  EXPECT_EQ(errors, expected);
+
+  const LoadResult fine = parse_profile(kMinimal + R"(gpio:
+  estop: { chip: /dev/gpiochip0, line: 17, active_low: true }
+  filament_runout: { chip: gpiochip1, line: 17 }
+)",
+                                        "p.yaml");
+  ASSERT_TRUE(fine.profile) << format_diagnostics(fine.errors);
+  EXPECT_EQ(fine.profile->gpio.estop->chip, "/dev/gpiochip0");
+  EXPECT_TRUE(fine.profile->gpio.estop->active_low);
+  EXPECT_EQ(fine.profile->gpio.filament_runout->line, 17u);
+  EXPECT_FALSE(fine.profile->gpio.filament_runout->active_low);
+  EXPECT_FALSE(fine.profile->gpio.psu);
+}
+
 TEST(Profile, DuplicateKeysAreErrors) {
   const auto errors = messages(parse_profile(kMinimal + "name: again\n", "p.yaml"));
   ASSERT_EQ(errors.size(), 1u);
