@@ -1,8 +1,9 @@
 // E-stop latency: a simulated GPIO edge to the M112 bytes read at the board's end of a real
 // pseudo-terminal, while the host streams as fast as a board answers (every line `ok` at
 // once, so a write is usually in progress when the edge comes). Prints the distribution;
-// the target is under 5 ms (issue 5). Both stamps are CLOCK_MONOTONIC: the edge's, taken by
-// the simulated chip as the level changes, and the one taken when read() returns the M112.
+// the target is under 5 ms (issue 5). Every stamp is CLOCK_MONOTONIC: the edge's, taken by
+// the simulated chip as the level changes; the e-stop callback's; the M112's write to the pty
+// (our latency); and the far end's read() returning it (plus that reader's wake-up).
 //
 //   estop_latency_bench [TRIALS]     (default 200)
 #include <fcntl.h>
@@ -15,7 +16,9 @@
 #include <chrono>
 #include <cstdio>
 #include <random>
+#include <span>
 #include <string>
+#include <string_view>
 #include <thread>
 #include <vector>
 
@@ -32,8 +35,39 @@ using namespace trunnion;
 
 struct Trial {
   double edge_to_callback_ms;
-  double edge_to_wire_ms;
+  double edge_to_written_ms;
+  double edge_to_read_ms;
   std::uint64_t lines_before;
+};
+
+// The host's port, stamping when the write of the M112 has been issued: asio writes a
+// descriptor speculatively in async_write when nothing is queued, so on return the bytes
+// are in the pty (else the stamp is the completion's).
+class StampingStream final : public hal::ByteStream {
+ public:
+  explicit StampingStream(hal::ByteStream& inner) : inner_(inner) {}
+  boost::asio::any_io_executor executor() override { return inner_.executor(); }
+  void async_read_some(std::span<std::uint8_t> buffer, hal::IoHandler handler) override {
+    inner_.async_read_some(buffer, std::move(handler));
+  }
+  void async_write(std::span<const std::uint8_t> bytes, hal::IoHandler handler) override {
+    const bool stop =
+        std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()).find("M112") !=
+        std::string_view::npos;
+    inner_.async_write(bytes, [this, stop, handler = std::move(handler)](
+                                  const boost::system::error_code& ec, std::size_t n) {
+      if (stop && written_ns == 0) written_ns = hal::monotonic_ns();
+      handler(ec, n);
+    });
+    if (stop && written_ns == 0) written_ns = hal::monotonic_ns();
+  }
+  void close() override { inner_.close(); }
+  bool is_open() const override { return inner_.is_open(); }
+  void discard_output() override { inner_.discard_output(); }
+  std::int64_t written_ns = 0;
+
+ private:
+  hal::ByteStream& inner_;
 };
 
 // The board end: answers `ok` to every line at once and stamps the arrival of M112.
@@ -66,11 +100,12 @@ Trial run_trial(std::mt19937& random) {
 
   boost::asio::io_context io;
   hal::SteadyClock clock(io);
-  std::unique_ptr<hal::DescriptorStream> port = hal::open_terminal(io, slave);
+  std::unique_ptr<hal::DescriptorStream> terminal = hal::open_terminal(io, slave);
+  StampingStream port(*terminal);
   std::vector<std::string> commands;
   for (int i = 0; i < 200000; ++i) commands.push_back(i % 2 ? "G1 X50 F3000" : "G1 X-50 F3000");
   drivers::LineStreamer streamer(commands);
-  drivers::StreamSession session(*port, clock, streamer);
+  drivers::StreamSession session(port, clock, streamer);
   hal::SimulatedGpioChip chip(io, "gpiochip0");
   chip.set_level(17, true);  // active low, released
   io.poll();
@@ -96,8 +131,8 @@ Trial run_trial(std::mt19937& random) {
   board.join();
   ::close(master);
   const auto ms = [](std::int64_t ns) { return static_cast<double>(ns) / 1e6; };
-  return {ms(callback_ns - estop.triggered_at_ns()), ms(m112_ns - estop.triggered_at_ns()),
-          lines.load()};
+  const std::int64_t edge = estop.triggered_at_ns();
+  return {ms(callback_ns - edge), ms(port.written_ns - edge), ms(m112_ns - edge), lines.load()};
 }
 
 double percentile(std::vector<double> values, double p) {
@@ -111,24 +146,28 @@ double percentile(std::vector<double> values, double p) {
 int main(int argc, char** argv) {
   const int trials = argc > 1 ? std::atoi(argv[1]) : 200;
   std::mt19937 random(1);
-  std::vector<double> to_callback, to_wire;
+  std::vector<double> to_callback, to_written, to_read;
   std::uint64_t lines = 0;
   for (int i = 0; i < trials; ++i) {
     const Trial t = run_trial(random);
     to_callback.push_back(t.edge_to_callback_ms);
-    to_wire.push_back(t.edge_to_wire_ms);
+    to_written.push_back(t.edge_to_written_ms);
+    to_read.push_back(t.edge_to_read_ms);
     lines += t.lines_before;
   }
   std::printf("%d trials, %.0f lines streamed before each edge on average\n", trials,
               static_cast<double>(lines) / trials);
   for (const auto& [name, v] : {std::pair{"edge -> e-stop callback", &to_callback},
-                                std::pair{"edge -> M112 read on the pty", &to_wire}}) {
-    std::printf("%-30s ms: min %.3f  p50 %.3f  p90 %.3f  p99 %.3f  max %.3f\n", name,
+                                std::pair{"edge -> M112 written to the pty", &to_written},
+                                std::pair{"edge -> M112 read at the far end", &to_read}}) {
+    std::printf("%-33s ms: min %.3f  p50 %.3f  p90 %.3f  p99 %.3f  max %.3f\n", name,
                 percentile(*v, 0.0), percentile(*v, 0.5), percentile(*v, 0.9), percentile(*v, 0.99),
                 *std::max_element(v->begin(), v->end()));
   }
-  const long over =
-      std::count_if(to_wire.begin(), to_wire.end(), [](double ms) { return ms >= 5.0; });
-  std::printf("at or over 5 ms: %ld of %d\n", over, trials);
+  const auto over = [](const std::vector<double>& v) {
+    return std::count_if(v.begin(), v.end(), [](double ms) { return ms >= 5.0; });
+  };
+  std::printf("at or over 5 ms: %ld written, %ld read, of %d\n", over(to_written), over(to_read),
+              trials);
   return 0;
 }
