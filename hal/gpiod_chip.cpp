@@ -28,9 +28,19 @@ int request_flags(const GpioRequest& request) {
 
 class GpiodInput final : public GpioInput {
  public:
+  // Takes the requested line; releases it (and so closes its descriptor) on failure too.
   GpiodInput(boost::asio::io_context& io, gpiod_line* line, std::string name)
-      : line_(line), name_(std::move(name)), descriptor_(io, gpiod_line_event_get_fd(line)) {
-    descriptor_.non_blocking(true);
+      : line_(line), name_(std::move(name)), descriptor_(io) {
+    const int fd = gpiod_line_event_get_fd(line);
+    boost::system::error_code ec;
+    if (fd >= 0) descriptor_.assign(fd, ec);
+    if (!ec && fd >= 0) descriptor_.non_blocking(true, ec);
+    if (fd < 0 || ec) {
+      const int error = fd < 0 ? errno : ec.value();
+      if (descriptor_.is_open()) descriptor_.release();
+      gpiod_line_release(line_);
+      throw std::system_error(error, std::generic_category(), name_ + ": its event descriptor");
+    }
     wait();
   }
   ~GpiodInput() override {
@@ -119,12 +129,7 @@ std::unique_ptr<GpioInput> GpiodChip::request_input(const GpioRequest& request) 
                                                  request_flags(request)) < 0) {
     throw_errno(line_name + ": requesting both edges");
   }
-  try {
-    return std::make_unique<GpiodInput>(io_, line, line_name);
-  } catch (...) {
-    gpiod_line_release(line);
-    throw;
-  }
+  return std::make_unique<GpiodInput>(io_, line, line_name);
 }
 
 std::unique_ptr<GpioOutput> GpiodChip::request_output(const GpioRequest& request, bool initial) {

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "drivers/gpio_devices.hpp"
+#include "hal/gpiod_chip.hpp"
 #include "hal/sim_gpio.hpp"
 #include "host/simulated_rig.hpp"
 #include "shipped_profile.hpp"
@@ -230,6 +231,20 @@ TEST(LinksGpio, ProfileGpioSectionOpensEveryDevice) {
   profile::Gpio elsewhere;
   elsewhere.estop = profile::GpioLine{"gpiochip9", 1, false};
   EXPECT_THROW(drivers::open_gpio_devices(elsewhere, chips, clock, {}), std::runtime_error);
+}
+
+// The libgpiod backend can only be reached this far here: no /dev/gpiochip* exists.
+TEST(LinksGpio, GpiodChipThatIsNotThereIsAnErrorNamingIt) {
+  boost::asio::io_context io;
+  try {
+    hal::GpiodChip chip(io, "/dev/gpiochip-trunnion-none");
+    FAIL() << "opened a chip that does not exist";
+  } catch (const std::system_error& e) {
+    EXPECT_EQ(e.code().value(), ENOENT) << e.what();
+    EXPECT_NE(std::string(e.what()).find("opening GPIO chip '/dev/gpiochip-trunnion-none'"),
+              std::string::npos)
+        << e.what();
+  }
 }
 
 }  // namespace
