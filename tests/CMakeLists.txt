@@ -20,6 +20,7 @@ if(TRUNNION_TESTS)
     links_pty_test.cpp
     grbl_streamer_test.cpp
     links_gpio_test.cpp
+    links_grbl_board_test.cpp
     dry_run_report_test.cpp)
   target_link_libraries(trunnion_unit_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main
                                             nlohmann_json::nlohmann_json)

@@ -1,5 +1,6 @@
-# The simulated motor board: a pure state machine (marlin_board) plus the runner that puts
-# it on a ByteStream. Above trunnion_hal only.
+# The simulated motor boards: pure state machines (marlin_board, grbl_board; shared G-code
+# words in gcode_words) plus the runner that puts the Marlin one on a ByteStream. Above trunnion_hal only.
 trunnion_library(trunnion_hal_sim
-  SOURCES fault_spec.cpp marlin_board.cpp board_runner.cpp pty_board.cpp
+  SOURCES fault_spec.cpp gcode_words.cpp marlin_board.cpp grbl_board.cpp board_runner.cpp
+          pty_board.cpp
   DEPENDS trunnion_hal fmt::fmt)

@@ -7,6 +7,8 @@
 #include <cmath>
 #include <map>
 
+#include "hal/sim/gcode_words.hpp"
+
 namespace trunnion::hal::sim {
 namespace {
 
@@ -14,70 +16,6 @@ std::string_view trim(std::string_view text) {
   while (!text.empty() && (text.front() == ' ' || text.front() == '\t')) text.remove_prefix(1);
   while (!text.empty() && (text.back() == ' ' || text.back() == '\t')) text.remove_suffix(1);
   return text;
-}
-
-// A G-code number as a whole number, clamped: a line may say T1e300, and converting
-// an out-of-range double is undefined.
-long whole(double value) {
-  return static_cast<long>(std::clamp(value, -1e15, 1e15));
-}
-
-// Words of a command: letter → number. The first word is the command itself (G1, M104, T0).
-struct Words {
-  char letter = 0;
-  long code = -1;
-  std::map<char, double> values;
-  bool malformed = false;
-
-  bool has(char c) const { return values.count(c) != 0; }
-  double get(char c, double fallback) const {
-    auto found = values.find(c);
-    return found == values.end() ? fallback : found->second;
-  }
-};
-
-Words parse_words(std::string_view text) {
-  Words words;
-  std::size_t i = 0;
-  bool first = true;
-  while (i < text.size()) {
-    if (text[i] == ' ' || text[i] == '\t') {
-      ++i;
-      continue;
-    }
-    char letter = text[i];
-    if (letter >= 'a' && letter <= 'z') letter = static_cast<char>(letter - 'a' + 'A');
-    ++i;
-    std::size_t end = i;
-    while (end < text.size() && text[end] != ' ' && text[end] != '\t') ++end;
-    const std::string_view number = text.substr(i, end - i);
-    double value = 0.0;
-    if (!number.empty()) {
-      const char* begin = number.data();
-      if (*begin == '+') ++begin;
-      const auto [stop, ec] = std::from_chars(begin, number.data() + number.size(), value);
-      if (ec != std::errc{} || stop != number.data() + number.size() || !std::isfinite(value)) {
-        words.malformed = true;
-      }
-    }
-    if (first) {
-      words.letter = letter;
-      words.code = whole(value);
-      first = false;
-    } else {
-      words.values[letter] = value;
-    }
-    i = end;
-  }
-  return words;
-}
-
-// A trapezoid from rest to rest: the board's own acceleration, the feed as cruise speed.
-double trapezoid_seconds(double length, double speed, double acceleration) {
-  if (length <= 0.0 || speed <= 0.0) return 0.0;
-  const double ramp = speed * speed / acceleration;  // accelerating plus braking distance
-  if (ramp >= length) return 2.0 * std::sqrt(length / acceleration);
-  return 2.0 * speed / acceleration + (length - ramp) / speed;
 }
 
 }  // namespace

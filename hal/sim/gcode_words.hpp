@@ -1,0 +1,32 @@
+// G-code words and move times shared by the simulated boards (Marlin, grbl).
+#pragma once
+
+#include <map>
+#include <string_view>
+
+namespace trunnion::hal::sim {
+
+// A G-code number as a whole number, clamped: a line may say T1e300, and converting
+// an out-of-range double is undefined.
+long whole(double value);
+
+// Words of a command: letter → number. The first word is the command itself (G1, M104, T0).
+struct Words {
+  char letter = 0;
+  long code = -1;
+  std::map<char, double> values;
+  bool malformed = false;
+
+  bool has(char c) const { return values.count(c) != 0; }
+  double get(char c, double fallback) const {
+    auto found = values.find(c);
+    return found == values.end() ? fallback : found->second;
+  }
+};
+
+Words parse_words(std::string_view text);
+
+// A trapezoid from rest to rest: the board's own acceleration, the feed as cruise speed.
+double trapezoid_seconds(double length, double speed, double acceleration);
+
+}  // namespace trunnion::hal::sim

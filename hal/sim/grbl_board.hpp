@@ -1,0 +1,95 @@
+// The simulated grblHAL board: a pure state machine like MarlinBoard (marlin_board.hpp).
+// Character counting is real: received bytes wait in a receive buffer of a fixed size (128
+// on grbl, configurable on grblHAL) until the line can be executed, and what overflows it is
+// lost; each line is answered `ok` or `error:N` once it is in the planner. Realtime bytes
+// act as they arrive: `?` status, `!` feed hold, `~` resume, Ctrl-X (0x18) reset with the
+// banner. Moves run in simulated time with grbl's feed rule (F is the length of the move in
+// all axes together, in their units, per minute; G93: F is 1/minutes), from rest to rest at
+// the board's acceleration. docs/links.md lists what is modelled and what is not.
+#pragma once
+
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "hal/sim/marlin_board.hpp"  // JointPosition, LogEntry, Seconds
+
+namespace trunnion::hal::sim {
+
+struct GrblBoardConfig {
+  char tilt_letter = 'B';
+  std::size_t rx_buffer_bytes = 128;  // grbl's RX_BUFFER_SIZE; grblHAL's default is 1024
+  std::size_t planner_blocks = 15;    // grbl's BLOCK_BUFFER_SIZE 16, one kept free
+  std::size_t max_line = 80;          // grbl's LINE_BUFFER_SIZE; longer: error:11
+  double acceleration = 1500.0;       // units/s², every axis ($120...)
+  double rapid_per_min = 6000.0;      // G0, units/min ($110...)
+  std::string banner = "GrblHAL 1.1f ['$' or '$HELP' for help]";
+};
+
+struct GrblBoardStatistics {
+  std::uint64_t bytes_received = 0;
+  std::uint64_t rx_overflow_bytes = 0;  // lost: the host sent more than the buffer holds
+  std::uint64_t lines = 0;
+  std::uint64_t errors = 0;
+  std::uint64_t status_reports = 0;
+  std::uint64_t resets = 0;
+  std::uint64_t underruns = 0;  // the planner ran dry mid-job and a move came after
+};
+
+class GrblBoard {
+ public:
+  explicit GrblBoard(GrblBoardConfig config = {});
+
+  void receive(std::string_view bytes, Seconds now);
+  void advance(Seconds now);
+  std::string take_output();
+  // When advance() next has something to do (a move ends).
+  std::optional<Seconds> next_event() const;
+
+  // Idle, Run, Hold:0
+  std::string state() const;
+  std::string status_report() const;
+  const JointPosition& position() const { return current_; }
+  std::size_t rx_used() const { return rx_.size(); }
+  std::size_t planner_used() const { return planner_.size(); }
+  const std::vector<LogEntry>& log() const { return log_; }
+  void on_log(std::function<void(const LogEntry&)> sink) { log_sink_ = std::move(sink); }
+  const GrblBoardStatistics& statistics() const { return stats_; }
+
+ private:
+  struct Block {
+    JointPosition target;
+    Seconds duration;
+    double feed_per_min;
+  };
+  void send(std::string_view line);
+  void reset();
+  void process(Seconds now);
+  // Runs one line; false when it must wait for a planner block (the line stays buffered).
+  bool execute(std::string_view line, Seconds now);
+  JointPosition interpolated() const;
+
+  GrblBoardConfig config_;
+  GrblBoardStatistics stats_;
+  std::string rx_;
+  std::string output_;
+  std::deque<Block> planner_;
+  JointPosition planned_{};  // where the planner will leave the axes
+  JointPosition current_{};  // where they are at the start of the running block
+  Seconds block_start_ = 0.0;
+  Seconds block_elapsed_ = 0.0;  // of the running block, before block_start_
+  Seconds now_ = 0.0;
+  bool held_ = false;
+  bool absolute_ = true;
+  bool inverse_time_ = false;
+  std::optional<double> feed_per_min_;
+  bool moved_ = false;
+  std::vector<LogEntry> log_;
+  std::function<void(const LogEntry&)> log_sink_;
+};
+
+}  // namespace trunnion::hal::sim
