@@ -2,7 +2,9 @@
 # (clang) they are libFuzzer binaries; in ordinary builds they are linked with a replay
 # driver and run over their seed corpus as tests, so every build exercises them.
 set(TRUNNION_FUZZ_TARGETS profile_fuzz numbers_fuzz waypoint_line_fuzz job_manifest_fuzz
-  gcode_job_fuzz marlin_reply_fuzz simboard_line_fuzz grbl_reply_fuzz)
+  gcode_job_fuzz marlin_reply_fuzz simboard_line_fuzz grbl_reply_fuzz grbl_board_fuzz)
+# Targets that need less than the whole host (so the fuzz preset builds them quickly).
+set(TRUNNION_FUZZ_LIBS_grbl_board_fuzz trunnion_hal_sim)
 
 foreach(target ${TRUNNION_FUZZ_TARGETS})
   string(REPLACE "_fuzz" "" corpus ${target})
@@ -15,5 +17,9 @@ foreach(target ${TRUNNION_FUZZ_TARGETS})
     add_test(NAME fuzz_replay.${corpus}
              COMMAND ${target} ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${corpus})
   endif()
-  target_link_libraries(${target} PRIVATE trunnion_host)
+  if(DEFINED TRUNNION_FUZZ_LIBS_${target})
+    target_link_libraries(${target} PRIVATE ${TRUNNION_FUZZ_LIBS_${target}})
+  else()
+    target_link_libraries(${target} PRIVATE trunnion_host)
+  endif()
 endforeach()
