@@ -7,6 +7,7 @@
 #include "host/plan_command.hpp"
 #include "host/profile_command.hpp"
 #include "host/sim_command.hpp"
+#include "host/slice_command.hpp"
 #include "host/stream_command.hpp"
 #include "machine_profiles/profile.hpp"
 
@@ -165,6 +166,82 @@ int main(int argc, char** argv) {
     sim_request.plan = *request;
     if (!board_log.empty()) sim_request.board_log = board_log;
     status = trunnion::host::simulate_job(*p, sim_request, std::cout, std::cerr);
+  });
+
+  CLI::App* slice = app.add_subcommand(
+      "slice", "Slice a tetrahedral model along its governing field into a native job");
+  trunnion::host::SliceRequest slice_request;
+  std::string slice_profile, slice_model, slice_field, slice_out, slice_obj, slice_flip = "auto";
+  std::vector<double> slice_translation;
+  double rotate_deg[3] = {0.0, 0.0, 0.0};
+  double t_min = 0.0, t_max = 0.0, first_layer = 0.0, width = 0.0, infill_angle_deg = 0.0;
+  bool keep_position = false, no_infill = false;
+  slice->add_option("--profile,-p", slice_profile, "Machine profile")
+      ->required()
+      ->check(CLI::ExistingFile);
+  slice->add_option("model", slice_model, "Tetrahedral model: .tet, or TetGen .node/.ele")
+      ->required()
+      ->check(CLI::ExistingFile);
+  slice->add_option("--field", slice_field, "Governing field, one value per vertex")
+      ->required()
+      ->check(CLI::ExistingFile);
+  slice->add_option("-o,--output", slice_out, "Job directory to write")->required();
+  slice->add_option("--layers-obj", slice_obj, "Directory for one OBJ per layer");
+  slice->add_flag("--y-up", slice_request.placement.y_up, "The model is Y-up: y' = -z, z' = y");
+  slice->add_option("--rotate-x", rotate_deg[0], "Rotation about X after --y-up, deg");
+  slice->add_option("--rotate-y", rotate_deg[1], "Rotation about Y, deg");
+  slice->add_option("--rotate-z", rotate_deg[2], "Rotation about Z, deg");
+  slice
+      ->add_option("--flip-field", slice_flip,
+                   "auto (the field rises from the platform), yes (max - g) or no")
+      ->check(CLI::IsMember({"auto", "yes", "no"}));
+  slice->add_flag("--keep-position", keep_position,
+                  "Do not centre the model on the platform and put its lowest point at z = 0");
+  slice->add_option("--translate", slice_translation, "Extra placement x y z, mm")->expected(3);
+  slice->add_option("--t-min", t_min, "Thinnest layer, mm (the profile's min_thickness)")
+      ->check(CLI::PositiveNumber);
+  slice->add_option("--t-max", t_max, "Thickest layer, mm (the profile's max_thickness)")
+      ->check(CLI::PositiveNumber);
+  slice->add_option("--first-layer", first_layer, "c: the first layer at g_min + c/2, mm (t_min)")
+      ->check(CLI::PositiveNumber);
+  slice->add_option("--width", width, "Bead width and path spacing, mm (the profile's)")
+      ->check(CLI::PositiveNumber);
+  slice->add_option("--contours", slice_request.contours, "Contour-parallel loops per layer")
+      ->check(CLI::Range(1, 100));
+  slice->add_flag("--no-infill", no_infill, "Contours only");
+  slice->add_option("--infill-angle", infill_angle_deg,
+                    "Infill direction in XY, deg; turned 90 deg every other layer");
+  slice->add_option("--step", slice_request.step_mm, "Waypoint spacing along paths, mm")
+      ->check(CLI::Range(0.01, 100.0));
+  slice->callback([&] {
+    auto p = load_or_report(slice_profile);
+    if (!p) {
+      status = 1;
+      return;
+    }
+    constexpr double kRad = 3.14159265358979323846 / 180.0;
+    slice_request.model = slice_model;
+    slice_request.field = slice_field;
+    slice_request.job_out = slice_out;
+    if (!slice_obj.empty()) slice_request.layers_obj = slice_obj;
+    slice_request.placement.rotation_rad = {rotate_deg[0] * kRad, rotate_deg[1] * kRad,
+                                            rotate_deg[2] * kRad};
+    using Flip = trunnion::planner::Placement::FieldFlip;
+    slice_request.placement.flip_field = slice_flip == "yes"  ? Flip::yes
+                                         : slice_flip == "no" ? Flip::no
+                                                              : Flip::automatic;
+    slice_request.placement.on_platform = !keep_position;
+    if (slice_translation.size() == 3) {
+      slice_request.placement.translation_mm = {slice_translation[0], slice_translation[1],
+                                                slice_translation[2]};
+    }
+    if (t_min > 0.0) slice_request.t_min_mm = t_min;
+    if (t_max > 0.0) slice_request.t_max_mm = t_max;
+    if (first_layer > 0.0) slice_request.first_layer_mm = first_layer;
+    if (width > 0.0) slice_request.width_mm = width;
+    slice_request.infill = !no_infill;
+    slice_request.infill_angle_rad = infill_angle_deg * kRad;
+    status = trunnion::host::slice_model(*p, slice_request, std::cout, std::cerr);
   });
 
   CLI::App* stream =

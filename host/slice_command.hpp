@@ -1,0 +1,44 @@
+// `trunnion slice --profile P MODEL.tet --field FIELD.txt -o JOBDIR [--layers-obj DIR]`:
+// curved layers and their toolpaths from a tetrahedral model and its governing field, written
+// as a native job (docs/slicing.md, docs/job-format.md).
+#pragma once
+
+#include <filesystem>
+#include <optional>
+#include <ostream>
+
+#include "machine_profiles/profile.hpp"
+#include "planner/layer_toolpaths.hpp"
+#include "planner/tet_mesh.hpp"
+
+namespace trunnion::host {
+
+struct SliceRequest {
+  std::filesystem::path model;  // .tet, or TetGen .node/.ele
+  std::filesystem::path field;  // one value per vertex
+  std::filesystem::path job_out;
+  std::optional<std::filesystem::path> layers_obj;  // one OBJ per layer
+  planner::Placement placement;
+  // Unset: the profile's layers.min_thickness / max_thickness, the first layer at t_min.
+  std::optional<double> t_min_mm, t_max_mm, first_layer_mm;
+  int contours = 2;
+  bool infill = true;
+  double infill_angle_rad = 0.0;  // turned by 90 degrees every other layer
+  double step_mm = 1.0;
+  std::optional<double> width_mm;  // unset: the profile's model line width
+};
+
+// What a slice came to.
+struct SliceOutcome {
+  double field_scale = 0.0;  // raw field units per mm (the median gradient)
+  bool field_flipped = false;
+  std::size_t layers = 0, partial_layers = 0, toolpaths = 0, waypoints = 0;
+  double path_length_mm = 0.0;
+};
+
+// Reads, slices and writes the job; prints a summary to `out`, errors (file:line: ...) to
+// `err`. Returns 0 on success, 1 otherwise; the job directory is complete only on success.
+int slice_model(const profile::MachineProfile& profile, const SliceRequest& request,
+                std::ostream& out, std::ostream& err, SliceOutcome* outcome = nullptr);
+
+}  // namespace trunnion::host

@@ -1,0 +1,598 @@
+#include "planner/layer_toolpaths.hpp"
+
+#include <Eigen/Geometry>
+#include <Eigen/SparseCholesky>
+#include <Eigen/SparseCore>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numbers>
+#include <optional>
+#include <unordered_map>
+
+namespace trunnion::planner {
+namespace {
+
+using SparseMatrix = Eigen::SparseMatrix<double>;
+using Triplet = Eigen::Triplet<double>;
+
+// Per triangle: the cotangents of its angles (at vertex 0, 1, 2) and its area, from edge
+// lengths made to satisfy the triangle inequality by a margin (intrinsic mollification,
+// Sharp & Crane 2020).
+struct Geometry {
+  std::vector<std::array<double, 3>> cot;
+  std::vector<double> area;
+  std::vector<double> mass;    // lumped, per vertex
+  std::vector<char> boundary;  // per vertex
+  double mean_edge = 0.0;
+};
+
+std::uint64_t edge_key(int a, int b) {
+  if (a > b) std::swap(a, b);
+  return (static_cast<std::uint64_t>(a) << 32) | static_cast<std::uint32_t>(b);
+}
+
+Geometry geometry_of(const LayerMesh& layer) {
+  Geometry g;
+  const std::size_t m = layer.triangles.size();
+  std::vector<std::array<double, 3>> lengths(m);
+  double sum = 0.0, worst = std::numeric_limits<double>::infinity();
+  for (std::size_t f = 0; f < m; ++f) {
+    const auto& t = layer.triangles[f];
+    for (int k = 0; k < 3; ++k) {
+      lengths[f][k] = (layer.vertices[t[(k + 1) % 3]] - layer.vertices[t[(k + 2) % 3]]).norm();
+      sum += lengths[f][k];
+    }
+    const auto& l = lengths[f];
+    worst = std::min({worst, l[0] + l[1] - l[2], l[1] + l[2] - l[0], l[2] + l[0] - l[1]});
+  }
+  g.mean_edge = m ? sum / (3.0 * static_cast<double>(m)) : 1.0;
+  const double margin = 1e-4 * g.mean_edge;
+  const double delta = std::max(0.0, margin - worst);
+  g.cot.resize(m);
+  g.area.resize(m);
+  g.mass.assign(layer.vertices.size(), 0.0);
+  for (std::size_t f = 0; f < m; ++f) {
+    std::array<double, 3> l = lengths[f];
+    for (double& x : l) x += delta;
+    const double s = 0.5 * (l[0] + l[1] + l[2]);
+    const double area = std::sqrt(std::max(0.0, s * (s - l[0]) * (s - l[1]) * (s - l[2])));
+    g.area[f] = area;
+    for (int k = 0; k < 3; ++k) {
+      const double a = l[(k + 1) % 3], b = l[(k + 2) % 3], c = l[k];
+      g.cot[f][k] = area > 0.0 ? (a * a + b * b - c * c) / (4.0 * area) : 0.0;
+    }
+    for (int k = 0; k < 3; ++k) g.mass[layer.triangles[f][k]] += area / 3.0;
+  }
+  std::unordered_map<std::uint64_t, int> uses;
+  uses.reserve(3 * m);
+  for (const auto& t : layer.triangles) {
+    for (int k = 0; k < 3; ++k) ++uses[edge_key(t[k], t[(k + 1) % 3])];
+  }
+  g.boundary.assign(layer.vertices.size(), 0);
+  for (const auto& t : layer.triangles) {
+    for (int k = 0; k < 3; ++k) {
+      if (uses[edge_key(t[k], t[(k + 1) % 3])] == 1) {
+        g.boundary[t[k]] = 1;
+        g.boundary[t[(k + 1) % 3]] = 1;
+      }
+    }
+  }
+  for (double& x : g.mass) x = std::max(x, 1e-12);
+  return g;
+}
+
+// The cotangent stiffness matrix (positive semi-definite, -Laplacian in weak form).
+SparseMatrix stiffness(const LayerMesh& layer, const Geometry& g) {
+  std::vector<Triplet> entries;
+  entries.reserve(12 * layer.triangles.size());
+  for (std::size_t f = 0; f < layer.triangles.size(); ++f) {
+    const auto& t = layer.triangles[f];
+    for (int k = 0; k < 3; ++k) {
+      const int i = t[(k + 1) % 3], j = t[(k + 2) % 3];
+      const double w = 0.5 * g.cot[f][k];
+      entries.emplace_back(i, j, -w);
+      entries.emplace_back(j, i, -w);
+      entries.emplace_back(i, i, w);
+      entries.emplace_back(j, j, w);
+    }
+  }
+  SparseMatrix l(static_cast<Eigen::Index>(layer.vertices.size()),
+                 static_cast<Eigen::Index>(layer.vertices.size()));
+  l.setFromTriplets(entries.begin(), entries.end());
+  return l;
+}
+
+// The integrated divergence of a per-triangle vector field at every vertex.
+Eigen::VectorXd divergence(const LayerMesh& layer, const Geometry& g,
+                           const std::vector<Eigen::Vector3d>& x) {
+  Eigen::VectorXd div = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(layer.vertices.size()));
+  for (std::size_t f = 0; f < layer.triangles.size(); ++f) {
+    const auto& t = layer.triangles[f];
+    for (int k = 0; k < 3; ++k) {
+      const int i = t[k], j = t[(k + 1) % 3], h = t[(k + 2) % 3];
+      const Eigen::Vector3d& p = layer.vertices[i];
+      // cot at h is opposite edge i-j; cot at j is opposite edge i-h.
+      div[i] += 0.5 * (g.cot[f][(k + 2) % 3] * (layer.vertices[j] - p).dot(x[f]) +
+                       g.cot[f][(k + 1) % 3] * (layer.vertices[h] - p).dot(x[f]));
+    }
+  }
+  return div;
+}
+
+// The gradient of a vertex field in each triangle (zero in a degenerate one).
+std::vector<Eigen::Vector3d> gradient(const LayerMesh& layer, const Eigen::VectorXd& u) {
+  std::vector<Eigen::Vector3d> out(layer.triangles.size(), Eigen::Vector3d::Zero());
+  for (std::size_t f = 0; f < layer.triangles.size(); ++f) {
+    const auto& t = layer.triangles[f];
+    const Eigen::Vector3d& p0 = layer.vertices[t[0]];
+    const Eigen::Vector3d& p1 = layer.vertices[t[1]];
+    const Eigen::Vector3d& p2 = layer.vertices[t[2]];
+    const Eigen::Vector3d n = (p1 - p0).cross(p2 - p0);
+    const double twice_area = n.norm();
+    if (!(twice_area > 1e-14)) continue;
+    const Eigen::Vector3d unit = n / twice_area;
+    out[f] = (u[t[0]] * unit.cross(p2 - p1) + u[t[1]] * unit.cross(p0 - p2) +
+              u[t[2]] * unit.cross(p1 - p0)) /
+             twice_area;
+  }
+  return out;
+}
+
+}  // namespace
+
+void refine_layer(LayerMesh& layer, double max_edge_mm) {
+  for (int pass = 0; pass < 8; ++pass) {
+    std::unordered_map<std::uint64_t, int> uses;
+    uses.reserve(3 * layer.triangles.size());
+    for (const auto& t : layer.triangles) {
+      for (int k = 0; k < 3; ++k) ++uses[edge_key(t[k], t[(k + 1) % 3])];
+    }
+    std::vector<char> boundary(layer.vertices.size(), 0);
+    for (const auto& [key, count] : uses) {
+      if (count == 1) boundary[key >> 32] = boundary[key & 0xffffffffu] = 1;
+    }
+    // The new vertex of every edge to split.
+    std::unordered_map<std::uint64_t, int> middle;
+    for (const auto& [key, count] : uses) {
+      const int a = static_cast<int>(key >> 32), b = static_cast<int>(key & 0xffffffffu);
+      const bool long_edge = (layer.vertices[a] - layer.vertices[b]).norm() > max_edge_mm;
+      const bool spans = count >= 2 && boundary[a] && boundary[b];
+      if (!long_edge && !spans) continue;
+      middle[key] = static_cast<int>(layer.vertices.size());
+      layer.vertices.push_back(0.5 * (layer.vertices[a] + layer.vertices[b]));
+      const Eigen::Vector3d n = layer.normals[a] + layer.normals[b];
+      layer.normals.push_back(n.norm() > 0.0 ? Eigen::Vector3d(n.normalized()) : layer.normals[a]);
+    }
+    if (middle.empty()) return;
+    std::vector<std::array<int, 3>> out;
+    out.reserve(2 * layer.triangles.size());
+    for (const auto& t : layer.triangles) {
+      std::array<int, 3> m{};
+      int splits = 0;
+      for (int k = 0; k < 3; ++k) {
+        const auto it = middle.find(edge_key(t[k], t[(k + 1) % 3]));
+        m[k] = it == middle.end() ? -1 : it->second;  // on edge t[k] - t[k+1]
+        splits += m[k] >= 0;
+      }
+      if (splits == 0) {
+        out.push_back(t);
+      } else if (splits == 3) {
+        out.push_back({t[0], m[0], m[2]});
+        out.push_back({t[1], m[1], m[0]});
+        out.push_back({t[2], m[2], m[1]});
+        out.push_back({m[0], m[1], m[2]});
+      } else if (splits == 1) {
+        const int k = m[0] >= 0 ? 0 : m[1] >= 0 ? 1 : 2;
+        const int a = t[k], b = t[(k + 1) % 3], c = t[(k + 2) % 3];
+        out.push_back({a, m[k], c});
+        out.push_back({m[k], b, c});
+      } else {
+        // The edge that stays whole is t[k+2] - t[k]; t[k+1] is between the two split ones.
+        const int k = m[0] < 0 ? 1 : m[1] < 0 ? 2 : 0;
+        const int a = t[k], b = t[(k + 1) % 3], c = t[(k + 2) % 3];
+        const int mab = m[k], mbc = m[(k + 1) % 3];
+        out.push_back({mab, b, mbc});
+        out.push_back({a, mab, mbc});
+        out.push_back({a, mbc, c});
+      }
+    }
+    layer.triangles = std::move(out);
+  }
+}
+
+namespace {
+
+// The layer's operators and one symbolic factorisation of their common sparsity pattern, so
+// that the three solves of a layer (heat, distance, infill field) order the matrix once.
+class LayerSolver {
+ public:
+  explicit LayerSolver(const LayerMesh& layer)
+      : layer_(layer), g_(geometry_of(layer)), l_(stiffness(layer, g_)) {
+    solver_.analyzePattern(l_);
+  }
+  const Geometry& geometry() const { return g_; }
+
+  // (L + diag(d)) x = b.
+  std::optional<Eigen::VectorXd> solve(const Eigen::VectorXd& diagonal, const Eigen::VectorXd& b,
+                                       double l_scale = 1.0) {
+    SparseMatrix a = l_ * l_scale;
+    for (Eigen::Index i = 0; i < a.rows(); ++i) a.coeffRef(i, i) += diagonal[i];
+    solver_.factorize(a);
+    if (solver_.info() != Eigen::Success) return std::nullopt;
+    Eigen::VectorXd x = solver_.solve(b);
+    if (!x.allFinite()) return std::nullopt;
+    return x;
+  }
+
+  Eigen::VectorXd distance() {
+    const Eigen::Index n = l_.rows();
+    Eigen::VectorXd phi = Eigen::VectorXd::Zero(n);
+    Eigen::VectorXd mass(n), source = Eigen::VectorXd::Zero(n);
+    for (Eigen::Index i = 0; i < n; ++i) {
+      mass[i] = g_.mass[i];
+      if (g_.boundary[i]) source[i] = g_.mass[i];
+    }
+    const auto u = solve(mass, source, g_.mean_edge * g_.mean_edge);
+    if (!u) return phi;
+    std::vector<Eigen::Vector3d> x = gradient(layer_, *u);
+    for (auto& v : x) {
+      const double norm = v.norm();
+      v = norm > 1e-300 ? Eigen::Vector3d(-v / norm) : Eigen::Vector3d::Zero();
+    }
+    // L phi = -div X, phi = 0 on the boundary by a penalty far above L's entries; a tiny mass
+    // term keeps a component without boundary solvable (it gets ~0).
+    double largest = 0.0;
+    for (int k = 0; k < l_.outerSize(); ++k) {
+      for (SparseMatrix::InnerIterator it(l_, k); it; ++it)
+        largest = std::max(largest, std::abs(it.value()));
+    }
+    Eigen::VectorXd diagonal(n);
+    for (Eigen::Index i = 0; i < n; ++i) {
+      diagonal[i] = g_.boundary[i] ? 1e8 * largest : 1e-9 * g_.mass[i];
+    }
+    const auto solution = solve(diagonal, -divergence(layer_, g_, x));
+    if (!solution) return phi;
+    for (Eigen::Index i = 0; i < n; ++i)
+      phi[i] = g_.boundary[i] ? 0.0 : std::max(0.0, (*solution)[i]);
+    return phi;
+  }
+
+  Eigen::VectorXd integrate(const std::vector<Eigen::Vector3d>& directions) {
+    const Eigen::Index n = l_.rows();
+    Eigen::VectorXd diagonal(n);
+    const double regular = 1e-8 / (g_.mean_edge * g_.mean_edge);
+    for (Eigen::Index i = 0; i < n; ++i) diagonal[i] = regular * g_.mass[i];
+    return solve(diagonal, -divergence(layer_, g_, directions)).value_or(Eigen::VectorXd::Zero(n));
+  }
+
+ private:
+  const LayerMesh& layer_;
+  Geometry g_;
+  SparseMatrix l_;
+  Eigen::SimplicialLDLT<SparseMatrix> solver_;
+};
+
+}  // namespace
+
+Eigen::VectorXd boundary_distance(const LayerMesh& layer) {
+  if (layer.triangles.empty())
+    return Eigen::VectorXd::Zero(static_cast<Eigen::Index>(layer.vertices.size()));
+  return LayerSolver(layer).distance();
+}
+
+Eigen::VectorXd integrate_directions(const LayerMesh& layer,
+                                     const std::vector<Eigen::Vector3d>& directions) {
+  if (layer.triangles.empty())
+    return Eigen::VectorXd::Zero(static_cast<Eigen::Index>(layer.vertices.size()));
+  return LayerSolver(layer).integrate(directions);
+}
+
+std::vector<Polyline> iso_curves(const LayerMesh& layer, const Eigen::VectorXd& f,
+                                 const std::vector<double>& levels, const Eigen::VectorXd* clip,
+                                 double clip_min) {
+  struct End {
+    Eigen::Vector3d point, normal;
+    std::uint64_t key;  // 0: an open end (clipped)
+  };
+  struct Segment {
+    End a, b;
+  };
+  std::vector<Segment> segments;
+  std::vector<double> sorted = levels;
+  std::sort(sorted.begin(), sorted.end());
+  for (const auto& t : layer.triangles) {
+    const double lo = std::min({f[t[0]], f[t[1]], f[t[2]]});
+    const double hi = std::max({f[t[0]], f[t[1]], f[t[2]]});
+    auto first = std::lower_bound(sorted.begin(), sorted.end(), lo);
+    for (auto it = first; it != sorted.end() && *it <= hi; ++it) {
+      const double level = *it;
+      const std::uint64_t level_index = static_cast<std::uint64_t>(it - sorted.begin());
+      End ends[2];
+      double clip_value[2] = {0.0, 0.0};
+      int count = 0;
+      for (int k = 0; k < 3 && count < 2; ++k) {
+        const int i = t[k], j = t[(k + 1) % 3];
+        const bool ai = f[i] >= level, aj = f[j] >= level;
+        if (ai == aj) continue;
+        const double s = (level - f[i]) / (f[j] - f[i]);
+        End& e = ends[count];
+        e.point = layer.vertices[i] + s * (layer.vertices[j] - layer.vertices[i]);
+        e.normal = (layer.normals[i] + s * (layer.normals[j] - layer.normals[i])).normalized();
+        const int a = std::min(i, j), b = std::max(i, j);
+        e.key = (level_index + 1) << 44 | static_cast<std::uint64_t>(a) << 22 |
+                static_cast<std::uint64_t>(b);
+        if (clip) clip_value[count] = (*clip)[i] + s * ((*clip)[j] - (*clip)[i]);
+        ++count;
+      }
+      if (count != 2) continue;
+      if (clip) {
+        const bool in0 = clip_value[0] >= clip_min, in1 = clip_value[1] >= clip_min;
+        if (!in0 && !in1) continue;
+        if (in0 != in1) {
+          const double s = (clip_min - clip_value[0]) / (clip_value[1] - clip_value[0]);
+          End cut;
+          cut.point = ends[0].point + s * (ends[1].point - ends[0].point);
+          cut.normal = (ends[0].normal + s * (ends[1].normal - ends[0].normal)).normalized();
+          cut.key = 0;
+          ends[in0 ? 1 : 0] = cut;
+        }
+      }
+      segments.push_back({ends[0], ends[1]});
+    }
+  }
+  std::unordered_map<std::uint64_t, std::vector<int>> at;
+  at.reserve(2 * segments.size());
+  for (std::size_t s = 0; s < segments.size(); ++s) {
+    if (segments[s].a.key) at[segments[s].a.key].push_back(static_cast<int>(s));
+    if (segments[s].b.key) at[segments[s].b.key].push_back(static_cast<int>(s));
+  }
+  std::vector<char> used(segments.size(), 0);
+  // The unused segment other than `self` at `key`, or -1.
+  const auto next_at = [&](std::uint64_t key, int self) {
+    if (!key) return -1;
+    for (int s : at[key]) {
+      if (s != self && !used[s]) return s;
+    }
+    return -1;
+  };
+  std::vector<Polyline> out;
+  for (std::size_t s0 = 0; s0 < segments.size(); ++s0) {
+    if (used[s0]) continue;
+    used[s0] = 1;
+    std::vector<End> forward{segments[s0].a, segments[s0].b};
+    // Forward from b.
+    int current = static_cast<int>(s0);
+    while (true) {
+      const std::uint64_t key = forward.back().key;
+      const int s = next_at(key, current);
+      if (s < 0) break;
+      used[s] = 1;
+      forward.push_back(segments[s].a.key == key ? segments[s].b : segments[s].a);
+      current = s;
+    }
+    Polyline line;
+    line.closed =
+        forward.size() > 2 && forward.back().key != 0 && forward.back().key == forward.front().key;
+    std::vector<End> backward;
+    if (!line.closed) {
+      current = static_cast<int>(s0);
+      while (true) {
+        const std::uint64_t key = backward.empty() ? forward.front().key : backward.back().key;
+        const int s = next_at(key, current);
+        if (s < 0) break;
+        used[s] = 1;
+        backward.push_back(segments[s].a.key == key ? segments[s].b : segments[s].a);
+        current = s;
+      }
+    } else {
+      forward.pop_back();  // the first point again
+    }
+    for (auto it = backward.rbegin(); it != backward.rend(); ++it) {
+      line.points.push_back(it->point);
+      line.normals.push_back(it->normal);
+    }
+    for (const End& e : forward) {
+      line.points.push_back(e.point);
+      line.normals.push_back(e.normal);
+    }
+    out.push_back(std::move(line));
+  }
+  return out;
+}
+
+namespace {
+
+double length_of(const Polyline& line) {
+  double sum = 0.0;
+  for (std::size_t i = 1; i < line.points.size(); ++i) {
+    sum += (line.points[i] - line.points[i - 1]).norm();
+  }
+  if (line.closed && line.points.size() > 1)
+    sum += (line.points.front() - line.points.back()).norm();
+  return sum;
+}
+
+// Points every `step` (or a little less, evenly) along the line, keeping its corners (turns of
+// more than 20 degrees) so that resampling does not cut them; a closed line ends at its start
+// again.
+Toolpath resample(const Polyline& line, double step, bool contour) {
+  Toolpath path;
+  path.contour = contour;
+  std::vector<Eigen::Vector3d> p = line.points, n = line.normals;
+  if (line.closed) {
+    p.push_back(p.front());
+    n.push_back(n.front());
+  }
+  const double cos_corner = std::cos(20.0 * std::numbers::pi / 180.0);
+  std::vector<std::size_t> keep{0};
+  for (std::size_t i = 1; i + 1 < p.size(); ++i) {
+    const Eigen::Vector3d in = p[i] - p[i - 1], out = p[i + 1] - p[i];
+    if (in.norm() > 0.0 && out.norm() > 0.0 && in.normalized().dot(out.normalized()) < cos_corner) {
+      keep.push_back(i);
+    }
+  }
+  keep.push_back(p.size() - 1);
+  path.points.push_back(p.front());
+  path.normals.push_back(n.front());
+  for (std::size_t r = 1; r < keep.size(); ++r) {
+    const std::size_t first = keep[r - 1], last = keep[r];
+    double total = 0.0;
+    for (std::size_t i = first; i < last; ++i) total += (p[i + 1] - p[i]).norm();
+    const int pieces = std::max(1, static_cast<int>(std::ceil(total / step - 1e-9)));
+    const double spacing = total / pieces;
+    std::size_t segment = first;
+    double segment_start = 0.0;
+    for (int i = 1; i <= pieces; ++i) {
+      if (i == pieces) {
+        path.points.push_back(p[last]);
+        path.normals.push_back(n[last]);
+        break;
+      }
+      const double s = i * spacing;
+      while (segment + 1 < last && segment_start + (p[segment + 1] - p[segment]).norm() < s) {
+        segment_start += (p[segment + 1] - p[segment]).norm();
+        ++segment;
+      }
+      const double length = (p[segment + 1] - p[segment]).norm();
+      const double u = length > 0.0 ? std::clamp((s - segment_start) / length, 0.0, 1.0) : 0.0;
+      path.points.push_back(p[segment] + u * (p[segment + 1] - p[segment]));
+      const Eigen::Vector3d normal = n[segment] + u * (n[segment + 1] - n[segment]);
+      path.normals.push_back(normal.norm() > 0.0 ? Eigen::Vector3d(normal.normalized())
+                                                 : n[segment]);
+    }
+  }
+  return path;
+}
+
+// A closed loop rotated to start at its point nearest `from`.
+Polyline start_near(const Polyline& loop, const Eigen::Vector3d& from) {
+  std::size_t best = 0;
+  for (std::size_t i = 1; i < loop.points.size(); ++i) {
+    if ((loop.points[i] - from).squaredNorm() < (loop.points[best] - from).squaredNorm()) best = i;
+  }
+  Polyline out = loop;
+  std::rotate(out.points.begin(), out.points.begin() + static_cast<std::ptrdiff_t>(best),
+              out.points.end());
+  std::rotate(out.normals.begin(), out.normals.begin() + static_cast<std::ptrdiff_t>(best),
+              out.normals.end());
+  return out;
+}
+
+}  // namespace
+
+std::vector<Toolpath> layer_toolpaths(const LayerMesh& sliced, const ToolpathOptions& options) {
+  std::vector<Toolpath> paths;
+  if (sliced.triangles.empty() || options.contours < 1) return paths;
+  const double w = options.width_mm;
+  LayerMesh layer = sliced;
+  refine_layer(layer, options.max_edge_factor * w);
+  LayerSolver solver(layer);
+  const Eigen::VectorXd phi = solver.distance();
+  std::vector<double> contour_levels;
+  for (int k = 0; k < options.contours; ++k) contour_levels.push_back((k + 0.5) * w);
+  std::vector<Polyline> loops = iso_curves(layer, phi, contour_levels);
+  std::erase_if(loops, [&](const Polyline& l) { return length_of(l) < 2.0 * w; });
+
+  Eigen::Vector3d at = layer.vertices.front();
+  // Contours: nearest loop next, each from its point nearest the nozzle.
+  std::vector<char> done(loops.size(), 0);
+  for (std::size_t n = 0; n < loops.size(); ++n) {
+    std::size_t best = 0;
+    double best_d = std::numeric_limits<double>::infinity();
+    for (std::size_t i = 0; i < loops.size(); ++i) {
+      if (done[i]) continue;
+      for (const auto& p : loops[i].points) {
+        const double d = (p - at).squaredNorm();
+        if (d < best_d) {
+          best_d = d;
+          best = i;
+        }
+      }
+    }
+    done[best] = 1;
+    const Polyline line = loops[best].closed ? start_near(loops[best], at) : loops[best];
+    paths.push_back(resample(line, options.step_mm, true));
+    at = paths.back().points.back();
+  }
+  if (!options.infill) return paths;
+
+  // Infill: iso-curves of P, grad P following an XY direction projected on the layer, spaced w
+  // apart. Where the layer faces that direction the projection vanishes, so of the requested
+  // angle and three more 45 degrees apart the first that leaves (almost) no such area is used.
+  std::vector<Eigen::Vector3d> face_normal(layer.triangles.size(), Eigen::Vector3d::Zero());
+  std::vector<double> face_area(layer.triangles.size(), 0.0);
+  double total_area = 0.0;
+  for (std::size_t f = 0; f < layer.triangles.size(); ++f) {
+    const auto& t = layer.triangles[f];
+    const Eigen::Vector3d n = (layer.vertices[t[1]] - layer.vertices[t[0]])
+                                  .cross(layer.vertices[t[2]] - layer.vertices[t[0]]);
+    face_area[f] = 0.5 * n.norm();
+    total_area += face_area[f];
+    if (n.norm() > 0.0) face_normal[f] = n.normalized();
+  }
+  constexpr double kLeast = 0.2;  // |projection| below this: no direction there
+  const auto direction_at = [&](const Eigen::Vector3d& u, std::size_t f) {
+    const Eigen::Vector3d d = u - u.dot(face_normal[f]) * face_normal[f];
+    return d.norm() > kLeast ? Eigen::Vector3d(d.normalized()) : Eigen::Vector3d::Zero();
+  };
+  Eigen::Vector3d u = Eigen::Vector3d::Zero();
+  double least_missing = std::numeric_limits<double>::infinity();
+  for (int k = 0; k < 4; ++k) {
+    const double angle = options.infill_angle_rad + k * 0.25 * std::numbers::pi;
+    const Eigen::Vector3d candidate(std::cos(angle), std::sin(angle), 0.0);
+    double missing = 0.0;
+    for (std::size_t f = 0; f < layer.triangles.size(); ++f) {
+      if (direction_at(candidate, f).isZero()) missing += face_area[f];
+    }
+    if (missing < least_missing) {
+      least_missing = missing;
+      u = candidate;
+    }
+    if (missing <= 1e-3 * total_area) break;
+  }
+  std::vector<Eigen::Vector3d> directions(layer.triangles.size());
+  for (std::size_t f = 0; f < layer.triangles.size(); ++f) directions[f] = direction_at(u, f);
+  const Eigen::VectorXd p = solver.integrate(directions);
+  const double lo = p.minCoeff(), hi = p.maxCoeff();
+  std::vector<double> levels;
+  for (double level = (std::floor(lo / w) + 0.5) * w; level <= hi; level += w)
+    levels.push_back(level);
+  std::vector<Polyline> lines = iso_curves(layer, p, levels, &phi, (options.contours + 0.25) * w);
+  std::erase_if(lines, [&](const Polyline& l) { return length_of(l) < w; });
+  std::vector<Toolpath> fragments;
+  for (const auto& l : lines) fragments.push_back(resample(l, options.step_mm, false));
+
+  std::vector<char> taken(fragments.size(), 0);
+  const double join2 = options.join_factor * w * options.join_factor * w;
+  Toolpath* open = nullptr;
+  for (std::size_t n = 0; n < fragments.size(); ++n) {
+    std::size_t best = 0;
+    bool reverse = false;
+    double best_d = std::numeric_limits<double>::infinity();
+    for (std::size_t i = 0; i < fragments.size(); ++i) {
+      if (taken[i]) continue;
+      const double d0 = (fragments[i].points.front() - at).squaredNorm();
+      const double d1 = (fragments[i].points.back() - at).squaredNorm();
+      if (d0 < best_d) best_d = d0, best = i, reverse = false;
+      if (d1 < best_d) best_d = d1, best = i, reverse = true;
+    }
+    taken[best] = 1;
+    Toolpath& f = fragments[best];
+    if (reverse) {
+      std::reverse(f.points.begin(), f.points.end());
+      std::reverse(f.normals.begin(), f.normals.end());
+    }
+    if (open && best_d <= join2) {
+      open->points.insert(open->points.end(), f.points.begin(), f.points.end());
+      open->normals.insert(open->normals.end(), f.normals.begin(), f.normals.end());
+    } else {
+      paths.push_back(std::move(f));
+      open = &paths.back();
+    }
+    at = open->points.back();
+  }
+  return paths;
+}
+
+}  // namespace trunnion::planner

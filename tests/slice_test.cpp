@@ -1,0 +1,556 @@
+// On-device slicing: the model readers, the layers of a field, the toolpaths on them, the job.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <numbers>
+#include <random>
+#include <sstream>
+#include <string>
+#include <unordered_map>
+
+#include "host/plan_command.hpp"
+#include "host/slice_command.hpp"
+#include "job_test_support.hpp"
+#include "planner/iso_layers.hpp"
+#include "planner/layer_toolpaths.hpp"
+#include "planner/native_job.hpp"
+#include "planner/tet_mesh.hpp"
+#include "shipped_profile.hpp"
+#include "slice_test_support.hpp"
+
+namespace trunnion::planner {
+namespace {
+
+using trunnion::testing::ScratchDirectory;
+using trunnion::testing::SegmentSet;
+using trunnion::testing::tet_box;
+using trunnion::testing::TriangleSet;
+
+const std::string kBridge = std::string(TRUNNION_SOURCE_DIR) + "/tests/data/bridge";
+
+std::string tet_errors(std::string_view text) {
+  TetMesh mesh;
+  std::vector<Diagnostic> errors;
+  const bool ok = parse_tet(text, "m.tet", mesh, errors);
+  EXPECT_EQ(ok, errors.empty());
+  return format_diagnostics(errors);
+}
+
+constexpr std::string_view kOneTet = "4 vertices\n4 tets\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n4 0 1 2 3\n";
+
+TEST(TetReader, ReadsTheFormat) {
+  TetMesh mesh;
+  std::vector<Diagnostic> errors;
+  ASSERT_TRUE(
+      parse_tet("4 vertices\r\n1 tets\n# a comment\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n\n"
+                "4 0 1 2 3\n",
+                "m.tet", mesh, errors))
+      << format_diagnostics(errors);
+  ASSERT_EQ(mesh.vertices.size(), 4u);
+  ASSERT_EQ(mesh.tets.size(), 1u);
+  EXPECT_EQ(mesh.vertices[1], Eigen::Vector3d(1, 0, 0));
+  EXPECT_EQ(mesh.tets[0], (std::array<int, 4>{0, 1, 2, 3}));
+}
+
+TEST(TetReader, ReportsBadLinesWithTheirNumbers) {
+  EXPECT_EQ(tet_errors("four vertices\n"),
+            "m.tet:1: 'four vertices' is not a count line, expected '<number> vertices'\n");
+  EXPECT_EQ(tet_errors("4 vertices\n1 tet\n"),
+            "m.tet:2: '1 tet' is not a count line, expected '<number> tets'\n");
+  EXPECT_EQ(tet_errors("4 vertices\n1 tets\n0 0 0\n1 0 x\n0 1 0\n0 0 1\n4 0 1 2 3\n"),
+            "m.tet:4: vertex 1: 'x' is not a finite number, expected 'x y z'\n");
+  EXPECT_EQ(tet_errors("4 vertices\n1 tets\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n4 0 1 2 4\n"),
+            "m.tet:7: vertex 4 does not exist, expected 0 to 3\n");
+  EXPECT_EQ(tet_errors("4 vertices\n1 tets\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n"),
+            "m.tet:7: tet 0: expected 5 numbers, found 4, expected '4 i j k l'\n");
+  EXPECT_EQ(tet_errors("4 vertices\n1 tets\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n4 0 1 1 2\n"),
+            "m.tet:7: vertex 1 appears twice, expected 4 different vertices\n");
+  EXPECT_EQ(tet_errors(kOneTet), "m.tet:7: the file ends after 4 of 4 vertices and 1 of 4 tets\n");
+  EXPECT_EQ(tet_errors("4 vertices\n1 tets\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n4 0 1 2 3\n1 2 3\n"),
+            "m.tet:8: unexpected line after 4 vertices and 1 tets, expected the end of the "
+            "file\n");
+  EXPECT_EQ(tet_errors(""),
+            "m.tet: the file ends before its header, expected '<N> vertices' "
+            "and '<M> tets'\n");
+}
+
+TEST(TetReader, ReportsEveryBadLineAtOnce) {
+  const std::string errors = tet_errors("3 vertices\n1 tets\n0 0\n1 0 0 0\nnan 1 0\n4 0 1 2 0.5\n");
+  EXPECT_NE(errors.find("m.tet:3:"), std::string::npos) << errors;
+  EXPECT_NE(errors.find("m.tet:4:"), std::string::npos) << errors;
+  EXPECT_NE(errors.find("m.tet:5:"), std::string::npos) << errors;
+  EXPECT_NE(errors.find("m.tet:6: tet 0: an index is not a whole number"), std::string::npos)
+      << errors;
+}
+
+TEST(TetGenReader, ReadsNodeAndEleCountingFromOne) {
+  std::vector<Eigen::Vector3d> vertices;
+  std::vector<std::array<int, 4>> tets;
+  std::vector<Diagnostic> errors;
+  int first = -1;
+  ASSERT_TRUE(
+      parse_tetgen_node("# tetgen\n4 3 1 1\n1 0 0 0 7.5 1\n2 1 0 0 7.5 1\n"
+                        "3 0 1 0 7.5 0  # a comment\n4 0 0 1 7.5 1\n",
+                        "m.node", vertices, first, errors))
+      << format_diagnostics(errors);
+  EXPECT_EQ(first, 1);
+  ASSERT_EQ(vertices.size(), 4u);
+  EXPECT_EQ(vertices[3], Eigen::Vector3d(0, 0, 1));
+  ASSERT_TRUE(parse_tetgen_ele("1 4 0\n1 1 2 3 4\n", "m.ele", vertices.size(), first, tets, errors))
+      << format_diagnostics(errors);
+  EXPECT_EQ(tets[0], (std::array<int, 4>{0, 1, 2, 3}));
+}
+
+TEST(TetGenReader, ReportsBadLines) {
+  std::vector<Eigen::Vector3d> vertices;
+  std::vector<std::array<int, 4>> tets;
+  std::vector<Diagnostic> errors;
+  int first = 0;
+  EXPECT_FALSE(parse_tetgen_node("4 2 0 0\n", "m.node", vertices, first, errors));
+  EXPECT_FALSE(parse_tetgen_node("2 3 0 0\n0 0 0 0\n2 1 0 0\n", "m.node", vertices, first, errors));
+  EXPECT_FALSE(parse_tetgen_ele("1 4 0\n0 0 1 2 9\n", "m.ele", 4, 0, tets, errors));
+  EXPECT_FALSE(parse_tetgen_ele("2 4 0\n0 0 1 2 3\n", "m.ele", 4, 0, tets, errors));
+  EXPECT_EQ(format_diagnostics(errors),
+            "m.node:1: '4 2 0 0' is not a .node header, expected '<points> 3 <attributes> <0|1 "
+            "boundary markers>'\n"
+            "m.node:3: point numbered 2, expected 1\n"
+            "m.ele:2: vertex 9 does not exist, expected 0 to 3\n"
+            "m.ele:2: the file ends after 1 of 2 tets\n");
+}
+
+TEST(FieldReader, WantsOneValuePerVertex) {
+  std::vector<double> field;
+  std::vector<Diagnostic> errors;
+  EXPECT_TRUE(parse_scalar_field("0.5\n1e-3\n\n2\n", "f.txt", 3, field, errors));
+  EXPECT_EQ(field, (std::vector<double>{0.5, 1e-3, 2}));
+  EXPECT_FALSE(parse_scalar_field("0.5\n1 2\n", "f.txt", 3, field, errors));
+  EXPECT_FALSE(parse_scalar_field("0.5\n1\n", "f.txt", 3, field, errors));
+  EXPECT_FALSE(parse_scalar_field("0.5\n1\n2\n3\n", "f.txt", 3, field, errors));
+  EXPECT_EQ(format_diagnostics(errors),
+            "f.txt:2: vertex 1: expected 1 numbers, found more, expected one value\n"
+            "f.txt:2: the file ends after 2 values, expected one for each of the model's 3 "
+            "vertices\n"
+            "f.txt:4: more values than the model's 3 vertices, expected one per vertex\n");
+}
+
+TEST(TetReader, ReadsFilesByExtension) {
+  ScratchDirectory dir;
+  dir.write("m.node", "4 3 0 0\n0 0 0 0\n1 1 0 0\n2 0 1 0\n3 0 0 1\n");
+  dir.write("m.ele", "1 4 0\n0 0 1 2 3\n");
+  std::vector<Diagnostic> errors;
+  const auto mesh = read_tet_mesh(dir.path() / "m.ele", errors);
+  ASSERT_TRUE(mesh) << format_diagnostics(errors);
+  EXPECT_EQ(mesh->tets.size(), 1u);
+  EXPECT_FALSE(read_tet_mesh(dir.path() / "missing.tet", errors));
+  EXPECT_NE(format_diagnostics(errors).find("missing.tet: cannot read the file"),
+            std::string::npos);
+}
+
+// The layers of a box with the field z: planes at the §5.3 heights.
+TEST(IsoLayers, LinearFieldGivesPlanesAtKnownHeights) {
+  const TetMesh box = tet_box(6, 5, 8, 1.0);
+  std::vector<double> field;
+  for (const auto& p : box.vertices) field.push_back(0.01 * p.z() + 3.0);  // not in mm
+  const auto gradients = tet_gradients(box, field);
+  const double scale = median_gradient_norm(gradients, tet_volumes(box));
+  EXPECT_NEAR(scale, 0.01, 1e-12);
+  for (double& g : field) g = (g - 3.0) / scale;
+  auto scaled = gradients;
+  for (auto& g : scaled) g /= scale;
+  LayerSpacing spacing{0.3, 0.8, 0.4};
+  const auto levels = choose_layer_levels(box, field, scaled, spacing);
+  // 0.2, 0.5, ... below 8.
+  ASSERT_EQ(levels.size(), 26u);
+  for (std::size_t i = 0; i < levels.size(); ++i) {
+    EXPECT_NEAR(levels[i].iso, 0.2 + 0.3 * static_cast<double>(i), 1e-9);
+    EXPECT_FALSE(levels[i].partial);
+  }
+  const LayerMesh layer = extract_iso_surface(box, field, scaled, levels[10].iso);
+  ASSERT_FALSE(layer.triangles.empty());
+  double area = 0.0;
+  for (const auto& p : layer.vertices) EXPECT_NEAR(p.z(), 3.2, 1e-9);
+  for (const auto& n : layer.normals) EXPECT_NEAR(n.z(), 1.0, 1e-9);
+  std::unordered_map<std::uint64_t, int> uses;
+  for (const auto& t : layer.triangles) {
+    const Eigen::Vector3d a = layer.vertices[t[0]], b = layer.vertices[t[1]],
+                          c = layer.vertices[t[2]];
+    EXPECT_GT((b - a).cross(c - a).z(), 0.0);  // counter-clockwise seen from +z
+    area += 0.5 * (b - a).cross(c - a).norm();
+    for (int k = 0; k < 3; ++k) {
+      const int i = std::min(t[k], t[(k + 1) % 3]), j = std::max(t[k], t[(k + 1) % 3]);
+      ++uses[static_cast<std::uint64_t>(i) << 32 | static_cast<std::uint64_t>(j)];
+    }
+  }
+  EXPECT_NEAR(area, 30.0, 1e-9);
+  // Watertight inside: an edge used once lies on the box's side.
+  for (const auto& [key, count] : uses) {
+    EXPECT_LE(count, 2);
+    if (count == 1) {
+      const Eigen::Vector3d a = layer.vertices[key >> 32];
+      const Eigen::Vector3d b = layer.vertices[key & 0xffffffffu];
+      const Eigen::Vector3d m = 0.5 * (a + b);
+      const bool side = std::abs(m.x()) < 1e-9 || std::abs(m.x() - 6) < 1e-9 ||
+                        std::abs(m.y()) < 1e-9 || std::abs(m.y() - 5) < 1e-9;
+      EXPECT_TRUE(side) << m.transpose();
+    }
+  }
+}
+
+// A field whose gradient varies across the box: layers fan out and partial layers fill in.
+TEST(IsoLayers, FanningFieldGetsPartialLayersWithinThickness) {
+  const TetMesh box = tet_box(12, 2, 12, 1.0);
+  std::vector<double> field;
+  // |grad| ~ 1 / (1 + x / 4): layers 2.5 times farther apart at x = 6 than at x = 0.
+  for (const auto& p : box.vertices) field.push_back(p.z() / (1.0 + p.x() / 4.0));
+  const auto gradients = tet_gradients(box, field);
+  const LayerSpacing spacing{0.3, 0.7, 0.3};
+  const auto levels = choose_layer_levels(box, field, gradients, spacing);
+  std::size_t partial = 0;
+  for (const auto& l : levels) partial += l.partial;
+  EXPECT_GT(partial, 5u);
+  // Every layer's points are t_min..t_max from what was printed just below them.
+  std::vector<LayerMesh> layers;
+  for (const auto& l : levels)
+    layers.push_back(extract_iso_surface(box, field, gradients, l.iso, l.tet_mask));
+  std::size_t below_full = 0, checked = 0;
+  for (std::size_t i = 1; i < layers.size(); ++i) {
+    TriangleSet under(1.0);
+    for (std::size_t k = below_full; k < i; ++k) under.add(layers[k]);
+    for (const auto& p : layers[i].vertices) {
+      // Points on the box's sides can be closer to a layer's edge; away from them, the field's
+      // normal direction.
+      if (p.x() < 0.5 || p.x() > 11.5 || p.z() < 0.5) continue;
+      const double d = under.distance(p, 2.0);
+      EXPECT_GE(d, spacing.t_min_mm - 1e-6)
+          << "layer " << i << (levels[i].partial ? " (partial)" : "") << " at " << p.transpose();
+      EXPECT_LE(d, spacing.t_max_mm + 0.02)
+          << "layer " << i << (levels[i].partial ? " (partial)" : "") << " at " << p.transpose();
+      ++checked;
+    }
+    if (!levels[i].partial) below_full = i;
+  }
+  EXPECT_GT(checked, 500u);
+}
+
+TEST(IsoLayers, PlacementPutsTheModelOnThePlatformAndFlipsAFallingField) {
+  TetMesh box = tet_box(2, 2, 3, 1.0);
+  for (auto& p : box.vertices) p += Eigen::Vector3d(10, 20, 30);
+  std::vector<double> field;
+  for (const auto& p : box.vertices) field.push_back(p.y());  // rises with y
+  Placement placement;
+  placement.y_up = true;                          // y becomes z
+  placement.rotation_rad.x() = std::numbers::pi;  // upside down: the field falls
+  const PlacementResult placed = place_model(box, field, placement);
+  EXPECT_TRUE(placed.field_flipped);
+  Eigen::Vector3d lo = box.vertices[0], hi = lo;
+  for (const auto& p : box.vertices) lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
+  EXPECT_NEAR(lo.z(), 0.0, 1e-9);
+  EXPECT_NEAR(hi.z(), 2.0, 1e-9);
+  EXPECT_NEAR(lo.x() + hi.x(), 0.0, 1e-9);
+  EXPECT_NEAR(lo.y() + hi.y(), 0.0, 1e-9);
+  // After the flip the field rises with z.
+  const auto g = tet_gradients(box, field);
+  for (const auto& v : g) EXPECT_NEAR(v.normalized().z(), 1.0, 1e-9);
+}
+
+// A flat square layer, the z = 0.5 slice of a box.
+LayerMesh flat_layer(int n, double h) {
+  const TetMesh box = tet_box(n, n, 1, h);
+  std::vector<double> field;
+  for (const auto& p : box.vertices) field.push_back(p.z());
+  return extract_iso_surface(box, field, tet_gradients(box, field), 0.5 * h);
+}
+
+TEST(LayerToolpaths, HeatMethodDistanceOnASquare) {
+  const LayerMesh layer = flat_layer(20, 1.0);
+  const Eigen::VectorXd phi = boundary_distance(layer);
+  double worst = 0.0;
+  for (std::size_t i = 0; i < layer.vertices.size(); ++i) {
+    const Eigen::Vector3d& p = layer.vertices[i];
+    const double exact = std::min({p.x(), 20.0 - p.x(), p.y(), 20.0 - p.y()});
+    worst = std::max(worst, std::abs(phi[static_cast<Eigen::Index>(i)] - exact));
+  }
+  EXPECT_LT(worst, 0.6);  // within a cell, on a mesh of 1 mm cells
+}
+
+struct SpacingStats {
+  std::size_t waypoints = 0, in_range = 0, samples = 0, covered = 0;
+  // Samples at least w/2 from the layer's edge (not in a corner the outer bead rounds off).
+  std::size_t inner_samples = 0, inner_covered = 0;
+};
+
+// The layer's boundary edges as two-point paths.
+std::vector<Toolpath> boundary_edges(const LayerMesh& layer) {
+  std::unordered_map<std::uint64_t, int> uses;
+  for (const auto& t : layer.triangles) {
+    for (int k = 0; k < 3; ++k) {
+      const int i = std::min(t[k], t[(k + 1) % 3]), j = std::max(t[k], t[(k + 1) % 3]);
+      ++uses[static_cast<std::uint64_t>(i) << 32 | static_cast<std::uint64_t>(j)];
+    }
+  }
+  std::vector<Toolpath> out;
+  for (const auto& [key, count] : uses) {
+    if (count != 1) continue;
+    Toolpath edge;
+    edge.points = {layer.vertices[key >> 32], layer.vertices[key & 0xffffffffu]};
+    out.push_back(edge);
+  }
+  return out;
+}
+
+// The paper's checks on one layer: each waypoint's nearest other toolpath (another path, or
+// its own path more than 2 w away along it) at w +- w/2; every point of the layer within w of
+// a path.
+void measure(const LayerMesh& layer, const std::vector<Toolpath>& paths, double w,
+             SpacingStats& stats, std::mt19937& random) {
+  SegmentSet segments(2.0);
+  segments.add(paths);
+  for (std::size_t p = 0; p < paths.size(); ++p) {
+    double s = 0.0;
+    for (std::size_t k = 0; k < paths[p].points.size(); ++k) {
+      if (k > 0) s += (paths[p].points[k] - paths[p].points[k - 1]).norm();
+      const double d =
+          segments.distance(paths[p].points[k], 2.0 * w, static_cast<int>(p), s, 2.0 * w);
+      ++stats.waypoints;
+      if (d >= 0.5 * w - 1e-9 && d <= 1.5 * w + 1e-9) ++stats.in_range;
+    }
+  }
+  SegmentSet edge(2.0);
+  edge.add(boundary_edges(layer));
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (const auto& t : layer.triangles) {
+    const Eigen::Vector3d a = layer.vertices[t[0]], b = layer.vertices[t[1]],
+                          c = layer.vertices[t[2]];
+    const double area = 0.5 * (b - a).cross(c - a).norm();
+    const int count = static_cast<int>(std::ceil(area / (w * w)));
+    for (int i = 0; i < count; ++i) {
+      double u = unit(random), v = unit(random);
+      if (u + v > 1.0) u = 1.0 - u, v = 1.0 - v;
+      const Eigen::Vector3d q = a + u * (b - a) + v * (c - a);
+      ++stats.samples;
+      const bool covered = segments.distance(q, w) <= w;
+      stats.covered += covered;
+      if (edge.distance(q, 0.5 * w) >= 0.5 * w) {
+        ++stats.inner_samples;
+        stats.inner_covered += covered;
+      }
+    }
+  }
+}
+
+TEST(LayerToolpaths, SquareIsCoveredAtTheBeadSpacing) {
+  const LayerMesh layer = flat_layer(20, 1.0);
+  ToolpathOptions options;
+  options.width_mm = 0.45;
+  options.contours = 3;
+  options.infill_angle_rad = 0.3;
+  const auto paths = layer_toolpaths(layer, options);
+  std::size_t contours = 0;
+  for (const auto& p : paths) {
+    contours += p.contour;
+    for (const auto& n : p.normals) EXPECT_NEAR(n.z(), 1.0, 1e-9);
+    for (const auto& q : p.points) EXPECT_NEAR(q.z(), 0.5, 1e-9);
+    for (std::size_t k = 1; k < p.points.size(); ++k) {
+      EXPECT_LE((p.points[k] - p.points[k - 1]).norm(),
+                std::max(options.step_mm, options.join_factor * options.width_mm) + 1e-9);
+    }
+  }
+  EXPECT_EQ(contours, 3u);
+  EXPECT_GT(paths.size(), contours);  // and infill
+  SpacingStats stats;
+  std::mt19937 random(7);
+  measure(layer, paths, options.width_mm, stats, random);
+  EXPECT_GE(static_cast<double>(stats.in_range), 0.979 * static_cast<double>(stats.waypoints))
+      << stats.in_range << " of " << stats.waypoints;
+  EXPECT_EQ(stats.inner_covered, stats.inner_samples);
+  EXPECT_GE(static_cast<double>(stats.covered), 0.999 * static_cast<double>(stats.samples));
+}
+
+// The bridge of Support_Generation_for_Curved_RoboFDM, placed as its tool prints it.
+struct Bridge {
+  TetMesh mesh;
+  std::vector<double> field;
+  std::vector<Eigen::Vector3d> gradients;
+  std::vector<LayerLevel> levels;
+  LayerSpacing spacing{0.4, 0.8, 0.4};
+};
+
+const Bridge& bridge() {
+  static const Bridge b = [] {
+    Bridge out;
+    std::vector<Diagnostic> errors;
+    auto mesh = read_tet_mesh(kBridge + "/bridge.tet", errors);
+    EXPECT_TRUE(mesh) << format_diagnostics(errors);
+    if (!mesh) return out;
+    auto field =
+        read_scalar_field(kBridge + "/bridge_scalarField.txt", mesh->vertices.size(), errors);
+    EXPECT_TRUE(field) << format_diagnostics(errors);
+    if (!field) return out;
+    out.mesh = std::move(*mesh);
+    out.field = std::move(*field);
+    Placement placement;
+    placement.y_up = true;
+    placement.rotation_rad.x() = std::numbers::pi;
+    EXPECT_TRUE(place_model(out.mesh, out.field, placement).field_flipped);
+    out.gradients = tet_gradients(out.mesh, out.field);
+    const double scale = median_gradient_norm(out.gradients, tet_volumes(out.mesh));
+    for (double& g : out.field) g /= scale;
+    for (auto& g : out.gradients) g /= scale;
+    out.levels = choose_layer_levels(out.mesh, out.field, out.gradients, out.spacing);
+    return out;
+  }();
+  return b;
+}
+
+// Layers `first`, `first + every`, ...: each point of the layer, away from the model's sides,
+// is t_min..t_max from the layers printed just under it (the previous full layer and the
+// partial ones since).
+void check_layer_spacing(std::size_t every) {
+  const Bridge& b = bridge();
+  ASSERT_GT(b.levels.size(), 200u);
+  ASSERT_LT(b.levels.size(), 320u);
+  std::size_t checked = 0, near_side = 0;
+  std::vector<LayerMesh> layers;
+  for (const auto& l : b.levels)
+    layers.push_back(extract_iso_surface(b.mesh, b.field, b.gradients, l.iso, l.tet_mask));
+  std::size_t below_full = 0;
+  double lowest = 1e9, highest = 0.0;
+  for (std::size_t i = 1; i < layers.size(); ++i) {
+    if (i % every == 0) {
+      TriangleSet under(3.0);
+      for (std::size_t k = below_full; k < i; ++k) under.add(layers[k]);
+      for (const auto& p : layers[i].vertices) {
+        const double d = under.distance(p, 3.0);
+        if (d > b.spacing.t_max_mm) {
+          // Where the layer below ends at the model's side sooner: the point is on this
+          // layer's boundary.
+          ++near_side;
+          continue;
+        }
+        lowest = std::min(lowest, d);
+        highest = std::max(highest, d);
+        EXPECT_GE(d, b.spacing.t_min_mm - 1e-6) << "layer " << i << " at " << p.transpose();
+        ++checked;
+      }
+    }
+    if (!b.levels[i].partial) below_full = i;
+  }
+  std::cout << "layers " << layers.size() << ", points " << checked << ", distance " << lowest
+            << " to " << highest << " mm, " << near_side << " boundary points beyond t_max\n";
+  EXPECT_GT(checked, 1000u);
+  EXPECT_LT(static_cast<double>(near_side), 0.05 * static_cast<double>(checked));
+}
+
+TEST(SliceBridge, EveryTenthLayerWithinThickness) {
+  check_layer_spacing(10);
+}
+// Release only (excluded from the asan preset): every layer.
+TEST(SliceBridgeFull, EveryLayerWithinThickness) {
+  check_layer_spacing(1);
+}
+
+void check_toolpaths(std::size_t every) {
+  const Bridge& b = bridge();
+  ToolpathOptions options;
+  options.width_mm = 0.4;
+  SpacingStats stats;
+  std::mt19937 random(1);
+  for (std::size_t i = 0; i < b.levels.size(); i += every) {
+    const LayerMesh layer =
+        extract_iso_surface(b.mesh, b.field, b.gradients, b.levels[i].iso, b.levels[i].tet_mask);
+    options.infill_angle_rad = i % 2 ? 0.5 * std::numbers::pi : 0.0;
+    measure(layer, layer_toolpaths(layer, options), options.width_mm, stats, random);
+  }
+  std::cout << stats.in_range << " of " << stats.waypoints << " waypoints at w +- w/2, "
+            << stats.covered << " of " << stats.samples << " points within w, "
+            << stats.inner_covered << " of " << stats.inner_samples
+            << " of those w/2 or more from the layer's edge\n";
+  EXPECT_GE(static_cast<double>(stats.in_range), 0.979 * static_cast<double>(stats.waypoints));
+  // Not quite all: a few points in narrow places where a loop or fragment was too short to keep.
+  EXPECT_GE(static_cast<double>(stats.inner_covered),
+            0.9995 * static_cast<double>(stats.inner_samples));
+  EXPECT_GE(static_cast<double>(stats.covered), 0.998 * static_cast<double>(stats.samples));
+}
+
+TEST(SliceBridge, ToolpathsOfEveryFiftiethLayer) {
+  check_toolpaths(50);
+}
+TEST(SliceBridgeFull, ToolpathsOfEveryFifthLayer) {
+  check_toolpaths(5);
+}
+
+// End to end: a small box sliced into a job that the native reader and the planner take.
+TEST(SliceCommand, WritesAJobThatPlans) {
+  ScratchDirectory dir;
+  const TetMesh box = tet_box(10, 8, 4, 1.5);
+  std::ostringstream tet, field;
+  tet << box.vertices.size() << " vertices\n" << box.tets.size() << " tets\n";
+  for (const auto& p : box.vertices) tet << p.x() << ' ' << p.y() << ' ' << p.z() << '\n';
+  for (const auto& t : box.tets)
+    tet << "4 " << t[0] << ' ' << t[1] << ' ' << t[2] << ' ' << t[3] << '\n';
+  // A tilted field, in no particular unit, falling with height: the slicer flips it.
+  for (const auto& p : box.vertices) field << 5.0 - 0.1 * (p.z() + 0.2 * p.x()) << '\n';
+  dir.write("box.tet", tet.str());
+  dir.write("box.txt", field.str());
+  const auto profile = trunnion::testing::shipped_profile("bc-table-reference");
+  host::SliceRequest request;
+  request.model = dir.path() / "box.tet";
+  request.field = dir.path() / "box.txt";
+  request.job_out = dir.path() / "job";
+  request.layers_obj = dir.path() / "obj";
+  request.t_max_mm = 0.8;
+  std::ostringstream out, err;
+  host::SliceOutcome outcome;
+  ASSERT_EQ(host::slice_model(profile, request, out, err, &outcome), 0) << err.str();
+  EXPECT_TRUE(outcome.field_flipped);
+  EXPECT_GT(outcome.layers, 15u);
+  EXPECT_TRUE(std::filesystem::exists(dir.path() / "obj" / "layer_0000.obj"));
+  std::vector<Diagnostic> errors;
+  auto job = NativeJob::open(request.job_out, errors);
+  ASSERT_TRUE(job) << format_diagnostics(errors);
+  EXPECT_EQ(job->layer_count(), outcome.layers);
+  Layer layer;
+  std::size_t waypoints = 0;
+  double last_z = -1e9;
+  while (job->next(layer, errors)) {
+    waypoints += layer.waypoints.size();
+    // The field leans 0.2 along x: the normals do too, away from what was printed.
+    const Eigen::Vector3d n = layer.waypoints[layer.waypoints.size() / 2].normal;
+    EXPECT_NEAR(n.x() / n.z(), 0.2, 1e-3);
+    EXPECT_GT(
+        layer.waypoints.front().position_mm.z() + 0.2 * layer.waypoints.front().position_mm.x(),
+        last_z);
+    last_z =
+        layer.waypoints.front().position_mm.z() + 0.2 * layer.waypoints.front().position_mm.x();
+  }
+  EXPECT_TRUE(errors.empty()) << format_diagnostics(errors);
+  EXPECT_EQ(waypoints, outcome.waypoints);
+
+  host::PlanRequest plan;
+  plan.job = request.job_out;
+  plan.gcode_out = dir.path() / "box.gcode";
+  std::ostringstream plan_out, plan_err;
+  EXPECT_EQ(host::plan_job(profile, plan, plan_out, plan_err), 0) << plan_err.str();
+  EXPECT_TRUE(std::filesystem::exists(plan.gcode_out));
+}
+
+TEST(SliceCommand, ReportsABadFieldFile) {
+  ScratchDirectory dir;
+  dir.write("m.tet", "4 vertices\n1 tets\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n4 0 1 2 3\n");
+  dir.write("f.txt", "0\n1\n2\n");
+  host::SliceRequest request;
+  request.model = dir.path() / "m.tet";
+  request.field = dir.path() / "f.txt";
+  request.job_out = dir.path() / "job";
+  std::ostringstream out, err;
+  EXPECT_EQ(host::slice_model(trunnion::testing::shipped_profile("bc-table-reference"), request,
+                              out, err),
+            1);
+  EXPECT_NE(err.str().find("f.txt:3: the file ends after 3 values"), std::string::npos)
+      << err.str();
+  EXPECT_FALSE(std::filesystem::exists(request.job_out / "job.yaml"));
+}
+
+}  // namespace
+}  // namespace trunnion::planner
