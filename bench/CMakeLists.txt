@@ -12,3 +12,7 @@ target_compile_definitions(plan_bench PRIVATE TRUNNION_SOURCE_DIR="${PROJECT_SOU
 add_executable(links_bench links_bench.cpp)
 target_link_libraries(links_bench PRIVATE trunnion_drivers benchmark::benchmark
                                           benchmark::benchmark_main)
+
+add_executable(slice_bench slice_bench.cpp)
+target_link_libraries(slice_bench PRIVATE trunnion_host benchmark::benchmark benchmark::benchmark_main)
+target_compile_definitions(slice_bench PRIVATE TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -403,43 +403,56 @@ const Bridge& bridge() {
   return b;
 }
 
-// Layers `first`, `first + every`, ...: each point of the layer, away from the model's sides,
-// is t_min..t_max from the layers printed just under it (the previous full layer and the
-// partial ones since).
+// Every `every`-th layer: each vertex is at least t_min from the layers printed just under it
+// (the previous full layer and the partial ones since), and at most t_max unless its nearest
+// point there is on their edge, where the layer below ends sooner at the model's side.
 void check_layer_spacing(std::size_t every) {
   const Bridge& b = bridge();
   ASSERT_GT(b.levels.size(), 200u);
   ASSERT_LT(b.levels.size(), 320u);
-  std::size_t checked = 0, near_side = 0;
+  std::size_t checked = 0, beyond = 0, islands = 0;
   std::vector<LayerMesh> layers;
-  for (const auto& l : b.levels)
+  for (const auto& l : b.levels) {
     layers.push_back(extract_iso_surface(b.mesh, b.field, b.gradients, l.iso, l.tet_mask));
+  }
   std::size_t below_full = 0;
   double lowest = 1e9, highest = 0.0;
   for (std::size_t i = 1; i < layers.size(); ++i) {
     if (i % every == 0) {
       TriangleSet under(3.0);
-      for (std::size_t k = below_full; k < i; ++k) under.add(layers[k]);
+      SegmentSet edges(3.0);
+      for (std::size_t k = below_full; k < i; ++k) {
+        under.add(layers[k]);
+        edges.add(boundary_edges(layers[k]));
+      }
       for (const auto& p : layers[i].vertices) {
-        const double d = under.distance(p, 3.0);
+        Eigen::Vector3d q = p;
+        const double d = under.distance(p, 3.0, &q);
+        ++checked;
+        EXPECT_GE(d, b.spacing.t_min_mm - 1e-6) << "layer " << i << " at " << p.transpose();
         if (d > b.spacing.t_max_mm) {
-          // Where the layer below ends at the model's side sooner: the point is on this
-          // layer's boundary.
-          ++near_side;
+          // Nothing under it within 3 mm: an island starts here (the field has a local minimum;
+          // support's job). Otherwise the nearest point below must be on that layer's edge.
+          if (std::isinf(d)) {
+            ++islands;
+          } else {
+            ++beyond;
+            EXPECT_LT(edges.distance(q, 0.1), 1e-6) << "layer " << i << " at " << p.transpose();
+          }
           continue;
         }
         lowest = std::min(lowest, d);
         highest = std::max(highest, d);
-        EXPECT_GE(d, b.spacing.t_min_mm - 1e-6) << "layer " << i << " at " << p.transpose();
-        ++checked;
       }
     }
     if (!b.levels[i].partial) below_full = i;
   }
   std::cout << "layers " << layers.size() << ", points " << checked << ", distance " << lowest
-            << " to " << highest << " mm, " << near_side << " boundary points beyond t_max\n";
+            << " to " << highest << " mm, " << beyond
+            << " beyond t_max where the layer below ends, " << islands
+            << " with nothing under them\n";
   EXPECT_GT(checked, 1000u);
-  EXPECT_LT(static_cast<double>(near_side), 0.05 * static_cast<double>(checked));
+  EXPECT_LT(static_cast<double>(beyond + islands), 0.05 * static_cast<double>(checked));
 }
 
 TEST(SliceBridge, EveryTenthLayerWithinThickness) {

@@ -106,10 +106,19 @@ class TriangleSet {
       triangles_.push_back(tri);
     }
   }
-  double distance(const Eigen::Vector3d& p, double radius) const {
+  // With `closest`, the nearest point too (unchanged when nothing is within radius).
+  double distance(const Eigen::Vector3d& p, double radius,
+                  Eigen::Vector3d* closest = nullptr) const {
+    double best = std::numeric_limits<double>::infinity();
     return grid_.nearest(p, radius, [&](int i) {
       const auto& t = triangles_[i];
-      return (closest_on_triangle(p, t[0], t[1], t[2]) - p).norm();
+      const Eigen::Vector3d q = closest_on_triangle(p, t[0], t[1], t[2]);
+      const double d = (q - p).norm();
+      if (closest && d < best) {
+        best = d;
+        *closest = q;
+      }
+      return d;
     });
   }
 
