@@ -59,6 +59,25 @@ if(TRUNNION_TESTS)
                    -o ${CMAKE_CURRENT_BINARY_DIR}/cli_bad.gcode
                    --report-dir ${CMAKE_CURRENT_BINARY_DIR}/cli_bad --layers 5:2)
   set_tests_properties(cli.plan_bad_layers PROPERTIES WILL_FAIL TRUE)
+  # `trunnion slice` writes a job that `trunnion plan` takes as is.
+  add_test(NAME cli.slice_box
+           COMMAND trunnion slice --profile ${PROJECT_SOURCE_DIR}/machine_profiles/bc-table-reference.yaml
+                   ${CMAKE_CURRENT_SOURCE_DIR}/data/slice/box.tet
+                   --field ${CMAKE_CURRENT_SOURCE_DIR}/data/slice/box_field.txt
+                   -o ${CMAKE_CURRENT_BINARY_DIR}/cli_slice_box --layers-obj ${CMAKE_CURRENT_BINARY_DIR}/cli_slice_box_obj
+                   --t-max 0.8 --contours 2 --infill-angle 30)
+  set_tests_properties(cli.slice_box PROPERTIES FIXTURES_SETUP sliced_box)
+  add_test(NAME cli.plan_sliced_box
+           COMMAND trunnion plan --profile ${PROJECT_SOURCE_DIR}/machine_profiles/bc-table-reference.yaml
+                   ${CMAKE_CURRENT_BINARY_DIR}/cli_slice_box -o ${CMAKE_CURRENT_BINARY_DIR}/cli_slice_box.gcode)
+  set_tests_properties(cli.plan_sliced_box PROPERTIES FIXTURES_REQUIRED sliced_box)
+  # `trunnion slice` refuses a model with a bad tet (tests/slice_test.cpp checks the message).
+  add_test(NAME cli.slice_bad_model
+           COMMAND trunnion slice --profile ${PROJECT_SOURCE_DIR}/machine_profiles/bc-table-reference.yaml
+                   ${CMAKE_CURRENT_SOURCE_DIR}/data/slice/bad_index.tet
+                   --field ${CMAKE_CURRENT_SOURCE_DIR}/data/slice/four_values.txt
+                   -o ${CMAKE_CURRENT_BINARY_DIR}/cli_slice_bad)
+  set_tests_properties(cli.slice_bad_model PROPERTIES WILL_FAIL TRUE)
 endif()
 
 add_subdirectory(fuzz)
