@@ -69,15 +69,20 @@ int slice_model(const profile::MachineProfile& profile, const SliceRequest& requ
     const auto& level = levels[i];
     const planner::LayerMesh layer =
         planner::extract_iso_surface(*mesh, *field, gradients, level.iso, level.tet_mask);
-    if (request.layers_obj) {
-      std::ofstream obj(*request.layers_obj / fmt::format("layer_{:04}.obj", i));
-      planner::write_obj(layer, obj);
-    }
     paths.infill_angle_rad =
         request.infill_angle_rad + (index % 2 == 1 ? 0.5 * std::numbers::pi : 0.0);
     const auto toolpaths = planner::layer_toolpaths(layer, paths);
     if (toolpaths.empty()) continue;
     const std::string name = fmt::format("layer_{:04}.txt", index);
+    if (request.layers_obj) {
+      const auto obj_path = *request.layers_obj / fmt::format("layer_{:04}.obj", index);
+      std::ofstream obj(obj_path);
+      planner::write_obj(layer, obj);
+      if (!obj) {
+        err << fmt::format("{}: cannot write the layer mesh\n", obj_path.string());
+        return 1;
+      }
+    }
     std::ofstream file(request.job_out / name);
     file << fmt::format("# layer {} of the slice, iso {:.4f} mm{}\n", index, level.iso,
                         level.partial ? ", partial" : "");

@@ -158,30 +158,36 @@ std::vector<LayerLevel> choose_layer_levels(const TetMesh& mesh, const std::vect
   };
 
   // Partial layers over the tets where (b - a) / slope > t_max, halving the gap.
-  std::function<void(double, double, const std::vector<char>*)> fill =
-      [&](double a, double b, const std::vector<char>* within) {
+  // At most 8 halvings (a gap of 256 t_max); a tet without gradient (flat or degenerate) is
+  // never filled, it has no thickness to speak of.
+  std::function<void(double, double, const std::vector<char>*, int)> fill =
+      [&](double a, double b, const std::vector<char>* within, int depth) {
+        if (depth > 8) return;
         std::vector<char> mask(count, 0);
         bool any = false;
         for (std::size_t t = 0; t < count; ++t) {
           if (within && !(*within)[t]) continue;
-          if (hi[t] >= a && lo[t] <= b && (b - a) > spacing.t_max_mm * slope[t]) {
+          if (slope[t] > 1e-9 && hi[t] >= a && lo[t] <= b &&
+              (b - a) > spacing.t_max_mm * slope[t]) {
             mask[t] = 1;
             any = true;
           }
         }
         if (!any) return;
         const double m = 0.5 * (a + b);
-        fill(a, m, &mask);
+        fill(a, m, &mask, depth + 1);
         levels.push_back({m, true, mask});
-        fill(m, b, &mask);
+        fill(m, b, &mask, depth + 1);
       };
 
   double a = g_min + 0.5 * spacing.first_layer_mm;
   if (a >= g_max) a = 0.5 * (g_min + g_max);
   levels.push_back({a, false, {}});
   while (true) {
+    // Slopes under 1e-3 (the field is in median millimetres) would make steps of microns;
+    // partial layers fill such flat stretches instead.
     const double here = steepest(a, a);
-    double step = spacing.t_min_mm * (here > 0.0 ? here : 1.0);
+    double step = spacing.t_min_mm * (here > 0.0 ? std::max(here, 1e-3) : 1.0);
     for (int i = 0; i < 100; ++i) {
       const double next = spacing.t_min_mm * steepest(a, a + step);
       if (next <= step * (1.0 + 1e-12)) break;
@@ -189,7 +195,7 @@ std::vector<LayerLevel> choose_layer_levels(const TetMesh& mesh, const std::vect
     }
     const double b = a + step;
     if (b >= g_max) break;
-    fill(a, b, nullptr);
+    fill(a, b, nullptr, 0);
     levels.push_back({b, false, {}});
     a = b;
   }

@@ -96,13 +96,13 @@ bool parse_tet(std::string_view text, std::string_view source_name, TetMesh& mes
     if (!vertex_count) {
       vertex_count = parse_count_line(line, "vertices", number, errors);
       header_ok = vertex_count.has_value();
-      if (header_ok) mesh.vertices.reserve(*vertex_count);
+      if (header_ok) mesh.vertices.reserve(std::min(*vertex_count, text.size() / 6));
       return;
     }
     if (!tet_count) {
       tet_count = parse_count_line(line, "tets", number, errors);
       header_ok = tet_count.has_value();
-      if (header_ok) mesh.tets.reserve(*tet_count);
+      if (header_ok) mesh.tets.reserve(std::min(*tet_count, text.size() / 10));
       return;
     }
     if (mesh.vertices.size() < *vertex_count) {
@@ -196,7 +196,7 @@ bool parse_tetgen_node(std::string_view text, std::string_view source_name,
       count = static_cast<std::size_t>(*h[0]);
       attributes = f.size() > 2 ? static_cast<std::size_t>(*h[2]) : 0;
       markers = f.size() > 3 ? static_cast<std::size_t>(*h[3]) : 0;
-      vertices.reserve(*count);
+      vertices.reserve(std::min(*count, text.size() / 8));
       return;
     }
     if (vertices.size() == *count) {
@@ -276,7 +276,7 @@ bool parse_tetgen_ele(std::string_view text, std::string_view source_name, std::
       count = static_cast<std::size_t>(*h[0]);
       nodes = f.size() > 1 ? static_cast<std::size_t>(*h[1]) : 4;
       attributes = f.size() > 2 ? static_cast<std::size_t>(*h[2]) : 0;
-      tets.reserve(*count);
+      tets.reserve(std::min(*count, text.size() / 10));
       return;
     }
     if (tets.size() == *count) {
@@ -318,7 +318,7 @@ bool parse_scalar_field(std::string_view text, std::string_view source_name,
                         std::size_t vertex_count, std::vector<double>& field,
                         std::vector<Diagnostic>& all_errors) {
   field.clear();
-  field.reserve(vertex_count);
+  field.reserve(std::min(vertex_count, text.size() / 2));
   Errors errors{source_name, all_errors};
   int last_line = 0;
   for_each_line(text, [&](std::string_view line, int number) {
