@@ -22,7 +22,8 @@ if(TRUNNION_TESTS)
     grbl_streamer_test.cpp
     links_gpio_test.cpp
     links_grbl_board_test.cpp
-    dry_run_report_test.cpp)
+    dry_run_report_test.cpp
+    slice_test.cpp)
   target_link_libraries(trunnion_unit_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main
                                             nlohmann_json::nlohmann_json)
   target_compile_definitions(trunnion_unit_tests PRIVATE
@@ -69,6 +70,25 @@ if(TRUNNION_TESTS)
                    -DJOB=${PROJECT_SOURCE_DIR}/examples/native_demo
                    -DWORK=${CMAKE_CURRENT_BINARY_DIR}
                    -P ${CMAKE_CURRENT_SOURCE_DIR}/cli_sim_report.cmake)
+  # `trunnion slice` writes a job that `trunnion plan` takes as is.
+  add_test(NAME cli.slice_box
+           COMMAND trunnion slice --profile ${PROJECT_SOURCE_DIR}/machine_profiles/bc-table-reference.yaml
+                   ${CMAKE_CURRENT_SOURCE_DIR}/data/slice/box.tet
+                   --field ${CMAKE_CURRENT_SOURCE_DIR}/data/slice/box_field.txt
+                   -o ${CMAKE_CURRENT_BINARY_DIR}/cli_slice_box --layers-obj ${CMAKE_CURRENT_BINARY_DIR}/cli_slice_box_obj
+                   --t-max 0.8 --contours 2 --infill-angle 30)
+  set_tests_properties(cli.slice_box PROPERTIES FIXTURES_SETUP sliced_box)
+  add_test(NAME cli.plan_sliced_box
+           COMMAND trunnion plan --profile ${PROJECT_SOURCE_DIR}/machine_profiles/bc-table-reference.yaml
+                   ${CMAKE_CURRENT_BINARY_DIR}/cli_slice_box -o ${CMAKE_CURRENT_BINARY_DIR}/cli_slice_box.gcode)
+  set_tests_properties(cli.plan_sliced_box PROPERTIES FIXTURES_REQUIRED sliced_box)
+  # `trunnion slice` refuses a model with a bad tet (tests/slice_test.cpp checks the message).
+  add_test(NAME cli.slice_bad_model
+           COMMAND trunnion slice --profile ${PROJECT_SOURCE_DIR}/machine_profiles/bc-table-reference.yaml
+                   ${CMAKE_CURRENT_SOURCE_DIR}/data/slice/bad_index.tet
+                   --field ${CMAKE_CURRENT_SOURCE_DIR}/data/slice/four_values.txt
+                   -o ${CMAKE_CURRENT_BINARY_DIR}/cli_slice_bad)
+  set_tests_properties(cli.slice_bad_model PROPERTIES WILL_FAIL TRUE)
 endif()
 
 add_subdirectory(fuzz)
