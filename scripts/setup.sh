@@ -13,6 +13,8 @@ packages=(
   libboost-dev libserialport-dev
   # tests, benchmarks, fuzzing
   libgtest-dev libgmock-dev libbenchmark-dev clang libclang-rt-14-dev
+  # a real host program on the daemon's virtual serial port (the printcore test)
+  printrun
 )
 
 missing=()

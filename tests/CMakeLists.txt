@@ -19,7 +19,10 @@ if(TRUNNION_TESTS)
     links_end_to_end_test.cpp
     links_pty_test.cpp
     grbl_streamer_test.cpp
-    dry_run_report_test.cpp)
+    dry_run_report_test.cpp
+    serve_logic_test.cpp
+    serve_socket_test.cpp
+    serve_recovery_test.cpp)
   target_link_libraries(trunnion_unit_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main
                                             nlohmann_json::nlohmann_json)
   target_compile_definitions(trunnion_unit_tests PRIVATE

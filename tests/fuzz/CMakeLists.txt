@@ -2,7 +2,8 @@
 # (clang) they are libFuzzer binaries; in ordinary builds they are linked with a replay
 # driver and run over their seed corpus as tests, so every build exercises them.
 set(TRUNNION_FUZZ_TARGETS profile_fuzz numbers_fuzz waypoint_line_fuzz job_manifest_fuzz
-  gcode_job_fuzz marlin_reply_fuzz simboard_line_fuzz grbl_reply_fuzz)
+  gcode_job_fuzz marlin_reply_fuzz simboard_line_fuzz grbl_reply_fuzz
+  api_request_fuzz host_line_fuzz)
 
 foreach(target ${TRUNNION_FUZZ_TARGETS})
   string(REPLACE "_fuzz" "" corpus ${target})

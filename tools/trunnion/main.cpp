@@ -9,6 +9,7 @@
 #include "host/sim_command.hpp"
 #include "host/stream_command.hpp"
 #include "machine_profiles/profile.hpp"
+#include "operator_cli.hpp"
 
 namespace {
 
@@ -203,6 +204,8 @@ int main(int argc, char** argv) {
     if (stream_dialect == "grblhal") stream_request.dialect = trunnion::profile::Dialect::grblhal;
     status = trunnion::host::stream_gcode(*p, stream_request, std::cerr);
   });
+
+  add_operator_commands(app, status);
 
   try {
     app.parse(argc, argv);

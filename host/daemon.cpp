@@ -1,0 +1,1420 @@
+#include "host/daemon.hpp"
+
+#include <fmt/format.h>
+#include <sys/stat.h>
+
+#include <algorithm>
+#include <atomic>
+#include <boost/asio/local/stream_protocol.hpp>
+#include <boost/asio/post.hpp>
+#include <boost/asio/read_until.hpp>
+#include <boost/asio/signal_set.hpp>
+#include <boost/asio/steady_timer.hpp>
+#include <boost/asio/streambuf.hpp>
+#include <boost/asio/write.hpp>
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <deque>
+#include <fstream>
+#include <list>
+#include <streambuf>
+#include <thread>
+
+#include "drivers/board_profile.hpp"
+#include "drivers/line_streamer.hpp"
+#include "drivers/marlin_reply.hpp"
+#include "drivers/stream_session.hpp"
+#include "hal/clock.hpp"
+#include "hal/pty.hpp"
+#include "hal/serial_port.hpp"
+#include "hal/sim/board_runner.hpp"
+#include "hal/sim/marlin_board.hpp"
+#include "hal/sim_link.hpp"
+#include "host/api.hpp"
+#include "host/board_port.hpp"
+#include "host/journal.hpp"
+#include "host/line_queue.hpp"
+#include "host/machine_position.hpp"
+#include "host/plan_command.hpp"
+#include "host/printer_state.hpp"
+#include "host/virtual_port.hpp"
+#include "machine_profiles/line_numbers.hpp"
+#include "planner/gcode_writer.hpp"
+#include "planner/plan.hpp"
+#include "planner/timing.hpp"
+
+namespace trunnion::host {
+
+namespace asio = boost::asio;
+using nlohmann::json;
+using local = asio::local::stream_protocol;
+
+std::filesystem::path default_socket_path() {
+  if (const char* runtime = std::getenv("XDG_RUNTIME_DIR"); runtime && *runtime) {
+    return std::filesystem::path(runtime) / "trunnion" / "trunnion.sock";
+  }
+  return "/run/trunnion/trunnion.sock";
+}
+
+std::filesystem::path default_state_dir() {
+  if (const char* state = std::getenv("XDG_STATE_HOME"); state && *state) {
+    return std::filesystem::path(state) / "trunnion";
+  }
+  if (const char* home = std::getenv("HOME"); home && *home) {
+    return std::filesystem::path(home) / ".local" / "state" / "trunnion";
+  }
+  return "/var/lib/trunnion";
+}
+
+namespace {
+
+// Steady time scaled by `speed`: the in-process board runs faster than real time while the
+// API stays on the wall clock.
+class ScaledClock final : public hal::Clock {
+ public:
+  ScaledClock(asio::io_context& io, double speed) : inner_(io), speed_(speed) {}
+  hal::Seconds now() const override { return inner_.now() * speed_; }
+  hal::TimerId call_at(hal::Seconds when, std::function<void()> callback) override {
+    return inner_.call_at(when / speed_, std::move(callback));
+  }
+  void cancel(hal::TimerId id) override { inner_.cancel(id); }
+
+ private:
+  hal::SteadyClock inner_;
+  double speed_;
+};
+
+// An ostream buffer that hands each complete line to the queue (blocking while it is full).
+class QueueLineBuf final : public std::streambuf {
+ public:
+  explicit QueueLineBuf(LineQueue& queue) : queue_(queue) {}
+  bool cancelled() const { return cancelled_; }
+
+ protected:
+  int_type overflow(int_type c) override {
+    if (cancelled_) return traits_type::eof();
+    if (c == traits_type::eof()) return traits_type::not_eof(c);
+    if (c == '\n') {
+      if (!queue_.push(std::move(line_))) cancelled_ = true;
+      line_.clear();
+    } else {
+      line_.push_back(static_cast<char>(c));
+    }
+    return cancelled_ ? traits_type::eof() : c;
+  }
+
+ private:
+  LineQueue& queue_;
+  std::string line_;
+  bool cancelled_ = false;
+};
+
+// Between the trajectory timing and the writer: `;TIME:<s>` comments with the planned time
+// so far, at every layer and every 20 moves, so the daemon can tell progress by planned time.
+class TimeMarks final : public planner::MoveSink {
+ public:
+  TimeMarks(planner::MoveSink& next, std::ostream& out) : next_(next), out_(out) {}
+  void layer_started(const planner::Layer& layer) override {
+    mark();
+    next_.layer_started(layer);
+  }
+  void move(const planner::Move& move) override {
+    next_.move(move);
+    time_s_ += move.duration_s;
+    if (++moves_ % 20 == 0) mark();
+  }
+  double time_s() const { return time_s_; }
+
+ private:
+  void mark() { out_ << fmt::format(";TIME:{:.3f}\n", time_s_); }
+  planner::MoveSink& next_;
+  std::ostream& out_;
+  double time_s_ = 0.0;
+  std::uint64_t moves_ = 0;
+};
+
+// The planning thread: the job layer by layer into the queue.
+void plan_into(const profile::MachineProfile& profile, std::filesystem::path job_path,
+               LineQueue& queue, std::atomic<std::size_t>& layers,
+               std::atomic<double>& planned_total_s) {
+  std::vector<Diagnostic> errors;
+  PlanRequest request;
+  request.job = job_path;
+  std::unique_ptr<planner::JobSource> job = open_job(profile, request, errors);
+  if (!job) {
+    queue.close(format_diagnostics(errors));
+    return;
+  }
+  layers = job->layer_count();
+  QueueLineBuf buffer(queue);
+  std::ostream out(&buffer);
+  planner::GcodeWriter writer(profile, out);
+  TimeMarks marks(writer, out);
+  planner::TrajectoryTiming timing(profile, marks);
+  planner::Planner planner(profile, timing);
+  writer.begin(job_path.filename().string());
+  planner::Layer layer;
+  for (std::size_t i = 0; i < job->layer_count() && !buffer.cancelled(); ++i) {
+    if (!job->next(layer, errors) || !planner.plan_layer(layer, errors)) {
+      queue.close(format_diagnostics(errors));
+      return;
+    }
+  }
+  if (buffer.cancelled()) return;
+  planner.finish();
+  timing.finish();
+  writer.end();
+  out.flush();
+  planned_total_s = marks.time_s();
+  queue.close();
+}
+
+// A command as the board gets it: no comment, no trailing blanks.
+std::string strip_comment(std::string line) {
+  if (const auto at = line.find(';'); at != std::string::npos) line.erase(at);
+  while (!line.empty() && (line.back() == ' ' || line.back() == '\r' || line.back() == '\t')) {
+    line.pop_back();
+  }
+  std::size_t start = 0;
+  while (start < line.size() && (line[start] == ' ' || line[start] == '\t')) ++start;
+  return line.substr(start);
+}
+
+double wall_seconds() {
+  using namespace std::chrono;
+  return duration<double>(steady_clock::now().time_since_epoch()).count();
+}
+
+}  // namespace
+
+// One API client.
+struct Connection : std::enable_shared_from_this<Connection> {
+  explicit Connection(local::socket s) : socket(std::move(s)) {}
+  local::socket socket;
+  asio::streambuf input{1 << 16};
+  std::deque<std::string> output;
+  bool writing = false;
+  bool subscribed = false;
+  json last_status;
+
+  void send(const json& message) {
+    output.push_back(message.dump() + "\n");
+    flush();
+  }
+  void flush() {
+    if (writing || output.empty() || !socket.is_open()) return;
+    writing = true;
+    auto self = shared_from_this();
+    asio::async_write(socket, asio::buffer(output.front()),
+                      [self](const boost::system::error_code& ec, std::size_t) {
+                        self->writing = false;
+                        self->output.pop_front();
+                        if (ec) {
+                          self->output.clear();
+                          return;
+                        }
+                        self->flush();
+                      });
+  }
+};
+
+struct Daemon::Impl {
+  Impl(asio::io_context& io_, profile::MachineProfile profile_, DaemonOptions options_,
+       std::ostream& log_)
+      : io(io_),
+        profile(std::move(profile_)),
+        options(std::move(options_)),
+        log(log_),
+        tracker(profile::tilt_letter(profile)),
+        acceptor(io_),
+        tick(io_) {}
+
+  // ---- what runs on the board -------------------------------------------------------------
+  struct Op {
+    std::string label;
+    std::function<std::vector<std::string>()> make;  // the commands, computed when it starts
+    std::function<void(const drivers::LineStreamer&, std::vector<std::string> output)> done;
+    bool job_chunk = false;
+  };
+
+  struct Job {
+    std::filesystem::path path;
+    std::unique_ptr<LineQueue> queue;
+    std::thread worker;
+    std::atomic<std::size_t> layers{0};
+    std::atomic<double> planned_total_s{0.0};  // set when planning has finished
+    double planned_time_s = 0.0;               // planned time of the lines sent
+    std::uint64_t lines_sent = 0;
+    std::uint64_t lines_acknowledged = 0;
+    std::uint64_t lines_hash = fnv1a("");
+    std::uint64_t layer = 0;
+    bool layer_seen = false;
+    std::string feature;
+    bool pause_requested = false;
+    bool parked = false;           // paused, and the park moves were acknowledged
+    std::uint64_t skip_lines = 0;  // a recovered job: lines the board already has
+    // A recovered job: where the board said it was (M114) when the daemon came back. Lines
+    // after the journal's count are skipped while they lead up to it (the journal is synced
+    // at an interval, so the board may have taken more than it records).
+    std::optional<AxesPosition> board_at;
+    std::optional<std::uint64_t> expected_hash;  // the journal's hash of the skipped lines
+    std::vector<std::string> carry;              // job lines taken from the queue, not sent yet
+    std::uint64_t reconciled = 0;
+    double started_wall = 0.0;
+    ~Job() {
+      if (queue) queue->cancel();
+      if (worker.joinable()) worker.join();
+    }
+  };
+
+  asio::io_context& io;
+  profile::MachineProfile profile;
+  DaemonOptions options;
+  std::ostream& log;
+  std::uint64_t profile_hash = 0;
+
+  std::unique_ptr<hal::Clock> clock;
+  // The simulated board, when --simulate.
+  std::unique_ptr<hal::SimulatedLink> sim_link;
+  std::unique_ptr<hal::sim::MarlinBoard> sim_board;
+  std::unique_ptr<hal::sim::BoardRunner> sim_runner;
+  std::unique_ptr<hal::ByteStream> serial;
+  std::unique_ptr<BoardPort> port;
+  // Links replaced by a reset stay alive for handlers still pending on them.
+  std::vector<std::shared_ptr<void>> retired;
+
+  PrinterStateMachine machine;
+  GcodePositionTracker tracker;
+  std::optional<GcodePositionTracker> parked_at;    // where the job was when it paused
+  std::array<std::optional<double>, 3> measured{};  // T0, T1, bed (°C) from M105 answers
+
+  std::deque<Op> ops;
+  std::unique_ptr<drivers::LineStreamer> streamer;
+  std::unique_ptr<drivers::StreamSession> session;
+  std::optional<Op> current;
+  std::vector<std::string> current_commands;
+  std::vector<std::string> current_output;
+  std::vector<std::string> chunk_raw;  // the job lines of the chunk in flight, with comments
+  std::unique_ptr<Job> job;
+  std::optional<JobJournal> recovered;  // a journal found at start
+  AxesPosition connected_at;            // the board's M114 answer when it connected
+  std::vector<std::string> board_errors;
+  std::optional<std::string> board_halted;  // the board's own word that it halted (M112, kill)
+  bool feeding_scheduled = false;
+
+  // The virtual serial port.
+  std::unique_ptr<hal::PtyMaster> vpty;
+  VirtualMarlin vmarlin;
+  std::array<std::uint8_t, 1024> vbuffer{};
+  std::string vpartial;
+  std::deque<std::string> vwrites;
+  bool vwriting = false;
+
+  local::acceptor acceptor;
+  std::list<std::shared_ptr<Connection>> connections;
+  asio::steady_timer tick;
+  double last_journal_wall = 0.0;
+
+  // ---- state --------------------------------------------------------------------------------
+  double now() const { return clock ? clock->now() : 0.0; }
+
+  bool event(PrinterEvent e, const std::string& reason) {
+    const PrinterState from = machine.state();
+    if (!machine.handle(e, reason, wall_seconds())) return false;
+    log << "serve: " << describe(machine.history().back()) << std::endl;
+    push_status();  // subscribers see every state, however short
+    (void)from;
+    return true;
+  }
+
+  json status() const {
+    const AxesPosition& p = tracker.position();
+    const char tilt = tracker.tilt_letter();
+    json position = {{"X", p.joints[0]}, {"Y", p.joints[1]},
+                     {"Z", p.joints[2]}, {std::string(1, tilt), p.joints[3]},
+                     {"C", p.joints[4]}, {"E", p.e}};
+    json temps = json::object();
+    const char* names[3] = {"T0", "T1", "bed"};
+    const std::array<double, 3> targets = {tracker.hotend_targets()[0], tracker.hotend_targets()[1],
+                                           tracker.bed_target()};
+    for (int i = 0; i < 3; ++i) {
+      temps[names[i]] = {{"target", targets[static_cast<std::size_t>(i)]},
+                         {"actual", measured[static_cast<std::size_t>(i)]
+                                        ? json(*measured[static_cast<std::size_t>(i)])
+                                        : json(nullptr)}};
+    }
+    json transitions = json::array();
+    const auto& h = machine.history();
+    for (std::size_t i = h.size() > 8 ? h.size() - 8 : 0; i < h.size(); ++i) {
+      transitions.push_back(describe(h[i]));
+    }
+    json out = {{"state", state_name(machine.state())},
+                {"reason", machine.reason()},
+                {"transitions", transitions},
+                {"position", position},
+                {"tool", tracker.tool()},
+                {"temperatures", temps},
+                {"homed", tracker.homed()},
+                {"board_errors", board_errors.size()},
+                {"board_halted", board_halted ? json(*board_halted) : json(nullptr)}};
+    if (job) {
+      const std::size_t layers = job->layers.load();
+      const bool planned = job->queue->closed() && !job->queue->error();
+      json j = {{"path", job->path.string()},
+                {"lines_sent", job->lines_sent},
+                {"lines_acknowledged", job->lines_acknowledged},
+                {"layer", job->layer_seen ? job->layer + 1 : 0},
+                {"layers", layers},
+                {"feature", job->feature},
+                {"tool", tracker.tool()},
+                {"planning", planned ? "done" : "running"},
+                {"parked", job->parked}};
+      if (layers > 0) {
+        const double fraction =
+            static_cast<double>(job->layer_seen ? job->layer : 0) / static_cast<double>(layers);
+        j["percent_by_layer"] = 100.0 * fraction;
+      }
+      j["planned_time_s"] = job->planned_time_s;
+      const double total = job->planned_total_s.load();
+      if (planned && total > 0) {
+        // Once planned, the trajectory's own time says how far along and how long to go.
+        j["planned_total_s"] = total;
+        j["percent"] = 100.0 * std::min(1.0, job->planned_time_s / total);
+        j["eta_s"] = std::max(0.0, total - job->planned_time_s);
+      } else if (layers > 0) {
+        j["percent"] = j["percent_by_layer"];
+      }
+      out["job"] = j;
+    } else {
+      out["job"] = nullptr;
+    }
+    if (recovered) {
+      out["recovered"] = {{"job", recovered->job},
+                          {"resumes_after_line", recovered->lines_acknowledged},
+                          {"layer", recovered->layer + 1}};
+    } else {
+      out["recovered"] = nullptr;
+    }
+    return out;
+  }
+
+  // ---- the board link -----------------------------------------------------------------------
+  bool open_board(std::string& error) {
+    board_halted.reset();
+    if (port) {
+      port->shut_down();
+      retired.push_back(std::shared_ptr<BoardPort>(std::move(port)));
+    }
+    if (options.simulate) {
+      if (!clock) clock = std::make_unique<ScaledClock>(io, options.sim_speed);
+      if (sim_runner)
+        retired.push_back(std::shared_ptr<hal::sim::BoardRunner>(std::move(sim_runner)));
+      if (sim_board)
+        retired.push_back(std::shared_ptr<hal::sim::MarlinBoard>(std::move(sim_board)));
+      if (sim_link) retired.push_back(std::shared_ptr<hal::SimulatedLink>(std::move(sim_link)));
+      sim_link = std::make_unique<hal::SimulatedLink>(io, *clock,
+                                                      options.baud.value_or(profile.board.baud));
+      sim_board = std::make_unique<hal::sim::MarlinBoard>(drivers::simulated_board_config(profile));
+      sim_runner = std::make_unique<hal::sim::BoardRunner>(*sim_board, sim_link->b(), *clock);
+      sim_runner->start();
+      port = std::make_unique<BoardPort>(sim_link->a());
+    } else {
+      if (!clock) clock = std::make_unique<hal::SteadyClock>(io);
+      if (serial) retired.push_back(std::shared_ptr<hal::ByteStream>(std::move(serial)));
+      try {
+        serial = hal::SerialPort::open(io, options.port.value_or(profile.board.port),
+                                       options.baud.value_or(profile.board.baud));
+      } catch (const std::exception& e) {
+        error = e.what();
+        return false;
+      }
+      port = std::make_unique<BoardPort>(*serial);
+    }
+    port->start([this](std::string_view line) { on_board_line(line); }, [this] { on_link_lost(); });
+    return true;
+  }
+
+  void on_board_line(std::string_view line) {
+    if (current) current_output.emplace_back(line);
+    tracker.take_m114(line);
+    if (line.rfind("Error:", 0) == 0 && drivers::parse_marlin_reply(line).halted) {
+      board_halted = std::string(line);
+    }
+    if (line.find("T:") != std::string_view::npos && line.rfind("ok", 0) == 0) {
+      parse_temperatures(line);
+    }
+  }
+
+  void parse_temperatures(std::string_view line) {
+    const auto value = [&](std::string_view key) -> std::optional<double> {
+      std::size_t at = 0;
+      while ((at = line.find(key, at)) != std::string_view::npos) {
+        if (at == 0 || line[at - 1] == ' ') {
+          const std::string rest(line.substr(at + key.size()));
+          char* end = nullptr;
+          const double v = std::strtod(rest.c_str(), &end);
+          if (end != rest.c_str()) return v;
+        }
+        at += key.size();
+      }
+      return std::nullopt;
+    };
+    if (auto t0 = value("T0:"))
+      measured[0] = t0;
+    else if (auto t = value("T:"))
+      measured[0] = t;
+    if (auto t1 = value("T1:")) measured[1] = t1;
+    if (auto b = value("B:")) measured[2] = b;
+  }
+
+  void on_link_lost() {
+    abandon_session();
+    ops.clear();
+    event(PrinterEvent::link_lost, "the link to the board was lost");
+  }
+
+  void connect() {
+    event(PrinterEvent::connect, options.simulate ? "the simulated board" : "the serial port");
+    std::string error;
+    if (!open_board(error)) {
+      event(PrinterEvent::fault, error);
+      return;
+    }
+    Op hello;
+    hello.label = "connect";
+    hello.make = [] { return std::vector<std::string>{"M114"}; };
+    hello.done = [this](const drivers::LineStreamer& s, std::vector<std::string>) {
+      if (s.state() == drivers::StreamState::done) {
+        connected_at = tracker.position();
+        event(PrinterEvent::connected, "the board answered");
+      } else {
+        event(PrinterEvent::fault, "no answer from the board: " + s.failure());
+      }
+    };
+    ops.push_front(std::move(hello));
+    run_next();
+  }
+
+  // ---- operations ---------------------------------------------------------------------------
+  void abandon_session() {
+    if (port) port->detach();
+    if (current && streamer) {
+      // Whoever waits for the operation hears that it was cut short.
+      streamer->emergency_stop();
+      Op op = std::move(*current);
+      current.reset();
+      if (op.done) op.done(*streamer, {});
+    }
+    // Never called from inside the session's own callbacks: it can go now (its pending
+    // write completes into nothing, its read was dropped by detach()).
+    session.reset();
+    streamer.reset();
+    current.reset();
+    chunk_raw.clear();
+  }
+
+  void run_next() {
+    if (current || !port || !port->is_open()) return;
+    if (ops.empty()) {
+      if (job && machine.state() == PrinterState::printing && !job->pause_requested) {
+        feed_job();
+      }
+      return;
+    }
+    Op op = std::move(ops.front());
+    ops.pop_front();
+    start_op(std::move(op));
+  }
+
+  void start_op(Op op) {
+    current_commands = op.make();
+    current_output.clear();
+    drivers::StreamerConfig config;
+    config.reply_timeout_s = 5.0 * (options.simulate ? options.sim_speed : 1.0);
+    streamer = std::make_unique<drivers::LineStreamer>(current_commands, config);
+    session = std::make_unique<drivers::StreamSession>(*port, *clock, *streamer);
+    current = std::move(op);
+    port->attach();
+    session->start([this] {
+      // Inside the session's callback: finish from the loop.
+      asio::post(io, [this] { finish_op(); });
+    });
+  }
+
+  void finish_op() {
+    if (!current || !session || !session->finished()) return;
+    Op op = std::move(*current);
+    current.reset();
+    port->detach();
+    const std::vector<std::string> output = std::move(current_output);
+    std::unique_ptr<drivers::LineStreamer> done_streamer = std::move(streamer);
+    session.reset();
+    // What the board took moved the axes, whether or not the rest failed.
+    const std::size_t taken = std::min(done_streamer->confirmed_lines(), current_commands.size());
+    for (std::size_t i = 0; i < taken; ++i) tracker.feed(current_commands[i]);
+    for (const std::string& e : done_streamer->board_errors()) {
+      board_errors.push_back(e);
+      if (board_errors.size() > 100) board_errors.erase(board_errors.begin());
+    }
+    if (op.done) op.done(*done_streamer, output);
+    if (done_streamer->state() == drivers::StreamState::failed &&
+        machine.state() != PrinterState::e_stopped) {
+      event(PrinterEvent::fault, op.label + ": " + done_streamer->failure());
+      drop_job();
+      ops.clear();
+    }
+    run_next();
+  }
+
+  void queue_op(std::string label, std::vector<std::string> commands,
+                std::function<void(const drivers::LineStreamer&, std::vector<std::string>)> done) {
+    Op op;
+    op.label = std::move(label);
+    op.make = [commands = std::move(commands)] { return commands; };
+    op.done = std::move(done);
+    ops.push_back(std::move(op));
+    run_next();
+  }
+
+  // ---- the job ------------------------------------------------------------------------------
+  void feed_job() {
+    std::vector<std::string> raw;
+    if (!job->carry.empty()) {
+      raw = std::move(job->carry);
+      job->carry.clear();
+    } else {
+      raw = job->queue->take(options.chunk_lines);
+    }
+    if (raw.empty()) {
+      if (const auto error = job->queue->error()) {
+        event(PrinterEvent::fault, "planning failed: " + *error);
+        drop_job();
+        return;
+      }
+      if (job->queue->drained()) {
+        event(PrinterEvent::finish,
+              fmt::format("{} lines of {} printed", job->lines_acknowledged, job->path.string()));
+        write_journal();
+        remove_journal();
+        drop_job();
+        return;
+      }
+      // The planner is behind: look again shortly.
+      if (!feeding_scheduled) {
+        feeding_scheduled = true;
+        auto timer = std::make_shared<asio::steady_timer>(io, std::chrono::milliseconds(5));
+        timer->async_wait([this, timer](const boost::system::error_code&) {
+          feeding_scheduled = false;
+          run_next();
+        });
+      }
+      return;
+    }
+    std::vector<std::string> commands;
+    for (std::string& line : raw) {
+      if (line.rfind(";TIME:", 0) == 0) {
+        job->planned_time_s = std::strtod(line.c_str() + 6, nullptr);
+        continue;
+      }
+      if (line.rfind(";LAYER:", 0) == 0) {
+        job->layer = std::strtoull(line.c_str() + 7, nullptr, 10);
+        job->layer_seen = true;
+        const auto space = line.rfind(' ');
+        job->feature = space == std::string::npos ? "" : line.substr(space + 1);
+      }
+      std::string command = strip_comment(line);
+      if (command.empty()) continue;
+      if (job->skip_lines > 0 || job->board_at) {  // recovered: the board may have it
+        bool skip = job->skip_lines > 0;
+        if (skip) {
+          --job->skip_lines;
+          if (job->skip_lines == 0 && job->expected_hash) {
+            tracker.feed(command);
+            job->lines_hash = fnv1a(command + "\n", job->lines_hash);
+            ++job->lines_acknowledged;
+            ++job->lines_sent;
+            if (job->lines_hash != *job->expected_hash) {
+              event(PrinterEvent::fault,
+                    "the job's G-code differs from the journal's (the job "
+                    "or the planner changed); not resumed");
+              drop_job();
+              return;
+            }
+            continue;
+          }
+        } else if (!same_position(tracker.position(), *job->board_at)) {
+          skip = true;
+          if (++job->reconciled > 100000) {
+            event(PrinterEvent::fault,
+                  "the board's position (M114) matches no line of the job after the journal's");
+            drop_job();
+            return;
+          }
+        }
+        if (skip) {
+          tracker.feed(command);
+          job->lines_hash = fnv1a(command + "\n", job->lines_hash);
+          ++job->lines_acknowledged;
+          ++job->lines_sent;
+          continue;
+        }
+        // The board has every line before this one: approach, then continue from here.
+        job->board_at.reset();
+        log << fmt::format(
+                   "serve: the board has the first {} lines ({} past the journal); "
+                   "approaching and continuing with line {}: {}",
+                   job->lines_acknowledged, job->reconciled, job->lines_acknowledged + 1, command)
+            << std::endl;
+        job->carry.assign(std::make_move_iterator(raw.begin() + (&line - raw.data())),
+                          std::make_move_iterator(raw.end()));
+        recovery_approach();
+        return;
+      }
+      commands.push_back(std::move(command));
+    }
+    if (commands.empty()) {
+      asio::post(io, [this] { run_next(); });
+      return;
+    }
+    job->lines_sent += commands.size();
+    Op op;
+    op.label = "job";
+    op.job_chunk = true;
+    op.make = [commands] { return commands; };
+    op.done = [this](const drivers::LineStreamer& s, std::vector<std::string>) {
+      if (!job) return;
+      const std::size_t taken = std::min(s.confirmed_lines(), current_commands.size());
+      for (std::size_t i = 0; i < taken; ++i) {
+        job->lines_hash = fnv1a(current_commands[i] + "\n", job->lines_hash);
+      }
+      job->lines_acknowledged += taken;
+      maybe_write_journal();
+    };
+    start_op(std::move(op));
+  }
+
+  static bool same_position(const AxesPosition& a, const AxesPosition& b) {
+    for (std::size_t k = 0; k < 5; ++k) {
+      if (std::abs(a.joints[k] - b.joints[k]) > 2e-3) return false;
+    }
+    return std::abs(a.e - b.e) <= 2e-3;
+  }
+
+  // After a crash: lift, rotate, descend over the point the board stopped at; reheat; prime.
+  void recovery_approach() {
+    Op approach;
+    approach.label = "recover";
+    approach.make = [this] {
+      std::vector<std::string> c;
+      const auto targets = tracker.hotend_targets();
+      for (int t = 0; t < 2; ++t) {
+        if (targets[static_cast<std::size_t>(t)] > 0) {
+          // Word order unlike the planner's, so the board log tells them apart.
+          c.push_back(fmt::format("M109 T{} S{}", t,
+                                  planner::format_number(targets[static_cast<std::size_t>(t)], 1)));
+        }
+      }
+      const double z_max = profile.limits.joint[2].max;
+      const double lifted = std::min(tracker.position().joints[2] + options.park_lift_mm,
+                                     std::isfinite(z_max) ? z_max : 1e9);
+      c.push_back("G90");
+      c.push_back(fmt::format("G1 Z{} F600", planner::format_number(lifted, 3)));
+      for (std::string& u :
+           unpark_commands(profile, tracker, options.park_retract_mm, options.park_lift_mm)) {
+        c.push_back(std::move(u));
+      }
+      return c;
+    };
+    ops.push_front(std::move(approach));
+    asio::post(io, [this] { run_next(); });
+  }
+
+  void drop_job() {
+    if (!job) return;
+    job->queue->cancel();
+    // Joining waits at most for the layer being planned.
+    job.reset();
+  }
+
+  // ---- the journal --------------------------------------------------------------------------
+  std::filesystem::path journal_path() const { return options.state_dir / "journal.json"; }
+
+  void maybe_write_journal() {
+    if (wall_seconds() - last_journal_wall >= options.journal_interval_s) write_journal();
+  }
+
+  void write_journal() {
+    if (!job) return;
+    last_journal_wall = wall_seconds();
+    JobJournal j;
+    j.job = job->path.string();
+    j.profile_hash = profile_hash;
+    j.lines_hash = job->lines_hash;
+    j.lines_acknowledged = job->lines_acknowledged;
+    j.lines_executed = job->lines_acknowledged;
+    const GcodePositionTracker& at = parked_at ? *parked_at : tracker;
+    j.position = at.position().joints;
+    j.e = at.position().e;
+    j.feed = at.feed_rate();
+    j.tool = at.tool();
+    j.relative_e = at.relative_extrusion();
+    j.targets = {at.hotend_targets()[0], at.hotend_targets()[1], at.bed_target()};
+    j.state = std::string(state_name(machine.state()));
+    j.layer = job->layer;
+    std::string error;
+    if (!write_file_atomically(journal_path(), encode_journal(j), error)) {
+      log << "serve: journal: " << error << std::endl;
+    }
+  }
+
+  void remove_journal() {
+    std::error_code ec;
+    std::filesystem::remove(journal_path(), ec);
+  }
+
+  void load_journal() {
+    std::string text;
+    if (!read_text_file(journal_path(), text)) return;
+    std::string error;
+    std::optional<JobJournal> j = decode_journal(text, error);
+    if (!j) {
+      log << "serve: " << journal_path().string() << ": not used: " << error << std::endl;
+      return;
+    }
+    if (j->profile_hash != profile_hash) {
+      log << "serve: " << journal_path().string() << ": written for another profile; not resumed"
+          << std::endl;
+      return;
+    }
+    recovered = j;
+    log << fmt::format(
+               "serve: found the journal of {}: {} lines acknowledged (layer {}); `trunnion "
+               "resume` continues after line {}",
+               j->job, j->lines_acknowledged, j->layer + 1, j->lines_acknowledged)
+        << std::endl;
+  }
+
+  // ---- API dispatch -------------------------------------------------------------------------
+  using Reply = std::function<void(json)>;
+
+  bool ready() const { return accepts_commands(machine.state()); }
+
+  bool may_move() const { return ready() || machine.state() == PrinterState::paused; }
+
+  json refuse(const ApiRequest& r, const std::string& why) const {
+    return api_error(r.id, ApiError::refused,
+                     fmt::format("{}: refused while {}{}", r.method, state_name(machine.state()),
+                                 why.empty() ? "" : "; " + why));
+  }
+
+  void script_op(const ApiRequest& r, std::string label, std::vector<std::string> commands,
+                 Reply reply, std::function<void(bool)> after = {}) {
+    queue_op(
+        std::move(label), std::move(commands),
+        [id = r.id, reply, after](const drivers::LineStreamer& s, std::vector<std::string> output) {
+          const bool ok = s.state() == drivers::StreamState::done && s.board_errors().empty();
+          if (after) after(ok);
+          if (!ok) {
+            std::string message = s.state() == drivers::StreamState::done ? std::string()
+                                  : s.failure().empty() ? "interrupted (emergency stop)"
+                                                        : s.failure();
+            for (const std::string& e : s.board_errors()) {
+              message += (message.empty() ? "" : "; ") + e;
+            }
+            reply(api_error(id, ApiError::failed, message));
+            return;
+          }
+          json lines = json::array();
+          for (const std::string& line : output) {
+            if (line.rfind("ok", 0) != 0 || line.find("T:") != std::string::npos) {
+              lines.push_back(line);
+            }
+          }
+          reply(api_result(id, {{"ok", true}, {"output", lines}}));
+        });
+  }
+
+  void dispatch(const ApiRequest& r, Connection& connection, Reply reply) {
+    const std::string& m = r.method;
+    if (m == "info") {
+      reply(api_result(r.id, {{"name", "trunnion"},
+                              {"profile", profile.name},
+                              {"tilt_letter", std::string(1, profile::tilt_letter(profile))},
+                              {"simulated", options.simulate},
+                              {"socket", options.socket_path.string()},
+                              {"jobs_dir", options.jobs_dir.string()},
+                              {"methods", api_methods()}}));
+    } else if (m == "status.query") {
+      reply(api_result(r.id, status()));
+    } else if (m == "status.subscribe") {
+      connection.subscribed = true;
+      connection.last_status = status();
+      reply(api_result(r.id, connection.last_status));
+    } else if (m == "status.unsubscribe") {
+      connection.subscribed = false;
+      reply(api_result(r.id, {{"subscribed", false}}));
+    } else if (m == "emergency_stop") {
+      emergency_stop(r.params.value("reason", std::string("requested over the API")));
+      reply(api_result(r.id, {{"sent", "M112"}, {"state", state_name(machine.state())}}));
+    } else if (m == "reset") {
+      if (!event(PrinterEvent::reset, "the operator reset the printer")) {
+        reply(refuse(r, "only an error or an emergency stop is reset"));
+        return;
+      }
+      abandon_session();
+      ops.clear();
+      drop_job();
+      machine_reconnect();
+      reply(api_result(r.id, {{"state", state_name(machine.state())}}));
+    } else if (m == "job.list") {
+      json jobs = json::array();
+      std::error_code ec;
+      for (const auto& entry : std::filesystem::directory_iterator(options.jobs_dir, ec)) {
+        jobs.push_back(
+            {{"name", entry.path().filename().string()}, {"directory", entry.is_directory()}});
+      }
+      if (ec) {
+        reply(api_error(r.id, ApiError::failed, options.jobs_dir.string() + ": " + ec.message()));
+        return;
+      }
+      reply(api_result(r.id, {{"jobs_dir", options.jobs_dir.string()}, {"jobs", jobs}}));
+    } else if (m == "gcode.script") {
+      if (!may_move()) {
+        reply(refuse(r, "wait for the job to end or pause it"));
+        return;
+      }
+      std::vector<std::string> commands;
+      std::string text = r.params["script"].get<std::string>();
+      std::size_t start = 0;
+      while (start <= text.size()) {
+        const std::size_t end = std::min(text.find('\n', start), text.size());
+        std::string command = strip_comment(text.substr(start, end - start));
+        start = end + 1;
+        if (command.empty()) continue;
+        if (command == "M112") {
+          emergency_stop("M112 in a script");
+          reply(api_result(r.id, {{"sent", "M112"}}));
+          return;
+        }
+        if (command.size() > 80) {
+          reply(api_error(r.id, ApiError::invalid_params,
+                          "gcode.script: a line is longer than 80 characters"));
+          return;
+        }
+        commands.push_back(std::move(command));
+      }
+      script_op(r, "gcode", std::move(commands), reply);
+    } else if (m == "home") {
+      if (!ready() || !event(PrinterEvent::home, "G28")) {
+        reply(refuse(r, ""));
+        return;
+      }
+      std::string axes = r.params.value("axes", std::string());
+      std::string command = "G28";
+      for (const char c : axes) {
+        const char u = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+        if (std::string("XYZABC").find(u) == std::string::npos) {
+          event(PrinterEvent::command_done, "bad axes");
+          reply(api_error(r.id, ApiError::invalid_params, "home: axes are letters of XYZABC"));
+          return;
+        }
+        command += std::string(" ") + u;
+      }
+      script_op(r, "home", {command, "M114"}, reply,
+                [this](bool) { event(PrinterEvent::command_done, "homed"); });
+    } else if (m == "jog") {
+      if (!may_move()) {
+        reply(refuse(r, "jogs wait until the job ends or is paused"));
+        return;
+      }
+      JogRequest jog;
+      const std::string axis = r.params["axis"].get<std::string>();
+      if (axis.size() != 1) {
+        reply(api_error(r.id, ApiError::invalid_params, "jog: axis is one letter"));
+        return;
+      }
+      jog.axis = static_cast<char>(std::toupper(static_cast<unsigned char>(axis[0])));
+      jog.distance = r.params["distance"].get<double>();
+      jog.speed = r.params.value("speed", 0.0);
+      const std::string frame = r.params.value("frame", std::string("machine"));
+      if (frame != "machine" && frame != "part") {
+        reply(api_error(r.id, ApiError::invalid_params, "jog: frame is machine or part"));
+        return;
+      }
+      jog.frame = frame == "part" ? JogFrame::part : JogFrame::machine;
+      JogPlan plan = plan_jog(profile, tracker.position(), jog);
+      if (!plan.error.empty()) {
+        reply(api_error(r.id, ApiError::refused, plan.error));
+        return;
+      }
+      script_op(r, "jog", std::move(plan.commands), reply);
+    } else if (m == "temperature.set") {
+      const std::string heater = r.params["heater"].get<std::string>();
+      const double target = r.params["target"].get<double>();
+      const bool wait = r.params.value("wait", false);
+      const PrinterState s = machine.state();
+      if (s == PrinterState::disconnected || s == PrinterState::connecting ||
+          s == PrinterState::error || s == PrinterState::e_stopped || (wait && !ready())) {
+        reply(refuse(r, ""));
+        return;
+      }
+      if (!(target >= 0.0 && target <= 450.0)) {
+        reply(api_error(r.id, ApiError::invalid_params, "temperature.set: target in [0, 450] °C"));
+        return;
+      }
+      std::string command;
+      const std::string value = planner::format_number(target, 1);
+      if (heater == "T0" || heater == "T1") {
+        command = fmt::format("{} S{} {}", wait ? "M109" : "M104", value, heater);
+      } else if (heater == "bed") {
+        command = fmt::format("{} S{}", wait ? "M190" : "M140", value);
+      } else {
+        reply(
+            api_error(r.id, ApiError::invalid_params, "temperature.set: heater is T0, T1 or bed"));
+        return;
+      }
+      if (wait) event(PrinterEvent::heat, command);
+      script_op(r, "temperature", {command}, reply, [this, wait](bool) {
+        if (wait) event(PrinterEvent::command_done, "at temperature");
+      });
+    } else if (m == "print.start") {
+      start_print(r, reply);
+    } else if (m == "print.pause") {
+      if (machine.state() != PrinterState::printing) {
+        reply(refuse(r, "only a printing job pauses"));
+        return;
+      }
+      pause(r.params.value("reason", std::string("the operator paused")));
+      reply(api_result(r.id, {{"state", state_name(machine.state())}}));
+    } else if (m == "print.resume") {
+      resume(r, reply);
+    } else if (m == "print.cancel") {
+      const PrinterState s = machine.state();
+      if (s != PrinterState::printing && s != PrinterState::paused) {
+        reply(refuse(r, "no job"));
+        return;
+      }
+      const bool was_parked = s == PrinterState::paused;
+      event(PrinterEvent::cancel, "the operator cancelled");
+      if (job) job->queue->cancel();
+      remove_journal();
+      Op park;
+      park.label = "cancel";
+      park.make = [this, was_parked] {
+        drop_job();
+        parked_at.reset();
+        if (was_parked) return std::vector<std::string>{"M104 S0 T0", "M104 S0 T1"};
+        std::vector<std::string> c =
+            park_commands(profile, tracker, options.park_retract_mm, options.park_lift_mm);
+        c.push_back("M104 S0 T0");
+        c.push_back("M104 S0 T1");
+        return c;
+      };
+      ops.push_back(std::move(park));
+      run_next();
+      reply(api_result(r.id, {{"state", state_name(machine.state())}}));
+    } else {
+      reply(api_error(r.id, ApiError::method_not_found, m));
+    }
+  }
+
+  void machine_reconnect() { connect(); }
+
+  void start_print(const ApiRequest& r, const Reply& reply) {
+    if (!ready()) {
+      reply(refuse(r, ""));
+      return;
+    }
+    std::string error;
+    const std::optional<std::filesystem::path> path =
+        job_path_inside(options.jobs_dir, r.params["job"].get<std::string>(), error);
+    if (!path) {
+      reply(api_error(r.id, ApiError::refused, "print.start: " + error));
+      return;
+    }
+    if (!std::filesystem::exists(*path)) {
+      reply(api_error(r.id, ApiError::invalid_params,
+                      "print.start: " + path->string() + ": no such job"));
+      return;
+    }
+    begin_job(*path, 0);
+    reply(api_result(r.id, {{"job", path->string()}, {"state", state_name(machine.state())}}));
+  }
+
+  void begin_job(const std::filesystem::path& path, std::uint64_t skip,
+                 std::optional<AxesPosition> board_at = std::nullopt,
+                 std::optional<std::uint64_t> expected_hash = std::nullopt) {
+    recovered.reset();
+    job = std::make_unique<Job>();
+    job->path = path;
+    job->skip_lines = skip;
+    job->board_at = board_at;
+    job->expected_hash = expected_hash;
+    job->started_wall = wall_seconds();
+    job->queue = std::make_unique<LineQueue>(options.queue_lines);
+    Job* j = job.get();
+    j->worker = std::thread(
+        [this, j] { plan_into(profile, j->path, *j->queue, j->layers, j->planned_total_s); });
+    event(PrinterEvent::start_print, path.string());
+    write_journal();
+    run_next();
+  }
+
+  void resume(const ApiRequest& r, const Reply& reply) {
+    if (recovered && ready()) {
+      // After a crash: the board kept what it took; continue after the journal's line, from
+      // where the board says it is.
+      const JobJournal j = *recovered;
+      log << fmt::format("serve: resuming {} after line {} (layer {})", j.job, j.lines_acknowledged,
+                         j.layer + 1)
+          << std::endl;
+      tracker = GcodePositionTracker(profile::tilt_letter(profile));
+      begin_job(j.job, j.lines_acknowledged, connected_at,
+                j.lines_acknowledged > 0 ? std::optional(j.lines_hash) : std::nullopt);
+      reply(api_result(r.id, {{"state", state_name(machine.state())},
+                              {"resumes_after_line", j.lines_acknowledged}}));
+      return;
+    }
+    if (machine.state() != PrinterState::paused) {
+      reply(refuse(r, "nothing is paused"));
+      return;
+    }
+    event(PrinterEvent::resume, "the operator resumed");
+    Op back;
+    back.label = "resume";
+    back.make = [this] {
+      if (!parked_at) return std::vector<std::string>{};
+      std::vector<std::string> c =
+          unpark_commands(profile, *parked_at, options.park_retract_mm, options.park_lift_mm);
+      return c;
+    };
+    back.done = [this](const drivers::LineStreamer&, std::vector<std::string>) {
+      parked_at.reset();
+      if (job) {
+        job->pause_requested = false;
+        job->parked = false;
+      }
+    };
+    ops.push_back(std::move(back));
+    run_next();
+    reply(api_result(r.id, {{"state", state_name(machine.state())}}));
+  }
+
+  void pause(const std::string& reason) {
+    if (machine.state() != PrinterState::printing || !job) return;
+    job->pause_requested = true;
+    event(PrinterEvent::pause, reason);
+    Op park;
+    park.label = "pause";
+    park.make = [this] {
+      parked_at = tracker;  // the chunk in flight is done: this is where the job stands
+      write_journal();
+      return park_commands(profile, tracker, options.park_retract_mm, options.park_lift_mm);
+    };
+    park.done = [this](const drivers::LineStreamer&, std::vector<std::string>) {
+      if (job) job->parked = true;
+    };
+    // Ahead of anything queued, after the chunk in flight.
+    ops.push_front(std::move(park));
+    run_next();
+  }
+
+  void emergency_stop(const std::string& reason) {
+    if (port) port->emergency_stop();
+    abandon_session();
+    ops.clear();
+    if (job) write_journal();
+    drop_job();
+    event(PrinterEvent::emergency_stop, reason);
+  }
+
+  // ---- the virtual serial port -------------------------------------------------------------
+  bool open_virtual_port(std::string& error) {
+    try {
+      vpty = hal::PtyMaster::open(io, /*hold_slave_open=*/true);
+    } catch (const std::system_error& e) {
+      error = std::string("cannot create the virtual port's pty: ") + e.what();
+      return false;
+    }
+    std::error_code ec;
+    const std::filesystem::path& link = *options.virtual_port;
+    if (std::filesystem::is_symlink(link, ec)) std::filesystem::remove(link, ec);
+    std::filesystem::create_symlink(vpty->slave_path(), link, ec);
+    if (ec) {
+      error = link.string() + ": " + ec.message();
+      return false;
+    }
+    log << "serve: virtual port " << link.string() << " -> " << vpty->slave_path() << std::endl;
+    vwrite("start");
+    read_virtual();
+    return true;
+  }
+
+  void read_virtual() {
+    vpty->async_read_some(vbuffer, [this](const boost::system::error_code& ec, std::size_t n) {
+      if (ec) return;  // closed at stop()
+      for (std::size_t i = 0; i < n; ++i) {
+        const char c = static_cast<char>(vbuffer[i]);
+        if (c == '\n' || c == '\r') {
+          if (!vpartial.empty()) on_virtual_line(vpartial);
+          vpartial.clear();
+        } else if (vpartial.size() < 256) {
+          vpartial.push_back(c);
+        }
+      }
+      read_virtual();
+    });
+  }
+
+  VirtualBoardState virtual_state() const {
+    VirtualBoardState v;
+    const AxesPosition& p = tracker.position();
+    for (std::size_t k = 0; k < 5; ++k) v.joints[k] = p.joints[k];
+    v.e = p.e;
+    v.tilt_letter = tracker.tilt_letter();
+    v.hotend[0] = measured[0].value_or(0.0);
+    v.hotend[1] = measured[1].value_or(0.0);
+    v.bed = measured[2].value_or(0.0);
+    v.hotend_target[0] = tracker.hotend_targets()[0];
+    v.hotend_target[1] = tracker.hotend_targets()[1];
+    v.bed_target = tracker.bed_target();
+    return v;
+  }
+
+  void on_virtual_line(const std::string& line) {
+    VirtualReply reply = vmarlin.receive(line, virtual_state());
+    if (reply.emergency_stop) emergency_stop("M112 on the virtual port");
+    for (const std::string& l : reply.lines) vwrite(l);
+    if (!reply.forward) return;
+    if (!may_move()) {
+      vwrite(fmt::format("Error:trunnion is {}; {} not sent", state_name(machine.state()),
+                         *reply.forward));
+      vwrite("ok");
+      return;
+    }
+    queue_op("virtual port", {*reply.forward},
+             [this](const drivers::LineStreamer& s, std::vector<std::string> output) {
+               for (const std::string& l : output) {
+                 if (l.rfind("ok", 0) != 0) vwrite(l);
+               }
+               if (s.state() != drivers::StreamState::done) vwrite("Error:" + s.failure());
+               vwrite("ok");
+             });
+  }
+
+  void vwrite(std::string line) {
+    if (!vpty) return;
+    vwrites.push_back(std::move(line) + "\n");
+    vflush();
+  }
+
+  void vflush() {
+    if (vwriting || vwrites.empty() || !vpty) return;
+    vwriting = true;
+    const std::string& front = vwrites.front();
+    vpty->async_write(std::span(reinterpret_cast<const std::uint8_t*>(front.data()), front.size()),
+                      [this](const boost::system::error_code& ec, std::size_t) {
+                        vwriting = false;
+                        vwrites.pop_front();
+                        if (ec) {
+                          vwrites.clear();
+                          return;
+                        }
+                        vflush();
+                      });
+  }
+
+  // ---- the socket ---------------------------------------------------------------------------
+  bool listen(std::string& error) {
+    namespace fs = std::filesystem;
+    std::error_code ec;
+    fs::create_directories(options.socket_path.parent_path(), ec);
+    if (ec) {
+      error = options.socket_path.parent_path().string() + ": " + ec.message();
+      return false;
+    }
+    // A socket left by a daemon that died: remove it if nobody answers on it.
+    if (fs::exists(fs::symlink_status(options.socket_path))) {
+      local::socket probe(io);
+      boost::system::error_code connect_error;
+      probe.connect(local::endpoint(options.socket_path.string()), connect_error);
+      if (!connect_error) {
+        error = options.socket_path.string() + ": another daemon is listening there";
+        return false;
+      }
+      fs::remove(options.socket_path, ec);
+    }
+    boost::system::error_code bind_error;
+    acceptor.open(local(), bind_error);
+    if (!bind_error) acceptor.bind(local::endpoint(options.socket_path.string()), bind_error);
+    if (!bind_error) acceptor.listen(asio::socket_base::max_listen_connections, bind_error);
+    if (bind_error) {
+      error = options.socket_path.string() + ": " + bind_error.message();
+      return false;
+    }
+    ::chmod(options.socket_path.c_str(), 0660);
+    accept();
+    return true;
+  }
+
+  void accept() {
+    acceptor.async_accept([this](const boost::system::error_code& ec, local::socket s) {
+      if (ec) return;
+      auto c = std::make_shared<Connection>(std::move(s));
+      connections.push_back(c);
+      read_request(c);
+      accept();
+    });
+  }
+
+  void read_request(const std::shared_ptr<Connection>& c) {
+    asio::async_read_until(
+        c->socket, c->input, '\n', [this, c](const boost::system::error_code& ec, std::size_t n) {
+          if (ec) {
+            if (ec == asio::error::not_found) {
+              c->send(api_error(nullptr, ApiError::invalid_request,
+                                "a request line longer than 64 KiB"));
+            }
+            close_connection(c);
+            return;
+          }
+          std::string line(
+              asio::buffers_begin(c->input.data()),
+              asio::buffers_begin(c->input.data()) + static_cast<std::ptrdiff_t>(n - 1));
+          c->input.consume(n);
+          if (!line.empty() && line.back() == '\r') line.pop_back();
+          if (!line.empty()) handle_line(c, line);
+          read_request(c);
+        });
+  }
+
+  void handle_line(const std::shared_ptr<Connection>& c, const std::string& line) {
+    ApiParse parsed = parse_api_request(line);
+    if (!parsed.request) {
+      c->send(parsed.error_response);
+      return;
+    }
+    std::weak_ptr<Connection> weak = c;
+    dispatch(*parsed.request, *c, [weak](json response) {
+      if (auto strong = weak.lock()) strong->send(response);
+    });
+  }
+
+  void close_connection(const std::shared_ptr<Connection>& c) {
+    boost::system::error_code ignored;
+    c->socket.close(ignored);
+    connections.remove(c);
+  }
+
+  // Sends each subscriber what changed since it last heard.
+  void push_status() {
+    bool any = false;
+    for (const auto& c : connections) any = any || c->subscribed;
+    if (!any) return;
+    const json now = status();
+    for (const auto& c : connections) {
+      if (!c->subscribed) continue;
+      json diff = status_diff(c->last_status, now);
+      if (diff.empty()) continue;
+      c->last_status = now;
+      c->send(api_notification("status.update", std::move(diff)));
+    }
+  }
+
+  void on_tick() {
+    tick.expires_after(std::chrono::milliseconds(50));
+    tick.async_wait([this](const boost::system::error_code& ec) {
+      if (ec) return;
+      push_status();
+      if (job && wall_seconds() - last_journal_wall >= options.journal_interval_s) {
+        write_journal();
+      }
+      on_tick();
+    });
+  }
+};
+
+Daemon::Daemon(asio::io_context& io, profile::MachineProfile profile, DaemonOptions options,
+               std::ostream& log)
+    : impl_(std::make_unique<Impl>(io, std::move(profile), std::move(options), log)) {
+  if (impl_->options.socket_path.empty()) impl_->options.socket_path = default_socket_path();
+  if (impl_->options.state_dir.empty()) impl_->options.state_dir = default_state_dir();
+  if (impl_->options.jobs_dir.empty()) impl_->options.jobs_dir = impl_->options.state_dir / "jobs";
+  std::string text;
+  if (read_text_file(impl_->options.profile_path, text)) impl_->profile_hash = fnv1a(text);
+}
+
+Daemon::~Daemon() {
+  impl_->drop_job();
+  std::error_code ec;
+  if (impl_->acceptor.is_open()) std::filesystem::remove(impl_->options.socket_path, ec);
+}
+
+bool Daemon::start() {
+  std::error_code ec;
+  std::filesystem::create_directories(impl_->options.state_dir, ec);
+  std::filesystem::create_directories(impl_->options.jobs_dir, ec);
+  std::string error;
+  if (!impl_->listen(error)) {
+    impl_->log << "serve: " << error << std::endl;
+    return false;
+  }
+  impl_->log << "serve: listening on " << impl_->options.socket_path.string() << std::endl;
+  if (impl_->options.virtual_port && !impl_->open_virtual_port(error)) {
+    impl_->log << "serve: " << error << std::endl;
+    return false;
+  }
+  impl_->load_journal();
+  impl_->connect();
+  impl_->on_tick();
+  return true;
+}
+
+void Daemon::stop() {
+  boost::system::error_code ignored;
+  impl_->acceptor.close(ignored);
+  impl_->tick.cancel();
+  for (const auto& c : impl_->connections) c->socket.close(ignored);
+  impl_->connections.clear();
+  impl_->abandon_session();
+  impl_->drop_job();
+  if (impl_->port) impl_->port->close();
+  std::error_code ec;
+  if (impl_->vpty) {
+    impl_->vpty->hang_up();
+    std::filesystem::remove(*impl_->options.virtual_port, ec);
+  }
+  std::filesystem::remove(impl_->options.socket_path, ec);
+  impl_->io.stop();
+}
+
+void Daemon::emergency_stop(const std::string& reason) {
+  impl_->emergency_stop(reason);
+}
+void Daemon::pause(const std::string& reason) {
+  impl_->pause(reason);
+}
+void Daemon::post_emergency_stop(std::string reason) {
+  asio::post(impl_->io, [this, reason = std::move(reason)] { emergency_stop(reason); });
+}
+void Daemon::post_pause(std::string reason) {
+  asio::post(impl_->io, [this, reason = std::move(reason)] { pause(reason); });
+}
+nlohmann::json Daemon::status() const {
+  return impl_->status();
+}
+
+int serve(const profile::MachineProfile& profile, const DaemonOptions& options, std::ostream& log) {
+  asio::io_context io;
+  Daemon daemon(io, profile, options, log);
+  if (!daemon.start()) return 1;
+  asio::signal_set signals(io, SIGINT, SIGTERM);
+  signals.async_wait([&](const boost::system::error_code& ec, int) {
+    if (!ec) daemon.stop();
+  });
+  io.run();
+  return 0;
+}
+
+}  // namespace trunnion::host

@@ -1,0 +1,73 @@
+// `trunnion serve`: the daemon that owns the printer. One Boost.Asio io_context runs the
+// board link, the API socket and the timers; planning runs on a worker thread and feeds the
+// streamer through a bounded LineQueue. docs/api.md lists the methods, docs/operator.md the
+// behaviour (pause parks, resume returns, the journal).
+#pragma once
+
+#include <boost/asio/io_context.hpp>
+#include <filesystem>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <ostream>
+#include <string>
+
+#include "machine_profiles/profile.hpp"
+
+namespace trunnion::host {
+
+struct DaemonOptions {
+  std::filesystem::path profile_path;
+  bool simulate = false;            // the in-process simulated board instead of a serial port
+  double sim_speed = 1.0;           // simulated seconds per wall second (--simulate only)
+  std::optional<std::string> port;  // the profile's board port unless given
+  std::optional<unsigned> baud;
+  std::filesystem::path socket_path;  // default_socket_path() unless given
+  std::filesystem::path state_dir;    // the journal; $XDG_STATE_HOME/trunnion unless given
+  std::filesystem::path jobs_dir;     // print.start and job.list stay inside it
+  std::size_t queue_lines = 4096;     // planned lines held ahead of the streamer
+  std::size_t chunk_lines = 32;       // job lines per streamed batch (pause granularity)
+  double journal_interval_s = 0.5;    // the journal is synced at least this often
+  double park_retract_mm = 1.0;
+  double park_lift_mm = 5.0;
+  // A pty linked here speaks Marlin to OctoPrint or Printrun and forwards their G-code.
+  std::optional<std::filesystem::path> virtual_port;
+};
+
+// $XDG_RUNTIME_DIR/trunnion/trunnion.sock, else /run/trunnion/trunnion.sock.
+std::filesystem::path default_socket_path();
+// $XDG_STATE_HOME/trunnion, else ~/.local/state/trunnion.
+std::filesystem::path default_state_dir();
+
+class Daemon {
+ public:
+  Daemon(boost::asio::io_context& io, profile::MachineProfile profile, DaemonOptions options,
+         std::ostream& log);
+  ~Daemon();
+  Daemon(const Daemon&) = delete;
+  Daemon& operator=(const Daemon&) = delete;
+
+  // Opens the board link and the API socket; false, with the reason logged, when either fails.
+  bool start();
+  // Closes the socket and the link; the loop then runs out.
+  void stop();
+
+  // Entry points for devices (GPIO e-stop, filament runout): call from the loop's thread,
+  // or from any thread through post_emergency_stop/post_pause.
+  void emergency_stop(const std::string& reason);
+  void pause(const std::string& reason);
+  void post_emergency_stop(std::string reason);
+  void post_pause(std::string reason);
+
+  nlohmann::json status() const;
+
+  struct Impl;
+
+ private:
+  std::unique_ptr<Impl> impl_;
+};
+
+// Runs the daemon until SIGINT/SIGTERM. Returns the exit status.
+int serve(const profile::MachineProfile& profile, const DaemonOptions& options, std::ostream& log);
+
+}  // namespace trunnion::host

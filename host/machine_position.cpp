@@ -1,0 +1,242 @@
+#include "host/machine_position.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cctype>
+#include <charconv>
+#include <cmath>
+#include <numbers>
+
+#include "motion/kinematics.hpp"
+#include "planner/gcode_writer.hpp"
+
+namespace trunnion::host {
+namespace {
+
+constexpr double kDegree = std::numbers::pi / 180.0;
+
+char upper(char c) {
+  return static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+}
+
+std::optional<double> number_at(std::string_view text, std::size_t at) {
+  std::size_t end = at;
+  while (end < text.size() && (std::isdigit(static_cast<unsigned char>(text[end])) ||
+                               text[end] == '.' || text[end] == '-' || text[end] == '+')) {
+    ++end;
+  }
+  if (end == at) return std::nullopt;
+  std::string_view digits = text.substr(at, end - at);
+  if (digits.front() == '+') digits.remove_prefix(1);
+  double value = 0.0;
+  const auto [ptr, ec] = std::from_chars(digits.data(), digits.data() + digits.size(), value);
+  if (ec != std::errc() || ptr != digits.data() + digits.size() || !std::isfinite(value)) {
+    return std::nullopt;
+  }
+  return value;
+}
+
+// The command's code: "G1", "M104"...; empty when it has none.
+std::string code_of(std::string_view command) {
+  std::size_t i = 0;
+  while (i < command.size() && command[i] == ' ') ++i;
+  if (i >= command.size()) return {};
+  const char letter = upper(command[i]);
+  if (letter != 'G' && letter != 'M' && letter != 'T') return {};
+  const std::optional<double> n = number_at(command, i + 1);
+  if (!n || *n < 0 || *n != std::floor(*n)) return {};
+  return fmt::format("{}{}", letter, static_cast<long>(*n));
+}
+
+std::size_t joint_index(char axis, char tilt) {
+  switch (upper(axis)) {
+    case 'X':
+      return 0;
+    case 'Y':
+      return 1;
+    case 'Z':
+      return 2;
+    case 'C':
+      return 4;
+    default:
+      return upper(axis) == tilt ? 3 : 5;
+  }
+}
+
+std::string move_line(const std::array<double, 5>& j, char tilt, double feed_mm_min) {
+  return fmt::format("G1 X{} Y{} Z{} {}{} C{} F{}", planner::format_number(j[0], 3),
+                     planner::format_number(j[1], 3), planner::format_number(j[2], 3), tilt,
+                     planner::format_number(j[3], 4), planner::format_number(j[4], 4),
+                     planner::format_number(feed_mm_min, 1));
+}
+
+}  // namespace
+
+std::optional<double> gcode_word(std::string_view command, char letter) {
+  const char wanted = upper(letter);
+  // Words start after the code: skip the first token.
+  std::size_t i = 0;
+  while (i < command.size() && command[i] == ' ') ++i;
+  while (i < command.size() && command[i] != ' ') ++i;
+  for (; i < command.size(); ++i) {
+    if (upper(command[i]) == wanted && (i == 0 || command[i - 1] == ' ')) {
+      return number_at(command, i + 1);
+    }
+  }
+  return std::nullopt;
+}
+
+void GcodePositionTracker::feed(std::string_view command) {
+  const std::string code = code_of(command);
+  if (code == "G0" || code == "G1") {
+    const char letters[5] = {'X', 'Y', 'Z', tilt_, 'C'};
+    for (std::size_t k = 0; k < 5; ++k) {
+      if (const auto v = gcode_word(command, letters[k])) {
+        position_.joints[k] = relative_ ? position_.joints[k] + *v : *v;
+      }
+    }
+    if (const auto e = gcode_word(command, 'E')) {
+      position_.e = (relative_ || relative_e_) ? position_.e + *e : *e;
+    }
+    if (const auto f = gcode_word(command, 'F')) feed_ = *f;
+  } else if (code == "G90") {
+    relative_ = false;
+    relative_e_ = false;
+  } else if (code == "G91") {
+    relative_ = true;
+  } else if (code == "M82") {
+    relative_e_ = false;
+  } else if (code == "M83") {
+    relative_e_ = true;
+  } else if (code == "G92") {
+    if (const auto e = gcode_word(command, 'E')) position_.e = *e;
+    const char letters[5] = {'X', 'Y', 'Z', tilt_, 'C'};
+    for (std::size_t k = 0; k < 5; ++k) {
+      if (const auto v = gcode_word(command, letters[k])) position_.joints[k] = *v;
+    }
+  } else if (code == "G28") {
+    homed_ = true;  // where exactly: the daemon asks with M114
+  } else if (!code.empty() && code[0] == 'T') {
+    tool_ = std::clamp(std::stoi(code.substr(1)), 0, 1);
+  } else if (code == "M104" || code == "M109") {
+    const int tool = static_cast<int>(gcode_word(command, 'T').value_or(tool_));
+    if (const auto s = gcode_word(command, 'S')) hotend_target_[std::clamp(tool, 0, 1)] = *s;
+  } else if (code == "M140" || code == "M190") {
+    if (const auto s = gcode_word(command, 'S')) bed_target_ = *s;
+  }
+}
+
+bool GcodePositionTracker::take_m114(std::string_view reply) {
+  if (reply.rfind("X:", 0) != 0) return false;
+  const char letters[5] = {'X', 'Y', 'Z', tilt_, 'C'};
+  AxesPosition p = position_;
+  for (std::size_t k = 0; k < 5; ++k) {
+    const std::string key = std::string(1, letters[k]) + ":";
+    const std::size_t at = reply.find(key);
+    if (at == std::string_view::npos) return false;
+    const auto v = number_at(reply, at + 2);
+    if (!v) return false;
+    p.joints[k] = *v;
+  }
+  if (const std::size_t at = reply.find("E:"); at != std::string_view::npos) {
+    if (const auto v = number_at(reply, at + 2)) p.e = *v;
+  }
+  position_ = p;
+  return true;
+}
+
+JogPlan plan_jog(const profile::MachineProfile& profile, const AxesPosition& at,
+                 const JogRequest& jog) {
+  JogPlan plan;
+  const char tilt = profile::tilt_letter(profile);
+  const std::size_t k = joint_index(jog.axis, tilt);
+  if (k > 4) {
+    plan.error = fmt::format("jog: unknown axis '{}'; expected X, Y, Z, {} or C", jog.axis, tilt);
+    return plan;
+  }
+  if (!std::isfinite(jog.distance) || !std::isfinite(jog.speed) || jog.speed < 0) {
+    plan.error = "jog: distance and speed must be finite numbers, speed >= 0";
+    return plan;
+  }
+  std::array<double, 5> target = at.joints;
+  if (jog.frame == JogFrame::part) {
+    if (k > 2) {
+      plan.error = "jog: the part frame moves the tip along X, Y or Z; rotate in the machine frame";
+      return plan;
+    }
+    motion::JointPosition joints;
+    joints.linear_mm = {at.joints[0], at.joints[1], at.joints[2]};
+    joints.tilt_rad = at.joints[3] * kDegree;
+    joints.c_rad = at.joints[4] * kDegree;
+    Eigen::Vector3d tip = motion::forward(profile.geometry, joints).tip_mm;
+    tip[static_cast<Eigen::Index>(k)] += jog.distance;
+    const Eigen::Vector3d linear =
+        motion::linear_joints_for_tip(profile.geometry, tip, joints.tilt_rad, joints.c_rad);
+    for (int i = 0; i < 3; ++i) target[static_cast<std::size_t>(i)] = linear[i];
+  } else {
+    target[k] += jog.distance;
+  }
+  const char letters[5] = {'X', 'Y', 'Z', tilt, 'C'};
+  for (std::size_t j = 0; j < 5; ++j) {
+    const motion::JointLimits& limit = profile.limits.joint[j];
+    const double scale = j >= 3 ? 1.0 / kDegree : 1.0;
+    const double value = j >= 3 ? target[j] * kDegree : target[j];
+    if (!limit.contains(value + (value > 0 ? -1e-9 : 1e-9))) {
+      plan.error = fmt::format("jog: {} would go to {:.3f}, outside the soft limits [{:g}, {:g}]",
+                               letters[j], target[j], limit.min * scale, limit.max * scale);
+      return plan;
+    }
+  }
+  // Feed rule: mm/min of the XYZ length, or degrees/min for a rotary-only move.
+  const motion::JointLimits& limit = profile.limits.joint[k];
+  double speed =
+      jog.speed > 0 ? jog.speed : 0.1 * limit.max_velocity * (k >= 3 ? 1.0 / kDegree : 1.0);
+  const double cap = limit.max_velocity * (k >= 3 ? 1.0 / kDegree : 1.0);
+  if (cap > 0) speed = std::min(speed, cap);
+  if (speed <= 0) speed = k >= 3 ? 10.0 : 5.0;
+  plan.commands.push_back("G90");
+  plan.commands.push_back(move_line(target, tilt, speed * 60.0));
+  return plan;
+}
+
+std::vector<std::string> park_commands(const profile::MachineProfile& profile,
+                                       const GcodePositionTracker& at, double retract_mm,
+                                       double lift_mm) {
+  const AxesPosition& p = at.position();
+  const double z_max = profile.limits.joint[2].max;
+  const double lifted = std::min(p.joints[2] + lift_mm, std::isfinite(z_max) ? z_max : 1e9);
+  std::vector<std::string> out;
+  out.push_back("M83");
+  out.push_back(fmt::format("G1 E{} F2400", planner::format_number(-retract_mm, 3)));
+  out.push_back("G90");
+  out.push_back(fmt::format("G1 Z{} F600", planner::format_number(lifted, 3)));
+  if (!at.relative_extrusion()) out.push_back("M82");
+  return out;
+}
+
+std::vector<std::string> unpark_commands(const profile::MachineProfile& profile,
+                                         const GcodePositionTracker& at, double retract_mm,
+                                         double lift_mm) {
+  const AxesPosition& p = at.position();
+  const char tilt = profile::tilt_letter(profile);
+  const double z_max = profile.limits.joint[2].max;
+  std::array<double, 5> over = p.joints;
+  over[2] = std::min(p.joints[2] + lift_mm, std::isfinite(z_max) ? z_max : 1e9);
+  std::vector<std::string> out;
+  out.push_back("G90");
+  out.push_back(move_line(over, tilt, 3000.0));     // XY and both rotaries, lifted
+  out.push_back(move_line(p.joints, tilt, 600.0));  // descend
+  out.push_back("M83");
+  out.push_back(fmt::format("G1 E{} F2400", planner::format_number(retract_mm, 3)));
+  if (!at.relative_extrusion()) {
+    out.push_back("M82");
+    out.push_back(fmt::format("G92 E{}", planner::format_number(p.e, 5)));
+  }
+  if (at.feed_rate() > 0) {
+    out.push_back(fmt::format("G1 F{}", planner::format_number(at.feed_rate(), 2)));
+  }
+  return out;
+}
+
+}  // namespace trunnion::host

@@ -1,0 +1,260 @@
+// The daemon over its real unix socket, on the in-process simulated board run faster than
+// real time: start, subscribe, pause, resume, cancel a print; e-stop during a move; jogs.
+#include <gtest/gtest.h>
+
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/post.hpp>
+#include <chrono>
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+#include "host/client.hpp"
+#include "host/daemon.hpp"
+#include "job_test_support.hpp"
+#include "shipped_profile.hpp"
+
+namespace trunnion::host {
+namespace {
+
+using nlohmann::json;
+
+// The first `lines` waypoints of model_1's first `layers` layers: a job of a few seconds.
+void write_small_job(const std::filesystem::path& dir, int layers, int lines) {
+  std::filesystem::create_directories(dir);
+  for (int layer = 1; layer <= layers; ++layer) {
+    std::ifstream in(std::string(TRUNNION_SOURCE_DIR) + "/examples/model_1/waypoint/" +
+                     std::to_string(layer) + ".txt");
+    std::ofstream out(dir / (std::to_string(layer) + ".txt"));
+    std::string line;
+    for (int i = 0; i < lines && std::getline(in, line); ++i) out << line << '\n';
+  }
+}
+
+class ServeSocket : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    write_small_job(scratch.path() / "jobs" / "small", 2, 120);
+    DaemonOptions options;
+    options.profile_path =
+        std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/bc-table-reference.yaml";
+    options.simulate = true;
+    options.sim_speed = 40.0;
+    options.socket_path = scratch.path() / "run" / "trunnion.sock";
+    options.state_dir = scratch.path() / "state";
+    options.jobs_dir = scratch.path() / "jobs";
+    options.chunk_lines = 8;
+    options.virtual_port = scratch.path() / "ttyTrunnion";
+    socket = options.socket_path;
+    daemon =
+        std::make_unique<Daemon>(io, testing::shipped_profile("bc-table-reference"), options, log);
+    ASSERT_TRUE(daemon->start()) << log.str();
+    loop = std::thread([this] { io.run(); });
+    ASSERT_TRUE(client.connect(socket, error)) << error;
+    ASSERT_TRUE(wait_for_state("idle")) << log.str();
+  }
+  void TearDown() override {
+    boost::asio::post(io, [this] { daemon->stop(); });
+    if (loop.joinable()) loop.join();
+    daemon.reset();
+  }
+
+  json call(ApiClient& c, const std::string& method, json params = json::object()) {
+    std::optional<json> answer = c.call(method, params, error);
+    EXPECT_TRUE(answer) << error;
+    return answer.value_or(json::object());
+  }
+  json call(const std::string& method, json params = json::object()) {
+    return call(client, method, std::move(params));
+  }
+  json status() { return call("status.query")["result"]; }
+
+  // Polls the status until `pred` holds; false after 60 s (a hung daemon, not a slow one).
+  bool wait_until(const std::function<bool(const json&)>& pred) {
+    const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (std::chrono::steady_clock::now() < give_up) {
+      if (pred(status())) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    return false;
+  }
+  bool wait_for_state(const std::string& state) {
+    return wait_until([&](const json& s) { return s["state"] == state; });
+  }
+
+  testing::ScratchDirectory scratch;
+  boost::asio::io_context io;
+  std::ostringstream log;
+  std::unique_ptr<Daemon> daemon;
+  std::thread loop;
+  std::filesystem::path socket;
+  ApiClient client;
+  std::string error;
+};
+
+TEST_F(ServeSocket, InfoListsTheMethodsAndJobListStaysInside) {
+  const json info = call("info");
+  EXPECT_EQ(info["result"]["profile"], "bc-table-reference");
+  EXPECT_TRUE(info["result"]["simulated"].get<bool>());
+  const json jobs = call("job.list")["result"]["jobs"];
+  ASSERT_EQ(jobs.size(), 1u);
+  EXPECT_EQ(jobs[0]["name"], "small");
+  const json escape = call("print.start", {{"job", "../state"}});
+  ASSERT_TRUE(escape.contains("error"));
+  EXPECT_NE(escape["error"]["message"].get<std::string>().find("outside the jobs directory"),
+            std::string::npos);
+  const json bad = call("jog", {{"axis", "X"}});
+  EXPECT_EQ(bad["error"]["code"], -32602);
+}
+
+TEST_F(ServeSocket, SubscribePauseResumeCancelASimulatedPrint) {
+  ApiClient watcher;
+  ASSERT_TRUE(watcher.connect(socket, error)) << error;
+  const json first = call(watcher, "status.subscribe");
+  ASSERT_EQ(first["result"]["state"], "idle");
+
+  ASSERT_TRUE(call("print.start", {{"job", "small"}}).contains("result"));
+  ASSERT_TRUE(wait_until([](const json& s) {
+    return s["state"] == "printing" && s["job"].is_object() &&
+           s["job"]["lines_acknowledged"].get<int>() > 20;
+  })) << log.str();
+  // Jogs wait for the end of the job.
+  const json jog = call("jog", {{"axis", "X"}, {"distance", 1.0}});
+  ASSERT_TRUE(jog.contains("error"));
+  EXPECT_EQ(jog["error"]["code"], -32000);
+
+  ASSERT_TRUE(call("print.pause").contains("result"));
+  EXPECT_EQ(status()["state"], "paused");
+  // Parked once the batch in flight and the park moves are acknowledged; then nothing moves.
+  ASSERT_TRUE(wait_until([](const json& s) { return s["job"]["parked"].get<bool>(); }));
+  const json paused = status();
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  EXPECT_EQ(status()["job"]["lines_acknowledged"], paused["job"]["lines_acknowledged"]);
+  EXPECT_EQ(status()["position"], paused["position"]);
+  const double parked_z = status()["position"]["Z"].get<double>();
+
+  ASSERT_TRUE(call("print.resume").contains("result"));
+  ASSERT_TRUE(wait_until([&](const json& s) {
+    return s["job"].is_object() && s["job"]["lines_acknowledged"].get<int>() >
+                                       paused["job"]["lines_acknowledged"].get<int>() + 8;
+  })) << log.str();
+  // Back down from the parking height.
+  EXPECT_LT(status()["position"]["Z"].get<double>(), parked_z);
+
+  ASSERT_TRUE(call("print.cancel").contains("result"));
+  ASSERT_TRUE(
+      wait_until([](const json& s) { return s["state"] == "cancelled" && s["job"].is_null(); }));
+
+  // The watcher saw each state once, as changes only.
+  std::vector<std::string> states;
+  json seen = first["result"];
+  while (states.empty() || states.back() != "cancelled") {
+    std::optional<json> m = watcher.next_message(error);
+    ASSERT_TRUE(m) << error;
+    ASSERT_EQ((*m)["method"], "status.update");
+    const json& diff = (*m)["params"];
+    EXPECT_FALSE(diff.empty());
+    for (const auto& [key, value] : diff.items()) EXPECT_NE(seen[key], value) << key;
+    seen.merge_patch(diff);
+    if (diff.contains("state")) states.push_back(diff["state"]);
+  }
+  EXPECT_EQ(states, (std::vector<std::string>{"printing", "paused", "printing", "cancelled"}));
+}
+
+TEST_F(ServeSocket, PrintsASmallJobToTheEnd) {
+  ASSERT_TRUE(call("print.start", {{"job", "small"}}).contains("result"));
+  ASSERT_TRUE(wait_for_state("done")) << log.str();
+  const json s = status();
+  EXPECT_TRUE(s["job"].is_null());
+  EXPECT_EQ(s["board_errors"], 0);
+  EXPECT_NE(log.str().find("printing -> done"), std::string::npos) << log.str();
+}
+
+TEST_F(ServeSocket, EmergencyStopDuringAMove) {
+  // A slow jog: 50 mm at 0.5 mm/s, 100 s of board time. The board acknowledges it once it is
+  // in its planner; M400 then waits for the move to end.
+  const json jog = call("jog", {{"axis", "Y"}, {"distance", 50.0}, {"speed", 0.5}});
+  ASSERT_TRUE(jog.contains("result")) << jog.dump();
+  ApiClient waiter;
+  ASSERT_TRUE(waiter.connect(socket, error)) << error;
+  json waited;
+  std::thread wait_for_moves([&] { waited = call(waiter, "gcode.script", {{"script", "M400"}}); });
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  const json stop = call("emergency_stop", {{"reason", "test"}});
+  EXPECT_EQ(stop["result"]["state"], "e-stopped");
+  wait_for_moves.join();
+  // The waiting client is told, and the board itself says it halted.
+  ASSERT_TRUE(waited.contains("error")) << waited.dump();
+  EXPECT_NE(waited["error"]["message"].get<std::string>().find("interrupted"), std::string::npos);
+  ASSERT_TRUE(wait_until([](const json& s) { return s["board_halted"].is_string(); }));
+  EXPECT_EQ(status()["state"], "e-stopped");
+  EXPECT_EQ(status()["reason"], "test");
+  EXPECT_TRUE(call("home").contains("error"));
+  EXPECT_TRUE(call("jog", {{"axis", "X"}, {"distance", 1.0}}).contains("error"));
+  ASSERT_TRUE(call("reset").contains("result"));
+  ASSERT_TRUE(wait_for_state("idle")) << log.str();
+  EXPECT_TRUE(status()["board_halted"].is_null());
+}
+
+TEST_F(ServeSocket, JogsStayWithinSoftLimitsAndMove) {
+  const json far = call("jog", {{"axis", "X"}, {"distance", 10000.0}});
+  ASSERT_TRUE(far.contains("error"));
+  EXPECT_NE(far["error"]["message"].get<std::string>().find("soft limits"), std::string::npos);
+  const json near = call("jog", {{"axis", "X"}, {"distance", 5.0}, {"speed", 50.0}});
+  ASSERT_TRUE(near.contains("result")) << near.dump();
+  EXPECT_DOUBLE_EQ(status()["position"]["X"].get<double>(), 5.0);
+  const json m114 = call("gcode.script", {{"script", "M114"}});
+  ASSERT_TRUE(m114.contains("result")) << m114.dump();
+  ASSERT_FALSE(m114["result"]["output"].empty());
+  EXPECT_EQ(m114["result"]["output"][0].get<std::string>().rfind("X:5.000", 0), 0u) << m114.dump();
+}
+
+// Debian's printrun `printcore` (what Pronterface prints with) on the virtual port: connects,
+// streams a file with line numbers and checksums (N-1 M110 first) to the end.
+TEST_F(ServeSocket, PrintcoreStreamsAFileThroughTheVirtualPort) {
+  if (std::system("/usr/bin/python3 -c 'import printrun.printcore' 2>/dev/null") != 0) {
+    GTEST_SKIP() << "printrun is not installed (scripts/setup.sh installs it)";
+  }
+  std::ofstream gcode(scratch.path() / "small.gcode");
+  gcode << "G28\nG90\nM83\nG92 E0\n";
+  for (int i = 1; i <= 20; ++i) {
+    gcode << "G1 X" << i << " Y" << (i % 5) << " Z" << 10 + i * 0.2 << " B" << i * 0.5 << " C"
+          << i * 9 << " E0.1 F3000 ; move " << i << "\n";
+  }
+  gcode << "M105\nM114\nG1 X20 Y4 Z14 B10 C180 F3000\n";
+  gcode.close();
+  std::ofstream script(scratch.path() / "print.py");
+  script << R"(import sys, time, logging
+from printrun.printcore import printcore
+from printrun import gcoder
+lines = [l.strip() for l in open(sys.argv[2])]
+p = printcore(sys.argv[1], 115200)
+deadline = time.time() + 30
+while not p.online and time.time() < deadline: time.sleep(0.05)
+if not p.online: sys.exit("never online")
+p.startprint(gcoder.LightGCode(lines))
+while p.printing and time.time() < deadline: time.sleep(0.05)
+done = not p.printing
+p.disconnect()
+sys.exit(0 if done else "did not finish")
+)";
+  script.close();
+  const std::string command =
+      "timeout 60 /usr/bin/python3 " + (scratch.path() / "print.py").string() + " " +
+      (scratch.path() / "ttyTrunnion").string() + " " + (scratch.path() / "small.gcode").string() +
+      " > " + (scratch.path() / "printcore.log").string() + " 2>&1";
+  const int rc = std::system(command.c_str());
+  std::ifstream printcore_log(scratch.path() / "printcore.log");
+  const std::string printcore_output((std::istreambuf_iterator<char>(printcore_log)),
+                                     std::istreambuf_iterator<char>());
+  ASSERT_EQ(rc, 0) << printcore_output << log.str();
+  // Every move reached the board: the position is the last line's.
+  const json s = status();
+  EXPECT_DOUBLE_EQ(s["position"]["X"].get<double>(), 20.0);
+  EXPECT_DOUBLE_EQ(s["position"]["B"].get<double>(), 10.0);
+  EXPECT_DOUBLE_EQ(s["position"]["C"].get<double>(), 180.0);
+  EXPECT_NEAR(s["position"]["E"].get<double>(), 2.0, 1e-9);
+}
+
+}  // namespace
+}  // namespace trunnion::host

@@ -1,0 +1,144 @@
+#include "operator_cli.hpp"
+
+#include <iostream>
+#include <memory>
+#include <tuple>
+
+#include "host/client.hpp"
+#include "host/daemon.hpp"
+#include "machine_profiles/profile.hpp"
+
+namespace {
+
+struct OperatorOptions {
+  std::string socket;
+  // Kept alive for CLI11's callbacks.
+  std::string profile, port, virtual_port, state_dir, jobs_dir, job, axes, axis, frame = "machine",
+                                                                                 tool, line;
+  unsigned baud = 0;
+  bool simulate = false;
+  bool watch = false;
+  double sim_speed = 1.0, distance = 0.0, speed = 0.0, celsius = 0.0;
+  bool wait = false;
+};
+
+}  // namespace
+
+void add_operator_commands(CLI::App& app, int& status) {
+  auto o = std::make_shared<OperatorOptions>();
+  const auto socket_option = [o](CLI::App* command) {
+    command->add_option("--socket", o->socket,
+                        "The daemon's socket ($XDG_RUNTIME_DIR/trunnion/trunnion.sock)");
+  };
+  const auto client = [o, &status](CLI::App* command, std::string method,
+                                   std::function<nlohmann::json()> params) {
+    command->callback([o, &status, method, params] {
+      status = trunnion::host::run_client(
+          o->socket, method, params ? params() : nlohmann::json::object(), std::cout, std::cerr);
+    });
+  };
+
+  CLI::App* serve = app.add_subcommand("serve", "Run the daemon that owns the printer");
+  serve->add_option("--profile,-p", o->profile, "Machine profile")
+      ->required()
+      ->check(CLI::ExistingFile);
+  serve->add_flag("--simulate", o->simulate, "The in-process simulated board instead of the port");
+  serve->add_option("--sim-speed", o->sim_speed, "Simulated seconds per wall second (--simulate)")
+      ->check(CLI::Range(0.01, 1000.0));
+  serve->add_option("--port", o->port, "Serial port (the profile's unless given)");
+  serve->add_option("--baud", o->baud, "Baud rate (the profile's unless given)");
+  serve->add_option("--state-dir", o->state_dir, "Where the job journal lives");
+  serve->add_option("--jobs-dir", o->jobs_dir, "print.start and job.list stay inside it");
+  serve->add_option("--virtual-port", o->virtual_port,
+                    "Create a pty linked here that speaks Marlin to OctoPrint/Printrun");
+  socket_option(serve);
+  serve->callback([o, &status] {
+    trunnion::profile::LoadResult loaded = trunnion::profile::load_profile(o->profile);
+    if (!loaded.profile) {
+      std::cerr << trunnion::format_diagnostics(loaded.errors);
+      status = 1;
+      return;
+    }
+    trunnion::host::DaemonOptions options;
+    options.profile_path = o->profile;
+    options.simulate = o->simulate;
+    options.sim_speed = o->sim_speed;
+    if (!o->port.empty()) options.port = o->port;
+    if (o->baud) options.baud = o->baud;
+    options.socket_path = o->socket;
+    options.state_dir = o->state_dir;
+    options.jobs_dir = o->jobs_dir;
+    if (!o->virtual_port.empty()) options.virtual_port = o->virtual_port;
+    status = trunnion::host::serve(*loaded.profile, options, std::cerr);
+  });
+
+  CLI::App* status_command = app.add_subcommand("status", "The daemon's status");
+  socket_option(status_command);
+  status_command->add_flag("--watch,-w", o->watch, "Keep printing the status as it changes");
+  status_command->callback([o, &status] {
+    status = o->watch ? trunnion::host::watch_status(o->socket, std::cout, std::cerr)
+                      : trunnion::host::run_client(o->socket, "status.query",
+                                                   nlohmann::json::object(), std::cout, std::cerr);
+  });
+
+  CLI::App* print = app.add_subcommand("print", "Start a job (a path inside the jobs directory)");
+  socket_option(print);
+  print->add_option("job", o->job, "Job, relative to the daemon's jobs directory")->required();
+  client(print, "print.start", [o] { return nlohmann::json{{"job", o->job}}; });
+
+  for (const auto& [name, method, help] :
+       {std::tuple{"pause", "print.pause", "Pause the job: park (retract, lift)"},
+        std::tuple{"resume", "print.resume",
+                   "Resume a paused job, or a job recovered from the journal after a crash"},
+        std::tuple{"cancel", "print.cancel", "Cancel the job"},
+        std::tuple{"estop", "emergency_stop", "Emergency stop: M112 ahead of everything"},
+        std::tuple{"reset", "reset", "Reconnect after an error or an emergency stop"}}) {
+    CLI::App* command = app.add_subcommand(name, help);
+    socket_option(command);
+    client(command, method, {});
+  }
+
+  CLI::App* home = app.add_subcommand("home", "Home the axes (all unless given, e.g. XY)");
+  socket_option(home);
+  home->add_option("axes", o->axes, "Axes to home");
+  client(home, "home", [o] {
+    return o->axes.empty() ? nlohmann::json::object() : nlohmann::json{{"axes", o->axes}};
+  });
+
+  CLI::App* jog =
+      app.add_subcommand("jog", "Move one axis by DIST (mm or degrees), within soft limits");
+  socket_option(jog);
+  jog->add_option("axis", o->axis, "X, Y, Z, the tilt axis (A or B) or C")->required();
+  jog->add_option("distance", o->distance, "mm or degrees")->required();
+  jog->add_option("--speed", o->speed, "mm/s or deg/s (a tenth of the joint's limit)");
+  jog->add_option("--frame", o->frame, "machine (joints) or part (the tip, X Y Z)")
+      ->check(CLI::IsMember({"machine", "part"}));
+  client(jog, "jog", [o] {
+    nlohmann::json p = {{"axis", o->axis}, {"distance", o->distance}, {"frame", o->frame}};
+    if (o->speed > 0) p["speed"] = o->speed;
+    return p;
+  });
+
+  CLI::App* temp = app.add_subcommand("temp", "Set a heater's target: temp T0|T1|bed C");
+  socket_option(temp);
+  temp->add_option("heater", o->tool, "T0, T1 or bed")
+      ->required()
+      ->check(CLI::IsMember({"T0", "T1", "bed"}));
+  temp->add_option("celsius", o->celsius, "Target, °C (0 turns it off)")->required();
+  temp->add_flag("--wait", o->wait, "Wait until it is reached");
+  client(temp, "temperature.set", [o] {
+    return nlohmann::json{{"heater", o->tool}, {"target", o->celsius}, {"wait", o->wait}};
+  });
+
+  CLI::App* gcode =
+      app.add_subcommand("gcode", "Send G-code lines to the board and print the replies");
+  socket_option(gcode);
+  gcode->add_option("line", o->line, "G-code (lines separated by newlines)")->required();
+  client(gcode, "gcode.script", [o] { return nlohmann::json{{"script", o->line}}; });
+
+  CLI::App* console = app.add_subcommand("console", "Interactive prompt for the daemon");
+  socket_option(console);
+  console->callback([o, &status] {
+    status = trunnion::host::run_console(o->socket, std::cin, std::cout, std::cerr);
+  });
+}
