@@ -532,9 +532,15 @@ struct Daemon::Impl {
     current_output.clear();
     drivers::StreamerConfig config;
     config.reply_timeout_s = 5.0 * (options.simulate ? options.sim_speed : 1.0);
+    config.receive_buffer_bytes = options.board_rx_bytes;
     streamer = std::make_unique<drivers::LineStreamer>(current_commands, config);
     session = std::make_unique<drivers::StreamSession>(*port, *clock, *streamer);
     current = std::move(op);
+    if (options.trace) {
+      session->trace([this](char direction, hal::Seconds t, std::string_view text) {
+        log << fmt::format("serve: {:.3f} {} {}", t, direction, text) << std::endl;
+      });
+    }
     port->attach();
     session->start([this] {
       // Inside the session's callback: finish from the loop.

@@ -27,11 +27,15 @@ struct DaemonOptions {
   std::filesystem::path jobs_dir;     // print.start and job.list stay inside it
   std::size_t queue_lines = 4096;     // planned lines held ahead of the streamer
   std::size_t chunk_lines = 32;       // job lines per streamed batch (pause granularity)
-  double journal_interval_s = 0.5;    // the journal is synced at least this often
+  double journal_interval_s = 0.5;
+  // Bytes in flight to the board: Marlin's RX_BUFFER_SIZE less one (128 on AVR boards and in
+  // trunnion-simboard); what overflows it is lost and costs a resend and a timeout.
+  std::size_t board_rx_bytes = 127;  // the journal is synced at least this often
   double park_retract_mm = 1.0;
   double park_lift_mm = 5.0;
   // A pty linked here speaks Marlin to OctoPrint or Printrun and forwards their G-code.
   std::optional<std::filesystem::path> virtual_port;
+  bool trace = false;  // log every line to and from the board
 };
 
 // $XDG_RUNTIME_DIR/trunnion/trunnion.sock, else /run/trunnion/trunnion.sock.

@@ -76,7 +76,10 @@ TEST(ServeRecovery, KillNineMidPrintThenResumePrintsEveryLineOnce) {
     d.process = std::make_unique<ChildProcess>(std::vector<std::string>{
         TRUNNION_CLI, "serve", "--profile", profile_path.string(), "--port", link.string(),
         "--socket", socket.string(), "--state-dir", (scratch.path() / "state").string(),
-        "--jobs-dir", (scratch.path() / "jobs").string()});
+        "--jobs-dir", (scratch.path() / "jobs").string(),
+        // The journal is synced only when the job starts: the board has many more lines than
+        // it records, and the restarted daemon must find them from the board's position.
+        "--journal-interval", "600"});
     const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(10);
     while (!d.client.connect(socket, error) && std::chrono::steady_clock::now() < give_up) {
       std::this_thread::sleep_for(std::chrono::milliseconds(20));
@@ -117,8 +120,7 @@ TEST(ServeRecovery, KillNineMidPrintThenResumePrintsEveryLineOnce) {
       return s["state"] == "idle";
     })) << error;
     ASSERT_TRUE(recovered.is_object());
-    EXPECT_GT(recovered["resumes_after_line"].get<std::uint64_t>(), 0u);
-    EXPECT_LE(recovered["resumes_after_line"].get<std::uint64_t>(), killed_after + 1000);
+    EXPECT_LT(recovered["resumes_after_line"].get<std::uint64_t>(), killed_after);
     const std::optional<json> resumed = second.client.call("print.resume", json::object(), error);
     ASSERT_TRUE(resumed && resumed->contains("result"))
         << error << (resumed ? resumed->dump() : "");

@@ -18,6 +18,8 @@ struct OperatorOptions {
   unsigned baud = 0;
   bool simulate = false;
   bool watch = false;
+  bool trace = false;
+  double journal_interval = 0.5;
   double sim_speed = 1.0, distance = 0.0, speed = 0.0, celsius = 0.0;
   bool wait = false;
 };
@@ -51,6 +53,11 @@ void add_operator_commands(CLI::App& app, int& status) {
   serve->add_option("--jobs-dir", o->jobs_dir, "print.start and job.list stay inside it");
   serve->add_option("--virtual-port", o->virtual_port,
                     "Create a pty linked here that speaks Marlin to OctoPrint/Printrun");
+  serve
+      ->add_option("--journal-interval", o->journal_interval,
+                   "Seconds between journal syncs while printing (0.5)")
+      ->check(CLI::PositiveNumber);
+  serve->add_flag("--trace", o->trace, "Log every line to and from the board");
   socket_option(serve);
   serve->callback([o, &status] {
     trunnion::profile::LoadResult loaded = trunnion::profile::load_profile(o->profile);
@@ -63,6 +70,8 @@ void add_operator_commands(CLI::App& app, int& status) {
     options.profile_path = o->profile;
     options.simulate = o->simulate;
     options.sim_speed = o->sim_speed;
+    options.trace = o->trace;
+    options.journal_interval_s = o->journal_interval;
     if (!o->port.empty()) options.port = o->port;
     if (o->baud) options.baud = o->baud;
     options.socket_path = o->socket;
