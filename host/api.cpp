@@ -132,8 +132,9 @@ ApiParse parse_api_request(std::string_view line) {
     request.params = *params;
   }
   for (const auto& [key, value] : request.params.items()) {
+    const std::string& name = key;  // a structured binding cannot be captured (clang 14)
     const auto param = std::find_if(known->params.begin(), known->params.end(),
-                                    [&](const Param& p) { return key == p.name; });
+                                    [&](const Param& p) { return name == p.name; });
     if (param == known->params.end()) {
       out.error_response = api_error(request.id, ApiError::invalid_params,
                                      request.method + ": unknown parameter \"" + key + "\"");

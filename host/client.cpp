@@ -122,8 +122,11 @@ std::string format_status(const json& s) {
   }
   if (s.contains("position") && s["position"].is_object()) {
     out << "position:";
-    for (const auto& [axis, value] : s["position"].items()) {
-      if (value.is_number()) out << fmt::format(" {}:{:.3f}", axis, value.get<double>());
+    for (const char* axis : {"X", "Y", "Z", "A", "B", "C", "E"}) {
+      const auto value = s["position"].find(axis);
+      if (value != s["position"].end() && value->is_number()) {
+        out << fmt::format(" {}:{:.3f}", axis, value->get<double>());
+      }
     }
     out << '\n';
   }

@@ -19,10 +19,7 @@ if(TRUNNION_TESTS)
     links_end_to_end_test.cpp
     links_pty_test.cpp
     grbl_streamer_test.cpp
-    dry_run_report_test.cpp
-    serve_logic_test.cpp
-    serve_socket_test.cpp
-    serve_recovery_test.cpp)
+    dry_run_report_test.cpp)
   target_link_libraries(trunnion_unit_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main
                                             nlohmann_json::nlohmann_json)
   target_compile_definitions(trunnion_unit_tests PRIVATE
@@ -31,6 +28,18 @@ if(TRUNNION_TESTS)
     TRUNNION_CLI="$<TARGET_FILE:trunnion>")
   add_dependencies(trunnion_unit_tests trunnion-simboard trunnion)
   gtest_discover_tests(trunnion_unit_tests DISCOVERY_TIMEOUT 60)
+
+  # The daemon (trunnion serve): its pure parts, over its socket, and after a kill -9.
+  add_executable(trunnion_serve_tests serve_logic_test.cpp serve_socket_test.cpp
+                                      serve_recovery_test.cpp)
+  target_link_libraries(trunnion_serve_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main
+                                             nlohmann_json::nlohmann_json)
+  target_compile_definitions(trunnion_serve_tests PRIVATE
+    TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    TRUNNION_SIMBOARD="$<TARGET_FILE:trunnion-simboard>"
+    TRUNNION_CLI="$<TARGET_FILE:trunnion>")
+  add_dependencies(trunnion_serve_tests trunnion-simboard trunnion)
+  gtest_discover_tests(trunnion_serve_tests DISCOVERY_TIMEOUT 60)
 
   # The executable itself: exit codes and messages as a user sees them.
   add_test(NAME cli.profile_check_shipped
