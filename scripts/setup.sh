@@ -15,6 +15,8 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev clang libclang-rt-14-dev
   # the report's SVG checked by a real XML parser (xmllint)
   libxml2-utils
+  # a real host program on the daemon's virtual serial port (the printcore test)
+  printrun
 )
 
 missing=()

@@ -11,6 +11,7 @@
 #include "host/slice_command.hpp"
 #include "host/stream_command.hpp"
 #include "machine_profiles/profile.hpp"
+#include "operator_cli.hpp"
 
 namespace {
 
@@ -293,6 +294,8 @@ int main(int argc, char** argv) {
     if (stream_dialect == "grblhal") stream_request.dialect = trunnion::profile::Dialect::grblhal;
     status = trunnion::host::stream_gcode(*p, stream_request, std::cerr);
   });
+
+  add_operator_commands(app, status);
 
   try {
     app.parse(argc, argv);
