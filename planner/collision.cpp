@@ -1,6 +1,7 @@
 #include "planner/collision.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 
 namespace trunnion::planner {
@@ -42,8 +43,6 @@ PrintedVolume::CellIndex PrintedVolume::cell_of(const Vector3d& p) const {
           static_cast<std::int64_t>(std::floor(p.z() / cell_))};
 }
 
-// 21 bits a coordinate, ±2^20 cells (±2 km with 2 mm cells). Cells farther out share keys
-// with others; that only puts more points in front of the exact test, never hides one.
 Vector3d PrintedVolume::origin_of(const CellIndex& c) const {
   return cell_ *
          Vector3d(static_cast<double>(c[0]), static_cast<double>(c[1]), static_cast<double>(c[2]));
@@ -56,17 +55,73 @@ PrintedVolume::CellIndex PrintedVolume::block_of(const CellIndex& c) {
   return {down(c[0]), down(c[1]), down(c[2])};
 }
 
-std::uint64_t PrintedVolume::key_of(const CellIndex& c) {
-  const auto q = [](std::int64_t v) {
-    return static_cast<std::uint64_t>(v + (std::int64_t{1} << 20)) & 0x1FFFFF;
-  };
-  return (q(c[0]) << 42) | (q(c[1]) << 21) | q(c[2]);
+std::size_t PrintedVolume::slot_of(const CellIndex& b) const {
+  std::size_t slot = 0;
+  for (std::size_t k = 0; k < 3; ++k) {
+    const std::int64_t v = b[k] - box_lo_[k];
+    if (v < 0 || v >= box_size_[k]) return npos;
+    slot = slot * static_cast<std::size_t>(box_size_[k]) + static_cast<std::size_t>(v);
+  }
+  return slot;
 }
 
-void PrintedVolume::add(const Vector3d& point) {
+bool PrintedVolume::cover(const CellIndex& b) {
+  // Slack on every side, so that a print growing a layer at a time re-lays the index rarely.
+  constexpr std::int64_t kSlack = 4;
+  CellIndex lo{}, size{};
+  std::size_t count = 1;
+  for (std::size_t k = 0; k < 3; ++k) {
+    const bool empty = index_.empty();
+    lo[k] = std::min(empty ? b[k] : box_lo_[k], b[k] - kSlack);
+    const std::int64_t hi = std::max(empty ? b[k] : box_lo_[k] + box_size_[k] - 1, b[k] + kSlack);
+    size[k] = hi - lo[k] + 1;
+    if (size[k] > static_cast<std::int64_t>(kMaxIndex)) return false;
+    count *= static_cast<std::size_t>(size[k]);
+    if (count > kMaxIndex) return false;
+  }
+  std::vector<std::uint32_t> index(count, 0);
+  for (std::int64_t x = 0; x < box_size_[0]; ++x) {
+    for (std::int64_t y = 0; y < box_size_[1]; ++y) {
+      for (std::int64_t z = 0; z < box_size_[2]; ++z) {
+        const std::uint32_t entry = index_[static_cast<std::size_t>(
+            (x * box_size_[1] + y) * box_size_[2] + z)];
+        if (entry == 0) continue;
+        const std::size_t at = static_cast<std::size_t>(
+            ((x + box_lo_[0] - lo[0]) * size[1] + (y + box_lo_[1] - lo[1])) * size[2] +
+            (z + box_lo_[2] - lo[2]));
+        index[at] = entry;
+      }
+    }
+  }
+  index_ = std::move(index);
+  box_lo_ = lo;
+  box_size_ = size;
+  return true;
+}
+
+bool PrintedVolume::add(const Vector3d& point) {
+  if (!point.allFinite()) return false;
   const CellIndex c = cell_of(point);
-  cells_[key_of(c)].push_back((point - origin_of(c)).cast<float>());
-  blocks_.insert(key_of(block_of(c)));
+  const CellIndex b = block_of(c);
+  std::size_t slot = slot_of(b);
+  if (slot == npos) {
+    if (!cover(b)) return false;
+    slot = slot_of(b);
+  }
+  if (index_[slot] == 0) {
+    blocks_.emplace_back();
+    index_[slot] = static_cast<std::uint32_t>(blocks_.size());
+  }
+  Block& block = blocks_[index_[slot] - 1];
+  const unsigned bit = static_cast<unsigned>(((c[0] - b[0] * kBlock) * kBlock + (c[1] - b[1] * kBlock)) *
+                                                 kBlock +
+                                             (c[2] - b[2] * kBlock));
+  if (!(block.occupied >> bit & 1u)) {
+    block.occupied |= std::uint64_t{1} << bit;
+    block.cell[bit] = static_cast<std::uint32_t>(points_.size());
+    points_.emplace_back();
+  }
+  points_[block.cell[bit]].push_back((point - origin_of(c)).cast<float>());
   if (size_ == 0) {
     lo_ = hi_ = c;
   } else {
@@ -76,6 +131,14 @@ void PrintedVolume::add(const Vector3d& point) {
     }
   }
   ++size_;
+  return true;
+}
+
+std::size_t PrintedVolume::held_bytes() const {
+  std::size_t bytes = index_.capacity() * sizeof(std::uint32_t) + blocks_.capacity() * sizeof(Block) +
+                      points_.capacity() * sizeof(points_[0]);
+  for (const auto& cell : points_) bytes += cell.capacity() * sizeof(Eigen::Vector3f);
+  return bytes;
 }
 
 bool PrintedVolume::head_touches(const profile::HeadModel& head, const Vector3d& tip,
@@ -116,14 +179,15 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
 
   // A box lies within half its diagonal of its centre, and h and r (the distance from the
   // axis line) change by at most the distance moved, so a box whose centre is farther than
-  // that outside the solid holds no point inside it. Blocks of kBlock³ cells are tested so
-  // first (and skipped when nothing was printed in them), then their cells.
+  // that outside the solid holds no point inside it. Occupied blocks of kBlock³ cells are
+  // tested so first, then their occupied cells, then the cells' points. (Compared squared:
+  // r - reach < R is r² < (R + reach)² for R + reach > 0.)
   const auto may_hold_inside = [&](const Vector3d& centre, double reach) {
     const Vector3d d = centre - tip;
     const double h = d.dot(a);
     if (h + reach <= h_lo || h - reach > h_hi) return false;
-    const double r = std::sqrt(std::max(0.0, d.squaredNorm() - h * h));
-    return r - reach < max_radius_up_to(head, h + reach, slope);
+    const double limit = max_radius_up_to(head, h + reach, slope) + reach;
+    return d.squaredNorm() - h * h < limit * limit;
   };
   const double cell_reach = 0.5 * std::sqrt(3.0) * cell_ * (1.0 + 1e-6);
   const double block_reach = kBlock * cell_reach;
@@ -132,33 +196,31 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
   const CellIndex block_from = block_of(from), block_to = block_of(to);
   for (std::int64_t bx = block_from[0]; bx <= block_to[0]; ++bx) {
     for (std::int64_t by = block_from[1]; by <= block_to[1]; ++by) {
-      for (std::int64_t bz = block_from[2]; bz <= block_to[2]; ++bz) {
+      // The occupied cells' bounds lie inside the indexed box: every slot is valid.
+      std::size_t slot = slot_of({bx, by, block_from[2]});
+      for (std::int64_t bz = block_from[2]; bz <= block_to[2]; ++bz, ++slot) {
+        const std::uint32_t entry = index_[slot];
+        if (entry == 0) continue;
         const CellIndex first{bx * kBlock, by * kBlock, bz * kBlock};
         if (!may_hold_inside(origin_of(first) + half_block, block_reach)) continue;
-        if (!blocks_.contains(key_of({bx, by, bz}))) continue;
-        const CellIndex start{std::max(first[0], from[0]), std::max(first[1], from[1]),
-                              std::max(first[2], from[2])};
-        const CellIndex stop{std::min(first[0] + kBlock - 1, to[0]),
-                             std::min(first[1] + kBlock - 1, to[1]),
-                             std::min(first[2] + kBlock - 1, to[2])};
-        for (std::int64_t ix = start[0]; ix <= stop[0]; ++ix) {
-          for (std::int64_t iy = start[1]; iy <= stop[1]; ++iy) {
-            for (std::int64_t iz = start[2]; iz <= stop[2]; ++iz) {
-              const Vector3d origin = origin_of({ix, iy, iz});
-              if (!may_hold_inside(origin + half_cell, cell_reach)) continue;
-              const auto cell = cells_.find(key_of({ix, iy, iz}));
-              if (cell == cells_.end()) continue;
-              const Vector3d origin_from_tip = origin - tip;
-              for (const Eigen::Vector3f& offset : cell->second) {
-                const Vector3d dq = origin_from_tip + offset.cast<double>();
-                const double hq = dq.dot(a);
-                if (hq <= h_lo || hq > h_hi) continue;
-                const double rq2 = std::max(0.0, dq.squaredNorm() - hq * hq);
-                const double radius = hq <= head.nozzle_length_mm ? head.nozzle_radius_mm
-                                                                  : upper_radius(head, hq, slope);
-                if (rq2 < radius * radius) return tip + dq;
-              }
-            }
+        for (std::uint64_t bits = blocks_[entry - 1].occupied; bits != 0; bits &= bits - 1) {
+          const unsigned bit = static_cast<unsigned>(std::countr_zero(bits));
+          const CellIndex c{first[0] + (bit >> 4), first[1] + ((bit >> 2) & 3), first[2] + (bit & 3)};
+          if (c[0] < from[0] || c[0] > to[0] || c[1] < from[1] || c[1] > to[1] || c[2] < from[2] ||
+              c[2] > to[2]) {
+            continue;
+          }
+          const Vector3d origin = origin_of(c);
+          if (!may_hold_inside(origin + half_cell, cell_reach)) continue;
+          const Vector3d origin_from_tip = origin - tip;
+          for (const Eigen::Vector3f& offset : points_[blocks_[entry - 1].cell[bit]]) {
+            const Vector3d dq = origin_from_tip + offset.cast<double>();
+            const double hq = dq.dot(a);
+            if (hq <= h_lo || hq > h_hi) continue;
+            const double rq2 = std::max(0.0, dq.squaredNorm() - hq * hq);
+            const double radius = hq <= head.nozzle_length_mm ? head.nozzle_radius_mm
+                                                              : upper_radius(head, hq, slope);
+            if (rq2 < radius * radius) return tip + dq;
           }
         }
       }

@@ -11,8 +11,6 @@
 #include <cstddef>
 #include <cstdint>
 #include <optional>
-#include <unordered_map>
-#include <unordered_set>
 #include <vector>
 
 #include "machine_profiles/profile.hpp"
@@ -31,25 +29,28 @@ struct HeadCollision {
 // How many of them the plan statistics keep (the count is always complete).
 inline constexpr std::size_t kReportedHeadCollisions = 20;
 
-// Printed points hashed on a uniform grid.
+// Printed points on a uniform grid of cells, grouped in blocks of kBlock³ cells.
 //
-// Storage: an unordered_map from a packed cell key to the cell's points, as floats. The
-// planner adds every printed waypoint, one at a time and interleaved with queries, so a
-// sorted vector would need a merge of the whole job per layer (O(points × layers) moves:
-// 75 M for a 300,000-point, 250-layer job) and a binary search per cell looked up; a hash of
-// cells appends in O(1) and finds a cell in O(1). A point is kept as a float offset from its
-// cell's corner (12 bytes; within a 2 mm cell to about 0.1 nm, wherever the cell is). With the
-// default 2 mm cells a printed shell puts tens of points in a cell, so the per-cell overhead (node,
-// key, vector header, about 80 bytes) stays below the points' own size: 300,000 points take
-// about 4–6 MB.
+// Storage: a dense index over the box of blocks that hold points (grown, with some slack,
+// when a point falls outside it), each occupied block with a bit per cell that holds points
+// and each occupied cell's points as float offsets from its corner (12 bytes; within a 2 mm
+// cell to about 0.1 nm, wherever the cell is). A query walks the blocks of the head solid's
+// bounding box by index, skips empty blocks and empty cells by their bits, and tests only the
+// occupied cells near the solid (docs/collision.md). A hash of cells found a cell in O(1)
+// too, but every block and cell in the box cost a hash probe and a sphere test; the bits
+// make empty space free.
 class PrintedVolume {
  public:
   explicit PrintedVolume(double cell_mm = 2.0);
 
-  void add(const Eigen::Vector3d& point);
+  // False, with nothing added, for a point that is not finite or so far from the others that
+  // the index over them would pass kMaxIndex blocks (about 1.3 m across with 2 mm cells).
+  bool add(const Eigen::Vector3d& point);
   std::size_t size() const { return size_; }
   bool empty() const { return size_ == 0; }
   double cell_mm() const { return cell_; }
+  // What the volume holds on the heap, in bytes (capacities, not sizes).
+  std::size_t held_bytes() const;
 
   // True when a printed point lies inside the head solid with its apex at `tip` and its axis
   // along `axis` (normalised here), ignoring points within `ignore_below_mm` of the tip along
@@ -69,16 +70,26 @@ class PrintedVolume {
   CellIndex cell_of(const Eigen::Vector3d& p) const;
   Eigen::Vector3d origin_of(const CellIndex& c) const;  // the cell's lowest corner
   static CellIndex block_of(const CellIndex& c);        // the block holding a cell
-  static std::uint64_t key_of(const CellIndex& c);
+  // Index of block b in index_, or npos when b lies outside the indexed box.
+  std::size_t slot_of(const CellIndex& b) const;
+  bool cover(const CellIndex& b);  // grows the indexed box to hold block b
 
-  // Blocks of kBlock³ cells that hold any point: a query tests a block before its cells, so
-  // empty space (above the part, where most of the head is) costs one test per block.
-  static constexpr std::int64_t kBlock = 4;
+  static constexpr std::int64_t kBlock = 4;  // cells per block edge: 64 cells, one bit each
+  static constexpr std::size_t npos = static_cast<std::size_t>(-1);
+  static constexpr std::size_t kMaxIndex = std::size_t{1} << 22;  // 16 MB of index at most
+
+  struct Block {
+    std::uint64_t occupied = 0;             // bit (x·16 + y·4 + z) per cell with points
+    std::array<std::uint32_t, 64> cell{};   // index into points_ of each occupied cell
+  };
 
   double cell_;
-  // Each point as its offset from its cell's origin: exact cell, float error ~1e-7 mm.
-  std::unordered_map<std::uint64_t, std::vector<Eigen::Vector3f>> cells_;
-  std::unordered_set<std::uint64_t> blocks_;
+  std::vector<Block> blocks_;
+  std::vector<std::vector<Eigen::Vector3f>> points_;  // per occupied cell, offsets from its corner
+  // The indexed box of blocks: index_ holds 1 + the block's position in blocks_, 0 for none.
+  CellIndex box_lo_{0, 0, 0};
+  CellIndex box_size_{0, 0, 0};
+  std::vector<std::uint32_t> index_;
   std::size_t size_ = 0;
   // The occupied cells' bounds: a query never visits a cell outside them.
   CellIndex lo_{0, 0, 0};

@@ -260,17 +260,28 @@ double Planner::bead_height(const Vector3d& point) const {
   }
   const double cell = previous_layer_.cell;
   double nearest2 = hi * hi;
+  const auto& points = previous_layer_.points;
+  const auto scan = [&](std::uint64_t from, std::uint64_t to) {  // the keys [from, to]
+    auto it = std::lower_bound(points.begin(), points.end(), from,
+                               [](const auto& entry, std::uint64_t k) { return entry.first < k; });
+    for (; it != points.end() && it->first <= to; ++it) {
+      nearest2 = std::min(nearest2, (it->second - point).squaredNorm());
+    }
+  };
   for (int dx = -1; dx <= 1; ++dx) {
     for (int dy = -1; dy <= 1; ++dy) {
-      for (int dz = -1; dz <= 1; ++dz) {
-        const std::uint64_t key = grid_key(point + cell * Vector3d(dx, dy, dz), cell);
-        auto it =
-            std::lower_bound(previous_layer_.points.begin(), previous_layer_.points.end(), key,
-                             [](const auto& entry, std::uint64_t k) { return entry.first < k; });
-        for (; it != previous_layer_.points.end() && it->first == key; ++it) {
-          nearest2 = std::min(nearest2, (it->second - point).squaredNorm());
-        }
+      // z has the low bits of the key, so the three cells along z are usually three
+      // consecutive keys: one search, not three. (The keys are computed as before, from the
+      // shifted point, so a point on a cell boundary lands where it always did.)
+      const std::array<std::uint64_t, 3> keys = {
+          grid_key(point + cell * Vector3d(dx, dy, -1.0), cell),
+          grid_key(point + cell * Vector3d(dx, dy, 0.0), cell),
+          grid_key(point + cell * Vector3d(dx, dy, 1.0), cell)};
+      if (keys[0] <= keys[1] && keys[1] <= keys[2] && keys[2] - keys[0] <= 2) {
+        scan(keys[0], keys[2]);
+        continue;
       }
+      for (const std::uint64_t k : keys) scan(k, k);
     }
   }
   return std::clamp(std::sqrt(nearest2), lo, hi);
@@ -285,7 +296,11 @@ void Planner::remember_printed(const Layer& layer) {
     printed_top_mm_ = std::max(printed_top_mm_, table.z());
     previous_layer_.points.emplace_back(grid_key(w.position_mm, previous_layer_.cell),
                                         w.position_mm);
-    printed_.add(w.position_mm);
+    if (!printed_.add(w.position_mm)) {
+      head_errors_.push_back({layer.file.string(), w.source_line, 0,
+                              "this waypoint lies too far from the rest of the print to check the "
+                              "head against it; expected a job within the build volume"});
+    }
   }
   std::sort(previous_layer_.points.begin(), previous_layer_.points.end(),
             [](const auto& a, const auto& b) { return a.first < b.first; });
@@ -295,9 +310,9 @@ void Planner::remember_printed(const Layer& layer) {
 // being printed and the layer under it are ignored up to 1.5 bead heights above the tip.
 // Where it would touch, other axes within the deviation bound are tried, the nearest to the
 // chosen rotaries first; where none clears, the waypoint cannot be printed from here.
-bool Planner::clear_head(const Layer& layer, const Waypoint& w, RotaryChoice& choice) {
+bool Planner::clear_head(const Layer& layer, const Waypoint& w, double bead,
+                         RotaryChoice& choice) {
   const auto& g = profile_.geometry;
-  const double bead = w.height_mm > 0.0 ? w.height_mm : bead_height(w.position_mm);
   const auto touches = [&](double tilt, double c) {
     return printed_.head_touches(profile_.head, w.position_mm, motion::realised_axis(g, tilt, c),
                                  1.5 * bead);
@@ -435,7 +450,11 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
       current_deviation_rad_ =
           rotary ? choices[i].deviation_rad : std::acos(std::clamp(w.normal.z(), -1.0, 1.0));
       stats_.deviation.add(current_deviation_rad_);
-      if (rotary && !clear_head(layer, w, choices[i]) &&
+      // The bead under this waypoint: for the head's ignore band and for extrusion.
+      const double bead = w.height_mm > 0.0      ? w.height_mm
+                          : rotary || i > 0 ? bead_height(w.position_mm)
+                                            : 0.0;
+      if (rotary && !clear_head(layer, w, bead, choices[i]) &&
           profile_.planning.on_head_collision ==
               profile::PlanningTolerances::OnHeadCollision::fail) {
         head_errors_.push_back({layer.file.string(), w.source_line, 0,
@@ -453,7 +472,6 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
       } else {
         const Waypoint& previous = section[i - 1];
         const double bead_width = w.width_mm > 0.0 ? w.width_mm : width;
-        const double bead = w.height_mm > 0.0 ? w.height_mm : bead_height(w.position_mm);
         Pose from;
         from.tip_mm = previous.position_mm;
         from.joints = *at_;

@@ -99,7 +99,7 @@ class Planner {
   double safe_height_mm() const;
   double bead_height(const Eigen::Vector3d& point) const;
   void remember_printed(const Layer& layer);
-  bool clear_head(const Layer& layer, const Waypoint& w, RotaryChoice& choice);
+  bool clear_head(const Layer& layer, const Waypoint& w, double bead, RotaryChoice& choice);
 
   const profile::MachineProfile& profile_;
   MoveSink& sink_;
