@@ -20,14 +20,6 @@ double upper_radius(const profile::HeadModel& head, double h_mm, double slope) {
   return head.radius_mm + (h_mm - head.nozzle_length_mm) * slope;
 }
 
-// The largest radius of the solid at any height up to h: the radius never shrinks upwards
-// except where the bare nozzle is wider than the part above it (a profile forbids that, code
-// may not), hence the max.
-double max_radius_up_to(const profile::HeadModel& head, double h_mm, double slope) {
-  if (h_mm <= head.nozzle_length_mm) return head.nozzle_radius_mm;
-  return std::max(head.nozzle_radius_mm, upper_radius(head, std::min(h_mm, head.height_mm), slope));
-}
-
 }  // namespace
 
 double head_radius_at(const profile::HeadModel& head, double h_mm) {
@@ -83,8 +75,8 @@ bool PrintedVolume::cover(const CellIndex& b) {
   for (std::int64_t x = 0; x < box_size_[0]; ++x) {
     for (std::int64_t y = 0; y < box_size_[1]; ++y) {
       for (std::int64_t z = 0; z < box_size_[2]; ++z) {
-        const std::uint32_t entry = index_[static_cast<std::size_t>(
-            (x * box_size_[1] + y) * box_size_[2] + z)];
+        const std::uint32_t entry =
+            index_[static_cast<std::size_t>((x * box_size_[1] + y) * box_size_[2] + z)];
         if (entry == 0) continue;
         const std::size_t at = static_cast<std::size_t>(
             ((x + box_lo_[0] - lo[0]) * size[1] + (y + box_lo_[1] - lo[1])) * size[2] +
@@ -113,15 +105,16 @@ bool PrintedVolume::add(const Vector3d& point) {
     index_[slot] = static_cast<std::uint32_t>(blocks_.size());
   }
   Block& block = blocks_[index_[slot] - 1];
-  const unsigned bit = static_cast<unsigned>(((c[0] - b[0] * kBlock) * kBlock + (c[1] - b[1] * kBlock)) *
-                                                 kBlock +
-                                             (c[2] - b[2] * kBlock));
-  if (!(block.occupied >> bit & 1u)) {
-    block.occupied |= std::uint64_t{1} << bit;
-    block.cell[bit] = static_cast<std::uint32_t>(points_.size());
-    points_.emplace_back();
-  }
-  points_[block.cell[bit]].push_back((point - origin_of(c)).cast<float>());
+  const unsigned bit = static_cast<unsigned>(
+      ((c[0] - b[0] * kBlock) * kBlock + (c[1] - b[1] * kBlock)) * kBlock + (c[2] - b[2] * kBlock));
+  const Vector3d in_cell = (point - origin_of(c)) * (kSub / cell_);
+  const auto sub_of = [](double v) {
+    return std::clamp(static_cast<std::int64_t>(std::floor(v)), std::int64_t{0},
+                      std::int64_t{kSub - 1});
+  };
+  block.occupied |= std::uint64_t{1} << bit;
+  block.sub[bit][static_cast<std::size_t>(sub_of(in_cell.x()))] |=
+      std::uint64_t{1} << (sub_of(in_cell.y()) * kSub + sub_of(in_cell.z()));
   if (size_ == 0) {
     lo_ = hi_ = c;
   } else {
@@ -135,10 +128,20 @@ bool PrintedVolume::add(const Vector3d& point) {
 }
 
 std::size_t PrintedVolume::held_bytes() const {
-  std::size_t bytes = index_.capacity() * sizeof(std::uint32_t) + blocks_.capacity() * sizeof(Block) +
-                      points_.capacity() * sizeof(points_[0]);
-  for (const auto& cell : points_) bytes += cell.capacity() * sizeof(Eigen::Vector3f);
-  return bytes;
+  return index_.capacity() * sizeof(std::uint32_t) + blocks_.capacity() * sizeof(Block);
+}
+
+std::size_t PrintedVolume::max_held_bytes(const Vector3d& extent_mm) const {
+  // Points within the extent occupy at most ceil(extent / block) + 1 blocks a side (a box
+  // need not start on a block boundary); the index covers them with kSlack (4) more a side;
+  // blocks_ may have up to twice its blocks' room reserved by its growth.
+  std::size_t blocks = 1, slots = 1;
+  for (int k = 0; k < 3; ++k) {
+    const auto side = static_cast<std::size_t>(std::ceil(extent_mm[k] / (kBlock * cell_))) + 1;
+    blocks *= side;
+    slots *= side + 8;
+  }
+  return slots * sizeof(std::uint32_t) + 2 * blocks * sizeof(Block);
 }
 
 bool PrintedVolume::head_touches(const profile::HeadModel& head, const Vector3d& tip,
@@ -177,20 +180,35 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
     if (from[k] > to[k]) return std::nullopt;
   }
 
-  // A box lies within half its diagonal of its centre, and h and r (the distance from the
-  // axis line) change by at most the distance moved, so a box whose centre is farther than
-  // that outside the solid holds no point inside it. Occupied blocks of kBlock³ cells are
-  // tested so first, then their occupied cells, then the cells' points. (Compared squared:
-  // r - reach < R is r² < (R + reach)² for R + reach > 0.)
-  const auto may_hold_inside = [&](const Vector3d& centre, double reach) {
+  // In a point's meridian plane (h along the axis, r from it) the solid lies within the slab
+  // h_lo < h <= h_hi and within the union of the upper part, r <= radius +
+  // (h - nozzle_length)·slope with h >= nozzle_length, and the nozzle, r <= nozzle_radius with
+  // h <= nozzle_length. The distance to that union (each part's bounded below by the larger
+  // of the distances to its two half-planes) bounds the distance to the solid from below;
+  // 3D distances are at least meridian ones.
+  const double cone_scale = 1.0 / std::sqrt(1.0 + slope * slope);
+  // For a box about `centre`: `along` is how far it reaches along the axis (exactly, half
+  // its edge times |a|₁) and `across` how far in any direction (half its diagonal). Nothing
+  // in the box is inside the solid when this is positive.
+  const auto box_clear = [&](const Vector3d& centre, double along, double across) {
     const Vector3d d = centre - tip;
     const double h = d.dot(a);
-    if (h + reach <= h_lo || h - reach > h_hi) return false;
-    const double limit = max_radius_up_to(head, h + reach, slope) + reach;
-    return d.squaredNorm() - h * h < limit * limit;
+    const double slab = std::max(h_lo - (h + along), (h - along) - h_hi);
+    if (slab >= 0.0) return slab;
+    const double r = std::sqrt(std::max(0.0, d.squaredNorm() - h * h));
+    const double upper =
+        std::max((r - upper_radius(head, h, slope)) * cone_scale, head.nozzle_length_mm - h);
+    const double nozzle = std::max(r - head.nozzle_radius_mm, h - head.nozzle_length_mm);
+    return std::min(upper, nozzle) - across;
   };
-  const double cell_reach = 0.5 * std::sqrt(3.0) * cell_ * (1.0 + 1e-6);
-  const double block_reach = kBlock * cell_reach;
+  // Blocks, then their occupied cells, then the cells' occupied subcells.
+  const double sub_mm = cell_ / kSub;
+  const double slack = 1.0 + 1e-6;
+  const double sub_across = 0.5 * std::sqrt(3.0) * sub_mm * slack;
+  const double sub_along = 0.5 * sub_mm * a.lpNorm<1>() * slack;
+  const double cell_across = kSub * sub_across, cell_along = kSub * sub_along;
+  const double block_across = kBlock * cell_across, block_along = kBlock * cell_along;
+  const Vector3d half_sub = Vector3d::Constant(0.5 * sub_mm);
   const Vector3d half_cell = Vector3d::Constant(0.5 * cell_);
   const Vector3d half_block = Vector3d::Constant(0.5 * kBlock * cell_);
   const CellIndex block_from = block_of(from), block_to = block_of(to);
@@ -202,25 +220,27 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
         const std::uint32_t entry = index_[slot];
         if (entry == 0) continue;
         const CellIndex first{bx * kBlock, by * kBlock, bz * kBlock};
-        if (!may_hold_inside(origin_of(first) + half_block, block_reach)) continue;
-        for (std::uint64_t bits = blocks_[entry - 1].occupied; bits != 0; bits &= bits - 1) {
-          const unsigned bit = static_cast<unsigned>(std::countr_zero(bits));
-          const CellIndex c{first[0] + (bit >> 4), first[1] + ((bit >> 2) & 3), first[2] + (bit & 3)};
+        if (box_clear(origin_of(first) + half_block, block_along, block_across) > 0.0) continue;
+        const Block& block = blocks_[entry - 1];
+        for (std::uint64_t cells = block.occupied; cells != 0; cells &= cells - 1) {
+          const unsigned bit = static_cast<unsigned>(std::countr_zero(cells));
+          const CellIndex c{first[0] + (bit >> 4), first[1] + ((bit >> 2) & 3),
+                            first[2] + (bit & 3)};
           if (c[0] < from[0] || c[0] > to[0] || c[1] < from[1] || c[1] > to[1] || c[2] < from[2] ||
               c[2] > to[2]) {
             continue;
           }
           const Vector3d origin = origin_of(c);
-          if (!may_hold_inside(origin + half_cell, cell_reach)) continue;
-          const Vector3d origin_from_tip = origin - tip;
-          for (const Eigen::Vector3f& offset : points_[blocks_[entry - 1].cell[bit]]) {
-            const Vector3d dq = origin_from_tip + offset.cast<double>();
-            const double hq = dq.dot(a);
-            if (hq <= h_lo || hq > h_hi) continue;
-            const double rq2 = std::max(0.0, dq.squaredNorm() - hq * hq);
-            const double radius = hq <= head.nozzle_length_mm ? head.nozzle_radius_mm
-                                                              : upper_radius(head, hq, slope);
-            if (rq2 < radius * radius) return tip + dq;
+          if (box_clear(origin + half_cell, cell_along, cell_across) > 0.0) continue;
+          for (std::size_t x = 0; x < static_cast<std::size_t>(kSub); ++x) {
+            for (std::uint64_t subs = block.sub[bit][x]; subs != 0; subs &= subs - 1) {
+              const unsigned s = static_cast<unsigned>(std::countr_zero(subs));
+              const Vector3d centre =
+                  origin + half_sub +
+                  sub_mm * Vector3d(static_cast<double>(x), static_cast<double>(s / kSub),
+                                    static_cast<double>(s % kSub));
+              if (box_clear(centre, sub_along, sub_across) <= 0.0) return centre;
+            }
           }
         }
       }

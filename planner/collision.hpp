@@ -8,6 +8,7 @@
 
 #include <Eigen/Core>
 #include <array>
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <optional>
@@ -29,37 +30,51 @@ struct HeadCollision {
 // How many of them the plan statistics keep (the count is always complete).
 inline constexpr std::size_t kReportedHeadCollisions = 20;
 
-// Printed points on a uniform grid of cells, grouped in blocks of kBlock³ cells.
+// What has been printed, as occupancy on a uniform grid: cells of `cell_mm`, each split into
+// 8 × 8 × 8 subcells of cell_mm / 8 (0.25 mm in the planner) with one bit each, cells grouped
+// in blocks of 4 × 4 × 4.
 //
-// Storage: a dense index over the box of blocks that hold points (grown, with some slack,
-// when a point falls outside it), each occupied block with a bit per cell that holds points
-// and each occupied cell's points as float offsets from its corner (12 bytes; within a 2 mm
-// cell to about 0.1 nm, wherever the cell is). A query walks the blocks of the head solid's
-// bounding box by index, skips empty blocks and empty cells by their bits, and tests only the
-// occupied cells near the solid (docs/collision.md). A hash of cells found a cell in O(1)
-// too, but every block and cell in the box cost a hash probe and a sphere test; the bits
-// make empty space free.
+// Bounded memory: a point only sets a bit, so what the volume holds is bounded by the space
+// the print occupies (at most the build volume), not by how many points or layers went into
+// it: a block takes 4 kB (64 cells of 64 bytes) and the dense index over the box of occupied blocks
+// 4 bytes a block (docs/collision.md). Points were kept one by one before (12 bytes each, about 9
+// MB a million waypoints, growing with every layer).
+//
+// Conservative: a subcell counts as touching when it may meet the head solid (along the axis
+// by its exact extent, across it by the ball through its corners), so every printed point
+// inside the solid is found, and a touch means a printed point within `resolution_mm()` (the
+// subcell's diagonal) of the solid.
+//
+// A query walks the blocks of the head solid's bounding box by index, skips empty blocks,
+// cells and subcells by their bits, and tests what is left by a lower bound on its distance
+// from the solid, coarse to fine. A hash of cells, as before, cost a probe per block and cell
+// in the box; the bits make empty space free.
 class PrintedVolume {
  public:
   explicit PrintedVolume(double cell_mm = 2.0);
 
-  // False, with nothing added, for a point that is not finite or so far from the others that
-  // the index over them would pass kMaxIndex blocks (about 1.3 m across with 2 mm cells).
+  // False, with nothing recorded, for a point that is not finite or so far from the others
+  // that the index over them would pass kMaxIndex blocks (about 1.3 m across with 2 mm cells).
   bool add(const Eigen::Vector3d& point);
-  std::size_t size() const { return size_; }
+  std::size_t size() const { return size_; }  // points added
   bool empty() const { return size_ == 0; }
   double cell_mm() const { return cell_; }
+  // How far outside the head solid a printed point may be and still count as touching.
+  double resolution_mm() const { return std::sqrt(3.0) * cell_ / kSub; }
   // What the volume holds on the heap, in bytes (capacities, not sizes).
   std::size_t held_bytes() const;
+  // The most it can hold for points within a box of this size (mm), whatever their number.
+  std::size_t max_held_bytes(const Eigen::Vector3d& extent_mm) const;
 
-  // True when a printed point lies inside the head solid with its apex at `tip` and its axis
-  // along `axis` (normalised here), ignoring points within `ignore_below_mm` of the tip along
-  // the axis: the bead being printed and the layer under it touch the nozzle by design.
+  // True when printed material lies inside the head solid with its apex at `tip` and its axis
+  // along `axis` (normalised here), ignoring what lies within `ignore_below_mm` of the tip
+  // along the axis: the bead being printed and the layer under it touch the nozzle by design.
+  // Conservative to resolution_mm(), see above.
   bool head_touches(const profile::HeadModel& head, const Eigen::Vector3d& tip,
                     const Eigen::Vector3d& axis, double ignore_below_mm) const;
 
-  // The same query, returning a printed point inside the solid (the first found, not the
-  // deepest), for messages and tests.
+  // The same query, returning the centre of an occupied subcell that touches (the first
+  // found, not the deepest), for messages and tests.
   std::optional<Eigen::Vector3d> touching_point(const profile::HeadModel& head,
                                                 const Eigen::Vector3d& tip,
                                                 const Eigen::Vector3d& axis,
@@ -75,17 +90,18 @@ class PrintedVolume {
   bool cover(const CellIndex& b);  // grows the indexed box to hold block b
 
   static constexpr std::int64_t kBlock = 4;  // cells per block edge: 64 cells, one bit each
+  static constexpr int kSub = 8;             // subcells per cell edge: 512, one bit each
   static constexpr std::size_t npos = static_cast<std::size_t>(-1);
   static constexpr std::size_t kMaxIndex = std::size_t{1} << 22;  // 16 MB of index at most
 
   struct Block {
-    std::uint64_t occupied = 0;             // bit (x·16 + y·4 + z) per cell with points
-    std::array<std::uint32_t, 64> cell{};   // index into points_ of each occupied cell
+    std::uint64_t occupied = 0;  // bit (x·16 + y·4 + z) per cell with anything in it
+    // Per cell, its subcells' bits: word x, bit (y·8 + z).
+    std::array<std::array<std::uint64_t, 8>, 64> sub{};
   };
 
   double cell_;
   std::vector<Block> blocks_;
-  std::vector<std::vector<Eigen::Vector3f>> points_;  // per occupied cell, offsets from its corner
   // The indexed box of blocks: index_ holds 1 + the block's position in blocks_, 0 for none.
   CellIndex box_lo_{0, 0, 0};
   CellIndex box_size_{0, 0, 0};

@@ -310,8 +310,7 @@ void Planner::remember_printed(const Layer& layer) {
 // being printed and the layer under it are ignored up to 1.5 bead heights above the tip.
 // Where it would touch, other axes within the deviation bound are tried, the nearest to the
 // chosen rotaries first; where none clears, the waypoint cannot be printed from here.
-bool Planner::clear_head(const Layer& layer, const Waypoint& w, double bead,
-                         RotaryChoice& choice) {
+bool Planner::clear_head(const Layer& layer, const Waypoint& w, double bead, RotaryChoice& choice) {
   const auto& g = profile_.geometry;
   const auto touches = [&](double tilt, double c) {
     return printed_.head_touches(profile_.head, w.position_mm, motion::realised_axis(g, tilt, c),
@@ -451,7 +450,7 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
           rotary ? choices[i].deviation_rad : std::acos(std::clamp(w.normal.z(), -1.0, 1.0));
       stats_.deviation.add(current_deviation_rad_);
       // The bead under this waypoint: for the head's ignore band and for extrusion.
-      const double bead = w.height_mm > 0.0      ? w.height_mm
+      const double bead = w.height_mm > 0.0 ? w.height_mm
                           : rotary || i > 0 ? bead_height(w.position_mm)
                                             : 0.0;
       if (rotary && !clear_head(layer, w, bead, choices[i]) &&
@@ -497,6 +496,11 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
     return false;
   }
   return true;
+}
+
+std::size_t Planner::held_bytes() const {
+  return printed_.held_bytes() +
+         previous_layer_.points.capacity() * sizeof(previous_layer_.points[0]);
 }
 
 void Planner::finish() {

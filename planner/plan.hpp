@@ -77,6 +77,10 @@ class Planner {
   void finish();
 
   const PlanStatistics& statistics() const { return stats_; }
+  // What the planner holds between layers, in bytes: the head check's volume and the previous
+  // layer's grid. Bounded by the space printed, not by the number of layers (docs/collision.md).
+  std::size_t held_bytes() const;
+  const PrintedVolume& printed() const { return printed_; }
 
  private:
   struct Pose {

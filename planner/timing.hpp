@@ -26,6 +26,8 @@ class TrajectoryTiming final : public MoveSink {
   void move(const Move& move) override;
   void finish();  // the path ends at rest: everything pending is timed and passed on
 
+  // Moves (and layer starts) held for the lookahead: at most about the window.
+  std::size_t held() const { return held_.size(); }
   double total_time_s() const { return clock_s_; }
   double time_s(MoveKind kind) const { return time_by_kind_[static_cast<std::size_t>(kind)]; }
 

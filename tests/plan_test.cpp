@@ -209,7 +209,8 @@ TEST(Planner, AnotherAxisWithinTheBoundClearsTheHead) {
   Recorder sink;
   Planner planner(profile, sink);
   std::vector<Diagnostic> errors;
-  ASSERT_TRUE(planner.plan_layer(overhang(22.5), errors)) << format_diagnostics(errors);
+  // 23 mm: 0.5 mm farther out than the exact point test needed, for the grid's 0.43 mm.
+  ASSERT_TRUE(planner.plan_layer(overhang(23.0), errors)) << format_diagnostics(errors);
   Layer below = ring(0.4, 0.0, 1, 1);
   ASSERT_TRUE(planner.plan_layer(below, errors)) << format_diagnostics(errors);
   const PlanStatistics& s = planner.statistics();
