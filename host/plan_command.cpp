@@ -94,6 +94,20 @@ std::string plan_report_json(const profile::MachineProfile& profile, const PlanR
   // Each move at the most its joints' velocities and the feed allow, as if acceleration
   // were free: what the trajectory's acceleration adds is the difference.
   report["velocity_limited_time_s"] = s.estimated_time_s;
+  // Lower bounds on the time of these moves within the same limits: the velocity-limited
+  // time plus the acceleration the exact stops force, plus what the junction caps force; the
+  // plan's own time divided by the last is how far from the least it is.
+  const auto least = [](const planner::TrajectoryTiming::Bounds& b, double planned) {
+    return nlohmann::ordered_json{{"velocity_limited_s", b.velocity_limited_s},
+                                  {"forced_at_stops_s", b.least_at_stops_s - b.velocity_limited_s},
+                                  {"forced_by_junctions_s", b.least_s - b.least_at_stops_s},
+                                  {"lower_bound_s", b.least_s},
+                                  {"planned_s", planned},
+                                  {"ratio", b.least_s > 0.0 ? planned / b.least_s : 1.0}};
+  };
+  report["least_time"] = {
+      {"all", least(outcome.bounds, outcome.time_s)},
+      {"print", least(outcome.print_bounds, time_of(planner::MoveKind::print))}};
   report["time_s"] = {
       {"print", time_of(planner::MoveKind::print)},
       {"travel", time_of(planner::MoveKind::travel)},
@@ -165,7 +179,13 @@ int plan_job(const profile::MachineProfile& profile, const PlanRequest& request,
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   const planner::PlanStatistics& s = planner.statistics();
-  PlanOutcome outcome{s, timing.total_time_s(), {}, seconds, writer.lines()};
+  PlanOutcome outcome{s,
+                      timing.total_time_s(),
+                      {},
+                      seconds,
+                      writer.lines(),
+                      timing.bounds(),
+                      timing.bounds(planner::MoveKind::print)};
   for (std::size_t k = 0; k < outcome.time_by_kind.size(); ++k) {
     outcome.time_by_kind[k] = timing.time_s(static_cast<planner::MoveKind>(k));
   }
@@ -188,9 +208,12 @@ int plan_job(const profile::MachineProfile& profile, const PlanRequest& request,
   out << fmt::format(
       "planned {} waypoints in {} layers: {} moves, {} breaks, {} tool changes, max normal "
       "deviation "
-      "{:.2f} deg (p99 {:.2f}), max tip error {:.4f} mm, estimated {:.0f} s, in {:.2f} s\n",
+      "{:.2f} deg (p99 {:.2f}), max tip error {:.4f} mm, estimated {:.0f} s (least possible "
+      "{:.0f} s: {:.0f} s velocity-limited + {:.0f} s forced acceleration), in {:.2f} s\n",
       s.waypoints, s.layers, s.moves, s.breaks, s.tool_changes, s.deviation.max() / kDegree,
-      s.deviation.percentile(0.99) / kDegree, s.max_tip_error_mm, outcome.time_s, seconds);
+      s.deviation.percentile(0.99) / kDegree, s.max_tip_error_mm, outcome.time_s,
+      outcome.bounds.least_s, outcome.bounds.velocity_limited_s,
+      outcome.bounds.least_s - outcome.bounds.velocity_limited_s, seconds);
   return 0;
 }
 

@@ -11,6 +11,7 @@
 
 #include "machine_profiles/profile.hpp"
 #include "planner/plan.hpp"
+#include "planner/timing.hpp"
 
 namespace trunnion::host {
 
@@ -42,6 +43,9 @@ struct PlanOutcome {
   std::array<double, 5> time_by_kind{};  // per planner::MoveKind
   double planning_time_s = 0.0;
   std::uint64_t gcode_lines = 0;
+  // The least time any plan of these moves could take within the limits (docs/trajectory.md).
+  planner::TrajectoryTiming::Bounds bounds;
+  planner::TrajectoryTiming::Bounds print_bounds;  // print moves only
 };
 
 // Plans the whole job. The G-code appears at `gcode_out` only when every layer planned;

@@ -30,6 +30,15 @@ TimedSegment time_segment(double length, double entry, double exit, double ceili
   return t;
 }
 
+// The least time over length λ with w within `ceiling`, |dw/dt| within `acceleration`,
+// entering at no more than `entry` and leaving at no more than `exit`: the fastest trapezoid
+// between the highest entry and exit speeds that can still be joined within the length.
+double least_time(double length, double entry, double exit, double ceiling, double acceleration) {
+  entry = std::min({entry, ceiling, std::sqrt(exit * exit + 2.0 * acceleration * length)});
+  exit = std::min({exit, ceiling, std::sqrt(entry * entry + 2.0 * acceleration * length)});
+  return time_segment(length, entry, exit, ceiling, acceleration).duration_s;
+}
+
 }  // namespace
 
 TrajectoryLimits trajectory_limits(const MachineLimits& limits, double jerk_fraction) {
@@ -107,6 +116,7 @@ void TrajectoryPlanner::push(const PathSegment& path) {
         if (jump > kTiny) p.junction = std::min(p.junction, limits_.max_jerk[j] / jump);
       }
     }
+    p.after_stop = !have_last_direction_;
     last_direction_ = direction;
     have_last_direction_ = !path.stop_after;
   } else {
@@ -155,6 +165,25 @@ void TrajectoryPlanner::release_front(double exit_speed) {
         std::sqrt(entry_of_front_ * entry_of_front_ + 2.0 * s.acceleration * s.length);
     exit_speed = s.path.stop_after ? 0.0 : std::min(exit_speed, reach);
     timed = time_segment(s.length, entry_of_front_, exit_speed, s.ceiling, s.acceleration);
+  }
+  // The lower bounds, from this segment's own limits and what it touches: rest at an exact
+  // stop (a stop after it, a stop or filament-only move before or after it, the path's ends),
+  // and with junctions, the caps at both ends and the neighbours' ceilings (w is continuous).
+  if (s.length <= 0.0) {
+    timed.velocity_limited_s = timed.least_at_stops_s = timed.least_s = s.path.fixed_duration_s;
+    ceiling_of_last_ = 0.0;
+  } else {
+    const Pending* next = segments_.size() > 1 ? &segments_[1] : nullptr;
+    const bool stop_at_end = s.path.stop_after || next == nullptr || next->after_stop;
+    const double entry_at_stops = s.after_stop ? 0.0 : s.ceiling;
+    const double exit_at_stops = stop_at_end ? 0.0 : s.ceiling;
+    const double entry_cap = s.after_stop ? 0.0 : std::min(s.junction, ceiling_of_last_);
+    const double exit_cap = stop_at_end ? 0.0 : std::min(next->junction, next->ceiling);
+    timed.velocity_limited_s = s.length / s.ceiling;
+    timed.least_at_stops_s =
+        least_time(s.length, entry_at_stops, exit_at_stops, s.ceiling, s.acceleration);
+    timed.least_s = least_time(s.length, entry_cap, exit_cap, s.ceiling, s.acceleration);
+    ceiling_of_last_ = stop_at_end ? 0.0 : s.ceiling;
   }
   timed.id = s.path.id;
   entry_of_front_ = exit_speed;

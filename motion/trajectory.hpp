@@ -46,6 +46,10 @@ struct TimedSegment {
   double peak_speed = 0.0;    // w while cruising
   double exit_speed = 0.0;    // w at the end
   double acceleration = 0.0;  // |dw/dt| while speeding up or slowing down
+  // Lower bounds on this segment's time in any plan within the same limits (docs/trajectory.md):
+  double velocity_limited_s = 0.0;  // at its ceiling throughout, as if acceleration were free
+  double least_at_stops_s = 0.0;    // from and to rest at the exact stops it touches
+  double least_s = 0.0;             // and within the junction caps and neighbours' ceilings
 };
 
 // Where along a timed segment (fraction of λ) the path is `t` seconds after its start.
@@ -71,8 +75,9 @@ class TrajectoryPlanner {
     double length = 0.0;   // λ
     double ceiling = 1.0;  // max w
     double acceleration = 0.0;
-    double junction = 0.0;  // max w entering from the previous segment
-    double entry = 0.0;     // planned w at the start
+    double junction = 0.0;   // max w entering from the previous segment
+    double entry = 0.0;      // planned w at the start
+    bool after_stop = true;  // an exact stop (or the path's start) before it
   };
 
   void plan();
@@ -82,7 +87,8 @@ class TrajectoryPlanner {
   std::size_t window_;
   std::function<void(const TimedSegment&)> on_ready_;
   std::deque<Pending> segments_;
-  double entry_of_front_ = 0.0;  // fixed: the exit speed of the last released segment
+  double entry_of_front_ = 0.0;   // fixed: the exit speed of the last released segment
+  double ceiling_of_last_ = 0.0;  // the last released segment's ceiling (0 when it stopped)
   JointVector last_direction_{};
   bool have_last_direction_ = false;
 };

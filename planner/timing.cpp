@@ -107,6 +107,11 @@ void TrajectoryTiming::timed(const motion::TimedSegment& segment) {
     m.duration_s = segment.duration_s;
     sample(h.start, m, segment);
     time_by_kind_[static_cast<std::size_t>(m.kind)] += m.duration_s;
+    for (Bounds* b : {&bounds_, &bounds_by_kind_[static_cast<std::size_t>(m.kind)]}) {
+      b->velocity_limited_s += segment.velocity_limited_s;
+      b->least_at_stops_s += segment.least_at_stops_s;
+      b->least_s += segment.least_s;
+    }
     clock_s_ += m.duration_s;
     downstream_.move(m);
     break;

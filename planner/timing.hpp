@@ -31,6 +31,18 @@ class TrajectoryTiming final : public MoveSink {
   double total_time_s() const { return clock_s_; }
   double time_s(MoveKind kind) const { return time_by_kind_[static_cast<std::size_t>(kind)]; }
 
+  // Lower bounds on the time of any plan of these moves within the same limits, summed from
+  // the trajectory's per-segment bounds (motion::TimedSegment, docs/trajectory.md).
+  struct Bounds {
+    double velocity_limited_s = 0.0;  // acceleration free
+    double least_at_stops_s = 0.0;    // + ramps from and to rest at the exact stops
+    double least_s = 0.0;             // + junction caps and neighbours' ceilings
+  };
+  const Bounds& bounds() const { return bounds_; }
+  const Bounds& bounds(MoveKind kind) const {
+    return bounds_by_kind_[static_cast<std::size_t>(kind)];
+  }
+
  private:
   void timed(const motion::TimedSegment& segment);
   void sample(const motion::JointPosition& start, const Move& move,
@@ -51,6 +63,8 @@ class TrajectoryTiming final : public MoveSink {
   std::size_t next_id_ = 0;
   double clock_s_ = 0.0;
   std::array<double, 5> time_by_kind_{};
+  Bounds bounds_;
+  std::array<Bounds, 5> bounds_by_kind_{};
   std::ostream* csv_ = nullptr;
   double step_s_ = 0.01;
   double next_sample_s_ = 0.0;

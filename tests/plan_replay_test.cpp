@@ -252,6 +252,21 @@ TEST(PlanReplay, Model1OnTheReferenceMachineMeetsTheTargets) {
   EXPECT_LT(r.c_travel_deg, 0.6 * 131459.0);
   EXPECT_LT(r.velocity_limited_print_s, 1.02 * 1251.0);
   EXPECT_LT(r.print_time_s, 1.10 * r.velocity_limited_print_s);
+  // The target: the plan within 1.05× of the least velocity-limited time plus the
+  // acceleration the limits force (the report's lower bound, docs/trajectory.md). The bound's
+  // velocity-limited part is the replay's own, and the replay's time is above the bound.
+  const nlohmann::json& least = c.report["least_time"];
+  const double print_bound = least["print"]["lower_bound_s"].get<double>();
+  const double bound = least["all"]["lower_bound_s"].get<double>();
+  EXPECT_NEAR(least["print"]["velocity_limited_s"].get<double>(), r.velocity_limited_print_s,
+              0.002 * r.velocity_limited_print_s);
+  EXPECT_GE(least["print"]["forced_at_stops_s"].get<double>(), 0.0);
+  EXPECT_GE(least["print"]["forced_by_junctions_s"].get<double>(), 0.0);
+  EXPECT_GE(r.print_time_s, 0.998 * print_bound);
+  EXPECT_LE(r.print_time_s, 1.05 * print_bound);
+  EXPECT_LE(r.time_s, 1.05 * bound);
+  RecordProperty("least_print_time_s", std::to_string(print_bound));
+  RecordProperty("least_time_s", std::to_string(bound));
   RecordProperty("max_chord_error_mm", std::to_string(r.max_chord_error_mm));
   RecordProperty("max_velocity_ratio", std::to_string(r.max_velocity_ratio));
   RecordProperty("worst_waypoint_miss_mm", std::to_string(c.worst_miss_mm));

@@ -97,6 +97,61 @@ TEST(Trajectory, LookaheadOverAWindowMatchesTheOfflinePlan) {
   EXPECT_GE(tiny, offline - 1e-9);
 }
 
+// The lower bounds each timed segment carries: equal to the plan where nothing couples the
+// segments (one move from rest to rest), and never above it on a long path, whatever the
+// window; stops-only below junctions, velocity-limited below both.
+TEST(Trajectory, TheLeastTimeBoundsNeverExceedThePlan) {
+  motion::PathSegment one;
+  one.delta = {100.0, 0, 0, 0, 0};
+  const auto single = run({one}, 0);
+  EXPECT_NEAR(single[0].velocity_limited_s, 1.0, 1e-12);
+  EXPECT_NEAR(single[0].least_at_stops_s, 1.1, 1e-12);
+  EXPECT_NEAR(single[0].least_s, 1.1, 1e-12);
+  // A right angle at full speed: X must come down to the 5 mm/s junction (0.0975 s over
+  // 4.99 mm more than cruising), Y start from it.
+  motion::PathSegment x, y;
+  x.delta = {50.0, 0, 0, 0, 0};
+  y.delta = {0, 50.0, 0, 0, 0};
+  const auto corner = run({x, y}, 0);
+  double planned = 0.0, least = 0.0, at_stops = 0.0;
+  for (const auto& t : corner) {
+    planned += t.duration_s;
+    least += t.least_s;
+    at_stops += t.least_at_stops_s;
+  }
+  EXPECT_NEAR(least, planned, 1e-12);
+  EXPECT_NEAR(at_stops, 2 * (0.5 + 0.05), 1e-12);  // rest to rest, the corner at full speed
+
+  std::vector<motion::PathSegment> path;
+  for (int i = 0; i < 3000; ++i) {
+    motion::PathSegment s;
+    const double a = 0.01 * i + 0.3 * std::sin(0.05 * i);
+    s.delta = {0.6 * std::cos(a), 0.6 * std::sin(a), 0.01, 0.0, 0.8 * kDeg * std::sin(0.02 * i)};
+    s.tip_length_mm = 0.6;
+    s.feed_mm_s = i % 700 < 350 ? 30.0 : 60.0;
+    s.stop_after = i % 500 == 499;
+    s.fixed_duration_s = i % 900 == 450 ? 0.2 : 0.0;
+    if (s.fixed_duration_s > 0.0) s.delta = {};
+    path.push_back(s);
+  }
+  for (std::size_t window : {std::size_t{0}, std::size_t{64}, std::size_t{3}}) {
+    double total = 0.0, velocity = 0.0, stops = 0.0, bound = 0.0;
+    for (const auto& t : run(path, window)) {
+      EXPECT_LE(t.least_s, t.duration_s + 1e-12) << "window " << window << " segment " << t.id;
+      total += t.duration_s;
+      velocity += t.velocity_limited_s;
+      stops += t.least_at_stops_s;
+      bound += t.least_s;
+    }
+    EXPECT_LT(velocity, stops) << window;
+    EXPECT_LT(stops, bound) << window;
+    EXPECT_LE(bound, total) << window;
+    if (window != 3) {
+      EXPECT_LT(total, 1.01 * bound) << window;  // near optimal here
+    }
+  }
+}
+
 struct Discard final : planner::MoveSink {
   void layer_started(const planner::Layer&) override {}
   void move(const planner::Move&) override {}
