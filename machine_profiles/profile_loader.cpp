@@ -96,6 +96,7 @@ motion::JointLimits read_joint(Section& s, bool rotary, bool may_be_continuous) 
   }
   j.max_velocity = s.required_number("max_velocity", kPositive, scale).value_or(1.0);
   j.max_acceleration = s.required_number("max_acceleration", kPositive, scale).value_or(1.0);
+  j.max_jerk = s.number("max_jerk", 0.05 * j.max_velocity, kPositive, scale);
   s.finish();
   return j;
 }

@@ -16,6 +16,9 @@ struct JointLimits {
   bool continuous = false;        // a rotary joint without end stops: min and max do not apply
   double max_velocity = 0.0;      // unit/s
   double max_acceleration = 0.0;  // unit/s²
+  // How much the joint's velocity may change at once at a junction between two moves
+  // (classic jerk), unit/s; 0 for the default, 5% of max_velocity (motion::trajectory_limits).
+  double max_jerk = 0.0;
 
   bool contains(double value) const { return continuous || (value >= min && value <= max); }
 };

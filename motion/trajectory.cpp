@@ -46,7 +46,8 @@ TrajectoryLimits trajectory_limits(const MachineLimits& limits, double jerk_frac
   for (std::size_t j = 0; j < kJointCount; ++j) {
     t.max_velocity[j] = limits.joint[j].max_velocity;
     t.max_acceleration[j] = limits.joint[j].max_acceleration;
-    t.max_jerk[j] = jerk_fraction * limits.joint[j].max_velocity;
+    t.max_jerk[j] = limits.joint[j].max_jerk > 0.0 ? limits.joint[j].max_jerk
+                                                   : jerk_fraction * limits.joint[j].max_velocity;
   }
   return t;
 }

@@ -27,6 +27,7 @@ struct TrajectoryLimits {
   JointVector max_jerk{};          // allowed instant velocity change at a junction
 };
 
+// Each joint's max_jerk, or where that is 0 `jerk_fraction` of its max velocity.
 TrajectoryLimits trajectory_limits(const MachineLimits& limits, double jerk_fraction = 0.05);
 
 struct PathSegment {

@@ -5,6 +5,8 @@
 #include <numbers>
 #include <string>
 
+#include "motion/trajectory.hpp"
+
 namespace trunnion::profile {
 namespace {
 
@@ -85,6 +87,35 @@ TEST(Profile, MinimalProfileGetsTheDocumentedDefaults) {
   EXPECT_EQ(p.geometry.tilt_sense, motion::RotationSense::right_handed);
   EXPECT_EQ(p.board.baud, 115200u);
   EXPECT_FALSE(p.support_extruder);
+  // max_jerk defaults to 5% of each joint's max velocity (100 mm/s, 90 deg/s here).
+  EXPECT_DOUBLE_EQ(p.limits[motion::Joint::x].max_jerk, 5.0);
+  EXPECT_NEAR(p.limits[motion::Joint::c].max_jerk, 4.5 * kDeg, 1e-15);
+}
+
+TEST(Profile, MaxJerkIsReadInTheJointsUnitAndChecked) {
+  std::string text = kMinimal;
+  const std::string x = "x: { min: -100, max: 100, max_velocity: 100, max_acceleration: 1000 }";
+  const std::string c = "c: { continuous: true, max_velocity: 90, max_acceleration: 900 }";
+  ASSERT_NE(text.find(x), std::string::npos);
+  ASSERT_NE(text.find(c), std::string::npos);
+  std::string with_jerk = text;
+  with_jerk.replace(with_jerk.find(x), x.size(),
+                    "x: { min: -100, max: 100, max_velocity: 100, max_acceleration: 1000, "
+                    "max_jerk: 12 }");
+  with_jerk.replace(
+      with_jerk.find(c), c.size(),
+      "c: { continuous: true, max_velocity: 90, max_acceleration: 900, max_jerk: 9 }");
+  const LoadResult result = parse_profile(with_jerk, "jerk.yaml");
+  ASSERT_TRUE(result.profile) << format_diagnostics(result.errors);
+  EXPECT_DOUBLE_EQ(result.profile->limits[motion::Joint::x].max_jerk, 12.0);
+  EXPECT_NEAR(result.profile->limits[motion::Joint::c].max_jerk, 9.0 * kDeg, 1e-15);
+  EXPECT_DOUBLE_EQ(motion::trajectory_limits(result.profile->limits).max_jerk[0], 12.0);
+  std::string bad = text;
+  bad.replace(bad.find(x), x.size(),
+              "x: { min: -100, max: 100, max_velocity: 100, max_acceleration: 1000, max_jerk: 0 }");
+  const auto errors = messages(parse_profile(bad, "bad.yaml"));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_NE(errors[0].find("'joints.x.max_jerk' is '0'"), std::string::npos) << errors[0];
 }
 
 TEST(Profile, UnknownKeyIsReportedAtItsLineAndColumnWithTheExpectedKeys) {
