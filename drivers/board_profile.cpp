@@ -34,6 +34,14 @@ hal::sim::BoardConfig simulated_board_config(const profile::MachineProfile& prof
   const double rotary_accel = profile.limits.joint[3].max_acceleration * kDegree;
   if (rotary && rotary_accel > 0.0) config.rotary_acceleration_deg_s2 = rotary_accel;
   config.extruders = profile.support_extruder ? 2 : 1;
+  config.rx_buffer_bytes = profile.board.rx_buffer_bytes;
+  return config;
+}
+
+StreamerConfig streamer_config(const profile::MachineProfile& profile) {
+  StreamerConfig config;
+  // A ring buffer keeps one byte free; what overflows it is lost and costs a resend.
+  config.receive_buffer_bytes = profile.board.rx_buffer_bytes - 1;
   return config;
 }
 

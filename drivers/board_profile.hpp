@@ -2,11 +2,15 @@
 // endstops and tilt letter (hal/sim cannot see profiles; drivers sits above both).
 #pragma once
 
+#include "drivers/line_streamer.hpp"
 #include "hal/sim/marlin_board.hpp"
 #include "machine_profiles/profile.hpp"
 
 namespace trunnion::drivers {
 
 hal::sim::BoardConfig simulated_board_config(const profile::MachineProfile& profile);
+
+// The line streamer for the profile's board: bytes in flight within its receive buffer.
+StreamerConfig streamer_config(const profile::MachineProfile& profile);
 
 }  // namespace trunnion::drivers

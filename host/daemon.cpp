@@ -530,9 +530,8 @@ struct Daemon::Impl {
   void start_op(Op op) {
     current_commands = op.make();
     current_output.clear();
-    drivers::StreamerConfig config;
+    drivers::StreamerConfig config = drivers::streamer_config(profile);
     config.reply_timeout_s = 5.0 * (options.simulate ? options.sim_speed : 1.0);
-    config.receive_buffer_bytes = options.board_rx_bytes;
     streamer = std::make_unique<drivers::LineStreamer>(current_commands, config);
     session = std::make_unique<drivers::StreamSession>(*port, *clock, *streamer);
     current = std::move(op);

@@ -28,9 +28,6 @@ struct DaemonOptions {
   std::size_t queue_lines = 4096;     // planned lines held ahead of the streamer
   std::size_t chunk_lines = 32;       // job lines per streamed batch (pause granularity)
   double journal_interval_s = 0.5;
-  // Bytes in flight to the board: Marlin's RX_BUFFER_SIZE less one (128 on AVR boards and in
-  // trunnion-simboard); what overflows it is lost and costs a resend and a timeout.
-  std::size_t board_rx_bytes = 127;  // the journal is synced at least this often
   double park_retract_mm = 1.0;
   double park_lift_mm = 5.0;
   // A pty linked here speaks Marlin to OctoPrint or Printrun and forwards their G-code.

@@ -56,7 +56,7 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
 
   hal::sim::BoardConfig board = drivers::simulated_board_config(profile);
   const unsigned baud = request.baud ? request.baud : profile.board.baud;
-  SimulatedRig rig(board, lines, {}, baud);
+  SimulatedRig rig(board, lines, drivers::streamer_config(profile), baud);
   std::ofstream log;
   if (request.board_log) {
     log.open(*request.board_log, std::ios::trunc);

@@ -72,6 +72,9 @@ struct Board {
   Dialect dialect = Dialect::marlin;
   std::string port = "/dev/ttyACM0";
   unsigned baud = 115200;
+  // The firmware's serial receive buffer (Marlin RX_BUFFER_SIZE: 128 on AVR boards, often 256
+  // or more on 32-bit ones; grbl 128): the host keeps at most one byte less in flight.
+  unsigned rx_buffer_bytes = 128;
 };
 
 struct GpioLine {

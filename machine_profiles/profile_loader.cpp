@@ -297,6 +297,17 @@ void read_profile(Section& root, MachineProfile& p) {
                                                               {"1000000", 1000000u}},
                                                              false)
                                            .value_or(p.board.baud));
+  p.board.rx_buffer_bytes = board
+                                .choice<unsigned>("rx_buffer_bytes",
+                                                  {{"32", 32u},
+                                                   {"64", 64u},
+                                                   {"128", 128u},
+                                                   {"256", 256u},
+                                                   {"512", 512u},
+                                                   {"1024", 1024u},
+                                                   {"2048", 2048u}},
+                                                  false)
+                                .value_or(p.board.rx_buffer_bytes);
   board.finish();
 
   Section gpio = root.child("gpio", false);

@@ -5,6 +5,7 @@
 #include <numbers>
 #include <string>
 
+#include "drivers/board_profile.hpp"
 #include "motion/trajectory.hpp"
 
 namespace trunnion::profile {
@@ -86,6 +87,7 @@ TEST(Profile, MinimalProfileGetsTheDocumentedDefaults) {
   EXPECT_DOUBLE_EQ(p.planning.tip_tolerance_mm, 0.01);
   EXPECT_EQ(p.geometry.tilt_sense, motion::RotationSense::right_handed);
   EXPECT_EQ(p.board.baud, 115200u);
+  EXPECT_EQ(p.board.rx_buffer_bytes, 128u);
   EXPECT_FALSE(p.support_extruder);
   // max_jerk defaults to 5% of each joint's max velocity (100 mm/s, 90 deg/s here).
   EXPECT_DOUBLE_EQ(p.limits[motion::Joint::x].max_jerk, 5.0);
@@ -118,13 +120,30 @@ TEST(Profile, MaxJerkIsReadInTheJointsUnitAndChecked) {
   EXPECT_NE(errors[0].find("'joints.x.max_jerk' is '0'"), std::string::npos) << errors[0];
 }
 
+// The board's receive buffer sets both the streamers' bytes in flight and the simulated board.
+TEST(Profile, TheBoardsReceiveBufferIsAPowerOfTwoThatTheStreamerStaysWithin) {
+  std::string text = kMinimal;
+  text.replace(text.find("  dialect: marlin"), 17, "  dialect: marlin\n  rx_buffer_bytes: 256");
+  const LoadResult result = parse_profile(text, "rx.yaml");
+  ASSERT_TRUE(result.profile) << format_diagnostics(result.errors);
+  EXPECT_EQ(drivers::streamer_config(*result.profile).receive_buffer_bytes, 255u);
+  EXPECT_EQ(drivers::simulated_board_config(*result.profile).rx_buffer_bytes, 256u);
+  std::string bad = kMinimal;
+  bad.replace(bad.find("  dialect: marlin"), 17, "  dialect: marlin\n  rx_buffer_bytes: 100");
+  const auto errors = messages(parse_profile(bad, "bad.yaml"));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_NE(errors[0].find("bad.yaml:15:20: 'board.rx_buffer_bytes' is '100'"), std::string::npos)
+      << errors[0];
+}
+
 TEST(Profile, UnknownKeyIsReportedAtItsLineAndColumnWithTheExpectedKeys) {
   std::string text = kMinimal;
   text.replace(text.find("  dialect: marlin"), 17, "  dialect: marlin\n  baudrate: 9600");
   const auto errors = messages(parse_profile(text, "p.yaml"));
   ASSERT_EQ(errors.size(), 1u);
   EXPECT_EQ(errors[0],
-            "p.yaml:15:3: unknown key 'baudrate' in 'board', expected one of: dialect, port, baud");
+            "p.yaml:15:3: unknown key 'baudrate' in 'board', expected one of: dialect, port, baud, "
+            "rx_buffer_bytes");
 }
 
 TEST(Profile, WrongTypeIsReportedAtTheValue) {

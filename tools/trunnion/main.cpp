@@ -4,6 +4,7 @@
 #include <iostream>
 #include <sstream>
 
+#include "drivers/board_profile.hpp"
 #include "host/kin_command.hpp"
 #include "host/plan_command.hpp"
 #include "host/profile_command.hpp"
@@ -285,6 +286,7 @@ int main(int argc, char** argv) {
     }
     trunnion::host::StreamRequest stream_request;
     stream_request.gcode = stream_file;
+    stream_request.streamer = trunnion::drivers::streamer_config(*p);
     stream_request.streamer.reply_timeout_s = stream_timeout;
     if (!stream_port.empty()) stream_request.port = stream_port;
     if (stream_baud != 0) stream_request.baud = stream_baud;
