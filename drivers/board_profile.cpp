@@ -37,4 +37,12 @@ hal::sim::BoardConfig simulated_board_config(const profile::MachineProfile& prof
   return config;
 }
 
+hal::sim::GrblBoardConfig simulated_grbl_config(const profile::MachineProfile& profile) {
+  hal::sim::GrblBoardConfig config;
+  config.tilt_letter = profile::tilt_letter(profile);
+  const double linear = profile.limits.joint[0].max_acceleration;
+  if (linear > 0.0) config.acceleration = linear;
+  return config;
+}
+
 }  // namespace trunnion::drivers

@@ -2,11 +2,15 @@
 // endstops and tilt letter (hal/sim cannot see profiles; drivers sits above both).
 #pragma once
 
+#include "hal/sim/grbl_board.hpp"
 #include "hal/sim/marlin_board.hpp"
 #include "machine_profiles/profile.hpp"
 
 namespace trunnion::drivers {
 
 hal::sim::BoardConfig simulated_board_config(const profile::MachineProfile& profile);
+// The grblHAL board: the tilt letter and the linear acceleration (grbl has one per axis;
+// ours one for all).
+hal::sim::GrblBoardConfig simulated_grbl_config(const profile::MachineProfile& profile);
 
 }  // namespace trunnion::drivers

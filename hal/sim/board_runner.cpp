@@ -4,7 +4,7 @@
 
 namespace trunnion::hal::sim {
 
-BoardRunner::BoardRunner(MarlinBoard& board, ByteStream& stream, Clock& clock)
+BoardRunner::BoardRunner(SimulatedBoard& board, ByteStream& stream, Clock& clock)
     : board_(board), stream_(&stream), clock_(clock) {}
 
 BoardRunner::~BoardRunner() {

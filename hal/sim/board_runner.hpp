@@ -1,6 +1,6 @@
-// Connects a MarlinBoard to a ByteStream and a Clock: received bytes go in, replies go out,
-// and the board is advanced whenever it has something due. The same runner serves the
-// in-process simulated link (ManualClock) and trunnion-simboard's pty (SteadyClock).
+// Connects a simulated board (MarlinBoard, GrblBoard) to a ByteStream and a Clock: received bytes
+// go in, replies go out, and the board is advanced whenever it has something due. The same runner
+// serves the in-process simulated link (ManualClock) and trunnion-simboard's pty (SteadyClock).
 #pragma once
 
 #include <array>
@@ -12,13 +12,13 @@
 
 #include "hal/byte_stream.hpp"
 #include "hal/clock.hpp"
-#include "hal/sim/marlin_board.hpp"
+#include "hal/sim/simulated_board.hpp"
 
 namespace trunnion::hal::sim {
 
 class BoardRunner {
  public:
-  BoardRunner(MarlinBoard& board, ByteStream& stream, Clock& clock);
+  BoardRunner(SimulatedBoard& board, ByteStream& stream, Clock& clock);
   ~BoardRunner();
   BoardRunner(const BoardRunner&) = delete;
   BoardRunner& operator=(const BoardRunner&) = delete;
@@ -37,7 +37,7 @@ class BoardRunner {
   void schedule();
   void step();
 
-  MarlinBoard& board_;
+  SimulatedBoard& board_;
   ByteStream* stream_;
   Clock& clock_;
   std::array<std::uint8_t, 512> buffer_{};

@@ -6,6 +6,7 @@
 #include <cmath>
 
 #include "hal/sim/gcode_words.hpp"
+#include "hal/sim/marlin_board.hpp"  // split_received_line
 
 namespace trunnion::hal::sim {
 namespace {

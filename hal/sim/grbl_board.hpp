@@ -16,7 +16,7 @@
 #include <string_view>
 #include <vector>
 
-#include "hal/sim/marlin_board.hpp"  // JointPosition, LogEntry, Seconds
+#include "hal/sim/simulated_board.hpp"
 
 namespace trunnion::hal::sim {
 
@@ -40,15 +40,15 @@ struct GrblBoardStatistics {
   std::uint64_t underruns = 0;  // the planner ran dry mid-job and a move came after
 };
 
-class GrblBoard {
+class GrblBoard final : public SimulatedBoard {
  public:
   explicit GrblBoard(GrblBoardConfig config = {});
 
-  void receive(std::string_view bytes, Seconds now);
-  void advance(Seconds now);
-  std::string take_output();
+  void receive(std::string_view bytes, Seconds now) override;
+  void advance(Seconds now) override;
+  std::string take_output() override;
   // When advance() next has something to do (a move ends).
-  std::optional<Seconds> next_event() const;
+  std::optional<Seconds> next_event() const override;
 
   // Idle, Run, Hold:0
   std::string state() const;
@@ -57,7 +57,7 @@ class GrblBoard {
   std::size_t rx_used() const { return rx_.size(); }
   std::size_t planner_used() const { return planner_.size(); }
   const std::vector<LogEntry>& log() const { return log_; }
-  void on_log(std::function<void(const LogEntry&)> sink) { log_sink_ = std::move(sink); }
+  void on_log(std::function<void(const LogEntry&)> sink) override { log_sink_ = std::move(sink); }
   const GrblBoardStatistics& statistics() const { return stats_; }
 
  private:

@@ -18,12 +18,9 @@
 
 #include "hal/sim/board_planner.hpp"
 #include "hal/sim/fault_spec.hpp"
+#include "hal/sim/simulated_board.hpp"
 
 namespace trunnion::hal::sim {
-
-// Joint order everywhere in the board: X Y Z, tilt (B or A), C, E.
-constexpr std::size_t kJoints = 6;
-using JointPosition = std::array<double, kJoints>;
 
 struct AxisRange {
   bool limited = true;
@@ -80,23 +77,6 @@ struct BoardStatistics {
   bool killed = false;
 };
 
-// One executed command: when, its line number (if it had one), the command as received
-// without N and checksum, and the joint position after it (where the planner will have the
-// axes once the command has run, as M114 reports it).
-struct LogEntry {
-  Seconds time = 0.0;
-  std::optional<long> line_number;
-  std::string command;
-  JointPosition position{};
-  // The corrupt fault changed a byte of it and the board's checks still let it through
-  // (Marlin's XOR checksum misses two changes that cancel): the board ran a wrong command.
-  bool corrupted = false;
-};
-
-// `12.345678\tN42\tG1 X1 Y2 F3000\tX:1.000 Y:2.000 Z:0.000 B:0.0000 C:0.0000 E:0.00000`
-// (`-` for an unnumbered line).
-std::string format_log_entry(const LogEntry& entry, char tilt_letter);
-
 // A received line split into its parts. Pure, so it is fuzzed (tests/fuzz).
 struct ReceivedLine {
   std::optional<long> line_number;  // the N word, when the line starts with one
@@ -107,27 +87,27 @@ struct ReceivedLine {
 };
 ReceivedLine split_received_line(std::string_view line);
 
-class MarlinBoard {
+class MarlinBoard final : public SimulatedBoard {
  public:
   explicit MarlinBoard(BoardConfig config);
 
   // Bytes that arrived on the serial line at `now`.
-  void receive(std::string_view bytes, Seconds now);
+  void receive(std::string_view bytes, Seconds now) override;
   // Lets simulated time pass: moves complete, heaters warm, waiting commands finish.
-  void advance(Seconds now);
+  void advance(Seconds now) override;
   // The reply bytes produced so far, handed over once.
-  std::string take_output();
+  std::string take_output() override;
   // When advance() next has something to do, if anything is pending.
-  std::optional<Seconds> next_event() const;
+  std::optional<Seconds> next_event() const override;
 
   // A disconnect fault fired: the runner closes the link and acknowledges it, once.
-  bool wants_disconnect() const { return wants_disconnect_; }
-  void acknowledge_disconnect() { wants_disconnect_ = false; }
+  bool wants_disconnect() const override { return wants_disconnect_; }
+  void acknowledge_disconnect() override { wants_disconnect_ = false; }
 
   const BoardStatistics& statistics() const { return stats_; }
   const std::vector<LogEntry>& log() const { return log_; }
   // Also called for each log entry as it happens (for --log files).
-  void on_log(std::function<void(const LogEntry&)> sink) { log_sink_ = std::move(sink); }
+  void on_log(std::function<void(const LogEntry&)> sink) override { log_sink_ = std::move(sink); }
   JointPosition position() const { return position_; }
   double temperature(int extruder, Seconds now) const;
   std::size_t planner_depth() const { return planner_.size(); }

@@ -33,7 +33,16 @@ bool point_link(const std::filesystem::path& link_path, const std::string& targe
 int serve_board_on_pty(const PtyBoardOptions& options, std::ostream& err) {
   boost::asio::io_context io;
   SteadyClock clock(io);
-  MarlinBoard board(options.board);
+  std::unique_ptr<SimulatedBoard> simulated;
+  if (options.dialect == PtyBoardOptions::Dialect::grblhal) {
+    simulated = std::make_unique<GrblBoard>(options.grbl);
+  } else {
+    simulated = std::make_unique<MarlinBoard>(options.board);
+  }
+  SimulatedBoard& board = *simulated;
+  const char tilt_letter = options.dialect == PtyBoardOptions::Dialect::grblhal
+                               ? options.grbl.tilt_letter
+                               : options.board.tilt_letter;
   std::ofstream log;
   if (options.log_path) {
     log.open(*options.log_path);
@@ -42,9 +51,8 @@ int serve_board_on_pty(const PtyBoardOptions& options, std::ostream& err) {
       return 1;
     }
     // Flushed per line: the log is read while the board runs, or after it was killed.
-    board.on_log([&](const LogEntry& entry) {
-      log << format_log_entry(entry, options.board.tilt_letter) << std::endl;
-    });
+    board.on_log(
+        [&](const LogEntry& entry) { log << format_log_entry(entry, tilt_letter) << std::endl; });
   }
   std::unique_ptr<PtyMaster> pty;
   try {

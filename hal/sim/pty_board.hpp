@@ -6,13 +6,16 @@
 #include <optional>
 #include <ostream>
 
+#include "hal/sim/grbl_board.hpp"
 #include "hal/sim/marlin_board.hpp"
 
 namespace trunnion::hal::sim {
 
 struct PtyBoardOptions {
   std::filesystem::path link_path;  // symlink to the pty slave, for clients to open
-  BoardConfig board;
+  enum class Dialect { marlin, grblhal } dialect = Dialect::marlin;
+  BoardConfig board;     // marlin
+  GrblBoardConfig grbl;  // grblhal
   std::optional<std::filesystem::path> log_path;
   double reconnect_delay_s = 1.0;  // after a disconnect fault, a new pty appears at link_path
 };

@@ -16,7 +16,7 @@ int main(int argc, char** argv) {
   app.add_option("--pty", link_path, "Symlink to create for the pty (clients open this)")
       ->required();
   app.add_option("--dialect", dialect, "Firmware dialect to simulate")
-      ->check(CLI::IsMember({"marlin"}));
+      ->check(CLI::IsMember({"marlin", "grblhal"}));
   app.add_option("--baud", baud, "Baud the board is configured for (a pty carries any)");
   app.add_option("--faults", faults,
                  "Faults: corrupt=R,drop=R,resend=R,lose-ok=R,stall-after=N,reset-after=N,"
@@ -36,6 +36,15 @@ int main(int argc, char** argv) {
       return 1;
     }
     options.board = trunnion::drivers::simulated_board_config(*loaded.profile);
+    options.grbl = trunnion::drivers::simulated_grbl_config(*loaded.profile);
+  }
+  if (dialect == "grblhal") {
+    options.dialect = trunnion::hal::sim::PtyBoardOptions::Dialect::grblhal;
+    if (!faults.empty()) {
+      std::cerr << "trunnion-simboard: --faults: the grblhal board has no fault injection yet; "
+                   "expected no --faults with --dialect grblhal\n";
+      return 2;
+    }
   }
   const trunnion::hal::sim::FaultSpecResult parsed = trunnion::hal::sim::parse_fault_spec(faults);
   if (!parsed.spec) {
