@@ -69,7 +69,7 @@ GrblReply parse_grbl_reply(std::string_view line) {
 }
 
 GrblStreamer::GrblStreamer(std::vector<std::string> commands, GrblStreamerConfig config)
-    : commands_(std::move(commands)), config_(config) {}
+    : commands_(std::move(commands)), config_(config), handshake_done_(!config.handshake) {}
 
 void GrblStreamer::fail(std::string message) {
   if (state_ != GrblState::streaming) return;
@@ -82,10 +82,40 @@ void GrblStreamer::reset() {
   reset_sent_ = true;
 }
 
+void GrblStreamer::emergency_stop(std::string_view reason) {
+  if (state_ != GrblState::streaming) return;
+  realtime_ += '\x18';
+  reset_sent_ = true;
+  fail(fmt::format("emergency stop (Ctrl-X) sent{}{}; {} of {} lines acknowledged",
+                   reason.empty() ? "" : ": ", reason, acknowledged_, commands_.size()));
+}
+
+void GrblStreamer::link_lost(std::string_view reason) {
+  fail(fmt::format("the link to grbl was lost ({}) after {} of {} lines", reason, acknowledged_,
+                   commands_.size()));
+}
+
 void GrblStreamer::on_reply(std::string_view line, Seconds now) {
   if (state_ != GrblState::streaming) return;
   const GrblReply reply = parse_grbl_reply(line);
   last_reply_ = now;
+  if (!handshake_done_) {
+    if (reply.kind == GrblReplyKind::status) {
+      status_ = reply.status;
+      status_requested_ = false;
+      if (reply.status.state.rfind("Alarm", 0) == 0) {
+        fail(fmt::format("grbl is in alarm ('{}') before streaming; unlock it ($X) first",
+                         reply.text));
+      } else {
+        handshake_done_ = true;
+      }
+    } else if (reply.kind == GrblReplyKind::welcome) {
+      status_requested_ = false;  // it (re)booted and may have lost the `?`: ask again
+    } else if (reply.kind == GrblReplyKind::alarm) {
+      fail(fmt::format("grbl raised {} before streaming; unlock it ($X) first", reply.text));
+    }
+    return;
+  }
   switch (reply.kind) {
     case GrblReplyKind::ok:
     case GrblReplyKind::error:
@@ -128,6 +158,15 @@ std::string GrblStreamer::next_bytes(Seconds now) {
   std::string bytes;
   bytes.swap(realtime_);
   if (state_ != GrblState::streaming || reset_sent_) return bytes;
+  if (!handshake_done_) {
+    if (!status_requested_) {
+      bytes += '?';
+      status_requested_ = true;
+      next_status_ = now + config_.status_interval_s;
+      last_reply_ = now;
+    }
+    return bytes;
+  }
   if (!status_requested_ && now >= next_status_) {
     bytes += '?';  // realtime: answered between lines, needs no buffer room
     status_requested_ = true;
@@ -154,6 +193,8 @@ std::string GrblStreamer::next_bytes(Seconds now) {
 
 std::optional<Seconds> GrblStreamer::deadline() const {
   if (state_ != GrblState::streaming) return std::nullopt;
+  // No polls after a reset nor during the handshake: only the reply timeout.
+  if (reset_sent_ || !handshake_done_) return last_reply_ + config_.reply_timeout_s;
   const Seconds poll = status_requested_ ? last_reply_ + config_.reply_timeout_s : next_status_;
   if (in_flight_.empty()) return poll;
   return std::min(poll, last_reply_ + config_.reply_timeout_s);
@@ -161,7 +202,8 @@ std::optional<Seconds> GrblStreamer::deadline() const {
 
 void GrblStreamer::on_time(Seconds now) {
   if (state_ != GrblState::streaming) return;
-  if ((!in_flight_.empty() || status_requested_) && now >= last_reply_ + config_.reply_timeout_s) {
+  const bool awaiting = !in_flight_.empty() || status_requested_ || reset_sent_;
+  if (awaiting && now >= last_reply_ + config_.reply_timeout_s) {
     fail(
         fmt::format("no reply from grbl for {:.1f} s (status polls unanswered); {} of {} lines "
                     "acknowledged",

@@ -1,8 +1,8 @@
 // The grbl/grblHAL streaming protocol, pure: character counting against the board's
 // receive buffer (every line is answered `ok` or `error:N`, in order), realtime commands
 // that bypass the buffer (`?` status, `!` feed hold, `~` resume, Ctrl-X reset) and status
-// polling. Fed reply lines and the time like LineStreamer; not yet wired to `trunnion
-// stream` (docs/links.md).
+// polling. Fed reply lines and the time like LineStreamer; GrblSession (grbl_session.hpp)
+// drives it over a ByteStream (docs/links.md).
 #pragma once
 
 #include <array>
@@ -41,6 +41,12 @@ struct GrblStreamerConfig {
   std::size_t receive_buffer_bytes = 127;  // grbl's RX_BUFFER_SIZE 128, one kept free
   Seconds status_interval_s = 0.25;        // `?` this often while streaming
   Seconds reply_timeout_s = 5.0;           // no reply at all for this long: give up
+  // Start with a status query `?` and stream nothing until grbl answers it: a board that
+  // boots as its port opens (an Arduino's DTR reset) loses what arrives meanwhile and
+  // prints its banner, which before that answer means "ask again", not "it restarted". A
+  // status report in alarm fails the stream at once. `?` needs no buffer room and a
+  // second answer is harmless, unlike an empty line's extra `ok`.
+  bool handshake = false;
 };
 
 enum class GrblState { streaming, done, failed };
@@ -60,6 +66,11 @@ class GrblStreamer {
   void resume() { realtime_ += '~'; }
   // Ctrl-X: grbl drops its buffer and planner; the stream stops.
   void reset();
+  // Ctrl-X as the next bytes and nothing after it (grbl has no M112: the reset stops the
+  // axes and empties its planner); the stream fails with the reason.
+  void emergency_stop(std::string_view reason);
+  // A read or write error: the stream fails with the reason.
+  void link_lost(std::string_view reason);
 
   GrblState state() const { return state_; }
   const std::string& failure() const { return failure_; }
@@ -68,6 +79,7 @@ class GrblStreamer {
   std::size_t acknowledged_lines() const { return acknowledged_; }
   std::size_t total_lines() const { return commands_.size(); }
   std::size_t bytes_in_flight() const { return in_flight_bytes_; }
+  std::size_t bytes_in_flight_limit() const { return config_.receive_buffer_bytes; }
   const std::optional<GrblStatus>& last_status() const { return status_; }
 
  private:
@@ -88,6 +100,7 @@ class GrblStreamer {
   Seconds next_status_ = 0.0;
   bool status_requested_ = false;
   bool reset_sent_ = false;
+  bool handshake_done_ = false;
 };
 
 }  // namespace trunnion::drivers

@@ -8,6 +8,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "drivers/grbl_session.hpp"
 #include "drivers/stream_session.hpp"
 #include "hal/clock.hpp"
 #include "hal/serial_port.hpp"
@@ -24,12 +25,65 @@ std::string stream_summary(const drivers::LineStreamer& streamer, double seconds
       streamer.uses_advanced_ok() ? "ADVANCED_OK window" : "ok-counting window");
 }
 
+std::string grbl_stream_summary(const drivers::GrblStreamer& streamer, double seconds) {
+  return fmt::format(
+      "{} of {} lines acknowledged in {:.1f} s; {} refused by grbl (error:N); "
+      "character counting against {} bytes",
+      streamer.acknowledged_lines(), streamer.total_lines(), seconds, streamer.line_errors().size(),
+      streamer.bytes_in_flight_limit());
+}
+
+namespace {
+
+// grblHAL: character counting, status polls, Ctrl-X on SIGINT/SIGTERM. No reconnect: grbl
+// loses its buffer with the link (drivers/grbl_session.hpp).
+int stream_grbl(std::vector<std::string> commands, const std::string& port, unsigned baud,
+                const StreamRequest& request, std::ostream& err) {
+  boost::asio::io_context io;
+  hal::SteadyClock clock(io);
+  std::unique_ptr<hal::SerialPort> serial;
+  try {
+    serial = hal::SerialPort::open(io, port, baud);
+  } catch (const std::exception& e) {
+    err << "stream: " << e.what() << '\n';
+    return 1;
+  }
+  drivers::GrblStreamerConfig config = request.grbl;
+  config.handshake = true;
+  drivers::GrblStreamer streamer(std::move(commands), config);
+  drivers::GrblSession session(*serial, clock, streamer);
+  double last_progress = -request.progress_interval_s;
+  const auto progress = [&] {
+    const double now = clock.now();
+    if (now - last_progress < request.progress_interval_s) return;
+    last_progress = now;
+    const std::size_t total = std::max<std::size_t>(1, streamer.total_lines());
+    err << fmt::format("stream: {}/{} lines ({:.1f}%)\n", streamer.acknowledged_lines(),
+                       streamer.total_lines(), 100.0 * streamer.acknowledged_lines() / total);
+  };
+  boost::asio::signal_set interrupt(io, SIGINT, SIGTERM);
+  interrupt.async_wait([&](const boost::system::error_code& ec, int) {
+    if (!ec) session.emergency_stop("interrupted");
+  });
+  session.start([&] { io.stop(); }, progress);
+  io.run();
+  err << "stream: " << grbl_stream_summary(streamer, clock.now()) << '\n';
+  for (const std::string& e : streamer.line_errors()) err << "stream: board error " << e << '\n';
+  if (streamer.state() != drivers::GrblState::done) {
+    err << "stream: failed: " << streamer.failure() << '\n';
+    return 1;
+  }
+  return streamer.line_errors().empty() ? 0 : 1;
+}
+
+}  // namespace
+
 int stream_gcode(const profile::MachineProfile& profile, const StreamRequest& request,
                  std::ostream& err) {
   const profile::Dialect dialect = request.dialect.value_or(profile.board.dialect);
-  if (dialect != profile::Dialect::marlin) {
+  if (dialect == profile::Dialect::reprapfirmware) {
     err << "stream: the " << profile::dialect_name(dialect)
-        << " dialect is not streamed yet; only marlin is\n";
+        << " dialect is not streamed yet; marlin and grblhal are\n";
     return 1;
   }
   std::ifstream file(request.gcode, std::ios::binary);
@@ -46,6 +100,9 @@ int stream_gcode(const profile::MachineProfile& profile, const StreamRequest& re
   }
   const std::string port = request.port.value_or(profile.board.port);
   const unsigned baud = request.baud.value_or(profile.board.baud);
+  if (dialect == profile::Dialect::grblhal) {
+    return stream_grbl(std::move(prepared.commands), port, baud, request, err);
+  }
 
   boost::asio::io_context io;
   hal::SteadyClock clock(io);

@@ -6,6 +6,7 @@
 #include <ostream>
 #include <string>
 
+#include "drivers/grbl_streamer.hpp"
 #include "drivers/line_streamer.hpp"
 #include "machine_profiles/profile.hpp"
 
@@ -17,6 +18,7 @@ struct StreamRequest {
   std::optional<profile::Dialect> dialect;  // the profile's unless given
   std::optional<unsigned> baud;             // the profile's unless given
   drivers::StreamerConfig streamer;
+  drivers::GrblStreamerConfig grbl;  // for the grblhal dialect
   double progress_interval_s = 1.0;
 };
 
@@ -27,5 +29,6 @@ int stream_gcode(const profile::MachineProfile& profile, const StreamRequest& re
 
 // The summary line of a finished stream, shared by the command and the tests.
 std::string stream_summary(const drivers::LineStreamer& streamer, double seconds);
+std::string grbl_stream_summary(const drivers::GrblStreamer& streamer, double seconds);
 
 }  // namespace trunnion::host

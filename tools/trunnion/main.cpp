@@ -208,6 +208,7 @@ int main(int argc, char** argv) {
     trunnion::host::StreamRequest stream_request;
     stream_request.gcode = stream_file;
     stream_request.streamer.reply_timeout_s = stream_timeout;
+    stream_request.grbl.reply_timeout_s = stream_timeout;
     if (!stream_port.empty()) stream_request.port = stream_port;
     if (stream_baud != 0) stream_request.baud = stream_baud;
     if (stream_dialect == "marlin") stream_request.dialect = trunnion::profile::Dialect::marlin;
