@@ -22,6 +22,7 @@ if(TRUNNION_TESTS)
     grbl_streamer_test.cpp
     links_gpio_test.cpp
     links_grbl_board_test.cpp
+    links_grbl_wire_test.cpp
     dry_run_report_test.cpp)
   target_link_libraries(trunnion_unit_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main
                                             nlohmann_json::nlohmann_json)

@@ -1,0 +1,344 @@
+// The grblHAL dialect on the wire: GrblSession streaming a planned job (grblhal profile, G93
+// inverse time) to the simulated grblHAL board behind the BoardRunner, in process on the
+// simulated link and simulated time; and to `trunnion-simboard --dialect grblhal` over a
+// real pty, with a feed hold and resume.
+#include <fmt/format.h>
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <array>
+#include <boost/asio/io_context.hpp>
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "drivers/board_profile.hpp"
+#include "drivers/grbl_session.hpp"
+#include "drivers/grbl_streamer.hpp"
+#include "drivers/line_streamer.hpp"
+#include "hal/clock.hpp"
+#include "hal/serial_port.hpp"
+#include "hal/sim/board_runner.hpp"
+#include "hal/sim/grbl_board.hpp"
+#include "hal/sim_link.hpp"
+#include "host/plan_command.hpp"
+#include "machine_profiles/profile.hpp"
+
+namespace trunnion::test {
+namespace {
+
+const std::string kSource = TRUNNION_SOURCE_DIR;
+
+// bc-table-reference with the board speaking grblHAL: no grblhal profile is shipped.
+profile::MachineProfile grblhal_profile() {
+  profile::LoadResult loaded =
+      profile::load_profile(kSource + "/machine_profiles/bc-table-reference.yaml");
+  EXPECT_TRUE(loaded.profile);
+  profile::MachineProfile profile = *loaded.profile;
+  profile.board.dialect = profile::Dialect::grblhal;
+  return profile;
+}
+
+// The native demo job planned for the grblhal profile, once per run.
+const std::vector<std::string>& planned_commands() {
+  static const std::vector<std::string> commands = [] {
+    const std::filesystem::path out = std::filesystem::temp_directory_path() /
+                                      ("trunnion_grbl_plan_" + std::to_string(getpid()) + ".gcode");
+    host::PlanRequest request;
+    request.job = kSource + "/examples/native_demo";
+    request.gcode_out = out;
+    std::ostringstream log, errors;
+    EXPECT_EQ(host::plan_job(grblhal_profile(), request, log, errors), 0) << errors.str();
+    std::ifstream file(out);
+    std::stringstream text;
+    text << file.rdbuf();
+    std::filesystem::remove(out);
+    drivers::PreparedGcode prepared = drivers::prepare_gcode(text.str());
+    EXPECT_TRUE(prepared.errors.empty());
+    return prepared.commands;
+  }();
+  return commands;
+}
+
+// What grbl refuses with error:20: M codes other than program flow, spindle and coolant
+// (the planner's M83, M104, M109: grbl knows no extruder mode nor heater).
+bool grbl_refuses(const std::string& command) {
+  if (command.empty() || command[0] != 'M') return false;
+  const int code = std::stoi(command.substr(1));
+  return !((code >= 0 && code <= 5) || (code >= 7 && code <= 9) || code == 30);
+}
+
+// Where the last move leaves X Y Z B C (the plan is absolute; G28 goes to 0).
+std::array<double, 5> final_joints(const std::vector<std::string>& commands) {
+  std::array<double, 5> joints{};
+  const std::string letters = "XYZBC";
+  for (const std::string& command : commands) {
+    if (command == "G28") joints = {};
+    if (command.rfind("G1 ", 0) != 0 && command.rfind("G0 ", 0) != 0) continue;
+    std::istringstream words(command.substr(3));
+    std::string word;
+    while (words >> word) {
+      const std::size_t k = letters.find(word[0]);
+      if (k != std::string::npos) joints[k] = std::stod(word.substr(1));
+    }
+  }
+  return joints;
+}
+
+// The streamer's refusals are exactly the lines grbl cannot run, by number.
+void expect_refused_lines(const drivers::GrblStreamer& streamer,
+                          const std::vector<std::string>& commands) {
+  std::vector<std::string> expected;
+  for (std::size_t i = 0; i < commands.size(); ++i) {
+    if (grbl_refuses(commands[i])) expected.push_back(fmt::format("line {}: error:20", i + 1));
+  }
+  EXPECT_FALSE(expected.empty()) << "the plan has no heater commands any more?";
+  EXPECT_EQ(streamer.line_errors(), expected);
+}
+
+std::vector<std::string> accepted(const std::vector<std::string>& commands) {
+  std::vector<std::string> out;
+  for (const std::string& c : commands) {
+    if (!grbl_refuses(c)) out.push_back(c);
+  }
+  return out;
+}
+
+TEST(LinksGrblWire, HandshakeAsksAgainAfterABootBannerAndRefusesAnAlarm) {
+  drivers::GrblStreamerConfig config;
+  config.handshake = true;
+  drivers::GrblStreamer streamer({"G90", "G1 X1 F100"}, config);
+  EXPECT_EQ(streamer.next_bytes(0.0), "?");
+  EXPECT_EQ(streamer.next_bytes(0.1), "") << "nothing before the answer";
+  streamer.on_reply("GrblHAL 1.1f ['$' or '$HELP' for help]", 0.2);
+  EXPECT_EQ(streamer.state(), drivers::GrblState::streaming) << streamer.failure();
+  EXPECT_EQ(streamer.next_bytes(0.2), "?") << "the banner means the query may be lost";
+  streamer.on_reply("<Idle|MPos:0.000,0.000,0.000,0.000,0.000|Bf:15,128|FS:0,0>", 0.3);
+  EXPECT_EQ(streamer.next_bytes(0.3), "G90\nG1 X1 F100\n");
+  streamer.on_reply("<Idle|MPos:0.000,0.000,0.000,0.000,0.000|Bf:15,128|FS:0,0>", 0.3);
+  streamer.on_reply("ok", 0.4);
+  streamer.on_reply("ok", 0.4);
+  EXPECT_EQ(streamer.state(), drivers::GrblState::done);
+
+  drivers::GrblStreamer locked({"G90"}, config);
+  EXPECT_EQ(locked.next_bytes(0.0), "?");
+  locked.on_reply("<Alarm|MPos:0.000,0.000,0.000,0.000,0.000|Bf:15,128|FS:0,0>", 0.1);
+  EXPECT_EQ(locked.state(), drivers::GrblState::failed);
+  EXPECT_NE(locked.failure().find("$X"), std::string::npos) << locked.failure();
+  EXPECT_EQ(locked.next_bytes(0.1), "");
+}
+
+TEST(LinksGrblWire, PlannedJobStreamsToTheGrblBoardEveryLineOnceInOrder) {
+  const std::vector<std::string>& commands = planned_commands();
+  ASSERT_GT(commands.size(), 100u);
+  ASSERT_NE(std::find(commands.begin(), commands.end(), "G93"), commands.end())
+      << "the grblhal plan should be in inverse time";
+
+  boost::asio::io_context io;
+  hal::ManualClock clock;
+  hal::SimulatedLink link(io, clock, 115200);
+  hal::sim::GrblBoard board(drivers::simulated_grbl_config(grblhal_profile()));
+  hal::sim::BoardRunner runner(board, link.b(), clock);
+  drivers::GrblStreamerConfig config;
+  config.handshake = true;
+  drivers::GrblStreamer streamer(commands, config);
+  drivers::GrblSession session(link.a(), clock, streamer);
+  std::size_t most_in_flight = 0;
+  session.trace([&](char, hal::Seconds, std::string_view) {
+    most_in_flight = std::max(most_in_flight, streamer.bytes_in_flight());
+  });
+  bool finished = false;
+  runner.start();
+  session.start([&] { finished = true; });
+  ASSERT_TRUE(hal::run_simulation(
+      io, clock, [&] { return finished; }, 20000.0))
+      << "no end by " << clock.now() << " s; " << streamer.acknowledged_lines() << " of "
+      << commands.size() << " acknowledged";
+  ASSERT_EQ(streamer.state(), drivers::GrblState::done) << streamer.failure();
+  // The board finishes the moves in its planner.
+  hal::run_simulation(
+      io, clock, [&] { return !board.next_event(); }, clock.now() + 1000.0);
+
+  expect_refused_lines(streamer, commands);
+  EXPECT_EQ(board.statistics().rx_overflow_bytes, 0u);
+  EXPECT_LE(most_in_flight, 127u);
+  EXPECT_GT(most_in_flight, 64u) << "character counting never filled the buffer";
+  EXPECT_GT(board.statistics().status_reports, 10u) << "no status polling";
+  const std::vector<std::string> expected = accepted(commands);
+  ASSERT_EQ(board.log().size(), expected.size());
+  for (std::size_t i = 0; i < expected.size(); ++i) {
+    ASSERT_EQ(board.log()[i].command, expected[i]) << "entry " << i;
+  }
+  const std::array<double, 5> joints = final_joints(commands);
+  for (std::size_t k = 0; k < 5; ++k) {
+    EXPECT_NEAR(board.position()[k], joints[k], 1e-6) << "joint " << k;
+  }
+  EXPECT_EQ(board.state(), "Idle");
+  std::cout << "grbl wire: " << commands.size() << " lines, " << expected.size() << " executed, in "
+            << clock.now() << " s simulated; " << board.statistics().underruns << " underruns, "
+            << board.statistics().status_reports << " status reports, at most " << most_in_flight
+            << " bytes in flight\n";
+}
+
+TEST(LinksGrblWire, EmergencyStopIsCtrlXAheadOfEverything) {
+  std::vector<std::string> commands = {"G90", "G94"};
+  for (int i = 0; i < 200; ++i) {
+    commands.push_back(fmt::format("G1 X{} Y{} F3000", i % 2 ? 20 : 0, i % 3 ? 10 : 0));
+  }
+  boost::asio::io_context io;
+  hal::ManualClock clock;
+  hal::SimulatedLink link(io, clock, 115200);
+  hal::sim::GrblBoard board;
+  hal::sim::BoardRunner runner(board, link.b(), clock);
+  drivers::GrblStreamerConfig config;
+  config.handshake = true;
+  drivers::GrblStreamer streamer(commands, config);
+  drivers::GrblSession session(link.a(), clock, streamer);
+  std::vector<std::string> writes_after;
+  bool stopped = false;
+  session.trace([&](char direction, hal::Seconds, std::string_view text) {
+    if (direction == '>' && stopped) writes_after.emplace_back(text);
+  });
+  bool finished = false;
+  runner.start();
+  session.start([&] { finished = true; });
+  clock.call_at(2.0, [&] {
+    stopped = true;
+    session.emergency_stop("test");
+  });
+  ASSERT_TRUE(hal::run_simulation(
+      io, clock, [&] { return finished; }, 60.0));
+  hal::run_simulation(
+      io, clock, [] { return false; }, clock.now() + 1.0);
+  EXPECT_EQ(streamer.state(), drivers::GrblState::failed);
+  EXPECT_NE(streamer.failure().find("emergency stop (Ctrl-X) sent: test"), std::string::npos)
+      << streamer.failure();
+  ASSERT_EQ(writes_after.size(), 1u);
+  EXPECT_EQ(writes_after[0], "\x18");
+  EXPECT_EQ(board.statistics().resets, 1u);
+  EXPECT_EQ(board.planner_used(), 0u);
+  EXPECT_LT(board.log().size(), commands.size());
+}
+
+// A child process killed and reaped when this goes out of scope.
+class ChildProcess {
+ public:
+  explicit ChildProcess(std::vector<std::string> arguments) {
+    pid_ = fork();
+    if (pid_ == 0) {
+      std::vector<char*> argv;
+      for (std::string& a : arguments) argv.push_back(a.data());
+      argv.push_back(nullptr);
+      execv(argv[0], argv.data());
+      _exit(127);
+    }
+  }
+  ~ChildProcess() { stop(); }
+  void stop() {
+    if (pid_ <= 0) return;
+    kill(pid_, SIGTERM);
+    waitpid(pid_, nullptr, 0);
+    pid_ = -1;
+  }
+  bool running() const { return pid_ > 0 && waitpid(pid_, nullptr, WNOHANG) == 0; }
+
+ private:
+  pid_t pid_ = -1;
+};
+
+// Over a real pty to `trunnion-simboard --dialect grblhal`: short fast moves, a feed hold
+// (the board stops, status polls keep the stream alive) and a resume; the board's log holds
+// every line once, in order.
+TEST(LinksGrblWire, StreamsToTrunnionSimboardGrblhalWithFeedHold) {
+  const std::filesystem::path dir =
+      std::filesystem::temp_directory_path() / ("trunnion_grbl_pty_" + std::to_string(getpid()));
+  std::filesystem::create_directories(dir);
+  const std::filesystem::path link = dir / "board";
+  const std::filesystem::path log = dir / "board.log";
+  ChildProcess board(
+      {TRUNNION_SIMBOARD, "--pty", link.string(), "--dialect", "grblhal", "--log", log.string()});
+  const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+  while (!std::filesystem::exists(link) && std::chrono::steady_clock::now() < give_up &&
+         board.running()) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  ASSERT_TRUE(std::filesystem::exists(link)) << "trunnion-simboard made no pty";
+
+  std::vector<std::string> commands = {"G90", "G94"};
+  for (int i = 0; i < 40; ++i) {
+    // About 50 ms each: 0.3 mm and 1° from rest to rest at 1500 units/s².
+    commands.push_back(fmt::format("G1 X{} C{} F30000", i % 2 ? "0.3" : "0", i));
+  }
+  boost::asio::io_context io;
+  hal::SteadyClock clock(io);
+  std::unique_ptr<hal::SerialPort> port = hal::SerialPort::open(io, link.string(), 115200);
+  drivers::GrblStreamerConfig config;
+  config.handshake = true;
+  config.reply_timeout_s = 1.0;  // shorter than the hold: the polls must keep it alive
+  drivers::GrblStreamer streamer(commands, config);
+  drivers::GrblSession session(*port, clock, streamer);
+  std::vector<std::string> held_reports;
+  bool holding = false;
+  session.trace([&](char direction, hal::Seconds, std::string_view text) {
+    if (direction == '<' && holding && text.starts_with('<')) held_reports.emplace_back(text);
+  });
+  bool finished = false;
+  std::size_t acknowledged_at_hold = 0, acknowledged_at_resume = 0;
+  session.start([&] {
+    finished = true;
+    io.stop();
+  });
+  clock.call_at(0.3, [&] {
+    session.pause();
+    acknowledged_at_hold = streamer.acknowledged_lines();
+  });
+  clock.call_at(0.6, [&] { holding = true; });  // the `!` has surely taken effect
+  clock.call_at(1.8, [&] {
+    holding = false;
+    acknowledged_at_resume = streamer.acknowledged_lines();
+    session.unpause();
+  });
+  clock.call_at(10.0, [&] { io.stop(); });  // the bound: a hung stream fails, never hangs
+  io.run();
+  port->close();
+  board.stop();
+
+  ASSERT_TRUE(finished) << "no end after " << clock.now() << " s";
+  ASSERT_EQ(streamer.state(), drivers::GrblState::done) << streamer.failure();
+  EXPECT_TRUE(streamer.line_errors().empty());
+  EXPECT_GT(acknowledged_at_hold, 0u);
+  EXPECT_LT(acknowledged_at_resume, commands.size()) << "the hold came too late to matter";
+  ASSERT_GE(held_reports.size(), 3u) << "no status polls during the hold";
+  for (const std::string& report : held_reports) {
+    EXPECT_EQ(report.rfind("<Hold:0|", 0), 0u) << report;
+    // MPos and Bf the same all through the hold: the axes stood still.
+    EXPECT_EQ(report.substr(0, report.find("|FS")),
+              held_reports.front().substr(0, held_reports.front().find("|FS")));
+  }
+  std::ifstream in(log);
+  std::string line;
+  std::size_t next = 0;
+  while (std::getline(in, line)) {
+    // time, '-', the command, the position
+    const std::size_t a = line.find('\t');
+    const std::size_t b = line.find('\t', a + 1);
+    const std::size_t c = line.find('\t', b + 1);
+    ASSERT_LT(next, commands.size()) << "more entries than lines: " << line;
+    ASSERT_EQ(line.substr(b + 1, c - b - 1), commands[next]) << line;
+    ++next;
+  }
+  EXPECT_EQ(next, commands.size());
+  std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace trunnion::test
