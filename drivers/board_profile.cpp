@@ -45,4 +45,19 @@ StreamerConfig streamer_config(const profile::MachineProfile& profile) {
   return config;
 }
 
+hal::sim::GrblBoardConfig simulated_grbl_config(const profile::MachineProfile& profile) {
+  hal::sim::GrblBoardConfig config;
+  config.tilt_letter = profile::tilt_letter(profile);
+  const double linear = profile.limits.joint[0].max_acceleration;
+  if (linear > 0.0) config.acceleration = linear;
+  config.rx_buffer_bytes = profile.board.rx_buffer_bytes;
+  return config;
+}
+
+GrblStreamerConfig grbl_streamer_config(const profile::MachineProfile& profile) {
+  GrblStreamerConfig config;
+  config.receive_buffer_bytes = profile.board.rx_buffer_bytes - 1;  // as grbl's ring keeps one
+  return config;
+}
+
 }  // namespace trunnion::drivers

@@ -2,15 +2,21 @@
 // endstops and tilt letter (hal/sim cannot see profiles; drivers sits above both).
 #pragma once
 
+#include "drivers/grbl_streamer.hpp"
 #include "drivers/line_streamer.hpp"
+#include "hal/sim/grbl_board.hpp"
 #include "hal/sim/marlin_board.hpp"
 #include "machine_profiles/profile.hpp"
 
 namespace trunnion::drivers {
 
 hal::sim::BoardConfig simulated_board_config(const profile::MachineProfile& profile);
+// The grblHAL board: the tilt letter and the linear acceleration (grbl has one per axis;
+// ours one for all).
+hal::sim::GrblBoardConfig simulated_grbl_config(const profile::MachineProfile& profile);
 
 // The line streamer for the profile's board: bytes in flight within its receive buffer.
 StreamerConfig streamer_config(const profile::MachineProfile& profile);
+GrblStreamerConfig grbl_streamer_config(const profile::MachineProfile& profile);
 
 }  // namespace trunnion::drivers
