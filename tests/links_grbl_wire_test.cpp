@@ -21,6 +21,7 @@
 #include <thread>
 #include <vector>
 
+#include "child_process.hpp"
 #include "drivers/board_profile.hpp"
 #include "drivers/grbl_session.hpp"
 #include "drivers/grbl_streamer.hpp"
@@ -229,32 +230,6 @@ TEST(LinksGrblWire, EmergencyStopIsCtrlXAheadOfEverything) {
   EXPECT_LT(board.log().size(), commands.size());
 }
 
-// A child process killed and reaped when this goes out of scope.
-class ChildProcess {
- public:
-  explicit ChildProcess(std::vector<std::string> arguments) {
-    pid_ = fork();
-    if (pid_ == 0) {
-      std::vector<char*> argv;
-      for (std::string& a : arguments) argv.push_back(a.data());
-      argv.push_back(nullptr);
-      execv(argv[0], argv.data());
-      _exit(127);
-    }
-  }
-  ~ChildProcess() { stop(); }
-  void stop() {
-    if (pid_ <= 0) return;
-    kill(pid_, SIGTERM);
-    waitpid(pid_, nullptr, 0);
-    pid_ = -1;
-  }
-  bool running() const { return pid_ > 0 && waitpid(pid_, nullptr, WNOHANG) == 0; }
-
- private:
-  pid_t pid_ = -1;
-};
-
 // Over a real pty to `trunnion-simboard --dialect grblhal`: short fast moves, a feed hold
 // (the board stops, status polls keep the stream alive) and a resume; the board's log holds
 // every line once, in order.
@@ -266,12 +241,7 @@ TEST(LinksGrblWire, StreamsToTrunnionSimboardGrblhalWithFeedHold) {
   const std::filesystem::path log = dir / "board.log";
   ChildProcess board(
       {TRUNNION_SIMBOARD, "--pty", link.string(), "--dialect", "grblhal", "--log", log.string()});
-  const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(5);
-  while (!std::filesystem::exists(link) && std::chrono::steady_clock::now() < give_up &&
-         board.running()) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  }
-  ASSERT_TRUE(std::filesystem::exists(link)) << "trunnion-simboard made no pty";
+  ASSERT_TRUE(wait_for_link(link, board)) << "trunnion-simboard made no pty";
 
   std::vector<std::string> commands = {"G90", "G94"};
   for (int i = 0; i < 40; ++i) {

@@ -212,9 +212,9 @@ TEST_F(ServeSocket, JogsStayWithinSoftLimitsAndMove) {
 // Debian's printrun `printcore` (what Pronterface prints with) on the virtual port: connects,
 // streams a file with line numbers and checksums (N-1 M110 first) to the end.
 TEST_F(ServeSocket, PrintcoreStreamsAFileThroughTheVirtualPort) {
-  if (std::system("/usr/bin/python3 -c 'import printrun.printcore' 2>/dev/null") != 0) {
-    GTEST_SKIP() << "printrun is not installed (scripts/setup.sh installs it)";
-  }
+  // scripts/setup.sh installs printrun: without it this is a failure, not a skip.
+  ASSERT_EQ(std::system("/usr/bin/python3 -c 'import printrun.printcore' 2>/dev/null"), 0)
+      << "printrun is not installed (scripts/setup.sh installs it)";
   std::ofstream gcode(scratch.path() / "small.gcode");
   gcode << "G28\nG90\nM83\nG92 E0\n";
   for (int i = 1; i <= 20; ++i) {
