@@ -12,24 +12,6 @@
 #include "machine_profiles/line_numbers.hpp"
 
 namespace trunnion::host {
-namespace {
-
-// The lines a host streams: comments and blank lines stay on the host.
-std::vector<std::string> streamed_lines(const std::string& gcode) {
-  std::vector<std::string> lines;
-  std::istringstream in(gcode);
-  std::string line;
-  while (std::getline(in, line)) {
-    const auto comment = line.find(';');
-    if (comment != std::string::npos) line.erase(comment);
-    while (!line.empty() && (line.back() == ' ' || line.back() == '\r')) line.pop_back();
-    if (!line.empty()) lines.push_back(line);
-  }
-  return lines;
-}
-
-}  // namespace
-
 int simulate_job(const profile::MachineProfile& profile, SimRequest request, std::ostream& out,
                  std::ostream& err) {
   std::optional<std::filesystem::path> temporary;
@@ -52,7 +34,12 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
     std::filesystem::remove(*temporary);
     request.plan.gcode_out.clear();  // the reports say it was not kept
   }
-  const std::vector<std::string> lines = streamed_lines(gcode);
+  drivers::PreparedGcode prepared = drivers::prepare_gcode(gcode);
+  if (!prepared.errors.empty()) {
+    for (const std::string& e : prepared.errors) err << e << '\n';
+    return 1;
+  }
+  const std::vector<std::string> lines = std::move(prepared.commands);
 
   hal::sim::BoardConfig board = drivers::simulated_board_config(profile);
   const unsigned baud = request.baud ? request.baud : profile.board.baud;

@@ -14,6 +14,7 @@
 #include "host/plan_command.hpp"
 #include "host/simulated_rig.hpp"
 #include "machine_profiles/profile.hpp"
+#include "planned_commands.hpp"
 
 namespace trunnion::test {
 using host::SimulatedRig;
@@ -30,22 +31,8 @@ profile::MachineProfile reference_profile() {
 
 // The model_1 plan's commands, planned once per test run.
 const std::vector<std::string>& model_1_commands() {
-  static const std::vector<std::string> commands = [] {
-    const std::filesystem::path out =
-        std::filesystem::temp_directory_path() / "trunnion_links_model_1.gcode";
-    host::PlanRequest request;
-    request.job = kSource + "/examples/model_1/waypoint";
-    request.gcode_out = out;
-    std::ostringstream log, errors;
-    EXPECT_EQ(host::plan_job(reference_profile(), request, log, errors), 0) << errors.str();
-    std::ifstream file(out);
-    std::stringstream text;
-    text << file.rdbuf();
-    std::filesystem::remove(out);
-    drivers::PreparedGcode prepared = drivers::prepare_gcode(text.str());
-    EXPECT_TRUE(prepared.errors.empty());
-    return prepared.commands;
-  }();
+  static const std::vector<std::string> commands = trunnion::testing::planned_commands(
+      reference_profile(), kSource + "/examples/model_1/waypoint");
   return commands;
 }
 

@@ -33,6 +33,7 @@
 #include "hal/sim_link.hpp"
 #include "host/plan_command.hpp"
 #include "machine_profiles/profile.hpp"
+#include "planned_commands.hpp"
 
 namespace trunnion::test {
 namespace {
@@ -51,22 +52,8 @@ profile::MachineProfile grblhal_profile() {
 
 // The native demo job planned for the grblhal profile, once per run.
 const std::vector<std::string>& planned_commands() {
-  static const std::vector<std::string> commands = [] {
-    const std::filesystem::path out = std::filesystem::temp_directory_path() /
-                                      ("trunnion_grbl_plan_" + std::to_string(getpid()) + ".gcode");
-    host::PlanRequest request;
-    request.job = kSource + "/examples/native_demo";
-    request.gcode_out = out;
-    std::ostringstream log, errors;
-    EXPECT_EQ(host::plan_job(grblhal_profile(), request, log, errors), 0) << errors.str();
-    std::ifstream file(out);
-    std::stringstream text;
-    text << file.rdbuf();
-    std::filesystem::remove(out);
-    drivers::PreparedGcode prepared = drivers::prepare_gcode(text.str());
-    EXPECT_TRUE(prepared.errors.empty());
-    return prepared.commands;
-  }();
+  static const std::vector<std::string> commands =
+      trunnion::testing::planned_commands(grblhal_profile(), kSource + "/examples/native_demo");
   return commands;
 }
 

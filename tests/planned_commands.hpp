@@ -1,0 +1,37 @@
+// A job planned for a profile and prepared as a host streams it: what the link tests feed a
+// board.
+#pragma once
+
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "drivers/line_streamer.hpp"
+#include "host/plan_command.hpp"
+#include "machine_profiles/line_numbers.hpp"
+
+namespace trunnion::testing {
+
+inline std::vector<std::string> planned_commands(const profile::MachineProfile& profile,
+                                                 const std::filesystem::path& job) {
+  const std::filesystem::path out =
+      std::filesystem::temp_directory_path() /
+      ("trunnion_planned_" + std::to_string(::getpid()) + "_" + job.filename().string() + ".gcode");
+  host::PlanRequest request;
+  request.job = job;
+  request.gcode_out = out;
+  std::ostringstream log, errors;
+  EXPECT_EQ(host::plan_job(profile, request, log, errors), 0) << errors.str();
+  std::string text;
+  EXPECT_TRUE(read_text_file(out, text));
+  std::filesystem::remove(out);
+  drivers::PreparedGcode prepared = drivers::prepare_gcode(text);
+  EXPECT_TRUE(prepared.errors.empty());
+  return prepared.commands;
+}
+
+}  // namespace trunnion::testing
