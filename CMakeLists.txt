@@ -10,6 +10,16 @@ option(TRUNNION_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanit
 option(TRUNNION_FUZZ "Build the libFuzzer targets (needs clang)" OFF)
 option(TRUNNION_BENCH "Build the benchmarks" ON)
 option(TRUNNION_TESTS "Build the tests" ON)
+option(TRUNNION_CCACHE "Compile through ccache when it is installed" ON)
+
+# A clean clone (CI, a fresh checkout, another worktree) then reuses the objects an earlier
+# build of the same sources made. BASEDIR and NOHASHDIR make the cache key independent of
+# where the clone lives; the price is debug info naming the first clone's build directory.
+find_program(TRUNNION_CCACHE_PROGRAM ccache)
+if(TRUNNION_CCACHE AND TRUNNION_CCACHE_PROGRAM AND NOT CMAKE_CXX_COMPILER_LAUNCHER)
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CMAKE_COMMAND} -E env CCACHE_BASEDIR=${PROJECT_SOURCE_DIR}
+                                  CCACHE_NOHASHDIR=1 ${TRUNNION_CCACHE_PROGRAM})
+endif()
 
 include(cmake/TrunnionTargets.cmake)
 

@@ -19,7 +19,7 @@ ctest --preset asan | tee build/asan/ctest.log
 
 echo "== fuzz targets, ${fuzz_seconds}s each"
 cmake --preset fuzz >/dev/null
-cmake --build --preset fuzz
+cmake --build --preset fuzz --target fuzzers
 for fuzzer in build/fuzz/tests/fuzz/*_fuzz; do
   name=$(basename "$fuzzer" _fuzz)
   work=build/fuzz/corpus/$name

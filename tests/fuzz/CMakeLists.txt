@@ -4,9 +4,22 @@
 set(TRUNNION_FUZZ_TARGETS profile_fuzz numbers_fuzz waypoint_line_fuzz job_manifest_fuzz
   gcode_job_fuzz marlin_reply_fuzz simboard_line_fuzz grbl_reply_fuzz grbl_board_fuzz
   tet_mesh_fuzz api_request_fuzz host_line_fuzz)
-# Targets that need less than the whole host (so the fuzz preset builds them quickly).
+# The lowest library each parser lives in, so the fuzz preset compiles only what it fuzzes.
+set(TRUNNION_FUZZ_LIBS_profile_fuzz trunnion_profiles)
+set(TRUNNION_FUZZ_LIBS_numbers_fuzz trunnion_profiles)
+set(TRUNNION_FUZZ_LIBS_waypoint_line_fuzz trunnion_planner)
+set(TRUNNION_FUZZ_LIBS_job_manifest_fuzz trunnion_planner)
+set(TRUNNION_FUZZ_LIBS_gcode_job_fuzz trunnion_planner)
+set(TRUNNION_FUZZ_LIBS_tet_mesh_fuzz trunnion_planner)
+set(TRUNNION_FUZZ_LIBS_marlin_reply_fuzz trunnion_drivers)
+set(TRUNNION_FUZZ_LIBS_grbl_reply_fuzz trunnion_drivers)
+set(TRUNNION_FUZZ_LIBS_simboard_line_fuzz trunnion_hal_sim)
 set(TRUNNION_FUZZ_LIBS_grbl_board_fuzz trunnion_hal_sim)
 
+if(TRUNNION_FUZZ)
+  # `cmake --build --preset fuzz --target fuzzers` builds the fuzz targets and nothing else.
+  add_custom_target(fuzzers DEPENDS ${TRUNNION_FUZZ_TARGETS})
+endif()
 foreach(target ${TRUNNION_FUZZ_TARGETS})
   string(REPLACE "_fuzz" "" corpus ${target})
   if(TRUNNION_FUZZ)
