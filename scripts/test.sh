@@ -20,13 +20,24 @@ ctest --preset asan | tee build/asan/ctest.log
 echo "== fuzz targets, ${fuzz_seconds}s each"
 cmake --preset fuzz >/dev/null
 cmake --build --preset fuzz --target fuzzers
-for fuzzer in build/fuzz/tests/fuzz/*_fuzz; do
-  name=$(basename "$fuzzer" _fuzz)
-  work=build/fuzz/corpus/$name
+# Two at a time, one a core; each writes its own log, read back in order once the pair ends.
+fuzz_one() {
+  local name=$1 work=build/fuzz/corpus/$1
   mkdir -p "$work"
-  "$fuzzer" -max_total_time="$fuzz_seconds" -print_final_stats=1 "$work" "tests/fuzz/corpus/$name" 2>build/fuzz/$name.log \
-    || { tail -50 build/fuzz/$name.log; echo "fuzz target $name failed"; exit 1; }
-  echo "fuzz $name: $(sed -n 's/^stat::number_of_executed_units: *//p' build/fuzz/$name.log) inputs in ${fuzz_seconds}s, no crash"
+  "build/fuzz/tests/fuzz/${name}_fuzz" -max_total_time="$fuzz_seconds" -print_final_stats=1 \
+    "$work" "tests/fuzz/corpus/$name" 2>"build/fuzz/$name.log"
+}
+names=()
+for fuzzer in build/fuzz/tests/fuzz/*_fuzz; do names+=("$(basename "$fuzzer" _fuzz)"); done
+for ((i = 0; i < ${#names[@]}; i += 2)); do
+  pair=("${names[@]:i:2}")
+  pids=()
+  for name in "${pair[@]}"; do fuzz_one "$name" & pids+=($!); done
+  for j in "${!pair[@]}"; do
+    name=${pair[j]}
+    wait "${pids[j]}" || { tail -50 "build/fuzz/$name.log"; echo "fuzz target $name failed"; exit 1; }
+    echo "fuzz $name: $(sed -n 's/^stat::number_of_executed_units: *//p' "build/fuzz/$name.log") inputs in ${fuzz_seconds}s, no crash"
+  done
 done
 fuzzers=$(ls build/fuzz/tests/fuzz/*_fuzz | wc -l)
 ran=$(cat build/release/ctest.log build/asan/ctest.log | sed -n 's/.*tests passed, 0 tests failed out of \([0-9]*\)$/\1/p' | awk '{ n += $1 } END { print n + 0 }')
