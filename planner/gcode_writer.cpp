@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <charconv>
 #include <cmath>
 #include <numbers>
 
@@ -24,13 +25,31 @@ int tool_number(Tool tool) {
 
 }  // namespace
 
-std::string format_number(double value, int decimals) {
-  std::string text = fmt::format("{:.{}f}", value, decimals);
-  if (text.find('.') != std::string::npos) {
-    while (text.back() == '0') text.pop_back();
-    if (text.back() == '.') text.pop_back();
+void append_number(std::string& out, double value, int decimals) {
+  // Fixed notation, exactly rounded (as fmt's and printf's); into a stack buffer, so a reused
+  // `out` allocates nothing. Values too long for it (1e300) go through fmt.
+  char buffer[64];
+  const auto result =
+      std::to_chars(buffer, buffer + sizeof buffer, value, std::chars_format::fixed, decimals);
+  std::string_view text;
+  std::string long_text;
+  if (result.ec == std::errc()) {
+    text = std::string_view(buffer, static_cast<std::size_t>(result.ptr - buffer));
+  } else {
+    long_text = fmt::format("{:.{}f}", value, decimals);
+    text = long_text;
+  }
+  if (text.find('.') != std::string_view::npos) {
+    while (text.back() == '0') text.remove_suffix(1);
+    if (text.back() == '.') text.remove_suffix(1);
   }
   if (text == "-0") text = "0";
+  out += text;
+}
+
+std::string format_number(double value, int decimals) {
+  std::string text;
+  append_number(text, value, decimals);
   return text;
 }
 
@@ -40,8 +59,9 @@ GcodeWriter::GcodeWriter(const profile::MachineProfile& profile, std::ostream& o
       inverse_time_(profile.board.dialect != profile::Dialect::marlin),
       tilt_letter_(profile::tilt_letter(profile)) {}
 
-void GcodeWriter::line(const std::string& text) {
-  out_ << text << '\n';
+void GcodeWriter::line(std::string_view text) {
+  out_.write(text.data(), static_cast<std::streamsize>(text.size()));
+  out_.put('\n');
   ++lines_;
 }
 
@@ -88,8 +108,10 @@ void GcodeWriter::move(const Move& m) {
                                         rounded(m.end.tilt_rad / kDegree, kAngleDecimals),
                                         rounded(m.end.c_rad / kDegree, kAngleDecimals)};
   const char letters[5] = {'X', 'Y', 'Z', tilt_letter_, 'C'};
-  // G1 for travel too: a rapid (G0) would ignore the planned duration.
-  std::string text = "G1";
+  // G1 for travel too: a rapid (G0) would ignore the planned duration. The line is built in
+  // one reused buffer: no allocation per move.
+  std::string& text = text_;
+  text.assign("G1");
   double linear2 = 0.0;
   std::array<double, 5> deltas{};
   double angular2 = 0.0;
@@ -99,22 +121,27 @@ void GcodeWriter::move(const Move& m) {
     const double delta = last_[k] ? target[k] - *last_[k] : 0.0;
     deltas[k] = delta;
     (k < 3 ? linear2 : angular2) += delta * delta;
-    text += fmt::format(" {}{}", letters[k],
-                        format_number(target[k], k < 3 ? kLinearDecimals : kAngleDecimals));
+    text += ' ';
+    text += letters[k];
+    append_number(text, target[k], k < 3 ? kLinearDecimals : kAngleDecimals);
     last_[k] = target[k];
     changed = true;
   }
   const double e = rounded(m.extrusion_mm, kExtrusionDecimals);
-  if (e != 0.0) text += " E" + format_number(e, kExtrusionDecimals);
+  if (e != 0.0) {
+    text += " E";
+    append_number(text, e, kExtrusionDecimals);
+  }
   if (!changed && e == 0.0) return;  // nothing for the board to do
 
   // The board must take m.duration_s; in inverse time mode every G1 carries its F. A move
   // from an unknown position (the first one, after homing) has no planned duration: it
   // runs at the travel feed in units-per-minute mode.
   if (m.duration_s <= 0.0) {
-    const std::string feed = " F" + format_number(profile_.feeds.travel_mm_s * 60.0, 2);
+    text += " F";
+    append_number(text, profile_.feeds.travel_mm_s * 60.0, 2);
     if (inverse_time_) line("G94");
-    line(text + feed);
+    line(text);
     if (inverse_time_) line("G93");
     return;
   }
@@ -132,13 +159,14 @@ void GcodeWriter::move(const Move& m) {
     const double scale = std::pow(10.0, decimals);
     return std::floor(value * scale) / scale;
   };
+  text += " F";
   if (inverse_time_) {
-    text += " F" + format_number(floored(1.0 / minutes, 4), 4);
+    append_number(text, floored(1.0 / minutes, 4), 4);
   } else {
     const double length = linear2 > 0.0    ? std::sqrt(linear2)
                           : angular2 > 0.0 ? std::sqrt(angular2)
                                            : std::abs(e);
-    text += " F" + format_number(floored(length / minutes, 2), 2);
+    append_number(text, floored(length / minutes, 2), 2);
   }
   line(text);
 }

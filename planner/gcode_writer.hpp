@@ -8,6 +8,7 @@
 #include <optional>
 #include <ostream>
 #include <string>
+#include <string_view>
 
 #include "machine_profiles/profile.hpp"
 #include "planner/plan.hpp"
@@ -26,7 +27,7 @@ class GcodeWriter final : public MoveSink {
   std::uint64_t lines() const { return lines_; }
 
  private:
-  void line(const std::string& text);
+  void line(std::string_view text);
   void tool_change(Tool tool);
 
   const profile::MachineProfile& profile_;
@@ -38,9 +39,12 @@ class GcodeWriter final : public MoveSink {
   std::array<std::optional<double>, 5> last_;
   std::optional<Tool> tool_;
   std::uint64_t lines_ = 0;
+  std::string text_;  // the move being written, reused
 };
 
 // Number formatting of the output: fixed decimals, trailing zeros and point trimmed.
 std::string format_number(double value, int decimals);
+// The same, appended to `out` (no allocation once `out` has room).
+void append_number(std::string& out, double value, int decimals);
 
 }  // namespace trunnion::planner
