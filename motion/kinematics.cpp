@@ -78,6 +78,10 @@ Vector3d realised_axis(const MachineGeometry& g, double tilt_rad, double c_rad) 
 }
 
 ToolPose forward(const MachineGeometry& g, const JointPosition& joints) {
+  return ToolPose{forward_tip(g, joints), realised_axis(g, joints.tilt_rad, joints.c_rad)};
+}
+
+Vector3d forward_tip(const MachineGeometry& g, const JointPosition& joints) {
   const double tilt = tilt_angle(g, joints.tilt_rad);
   const double c = c_angle(g, joints.c_rad);
   Vector3d table_point = joints.linear_mm;
@@ -100,7 +104,7 @@ ToolPose forward(const MachineGeometry& g, const JointPosition& joints) {
     case KinematicsType::cartesian:
       break;
   }
-  return ToolPose{table_point - g.part_origin_mm, realised_axis(g, joints.tilt_rad, joints.c_rad)};
+  return table_point - g.part_origin_mm;
 }
 
 Vector3d linear_joints_for_tip(const MachineGeometry& g, const Vector3d& tip_mm, double tilt_rad,

@@ -74,6 +74,10 @@ struct InverseSolution {
 
 ToolPose forward(const MachineGeometry& geometry, const JointPosition& joints);
 
+// forward(...).tip_mm alone, computed the same way (bit for bit), without the axis: half the
+// trigonometry, for callers that only check where the tip goes (the planner's subdivision).
+Eigen::Vector3d forward_tip(const MachineGeometry& geometry, const JointPosition& joints);
+
 InverseSolution inverse(const MachineGeometry& geometry, const ToolPose& pose,
                         const InverseOptions& options = {});
 

@@ -32,12 +32,14 @@ JointPosition lerp(const JointPosition& a, const JointPosition& b, double s) {
           a.c_rad + s * (b.c_rad - a.c_rad)};
 }
 
+std::uint64_t grid_coordinate(double v, double cell) {
+  return static_cast<std::uint64_t>(static_cast<std::int64_t>(std::floor(v / cell)) + (1 << 20)) &
+         0x1FFFFF;
+}
+
 std::uint64_t grid_key(const Vector3d& p, double cell) {
-  const auto q = [cell](double v) {
-    return static_cast<std::uint64_t>(static_cast<std::int64_t>(std::floor(v / cell)) + (1 << 20)) &
-           0x1FFFFF;
-  };
-  return (q(p.x()) << 42) | (q(p.y()) << 21) | q(p.z());
+  return (grid_coordinate(p.x(), cell) << 42) | (grid_coordinate(p.y(), cell) << 21) |
+         grid_coordinate(p.z(), cell);
 }
 
 const profile::Extruder& extruder_of(const profile::MachineProfile& p, Tool tool) {
@@ -94,7 +96,7 @@ Vector3d Planner::tool_tip(const JointPosition& joints) const {
   if (tool_ == Tool::support && profile_.support_extruder) {
     model_nozzle.linear_mm += profile_.support_extruder->offset_mm;
   }
-  return motion::forward(profile_.geometry, model_nozzle).tip_mm;
+  return motion::forward_tip(profile_.geometry, model_nozzle);
 }
 
 void Planner::emit(Move move) {
@@ -268,15 +270,19 @@ double Planner::bead_height(const Vector3d& point) const {
       nearest2 = std::min(nearest2, (it->second - point).squaredNorm());
     }
   };
-  for (int dx = -1; dx <= 1; ++dx) {
-    for (int dy = -1; dy <= 1; ++dy) {
+  // The keys of the 27 cells around the point, each axis' three quantised coordinates
+  // computed once (a key's fields are independent: the same values as grid_key of the
+  // shifted point, cell boundaries included).
+  std::array<std::array<std::uint64_t, 3>, 3> q{};
+  for (int k = 0; k < 3; ++k) {
+    for (int d = -1; d <= 1; ++d) q[k][d + 1] = grid_coordinate(point[k] + cell * d, cell);
+  }
+  for (int dx = 0; dx < 3; ++dx) {
+    for (int dy = 0; dy < 3; ++dy) {
       // z has the low bits of the key, so the three cells along z are usually three
-      // consecutive keys: one search, not three. (The keys are computed as before, from the
-      // shifted point, so a point on a cell boundary lands where it always did.)
-      const std::array<std::uint64_t, 3> keys = {
-          grid_key(point + cell * Vector3d(dx, dy, -1.0), cell),
-          grid_key(point + cell * Vector3d(dx, dy, 0.0), cell),
-          grid_key(point + cell * Vector3d(dx, dy, 1.0), cell)};
+      // consecutive keys: one search, not three.
+      const std::uint64_t xy = (q[0][dx] << 42) | (q[1][dy] << 21);
+      const std::array<std::uint64_t, 3> keys = {xy | q[2][0], xy | q[2][1], xy | q[2][2]};
       if (keys[0] <= keys[1] && keys[1] <= keys[2] && keys[2] - keys[0] <= 2) {
         scan(keys[0], keys[2]);
         continue;
