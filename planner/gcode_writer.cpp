@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <array>
 #include <charconv>
 #include <cmath>
 #include <numbers>
@@ -25,7 +26,55 @@ int tool_number(Tool tool) {
 
 }  // namespace
 
+namespace {
+
+// The fast case of append_number: a value that is already a whole number of 10^-decimals
+// (every word the writer rounds or floors to its decimals first), of a size where a double's
+// error is far below half the last digit. Its exactly rounded fixed notation is then the
+// integer k = value * 10^decimals with the point put in, which this writes without the
+// general conversion (std::to_chars with a precision took 170 ns a number, a sixth of the
+// writer's time). False, with nothing written, for any other value.
+bool append_whole_decimals(std::string& out, double value, int decimals) {
+  static constexpr std::array<double, 7> kScale = {1.0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6};
+  if (decimals < 0 || decimals >= static_cast<int>(kScale.size()) || !(std::abs(value) < 1e9)) {
+    return false;
+  }
+  const double scale = kScale[static_cast<std::size_t>(decimals)];
+  const long long k = std::llround(value * scale);
+  if (static_cast<double>(k) / scale != value) return false;
+  if (k == 0) {
+    out += '0';  // also for -0 and what rounds to it, as the general path trims "-0"
+    return true;
+  }
+  char digits[32];
+  char* end = digits + sizeof digits;
+  char* p = end;
+  unsigned long long magnitude =
+      k < 0 ? static_cast<unsigned long long>(-k) : static_cast<unsigned long long>(k);
+  // The fraction, trailing zeros dropped, then the point, then the whole part.
+  int fraction = decimals;
+  while (fraction > 0 && magnitude % 10 == 0) {
+    magnitude /= 10;
+    --fraction;
+  }
+  for (; fraction > 0; --fraction) {
+    *--p = static_cast<char>('0' + magnitude % 10);
+    magnitude /= 10;
+  }
+  if (p != end) *--p = '.';
+  do {
+    *--p = static_cast<char>('0' + magnitude % 10);
+    magnitude /= 10;
+  } while (magnitude != 0);
+  if (k < 0) *--p = '-';
+  out.append(p, end);
+  return true;
+}
+
+}  // namespace
+
 void append_number(std::string& out, double value, int decimals) {
+  if (append_whole_decimals(out, value, decimals)) return;
   // Fixed notation, exactly rounded (as fmt's and printf's); into a stack buffer, so a reused
   // `out` allocates nothing. Values too long for it (1e300) go through fmt.
   char buffer[64];

@@ -5,8 +5,13 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <numbers>
+#include <random>
+#include <string>
+#include <vector>
 
+#include "planner/gcode_writer.hpp"
 #include "shipped_profile.hpp"
 
 namespace trunnion::planner {
@@ -238,3 +243,39 @@ TEST(Planner, AHeadCollisionNoAxisClearsFailsWithItsLine) {
 
 }  // namespace
 }  // namespace trunnion::planner
+
+// The G-code words: exactly rounded fixed notation (printf's), trailing zeros and point
+// trimmed, never "-0"; the writer's fast path for whole numbers of the last digit must give
+// the same text as the general one on every value, rounded first or not.
+TEST(GcodeWriter, NumbersAreExactlyRoundedFixedNotationTrimmed) {
+  const auto reference = [](double v, int decimals) {
+    char text[400];
+    std::snprintf(text, sizeof text, "%.*f", decimals, v);
+    std::string s = text;
+    if (s.find('.') != std::string::npos) {
+      while (s.back() == '0') s.pop_back();
+      if (s.back() == '.') s.pop_back();
+    }
+    return s == "-0" ? std::string("0") : s;
+  };
+  std::mt19937_64 random(4);
+  std::uniform_real_distribution<double> wide(-2000.0, 2000.0);
+  std::vector<double> values = {
+      0.0,    -0.0,   1.0,      -1.0,   0.5,   0.0005, -0.0005,
+      1.0005, 2.675,  123.4565, 1e-9,   -1e-9, 1e8,    -999999999.0,
+      1e9,    1.5e12, 1e300,    -1e300, 0.1,   0.2,    0.30000000000000004};
+  for (int i = 0; i < 20000; ++i) values.push_back(wide(random));
+  for (int decimals = 0; decimals <= 6; ++decimals) {
+    const double scale = std::pow(10.0, decimals);
+    for (const double v : values) {
+      EXPECT_EQ(trunnion::planner::format_number(v, decimals), reference(v, decimals))
+          << v << " " << decimals;
+      const double rounded = std::round(v * scale) / scale;  // as the writer rounds its words
+      EXPECT_EQ(trunnion::planner::format_number(rounded, decimals), reference(rounded, decimals))
+          << rounded << " " << decimals;
+      const double floored = std::floor(v * scale) / scale;  // as it floors F
+      EXPECT_EQ(trunnion::planner::format_number(floored, decimals), reference(floored, decimals))
+          << floored << " " << decimals;
+    }
+  }
+}
