@@ -4,6 +4,7 @@
 
 #include <charconv>
 #include <cmath>
+#include <cstdint>
 #include <fstream>
 #include <iterator>
 #include <limits>
@@ -30,10 +31,48 @@ std::optional<std::string_view> next_field(std::string_view line, std::size_t& p
   return line.substr(i, end - i);
 }
 
+namespace {
+
+// Plain decimals ("-12.3456", "7", ".5"), the bulk of every job file, without the general
+// conversion (std::from_chars for double took about 250 ns a number here, ~10% of planning a
+// waypoint job). When the digits, as an integer w, are at most 2^53 and there are at most 22
+// after the point, w and 10^k are exact doubles and one IEEE division rounds w / 10^k
+// correctly: the same double from_chars gives (Clinger's fast path). Anything else (an
+// exponent, more digits, nan, a stray character) is left to from_chars: nullopt here.
+std::optional<double> parse_plain_decimal(std::string_view text) {
+  static constexpr double kPowers[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
+                                       1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
+                                       1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
+  std::size_t i = 0;
+  const bool negative = !text.empty() && text[0] == '-';
+  if (negative) ++i;
+  std::uint64_t w = 0;
+  int digits = 0, fraction = 0;
+  bool point = false;
+  for (; i < text.size(); ++i) {
+    const char c = text[i];
+    if (c >= '0' && c <= '9') {
+      if (++digits > 19) return std::nullopt;  // w could overflow
+      w = w * 10 + static_cast<std::uint64_t>(c - '0');
+      if (point) ++fraction;
+    } else if (c == '.' && !point) {
+      point = true;
+    } else {
+      return std::nullopt;
+    }
+  }
+  if (digits == 0 || w > (std::uint64_t{1} << 53) || fraction > 22) return std::nullopt;
+  const double value = static_cast<double>(w) / kPowers[fraction];
+  return negative ? -value : value;
+}
+
+}  // namespace
+
 std::optional<double> parse_number(std::string_view field, NonFinite non_finite) {
   // from_chars does not take a leading '+', which people write.
   const std::string_view digits = !field.empty() && field.front() == '+' ? field.substr(1) : field;
   if (digits.empty()) return std::nullopt;
+  if (const auto plain = parse_plain_decimal(digits)) return plain;
   double value = 0.0;
   const auto [ptr, ec] = std::from_chars(digits.data(), digits.data() + digits.size(), value);
   if (ptr != digits.data() + digits.size()) return std::nullopt;

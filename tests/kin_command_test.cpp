@@ -2,7 +2,12 @@
 
 #include <gtest/gtest.h>
 
+#include <charconv>
+#include <cstring>
+#include <random>
 #include <sstream>
+#include <string>
+#include <vector>
 
 #include "machine_profiles/line_numbers.hpp"
 #include "shipped_profile.hpp"
@@ -73,6 +78,62 @@ TEST(LineNumbers, ParsesExactlyTheCountAsked) {
   EXPECT_EQ(parse_numbers("1 2 +", v), "'+' is not a finite number");
   EXPECT_TRUE(is_blank_or_comment("   # note"));
   EXPECT_FALSE(is_blank_or_comment(" 1 # note"));
+}
+
+// Plain decimals take a fast path in parse_number; it must give the very double from_chars
+// gives (correctly rounded), for every length of digits, and leave the rest to from_chars.
+TEST(LineNumbers, PlainDecimalsParseToTheDoubleFromCharsGives) {
+  std::mt19937_64 random(7);
+  const auto from_chars = [](const std::string& text) {
+    double v = 0.0;
+    const char* begin = text[0] == '+' ? text.data() + 1 : text.data();
+    const auto r = std::from_chars(begin, text.data() + text.size(), v);
+    EXPECT_EQ(r.ptr, text.data() + text.size()) << text;
+    return v;
+  };
+  std::vector<std::string> cases = {"0",
+                                    "-0",
+                                    "0.0",
+                                    "-0.000",
+                                    "7",
+                                    "007",
+                                    "1.",
+                                    ".5",
+                                    "-.5",
+                                    "+2.5",
+                                    "+-2.5",
+                                    "0.1",
+                                    "0.3",
+                                    "2.675",
+                                    "9007199254740992",
+                                    "9007199254740993",
+                                    "123456789012345678",
+                                    "0.1234567890123456789",
+                                    "1.0000000000000000000000001",
+                                    "-12.345678901234567890123"};
+  for (int i = 0; i < 20000; ++i) {
+    // 1 to 20 digits, the point anywhere (or nowhere), either sign.
+    const int digits = 1 + static_cast<int>(random() % 20);
+    std::string text = random() % 2 ? "-" : "";
+    const int point = static_cast<int>(random() % static_cast<unsigned>(digits + 1));
+    for (int d = 0; d < digits; ++d) {
+      if (d == point && random() % 4 != 0) text += '.';
+      text += static_cast<char>('0' + random() % 10);
+    }
+    cases.push_back(text);
+  }
+  for (const std::string& text : cases) {
+    const auto parsed = parse_number(text);
+    ASSERT_TRUE(parsed.has_value()) << text;
+    const double expected = from_chars(text);
+    EXPECT_EQ(std::memcmp(&*parsed, &expected, sizeof expected), 0)
+        << text << ": " << *parsed << " vs " << expected;
+  }
+  for (const char* bad : {"", "-", ".", "+", "1.2.3", "1-", "--1", "1e", "0x10", "1 2"}) {
+    EXPECT_FALSE(parse_number(bad).has_value()) << bad;
+  }
+  EXPECT_EQ(parse_number("1e3"), 1000.0);  // not plain: from_chars
+  EXPECT_EQ(parse_number("-2.5E-1"), -0.25);
 }
 
 }  // namespace
