@@ -6,6 +6,11 @@
 namespace trunnion::drivers {
 
 hal::sim::BoardConfig simulated_board_config(const profile::MachineProfile& profile) {
+  return simulated_board_config(profile, profile.board.dialect);
+}
+
+hal::sim::BoardConfig simulated_board_config(const profile::MachineProfile& profile,
+                                             profile::Dialect dialect) {
   constexpr double kDegree = 180.0 / std::numbers::pi;
   hal::sim::BoardConfig config;
   config.tilt_letter = profile::tilt_letter(profile);
@@ -35,13 +40,19 @@ hal::sim::BoardConfig simulated_board_config(const profile::MachineProfile& prof
   if (rotary && rotary_accel > 0.0) config.rotary_acceleration_deg_s2 = rotary_accel;
   config.extruders = profile.support_extruder ? 2 : 1;
   config.rx_buffer_bytes = profile.board.rx_buffer_bytes;
+  if (dialect == profile::Dialect::reprapfirmware) return hal::sim::reprapfirmware_board(config);
   return config;
 }
 
 StreamerConfig streamer_config(const profile::MachineProfile& profile) {
+  return streamer_config(profile, profile.board.dialect);
+}
+
+StreamerConfig streamer_config(const profile::MachineProfile& profile, profile::Dialect dialect) {
   StreamerConfig config;
   // A ring buffer keeps one byte free; what overflows it is lost and costs a resend.
   config.receive_buffer_bytes = profile.board.rx_buffer_bytes - 1;
+  if (dialect == profile::Dialect::reprapfirmware) return reprapfirmware_streamer(config);
   return config;
 }
 

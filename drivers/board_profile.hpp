@@ -10,13 +10,17 @@
 
 namespace trunnion::drivers {
 
+// The line-protocol board (Marlin, or RepRapFirmware where the dialect says so).
 hal::sim::BoardConfig simulated_board_config(const profile::MachineProfile& profile);
+hal::sim::BoardConfig simulated_board_config(const profile::MachineProfile& profile,
+                                             profile::Dialect dialect);
 // The grblHAL board: the tilt letter and the linear acceleration (grbl has one per axis;
 // ours one for all).
 hal::sim::GrblBoardConfig simulated_grbl_config(const profile::MachineProfile& profile);
 
 // The line streamer for the profile's board: bytes in flight within its receive buffer.
 StreamerConfig streamer_config(const profile::MachineProfile& profile);
+StreamerConfig streamer_config(const profile::MachineProfile& profile, profile::Dialect dialect);
 GrblStreamerConfig grbl_streamer_config(const profile::MachineProfile& profile);
 
 }  // namespace trunnion::drivers

@@ -5,9 +5,25 @@
 #include <algorithm>
 
 #include "drivers/marlin_reply.hpp"
+#include "hal/sim/gcode_words.hpp"
 #include "machine_profiles/line_numbers.hpp"
 
 namespace trunnion::drivers {
+namespace {
+
+// Commands during which RepRapFirmware stays silent for long: heating waits, homing, dwells,
+// waits for the moves, tool changes.
+bool command_waits(std::string_view command) {
+  const hal::sim::Words words = hal::sim::parse_words(command);
+  if (words.letter == 'T') return true;
+  if (words.letter == 'G') return words.code == 28 || words.code == 4;
+  if (words.letter == 'M') {
+    return words.code == 109 || words.code == 190 || words.code == 116 || words.code == 400;
+  }
+  return false;
+}
+
+}  // namespace
 
 int line_checksum(std::string_view bytes) {
   int sum = 0;
@@ -18,6 +34,23 @@ int line_checksum(std::string_view bytes) {
 std::string numbered_line(long number, std::string_view command) {
   std::string line = fmt::format("N{} {}", number, command);
   return fmt::format("{}*{}", line, line_checksum(line));
+}
+
+std::string numbered_line_crc(long number, std::string_view command) {
+  std::string line = fmt::format("N{} {}", number, command);
+  return fmt::format("{}*{:05}", line, hal::sim::line_crc16(line));
+}
+
+StreamerConfig reprapfirmware_streamer(StreamerConfig base) {
+  base.protocol = LineProtocol::reprapfirmware;
+  // RepRapFirmware never asks for a line again and does not check line numbers: a line it
+  // drops (bad CRC) is noticed only by its missing ok, and only with one line in flight is
+  // it known which line that was.
+  base.window = 1;
+  // The poke is a numbered line with its CRC, dropped like any other when a byte of it is
+  // corrupted: give a board on a noisy line more of them before calling it dead.
+  base.max_pokes = std::max(base.max_pokes, 10);
+  return base;
 }
 
 PreparedGcode prepare_gcode(std::string_view text, std::size_t max_line_length) {
@@ -48,9 +81,16 @@ LineStreamer::LineStreamer(std::vector<std::string> commands, StreamerConfig con
     : config_(config) {
   // Line 0 is `M110`: Marlin takes an M110 line whatever its number and continues from it,
   // so the stream starts cleanly after any earlier session.
+  // RepRapFirmware ignores M110 (it checks no line numbers); its line 0 is `M575 P0 S6`
+  // instead: from then on its USB channel drops every line without a good CRC, where by
+  // default a line whose N or '*' was corrupted would run unchecked.
   commands_.reserve(commands.size() + 1);
-  commands_.emplace_back("M110");
+  commands_.emplace_back(rrf() ? "M575 P0 S6" : "M110");
   for (std::string& command : commands) commands_.push_back(std::move(command));
+}
+
+std::string LineStreamer::format_line(long number, std::string_view command) const {
+  return rrf() ? numbered_line_crc(number, command) : numbered_line(number, command);
 }
 
 void LineStreamer::fail(std::string message) {
@@ -124,8 +164,10 @@ std::string LineStreamer::next_bytes(Seconds now) {
     }
     // The leading newline ends a half line on the board (one cut short by a discarded output
     // buffer, or whose newline was corrupted), so the emergency parser sees M112 at a start.
-    stats_.bytes_sent += 6;
-    return "\nM112\n";
+    // RepRapFirmware (after M575 S6) takes no line without its CRC, M112 included.
+    const std::string bytes = rrf() ? "\n" + numbered_line_crc(0, "M112") + "\n" : "\nM112\n";
+    stats_.bytes_sent += bytes.size();
+    return bytes;
   }
   if (state_ != StreamState::streaming || holding_) return {};
   std::string bytes;
@@ -133,7 +175,7 @@ std::string LineStreamer::next_bytes(Seconds now) {
     poke_due_ = false;
     // The leading newline ends whatever half line the board holds (a line whose newline
     // was corrupted), so the poke is read on its own; Marlin skips empty lines.
-    bytes = "\nM105\n";
+    bytes = rrf() ? "\n" + numbered_line_crc(0, "M105") + "\n" : "\nM105\n";
     in_flight_.push_back({-1, bytes.size()});
     in_flight_bytes_ += bytes.size();
     ++stats_.pokes;
@@ -148,8 +190,7 @@ std::string LineStreamer::next_bytes(Seconds now) {
   long limit = confirmed_ < 0 ? 1 : static_cast<long>(commands_.size());
   if (paused_) limit = std::min(limit, high_water_);  // resends only
   while (next_ < limit) {
-    const std::string line =
-        numbered_line(next_, commands_[static_cast<std::size_t>(next_)]) + '\n';
+    const std::string line = format_line(next_, commands_[static_cast<std::size_t>(next_)]) + '\n';
     if (!window_open(line.size())) break;
     bytes += line;
     in_flight_.push_back({next_, line.size()});
@@ -184,6 +225,15 @@ void LineStreamer::poke_answered() {
 
 void LineStreamer::on_ok(const MarlinReply& reply) {
   ++stats_.oks;
+  if (rrf() && reply.temperatures && !poke_in_flight()) {
+    // Counting oks, an `ok T:` is a poke's answer: a board busy through two timeouts reads
+    // both pokes, and the first answer settled them all. Taken for the line in flight it
+    // would confirm a line the board never ran. (Unless that line is an M105 itself.)
+    const bool m105_in_flight =
+        !in_flight_.empty() && in_flight_.front().number >= 0 &&
+        commands_[static_cast<std::size_t>(in_flight_.front().number)].rfind("M105", 0) == 0;
+    if (!m105_in_flight) return;
+  }
   if (!in_flight_.empty() && (reply.temperatures || in_flight_.front().number < 0) &&
       poke_in_flight()) {
     // The answer to M105 (or, its bytes garbled on the way, some other ok in its place).
@@ -306,6 +356,10 @@ std::optional<Seconds> LineStreamer::deadline() const {
   if (state_ != StreamState::streaming || holding_) return std::nullopt;
   const bool awaiting = !in_flight_.empty() || confirmed_ + 1 < next_;
   if (!awaiting) return std::nullopt;
+  if (rrf() && !in_flight_.empty() && in_flight_.front().number >= 0 &&
+      command_waits(commands_[static_cast<std::size_t>(in_flight_.front().number)])) {
+    return last_activity_ + std::max(config_.reply_timeout_s, config_.waiting_reply_timeout_s);
+  }
   return last_activity_ + config_.reply_timeout_s;
 }
 

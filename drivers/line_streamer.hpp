@@ -23,21 +23,41 @@ struct PreparedGcode {
   std::vector<std::size_t> source_lines;  // 1-based, per command
   std::vector<std::string> errors;
 };
-PreparedGcode prepare_gcode(std::string_view text, std::size_t max_line_length = 95);
+// Longest numbered line each firmware takes: Marlin's MAX_CMD_SIZE (96 with the terminator);
+// RepRapFirmware takes 255 characters of command (MaxGCodeLength with the terminator), its N
+// and checksum not counted: 255 for the whole numbered line is stricter than it needs.
+inline constexpr std::size_t kMarlinMaxLine = 95;
+inline constexpr std::size_t kReprapfirmwareMaxLine = 255;
+PreparedGcode prepare_gcode(std::string_view text, std::size_t max_line_length = kMarlinMaxLine);
 
 // `N<number> <command>*<checksum>`: the checksum is the XOR of every byte before '*'.
 std::string numbered_line(long number, std::string_view command);
 int line_checksum(std::string_view bytes);
+// `N<number> <command>*<crc>`: RepRapFirmware 3's CRC-16 of every byte before '*', always
+// five digits (StringParser::LineFinished() takes five digits as a CRC).
+std::string numbered_line_crc(long number, std::string_view command);
+
+// The line protocol of the board: Marlin's (resend requests, duplicates dropped, XOR
+// checksums) or RepRapFirmware's (bad lines dropped silently, no line-number check, CRC-16).
+enum class LineProtocol { marlin, reprapfirmware };
 
 struct StreamerConfig {
-  std::size_t window = 4;  // lines in flight: Marlin's BUFSIZE
+  LineProtocol protocol = LineProtocol::marlin;
+  std::size_t window = 4;  // lines in flight: Marlin's BUFSIZE (RepRapFirmware: 1)
   // Bytes in flight: what the board's serial buffer holds while its command buffer is full
   // (Marlin's RX_BUFFER_SIZE: 128 on AVR boards, 256 or more on 32-bit ones; a ring buffer
   // keeps one byte free).
   std::size_t receive_buffer_bytes = 255;
   Seconds reply_timeout_s = 5.0;  // silence that makes the streamer poke
   int max_pokes = 3;              // unanswered pokes in a row before it gives up
+  // RepRapFirmware sends nothing while a command waits (no `busy:`), and reads no poke until
+  // it is done: the silence allowed while the line in flight is one that waits (M109, M190,
+  // M116, G28, G4, M400, T).
+  Seconds waiting_reply_timeout_s = 600.0;
 };
+
+// The streamer for a RepRapFirmware board: one line in flight, CRC-16, the rest of `base`.
+StreamerConfig reprapfirmware_streamer(StreamerConfig base = {});
 
 struct StreamerStatistics {
   std::uint64_t lines_sent = 0;    // transmissions of numbered lines, resends included
@@ -113,6 +133,8 @@ class LineStreamer {
   bool poke_in_flight() const;
   void poke_answered();
   void confirm(long number);
+  std::string format_line(long number, std::string_view command) const;
+  bool rrf() const { return config_.protocol == LineProtocol::reprapfirmware; }
 
   std::vector<std::string> commands_;  // [0] is the M110 that sets the line number
   StreamerConfig config_;

@@ -79,6 +79,12 @@ MarlinReply parse_marlin_reply(std::string_view line) {
                    contains(text, "kill()") || contains(text, "Killed");
     return reply;
   }
+  if (starts_with_nocase(text, "emergency stop!")) {
+    // RepRapFirmware's answer to M112 (GCodes, case 112): it has stopped.
+    reply.kind = ReplyKind::error;
+    reply.halted = true;
+    return reply;
+  }
   if (starts_with_nocase(text, "busy:")) {
     reply.kind = ReplyKind::busy;
   } else if (text == "start") {

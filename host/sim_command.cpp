@@ -34,7 +34,10 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
     std::filesystem::remove(*temporary);
     request.plan.gcode_out.clear();  // the reports say it was not kept
   }
-  drivers::PreparedGcode prepared = drivers::prepare_gcode(gcode);
+  drivers::PreparedGcode prepared =
+      drivers::prepare_gcode(gcode, profile.board.dialect == profile::Dialect::reprapfirmware
+                                        ? drivers::kReprapfirmwareMaxLine
+                                        : drivers::kMarlinMaxLine);
   if (!prepared.errors.empty()) {
     for (const std::string& e : prepared.errors) err << e << '\n';
     return 1;

@@ -81,10 +81,14 @@ int stream_grbl(std::vector<std::string> commands, const std::string& port, unsi
 int stream_gcode(const profile::MachineProfile& profile, const StreamRequest& request,
                  std::ostream& err) {
   const profile::Dialect dialect = request.dialect.value_or(profile.board.dialect);
-  if (dialect == profile::Dialect::reprapfirmware) {
-    err << "stream: the " << profile::dialect_name(dialect)
-        << " dialect is not streamed yet; marlin and grblhal are\n";
-    return 1;
+  const bool rrf = dialect == profile::Dialect::reprapfirmware;
+  drivers::StreamerConfig streamer_config = request.streamer;
+  if (rrf) {
+    streamer_config = drivers::reprapfirmware_streamer(streamer_config);
+  } else if (streamer_config.protocol == drivers::LineProtocol::reprapfirmware) {
+    // A RepRapFirmware profile streamed as Marlin (--dialect marlin).
+    streamer_config.protocol = drivers::LineProtocol::marlin;
+    streamer_config.window = drivers::StreamerConfig{}.window;
   }
   std::ifstream file(request.gcode, std::ios::binary);
   if (!file) {
@@ -93,7 +97,8 @@ int stream_gcode(const profile::MachineProfile& profile, const StreamRequest& re
   }
   std::stringstream text;
   text << file.rdbuf();
-  drivers::PreparedGcode prepared = drivers::prepare_gcode(text.str());
+  drivers::PreparedGcode prepared = drivers::prepare_gcode(
+      text.str(), rrf ? drivers::kReprapfirmwareMaxLine : drivers::kMarlinMaxLine);
   if (!prepared.errors.empty()) {
     for (const std::string& e : prepared.errors) err << request.gcode.string() << ":" << e << '\n';
     return 1;
@@ -113,7 +118,7 @@ int stream_gcode(const profile::MachineProfile& profile, const StreamRequest& re
     err << "stream: " << e.what() << '\n';
     return 1;
   }
-  drivers::LineStreamer streamer(std::move(prepared.commands), request.streamer);
+  drivers::LineStreamer streamer(std::move(prepared.commands), streamer_config);
   drivers::StreamSession session(*serial, clock, streamer);
   // A board that goes away (USB replugged, trunnion-simboard's disconnect fault) is waited
   // for: the stream holds and continues on the reopened port. Old ports stay alive until

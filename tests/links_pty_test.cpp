@@ -36,13 +36,14 @@ std::vector<std::string> short_fast_moves() {
 
 // Streams short_fast_moves() to a trunnion-simboard process with `faults`, then checks the
 // board's log: every line exactly once, in order.
-void stream_to_simboard(const std::string& name, const std::string& faults, bool reconnect) {
+void stream_to_simboard(const std::string& name, const std::string& faults, bool reconnect,
+                        const std::string& dialect = "marlin") {
   const std::filesystem::path dir = std::filesystem::temp_directory_path() /
                                     ("trunnion_" + name + "_" + std::to_string(getpid()));
   std::filesystem::create_directories(dir);
   const std::filesystem::path link = dir / "board";
   const std::filesystem::path log = dir / "board.log";
-  ChildProcess board({TRUNNION_SIMBOARD, "--pty", link.string(), "--dialect", "marlin", "--log",
+  ChildProcess board({TRUNNION_SIMBOARD, "--pty", link.string(), "--dialect", dialect, "--log",
                       log.string(), "--faults", faults, "--seed", "3"});
   ASSERT_TRUE(wait_for_link(link, board)) << "trunnion-simboard made no pty";
   const std::vector<std::string> commands = short_fast_moves();
@@ -51,7 +52,12 @@ void stream_to_simboard(const std::string& name, const std::string& faults, bool
   std::vector<std::unique_ptr<hal::SerialPort>> ports;
   ports.push_back(hal::SerialPort::open(io, link.string(), 115200));
   drivers::StreamerConfig config;
-  config.reply_timeout_s = 1.0;
+  if (dialect == "reprapfirmware") {
+    config = drivers::reprapfirmware_streamer();
+    config.reply_timeout_s = 0.3;  // each line the board drops costs one timeout
+  } else {
+    config.reply_timeout_s = 1.0;
+  }
   drivers::LineStreamer streamer(commands, config);
   drivers::StreamSession session(*ports.back(), clock, streamer);
   if (reconnect) {
@@ -104,6 +110,12 @@ void stream_to_simboard(const std::string& name, const std::string& faults, bool
 
 TEST(LinksPty, StreamsToTrunnionSimboardOnAPseudoTerminal) {
   stream_to_simboard("pty", "corrupt=0.002,drop=0.01,resend=0.01", false);
+}
+
+// The RepRapFirmware board drops a corrupted line without a word: the streamer's one line in
+// flight times out, pokes, and is sent again.
+TEST(LinksPty, StreamsToTrunnionSimboardReprapfirmware) {
+  stream_to_simboard("pty_rrf", "corrupt=0.001,drop=0.01", false, "reprapfirmware");
 }
 
 TEST(LinksPty, HoldsWhenThePtyGoesAwayAndContinuesOnTheNewOne) {

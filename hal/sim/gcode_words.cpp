@@ -48,6 +48,16 @@ Words parse_words(std::string_view text) {
   return words;
 }
 
+int line_crc16(std::string_view bytes) {
+  unsigned crc = 0;
+  for (char c : bytes) {
+    crc ^= static_cast<unsigned>(static_cast<unsigned char>(c)) << 8;
+    for (int bit = 0; bit < 8; ++bit) crc = (crc & 0x8000u) ? (crc << 1) ^ 0x1021u : crc << 1;
+    crc &= 0xFFFFu;
+  }
+  return static_cast<int>(crc);
+}
+
 double trapezoid_seconds(double length, double speed, double acceleration) {
   if (length <= 0.0 || speed <= 0.0) return 0.0;
   return BoardPlanner::block_seconds(length, 0.0, 0.0, speed, acceleration);

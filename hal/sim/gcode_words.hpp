@@ -26,6 +26,12 @@ struct Words {
 
 Words parse_words(std::string_view text);
 
+// CRC-16/XMODEM (polynomial 0x1021, initial value 0, not reflected) of `bytes`: the
+// 5-digit line checksum RepRapFirmware 3 accepts after '*' (its CRC16 class in
+// src/Storage/CRC16.h, StringParser::LineFinished()). Shared by the simulated board and the
+// host's streamer.
+int line_crc16(std::string_view bytes);
+
 // A trapezoid from rest to rest: the board's own acceleration, the feed as cruise speed.
 double trapezoid_seconds(double length, double speed, double acceleration);
 

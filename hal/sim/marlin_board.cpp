@@ -36,8 +36,15 @@ ReceivedLine split_received_line(std::string_view line) {
   // Marlin's checksum covers every byte before '*' as it arrived.
   const std::string_view summed = star == std::string_view::npos ? rest : rest.substr(0, star);
   for (char c : summed) result.computed_checksum ^= static_cast<unsigned char>(c);
+  result.computed_crc16 = line_crc16(summed);
   if (star != std::string_view::npos) {
+    result.star = true;
     const std::string_view digits = trim(rest.substr(star + 1));
+    if (!digits.empty() && digits.size() <= 5 &&
+        std::all_of(digits.begin(), digits.end(), [](char c) { return c >= '0' && c <= '9'; })) {
+      result.checksum_digits = digits.size();
+      std::from_chars(digits.data(), digits.data() + digits.size(), result.checksum_number);
+    }
     int value = -1;
     const auto [end, ec] = std::from_chars(digits.data(), digits.data() + digits.size(), value);
     if (ec != std::errc{} || end != digits.data() + digits.size() || value < 0 || value > 255) {
@@ -58,6 +65,15 @@ ReceivedLine split_received_line(std::string_view line) {
   const std::size_t comment = body.find(';');
   result.command = std::string(trim(body.substr(0, comment)));
   return result;
+}
+
+BoardConfig reprapfirmware_board(BoardConfig base) {
+  base.firmware = LineFirmware::reprapfirmware;
+  base.command_buffer = 1;   // the USB channel's GCodeBuffer holds the command being run
+  base.planner_blocks = 40;  // RRF's move ring (DDA ring); the exact length varies by board
+  base.max_line = 256;       // MaxGCodeLength: 255 characters of command and the terminator
+  base.advanced_ok = false;  // a plain `ok` (HandleReplyPreserveResult, Marlin compatibility)
+  return base;
 }
 
 MarlinBoard::MarlinBoard(BoardConfig config)
@@ -86,9 +102,28 @@ void MarlinBoard::boot(Seconds now) {
   next_keepalive_.reset();
   job_started_ = false;
   starving_ = false;
+  checksum_required_ = false;
+  crc_required_ = false;
+  last_numbered_.reset();
+  // RepRapFirmware prints nothing when its USB port opens.
+  if (reprapfirmware()) return;
   // Marlin's boot banner: hosts take `start` as the sign the board (re)booted.
   send("start");
   send("echo:Marlin 2.1 (trunnion-simboard)");
+}
+
+void MarlinBoard::emergency_stop(Seconds now) {
+  killed_ = true;
+  stats_.killed = true;
+  queue_.clear();
+  planner_.clear();
+  rx_.clear();
+  rx_corrupted_.clear();
+  log_.push_back({now, std::nullopt, "M112", position_});
+  if (log_sink_) log_sink_(log_.back());
+  // Marlin's kill(); RepRapFirmware's GCodes: case 112 (DoEmergencyStop()).
+  send(reprapfirmware() ? "Emergency Stop! Reset the controller to continue."
+                        : "Error:Printer halted. kill() called!");
 }
 
 bool MarlinBoard::chance(double probability) {
@@ -148,18 +183,13 @@ void MarlinBoard::receive(std::string_view bytes, Seconds now) {
       ++stats_.corrupted_bytes;
     }
     if (stalled_ || killed_) continue;
-    // EMERGENCY_PARSER: M112 acts as it arrives, ahead of everything queued.
-    if (c == '\n' || c == '\r') {
+    // EMERGENCY_PARSER: M112 acts as it arrives, ahead of everything queued. RepRapFirmware
+    // reads M112 off its USB channel like any command (the look-ahead in its sources is
+    // NetworkGCodeInput::Put(), for network channels).
+    if (reprapfirmware()) {
+    } else if (c == '\n' || c == '\r') {
       if (split_received_line(emergency_line_).command == "M112") {
-        killed_ = true;
-        stats_.killed = true;
-        queue_.clear();
-        planner_.clear();
-        rx_.clear();
-        rx_corrupted_.clear();
-        log_.push_back({now, std::nullopt, "M112", position_});
-        if (log_sink_) log_sink_(log_.back());
-        send("Error:Printer halted. kill() called!");
+        emergency_stop(now);
         emergency_line_.clear();
         continue;
       }
@@ -199,6 +229,10 @@ void MarlinBoard::take_line(std::string line) {
     return;
   }
   if (trim(line).empty()) return;
+  if (reprapfirmware()) {
+    take_line_reprapfirmware(split_received_line(line), line);
+    return;
+  }
   if (line.size() > config_.max_line - 1) {
     ++stats_.other_line_errors;
     line_error(fmt::format("Line too long (over {} characters)", config_.max_line - 1));
@@ -268,6 +302,63 @@ void MarlinBoard::take_line(std::string line) {
   queue_.push_back(Command{std::nullopt, parsed.command, line_corrupted_});
 }
 
+void MarlinBoard::take_line_reprapfirmware(const ReceivedLine& parsed, std::string_view raw) {
+  // StringParser::LineFinished(): with an N, '*' starts a checksum: 1 to 3 digits are the
+  // XOR (refused when M575 asked for a CRC), 5 digits the CRC-16; anything else is bad. A
+  // bad checksum, or none where M575 requires one, drops the line without a word: no error,
+  // no resend request, no ok. Without an N, '*' is just a character of the command.
+  if (parsed.line_number) {
+    bool bad = false;
+    if (parsed.star) {
+      const std::size_t digits = parsed.checksum_digits;
+      if (digits >= 1 && digits <= 3) {
+        bad = crc_required_ || parsed.checksum_number != parsed.computed_checksum;
+      } else if (digits == 5) {
+        bad = parsed.checksum_number != parsed.computed_crc16;
+      } else {
+        bad = true;
+      }
+    } else {
+      bad = checksum_required_ || crc_required_;
+    }
+    if (bad) {
+      ++stats_.checksum_errors;
+      ++stats_.lines_discarded;
+      return;
+    }
+    // No line-number check: the number is only recorded, so a line sent twice runs twice.
+    // (Counted for the tests; a status query such as the host's M105 poke is left out.)
+    if (parsed.command != "M105") {
+      if (last_numbered_ && *parsed.line_number <= *last_numbered_) ++stats_.duplicates_executed;
+      last_numbered_ = parsed.line_number;
+    }
+  } else if (checksum_required_ || crc_required_) {
+    ++stats_.lines_discarded;
+    return;
+  }
+  // Without an N the '*' and what follows are part of the command (a corrupted N, say).
+  const std::string command = parsed.line_number || !parsed.star
+                                  ? parsed.command
+                                  : std::string(trim(raw.substr(0, raw.find(';'))));
+  if (command.empty()) return;
+  if (command.size() > config_.max_line - 1) {
+    // StringParser::CheckMetaCommand(): the command overflowed its buffer.
+    ++stats_.other_line_errors;
+    send("Error: GCode command too long");
+    send_ok(Command{parsed.line_number, command});
+    return;
+  }
+  queue_.push_back(Command{parsed.line_number, command, line_corrupted_});
+  if (line_corrupted_) ++stats_.corrupted_lines_accepted;
+  if (parsed.line_number) count_accepted_line();
+  const FaultSpec& f = config_.faults;
+  if (f.reset_after_lines && !reset_done_ && stats_.lines_accepted >= *f.reset_after_lines) {
+    reset_done_ = true;
+    ++stats_.resets;
+    boot(now_);
+  }
+}
+
 void MarlinBoard::retire_blocks(Seconds now) {
   const bool had_blocks = !planner_.empty();
   planner_.advance(now);
@@ -327,6 +418,16 @@ Seconds MarlinBoard::heated_time(int extruder) const {
 }
 
 std::string MarlinBoard::temperatures(Seconds now) const {
+  if (reprapfirmware()) {
+    // GCodes::GenerateTemperatureReport(): the current tool, every tool, then the bed.
+    std::string text = fmt::format("T:{:.1f} /{:.1f}", temperature(tool_, now),
+                                   heaters_[static_cast<std::size_t>(tool_)].target_c);
+    for (std::size_t e = 0; e < heaters_.size(); ++e) {
+      text += fmt::format(" T{}:{:.1f} /{:.1f}", e, temperature(static_cast<int>(e), now),
+                          heaters_[e].target_c);
+    }
+    return text + fmt::format(" B:{:.1f} /{:.1f}", bed_.reference_c, bed_.target_c);
+  }
   std::string text = fmt::format("T:{:.1f} /{:.1f}", temperature(tool_, now),
                                  heaters_[static_cast<std::size_t>(tool_)].target_c);
   text += fmt::format(" B:{:.1f} /{:.1f}", bed_.reference_c, bed_.target_c);
@@ -360,7 +461,8 @@ void MarlinBoard::process(Seconds now) {
       if (end == std::string::npos) {
         // Marlin reads an over-long line to its end, keeping only MAX_CMD_SIZE characters:
         // the serial buffer never jams on a line that lost its newline.
-        if (rx_.size() >= config_.max_line) {
+        // (RepRapFirmware's limit is on the command: its N and checksum come on top.)
+        if (rx_.size() >= config_.max_line + (reprapfirmware() ? 32 : 0)) {
           std::string line = rx_;
           rx_.clear();
           rx_corrupted_.clear();
@@ -389,6 +491,7 @@ void MarlinBoard::process(Seconds now) {
     if (queue_.empty()) return;
     const Command command = queue_.front();
     const Step step = execute(command, now);
+    if (killed_) return;  // RepRapFirmware's M112, read in turn: the buffer is gone
     if (step == Step::wait) return;
     execute_stage_ = 0;
     next_keepalive_.reset();
@@ -401,10 +504,13 @@ void MarlinBoard::process(Seconds now) {
 MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
   const Words words = parse_words(command.text);
   if (words.malformed) {
-    send(fmt::format("echo:Malformed number in \"{}\"", command.text));
+    send(reprapfirmware() ? fmt::format("Error: bad number in \"{}\"", command.text)
+                          : fmt::format("echo:Malformed number in \"{}\"", command.text));
     return Step::done;
   }
   const auto keep_alive = [&] {
+    // RepRapFirmware sends nothing while a command waits (no busy protocol).
+    if (reprapfirmware()) return Step::wait;
     // HOST_KEEPALIVE_FEATURE: `busy: processing` while a command holds the buffer.
     if (!next_keepalive_) next_keepalive_ = now + config_.keepalive_interval_s;
     while (*next_keepalive_ <= now) {
@@ -508,13 +614,46 @@ MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
         bed_.target_c = words.get('S', 0.0);
         return Step::done;
       case 105:
-        // Marlin's M105 answers with its own ok, the temperatures on the same line.
+        // Marlin's M105 answers with its own ok, the temperatures on the same line; so does
+        // RepRapFirmware in Marlin compatibility ("ok " and the report).
         send("ok " + temperatures(now));
         return Step::replied;
+      case 112:
+        if (!reprapfirmware()) break;
+        emergency_stop(now);
+        return Step::replied;
       case 114:
+        if (reprapfirmware()) {
+          // GCodes::GetCurrentCoordinates(): the axes, E, then each extruder, the motor counts
+          // and the machine coordinates (counts shown as zero: the model has no steps).
+          send(fmt::format(
+              "X:{:.3f} Y:{:.3f} Z:{:.3f} {}:{:.3f} C:{:.3f} E:{:.3f} E0:{:.1f} E1:{:.1f} Count 0 "
+              "0 0 0 0 Machine {:.3f} {:.3f} {:.3f} {:.3f} {:.3f} Bed comp 0.000",
+              position_[0], position_[1], position_[2], config_.tilt_letter, position_[3],
+              position_[4], position_[5], tool_ == 0 ? position_[5] : 0.0,
+              tool_ == 1 ? position_[5] : 0.0, position_[0], position_[1], position_[2],
+              position_[3], position_[4]));
+          return Step::done;
+        }
         send(fmt::format("X:{:.3f} Y:{:.3f} Z:{:.3f} {}:{:.4f} C:{:.4f} E:{:.5f}", position_[0],
                          position_[1], position_[2], config_.tilt_letter, position_[3],
                          position_[4], position_[5]));
+        return Step::done;
+      case 115:
+        if (!reprapfirmware()) break;
+        send(
+            "FIRMWARE_NAME: RepRapFirmware for Duet 3 (trunnion-simboard) FIRMWARE_VERSION: 3.5 "
+            "ELECTRONICS: simulated FIRMWARE_DATE: 2026-01-01");
+        return Step::done;
+      case 575:
+        // M575 P0 S<mode> on the USB channel: 1 and 3 require a checksum or CRC on every
+        // line, 4 and 6 a CRC (RRF's GCode dictionary, M575).
+        if (!reprapfirmware() || whole(words.get('P', -1.0)) != 0) break;
+        if (words.has('S')) {
+          const long mode = whole(words.get('S', 2.0));
+          checksum_required_ = mode == 1 || mode == 3;
+          crc_required_ = mode == 4 || mode == 6;
+        }
         return Step::done;
       case 400:
         return synchronize() ? Step::done : keep_alive();
@@ -529,11 +668,12 @@ MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
     }
     if (!synchronize()) return Step::wait;
     tool_ = static_cast<int>(words.code);
-    send(fmt::format("echo:Active Extruder: {}", tool_));
+    if (!reprapfirmware()) send(fmt::format("echo:Active Extruder: {}", tool_));
     return Step::done;
   }
   ++stats_.unknown_commands;
-  send(fmt::format("echo:Unknown command: \"{}\"", command.text));
+  send(reprapfirmware() ? fmt::format("Error: {}: Command is not supported", command.text)
+                        : fmt::format("echo:Unknown command: \"{}\"", command.text));
   return Step::done;
 }
 
@@ -555,6 +695,11 @@ MarlinBoard::Step MarlinBoard::move(const Command& command, Seconds now) {
                        letters[k], target[k], range.min, range.max));
       return Step::done;
     }
+  }
+  if (reprapfirmware() && inverse_time_ && words.code == 1 && !words.has('F')) {
+    // G93 (RRF 3.5 and later): "an F word must appear on every line which has a G1".
+    send("Error: G1: inverse time mode needs an F parameter on every move; move skipped");
+    return Step::done;
   }
   if (words.has('F')) feed_mm_min_ = words.get('F', feed_mm_min_);
   double linear2 = 0.0, angular2 = 0.0;

@@ -28,7 +28,13 @@ struct AxisRange {
   double max = 1000.0;
 };
 
+// The line-protocol firmware the board answers as. RepRapFirmware differs from Marlin where
+// docs/links.md says ("RepRapFirmware behaviour"): no resend requests, no line-number
+// check, CRC-16 checksums, one command at a time, no keep-alives.
+enum class LineFirmware { marlin, reprapfirmware };
+
 struct BoardConfig {
+  LineFirmware firmware = LineFirmware::marlin;
   char tilt_letter = 'B';
   std::array<AxisRange, 5> soft_limits{};  // X Y Z tilt C; E is never limited
   JointPosition home_position{};           // where the simulated endstops are (E ignored)
@@ -52,6 +58,10 @@ struct BoardConfig {
   std::uint64_t seed = 1;
 };
 
+// `base` answering as RepRapFirmware 3.5 on its USB channel: one command read at a time
+// (the channel's GCodeBuffer), a deeper move queue, 255 characters of command, plain ok.
+BoardConfig reprapfirmware_board(BoardConfig base);
+
 struct BoardStatistics {
   std::uint64_t bytes_received = 0;
   std::uint64_t lines_received = 0;
@@ -73,6 +83,8 @@ struct BoardStatistics {
   std::uint64_t limit_errors = 0;
   std::uint64_t unknown_commands = 0;
   std::uint64_t resets = 0;
+  std::uint64_t lines_discarded = 0;      // RepRapFirmware: dropped silently (bad or missing check)
+  std::uint64_t duplicates_executed = 0;  // RepRapFirmware: a line number seen before, run again
   bool stalled = false;
   bool killed = false;
 };
@@ -83,6 +95,10 @@ struct ReceivedLine {
   std::optional<int> checksum;      // the number after '*', when there is one
   bool checksum_malformed = false;  // '*' followed by something that is not 0..255
   int computed_checksum = 0;        // XOR of every byte before '*'
+  std::size_t checksum_digits = 0;  // digits after '*' when they are all digits (else 0)
+  long checksum_number = -1;        // their value when 1 to 5 digits (RepRapFirmware's CRC)
+  int computed_crc16 = 0;           // CRC-16/XMODEM of every byte before '*'
+  bool star = false;                // there is a '*'
   std::string command;              // without N, checksum and comment, trimmed
 };
 ReceivedLine split_received_line(std::string_view line);
@@ -132,6 +148,9 @@ class MarlinBoard final : public SimulatedBoard {
   void boot(Seconds now);
   void process(Seconds now);
   void take_line(std::string line);
+  void take_line_reprapfirmware(const ReceivedLine& parsed, std::string_view raw);
+  bool reprapfirmware() const { return config_.firmware == LineFirmware::reprapfirmware; }
+  void emergency_stop(Seconds now);
   Step execute(const Command& command, Seconds now);
   Step move(const Command& command, Seconds now);
   void retire_blocks(Seconds now);
@@ -179,6 +198,10 @@ class MarlinBoard final : public SimulatedBoard {
   bool reset_done_ = false;
   bool stall_done_ = false;
   bool disconnect_done_ = false;
+  // RepRapFirmware's M575 P0 S<mode>: whether lines must carry a checksum, or a CRC.
+  bool checksum_required_ = false;
+  bool crc_required_ = false;
+  std::optional<long> last_numbered_;  // RepRapFirmware: the last N seen, for duplicates
 };
 
 }  // namespace trunnion::hal::sim

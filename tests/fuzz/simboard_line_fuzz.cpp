@@ -14,20 +14,26 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   const trunnion::hal::sim::ReceivedLine line = trunnion::hal::sim::split_received_line(text);
   if (line.checksum && (*line.checksum < 0 || *line.checksum > 255)) __builtin_trap();
   if (line.computed_checksum < 0 || line.computed_checksum > 255) __builtin_trap();
+  if (line.computed_crc16 < 0 || line.computed_crc16 > 0xFFFF) __builtin_trap();
+  if (line.checksum_digits > 5 || (line.checksum_digits > 0 && !line.star)) __builtin_trap();
 
   const trunnion::hal::sim::FaultSpecResult faults = trunnion::hal::sim::parse_fault_spec(text);
   if (faults.spec.has_value() == !faults.error.empty()) __builtin_trap();
 
   trunnion::hal::sim::BoardConfig config;
   config.soft_limits[0] = {true, -200.0, 200.0};
-  trunnion::hal::sim::MarlinBoard board(config);
-  board.receive(text, 0.0);
-  // Let simulated time run out whatever was queued (heaters, homing, moves), bounded.
-  for (int step = 0; step < 10000; ++step) {
-    const auto next = board.next_event();
-    if (!next) break;
-    board.advance(*next);
+  // The same bytes to the Marlin board and to the RepRapFirmware one.
+  for (const trunnion::hal::sim::BoardConfig& c :
+       {config, trunnion::hal::sim::reprapfirmware_board(config)}) {
+    trunnion::hal::sim::MarlinBoard board(c);
+    board.receive(text, 0.0);
+    // Let simulated time run out whatever was queued (heaters, homing, moves), bounded.
+    for (int step = 0; step < 10000; ++step) {
+      const auto next = board.next_event();
+      if (!next) break;
+      board.advance(*next);
+    }
+    board.take_output();
   }
-  board.take_output();
   return 0;
 }

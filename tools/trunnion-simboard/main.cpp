@@ -16,7 +16,7 @@ int main(int argc, char** argv) {
   app.add_option("--pty", link_path, "Symlink to create for the pty (clients open this)")
       ->required();
   app.add_option("--dialect", dialect, "Firmware dialect to simulate")
-      ->check(CLI::IsMember({"marlin", "grblhal"}));
+      ->check(CLI::IsMember({"marlin", "reprapfirmware", "grblhal"}));
   app.add_option("--baud", baud, "Baud the board is configured for (a pty carries any)");
   app.add_option("--faults", faults,
                  "Faults: corrupt=R,drop=R,resend=R,lose-ok=R,stall-after=N,reset-after=N,"
@@ -29,13 +29,17 @@ int main(int argc, char** argv) {
 
   trunnion::hal::sim::PtyBoardOptions options;
   options.link_path = link_path;
+  const bool rrf = dialect == "reprapfirmware";
+  if (rrf) options.board = trunnion::hal::sim::reprapfirmware_board(options.board);
   if (!profile_path.empty()) {
     trunnion::profile::LoadResult loaded = trunnion::profile::load_profile(profile_path);
     if (!loaded.profile) {
       std::cerr << trunnion::format_diagnostics(loaded.errors);
       return 1;
     }
-    options.board = trunnion::drivers::simulated_board_config(*loaded.profile);
+    options.board = trunnion::drivers::simulated_board_config(
+        *loaded.profile,
+        rrf ? trunnion::profile::Dialect::reprapfirmware : trunnion::profile::Dialect::marlin);
     options.grbl = trunnion::drivers::simulated_grbl_config(*loaded.profile);
   }
   if (dialect == "grblhal") {
@@ -49,6 +53,14 @@ int main(int argc, char** argv) {
   const trunnion::hal::sim::FaultSpecResult parsed = trunnion::hal::sim::parse_fault_spec(faults);
   if (!parsed.spec) {
     std::cerr << "trunnion-simboard: --faults: " << parsed.error << '\n';
+    return 2;
+  }
+  if (rrf && (parsed.spec->resend_per_line > 0.0 || parsed.spec->reset_after_lines)) {
+    // RepRapFirmware never asks for a line again, and a Duet that resets drops its USB link
+    // (use disconnect-after): neither fault has a RepRapFirmware meaning here.
+    std::cerr << "trunnion-simboard: --faults: resend and reset-after are not modelled for "
+                 "--dialect reprapfirmware; expected corrupt, drop, lose-ok, stall-after or "
+                 "disconnect-after\n";
     return 2;
   }
   options.board.faults = *parsed.spec;
