@@ -38,7 +38,8 @@ GcodeWriter::GcodeWriter(const profile::MachineProfile& profile, std::ostream& o
     : profile_(profile),
       out_(out),
       inverse_time_(profile.board.dialect != profile::Dialect::marlin),
-      tilt_letter_(profile::tilt_letter(profile)) {}
+      tilt_letter_(profile::tilt_letter(profile)),
+      grbl_(profile.board.dialect == profile::Dialect::grblhal) {}
 
 void GcodeWriter::line(const std::string& text) {
   out_ << text << '\n';
@@ -50,10 +51,17 @@ void GcodeWriter::begin(const std::string& job_name) {
                    profile::dialect_name(profile_.board.dialect)));
   line("G21");
   line("G90");
-  line("M83");
+  // grbl has one distance mode for every axis, E included: no relative extrusion.
+  if (!grbl_) line("M83");
   line(inverse_time_ ? "G93" : "G94");
   line("G28");
   line("G92 E0");
+}
+
+void GcodeWriter::heater(const std::string& command) {
+  // grblHAL has no heater: the host heats before the job and the operator watches; the line
+  // stays as a comment so the file says what the tool needs.
+  line(grbl_ ? "; heater (not grbl's): " + command : command);
 }
 
 void GcodeWriter::layer_started(const Layer& layer) {
@@ -68,11 +76,11 @@ void GcodeWriter::tool_change(Tool tool) {
   if (tool_) {
     const profile::Extruder& previous =
         *tool_ == Tool::support && profile_.support_extruder ? *profile_.support_extruder : model;
-    line(fmt::format("M104 S{} T{}", format_number(previous.standby_temperature_c, 1),
-                     tool_number(*tool_)));
+    heater(fmt::format("M104 S{} T{}", format_number(previous.standby_temperature_c, 1),
+                       tool_number(*tool_)));
   }
   line(fmt::format("T{}", tool_number(tool)));
-  line(fmt::format("M109 S{} T{}", format_number(next.temperature_c, 1), tool_number(tool)));
+  heater(fmt::format("M109 S{} T{}", format_number(next.temperature_c, 1), tool_number(tool)));
   tool_ = tool;
 }
 
@@ -105,7 +113,10 @@ void GcodeWriter::move(const Move& m) {
     changed = true;
   }
   const double e = rounded(m.extrusion_mm, kExtrusionDecimals);
-  if (e != 0.0) text += " E" + format_number(e, kExtrusionDecimals);
+  if (e != 0.0) {
+    e_total_ = rounded(e_total_ + e, kExtrusionDecimals);
+    text += " E" + format_number(grbl_ ? e_total_ : e, kExtrusionDecimals);
+  }
   if (!changed && e == 0.0) return;  // nothing for the board to do
 
   // The board must take m.duration_s; in inverse time mode every G1 carries its F. A move
@@ -144,10 +155,11 @@ void GcodeWriter::move(const Move& m) {
 }
 
 void GcodeWriter::end() {
-  line("M104 S0 T0");
-  if (profile_.support_extruder) line("M104 S0 T1");
+  heater("M104 S0 T0");
+  if (profile_.support_extruder) heater("M104 S0 T1");
   if (inverse_time_) line("G94");
-  line("M84");
+  // grbl releases the motors itself after its idle delay ($1); it has no M84.
+  if (!grbl_) line("M84");
   line("; end");
 }
 

@@ -28,6 +28,7 @@ class GcodeWriter final : public MoveSink {
  private:
   void line(const std::string& text);
   void tool_change(Tool tool);
+  void heater(const std::string& command);
 
   const profile::MachineProfile& profile_;
   std::ostream& out_;
@@ -38,6 +39,10 @@ class GcodeWriter final : public MoveSink {
   std::array<std::optional<double>, 5> last_;
   std::optional<Tool> tool_;
   std::uint64_t lines_ = 0;
+  // grblHAL: no M83, no heaters (see docs/links.md, "Planned G-code for grblHAL"): E is an
+  // absolute axis like the others, its running total written; heater lines are comments.
+  bool grbl_ = false;
+  double e_total_ = 0.0;
 };
 
 // Number formatting of the output: fixed decimals, trailing zeros and point trimmed.

@@ -82,15 +82,13 @@ std::array<double, 5> final_joints(const std::vector<std::string>& commands) {
   return joints;
 }
 
-// The streamer's refusals are exactly the lines grbl cannot run, by number.
-void expect_refused_lines(const drivers::GrblStreamer& streamer,
-                          const std::vector<std::string>& commands) {
-  std::vector<std::string> expected;
-  for (std::size_t i = 0; i < commands.size(); ++i) {
-    if (grbl_refuses(commands[i])) expected.push_back(fmt::format("line {}: error:20", i + 1));
-  }
-  EXPECT_FALSE(expected.empty()) << "the plan has no heater commands any more?";
-  EXPECT_EQ(streamer.line_errors(), expected);
+// The planner writes grblhal G-code grbl runs whole: no M83, no heater lines (comments in the
+// file, which the host does not send), no M84 (docs/links.md, "Planned G-code for grblHAL").
+void expect_nothing_refused(const drivers::GrblStreamer& streamer,
+                            const std::vector<std::string>& commands) {
+  for (const std::string& command : commands) EXPECT_FALSE(grbl_refuses(command)) << command;
+  EXPECT_TRUE(streamer.line_errors().empty())
+      << streamer.line_errors().size() << " refused, first " << streamer.line_errors().front();
 }
 
 std::vector<std::string> accepted(const std::vector<std::string>& commands) {
@@ -125,12 +123,9 @@ TEST(LinksGrblWire, HandshakeAsksAgainAfterABootBannerAndRefusesAnAlarm) {
   EXPECT_EQ(locked.next_bytes(0.1), "");
 }
 
-TEST(LinksGrblWire, PlannedJobStreamsToTheGrblBoardEveryLineOnceInOrder) {
-  const std::vector<std::string>& commands = planned_commands();
-  ASSERT_GT(commands.size(), 100u);
-  ASSERT_NE(std::find(commands.begin(), commands.end(), "G93"), commands.end())
-      << "the grblhal plan should be in inverse time";
-
+// Streams `commands` through GrblSession, the simulated link at 115200 baud and BoardRunner
+// to GrblBoard on simulated time: every line runs once, in order, none refused.
+void expect_runs_whole_on_grbl_board(const std::vector<std::string>& commands) {
   boost::asio::io_context io;
   hal::ManualClock clock;
   hal::SimulatedLink link(io, clock, 115200);
@@ -156,7 +151,7 @@ TEST(LinksGrblWire, PlannedJobStreamsToTheGrblBoardEveryLineOnceInOrder) {
   hal::run_simulation(
       io, clock, [&] { return !board.next_event(); }, clock.now() + 1000.0);
 
-  expect_refused_lines(streamer, commands);
+  expect_nothing_refused(streamer, commands);
   EXPECT_EQ(board.statistics().rx_overflow_bytes, 0u);
   EXPECT_LE(most_in_flight, 127u);
   EXPECT_GT(most_in_flight, 64u) << "character counting never filled the buffer";
@@ -170,11 +165,39 @@ TEST(LinksGrblWire, PlannedJobStreamsToTheGrblBoardEveryLineOnceInOrder) {
   for (std::size_t k = 0; k < 5; ++k) {
     EXPECT_NEAR(board.position()[k], joints[k], 1e-6) << "joint " << k;
   }
+  // E is an absolute axis on grbl: the board ends where the last E word says.
+  double last_e = 0.0;
+  for (const std::string& command : commands) {
+    const std::size_t e = command.find(" E");
+    if (command.rfind("G1 ", 0) == 0 && e != std::string::npos) {
+      last_e = std::stod(command.substr(e + 2));
+    }
+  }
+  EXPECT_GT(last_e, 1.0);
+  EXPECT_NEAR(board.position()[5], last_e, 1e-6);
   EXPECT_EQ(board.state(), "Idle");
   std::cout << "grbl wire: " << commands.size() << " lines, " << expected.size() << " executed, in "
             << clock.now() << " s simulated; " << board.statistics().underruns << " underruns, "
             << board.statistics().status_reports << " status reports, at most " << most_in_flight
             << " bytes in flight\n";
+}
+
+TEST(LinksGrblWire, PlannedJobStreamsToTheGrblBoardEveryLineOnceInOrder) {
+  const std::vector<std::string>& commands = planned_commands();
+  ASSERT_GT(commands.size(), 100u);
+  ASSERT_NE(std::find(commands.begin(), commands.end(), "G93"), commands.end())
+      << "the grblhal plan should be in inverse time";
+
+  expect_runs_whole_on_grbl_board(commands);
+}
+
+// The whole model_1 plan for a grblhal board runs on the simulated grblHAL board with no
+// error: the writer leaves out what grbl refuses.
+TEST(LinksGrblWire, Model1PlanRunsWholeOnTheGrblBoard) {
+  const std::vector<std::string> commands = trunnion::testing::planned_commands(
+      grblhal_profile(), kSource + "/examples/model_1/waypoint");
+  ASSERT_GT(commands.size(), 30000u);
+  expect_runs_whole_on_grbl_board(commands);
 }
 
 TEST(LinksGrblWire, EmergencyStopIsCtrlXAheadOfEverything) {
