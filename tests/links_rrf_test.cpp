@@ -19,10 +19,10 @@
 #include "drivers/marlin_reply.hpp"
 #include "hal/sim/gcode_words.hpp"
 #include "hal/sim/marlin_board.hpp"
-#include "host/sim_command.hpp"
 #include "host/simulated_rig.hpp"
 #include "planned_commands.hpp"
 #include "shipped_profile.hpp"
+#include "sim_report.hpp"
 
 namespace trunnion::test {
 namespace {
@@ -263,26 +263,15 @@ TEST(LinksRrf, Model1PlanSurvivesCorruptionAndDropsOnTheRrfBoard) {
 // `trunnion sim` on the head-table profile: the planned RRF G-code (G93, F on every G1,
 // M83, M104/M109, T) is all taken by the RRF board, and it moves for the planned time.
 TEST(LinksRrf, Model1TakesThePlannedTimeOnTheRrfBoard) {
-  const auto dir = std::filesystem::temp_directory_path() / "trunnion_sim_model_1_rrf";
-  std::filesystem::create_directories(dir);
-  host::SimRequest request;
-  request.plan.job = kSource + "/examples/model_1/waypoint";
-  request.plan.report_out = dir / "sim.json";
-  std::ostringstream out, err;
-  ASSERT_EQ(host::simulate_job(head_table(), request, out, err), 0) << err.str();
-  EXPECT_NE(out.str().find("on the reprapfirmware board"), std::string::npos) << out.str();
-  std::ifstream report_file(*request.plan.report_out);
-  const nlohmann::json report = nlohmann::json::parse(report_file);
-  const double moving_s = report["simulation"]["board_time_s"].get<double>() -
-                          report["simulation"]["heater_wait_s"].get<double>();
-  const double planned_s = report["estimated_time_s"].get<double>();
-  std::cout << "model_1 on reprapfirmware: " << moving_s << " s moving, plan " << planned_s
-            << " s, " << report["simulation"]["underruns"] << " underruns\n";
-  RecordProperty("board_moving_over_planned", std::to_string(moving_s / planned_s));
-  EXPECT_GT(moving_s, 0.99 * planned_s);
-  EXPECT_LT(moving_s, 1.03 * planned_s);
-  EXPECT_EQ(report["simulation"]["underruns"], 0);
-  std::filesystem::remove_all(dir);
+  const testing::SimOutcome sim = testing::simulate_model_1(head_table());
+  ASSERT_FALSE(sim.report.is_null());
+  EXPECT_NE(sim.out.find("on the reprapfirmware board"), std::string::npos) << sim.out;
+  std::cout << "model_1 on reprapfirmware: " << sim.moving_s << " s moving, plan " << sim.planned_s
+            << " s, " << sim.report["simulation"]["underruns"] << " underruns\n";
+  RecordProperty("board_moving_over_planned", std::to_string(sim.moving_s / sim.planned_s));
+  EXPECT_GT(sim.moving_s, 0.99 * sim.planned_s);
+  EXPECT_LT(sim.moving_s, 1.03 * sim.planned_s);
+  EXPECT_EQ(sim.report["simulation"]["underruns"], 0);
 }
 
 }  // namespace

@@ -18,6 +18,7 @@
 #include "motion/kinematics.hpp"
 #include "planner/waypoint_job.hpp"
 #include "shipped_profile.hpp"
+#include "sim_report.hpp"
 
 namespace trunnion {
 namespace {
@@ -406,25 +407,14 @@ TEST(Sim, TheNativeDemoPrintsOnTheSimulatedBoard) {
 // independent model) takes about the time the plan asked for: the F words carry the
 // trajectory's durations. Heating is the board's and not in the plan.
 TEST(Sim, Model1TakesThePlannedTimeOnTheBoard) {
-  const auto dir = std::filesystem::temp_directory_path() / "trunnion_sim_model_1";
-  std::filesystem::create_directories(dir);
-  host::SimRequest request;
-  request.plan.job = kSource + "/examples/model_1/waypoint";
-  request.plan.report_out = dir / "sim.json";
-  std::ostringstream out, err;
-  ASSERT_EQ(host::simulate_job(testing::shipped_profile("bc-table-reference"), request, out, err),
-            0)
-      << err.str();
-  std::ifstream report_file(*request.plan.report_out);
-  const nlohmann::json report = nlohmann::json::parse(report_file);
-  const double moving_s = report["simulation"]["board_time_s"].get<double>() -
-                          report["simulation"]["heater_wait_s"].get<double>();
-  const double planned_s = report["estimated_time_s"].get<double>();
-  RecordProperty("board_moving_over_planned", std::to_string(moving_s / planned_s));
-  EXPECT_GT(report["simulation"]["heater_wait_s"].get<double>(), 0.0);
-  EXPECT_GT(moving_s, 0.97 * planned_s);
-  EXPECT_LT(moving_s, 1.05 * planned_s);
-  EXPECT_EQ(report["simulation"]["underruns"], 0);
+  const testing::SimOutcome sim =
+      testing::simulate_model_1(testing::shipped_profile("bc-table-reference"));
+  ASSERT_FALSE(sim.report.is_null());
+  RecordProperty("board_moving_over_planned", std::to_string(sim.moving_s / sim.planned_s));
+  EXPECT_GT(sim.report["simulation"]["heater_wait_s"].get<double>(), 0.0);
+  EXPECT_GT(sim.moving_s, 0.97 * sim.planned_s);
+  EXPECT_LT(sim.moving_s, 1.05 * sim.planned_s);
+  EXPECT_EQ(sim.report["simulation"]["underruns"], 0);
 }
 
 }  // namespace
