@@ -106,7 +106,8 @@ GcodeWriter::GcodeWriter(const profile::MachineProfile& profile, std::ostream& o
     : profile_(profile),
       out_(out),
       inverse_time_(profile.board.dialect != profile::Dialect::marlin),
-      tilt_letter_(profile::tilt_letter(profile)) {}
+      tilt_letter_(profile::tilt_letter(profile)),
+      grbl_(profile.board.dialect == profile::Dialect::grblhal) {}
 
 void GcodeWriter::line(std::string_view text) {
   out_.write(text.data(), static_cast<std::streamsize>(text.size()));
@@ -119,10 +120,17 @@ void GcodeWriter::begin(const std::string& job_name) {
                    profile::dialect_name(profile_.board.dialect)));
   line("G21");
   line("G90");
-  line("M83");
+  // grbl has one distance mode for every axis, E included: no relative extrusion.
+  if (!grbl_) line("M83");
   line(inverse_time_ ? "G93" : "G94");
   line("G28");
   line("G92 E0");
+}
+
+void GcodeWriter::heater(const std::string& command) {
+  // grblHAL has no heater: the host heats before the job and the operator watches; the line
+  // stays as a comment so the file says what the tool needs.
+  line(grbl_ ? "; heater (not grbl's): " + command : command);
 }
 
 void GcodeWriter::layer_started(const Layer& layer) {
@@ -137,11 +145,11 @@ void GcodeWriter::tool_change(Tool tool) {
   if (tool_) {
     const profile::Extruder& previous =
         *tool_ == Tool::support && profile_.support_extruder ? *profile_.support_extruder : model;
-    line(fmt::format("M104 S{} T{}", format_number(previous.standby_temperature_c, 1),
-                     tool_number(*tool_)));
+    heater(fmt::format("M104 S{} T{}", format_number(previous.standby_temperature_c, 1),
+                       tool_number(*tool_)));
   }
   line(fmt::format("T{}", tool_number(tool)));
-  line(fmt::format("M109 S{} T{}", format_number(next.temperature_c, 1), tool_number(tool)));
+  heater(fmt::format("M109 S{} T{}", format_number(next.temperature_c, 1), tool_number(tool)));
   tool_ = tool;
 }
 
@@ -178,8 +186,9 @@ void GcodeWriter::move(const Move& m) {
   }
   const double e = rounded(m.extrusion_mm, kExtrusionDecimals);
   if (e != 0.0) {
+    if (grbl_) e_total_ = rounded(e_total_ + e, kExtrusionDecimals);
     text += " E";
-    append_number(text, e, kExtrusionDecimals);
+    append_number(text, grbl_ ? e_total_ : e, kExtrusionDecimals);
   }
   if (!changed && e == 0.0) return;  // nothing for the board to do
 
@@ -221,10 +230,11 @@ void GcodeWriter::move(const Move& m) {
 }
 
 void GcodeWriter::end() {
-  line("M104 S0 T0");
-  if (profile_.support_extruder) line("M104 S0 T1");
+  heater("M104 S0 T0");
+  if (profile_.support_extruder) heater("M104 S0 T1");
   if (inverse_time_) line("G94");
-  line("M84");
+  // grbl releases the motors itself after its idle delay ($1); it has no M84.
+  if (!grbl_) line("M84");
   line("; end");
 }
 
