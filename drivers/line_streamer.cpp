@@ -199,7 +199,18 @@ void LineStreamer::on_ok(const MarlinReply& reply) {
   if (advanced_ok_) {
     // Every ok names the board's progress; an ok without N (after a line error) says nothing.
     error_oks_expected_ = 0;
-    if (!reply.line) return;
+    if (!reply.line) {
+      // Marlin answers M105 with "ok T:..." and no N even with ADVANCED_OK (M105 prints its
+      // own ok): that is the ok of the M105 at the front. Unconfirmed, it cost a reply
+      // timeout, a poke and a second answer.
+      if (reply.temperatures && answered && answered->number > 0) {
+        const std::string& command = commands_[static_cast<std::size_t>(answered->number)];
+        if (command.rfind("M105", 0) == 0 && (command.size() == 4 || command[4] == ' ')) {
+          confirm(answered->number);
+        }
+      }
+      return;
+    }
     confirm(*reply.line);
     // The board works in order: transmissions of lines up to this one still counted at the
     // front were answered already or lost (a dropped line, a lost ok). Without this they

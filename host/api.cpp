@@ -43,6 +43,7 @@ const std::vector<Method>& methods() {
       {"emergency_stop", {{"reason", json::value_t::string, false}}},
       {"reset", {}},
       {"job.list", {}},
+      {"auth", {{"token", json::value_t::string, true}}},
   };
   return table;
 }
@@ -185,6 +186,21 @@ std::optional<std::filesystem::path> job_path_inside(const std::filesystem::path
     return std::nullopt;
   }
   return resolved;
+}
+
+bool tokens_equal(std::string_view given, std::string_view expected) {
+  // Every byte of the longer string is looked at whatever the others are, so the time taken
+  // says nothing of where the first difference is.
+  const std::size_t n = std::max(given.size(), expected.size());
+  unsigned difference = given.size() == expected.size() ? 0u : 1u;
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto a = static_cast<unsigned char>(i < given.size() ? given[i] : 0);
+    const auto b = static_cast<unsigned char>(i < expected.size() ? expected[i] : 0);
+    difference |= static_cast<unsigned>(a ^ b);
+  }
+  // volatile: keep the compiler from turning the loop into an early-exit comparison.
+  volatile unsigned result = difference;
+  return result == 0 && !expected.empty();
 }
 
 json status_diff(const json& before, const json& after) {

@@ -3,11 +3,14 @@
 // kept inside the jobs directory, status diffs for subscribers). No I/O.
 #pragma once
 
+#include <cstdint>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 #include <string_view>
+
+#include "machine_profiles/profile.hpp"
 
 namespace trunnion::host {
 
@@ -53,5 +56,13 @@ std::optional<std::filesystem::path> job_path_inside(const std::filesystem::path
 // What changed from `before` to `after` (both objects): keys whose values differ, recursing
 // into objects; keys gone are null. Empty object when nothing changed.
 nlohmann::json status_diff(const nlohmann::json& before, const nlohmann::json& after);
+
+// The API token check: true when `given` equals `expected` (which must not be empty), in a time
+// that depends only on the lengths, not on where they differ.
+bool tokens_equal(std::string_view given, std::string_view expected);
+
+// Where the TCP listener binds (machine_profiles reads it from a profile's api.tcp too).
+using profile::parse_tcp_listen;
+using profile::TcpListen;
 
 }  // namespace trunnion::host

@@ -3,11 +3,16 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <boost/asio/connect.hpp>
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/local/stream_protocol.hpp>
 #include <boost/asio/read_until.hpp>
 #include <boost/asio/write.hpp>
 #include <istream>
 #include <sstream>
 
+#include "host/api.hpp"
+#include "host/api_token.hpp"
 #include "host/daemon.hpp"
 
 namespace trunnion::host {
@@ -18,13 +23,58 @@ namespace asio = boost::asio;
 bool ApiClient::connect(const std::filesystem::path& socket, std::string& error) {
   const std::filesystem::path path = socket.empty() ? default_socket_path() : socket;
   boost::system::error_code ec;
-  socket_.connect(asio::local::stream_protocol::endpoint(path.string()), ec);
+  asio::local::stream_protocol::socket s(io_);
+  s.connect(asio::local::stream_protocol::endpoint(path.string()), ec);
   if (ec) {
     error = fmt::format("cannot reach the daemon at {}: {} (is `trunnion serve` running?)",
                         path.string(), ec.message());
     return false;
   }
+  socket_ = asio::generic::stream_protocol::socket(std::move(s));
   return true;
+}
+
+bool ApiClient::connect_tcp(const std::string& where, const std::string& token,
+                            std::string& error) {
+  const std::optional<TcpListen> listen = parse_tcp_listen(where, error);
+  if (!listen) {
+    error = "--tcp " + error;
+    return false;
+  }
+  boost::system::error_code ec;
+  asio::ip::tcp::resolver resolver(io_);
+  const auto endpoints = resolver.resolve(listen->address, std::to_string(listen->port), ec);
+  asio::ip::tcp::socket s(io_);
+  if (!ec) asio::connect(s, endpoints, ec);
+  if (ec) {
+    error =
+        fmt::format("cannot reach the daemon at tcp {}: {} (is `trunnion serve --tcp` running?)",
+                    where, ec.message());
+    return false;
+  }
+  socket_ = asio::generic::stream_protocol::socket(std::move(s));
+  const std::optional<json> answer = call("auth", {{"token", token}}, error);
+  if (!answer) return false;
+  if (answer->contains("error")) {
+    error = (*answer)["error"].value("message", "the daemon refused the token");
+    return false;
+  }
+  return true;
+}
+
+bool connect_client(ApiClient& client, const ApiEndpoint& where, std::string& error) {
+  if (where.tcp.empty()) return client.connect(where.socket, error);
+  const std::optional<std::string> token = client_token(
+      where.token_file.empty() ? default_token_file(default_state_dir()) : where.token_file, error);
+  if (!token) return false;
+  return client.connect_tcp(where.tcp, *token, error);
+}
+
+bool ApiClient::has_message() const {
+  if (!pending_.empty()) return true;
+  const auto data = input_.data();
+  return std::find(asio::buffers_begin(data), asio::buffers_end(data), '\n') !=
+         asio::buffers_end(data);
 }
 
 std::optional<json> ApiClient::next_message(std::string& error) {
@@ -146,11 +196,11 @@ std::string format_status(const json& s) {
   return out.str();
 }
 
-int run_client(const std::filesystem::path& socket, const std::string& method, const json& params,
+int run_client(const ApiEndpoint& where, const std::string& method, const json& params,
                std::ostream& out, std::ostream& err) {
   ApiClient client;
   std::string error;
-  if (!client.connect(socket, error)) {
+  if (!connect_client(client, where, error)) {
     err << error << '\n';
     return 2;
   }
@@ -175,10 +225,10 @@ int run_client(const std::filesystem::path& socket, const std::string& method, c
   return 0;
 }
 
-int watch_status(const std::filesystem::path& socket, std::ostream& out, std::ostream& err) {
+int watch_status(const ApiEndpoint& where, std::ostream& out, std::ostream& err) {
   ApiClient client;
   std::string error;
-  if (!client.connect(socket, error)) {
+  if (!connect_client(client, where, error)) {
     err << error << '\n';
     return 2;
   }
@@ -201,88 +251,104 @@ int watch_status(const std::filesystem::path& socket, std::ostream& out, std::os
   }
 }
 
-int run_console(const std::filesystem::path& socket, std::istream& in, std::ostream& out,
-                std::ostream& err) {
+ConsoleCommand parse_console_line(const std::string& line) {
+  ConsoleCommand c;
+  std::istringstream words(line);
+  std::string command;
+  words >> command;
+  if (command.empty()) return c;
+  if (command == "quit" || command == "exit") {
+    c.quit = true;
+  } else if (command == "help") {
+    c.message =
+        "commands: status, print JOB, pause, resume, cancel, estop, reset, home [AXES], jog "
+        "AXIS DIST [SPEED] [part], temp T0|T1|bed C, quit; other lines go to the board as "
+        "G-code";
+  } else if (command == "status") {
+    c.method = "status.query";
+  } else if (command == "print") {
+    std::string job;
+    words >> job;
+    c.method = "print.start";
+    c.params["job"] = job;
+  } else if (command == "pause" || command == "resume" || command == "cancel") {
+    c.method = "print." + command;
+  } else if (command == "estop") {
+    c.method = "emergency_stop";
+  } else if (command == "reset") {
+    c.method = "reset";
+  } else if (command == "home") {
+    std::string axes;
+    words >> axes;
+    c.method = "home";
+    if (!axes.empty()) c.params["axes"] = axes;
+  } else if (command == "jog") {
+    std::string axis, frame;
+    double distance = 0.0, speed = 0.0;
+    if (!(words >> axis >> distance)) {
+      c.error = "jog AXIS DIST [SPEED] [part]";
+      return c;
+    }
+    c.method = "jog";
+    c.params = {{"axis", axis}, {"distance", distance}};
+    if (words >> speed) c.params["speed"] = speed;
+    if (words >> frame) c.params["frame"] = frame;
+  } else if (command == "temp") {
+    std::string heater;
+    double target = 0.0;
+    if (!(words >> heater >> target)) {
+      c.error = "temp T0|T1|bed C";
+      return c;
+    }
+    c.method = "temperature.set";
+    c.params = {{"heater", heater}, {"target", target}};
+  } else {
+    c.method = "gcode.script";
+    c.params = {{"script", line}};
+  }
+  return c;
+}
+
+void print_console_answer(const std::string& method, const json& answer, std::ostream& out,
+                          std::ostream& err) {
+  if (answer.contains("error")) {
+    err << answer["error"].value("message", "error") << '\n';
+  } else if (method == "status.query") {
+    out << format_status(answer["result"]);
+  } else if (method == "gcode.script" && answer["result"].contains("output")) {
+    for (const json& l : answer["result"]["output"]) out << l.get<std::string>() << '\n';
+    out << "ok\n";
+  } else {
+    out << answer["result"].dump() << '\n';
+  }
+}
+
+const char* console_banner() {
+  return "trunnion console: status, print JOB, pause, resume, cancel, estop, reset, home [AXES], "
+         "jog AXIS DIST [SPEED] [part], temp HEATER C, help, quit; anything else is G-code";
+}
+
+int run_console(const ApiEndpoint& where, std::istream& in, std::ostream& out, std::ostream& err) {
   ApiClient client;
   std::string error;
-  if (!client.connect(socket, error)) {
+  if (!connect_client(client, where, error)) {
     err << error << '\n';
     return 2;
   }
-  out << "trunnion console: status, print JOB, pause, resume, cancel, estop, reset, home [AXES], "
-         "jog AXIS DIST [SPEED] [part], temp HEATER C, help, quit; anything else is G-code\n";
+  out << console_banner() << '\n';
   std::string line;
   while (out << "trunnion> " << std::flush, std::getline(in, line)) {
-    std::istringstream words(line);
-    std::string command;
-    words >> command;
-    if (command.empty()) continue;
-    std::string method;
-    json params = json::object();
-    if (command == "quit" || command == "exit") break;
-    if (command == "help") {
-      out << "commands: status, print JOB, pause, resume, cancel, estop, reset, home [AXES], jog "
-             "AXIS DIST [SPEED] [part], temp T0|T1|bed C, quit; other lines go to the board as "
-             "G-code\n";
-      continue;
-    }
-    if (command == "status") {
-      method = "status.query";
-    } else if (command == "print") {
-      std::string job;
-      words >> job;
-      method = "print.start";
-      params["job"] = job;
-    } else if (command == "pause" || command == "resume" || command == "cancel") {
-      method = "print." + command;
-    } else if (command == "estop") {
-      method = "emergency_stop";
-    } else if (command == "reset") {
-      method = "reset";
-    } else if (command == "home") {
-      std::string axes;
-      words >> axes;
-      method = "home";
-      if (!axes.empty()) params["axes"] = axes;
-    } else if (command == "jog") {
-      std::string axis, frame;
-      double distance = 0.0, speed = 0.0;
-      if (!(words >> axis >> distance)) {
-        err << "jog AXIS DIST [SPEED] [part]\n";
-        continue;
-      }
-      method = "jog";
-      params = {{"axis", axis}, {"distance", distance}};
-      if (words >> speed) params["speed"] = speed;
-      if (words >> frame) params["frame"] = frame;
-    } else if (command == "temp") {
-      std::string heater;
-      double target = 0.0;
-      if (!(words >> heater >> target)) {
-        err << "temp T0|T1|bed C\n";
-        continue;
-      }
-      method = "temperature.set";
-      params = {{"heater", heater}, {"target", target}};
-    } else {
-      method = "gcode.script";
-      params = {{"script", line}};
-    }
-    const std::optional<json> answer = client.call(method, params, error);
+    const ConsoleCommand c = parse_console_line(line);
+    if (c.quit) break;
+    if (!c.message.empty()) out << c.message << '\n';
+    if (!c.error.empty()) err << c.error << '\n';
+    if (c.method.empty()) continue;
+    const std::optional<json> answer = client.call(c.method, c.params, error);
     if (!answer) {
       err << error << '\n';
       return 2;
     }
-    if (answer->contains("error")) {
-      err << (*answer)["error"].value("message", "error") << '\n';
-    } else if (method == "status.query") {
-      out << format_status((*answer)["result"]);
-    } else if (method == "gcode.script" && (*answer)["result"].contains("output")) {
-      for (const json& l : (*answer)["result"]["output"]) out << l.get<std::string>() << '\n';
-      out << "ok\n";
-    } else {
-      out << (*answer)["result"].dump() << '\n';
-    }
+    print_console_answer(c.method, *answer, out, err);
   }
   return 0;
 }

@@ -5,6 +5,8 @@
 
 #include <algorithm>
 #include <atomic>
+#include <boost/asio/generic/stream_protocol.hpp>
+#include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/local/stream_protocol.hpp>
 #include <boost/asio/post.hpp>
 #include <boost/asio/read_until.hpp>
@@ -32,6 +34,7 @@
 #include "hal/sim/marlin_board.hpp"
 #include "hal/sim_link.hpp"
 #include "host/api.hpp"
+#include "host/api_token.hpp"
 #include "host/board_port.hpp"
 #include "host/journal.hpp"
 #include "host/line_queue.hpp"
@@ -49,6 +52,8 @@ namespace trunnion::host {
 namespace asio = boost::asio;
 using nlohmann::json;
 using local = asio::local::stream_protocol;
+using generic = asio::generic::stream_protocol;
+using tcp = asio::ip::tcp;
 
 std::filesystem::path default_socket_path() {
   if (const char* runtime = std::getenv("XDG_RUNTIME_DIR"); runtime && *runtime) {
@@ -188,14 +193,18 @@ double wall_seconds() {
 
 }  // namespace
 
-// One API client.
+// One API client, on the unix socket or over TCP.
 struct Connection : std::enable_shared_from_this<Connection> {
-  explicit Connection(local::socket s) : socket(std::move(s)) {}
-  local::socket socket;
+  Connection(generic::socket s, bool authenticated_)
+      : socket(std::move(s)), authenticated(authenticated_) {}
+  generic::socket socket;
   asio::streambuf input{1 << 16};
   std::deque<std::string> output;
   bool writing = false;
   bool subscribed = false;
+  // A TCP client is not until its first message is `auth` with the token.
+  bool authenticated = false;
+  bool closing = false;  // refused: closed once the refusal has been written
   json last_status;
 
   void send(const json& message) {
@@ -214,6 +223,13 @@ struct Connection : std::enable_shared_from_this<Connection> {
                           self->output.clear();
                           return;
                         }
+                        if (self->output.empty() && self->closing) {
+                          // The pending read then fails and drops the connection.
+                          boost::system::error_code ignored;
+                          self->socket.shutdown(generic::socket::shutdown_both, ignored);
+                          self->socket.close(ignored);
+                          return;
+                        }
                         self->flush();
                       });
   }
@@ -228,6 +244,7 @@ struct Daemon::Impl {
         log(log_),
         tracker(profile::tilt_letter(profile)),
         acceptor(io_),
+        tcp_acceptor(io_),
         tick(io_) {}
 
   // ---- what runs on the board -------------------------------------------------------------
@@ -312,6 +329,8 @@ struct Daemon::Impl {
   bool vwriting = false;
 
   local::acceptor acceptor;
+  tcp::acceptor tcp_acceptor;  // open only with options.tcp
+  std::string tcp_token;
   std::list<std::shared_ptr<Connection>> connections;
   asio::steady_timer tick;
   double last_journal_wall = 0.0;
@@ -850,6 +869,9 @@ struct Daemon::Impl {
                               {"socket", options.socket_path.string()},
                               {"jobs_dir", options.jobs_dir.string()},
                               {"methods", api_methods()}}));
+    } else if (m == "auth") {
+      // Already authenticated: over TCP by an earlier auth, on the unix socket by its mode.
+      reply(api_result(r.id, {{"authenticated", true}}));
     } else if (m == "status.query") {
       reply(api_result(r.id, status()));
     } else if (m == "status.subscribe") {
@@ -1266,11 +1288,80 @@ struct Daemon::Impl {
   void accept() {
     acceptor.async_accept([this](const boost::system::error_code& ec, local::socket s) {
       if (ec) return;
-      auto c = std::make_shared<Connection>(std::move(s));
+      // The socket's mode (0660) is the unix side's authentication.
+      auto c = std::make_shared<Connection>(generic::socket(std::move(s)), true);
       connections.push_back(c);
       read_request(c);
       accept();
     });
+  }
+
+  // The TCP listener (off unless options.tcp): loopback unless an address is given, and every
+  // connection's first message must be `auth` with the token.
+  bool listen_tcp(std::string& error) {
+    const std::optional<TcpListen> where = parse_tcp_listen(*options.tcp, error);
+    if (!where) {
+      error = "the TCP listener " + error;
+      return false;
+    }
+    std::string source;
+    const std::optional<std::string> token =
+        daemon_token(options.tcp_token_file, default_token_file(options.state_dir), source, error);
+    if (!token) return false;
+    tcp_token = *token;
+    boost::system::error_code ec;
+    const asio::ip::address address = asio::ip::make_address(where->address, ec);
+    if (ec) {
+      error = "the TCP listener '" + *options.tcp + "': '" + where->address +
+              "' is not an IP address; expected e.g. 127.0.0.1, 0.0.0.0 or [::1]";
+      return false;
+    }
+    const tcp::endpoint endpoint(address, where->port);
+    tcp_acceptor.open(endpoint.protocol(), ec);
+    if (!ec) tcp_acceptor.set_option(tcp::acceptor::reuse_address(true), ec);
+    if (!ec) tcp_acceptor.bind(endpoint, ec);
+    if (!ec) tcp_acceptor.listen(asio::socket_base::max_listen_connections, ec);
+    if (ec) {
+      error = "the TCP listener " + *options.tcp + ": " + ec.message();
+      return false;
+    }
+    const tcp::endpoint bound = tcp_acceptor.local_endpoint(ec);
+    log << "serve: API also on tcp " << bound << (address.is_loopback() ? "" : " (not loopback)")
+        << ", token from " << source << std::endl;
+    accept_tcp();
+    return true;
+  }
+
+  void accept_tcp() {
+    tcp_acceptor.async_accept([this](const boost::system::error_code& ec, tcp::socket s) {
+      if (ec) return;
+      boost::system::error_code ignored;
+      s.set_option(tcp::no_delay(true), ignored);
+      auto c = std::make_shared<Connection>(generic::socket(std::move(s)), false);
+      connections.push_back(c);
+      read_request(c);
+      accept_tcp();
+    });
+  }
+
+  // The first message of a TCP connection: the token, or a refusal and the connection closes.
+  void authenticate(const std::shared_ptr<Connection>& c, const ApiParse& parsed) {
+    if (parsed.request && parsed.request->method == "auth" &&
+        tokens_equal(parsed.request->params["token"].get<std::string>(), tcp_token)) {
+      c->authenticated = true;
+      c->send(api_result(parsed.request->id, {{"authenticated", true}}));
+      return;
+    }
+    const json id = parsed.request ? parsed.request->id : json(nullptr);
+    const bool tried = parsed.request && parsed.request->method == "auth";
+    log << "serve: a TCP client " << (tried ? "gave a wrong token" : "did not authenticate")
+        << "; connection closed" << std::endl;
+    c->closing = true;
+    c->send(api_error(id, ApiError::refused,
+                      tried ? "auth: wrong token; connection closed"
+                            : "authenticate first: the first message over TCP must be "
+                              "{\"method\": \"auth\", \"params\": {\"token\": ...}}; "
+                              "connection closed"));
   }
 
   void read_request(const std::shared_ptr<Connection>& c) {
@@ -1295,7 +1386,12 @@ struct Daemon::Impl {
   }
 
   void handle_line(const std::shared_ptr<Connection>& c, const std::string& line) {
+    if (c->closing) return;
     ApiParse parsed = parse_api_request(line);
+    if (!c->authenticated) {
+      authenticate(c, parsed);
+      return;
+    }
     if (!parsed.request) {
       c->send(parsed.error_response);
       return;
@@ -1346,6 +1442,12 @@ Daemon::Daemon(asio::io_context& io, profile::MachineProfile profile, DaemonOpti
   if (impl_->options.socket_path.empty()) impl_->options.socket_path = default_socket_path();
   if (impl_->options.state_dir.empty()) impl_->options.state_dir = default_state_dir();
   if (impl_->options.jobs_dir.empty()) impl_->options.jobs_dir = impl_->options.state_dir / "jobs";
+  // The profile's api section, unless the command line said otherwise.
+  const profile::Api& api = impl_->profile.api;
+  if (!impl_->options.tcp && !api.tcp.empty()) impl_->options.tcp = api.tcp;
+  if (!impl_->options.tcp_token_file && !api.token_file.empty()) {
+    impl_->options.tcp_token_file = api.token_file;
+  }
   std::string text;
   if (read_text_file(impl_->options.profile_path, text)) impl_->profile_hash = fnv1a(text);
 }
@@ -1366,6 +1468,10 @@ bool Daemon::start() {
     return false;
   }
   impl_->log << "serve: listening on " << impl_->options.socket_path.string() << std::endl;
+  if (impl_->options.tcp && !impl_->listen_tcp(error)) {
+    impl_->log << "serve: " << error << std::endl;
+    return false;
+  }
   if (impl_->options.virtual_port && !impl_->open_virtual_port(error)) {
     impl_->log << "serve: " << error << std::endl;
     return false;
@@ -1379,6 +1485,7 @@ bool Daemon::start() {
 void Daemon::stop() {
   boost::system::error_code ignored;
   impl_->acceptor.close(ignored);
+  impl_->tcp_acceptor.close(ignored);
   impl_->tick.cancel();
   for (const auto& c : impl_->connections) c->socket.close(ignored);
   impl_->connections.clear();
@@ -1408,6 +1515,13 @@ void Daemon::post_pause(std::string reason) {
 }
 nlohmann::json Daemon::status() const {
   return impl_->status();
+}
+std::optional<boost::asio::ip::tcp::endpoint> Daemon::tcp_endpoint() const {
+  boost::system::error_code ec;
+  if (!impl_->tcp_acceptor.is_open()) return std::nullopt;
+  const tcp::endpoint bound = impl_->tcp_acceptor.local_endpoint(ec);
+  if (ec) return std::nullopt;
+  return bound;
 }
 
 int serve(const profile::MachineProfile& profile, const DaemonOptions& options, std::ostream& log) {

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <boost/asio/io_context.hpp>
+#include <boost/asio/ip/tcp.hpp>
 #include <filesystem>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -33,6 +34,11 @@ struct DaemonOptions {
   // A pty linked here speaks Marlin to OctoPrint or Printrun and forwards their G-code.
   std::optional<std::filesystem::path> virtual_port;
   bool trace = false;  // log every line to and from the board
+  // The TCP listener, off unless given: "[ADDRESS:]PORT" (127.0.0.1 unless an address is
+  // given). Clients authenticate with the token: $TRUNNION_API_TOKEN, else tcp_token_file,
+  // else STATE_DIR/api_token (generated, 0600, when missing). docs/api.md.
+  std::optional<std::string> tcp;
+  std::optional<std::filesystem::path> tcp_token_file;
 };
 
 // $XDG_RUNTIME_DIR/trunnion/trunnion.sock, else /run/trunnion/trunnion.sock.
@@ -61,6 +67,8 @@ class Daemon {
   void post_pause(std::string reason);
 
   nlohmann::json status() const;
+  // Where the TCP listener is bound (the port chosen when 0 was asked); nullopt when off.
+  std::optional<boost::asio::ip::tcp::endpoint> tcp_endpoint() const;
 
   struct Impl;
 

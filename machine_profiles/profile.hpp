@@ -3,6 +3,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <cstdint>
 #include <filesystem>
 #include <numbers>
 #include <optional>
@@ -90,6 +91,12 @@ struct Gpio {
   std::optional<GpioLine> filament_runout;
 };
 
+// The daemon's API beyond its unix socket (docs/api.md).
+struct Api {
+  std::string tcp;         // "[ADDRESS:]PORT" of the TCP listener; empty: off
+  std::string token_file;  // the TCP token's file; empty: the daemon's own (docs/api.md)
+};
+
 struct MachineProfile {
   std::string name;
   std::string description;
@@ -103,10 +110,19 @@ struct MachineProfile {
   HeadModel head;
   Board board;
   Gpio gpio;
+  Api api;
 };
 
 // The G-code letter of the tilt joint: 'A' or 'B' ('B' for cartesian, where it is unused).
 char tilt_letter(const MachineProfile& profile);
+
+// A TCP listen address: "PORT" (on 127.0.0.1), "ADDRESS:PORT" or "[IPV6]:PORT".
+struct TcpListen {
+  std::string address;  // as given; 127.0.0.1 when only a port was
+  std::uint16_t port = 0;
+};
+// nullopt with `error` (what is wrong, what was expected) for anything else.
+std::optional<TcpListen> parse_tcp_listen(std::string_view text, std::string& error);
 
 std::string_view dialect_name(Dialect dialect);
 

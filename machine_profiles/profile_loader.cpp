@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 #include <yaml-cpp/yaml.h>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <fstream>
@@ -310,6 +311,14 @@ void read_profile(Section& root, MachineProfile& p) {
                                 .value_or(p.board.rx_buffer_bytes);
   board.finish();
 
+  Section api = root.child("api", false);
+  p.api.tcp = api.text("tcp", "");
+  if (std::string error; !p.api.tcp.empty() && !parse_tcp_listen(p.api.tcp, error)) {
+    root.reporter().error(api.value_mark("tcp"), "api.tcp " + error);
+  }
+  p.api.token_file = api.text("token_file", "");
+  api.finish();
+
   Section gpio = root.child("gpio", false);
   const std::array<GpioEntry, 4> lines = {
       read_gpio_line(gpio, "estop"), read_gpio_line(gpio, "board_reset"),
@@ -335,6 +344,41 @@ void read_profile(Section& root, MachineProfile& p) {
 }
 
 }  // namespace
+
+std::optional<TcpListen> parse_tcp_listen(std::string_view text, std::string& error) {
+  const auto expected = [&](std::string what) {
+    error = "'" + std::string(text) + "': " + what +
+            "; expected PORT, ADDRESS:PORT or [IPV6]:PORT with PORT 0 to 65535";
+    return std::nullopt;
+  };
+  TcpListen out;
+  std::string_view port = text;
+  if (!text.empty() && text.front() == '[') {
+    const std::size_t close = text.find(']');
+    if (close == std::string_view::npos || close + 1 >= text.size() || text[close + 1] != ':') {
+      return expected("an IPv6 address in brackets must be followed by :PORT");
+    }
+    out.address = std::string(text.substr(1, close - 1));
+    port = text.substr(close + 2);
+  } else if (const std::size_t colon = text.rfind(':'); colon != std::string_view::npos) {
+    out.address = std::string(text.substr(0, colon));
+    if (out.address.find(':') != std::string::npos) {
+      return expected("an IPv6 address must be in brackets");
+    }
+    port = text.substr(colon + 1);
+  }
+  if (out.address.empty() && port.size() != text.size()) return expected("the address is empty");
+  if (out.address.empty()) out.address = "127.0.0.1";
+  if (port.empty() || port.size() > 5 ||
+      !std::all_of(port.begin(), port.end(), [](char c) { return c >= '0' && c <= '9'; })) {
+    return expected("the port is not a number");
+  }
+  unsigned value = 0;
+  for (char c : port) value = value * 10 + static_cast<unsigned>(c - '0');
+  if (value > 65535) return expected("the port is out of range");
+  out.port = static_cast<std::uint16_t>(value);
+  return out;
+}
 
 char tilt_letter(const MachineProfile& profile) {
   return profile.geometry.tilt_axis == TiltAxis::a_about_x ? 'A' : 'B';

@@ -11,6 +11,8 @@ packages=(
   libeigen3-dev libyaml-cpp-dev libcli11-dev libfmt-dev nlohmann-json3-dev
   # links to the boards: the event loop (Boost.Asio), serial ports, GPIO lines
   libboost-dev libserialport-dev libgpiod-dev
+  # line editing and history in `trunnion console`
+  libedit-dev
   # tests, benchmarks, fuzzing
   libgtest-dev libgmock-dev libbenchmark-dev clang libclang-rt-14-dev
   # the report's SVG checked by a real XML parser (xmllint)

@@ -314,5 +314,23 @@ TEST(Profile, MissingFileIsAnError) {
             "/nonexistent/profile.yaml: cannot open the profile for reading");
 }
 
+// The daemon's TCP listener: off unless api.tcp is given, and a bad address is an error there.
+TEST(Profile, ApiTcpIsOffByDefaultAndCheckedWhereItIsWritten) {
+  const LoadResult plain = parse_profile(kMinimal, "p.yaml");
+  ASSERT_TRUE(plain.profile) << format_diagnostics(plain.errors);
+  EXPECT_TRUE(plain.profile->api.tcp.empty());
+  const LoadResult on = parse_profile(
+      std::string(kMinimal) + "api:\n  tcp: \"0.0.0.0:7125\"\n  token_file: /t\n", "on.yaml");
+  ASSERT_TRUE(on.profile) << format_diagnostics(on.errors);
+  EXPECT_EQ(on.profile->api.tcp, "0.0.0.0:7125");
+  EXPECT_EQ(on.profile->api.token_file, "/t");
+  const auto errors =
+      messages(parse_profile(std::string(kMinimal) + "api:\n  tcp: nope\n", "b.yaml"));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_NE(errors[0].find("b.yaml:"), std::string::npos) << errors[0];
+  EXPECT_NE(errors[0].find("api.tcp 'nope': the port is not a number"), std::string::npos)
+      << errors[0];
+}
+
 }  // namespace
 }  // namespace trunnion::profile

@@ -107,6 +107,18 @@ TEST_F(ServeSocket, InfoListsTheMethodsAndJobListStaysInside) {
   EXPECT_EQ(bad["error"]["code"], -32602);
 }
 
+// The console on a plain stdin: each G-code line's replies once, then "ok".
+TEST_F(ServeSocket, ConsolePrintsAnM105AnswerOnce) {
+  std::istringstream in("M105\nM105\nquit\n");
+  std::ostringstream out, err;
+  ASSERT_EQ(run_console(ApiEndpoint{socket, {}, {}}, in, out, err), 0) << err.str();
+  const std::string text = out.str();
+  std::size_t answers = 0;
+  for (std::size_t at = 0; (at = text.find("T:", at)) != std::string::npos; ++at) ++answers;
+  EXPECT_EQ(answers, 2u) << text;
+  EXPECT_TRUE(err.str().empty()) << err.str();
+}
+
 TEST_F(ServeSocket, SubscribePauseResumeCancelASimulatedPrint) {
   ApiClient watcher;
   ASSERT_TRUE(watcher.connect(socket, error)) << error;

@@ -1,4 +1,5 @@
-// API request lines through the daemon's parser, and each parsed request's params through
+// API request lines through the daemon's parser (and the TCP listen address parser and token
+// check), and each parsed request's params through
 // the G-code position tracker and the jog planner, as the dispatcher would: any bytes give a
 // request or an error answer, never a crash, and an error answer always has its code.
 #include <cstddef>
@@ -17,6 +18,11 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     const std::size_t end = std::min(text.find('\n', start), text.size());
     const std::string_view line = text.substr(start, end - start);
     start = end + 1;
+    // The TCP listen address and the token check take the same untrusted text.
+    std::string error;
+    const auto listen = trunnion::host::parse_tcp_listen(line, error);
+    if (listen ? listen->address.empty() : error.empty()) __builtin_trap();
+    if (trunnion::host::tokens_equal(line, line) != !line.empty()) __builtin_trap();
     const trunnion::host::ApiParse p = trunnion::host::parse_api_request(line);
     if (!p.request) {
       if (!p.error_response["error"]["code"].is_number()) __builtin_trap();

@@ -1,17 +1,23 @@
 #include "operator_cli.hpp"
 
+#include <unistd.h>
+
+#include <atomic>
+#include <csignal>
 #include <iostream>
 #include <memory>
 #include <tuple>
 
 #include "host/client.hpp"
+#include "host/console_terminal.hpp"
 #include "host/daemon.hpp"
+#include "host/print_command.hpp"
 #include "machine_profiles/profile.hpp"
 
 namespace {
 
 struct OperatorOptions {
-  std::string socket;
+  std::string socket, tcp, token_file;
   // Kept alive for CLI11's callbacks.
   std::string profile, port, virtual_port, state_dir, jobs_dir, job, axes, axis, frame = "machine",
                                                                                  tool, line;
@@ -22,7 +28,11 @@ struct OperatorOptions {
   double journal_interval = 0.5;
   double sim_speed = 1.0, distance = 0.0, speed = 0.0, celsius = 0.0;
   bool wait = false;
+  bool resume = false;
 };
+
+// Ctrl-C presses during a standalone print (the handler only counts).
+std::atomic<int> interrupts{0};
 
 }  // namespace
 
@@ -31,12 +41,21 @@ void add_operator_commands(CLI::App& app, int& status) {
   const auto socket_option = [o](CLI::App* command) {
     command->add_option("--socket", o->socket,
                         "The daemon's socket ($XDG_RUNTIME_DIR/trunnion/trunnion.sock)");
+    if (command->get_name() == "serve") return;
+    command->add_option("--tcp", o->tcp,
+                        "The daemon's TCP listener, [ADDRESS:]PORT, instead of the socket");
+    command->add_option("--token-file", o->token_file,
+                        "The TCP token ($TRUNNION_API_TOKEN, else the daemon's "
+                        "STATE_DIR/api_token)");
   };
-  const auto client = [o, &status](CLI::App* command, std::string method,
-                                   std::function<nlohmann::json()> params) {
-    command->callback([o, &status, method, params] {
+  const auto endpoint = [o] {
+    return trunnion::host::ApiEndpoint{o->socket, o->tcp, o->token_file};
+  };
+  const auto client = [o, &status, endpoint](CLI::App* command, std::string method,
+                                             std::function<nlohmann::json()> params) {
+    command->callback([o, &status, method, params, endpoint] {
       status = trunnion::host::run_client(
-          o->socket, method, params ? params() : nlohmann::json::object(), std::cout, std::cerr);
+          endpoint(), method, params ? params() : nlohmann::json::object(), std::cout, std::cerr);
     });
   };
 
@@ -58,6 +77,12 @@ void add_operator_commands(CLI::App& app, int& status) {
                    "Seconds between journal syncs while printing (0.5)")
       ->check(CLI::PositiveNumber);
   serve->add_flag("--trace", o->trace, "Log every line to and from the board");
+  serve->add_option("--tcp", o->tcp,
+                    "Also listen on TCP at [ADDRESS:]PORT (127.0.0.1 unless an address is "
+                    "given); clients must send the token first");
+  serve->add_option("--token-file", o->token_file,
+                    "The TCP token's file ($TRUNNION_API_TOKEN, else STATE_DIR/api_token, "
+                    "generated 0600)");
   socket_option(serve);
   serve->callback([o, &status] {
     trunnion::profile::LoadResult loaded = trunnion::profile::load_profile(o->profile);
@@ -78,22 +103,59 @@ void add_operator_commands(CLI::App& app, int& status) {
     options.state_dir = o->state_dir;
     options.jobs_dir = o->jobs_dir;
     if (!o->virtual_port.empty()) options.virtual_port = o->virtual_port;
+    if (!o->tcp.empty()) options.tcp = o->tcp;
+    if (!o->token_file.empty()) options.tcp_token_file = o->token_file;
     status = trunnion::host::serve(*loaded.profile, options, std::cerr);
   });
 
   CLI::App* status_command = app.add_subcommand("status", "The daemon's status");
   socket_option(status_command);
   status_command->add_flag("--watch,-w", o->watch, "Keep printing the status as it changes");
-  status_command->callback([o, &status] {
-    status = o->watch ? trunnion::host::watch_status(o->socket, std::cout, std::cerr)
-                      : trunnion::host::run_client(o->socket, "status.query",
+  status_command->callback([o, &status, endpoint] {
+    status = o->watch ? trunnion::host::watch_status(endpoint(), std::cout, std::cerr)
+                      : trunnion::host::run_client(endpoint(), "status.query",
                                                    nlohmann::json::object(), std::cout, std::cerr);
   });
 
-  CLI::App* print = app.add_subcommand("print", "Start a job (a path inside the jobs directory)");
+  CLI::App* print = app.add_subcommand(
+      "print",
+      "Start a job on the daemon (a path inside its jobs directory); with --profile, print it "
+      "without a daemon on --port");
   socket_option(print);
   print->add_option("job", o->job, "Job, relative to the daemon's jobs directory")->required();
-  client(print, "print.start", [o] { return nlohmann::json{{"job", o->job}}; });
+  print->add_option("--profile,-p", o->profile, "Print without a daemon: the machine profile")
+      ->check(CLI::ExistingFile);
+  print->add_option("--port", o->port, "Without a daemon: the serial port (the profile's)");
+  print->add_option("--baud", o->baud, "Without a daemon: the baud rate (the profile's)");
+  print->add_option("--state-dir", o->state_dir,
+                    "Without a daemon: where the journal lives ($XDG_STATE_HOME/trunnion/print)");
+  print->add_flag("--resume", o->resume,
+                  "Without a daemon: continue the job the journal holds (after a crash)");
+  print->callback([o, &status, endpoint] {
+    if (o->profile.empty()) {
+      status = trunnion::host::run_client(endpoint(), "print.start", {{"job", o->job}}, std::cout,
+                                          std::cerr);
+      return;
+    }
+    trunnion::profile::LoadResult loaded = trunnion::profile::load_profile(o->profile);
+    if (!loaded.profile) {
+      std::cerr << trunnion::format_diagnostics(loaded.errors);
+      status = 1;
+      return;
+    }
+    trunnion::host::PrintRequest request;
+    request.profile_path = o->profile;
+    request.job = o->job;
+    if (!o->port.empty()) request.port = o->port;
+    if (o->baud) request.baud = o->baud;
+    request.state_dir = o->state_dir;
+    request.resume = o->resume;
+    request.interrupts = &interrupts;
+    request.stdin_fd = ::isatty(STDIN_FILENO) ? STDIN_FILENO : -1;
+    request.progress_bar = ::isatty(STDOUT_FILENO);
+    std::signal(SIGINT, [](int) { interrupts.fetch_add(1); });
+    status = trunnion::host::print_standalone(*loaded.profile, request, std::cout, std::cerr);
+  });
 
   for (const auto& [name, method, help] :
        {std::tuple{"pause", "print.pause", "Pause the job: park (retract, lift)"},
@@ -147,7 +209,10 @@ void add_operator_commands(CLI::App& app, int& status) {
 
   CLI::App* console = app.add_subcommand("console", "Interactive prompt for the daemon");
   socket_option(console);
-  console->callback([o, &status] {
-    status = trunnion::host::run_console(o->socket, std::cin, std::cout, std::cerr);
+  console->callback([o, &status, endpoint] {
+    // Line editing, history and live status on a terminal; plain lines from a pipe.
+    status = ::isatty(STDIN_FILENO) && ::isatty(STDOUT_FILENO)
+                 ? trunnion::host::run_terminal_console(endpoint(), std::cerr)
+                 : trunnion::host::run_console(endpoint(), std::cin, std::cout, std::cerr);
   });
 }
