@@ -19,3 +19,8 @@ target_link_libraries(estop_latency_bench PRIVATE trunnion_drivers)
 add_executable(slice_bench slice_bench.cpp)
 target_link_libraries(slice_bench PRIVATE trunnion_host benchmark::benchmark benchmark::benchmark_main)
 target_compile_definitions(slice_bench PRIVATE TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# One-shot: a 1 M-waypoint job on the daemon, time to the first motion and memory held.
+add_executable(serve_start_bench serve_start_bench.cpp)
+target_link_libraries(serve_start_bench PRIVATE trunnion_host)
+target_compile_definitions(serve_start_bench PRIVATE TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
