@@ -2,7 +2,9 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <fstream>
+#include <limits>
 #include <numbers>
 #include <system_error>
 
@@ -50,6 +52,69 @@ int slice_model(const profile::MachineProfile& profile, const SliceRequest& requ
   for (double& g : *field) g /= result.field_scale;
   for (auto& g : gradients) g /= result.field_scale;
   const auto levels = planner::choose_layer_levels(*mesh, *field, gradients, spacing);
+
+  // The first layer on the platform: the model is raised until the first layer's lowest
+  // waypoint, where the nozzle lays the first bead on the platform, is at the first layer's
+  // height c (plus --translate's z); not with --keep-position. Elsewhere a curved first layer
+  // rises above that; wherever it is more than t_max above the platform, the thickest bead the
+  // profile prints cannot reach down to the platform from it and it would be printed in the
+  // air: refused unless allowed. Nothing but the platform is under the first layer.
+  std::size_t first = 0;
+  std::vector<planner::Toolpath> first_paths;
+  paths.infill_angle_rad = request.infill_angle_rad;
+  for (; first < levels.size() && first_paths.empty(); ++first) {
+    first_paths = planner::layer_toolpaths(
+        planner::extract_iso_surface(*mesh, *field, gradients, levels[first].iso,
+                                     levels[first].tet_mask),
+        paths);
+  }
+  if (!first_paths.empty()) {
+    double low = std::numeric_limits<double>::infinity(), high = -low;
+    for (const auto& path : first_paths) {
+      for (const auto& p : path.points) low = std::min(low, p.z()), high = std::max(high, p.z());
+    }
+    // Raised, never lowered: lowering would put the model's bottom, and the later layers that
+    // reach down to it, under the platform.
+    if (request.placement.on_platform) {
+      result.first_layer_lift_mm =
+          std::max(0.0, spacing.first_layer_mm + request.placement.translation_mm.z() - low);
+      for (auto& v : mesh->vertices) v.z() += result.first_layer_lift_mm;
+    }
+    low += result.first_layer_lift_mm;
+    high += result.first_layer_lift_mm;
+    result.first_layer_low_mm = low;
+    result.first_layer_high_mm = high;
+    Eigen::Vector3d highest = Eigen::Vector3d::Zero();
+    for (const auto& path : first_paths) {
+      for (Eigen::Vector3d p : path.points) {
+        p.z() += result.first_layer_lift_mm;
+        if (p.z() > spacing.t_max_mm + 1e-9) ++result.first_layer_in_air;
+        if (p.z() >= high) highest = p;
+      }
+      result.first_layer_waypoints += path.points.size();
+    }
+    if (low < -1e-9) {
+      err << fmt::format(
+          "{}: the first layer's lowest waypoint is {:.3f} mm below the platform, expected it on "
+          "or above (place the model on the platform, without --keep-position)\n",
+          request.model.string(), -low);
+      return 1;
+    }
+    if (result.first_layer_in_air > 0) {
+      const std::string what = fmt::format(
+          "{}: {} of the first layer's {} waypoints are more than t_max ({} mm) above the "
+          "platform, up to {:.3f} mm at ({:.2f}, {:.2f}): the first layer does not lie on the "
+          "platform there and would print in the air; expected a field whose lowest iso-surface "
+          "follows the platform where the model stands on it",
+          request.model.string(), result.first_layer_in_air, result.first_layer_waypoints,
+          spacing.t_max_mm, high, highest.x(), highest.y());
+      if (!request.allow_first_layer_in_air) {
+        err << what << " (--allow-first-layer-in-air prints it anyway)\n";
+        return 1;
+      }
+      err << "warning: " << what << '\n';
+    }
+  }
 
   std::error_code ec;
   std::filesystem::create_directories(request.job_out, ec);
@@ -121,10 +186,11 @@ int slice_model(const profile::MachineProfile& profile, const SliceRequest& requ
   }
   out << fmt::format(
       "sliced {}: {} layers ({} partial), {} toolpaths, {} waypoints, {:.0f} mm of path; field "
-      "scale {:.6g} per mm{}\n",
+      "scale {:.6g} per mm{}; first layer {:.3f} to {:.3f} mm above the platform\n",
       request.model.string(), result.layers, result.partial_layers, result.toolpaths,
       result.waypoints, result.path_length_mm, result.field_scale,
-      result.field_flipped ? ", flipped so that it rises from the platform" : "");
+      result.field_flipped ? ", flipped so that it rises from the platform" : "",
+      result.first_layer_low_mm, result.first_layer_high_mm);
   if (outcome) *outcome = result;
   return 0;
 }

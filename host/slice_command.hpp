@@ -26,6 +26,8 @@ struct SliceRequest {
   double infill_angle_rad = 0.0;  // turned by 90 degrees every other layer
   double step_mm = 1.0;
   std::optional<double> width_mm;  // unset: the profile's model line width
+  // Write the job even when part of the first layer is more than t_max above the platform.
+  bool allow_first_layer_in_air = false;
 };
 
 // What a slice came to.
@@ -34,6 +36,11 @@ struct SliceOutcome {
   bool field_flipped = false;
   std::size_t layers = 0, partial_layers = 0, toolpaths = 0, waypoints = 0;
   double path_length_mm = 0.0;
+  // The first layer: how far the model was raised so that its lowest waypoint is at the first
+  // layer's height, the height of its lowest and highest waypoints above the platform, and
+  // how many of its waypoints are more than t_max above it.
+  double first_layer_lift_mm = 0.0, first_layer_low_mm = 0.0, first_layer_high_mm = 0.0;
+  std::size_t first_layer_waypoints = 0, first_layer_in_air = 0;
 };
 
 // Reads, slices and writes the job; prints a summary to `out`, errors (file:line: ...) to

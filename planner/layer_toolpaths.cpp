@@ -4,6 +4,7 @@
 #include <Eigen/SparseCholesky>
 #include <Eigen/SparseCore>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -403,6 +404,9 @@ std::vector<Polyline> iso_curves(const LayerMesh& layer, const Eigen::VectorXd& 
 
 namespace {
 
+// Paths shorter than this times w are specks, not beads, and are not printed.
+constexpr double kShortest = 0.1;
+
 double length_of(const Polyline& line) {
   double sum = 0.0;
   for (std::size_t i = 1; i < line.points.size(); ++i) {
@@ -465,6 +469,66 @@ Toolpath resample(const Polyline& line, double step, bool contour) {
   return path;
 }
 
+// A closed loop too short to print as a loop (it encloses a spot narrower than a bead) as the
+// line a bead lays along its middle: the loop is cut at its two mutually farthest points and
+// its two sides, each parametrised by relative arc length, are averaged.
+Polyline medial_line(const Polyline& loop) {
+  const std::size_t n = loop.points.size();
+  std::size_t a = 0, b = 0;
+  double farthest = -1.0;
+  for (std::size_t i = 0; i < n; ++i) {
+    for (std::size_t j = i + 1; j < n; ++j) {
+      const double d = (loop.points[i] - loop.points[j]).squaredNorm();
+      if (d > farthest) farthest = d, a = i, b = j;
+    }
+  }
+  Polyline out;
+  if (n < 2 || a == b) return out;
+  // The two sides from a to b: forward (a, a+1, .., b) and backward (a, a-1, .., b).
+  std::array<Polyline, 2> side;
+  for (std::size_t i = a;; i = (i + 1) % n) {
+    side[0].points.push_back(loop.points[i]);
+    side[0].normals.push_back(loop.normals[i]);
+    if (i == b) break;
+  }
+  for (std::size_t i = a;; i = (i + n - 1) % n) {
+    side[1].points.push_back(loop.points[i]);
+    side[1].normals.push_back(loop.normals[i]);
+    if (i == b) break;
+  }
+  // The point at relative arc length t of a side.
+  const auto at = [](const Polyline& line, double t, Eigen::Vector3d& point,
+                     Eigen::Vector3d& normal) {
+    double total = 0.0;
+    for (std::size_t i = 1; i < line.points.size(); ++i)
+      total += (line.points[i] - line.points[i - 1]).norm();
+    double target = t * total, s = 0.0;
+    for (std::size_t i = 1; i < line.points.size(); ++i) {
+      const double l = (line.points[i] - line.points[i - 1]).norm();
+      if (s + l >= target || i + 1 == line.points.size()) {
+        const double u = l > 0.0 ? std::clamp((target - s) / l, 0.0, 1.0) : 0.0;
+        point = line.points[i - 1] + u * (line.points[i] - line.points[i - 1]);
+        normal = line.normals[i - 1] + u * (line.normals[i] - line.normals[i - 1]);
+        return;
+      }
+      s += l;
+    }
+    point = line.points.front();
+    normal = line.normals.front();
+  };
+  const std::size_t samples = std::max(side[0].points.size(), side[1].points.size());
+  for (std::size_t k = 0; k < samples; ++k) {
+    const double t = samples > 1 ? static_cast<double>(k) / static_cast<double>(samples - 1) : 0;
+    Eigen::Vector3d p0, n0, p1, n1;
+    at(side[0], t, p0, n0);
+    at(side[1], t, p1, n1);
+    const Eigen::Vector3d normal = n0 + n1;
+    out.points.push_back(0.5 * (p0 + p1));
+    out.normals.push_back(normal.norm() > 0.0 ? Eigen::Vector3d(normal.normalized()) : n0);
+  }
+  return out;
+}
+
 // A closed loop rotated to start at its point nearest `from`.
 Polyline start_near(const Polyline& loop, const Eigen::Vector3d& from) {
   std::size_t best = 0;
@@ -492,7 +556,13 @@ std::vector<Toolpath> layer_toolpaths(const LayerMesh& sliced, const ToolpathOpt
   std::vector<double> contour_levels;
   for (int k = 0; k < options.contours; ++k) contour_levels.push_back((k + 0.5) * w);
   std::vector<Polyline> loops = iso_curves(layer, phi, contour_levels);
-  std::erase_if(loops, [&](const Polyline& l) { return length_of(l) < 2.0 * w; });
+  // A loop shorter than 2 w goes round a spot narrower than a bead: printed as a loop it would
+  // lay the bead on itself, dropped it would leave the spot empty, so a bead is laid along its
+  // middle instead (as a slicer's gap fill does). Only specks are dropped.
+  for (Polyline& l : loops) {
+    if (l.closed && length_of(l) < 2.0 * w) l = medial_line(l);
+  }
+  std::erase_if(loops, [&](const Polyline& l) { return length_of(l) < kShortest * w; });
 
   Eigen::Vector3d at = layer.vertices.front();
   // Contours: nearest loop next, each from its point nearest the nozzle.
@@ -559,7 +629,9 @@ std::vector<Toolpath> layer_toolpaths(const LayerMesh& sliced, const ToolpathOpt
   for (double level = (std::floor(lo / w) + 0.5) * w; level <= hi; level += w)
     levels.push_back(level);
   std::vector<Polyline> lines = iso_curves(layer, p, levels, &phi, (options.contours + 0.25) * w);
-  std::erase_if(lines, [&](const Polyline& l) { return length_of(l) < w; });
+  // Short fragments (where a line just reaches into the region inside the contours) are short
+  // extrusions, not dropped: the spot they are in is farther than w from every other path.
+  std::erase_if(lines, [&](const Polyline& l) { return length_of(l) < kShortest * w; });
   std::vector<Toolpath> fragments;
   for (const auto& l : lines) fragments.push_back(resample(l, options.step_mm, false));
 

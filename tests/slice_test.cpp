@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <fstream>
+#include <functional>
 #include <numbers>
 #include <random>
 #include <sstream>
@@ -276,8 +277,10 @@ TEST(LayerToolpaths, HeatMethodDistanceOnASquare) {
 
 struct SpacingStats {
   std::size_t waypoints = 0, in_range = 0, samples = 0, covered = 0;
-  // Samples at least w/2 from the layer's edge (not in a corner the outer bead rounds off).
+  // Interior samples: at least w/2 from the layer's edge (a bead centred on the edge would
+  // stick out of the model to reach a point closer to it).
   std::size_t inner_samples = 0, inner_covered = 0;
+  std::vector<Eigen::Vector3d> gaps;  // the first interior samples farther than w from a path
 };
 
 // The layer's boundary edges as two-point paths.
@@ -334,6 +337,7 @@ void measure(const LayerMesh& layer, const std::vector<Toolpath>& paths, double 
       if (edge.distance(q, 0.5 * w) >= 0.5 * w) {
         ++stats.inner_samples;
         stats.inner_covered += covered;
+        if (!covered && stats.gaps.size() < 20) stats.gaps.push_back(q);
       }
     }
   }
@@ -365,6 +369,87 @@ TEST(LayerToolpaths, SquareIsCoveredAtTheBeadSpacing) {
       << stats.in_range << " of " << stats.waypoints;
   EXPECT_EQ(stats.inner_covered, stats.inner_samples);
   EXPECT_GE(static_cast<double>(stats.covered), 0.999 * static_cast<double>(stats.samples));
+}
+
+// A flat layer at z = 0 made of the h-sized grid cells (two triangles each) whose centres are
+// inside `shape`, over [0, nx h] x [0, ny h].
+LayerMesh grid_layer(int nx, int ny, double h, const std::function<bool(double, double)>& shape) {
+  LayerMesh layer;
+  for (int j = 0; j <= ny; ++j)
+    for (int i = 0; i <= nx; ++i) {
+      layer.vertices.emplace_back(i * h, j * h, 0.0);
+      layer.normals.emplace_back(0.0, 0.0, 1.0);
+    }
+  const auto index = [&](int i, int j) { return j * (nx + 1) + i; };
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) {
+      if (!shape((i + 0.5) * h, (j + 0.5) * h)) continue;
+      layer.triangles.push_back({index(i, j), index(i + 1, j), index(i + 1, j + 1)});
+      layer.triangles.push_back({index(i, j), index(i + 1, j + 1), index(i, j + 1)});
+    }
+  // Drop the vertices no triangle uses.
+  std::vector<int> renumber(layer.vertices.size(), -1);
+  LayerMesh out;
+  for (auto& t : layer.triangles) {
+    for (int& v : t) {
+      if (renumber[v] < 0) {
+        renumber[v] = static_cast<int>(out.vertices.size());
+        out.vertices.push_back(layer.vertices[v]);
+        out.normals.push_back(layer.normals[v]);
+      }
+      v = renumber[v];
+    }
+  }
+  out.triangles = layer.triangles;
+  return out;
+}
+
+// Narrow places: two 4 mm squares joined by necks 1.5 w, 2.5 w and 3.5 w wide, and round
+// islands 1.5 w to 5 w across, each its own component of the layer. Every interior point
+// (w/2 or more from the edge) is within w of a path, in the necks and on the islands too,
+// where the loops are too short to print as loops.
+TEST(LayerToolpaths, NarrowNecksAndSmallIslandsAreCovered) {
+  const double w = 0.4, h = 0.1;
+  const std::array<double, 5> diameter{1.5 * w, 2.0 * w, 3.0 * w, 4.0 * w, 5.0 * w};
+  const auto square = [](double x, double y, double x0, double y0) {
+    return x >= x0 && x <= x0 + 4.0 && y >= y0 && y <= y0 + 4.0;
+  };
+  const auto shape = [&](double x, double y) {
+    if (square(x, y, 0.5, 0.5) || square(x, y, 8.5, 0.5)) return true;
+    // Necks from x = 4.5 to 8.5, centred at y = 1.5, 2.7, 3.9.
+    if (x > 4.4 && x < 8.6) {
+      const std::array<double, 3> centre{1.3, 2.6, 3.9}, width{1.5 * w, 2.5 * w, 3.5 * w};
+      for (int k = 0; k < 3; ++k) {
+        if (std::abs(y - centre[k]) <= 0.5 * width[k]) return true;
+      }
+    }
+    // Islands along y = 6.5.
+    for (int k = 0; k < 5; ++k) {
+      const double cx = 1.0 + 2.5 * k, cy = 6.5;
+      if (std::hypot(x - cx, y - cy) <= 0.5 * diameter[k]) return true;
+    }
+    return false;
+  };
+  const LayerMesh layer = grid_layer(130, 75, h, shape);
+  ToolpathOptions options;
+  options.width_mm = w;
+  const auto paths = layer_toolpaths(layer, options);
+  SpacingStats stats;
+  std::mt19937 random(3);
+  for (int repeat = 0; repeat < 3; ++repeat) measure(layer, paths, w, stats, random);
+  std::cout << stats.covered << " of " << stats.samples << " points within w, "
+            << stats.inner_covered << " of " << stats.inner_samples << " interior ones\n";
+  EXPECT_GT(stats.inner_samples, 1000u);
+  EXPECT_EQ(stats.inner_covered, stats.inner_samples);
+  for (const auto& q : stats.gaps) ADD_FAILURE() << "gap at " << q.transpose();
+  // Every island got a bead: a path point within its radius of its centre.
+  for (int k = 0; k < 5; ++k) {
+    const Eigen::Vector3d centre(1.0 + 2.5 * k, 6.5, 0.0);
+    double nearest = 1e9;
+    for (const auto& p : paths)
+      for (const auto& q : p.points) nearest = std::min(nearest, (q - centre).norm());
+    EXPECT_LT(nearest, 0.5 * diameter[k]) << "island " << k;
+  }
 }
 
 // The bridge of Support_Generation_for_Curved_RoboFDM, placed as its tool prints it.
@@ -493,29 +578,73 @@ TEST(SliceBridgeFull, ToolpathsOfEveryFifthLayer) {
   check_toolpaths(5);
 }
 
-// End to end: a small box sliced into a job that the native reader and the planner take.
-TEST(SliceCommand, WritesAJobThatPlans) {
-  ScratchDirectory dir;
-  const TetMesh box = tet_box(10, 8, 4, 1.5);
+// Writes `mesh` as dir/box.tet and the field f(vertex) as dir/box.txt; a request for them.
+host::SliceRequest write_model(const ScratchDirectory& dir, const TetMesh& mesh,
+                               const std::function<double(const Eigen::Vector3d&)>& f) {
   std::ostringstream tet, field;
-  tet << box.vertices.size() << " vertices\n" << box.tets.size() << " tets\n";
-  for (const auto& p : box.vertices) tet << p.x() << ' ' << p.y() << ' ' << p.z() << '\n';
-  for (const auto& t : box.tets)
+  tet << mesh.vertices.size() << " vertices\n" << mesh.tets.size() << " tets\n";
+  for (const auto& p : mesh.vertices) tet << p.x() << ' ' << p.y() << ' ' << p.z() << '\n';
+  for (const auto& t : mesh.tets)
     tet << "4 " << t[0] << ' ' << t[1] << ' ' << t[2] << ' ' << t[3] << '\n';
-  // A tilted field, in no particular unit, falling with height: the slicer flips it.
-  for (const auto& p : box.vertices) field << 5.0 - 0.1 * (p.z() + 0.2 * p.x()) << '\n';
+  field.precision(17);
+  for (const auto& p : mesh.vertices) field << f(p) << '\n';
   dir.write("box.tet", tet.str());
   dir.write("box.txt", field.str());
-  const auto profile = trunnion::testing::shipped_profile("bc-table-reference");
   host::SliceRequest request;
   request.model = dir.path() / "box.tet";
   request.field = dir.path() / "box.txt";
   request.job_out = dir.path() / "job";
+  return request;
+}
+
+// A field whose least value is halfway up a box (|z - 2|, not flipped): its first layer is
+// the pair of planes about z = 2, 2 mm above the platform with nothing under them, and would
+// print in the air. Refused, with what and where, unless allowed.
+TEST(SliceCommand, RefusesAFirstLayerThatWouldPrintInTheAir) {
+  ScratchDirectory dir;
+  host::SliceRequest request =
+      write_model(dir, tet_box(8, 6, 8, 0.5), [](const auto& p) { return std::abs(p.z() - 2.0); });
+  request.placement.flip_field = Placement::FieldFlip::no;
+  request.t_max_mm = 0.8;
+  const auto profile = trunnion::testing::shipped_profile("bc-table-reference");
+  std::ostringstream out, err;
+  host::SliceOutcome outcome;
+  EXPECT_EQ(host::slice_model(profile, request, out, err, &outcome), 1);
+  EXPECT_NE(err.str().find("box.tet: "), std::string::npos) << err.str();
+  EXPECT_NE(err.str().find("waypoints are more than t_max (0.8 mm) above the platform, up to 2.1"),
+            std::string::npos)
+      << err.str();
+  EXPECT_NE(err.str().find("would print in the air"), std::string::npos) << err.str();
+  EXPECT_FALSE(std::filesystem::exists(request.job_out / "job.yaml"));
+
+  request.allow_first_layer_in_air = true;
+  std::ostringstream out2, err2;
+  EXPECT_EQ(host::slice_model(profile, request, out2, err2, &outcome), 0) << err2.str();
+  EXPECT_NE(err2.str().find("warning: "), std::string::npos) << err2.str();
+  EXPECT_EQ(outcome.first_layer_lift_mm, 0.0);  // raised, never lowered
+  EXPECT_GT(outcome.first_layer_low_mm, 1.8);
+  EXPECT_EQ(outcome.first_layer_in_air, outcome.first_layer_waypoints);
+  EXPECT_TRUE(std::filesystem::exists(request.job_out / "job.yaml"));
+}
+
+// End to end: a small box sliced into a job that the native reader and the planner take.
+TEST(SliceCommand, WritesAJobThatPlans) {
+  ScratchDirectory dir;
+  // A tilted field, in no particular unit, falling with height: the slicer flips it. Its first
+  // layer is the strip along the low side; each later one lies on the platform where it
+  // reaches it and on the layers before elsewhere.
+  host::SliceRequest request = write_model(
+      dir, tet_box(10, 8, 4, 1.5), [](const auto& p) { return 5.0 - 0.1 * (p.z() + 0.2 * p.x()); });
+  const auto profile = trunnion::testing::shipped_profile("bc-table-reference");
   request.layers_obj = dir.path() / "obj";
   request.t_max_mm = 0.8;
   std::ostringstream out, err;
   host::SliceOutcome outcome;
   ASSERT_EQ(host::slice_model(profile, request, out, err, &outcome), 0) << err.str();
+  EXPECT_EQ(err.str(), "");
+  EXPECT_NEAR(outcome.first_layer_low_mm, 0.3, 1e-9);  // the profile's min_thickness
+  EXPECT_LT(outcome.first_layer_high_mm, 0.8);
+  EXPECT_EQ(outcome.first_layer_in_air, 0u);
   EXPECT_TRUE(outcome.field_flipped);
   EXPECT_GT(outcome.layers, 15u);
   EXPECT_TRUE(std::filesystem::exists(dir.path() / "obj" / "layer_0000.obj"));
@@ -546,6 +675,94 @@ TEST(SliceCommand, WritesAJobThatPlans) {
   std::ostringstream plan_out, plan_err;
   EXPECT_EQ(host::plan_job(profile, plan, plan_out, plan_err), 0) << plan_err.str();
   EXPECT_TRUE(std::filesystem::exists(plan.gcode_out));
+}
+
+// A flat field (z, and a z + b in no unit) on a box: what a planar slicer makes. The first
+// layer on the platform at the first layer's height, then planes t_min apart; on each, two
+// closed contours w/2 and 3 w/2 inside the sides, then infill lines w apart, along y on even
+// layers and along x on odd ones.
+void check_planar_slice(double a, double b) {
+  ScratchDirectory dir;
+  const double w = 0.4, c = 0.3, t = 0.35;
+  host::SliceRequest request =
+      write_model(dir, tet_box(20, 16, 6, 0.5), [&](const auto& p) { return a * p.z() + b; });
+  request.t_min_mm = t;
+  request.t_max_mm = 0.8;
+  request.first_layer_mm = c;
+  request.width_mm = w;
+  std::ostringstream out, err;
+  host::SliceOutcome outcome;
+  ASSERT_EQ(host::slice_model(trunnion::testing::shipped_profile("bc-table-reference"), request,
+                              out, err, &outcome),
+            0)
+      << err.str();
+  EXPECT_EQ(err.str(), "");
+  EXPECT_NEAR(outcome.first_layer_low_mm, c, 1e-9);
+  EXPECT_NEAR(outcome.first_layer_high_mm, c, 1e-6);
+  // Planes at c/2 + k t in the field's mm, raised by c/2: c, c + t, ... up to the top (3 mm).
+  EXPECT_EQ(outcome.layers, 9u);
+  std::vector<Diagnostic> errors;
+  auto job = NativeJob::open(request.job_out, errors);
+  ASSERT_TRUE(job) << format_diagnostics(errors);
+  Layer layer;
+  std::size_t index = 0;
+  while (job->next(layer, errors)) {
+    const double z = c + static_cast<double>(index) * t;
+    // Paths: split at travels.
+    std::vector<std::vector<Eigen::Vector3d>> paths;
+    for (const auto& wp : layer.waypoints) {
+      EXPECT_NEAR(wp.position_mm.z(), z, 1e-4) << "layer " << index;
+      EXPECT_NEAR(wp.normal.z(), 1.0, 1e-9);
+      if (wp.travel_before) paths.emplace_back();
+      paths.back().push_back(wp.position_mm);
+    }
+    ASSERT_GE(paths.size(), 3u);
+    // The box, centred on the platform, is [-5, 5] x [-4, 4]; the distance to its sides.
+    const auto inset = [](const Eigen::Vector3d& p) {
+      return std::min(5.0 - std::abs(p.x()), 4.0 - std::abs(p.y()));
+    };
+    for (std::size_t k = 0; k < 2; ++k) {
+      ASSERT_GT(paths[k].size(), 20u);
+      EXPECT_LT((paths[k].front() - paths[k].back()).norm(), 1e-9) << "layer " << index;
+      double worst = 0.0;
+      for (const auto& p : paths[k]) {
+        // Away from the corners, which the smooth distance field rounds off.
+        if (std::abs(p.x()) > 5.0 - 3 * w && std::abs(p.y()) > 4.0 - 3 * w) continue;
+        worst = std::max(worst, std::abs(inset(p) - (k + 0.5) * w));
+      }
+      // The heat method's distance is off by up to 0.15 mm (0.38 w) on layers that cut the
+      // 0.5 mm tets into slivers near their vertices (z = 1.7, 3.1), 0.06 mm on the others.
+      EXPECT_LT(worst, 0.4 * w) << "layer " << index << " loop " << k;
+    }
+    // Infill: long segments are along y (even layers) or x (odd ones), at coordinates w apart.
+    const bool along_y = index % 2 == 0;
+    std::vector<double> across;
+    for (std::size_t k = 2; k < paths.size(); ++k) {
+      for (std::size_t i = 1; i < paths[k].size(); ++i) {
+        const Eigen::Vector3d d = paths[k][i] - paths[k][i - 1];
+        if (d.norm() < 1.6 * w) continue;  // joins between lines are at most 1.5 w long
+        EXPECT_LT(std::abs(along_y ? d.x() : d.y()), 1e-3 * d.norm()) << "layer " << index;
+        across.push_back(along_y ? paths[k][i].x() : paths[k][i].y());
+      }
+    }
+    std::sort(across.begin(), across.end());
+    across.erase(std::unique(across.begin(), across.end(),
+                             [](double u, double v) { return std::abs(u - v) < 0.05; }),
+                 across.end());
+    ASSERT_GE(across.size(), 10u);
+    for (std::size_t k = 1; k < across.size(); ++k)
+      EXPECT_NEAR(across[k] - across[k - 1], w, 0.01) << "layer " << index;
+    ++index;
+  }
+  EXPECT_TRUE(errors.empty()) << format_diagnostics(errors);
+  EXPECT_EQ(index, outcome.layers);
+}
+
+TEST(SliceCommand, FlatFieldSlicesLikeAPlanarSlicer) {
+  check_planar_slice(1.0, 0.0);
+}
+TEST(SliceCommand, FlatFieldInArbitraryUnitsSlicesTheSame) {
+  check_planar_slice(0.037, 12.5);
 }
 
 TEST(SliceCommand, ReportsABadFieldFile) {

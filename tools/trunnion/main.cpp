@@ -228,6 +228,8 @@ int main(int argc, char** argv) {
                     "Infill direction in XY, deg; turned 90 deg every other layer");
   slice->add_option("--step", slice_request.step_mm, "Waypoint spacing along paths, mm")
       ->check(CLI::Range(0.01, 100.0));
+  slice->add_flag("--allow-first-layer-in-air", slice_request.allow_first_layer_in_air,
+                  "Write the job even where the first layer is more than t_max above the platform");
   slice->callback([&] {
     auto p = load_or_report(slice_profile);
     if (!p) {
