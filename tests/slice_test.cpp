@@ -564,10 +564,14 @@ void check_toolpaths(std::size_t every) {
             << stats.covered << " of " << stats.samples << " points within w, "
             << stats.inner_covered << " of " << stats.inner_samples
             << " of those w/2 or more from the layer's edge\n";
+  for (const auto& q : stats.gaps) std::cout << "gap at " << q.transpose() << "\n";
   EXPECT_GE(static_cast<double>(stats.in_range), 0.979 * static_cast<double>(stats.waypoints));
-  // Not quite all: a few points in narrow places where a loop or fragment was too short to keep.
+  // Not quite all: 57 of 532,382 on every 5th layer (4 of 44,896 on every 50th); of the first
+  // 20 printed, 11 are within 1 mm of the model's sides (|y| = 50), 3 within 1.6 mm of its
+  // ends (|x| = 120), 4 along y = 38.2 (docs/slicing.md). The synthetic narrow necks and small
+  // islands are all covered (LayerToolpaths.NarrowNecksAndSmallIslandsAreCovered).
   EXPECT_GE(static_cast<double>(stats.inner_covered),
-            0.9995 * static_cast<double>(stats.inner_samples));
+            0.9998 * static_cast<double>(stats.inner_samples));
   EXPECT_GE(static_cast<double>(stats.covered), 0.998 * static_cast<double>(stats.samples));
 }
 
