@@ -1339,9 +1339,24 @@ struct Daemon::Impl {
       s.set_option(tcp::no_delay(true), ignored);
       auto c = std::make_shared<Connection>(generic::socket(std::move(s)), false);
       connections.push_back(c);
+      expect_auth_within(c, options.tcp_auth_timeout_s);
       read_request(c);
       accept_tcp();
     });
+  }
+
+  void expect_auth_within(const std::shared_ptr<Connection>& c, double seconds) {
+    auto deadline = std::make_shared<asio::steady_timer>(
+        io, std::chrono::duration_cast<asio::steady_timer::duration>(
+                std::chrono::duration<double>(seconds)));
+    deadline->async_wait(
+        [this, deadline, weak = std::weak_ptr<Connection>(c)](const boost::system::error_code& ec) {
+          const std::shared_ptr<Connection> c = weak.lock();
+          if (ec || !c || c->authenticated || !c->socket.is_open()) return;
+          log << "serve: a TCP client sent no token within " << options.tcp_auth_timeout_s
+              << " s; connection closed" << std::endl;
+          close_connection(c);
+        });
   }
 
   // The first message of a TCP connection: the token, or a refusal and the connection closes.

@@ -39,6 +39,9 @@ struct DaemonOptions {
   // else STATE_DIR/api_token (generated, 0600, when missing). docs/api.md.
   std::optional<std::string> tcp;
   std::optional<std::filesystem::path> tcp_token_file;
+  // A TCP client that has not authenticated by then is closed, so silent connections cannot
+  // pile up on the loop.
+  double tcp_auth_timeout_s = 10.0;
 };
 
 // $XDG_RUNTIME_DIR/trunnion/trunnion.sock, else /run/trunnion/trunnion.sock.

@@ -1,6 +1,7 @@
 // The daemon's TCP listener: off by default, loopback unless told otherwise, and a connection
 // that does not give the token first is refused and closed. Over a real TCP socket.
 #include <gtest/gtest.h>
+#include <poll.h>
 #include <sys/stat.h>
 
 #include <boost/asio/connect.hpp>
@@ -10,6 +11,7 @@
 #include <boost/asio/read_until.hpp>
 #include <boost/asio/streambuf.hpp>
 #include <boost/asio/write.hpp>
+#include <chrono>
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
@@ -238,6 +240,35 @@ TEST_F(ServeTcp, LoopbackByDefaultAndRefusedWithoutTheToken) {
   EXPECT_FALSE(refused.connect_tcp(port(), off, error));
   EXPECT_NE(error.find("wrong token"), std::string::npos) << error;
   EXPECT_NE(log.str().find("gave a wrong token"), std::string::npos) << log.str();
+}
+
+TEST_F(ServeTcp, SilentClientClosedAtAuthDeadline) {
+  DaemonOptions options;
+  options.tcp = "0";
+  options.tcp_auth_timeout_s = 0.2;
+  start(options);
+  const std::string token =
+      client_token(default_token_file(scratch.path() / "state"), error).value_or("");
+  ASSERT_FALSE(token.empty()) << error;
+
+  Raw silent;
+  ASSERT_TRUE(silent.connect(*daemon->tcp_endpoint()));
+  Raw good;
+  ASSERT_TRUE(good.connect(*daemon->tcp_endpoint()));
+  good.send({{"id", 1}, {"method", "auth"}, {"params", {{"token", token}}}});
+  ASSERT_TRUE(good.read());
+
+  pollfd readable{silent.socket.native_handle(), POLLIN, 0};
+  ASSERT_EQ(::poll(&readable, 1, 5000), 1) << "still open 5 s after a 0.2 s deadline";
+  EXPECT_FALSE(silent.read()) << "the daemon closes a connection that never authenticates";
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // past the deadline
+  good.send({{"id", 2}, {"method", "info"}});
+  const std::optional<json> answer = good.read();
+  ASSERT_TRUE(answer) << "an authenticated client is not subject to the deadline";
+  EXPECT_EQ((*answer)["result"]["profile"], "bc-table-reference");
+  boost::asio::post(io, [this] { daemon->stop(); });
+  loop.join();
+  EXPECT_NE(log.str().find("sent no token within 0.2 s"), std::string::npos) << log.str();
 }
 
 TEST_F(ServeTcp, TokenFromTheEnvironmentAndAnExplicitAddress) {
