@@ -139,39 +139,68 @@ class TimeMarks final : public planner::MoveSink {
   std::uint64_t moves_ = 0;
 };
 
-// The planning thread: the job layer by layer into the queue.
-void plan_into(const profile::MachineProfile& profile, std::filesystem::path job_path,
-               LineQueue& queue, std::atomic<std::size_t>& layers,
-               std::atomic<double>& planned_total_s) {
-  std::vector<Diagnostic> errors;
+// One pass of the planner over the whole job into `out`; false with `errors` when it does
+// not plan, or when `stop` says so between layers (then `errors` stays empty).
+bool plan_pass(const profile::MachineProfile& profile, const std::filesystem::path& job_path,
+               std::ostream& out, const std::function<bool()>& stop,
+               std::vector<Diagnostic>& errors, std::size_t* layer_count = nullptr,
+               double* planned_total_s = nullptr) {
   PlanRequest request;
   request.job = job_path;
   std::unique_ptr<planner::JobSource> job = open_job(profile, request, errors);
-  if (!job) {
-    queue.close(format_diagnostics(errors));
-    return;
-  }
-  layers = job->layer_count();
-  QueueLineBuf buffer(queue);
-  std::ostream out(&buffer);
+  if (!job) return false;
+  if (layer_count) *layer_count = job->layer_count();
   planner::GcodeWriter writer(profile, out);
   TimeMarks marks(writer, out);
   planner::TrajectoryTiming timing(profile, marks);
   planner::Planner planner(profile, timing);
   writer.begin(job_path.filename().string());
   planner::Layer layer;
-  for (std::size_t i = 0; i < job->layer_count() && !buffer.cancelled(); ++i) {
-    if (!job->next(layer, errors) || !planner.plan_layer(layer, errors)) {
-      queue.close(format_diagnostics(errors));
-      return;
-    }
+  for (std::size_t i = 0; i < job->layer_count(); ++i) {
+    if (stop()) return false;
+    if (!job->next(layer, errors) || !planner.plan_layer(layer, errors)) return false;
   }
-  if (buffer.cancelled()) return;
+  if (stop()) return false;
   planner.finish();
   timing.finish();
   writer.end();
   out.flush();
-  planned_total_s = marks.time_s();
+  if (planned_total_s) *planned_total_s = marks.time_s();
+  return true;
+}
+
+// The planning thread. First the whole job is planned into nothing, so that a job that
+// breaks a limit in its last layer is refused before the board hears a line of it; then it
+// is planned again (deterministically the same) layer by layer into the queue, which holds
+// only a window.
+void plan_into(const profile::MachineProfile& profile, std::filesystem::path job_path,
+               LineQueue& queue, std::atomic<std::size_t>& layers,
+               std::atomic<double>& planned_total_s) {
+  const auto failed = [&queue](const std::vector<Diagnostic>& errors) {
+    std::string text = format_diagnostics(errors);
+    while (!text.empty() && text.back() == '\n') text.pop_back();
+    queue.close(text);
+  };
+  std::vector<Diagnostic> errors;
+  std::size_t count = 0;
+  double total_s = 0.0;
+  std::ostream nowhere(nullptr);  // discards: only whether it plans matters here
+  if (!plan_pass(
+          profile, job_path, nowhere, [&queue] { return queue.cancelled(); }, errors, &count,
+          &total_s)) {
+    if (!errors.empty()) failed(errors);
+    return;
+  }
+  // Known before the first line is queued: progress has its layer count and total time.
+  layers = count;
+  planned_total_s = total_s;
+  QueueLineBuf buffer(queue);
+  std::ostream out(&buffer);
+  if (!plan_pass(
+          profile, job_path, out, [&buffer] { return buffer.cancelled(); }, errors)) {
+    if (!errors.empty()) failed(errors);
+    return;
+  }
   queue.close();
 }
 
@@ -260,7 +289,7 @@ struct Daemon::Impl {
     std::unique_ptr<LineQueue> queue;
     std::thread worker;
     std::atomic<std::size_t> layers{0};
-    std::atomic<double> planned_total_s{0.0};  // set when planning has finished
+    std::atomic<double> planned_total_s{0.0};  // set once the whole job validated
     double planned_time_s = 0.0;               // planned time of the lines sent
     std::uint64_t lines_sent = 0;
     std::uint64_t lines_acknowledged = 0;
@@ -387,7 +416,9 @@ struct Daemon::Impl {
                 {"layers", layers},
                 {"feature", job->feature},
                 {"tool", tracker.tool()},
-                {"planning", planned ? "done" : "running"},
+                {"planning", planned                           ? "done"
+                             : job->planned_total_s.load() > 0 ? "running"
+                                                               : "validating"},
                 {"parked", job->parked}};
       if (layers > 0) {
         const double fraction =
@@ -396,8 +427,8 @@ struct Daemon::Impl {
       }
       j["planned_time_s"] = job->planned_time_s;
       const double total = job->planned_total_s.load();
-      if (planned && total > 0) {
-        // Once planned, the trajectory's own time says how far along and how long to go.
+      if (total > 0) {
+        // Once validated, the trajectory's own time says how far along and how long to go.
         j["planned_total_s"] = total;
         j["percent"] = 100.0 * std::min(1.0, job->planned_time_s / total);
         j["eta_s"] = std::max(0.0, total - job->planned_time_s);

@@ -53,6 +53,10 @@ class LineQueue {
     }
     not_full_.notify_all();
   }
+  bool cancelled() const {
+    std::lock_guard lock(mutex_);
+    return cancelled_;
+  }
   // True once the producer closed and every line was taken.
   bool drained() const {
     std::lock_guard lock(mutex_);

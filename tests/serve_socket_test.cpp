@@ -182,6 +182,26 @@ TEST_F(ServeSocket, PrintsASmallJobToTheEnd) {
   EXPECT_NE(log.str().find("printing -> done"), std::string::npos) << log.str();
 }
 
+// A job that breaks a soft limit in its last layer: refused before any of it reaches the
+// board (its G28 and heating included), with the waypoint's file:line as the reason.
+TEST_F(ServeSocket, AJobThatDoesNotPlanSendsNothingToTheBoard) {
+  const std::filesystem::path dir = scratch.path() / "jobs" / "far";
+  write_small_job(dir, 2, 100000);
+  std::ofstream(dir / "2.txt", std::ios::app) << "900 0 10 0 0 1\n";
+  ASSERT_FALSE(status()["homed"].get<bool>());
+  ASSERT_TRUE(call("print.start", {{"job", "far"}}).contains("result"));
+  ASSERT_TRUE(wait_for_state("error")) << log.str();
+  const json s = status();
+  const std::string reason = s["reason"].get<std::string>();
+  std::cout << "reason: " << reason << "\n";
+  EXPECT_NE(reason.find("planning failed: "), std::string::npos) << reason;
+  EXPECT_NE(reason.find("2.txt:"), std::string::npos) << reason;
+  ASSERT_FALSE(reason.empty());
+  EXPECT_NE(reason.back(), '\n');
+  EXPECT_FALSE(s["homed"].get<bool>()) << "the job's G28 reached the board";
+  EXPECT_EQ(s["temperatures"]["T0"]["target"], 0) << "the job's heating reached the board";
+}
+
 TEST_F(ServeSocket, EmergencyStopDuringAMove) {
   // A slow jog: 50 mm at 0.5 mm/s, 100 s of board time. The board acknowledges it once it is
   // in its planner; M400 then waits for the move to end.
