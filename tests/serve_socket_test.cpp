@@ -12,6 +12,7 @@
 #include "host/client.hpp"
 #include "host/daemon.hpp"
 #include "job_test_support.hpp"
+#include "serve_test_support.hpp"
 #include "shipped_profile.hpp"
 
 namespace trunnion::host {
@@ -35,14 +36,7 @@ class ServeSocket : public ::testing::Test {
  protected:
   void SetUp() override {
     write_small_job(scratch.path() / "jobs" / "small", 2, 120);
-    DaemonOptions options;
-    options.profile_path =
-        std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/bc-table-reference.yaml";
-    options.simulate = true;
-    options.sim_speed = 40.0;
-    options.socket_path = scratch.path() / "run" / "trunnion.sock";
-    options.state_dir = scratch.path() / "state";
-    options.jobs_dir = scratch.path() / "jobs";
+    DaemonOptions options = testing::simulated_daemon_options(scratch.path());
     options.chunk_lines = 8;
     options.virtual_port = scratch.path() / "ttyTrunnion";
     socket = options.socket_path;

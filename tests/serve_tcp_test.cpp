@@ -22,6 +22,7 @@
 #include "host/client.hpp"
 #include "host/daemon.hpp"
 #include "job_test_support.hpp"
+#include "serve_test_support.hpp"
 #include "shipped_profile.hpp"
 
 namespace trunnion::host {
@@ -103,13 +104,7 @@ TEST(ApiToken, GeneratedIntoA0600FileAndReused) {
 class ServeTcp : public ::testing::Test {
  protected:
   void start(DaemonOptions options) {
-    options.profile_path =
-        std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/bc-table-reference.yaml";
-    options.simulate = true;
-    options.sim_speed = 40.0;
-    options.socket_path = scratch.path() / "run" / "trunnion.sock";
-    options.state_dir = scratch.path() / "state";
-    options.jobs_dir = scratch.path() / "jobs";
+    options = testing::simulated_daemon_options(scratch.path(), std::move(options));
     daemon =
         std::make_unique<Daemon>(io, testing::shipped_profile("bc-table-reference"), options, log);
     ASSERT_TRUE(daemon->start()) << log.str();
@@ -286,12 +281,7 @@ TEST_F(ServeTcp, TokenFromTheEnvironmentAndAnExplicitAddress) {
 }
 
 TEST_F(ServeTcp, ABadAddressStopsTheDaemonFromStarting) {
-  DaemonOptions options;
-  options.profile_path =
-      std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/bc-table-reference.yaml";
-  options.simulate = true;
-  options.socket_path = scratch.path() / "run" / "trunnion.sock";
-  options.state_dir = scratch.path() / "state";
+  DaemonOptions options = testing::simulated_daemon_options(scratch.path());
   options.tcp = "localhost:7125";
   Daemon d(io, testing::shipped_profile("bc-table-reference"), options, log);
   EXPECT_FALSE(d.start());
