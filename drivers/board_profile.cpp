@@ -68,6 +68,7 @@ hal::sim::GrblBoardConfig simulated_grbl_config(const profile::MachineProfile& p
 GrblStreamerConfig grbl_streamer_config(const profile::MachineProfile& profile) {
   GrblStreamerConfig config;
   config.receive_buffer_bytes = profile.board.rx_buffer_bytes - 1;  // as grbl's ring keeps one
+  config.mpos_axes = std::string("XYZ") + profile::tilt_letter(profile) + "C";
   return config;
 }
 

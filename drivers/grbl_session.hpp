@@ -1,35 +1,22 @@
-// Drives a GrblStreamer over a ByteStream on a Clock, as StreamSession drives the Marlin
-// LineStreamer: reads reply lines, writes what the streamer asks for (one write at a
-// time), and wakes it at its deadlines (status polls, the reply timeout). Feed hold and
-// resume are grbl's realtime `!` and `~`; the emergency stop is Ctrl-X out of band (grbl
-// has no M112). Thin: every protocol decision is the streamer's.
+// Drives a GrblStreamer over a ByteStream on a Clock: the shared loop is LinkSession's
+// (link_session.hpp), as for the Marlin streamer. Feed hold and resume are grbl's realtime
+// `!` and `~`; the emergency stop is Ctrl-X out of band (grbl has no M112). With
+// reconnect_with() a lost link holds and the streamer works out, once the board is back,
+// which of the unanswered lines it ran (docs/links.md). Thin: every protocol decision is the
+// streamer's.
 #pragma once
 
-#include <array>
-#include <boost/system/error_code.hpp>
-#include <cstdint>
-#include <functional>
-#include <memory>
-#include <optional>
-#include <string>
 #include <string_view>
 
 #include "drivers/grbl_streamer.hpp"
-#include "hal/byte_stream.hpp"
-#include "hal/clock.hpp"
+#include "drivers/link_session.hpp"
 
 namespace trunnion::drivers {
 
-class GrblSession {
+class GrblSession final : public LinkSession {
  public:
   GrblSession(hal::ByteStream& stream, hal::Clock& clock, GrblStreamer& streamer);
-  ~GrblSession();
-  GrblSession(const GrblSession&) = delete;
-  GrblSession& operator=(const GrblSession&) = delete;
 
-  // `finished` runs once, when the streamer is no longer streaming and its last bytes are
-  // written. `progress` (optional) runs whenever more lines are acknowledged.
-  void start(std::function<void()> finished, std::function<void()> progress = {});
   // Feed hold (`!`): the board stops its axes; lines keep filling its buffer while it has
   // room, status polls go on. unpause() sends `~`.
   void pause();
@@ -39,33 +26,20 @@ class GrblSession {
   // Ctrl-X as the next write, after discarding what the link still queues for the wire;
   // nothing follows it and the stream fails with the reason.
   void emergency_stop(std::string_view reason = {});
-  bool finished() const { return finished_; }
-  // Sees every reply line ('<') and every write ('>') with the time.
-  void trace(std::function<void(char, hal::Seconds, std::string_view)> sink) {
-    trace_ = std::move(sink);
-  }
 
  private:
-  void read();
-  void pump();
-  void schedule();
-  void check_finished();
+  void on_reply(std::string_view line, hal::Seconds now) override { streamer_.on_reply(line, now); }
+  std::string next_bytes(hal::Seconds now) override { return streamer_.next_bytes(now); }
+  std::optional<hal::Seconds> deadline() const override { return streamer_.deadline(); }
+  void on_time(hal::Seconds now) override { streamer_.on_time(now); }
+  bool streaming() const override { return streamer_.state() == GrblState::streaming; }
+  std::size_t confirmed() const override { return streamer_.acknowledged_lines(); }
+  void link_lost(std::string_view reason) override { streamer_.link_lost(reason); }
+  void hold_for_reconnect() override { streamer_.hold_for_reconnect(); }
+  void resume(hal::Seconds now) override { streamer_.reconnected(now); }
+  bool holding() const override { return streamer_.holding(); }
 
-  hal::ByteStream& stream_;
-  hal::Clock& clock_;
   GrblStreamer& streamer_;
-  std::array<std::uint8_t, 1024> buffer_{};
-  std::string partial_line_;
-  std::string writing_;
-  bool write_busy_ = false;
-  bool finished_ = false;
-  std::size_t last_acknowledged_ = 0;
-  std::optional<hal::TimerId> timer_;
-  std::optional<hal::Seconds> timer_at_;
-  std::function<void()> on_finished_;
-  std::function<void()> on_progress_;
-  std::function<void(char, hal::Seconds, std::string_view)> trace_;
-  std::shared_ptr<bool> alive_ = std::make_shared<bool>(true);
 };
 
 }  // namespace trunnion::drivers

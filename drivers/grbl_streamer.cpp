@@ -2,8 +2,11 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <charconv>
+#include <cmath>
 
+#include "hal/sim/gcode_words.hpp"
 #include "machine_profiles/line_numbers.hpp"
 
 namespace trunnion::drivers {
@@ -58,6 +61,8 @@ GrblReply parse_grbl_reply(std::string_view line) {
         const std::vector<std::string_view> counts = split(field.substr(3), ',');
         reply.status.planner_free = whole_number(counts.front());
         if (counts.size() > 1) reply.status.buffer_free = whole_number(counts[1]);
+      } else if (field.rfind("Ln:", 0) == 0) {
+        reply.status.line_number = whole_number(field.substr(3));
       }
     }
   } else if (text.rfind("Grbl", 0) == 0) {
@@ -69,7 +74,171 @@ GrblReply parse_grbl_reply(std::string_view line) {
 }
 
 GrblStreamer::GrblStreamer(std::vector<std::string> commands, GrblStreamerConfig config)
-    : commands_(std::move(commands)), config_(config), handshake_done_(!config.handshake) {}
+    : commands_(std::move(commands)), config_(config), handshake_done_(!config.handshake) {
+  track_positions(std::vector<double>(config_.mpos_axes.size(), 0.0));
+}
+
+void GrblStreamer::track_positions(const std::vector<double>& start) {
+  std::vector<double> position(config_.mpos_axes.size(), 0.0);
+  std::copy_n(start.begin(), std::min(start.size(), position.size()), position.begin());
+  positions_.assign(1, position);
+  positions_.reserve(commands_.size() + 1);
+  bool absolute = true;
+  for (const std::string& command : commands_) {
+    const hal::sim::Words words = hal::sim::parse_words(command);
+    if (words.letter == 'G') {
+      if (words.code == 90) absolute = true;
+      if (words.code == 91) absolute = false;
+      if (words.code == 28) std::fill(position.begin(), position.end(), 0.0);
+      const bool move = words.code == 0 || words.code == 1;
+      if (move || words.code == 92) {
+        for (std::size_t k = 0; k < position.size(); ++k) {
+          if (!words.has(config_.mpos_axes[k])) continue;
+          const double value = words.get(config_.mpos_axes[k], 0.0);
+          position[k] = move && !absolute ? position[k] + value : value;
+        }
+      }
+    }
+    positions_.push_back(position);
+  }
+}
+
+bool GrblStreamer::at(std::size_t count, const std::vector<double>& mpos) const {
+  const std::vector<double>& expected = positions_[count];
+  if (mpos.size() < expected.size()) return false;
+  for (std::size_t k = 0; k < expected.size(); ++k) {
+    if (std::abs(mpos[k] - expected[k]) > config_.position_tolerance) return false;
+  }
+  return true;
+}
+
+std::string GrblStreamer::line_text(std::size_t index) const {
+  const std::string& command = commands_[index];
+  if (!config_.number_lines) return command;
+  std::string numbered = fmt::format("N{} {}", index + 1, command);
+  // grbl's line buffer holds 80 characters with the terminator: no N where it would not fit.
+  return numbered.size() + 1 <= 80 ? numbered : command;
+}
+
+bool GrblStreamer::drained(const GrblStatus& status) const {
+  return status.state == "Idle" && status.buffer_free && empty_buffer_free_ &&
+         *status.buffer_free >= *empty_buffer_free_;
+}
+
+void GrblStreamer::hold_for_reconnect() {
+  if (state_ != GrblState::streaming) return;
+  holding_ = true;
+  realtime_.clear();
+  status_requested_ = false;
+}
+
+void GrblStreamer::reconnected(Seconds now) {
+  if (state_ != GrblState::streaming || !holding_) return;
+  holding_ = false;
+  recovering_ = true;
+  recovery_floor_ = acknowledged_;
+  recovery_fragment_reports_ = 0;
+  ++reconnects_;
+  status_requested_ = false;
+  next_status_ = now;
+  last_reply_ = now;
+}
+
+// `executed` lines have run, in order: the unanswered ones before it ran with their answers
+// lost; those after it never reached grbl and go again.
+void GrblStreamer::settle(std::size_t executed) {
+  while (!in_flight_.empty() && in_flight_.front() < executed) {
+    in_flight_bytes_ -= line_text(in_flight_.front()).size() + 1;
+    in_flight_.pop_front();
+    ++acknowledged_;
+    ++answers_lost_;
+  }
+  if (!in_flight_.empty()) {  // after a reconnect: never received
+    lines_resent_ += next_ - executed;
+    in_flight_.clear();
+    in_flight_bytes_ = 0;
+    next_ = executed;
+    poll_covers_ = std::min(poll_covers_, next_);
+  }
+  if (acknowledged_ == commands_.size()) state_ = GrblState::done;
+}
+
+void GrblStreamer::on_status(const GrblReply& reply) {
+  const GrblStatus& status = reply.status;
+  status_ = status;
+  status_requested_ = false;
+  if (status.buffer_free && status.state == "Idle" &&
+      (!empty_buffer_free_ || *status.buffer_free > *empty_buffer_free_) && in_flight_.empty()) {
+    empty_buffer_free_ = status.buffer_free;
+  }
+  if (!positions_from_status_ && next_ == 0 && status.machine_position.size() >= 1) {
+    // Where the axes start: the G-code says where each line leaves them from there.
+    positions_from_status_ = true;
+    track_positions(status.machine_position);
+  }
+  if (config_.number_lines && status.line_number && *status.line_number >= 1) {
+    // The block running came from line Ln: it and every line before it reached grbl.
+    const std::size_t line = static_cast<std::size_t>(*status.line_number);
+    if (recovering_ && line <= next_) recovery_floor_ = std::max(recovery_floor_, line);
+  }
+  if (recovering_) {
+    if (status.state.rfind("Alarm", 0) == 0) {
+      fail(fmt::format("grbl is in alarm ('{}') after the reconnect; {} of {} lines acknowledged",
+                       reply.text, acknowledged_, commands_.size()));
+      return;
+    }
+    if (status.state != "Idle") return;  // still running what it received
+    if (!drained(status)) {
+      // Idle with bytes in the buffer: a line cut by the disconnect, waiting for a newline
+      // that would run its first half. Nothing safe can follow it.
+      if (++recovery_fragment_reports_ >= 3) {
+        fail(fmt::format(
+            "after the reconnect grbl holds {} bytes of a line cut by the "
+            "disconnect; {} of {} lines acknowledged; reset it (Ctrl-X) and resume "
+            "by hand",
+            *empty_buffer_free_ - status.buffer_free.value_or(0), acknowledged_, commands_.size()));
+      }
+      return;
+    }
+    // All it received has run: the lines it ran are a prefix of those sent; MPos says which.
+    std::vector<std::size_t> candidates;
+    for (std::size_t k = std::max(acknowledged_, recovery_floor_); k <= next_; ++k) {
+      if (at(k, status.machine_position)) candidates.push_back(k);
+    }
+    if (candidates.empty()) {
+      fail(
+          fmt::format("after the reconnect grbl stands at '{}', where none of lines {} to {} "
+                      "leaves the axes: a line was lost or changed on the way; {} of {} lines "
+                      "acknowledged",
+                      reply.text, acknowledged_ + 1, next_, acknowledged_, commands_.size()));
+      return;
+    }
+    if (candidates.size() > 1) {
+      fail(fmt::format(
+          "after the reconnect grbl cannot be told to have run lines {} to {} or "
+          "not: they leave the axes where they were; {} of {} lines acknowledged",
+          candidates.front() + 1, candidates.back(), candidates.front(), commands_.size()));
+      return;
+    }
+    recovering_ = false;
+    settle(candidates.front());
+    return;
+  }
+  if (!in_flight_.empty() && in_flight_.front() < poll_covers_ && drained(status)) {
+    // The lines sent before this `?` have all run, yet some were never answered: their
+    // `ok` was lost (grbl answers before it reports). Unless a line never arrived (dropped or
+    // changed on the way, which no checksum tells on grbl): MPos would differ.
+    if (!at(poll_covers_, status.machine_position)) {
+      fail(
+          fmt::format("grbl is idle at '{}', not where line {} leaves the axes, with lines {} "
+                      "to {} unanswered: a line was lost or changed on the way; streaming "
+                      "stopped",
+                      reply.text, poll_covers_, acknowledged_ + 1, poll_covers_));
+      return;
+    }
+    settle(poll_covers_);
+  }
+}
 
 void GrblStreamer::fail(std::string message) {
   if (state_ != GrblState::streaming) return;
@@ -101,8 +270,7 @@ void GrblStreamer::on_reply(std::string_view line, Seconds now) {
   last_reply_ = now;
   if (!handshake_done_) {
     if (reply.kind == GrblReplyKind::status) {
-      status_ = reply.status;
-      status_requested_ = false;
+      on_status(reply);
       if (reply.status.state.rfind("Alarm", 0) == 0) {
         fail(fmt::format("grbl is in alarm ('{}') before streaming; unlock it ($X) first",
                          reply.text));
@@ -113,6 +281,14 @@ void GrblStreamer::on_reply(std::string_view line, Seconds now) {
       status_requested_ = false;  // it (re)booted and may have lost the `?`: ask again
     } else if (reply.kind == GrblReplyKind::alarm) {
       fail(fmt::format("grbl raised {} before streaming; unlock it ($X) first", reply.text));
+    }
+    return;
+  }
+  if (recovering_ && (reply.kind == GrblReplyKind::ok || reply.kind == GrblReplyKind::error)) {
+    // An answer to a line grbl still had in its buffer at the reconnect; which line is not
+    // known yet (earlier answers were lost), so it waits for the Idle report.
+    if (reply.kind == GrblReplyKind::error) {
+      line_errors_.push_back(fmt::format("a line sent before the link was lost: {}", reply.text));
     }
     return;
   }
@@ -127,7 +303,7 @@ void GrblStreamer::on_reply(std::string_view line, Seconds now) {
       if (reply.kind == GrblReplyKind::error) {
         line_errors_.push_back(fmt::format("line {}: {}", in_flight_.front() + 1, reply.text));
       }
-      in_flight_bytes_ -= commands_[in_flight_.front()].size() + 1;
+      in_flight_bytes_ -= line_text(in_flight_.front()).size() + 1;
       in_flight_.pop_front();
       ++acknowledged_;
       if (acknowledged_ == commands_.size()) state_ = GrblState::done;
@@ -137,8 +313,7 @@ void GrblStreamer::on_reply(std::string_view line, Seconds now) {
                        reply.text, acknowledged_, commands_.size()));
       break;
     case GrblReplyKind::status:
-      status_ = reply.status;
-      status_requested_ = false;
+      on_status(reply);
       break;
     case GrblReplyKind::welcome:
       // The banner means grbl restarted and lost its buffer; after our own Ctrl-X it is
@@ -157,7 +332,7 @@ void GrblStreamer::on_reply(std::string_view line, Seconds now) {
 std::string GrblStreamer::next_bytes(Seconds now) {
   std::string bytes;
   bytes.swap(realtime_);
-  if (state_ != GrblState::streaming || reset_sent_) return bytes;
+  if (state_ != GrblState::streaming || reset_sent_ || holding_) return bytes;
   if (!handshake_done_) {
     if (!status_requested_) {
       bytes += '?';
@@ -171,9 +346,12 @@ std::string GrblStreamer::next_bytes(Seconds now) {
     bytes += '?';  // realtime: answered between lines, needs no buffer room
     status_requested_ = true;
     next_status_ = now + config_.status_interval_s;
+    poll_covers_ = next_;  // the lines written before it; those after it follow it
   }
+  if (recovering_) return bytes;  // no line until it is known what grbl ran
   while (next_ < commands_.size()) {
-    const std::size_t length = commands_[next_].size() + 1;
+    const std::string line = line_text(next_);
+    const std::size_t length = line.size() + 1;
     if (in_flight_bytes_ + length > config_.receive_buffer_bytes) {
       if (in_flight_.empty()) {
         fail(fmt::format("line {} has {} characters; grbl's buffer takes {}", next_ + 1, length,
@@ -182,7 +360,7 @@ std::string GrblStreamer::next_bytes(Seconds now) {
       break;
     }
     if (in_flight_.empty()) last_reply_ = now;  // the timeout counts from the first line out
-    bytes += commands_[next_];
+    bytes += line;
     bytes += '\n';
     in_flight_.push_back(next_);
     in_flight_bytes_ += length;
@@ -192,7 +370,7 @@ std::string GrblStreamer::next_bytes(Seconds now) {
 }
 
 std::optional<Seconds> GrblStreamer::deadline() const {
-  if (state_ != GrblState::streaming) return std::nullopt;
+  if (state_ != GrblState::streaming || holding_) return std::nullopt;
   // No polls after a reset nor during the handshake: only the reply timeout.
   if (reset_sent_ || !handshake_done_) return last_reply_ + config_.reply_timeout_s;
   const Seconds poll = status_requested_ ? last_reply_ + config_.reply_timeout_s : next_status_;
@@ -201,7 +379,7 @@ std::optional<Seconds> GrblStreamer::deadline() const {
 }
 
 void GrblStreamer::on_time(Seconds now) {
-  if (state_ != GrblState::streaming) return;
+  if (state_ != GrblState::streaming || holding_) return;
   const bool awaiting = !in_flight_.empty() || status_requested_ || reset_sent_;
   if (awaiting && now >= last_reply_ + config_.reply_timeout_s) {
     fail(

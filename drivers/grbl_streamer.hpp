@@ -23,6 +23,7 @@ struct GrblStatus {
   std::vector<double> machine_position;  // MPos, as many axes as reported
   std::optional<long> planner_free;      // Bf: blocks
   std::optional<long> buffer_free;       // Bf: bytes
+  std::optional<long> line_number;       // Ln: the N of the block running (grblHAL, $10)
 };
 
 enum class GrblReplyKind { ok, error, alarm, status, welcome, message, other };
@@ -47,6 +48,15 @@ struct GrblStreamerConfig {
   // status report in alarm fails the stream at once. `?` needs no buffer room and a
   // second answer is harmless, unlike an empty line's extra `ok`.
   bool handshake = false;
+  // Send each line as `N<k> <command>` (k from 1) when it fits grbl's 80 characters: grbl
+  // takes N and ignores its order; grblHAL reports the running block's N as `Ln:` in its
+  // status when `$10` asks for line numbers, which narrows down, after a reconnect, what it
+  // ran (docs/links.md).
+  bool number_lines = false;
+  // The axes of MPos in order, as the board reports them (its tilt letter is the profile's).
+  std::string mpos_axes = "XYZBC";
+  // How far MPos may be from where a line leaves the axes (it reports 3 decimals).
+  double position_tolerance = 0.002;
 };
 
 enum class GrblState { streaming, done, failed };
@@ -71,6 +81,15 @@ class GrblStreamer {
   void emergency_stop(std::string_view reason);
   // A read or write error: the stream fails with the reason.
   void link_lost(std::string_view reason);
+  // The link went away but may come back: hold (nothing sent, no timeouts). grbl keeps
+  // running what it received, and its answers meanwhile are lost.
+  void hold_for_reconnect();
+  // Back on a new link: poll `?` (no lines) until grbl is Idle with an empty receive buffer,
+  // then work out from MPos (and Ln) how many of the unanswered lines it ran, and continue
+  // after them; fail when that cannot be told (docs/links.md).
+  void reconnected(Seconds now);
+  bool holding() const { return holding_; }
+  bool recovering() const { return recovering_; }
 
   GrblState state() const { return state_; }
   const std::string& failure() const { return failure_; }
@@ -81,9 +100,23 @@ class GrblStreamer {
   std::size_t bytes_in_flight() const { return in_flight_bytes_; }
   std::size_t bytes_in_flight_limit() const { return config_.receive_buffer_bytes; }
   const std::optional<GrblStatus>& last_status() const { return status_; }
+  // Lines grbl ran whose `ok` never came (lost, or sent while the link was down), found out
+  // from an Idle status report.
+  std::size_t answers_lost() const { return answers_lost_; }
+  // Lines sent again after a reconnect because grbl had not received them.
+  std::size_t lines_resent() const { return lines_resent_; }
+  std::size_t reconnects() const { return reconnects_; }
 
  private:
   void fail(std::string message);
+  void on_status(const GrblReply& reply);
+  // Where MPos stands after the first `count` lines, from the G-code (G90/G91, G92, G28).
+  void track_positions(const std::vector<double>& start);
+  bool at(std::size_t count, const std::vector<double>& mpos) const;
+  std::string line_text(std::size_t index) const;
+  // grbl is Idle and has nothing in its receive buffer: all it received has run.
+  bool drained(const GrblStatus& status) const;
+  void settle(std::size_t executed);
 
   std::vector<std::string> commands_;
   GrblStreamerConfig config_;
@@ -101,6 +134,17 @@ class GrblStreamer {
   bool status_requested_ = false;
   bool reset_sent_ = false;
   bool handshake_done_ = false;
+  bool holding_ = false;
+  bool recovering_ = false;
+  std::size_t recovery_floor_ = 0;              // lines known run after the reconnect (from Ln)
+  int recovery_fragment_reports_ = 0;           // Idle reports with bytes left in the buffer
+  std::size_t poll_covers_ = 0;                 // lines sent before the `?` last sent
+  std::optional<long> empty_buffer_free_;       // Bf bytes when grbl's buffer is empty
+  std::vector<std::vector<double>> positions_;  // [k]: MPos after the first k lines
+  bool positions_from_status_ = false;
+  std::size_t answers_lost_ = 0;
+  std::size_t lines_resent_ = 0;
+  std::size_t reconnects_ = 0;
 };
 
 }  // namespace trunnion::drivers

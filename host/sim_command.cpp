@@ -44,52 +44,75 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
   }
   const std::vector<std::string> lines = std::move(prepared.commands);
 
-  hal::sim::BoardConfig board = drivers::simulated_board_config(profile);
   const unsigned baud = request.baud ? request.baud : profile.board.baud;
-  SimulatedRig rig(board, lines, drivers::streamer_config(profile), baud);
-  std::ofstream log;
-  if (request.board_log) {
-    log.open(*request.board_log, std::ios::trunc);
-    const char tilt = profile::tilt_letter(profile);
-    rig.board.on_log([&log, tilt](const hal::sim::LogEntry& e) {
-      log << hal::sim::format_log_entry(e, tilt) << '\n';
-    });
-  }
   // Generous: the board may take longer than the plan (its moves start and end at rest).
   const double limit_s = 20.0 * outcome.time_s + 600.0;
-  const bool finished = rig.run(limit_s);
-  const bool ok = finished && rig.streamer.state() == drivers::StreamState::done &&
-                  rig.board.statistics().limit_errors == 0;
-  const hal::sim::BoardStatistics& b = rig.board.statistics();
-  const drivers::StreamerStatistics& st = rig.streamer.statistics();
+  std::ofstream log;
+  if (request.board_log) log.open(*request.board_log, std::ios::trunc);
+  const char tilt = profile::tilt_letter(profile);
+  const auto log_to_file = [&log, tilt](const hal::sim::LogEntry& e) {
+    log << hal::sim::format_log_entry(e, tilt) << '\n';
+  };
+  BoardRun& run = outcome.board.emplace();
+  run.lines = lines.size();
+  run.baud = baud;
+  std::string failure;
+  if (profile.board.dialect == profile::Dialect::grblhal) {
+    // The grblHAL board with grbl's streamer: character counting, status polls.
+    drivers::GrblStreamerConfig config = drivers::grbl_streamer_config(profile);
+    config.handshake = true;
+    SimulatedGrblRig rig(drivers::simulated_grbl_config(profile), lines, config, baud);
+    if (request.board_log) rig.board.on_log(log_to_file);
+    const bool finished = rig.run(limit_s);
+    if (finished) rig.finish_moves(limit_s);  // the moves still in its planner
+    const hal::sim::GrblBoardStatistics& b = rig.board.statistics();
+    run.finished = finished && rig.streamer.state() == drivers::GrblState::done &&
+                   rig.streamer.line_errors().empty();
+    run.board_time_s = rig.clock.now();
+    run.commands_executed = b.lines - b.errors;
+    run.underruns = b.underruns;
+    run.resends = rig.streamer.lines_resent();
+    if (!finished) {
+      failure = "the simulated board did not finish in time";
+    } else if (rig.streamer.state() != drivers::GrblState::done) {
+      failure = rig.streamer.failure();
+    } else if (!rig.streamer.line_errors().empty()) {
+      failure = fmt::format("grbl refused {} lines, first {}", rig.streamer.line_errors().size(),
+                            rig.streamer.line_errors().front());
+    }
+  } else {
+    SimulatedRig rig(drivers::simulated_board_config(profile), lines,
+                     drivers::streamer_config(profile), baud);
+    if (request.board_log) rig.board.on_log(log_to_file);
+    const bool finished = rig.run(limit_s);
+    const hal::sim::BoardStatistics& b = rig.board.statistics();
+    run.finished =
+        finished && rig.streamer.state() == drivers::StreamState::done && b.limit_errors == 0;
+    run.board_time_s = rig.clock.now();
+    run.heater_wait_s = b.heater_wait_s;
+    run.commands_executed = b.commands_executed;
+    run.underruns = b.underruns;
+    run.resends = rig.streamer.statistics().lines_resent;
+    run.limit_errors = b.limit_errors;
+    if (!run.finished) {
+      failure =
+          (finished ? rig.streamer.failure()
+                    : std::string("the simulated board did not finish in time")) +
+          (b.limit_errors ? fmt::format(" ({} moves outside the board's limits)", b.limit_errors)
+                          : "");
+    }
+  }
   const planner::PlanStatistics& s = outcome.stats;
   const std::uint64_t warnings =
       s.head_collisions_unavoidable + s.repaired_normals + s.flipped_normals;
-
   out << fmt::format(
       "simulated {} layers on the {} board: {:.0f} s of board time ({:.0f} s heating; plan "
       "{:.0f} s), {} lines, "
       "{} breaks, {} tool changes, {} underruns, {} resends, {} warnings\n",
-      s.layers, profile::dialect_name(profile.board.dialect), rig.clock.now(), b.heater_wait_s,
-      outcome.time_s, lines.size(), s.breaks, s.tool_changes, b.underruns, st.lines_resent,
-      warnings);
-  if (!ok) {
-    err << (finished ? rig.streamer.failure()
-                     : std::string("the simulated board did not finish in time"))
-        << (b.limit_errors ? fmt::format(" ({} moves outside the board's limits)", b.limit_errors)
-                           : "")
-        << '\n';
-  }
-  BoardRun& run = outcome.board.emplace();
-  run.finished = ok;
-  run.board_time_s = rig.clock.now();
-  run.heater_wait_s = b.heater_wait_s;
-  run.lines = lines.size();
-  run.commands_executed = b.commands_executed;
-  run.underruns = b.underruns;
-  run.resends = st.lines_resent;
-  run.limit_errors = b.limit_errors;
-  run.baud = baud;
+      s.layers, profile::dialect_name(profile.board.dialect), run.board_time_s, run.heater_wait_s,
+      outcome.time_s, lines.size(), s.breaks, s.tool_changes, run.underruns, run.resends, warnings);
+  if (!run.finished) err << failure << '\n';
+  const bool ok = run.finished;
   if (write_reports(profile, request.plan, outcome, err) != 0) return 1;
   return ok ? 0 : 1;
 }

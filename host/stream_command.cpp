@@ -6,7 +6,10 @@
 #include <boost/asio/signal_set.hpp>
 #include <csignal>
 #include <fstream>
+#include <functional>
+#include <memory>
 #include <sstream>
+#include <vector>
 
 #include "drivers/grbl_session.hpp"
 #include "drivers/stream_session.hpp"
@@ -35,38 +38,79 @@ std::string grbl_stream_summary(const drivers::GrblStreamer& streamer, double se
 
 namespace {
 
-// grblHAL: character counting, status polls, Ctrl-X on SIGINT/SIGTERM. No reconnect: grbl
-// loses its buffer with the link (drivers/grbl_session.hpp).
-int stream_grbl(std::vector<std::string> commands, const std::string& port, unsigned baud,
-                const StreamRequest& request, std::ostream& err) {
-  boost::asio::io_context io;
-  hal::SteadyClock clock(io);
+// The board's port, reopened when it went away (a USB replug, trunnion-simboard's disconnect
+// fault). Old ports stay alive until the end, for handlers still pending on them.
+struct Port {
+  boost::asio::io_context& io;
+  std::string path;
+  unsigned baud;
+  std::ostream& err;
   std::unique_ptr<hal::SerialPort> serial;
-  try {
-    serial = hal::SerialPort::open(io, port, baud);
-  } catch (const std::exception& e) {
-    err << "stream: " << e.what() << '\n';
-    return 1;
+  std::vector<std::unique_ptr<hal::SerialPort>> retired;
+
+  bool open() {
+    try {
+      serial = hal::SerialPort::open(io, path, baud);
+      return true;
+    } catch (const std::exception& e) {
+      err << "stream: " << e.what() << '\n';
+      return false;
+    }
   }
-  drivers::GrblStreamerConfig config = request.grbl;
-  config.handshake = true;
-  drivers::GrblStreamer streamer(std::move(commands), config);
-  drivers::GrblSession session(*serial, clock, streamer);
+  hal::ByteStream* reopen() {
+    try {
+      auto reopened = hal::SerialPort::open(io, path, baud);
+      retired.push_back(std::move(serial));
+      serial = std::move(reopened);
+      err << "stream: reconnected to " << path << '\n';
+      return serial.get();
+    } catch (const std::exception&) {
+      return nullptr;
+    }
+  }
+};
+
+// Runs a session (StreamSession, GrblSession) to its end: it holds and continues on the
+// reopened port when the link is lost, prints `progress_line()` once per interval, and
+// stops the board (M112, Ctrl-X) on SIGINT/SIGTERM.
+template <class Session>
+void run_session(Port& port, hal::SteadyClock& clock, Session& session,
+                 const StreamRequest& request, const std::function<std::string()>& progress_line) {
+  session.reconnect_with([&]() -> hal::ByteStream* { return port.reopen(); });
   double last_progress = -request.progress_interval_s;
   const auto progress = [&] {
     const double now = clock.now();
     if (now - last_progress < request.progress_interval_s) return;
     last_progress = now;
-    const std::size_t total = std::max<std::size_t>(1, streamer.total_lines());
-    err << fmt::format("stream: {}/{} lines ({:.1f}%)\n", streamer.acknowledged_lines(),
-                       streamer.total_lines(), 100.0 * streamer.acknowledged_lines() / total);
+    port.err << progress_line() << '\n';
   };
-  boost::asio::signal_set interrupt(io, SIGINT, SIGTERM);
+  boost::asio::signal_set interrupt(port.io, SIGINT, SIGTERM);
   interrupt.async_wait([&](const boost::system::error_code& ec, int) {
     if (!ec) session.emergency_stop("interrupted");
   });
-  session.start([&] { io.stop(); }, progress);
-  io.run();
+  session.start([&] { port.io.stop(); }, progress);
+  port.io.run();
+}
+
+double percent(std::size_t done, std::size_t total) {
+  return 100.0 * static_cast<double>(done) / static_cast<double>(std::max<std::size_t>(1, total));
+}
+
+// grblHAL: character counting, status polls, numbered lines; after a lost link the streamer
+// works out from the status report what grbl ran (drivers/grbl_streamer.hpp).
+int stream_grbl(std::vector<std::string> commands, Port& port, hal::SteadyClock& clock,
+                const StreamRequest& request) {
+  drivers::GrblStreamerConfig config = request.grbl;
+  config.handshake = true;
+  config.number_lines = true;  // grblHAL's Ln: narrows down what ran after a reconnect
+  drivers::GrblStreamer streamer(std::move(commands), config);
+  drivers::GrblSession session(*port.serial, clock, streamer);
+  run_session(port, clock, session, request, [&] {
+    return fmt::format("stream: {}/{} lines ({:.1f}%)", streamer.acknowledged_lines(),
+                       streamer.total_lines(),
+                       percent(streamer.acknowledged_lines(), streamer.total_lines()));
+  });
+  std::ostream& err = port.err;
   err << "stream: " << grbl_stream_summary(streamer, clock.now()) << '\n';
   for (const std::string& e : streamer.line_errors()) err << "stream: board error " << e << '\n';
   if (streamer.state() != drivers::GrblState::done) {
@@ -74,6 +118,26 @@ int stream_grbl(std::vector<std::string> commands, const std::string& port, unsi
     return 1;
   }
   return streamer.line_errors().empty() ? 0 : 1;
+}
+
+int stream_lines(std::vector<std::string> commands, const drivers::StreamerConfig& config,
+                 Port& port, hal::SteadyClock& clock, const StreamRequest& request) {
+  drivers::LineStreamer streamer(std::move(commands), config);
+  drivers::StreamSession session(*port.serial, clock, streamer);
+  run_session(port, clock, session, request, [&] {
+    return fmt::format("stream: {}/{} lines ({:.1f}%), {} resent", streamer.confirmed_lines(),
+                       streamer.total_lines(),
+                       percent(streamer.confirmed_lines(), streamer.total_lines()),
+                       streamer.statistics().lines_resent);
+  });
+  std::ostream& err = port.err;
+  err << "stream: " << stream_summary(streamer, clock.now()) << '\n';
+  for (const std::string& e : streamer.board_errors()) err << "stream: board error " << e << '\n';
+  if (streamer.state() != drivers::StreamState::done) {
+    err << "stream: failed: " << streamer.failure() << '\n';
+    return 1;
+  }
+  return streamer.board_errors().empty() ? 0 : 1;
 }
 
 }  // namespace
@@ -103,61 +167,19 @@ int stream_gcode(const profile::MachineProfile& profile, const StreamRequest& re
     for (const std::string& e : prepared.errors) err << request.gcode.string() << ":" << e << '\n';
     return 1;
   }
-  const std::string port = request.port.value_or(profile.board.port);
-  const unsigned baud = request.baud.value_or(profile.board.baud);
-  if (dialect == profile::Dialect::grblhal) {
-    return stream_grbl(std::move(prepared.commands), port, baud, request, err);
-  }
-
   boost::asio::io_context io;
   hal::SteadyClock clock(io);
-  std::unique_ptr<hal::SerialPort> serial;
-  try {
-    serial = hal::SerialPort::open(io, port, baud);
-  } catch (const std::exception& e) {
-    err << "stream: " << e.what() << '\n';
-    return 1;
+  Port port{io,
+            request.port.value_or(profile.board.port),
+            request.baud.value_or(profile.board.baud),
+            err,
+            nullptr,
+            {}};
+  if (!port.open()) return 1;
+  if (dialect == profile::Dialect::grblhal) {
+    return stream_grbl(std::move(prepared.commands), port, clock, request);
   }
-  drivers::LineStreamer streamer(std::move(prepared.commands), streamer_config);
-  drivers::StreamSession session(*serial, clock, streamer);
-  // A board that goes away (USB replugged, trunnion-simboard's disconnect fault) is waited
-  // for: the stream holds and continues on the reopened port. Old ports stay alive until
-  // the end, for handlers still pending on them.
-  std::vector<std::unique_ptr<hal::SerialPort>> retired;
-  session.reconnect_with([&]() -> hal::ByteStream* {
-    try {
-      auto reopened = hal::SerialPort::open(io, port, baud);
-      retired.push_back(std::move(serial));
-      serial = std::move(reopened);
-      err << "stream: reconnected to " << port << '\n';
-      return serial.get();
-    } catch (const std::exception&) {
-      return nullptr;
-    }
-  });
-  double last_progress = -request.progress_interval_s;
-  const auto progress = [&] {
-    const double now = clock.now();
-    if (now - last_progress < request.progress_interval_s) return;
-    last_progress = now;
-    const std::size_t total = std::max<std::size_t>(1, streamer.total_lines());
-    err << fmt::format("stream: {}/{} lines ({:.1f}%), {} resent\n", streamer.confirmed_lines(),
-                       streamer.total_lines(), 100.0 * streamer.confirmed_lines() / total,
-                       streamer.statistics().lines_resent);
-  };
-  boost::asio::signal_set interrupt(io, SIGINT, SIGTERM);
-  interrupt.async_wait([&](const boost::system::error_code& ec, int) {
-    if (!ec) session.emergency_stop();
-  });
-  session.start([&] { io.stop(); }, progress);
-  io.run();
-  err << "stream: " << stream_summary(streamer, clock.now()) << '\n';
-  for (const std::string& e : streamer.board_errors()) err << "stream: board error " << e << '\n';
-  if (streamer.state() != drivers::StreamState::done) {
-    err << "stream: failed: " << streamer.failure() << '\n';
-    return 1;
-  }
-  return streamer.board_errors().empty() ? 0 : 1;
+  return stream_lines(std::move(prepared.commands), streamer_config, port, clock, request);
 }
 
 }  // namespace trunnion::host

@@ -174,15 +174,7 @@ TEST(LinksEndToEnd, ADisconnectHoldsThenContinuesWithNothingLostOrDoubled) {
   config.faults = *hal::sim::parse_fault_spec("disconnect-after=80").spec;
   const std::vector<std::string> commands = long_moves(200);
   SimulatedRig rig(config, commands);
-  // The link comes back a second after it went: a new cable, the same board.
-  std::optional<hal::SimulatedLink> second;
-  rig.runner.on_fault_disconnect([&] {
-    rig.clock.call_at(rig.clock.now() + 1.0, [&] {
-      second.emplace(rig.io, rig.clock, 115200);
-      rig.runner.attach(second->b());
-    });
-  });
-  rig.session.reconnect_with([&]() -> hal::ByteStream* { return second ? &second->a() : nullptr; });
+  rig.reconnect_after_disconnect(1.0);  // a new cable, the same board
   ASSERT_TRUE(rig.run(10000.0)) << rig.streamer.describe();
   ASSERT_EQ(rig.streamer.state(), drivers::StreamState::done) << rig.streamer.failure();
   EXPECT_EQ(rig.streamer.statistics().reconnects, 1u);

@@ -34,6 +34,8 @@
 #include "host/plan_command.hpp"
 #include "machine_profiles/profile.hpp"
 #include "planned_commands.hpp"
+#include "sim_report.hpp"
+#include "simboard_pty.hpp"
 
 namespace trunnion::test {
 namespace {
@@ -304,20 +306,34 @@ TEST(LinksGrblWire, StreamsToTrunnionSimboardGrblhalWithFeedHold) {
     EXPECT_EQ(report.substr(0, report.find("|FS")),
               held_reports.front().substr(0, held_reports.front().find("|FS")));
   }
-  std::ifstream in(log);
-  std::string line;
-  std::size_t next = 0;
-  while (std::getline(in, line)) {
-    // time, '-', the command, the position
-    const std::size_t a = line.find('\t');
-    const std::size_t b = line.find('\t', a + 1);
-    const std::size_t c = line.find('\t', b + 1);
-    ASSERT_LT(next, commands.size()) << "more entries than lines: " << line;
-    ASSERT_EQ(line.substr(b + 1, c - b - 1), commands[next]) << line;
-    ++next;
-  }
-  EXPECT_EQ(next, commands.size());
+  expect_log_holds(read_simboard_log(log), commands);
   std::filesystem::remove_all(dir);
+}
+
+// `trunnion sim` runs the board of the profile's dialect with its streamer: the native demo on
+// a Marlin, a RepRapFirmware and a grblHAL profile, each taken whole, near the planned time.
+TEST(LinksSimDialect, TrunnionSimRunsTheBoardOfTheProfilesDialect) {
+  const auto shipped = [](const std::string& name) {
+    profile::LoadResult loaded =
+        profile::load_profile(kSource + "/machine_profiles/" + name + ".yaml");
+    EXPECT_TRUE(loaded.profile) << name;
+    return *loaded.profile;
+  };
+  const std::vector<std::pair<std::string, profile::MachineProfile>> cases = {
+      {"marlin", shipped("bc-table-reference")},
+      {"reprapfirmware", shipped("head-table")},
+      {"grblhal", grblhal_profile()}};
+  for (const auto& [dialect, profile] : cases) {
+    const trunnion::testing::SimOutcome sim =
+        trunnion::testing::simulate_model_1(profile, "examples/native_demo");
+    ASSERT_FALSE(sim.report.is_null()) << dialect;
+    EXPECT_NE(sim.out.find("on the " + dialect + " board"), std::string::npos) << sim.out;
+    EXPECT_EQ(sim.report["simulation"]["underruns"], 0) << dialect;
+    EXPECT_GT(sim.moving_s, 0.95 * sim.planned_s) << dialect;
+    EXPECT_LT(sim.moving_s, 1.6 * sim.planned_s) << dialect;
+    std::cout << "sim native_demo on " << dialect << ": " << sim.moving_s << " s moving, plan "
+              << sim.planned_s << " s\n";
+  }
 }
 
 }  // namespace

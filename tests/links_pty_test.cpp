@@ -19,6 +19,7 @@
 #include "drivers/stream_session.hpp"
 #include "hal/clock.hpp"
 #include "hal/serial_port.hpp"
+#include "simboard_pty.hpp"
 
 namespace trunnion::test {
 namespace {
@@ -49,8 +50,7 @@ void stream_to_simboard(const std::string& name, const std::string& faults, bool
   const std::vector<std::string> commands = short_fast_moves();
   boost::asio::io_context io;
   hal::SteadyClock clock(io);
-  std::vector<std::unique_ptr<hal::SerialPort>> ports;
-  ports.push_back(hal::SerialPort::open(io, link.string(), 115200));
+  SimboardPort port(io, link);
   drivers::StreamerConfig config;
   if (dialect == "reprapfirmware") {
     config = drivers::reprapfirmware_streamer();
@@ -59,20 +59,8 @@ void stream_to_simboard(const std::string& name, const std::string& faults, bool
     config.reply_timeout_s = 1.0;
   }
   drivers::LineStreamer streamer(commands, config);
-  drivers::StreamSession session(*ports.back(), clock, streamer);
-  if (reconnect) {
-    // trunnion-simboard puts a new pty at the same path a second after the old one went.
-    session.reconnect_with(
-        [&]() -> hal::ByteStream* {
-          try {
-            ports.push_back(hal::SerialPort::open(io, link.string(), 115200));
-            return ports.back().get();
-          } catch (const std::exception&) {
-            return nullptr;
-          }
-        },
-        0.1, 5.0);
-  }
+  drivers::StreamSession session(port.current(), clock, streamer);
+  if (reconnect) session.reconnect_with(port.reopener(), 0.1, 5.0);
   bool finished = false;
   session.start([&] {
     finished = true;
@@ -81,24 +69,17 @@ void stream_to_simboard(const std::string& name, const std::string& faults, bool
   clock.call_at(8.0, [&] { io.stop(); });  // the bound: a hung stream fails, never hangs
   io.run();
   const double seconds = clock.now();
-  for (auto& port : ports) port->close();
+  port.close();
   board.stop();
 
   ASSERT_TRUE(finished) << "no end after " << seconds << " s: " << streamer.describe();
   ASSERT_EQ(streamer.state(), drivers::StreamState::done) << streamer.failure();
   EXPECT_EQ(streamer.statistics().reconnects, reconnect ? 1u : 0u);
-  std::ifstream in(log);
-  std::string line;
   std::size_t next = 1;
-  while (std::getline(in, line)) {
-    // time \t N<k> \t command \t position
-    const std::size_t first = line.find('\t');
-    const std::size_t second = line.find('\t', first + 1);
-    const std::string number = line.substr(first + 1, second - first - 1);
-    if (number == "-" || number == "N0") continue;
-    ASSERT_EQ(number, "N" + std::to_string(next));
-    const std::size_t third = line.find('\t', second + 1);
-    ASSERT_EQ(line.substr(second + 1, third - second - 1), commands[next - 1]);
+  for (const SimboardLogEntry& entry : read_simboard_log(log)) {
+    if (entry.number == "-" || entry.number == "N0") continue;
+    ASSERT_EQ(entry.number, "N" + std::to_string(next));
+    ASSERT_EQ(entry.command, commands[next - 1]);
     ++next;
   }
   EXPECT_EQ(next - 1, commands.size());

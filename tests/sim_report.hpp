@@ -22,13 +22,16 @@ struct SimOutcome {
   double planned_s = 0.0;  // the plan's estimate
 };
 
-inline SimOutcome simulate_model_1(const profile::MachineProfile& profile) {
+// `job` relative to the source tree.
+inline SimOutcome simulate_model_1(const profile::MachineProfile& profile,
+                                   const std::string& job = "examples/model_1/waypoint") {
   SimOutcome outcome;
   const auto dir = std::filesystem::temp_directory_path() /
-                   ("trunnion_sim_model_1_" + profile.name + "_" + std::to_string(::getpid()));
+                   ("trunnion_sim_" + std::filesystem::path(job).filename().string() + "_" +
+                    profile.name + "_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   host::SimRequest request;
-  request.plan.job = std::string(TRUNNION_SOURCE_DIR) + "/examples/model_1/waypoint";
+  request.plan.job = std::string(TRUNNION_SOURCE_DIR) + "/" + job;
   request.plan.report_out = dir / "sim.json";
   std::ostringstream out, err;
   const int status = host::simulate_job(profile, request, out, err);

@@ -51,7 +51,13 @@ void BoardRunner::flush() {
     if (disconnected_) disconnected_();
     return;
   }
-  if (write_busy_ || waiting_.empty() || !stream_->is_open()) return;
+  if (!stream_->is_open()) {
+    // Nobody listens: what the board says meanwhile is lost, as on a real unplugged link
+    // (it must not reach the next host as a stale answer).
+    waiting_.clear();
+    return;
+  }
+  if (write_busy_ || waiting_.empty()) return;
   writing_.swap(waiting_);
   waiting_.clear();
   write_busy_ = true;

@@ -17,6 +17,8 @@ constexpr int kBadNumberFormat = 2;
 constexpr int kOverflow = 11;  // max characters per line exceeded
 constexpr int kUnsupportedCommand = 20;
 constexpr int kUndefinedFeedRate = 22;
+constexpr int kAlarmLock = 9;        // G-code locked out during alarm or jog state
+constexpr int kAlarmAbortCycle = 3;  // reset while in motion
 
 // The joint a word moves: X Y Z, the tilt (A or B), C, and E (a sixth axis, as a grblHAL
 // build whose extra axis drives the extruder would name it).
@@ -39,9 +41,53 @@ int joint_of(char letter, char tilt_letter) {
 
 }  // namespace
 
-GrblBoard::GrblBoard(GrblBoardConfig config) : config_(std::move(config)) {
+GrblBoard::GrblBoard(GrblBoardConfig config) : config_(std::move(config)), random_(config_.seed) {
   send("");
   send(config_.banner);
+}
+
+bool GrblBoard::chance(double probability) {
+  if (probability <= 0.0) return false;
+  return std::uniform_real_distribution<double>(0.0, 1.0)(random_) < probability;
+}
+
+void GrblBoard::send_ok() {
+  if (chance(config_.faults.lose_ok_per_reply)) {
+    ++stats_.lost_oks;
+    return;
+  }
+  send("ok");
+}
+
+void GrblBoard::fault_reset() {
+  // grbl's mc_reset(): a reset with the axes moving loses their position: ALARM:3, and after
+  // the banner the lock message; G-code is refused until $X.
+  const bool moving = !planner_.empty() && !held_;
+  if (moving) send(fmt::format("ALARM:{}", kAlarmAbortCycle));
+  ++stats_.fault_resets;
+  reset();
+  if (moving) {
+    alarm_ = true;
+    send("[MSG:'$H'|'$X' to unlock]");
+  }
+}
+
+void GrblBoard::count_run_line() {
+  ++lines_run_;
+  const FaultSpec& f = config_.faults;
+  if (f.stall_after_lines && !stall_done_ && lines_run_ >= *f.stall_after_lines) {
+    stall_done_ = true;
+    stalled_ = true;
+    stats_.stalled = true;
+  }
+  if (f.disconnect_after_lines && !disconnect_done_ && lines_run_ >= *f.disconnect_after_lines) {
+    disconnect_done_ = true;
+    wants_disconnect_ = true;
+  }
+  if (f.reset_after_lines && !reset_done_ && lines_run_ >= *f.reset_after_lines) {
+    reset_done_ = true;
+    fault_reset();
+  }
 }
 
 void GrblBoard::send(std::string_view line) {
@@ -62,6 +108,7 @@ void GrblBoard::reset() {
   planned_ = current_;
   planner_.clear();
   rx_.clear();
+  front_drop_drawn_ = false;
   held_ = false;
   absolute_ = true;
   inverse_time_ = false;
@@ -73,8 +120,16 @@ void GrblBoard::reset() {
 
 void GrblBoard::receive(std::string_view bytes, Seconds now) {
   advance(now);
-  for (const char c : bytes) {
+  for (char c : bytes) {
     ++stats_.bytes_received;
+    if (chance(config_.faults.corrupt_per_byte)) {
+      // No checksum on grbl: the changed byte is taken as it is (it may even become `?`, `!`,
+      // `~` or Ctrl-X).
+      c = static_cast<char>(static_cast<unsigned char>(c) ^
+                            std::uniform_int_distribution<int>(1, 255)(random_));
+      ++stats_.corrupted_bytes;
+    }
+    if (stalled_) continue;
     switch (static_cast<unsigned char>(c)) {
       case '?':
         ++stats_.status_reports;
@@ -108,6 +163,7 @@ void GrblBoard::receive(std::string_view bytes, Seconds now) {
 
 void GrblBoard::advance(Seconds now) {
   now_ = now;
+  if (stalled_) return;
   if (!held_) {
     while (!planner_.empty()) {
       const Block& block = planner_.front();
@@ -123,16 +179,26 @@ void GrblBoard::advance(Seconds now) {
 }
 
 std::optional<Seconds> GrblBoard::next_event() const {
-  if (held_ || planner_.empty()) return std::nullopt;
+  if (stalled_ || held_ || planner_.empty()) return std::nullopt;
   return block_start_ + planner_.front().duration - block_elapsed_;
 }
 
 void GrblBoard::process(Seconds now) {
-  for (;;) {
+  while (!stalled_) {
     const std::size_t end = rx_.find_first_of("\r\n");
     if (end == std::string::npos) return;
+    // The drop fault, drawn once per line (a line waiting for planner room is tried again).
+    if (end > 0 && !front_drop_drawn_ && chance(config_.faults.drop_per_line)) {
+      ++stats_.dropped_lines;  // gone before grbl parsed it: no answer
+      rx_.erase(0, end + 1);
+      continue;
+    }
+    front_drop_drawn_ = true;
+    const std::uint64_t before = stats_.lines;
     if (!execute(std::string_view(rx_).substr(0, end), now)) return;
     rx_.erase(0, end + 1);
+    front_drop_drawn_ = false;
+    if (stats_.lines != before && end > 0) count_run_line();
   }
 }
 
@@ -149,16 +215,18 @@ bool GrblBoard::execute(std::string_view text, Seconds now) {
   const std::string& command = received.command;
   if (command.empty()) {  // an empty line syncs
     ++stats_.lines;
-    send("ok");
+    send_ok();
     return true;
   }
   if (command.starts_with('$')) {  // settings and $X are accepted
+    if (command == "$X") alarm_ = false;
     ++stats_.lines;
     log_.push_back({now, std::nullopt, command, planned_});
     if (log_sink_) log_sink_(log_.back());
-    send("ok");
+    send_ok();
     return true;
   }
+  if (alarm_) return error(kAlarmLock);
   const Words words = parse_words(command);
   if (words.malformed) return error(kBadNumberFormat);
   if (words.letter != 'G' && words.letter != 'M' && words.letter != 'T') {
@@ -207,7 +275,7 @@ bool GrblBoard::execute(std::string_view text, Seconds now) {
     }
     if (length > 0.0) {
       if (planner_.size() >= config_.planner_blocks) return false;  // waits in the buffer
-      move = Block{target, duration, feed};
+      move = Block{target, duration, feed, received.line_number.value_or(0)};
     }
     planned_ = target;
   } else if (words.letter == 'G') {
@@ -270,7 +338,7 @@ bool GrblBoard::execute(std::string_view text, Seconds now) {
   ++stats_.lines;
   log_.push_back({now, std::nullopt, command, planned_});
   if (log_sink_) log_sink_(log_.back());
-  send("ok");
+  send_ok();
   return true;
 }
 
@@ -286,6 +354,7 @@ JointPosition GrblBoard::interpolated() const {
 }
 
 std::string GrblBoard::state() const {
+  if (alarm_) return "Alarm";
   if (held_) return "Hold:0";
   return planner_.empty() ? "Idle" : "Run";
 }
@@ -293,9 +362,14 @@ std::string GrblBoard::state() const {
 std::string GrblBoard::status_report() const {
   const JointPosition p = interpolated();
   const double feed = planner_.empty() || held_ ? 0.0 : planner_.front().feed_per_min;
-  return fmt::format("<{}|MPos:{:.3f},{:.3f},{:.3f},{:.3f},{:.3f}|Bf:{},{}|FS:{:.0f},0>", state(),
+  // grblHAL's report_realtime_status(): Ln after Bf, only while a block with an N runs.
+  const std::string line =
+      config_.report_line_numbers && !planner_.empty() && planner_.front().line_number > 0
+          ? fmt::format("|Ln:{}", planner_.front().line_number)
+          : std::string();
+  return fmt::format("<{}|MPos:{:.3f},{:.3f},{:.3f},{:.3f},{:.3f}|Bf:{},{}{}|FS:{:.0f},0>", state(),
                      p[0], p[1], p[2], p[3], p[4], config_.planner_blocks - planner_.size(),
-                     config_.rx_buffer_bytes - rx_.size(), feed);
+                     config_.rx_buffer_bytes - rx_.size(), line, feed);
 }
 
 }  // namespace trunnion::hal::sim

@@ -12,10 +12,12 @@
 #include <deque>
 #include <functional>
 #include <optional>
+#include <random>
 #include <string>
 #include <string_view>
 #include <vector>
 
+#include "hal/sim/fault_spec.hpp"
 #include "hal/sim/simulated_board.hpp"
 
 namespace trunnion::hal::sim {
@@ -28,6 +30,12 @@ struct GrblBoardConfig {
   double acceleration = 1500.0;       // units/s², every axis ($120...)
   double rapid_per_min = 6000.0;      // G0, units/min ($110...)
   std::string banner = "GrblHAL 1.1f ['$' or '$HELP' for help]";
+  // `|Ln:<N of the running block>` in the status report (grblHAL's `$10` line-number bit).
+  bool report_line_numbers = true;
+  // corrupt, drop, lose-ok, stall-after, reset-after, disconnect-after (no resend: grbl
+  // never asks for a line again); counts are lines run.
+  FaultSpec faults;
+  std::uint64_t seed = 1;
 };
 
 struct GrblBoardStatistics {
@@ -37,7 +45,12 @@ struct GrblBoardStatistics {
   std::uint64_t errors = 0;
   std::uint64_t status_reports = 0;
   std::uint64_t resets = 0;
-  std::uint64_t underruns = 0;  // the planner ran dry mid-job and a move came after
+  std::uint64_t underruns = 0;        // the planner ran dry mid-job and a move came after
+  std::uint64_t corrupted_bytes = 0;  // faults
+  std::uint64_t dropped_lines = 0;
+  std::uint64_t lost_oks = 0;
+  bool stalled = false;
+  std::uint64_t fault_resets = 0;
 };
 
 class GrblBoard final : public SimulatedBoard {
@@ -59,15 +72,23 @@ class GrblBoard final : public SimulatedBoard {
   const std::vector<LogEntry>& log() const { return log_; }
   void on_log(std::function<void(const LogEntry&)> sink) override { log_sink_ = std::move(sink); }
   const GrblBoardStatistics& statistics() const { return stats_; }
+  bool wants_disconnect() const override { return wants_disconnect_; }
+  void acknowledge_disconnect() override { wants_disconnect_ = false; }
 
  private:
   struct Block {
     JointPosition target;
     Seconds duration;
     double feed_per_min;
+    long line_number;  // its N, 0 without one
   };
   void send(std::string_view line);
+  void send_ok();
+  bool chance(double probability);
   void reset();
+  // The reset-after fault: as a reset (ALARM:3 first when the axes were moving).
+  void fault_reset();
+  void count_run_line();
   void process(Seconds now);
   // Runs one line; false when it must wait for a planner block (the line stays buffered).
   bool execute(std::string_view line, Seconds now);
@@ -88,8 +109,17 @@ class GrblBoard final : public SimulatedBoard {
   bool inverse_time_ = false;
   std::optional<double> feed_per_min_;
   bool moved_ = false;
+  bool alarm_ = false;  // after a reset in motion: G-code refused (error:9) until $X
   std::vector<LogEntry> log_;
   std::function<void(const LogEntry&)> log_sink_;
+  std::mt19937_64 random_;
+  std::uint64_t lines_run_ = 0;
+  bool stalled_ = false;
+  bool front_drop_drawn_ = false;
+  bool stall_done_ = false;
+  bool reset_done_ = false;
+  bool disconnect_done_ = false;
+  bool wants_disconnect_ = false;
 };
 
 }  // namespace trunnion::hal::sim

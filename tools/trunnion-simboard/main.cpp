@@ -42,18 +42,22 @@ int main(int argc, char** argv) {
         rrf ? trunnion::profile::Dialect::reprapfirmware : trunnion::profile::Dialect::marlin);
     options.grbl = trunnion::drivers::simulated_grbl_config(*loaded.profile);
   }
-  if (dialect == "grblhal") {
-    options.dialect = trunnion::hal::sim::PtyBoardOptions::Dialect::grblhal;
-    if (!faults.empty()) {
-      std::cerr << "trunnion-simboard: --faults: the grblhal board has no fault injection yet; "
-                   "expected no --faults with --dialect grblhal\n";
-      return 2;
-    }
-  }
   const trunnion::hal::sim::FaultSpecResult parsed = trunnion::hal::sim::parse_fault_spec(faults);
   if (!parsed.spec) {
     std::cerr << "trunnion-simboard: --faults: " << parsed.error << '\n';
     return 2;
+  }
+  if (dialect == "grblhal") {
+    options.dialect = trunnion::hal::sim::PtyBoardOptions::Dialect::grblhal;
+    if (parsed.spec->resend_per_line > 0.0) {
+      // grbl has no resend protocol: it never asks for a line again.
+      std::cerr << "trunnion-simboard: --faults: resend is not modelled for --dialect grblhal; "
+                   "expected corrupt, drop, lose-ok, stall-after, reset-after or "
+                   "disconnect-after\n";
+      return 2;
+    }
+    options.grbl.faults = *parsed.spec;
+    options.grbl.seed = seed;
   }
   if (rrf && (parsed.spec->resend_per_line > 0.0 || parsed.spec->reset_after_lines)) {
     // RepRapFirmware never asks for a line again, and a Duet that resets drops its USB link
