@@ -23,6 +23,8 @@ TEST(GrblReply, ParsesStatusReportsAndResponses) {
             GrblReplyKind::welcome);
   EXPECT_EQ(parse_grbl_reply("[MSG:Reset to continue]").kind, GrblReplyKind::message);
   EXPECT_EQ(parse_grbl_reply("<>").kind, GrblReplyKind::status);
+  EXPECT_EQ(parse_grbl_reply("<Run|MPos:0,0,0|Bf:14,100|Ln:42|FS:1200,0>").status.line_number, 42);
+  EXPECT_FALSE(parse_grbl_reply("<Run|MPos:0,0,0|Ln:x|FS:1200,0>").status.line_number);
 }
 
 TEST(GrblStreamer, CountsCharactersAgainstTheReceiveBuffer) {
@@ -78,6 +80,102 @@ TEST(GrblStreamer, AnAlarmStopsTheStream) {
   streamer.on_reply("ALARM:2", 0.1);
   EXPECT_EQ(streamer.state(), GrblState::failed);
   EXPECT_NE(streamer.failure().find("ALARM:2"), std::string::npos);
+}
+
+// A streamer that took the handshake at the origin and wrote every line (numbered), with
+// the first `answered` of them answered, then lost its link and got it back at 2 s.
+GrblStreamer reconnected_after(const std::vector<std::string>& commands, std::size_t answered) {
+  GrblStreamerConfig config;
+  config.handshake = true;
+  config.number_lines = true;
+  GrblStreamer streamer(commands, config);
+  EXPECT_EQ(streamer.next_bytes(0.0), "?");
+  streamer.on_reply("<Idle|MPos:0.000,0.000,0.000,0.000,0.000|Bf:15,128|FS:0,0>", 0.1);
+  std::string expected;
+  for (std::size_t i = 0; i < commands.size(); ++i) {
+    expected += "N" + std::to_string(i + 1) + " " + commands[i] + "\n";
+  }
+  EXPECT_EQ(streamer.next_bytes(0.1), expected);
+  for (std::size_t i = 0; i < answered; ++i) streamer.on_reply("ok", 0.2);
+  streamer.hold_for_reconnect();
+  EXPECT_EQ(streamer.next_bytes(1.0), "") << "nothing while the link is away";
+  EXPECT_FALSE(streamer.deadline()) << "no timeout while the link is away";
+  streamer.reconnected(2.0);
+  return streamer;
+}
+
+TEST(GrblStreamer, AfterAReconnectOnlyTheLinesGrblNeverGotGoAgain) {
+  GrblStreamer streamer = reconnected_after({"G90", "G1 X1 F100", "G1 X2", "G1 X3", "G1 X4"}, 1);
+  EXPECT_EQ(streamer.next_bytes(2.0), "?") << "a status query, and no line";
+  // Still running line 3: lines 1 to 3 reached grbl.
+  streamer.on_reply("<Run|MPos:1.500,0.000,0.000,0.000,0.000|Bf:14,128|Ln:3|FS:100,0>", 2.1);
+  EXPECT_EQ(streamer.next_bytes(2.2), "");
+  // A late answer for a line grbl still had: not counted against any line yet.
+  streamer.on_reply("ok", 2.3);
+  EXPECT_EQ(streamer.acknowledged_lines(), 1u);
+  EXPECT_EQ(streamer.next_bytes(2.3), "?");
+  // Idle at X3 with an empty buffer: lines 1 to 4 ran, line 5 never arrived.
+  streamer.on_reply("<Idle|MPos:3.000,0.000,0.000,0.000,0.000|Bf:15,128|FS:0,0>", 2.4);
+  EXPECT_FALSE(streamer.recovering());
+  EXPECT_EQ(streamer.acknowledged_lines(), 4u);
+  EXPECT_EQ(streamer.answers_lost(), 3u);
+  EXPECT_EQ(streamer.lines_resent(), 1u);
+  EXPECT_EQ(streamer.next_bytes(2.4), "N5 G1 X4\n");
+  streamer.on_reply("ok", 2.5);
+  EXPECT_EQ(streamer.state(), GrblState::done) << streamer.failure();
+}
+
+TEST(GrblStreamer, AfterAReconnectLinesThatDoNotMoveTheAxesCannotBeToldApart) {
+  // T0 leaves the axes where G1 X1 put them: whether it ran is not known.
+  GrblStreamer streamer = reconnected_after({"G90", "G1 X1 F100", "T0", "G1 X2"}, 1);
+  EXPECT_EQ(streamer.next_bytes(2.0), "?");
+  streamer.on_reply("<Idle|MPos:1.000,0.000,0.000,0.000,0.000|Bf:15,128|FS:0,0>", 2.1);
+  EXPECT_EQ(streamer.state(), GrblState::failed);
+  EXPECT_NE(streamer.failure().find("cannot be told to have run lines 3 to 3"), std::string::npos)
+      << streamer.failure();
+  EXPECT_EQ(streamer.next_bytes(2.2), "");
+}
+
+TEST(GrblStreamer, AfterAReconnectAPositionNoLineLeavesFailsTheStream) {
+  GrblStreamer streamer = reconnected_after({"G90", "G1 X1 F100", "G1 X2"}, 1);
+  EXPECT_EQ(streamer.next_bytes(2.0), "?");
+  streamer.on_reply("<Idle|MPos:7.000,0.000,0.000,0.000,0.000|Bf:15,128|FS:0,0>", 2.1);
+  EXPECT_EQ(streamer.state(), GrblState::failed);
+  EXPECT_NE(streamer.failure().find("lost or changed on the way"), std::string::npos)
+      << streamer.failure();
+}
+
+TEST(GrblStreamer, AfterAReconnectHalfALineInGrblsBufferFailsTheStream) {
+  GrblStreamer streamer = reconnected_after({"G90", "G1 X1 F100", "G1 X2"}, 1);
+  for (int i = 0; i < 3; ++i) {
+    const double t = 2.0 + 0.3 * i;
+    EXPECT_EQ(streamer.next_bytes(t), "?");
+    streamer.on_reply("<Idle|MPos:1.000,0.000,0.000,0.000,0.000|Bf:15,122|FS:0,0>", t + 0.1);
+  }
+  EXPECT_EQ(streamer.state(), GrblState::failed);
+  EXPECT_NE(streamer.failure().find("holds 6 bytes of a line cut by the disconnect"),
+            std::string::npos)
+      << streamer.failure();
+}
+
+TEST(GrblStreamer, AnUnansweredLineBeforeADrainedIdleReportLostItsOk) {
+  GrblStreamerConfig config;
+  config.handshake = true;
+  GrblStreamer streamer({"G90", "G1 X1 F100", "G1 X2"}, config);
+  EXPECT_EQ(streamer.next_bytes(0.0), "?");
+  streamer.on_reply("<Idle|MPos:0.000,0.000,0.000,0.000,0.000|Bf:15,128|FS:0,0>", 0.1);
+  // The poll is due with the lines: it goes first, so its report says nothing about them.
+  EXPECT_EQ(streamer.next_bytes(0.3), "?G90\nG1 X1 F100\nG1 X2\n");
+  streamer.on_reply("ok", 0.4);
+  streamer.on_reply("ok", 0.4);  // the third ok is lost
+  streamer.on_reply("<Idle|MPos:2.000,0.000,0.000,0.000,0.000|Bf:15,128|FS:0,0>", 0.45);
+  EXPECT_EQ(streamer.acknowledged_lines(), 2u);
+  // The next poll went after every line: Idle and drained, so the third ran.
+  EXPECT_EQ(streamer.next_bytes(0.6), "?");
+  streamer.on_reply("<Idle|MPos:2.000,0.000,0.000,0.000,0.000|Bf:15,128|FS:0,0>", 0.65);
+  EXPECT_EQ(streamer.acknowledged_lines(), 3u);
+  EXPECT_EQ(streamer.answers_lost(), 1u);
+  EXPECT_EQ(streamer.state(), GrblState::done);
 }
 
 }  // namespace
