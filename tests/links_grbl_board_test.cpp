@@ -49,6 +49,38 @@ TEST(LinksGrblBoard, BootsWithTheBannerAndResetsOnCtrlX) {
   EXPECT_NEAR(board.position()[0], 5.0, 0.5);  // stopped half way through the first move
 }
 
+// grblHAL keeps a line's N with its planner block and reports the running block's as Ln.
+TEST(LinksGrblBoard, ReportsTheLineNumberOfTheRunningBlock) {
+  GrblBoard board;
+  reply_lines(board);
+  board.receive("N7 G1 X10 F600\nN9 G1 X20\nG1 X30\n", 0.0);
+  EXPECT_EQ(reply_lines(board), (std::vector<std::string>{"ok", "ok", "ok"}));
+  EXPECT_EQ(board.log()[0].command, "G1 X10 F600") << "the N is not part of the command";
+  EXPECT_NE(board.status_report().find("|Bf:12,128|Ln:7|FS:"), std::string::npos)
+      << board.status_report();
+  board.advance(1.1);  // into the second move
+  EXPECT_NE(board.status_report().find("|Ln:9|"), std::string::npos) << board.status_report();
+  board.advance(2.2);  // the third has no N: no Ln
+  EXPECT_EQ(board.status_report().find("Ln:"), std::string::npos) << board.status_report();
+}
+
+// The reset-after fault in motion: ALARM:3, the banner, the lock message; G-code refused
+// with error:9 until $X.
+TEST(LinksGrblBoard, AResetFaultInMotionRaisesAnAlarmUntilUnlocked) {
+  hal::sim::GrblBoardConfig config;
+  config.faults.reset_after_lines = 2;
+  GrblBoard board(config);
+  reply_lines(board);
+  board.receive("G1 X10 F600\nG1 X20\n", 0.0);
+  EXPECT_EQ(reply_lines(board), (std::vector<std::string>{"ok", "ok", "ALARM:3",
+                                                          "GrblHAL 1.1f ['$' or '$HELP' for help]",
+                                                          "[MSG:'$H'|'$X' to unlock]"}));
+  EXPECT_EQ(board.state(), "Alarm");
+  board.receive("G1 X5 F600\n$X\nG1 X5 F600\n", 0.1);  // the reset forgot F
+  EXPECT_EQ(reply_lines(board), (std::vector<std::string>{"error:9", "ok", "ok"}));
+  EXPECT_EQ(board.state(), "Run");
+}
+
 TEST(LinksGrblBoard, BytesBeyondTheReceiveBufferAreLost) {
   GrblBoard board;
   board.take_output();
