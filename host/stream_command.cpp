@@ -31,9 +31,11 @@ std::string stream_summary(const drivers::LineStreamer& streamer, double seconds
 std::string grbl_stream_summary(const drivers::GrblStreamer& streamer, double seconds) {
   return fmt::format(
       "{} of {} lines acknowledged in {:.1f} s; {} refused by grbl (error:N); "
-      "character counting against {} bytes",
+      "character counting against {} bytes; {} answers lost (found from status reports), {} "
+      "reconnects, {} lines sent again",
       streamer.acknowledged_lines(), streamer.total_lines(), seconds, streamer.line_errors().size(),
-      streamer.bytes_in_flight_limit());
+      streamer.bytes_in_flight_limit(), streamer.answers_lost(), streamer.reconnects(),
+      streamer.lines_resent());
 }
 
 namespace {
@@ -96,6 +98,19 @@ double percent(std::size_t done, std::size_t total) {
   return 100.0 * static_cast<double>(done) / static_cast<double>(std::max<std::size_t>(1, total));
 }
 
+// The summary, the board's errors and the failure; 0 only when every line was acknowledged
+// and the board reported no error.
+int outcome(std::ostream& err, const std::string& summary, const std::vector<std::string>& errors,
+            bool done, const std::string& failure) {
+  err << "stream: " << summary << '\n';
+  for (const std::string& e : errors) err << "stream: board error " << e << '\n';
+  if (!done) {
+    err << "stream: failed: " << failure << '\n';
+    return 1;
+  }
+  return errors.empty() ? 0 : 1;
+}
+
 // grblHAL: character counting, status polls, numbered lines; after a lost link the streamer
 // works out from the status report what grbl ran (drivers/grbl_streamer.hpp).
 int stream_grbl(std::vector<std::string> commands, Port& port, hal::SteadyClock& clock,
@@ -110,14 +125,8 @@ int stream_grbl(std::vector<std::string> commands, Port& port, hal::SteadyClock&
                        streamer.total_lines(),
                        percent(streamer.acknowledged_lines(), streamer.total_lines()));
   });
-  std::ostream& err = port.err;
-  err << "stream: " << grbl_stream_summary(streamer, clock.now()) << '\n';
-  for (const std::string& e : streamer.line_errors()) err << "stream: board error " << e << '\n';
-  if (streamer.state() != drivers::GrblState::done) {
-    err << "stream: failed: " << streamer.failure() << '\n';
-    return 1;
-  }
-  return streamer.line_errors().empty() ? 0 : 1;
+  return outcome(port.err, grbl_stream_summary(streamer, clock.now()), streamer.line_errors(),
+                 streamer.state() == drivers::GrblState::done, streamer.failure());
 }
 
 int stream_lines(std::vector<std::string> commands, const drivers::StreamerConfig& config,
@@ -130,14 +139,8 @@ int stream_lines(std::vector<std::string> commands, const drivers::StreamerConfi
                        percent(streamer.confirmed_lines(), streamer.total_lines()),
                        streamer.statistics().lines_resent);
   });
-  std::ostream& err = port.err;
-  err << "stream: " << stream_summary(streamer, clock.now()) << '\n';
-  for (const std::string& e : streamer.board_errors()) err << "stream: board error " << e << '\n';
-  if (streamer.state() != drivers::StreamState::done) {
-    err << "stream: failed: " << streamer.failure() << '\n';
-    return 1;
-  }
-  return streamer.board_errors().empty() ? 0 : 1;
+  return outcome(port.err, stream_summary(streamer, clock.now()), streamer.board_errors(),
+                 streamer.state() == drivers::StreamState::done, streamer.failure());
 }
 
 }  // namespace

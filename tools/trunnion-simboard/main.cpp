@@ -47,14 +47,18 @@ int main(int argc, char** argv) {
     std::cerr << "trunnion-simboard: --faults: " << parsed.error << '\n';
     return 2;
   }
+  // Faults that have no meaning on a dialect are refused, saying which are expected.
+  const auto refuse = [](const char* faults, const char* dialect, const char* expected) {
+    std::cerr << "trunnion-simboard: --faults: " << faults << " not modelled for --dialect "
+              << dialect << "; expected " << expected << '\n';
+    return 2;
+  };
   if (dialect == "grblhal") {
     options.dialect = trunnion::hal::sim::PtyBoardOptions::Dialect::grblhal;
+    // grbl has no resend protocol: it never asks for a line again.
     if (parsed.spec->resend_per_line > 0.0) {
-      // grbl has no resend protocol: it never asks for a line again.
-      std::cerr << "trunnion-simboard: --faults: resend is not modelled for --dialect grblhal; "
-                   "expected corrupt, drop, lose-ok, stall-after, reset-after or "
-                   "disconnect-after\n";
-      return 2;
+      return refuse("resend is", "grblhal",
+                    "corrupt, drop, lose-ok, stall-after, reset-after or disconnect-after");
     }
     options.grbl.faults = *parsed.spec;
     options.grbl.seed = seed;
@@ -62,10 +66,8 @@ int main(int argc, char** argv) {
   if (rrf && (parsed.spec->resend_per_line > 0.0 || parsed.spec->reset_after_lines)) {
     // RepRapFirmware never asks for a line again, and a Duet that resets drops its USB link
     // (use disconnect-after): neither fault has a RepRapFirmware meaning here.
-    std::cerr << "trunnion-simboard: --faults: resend and reset-after are not modelled for "
-                 "--dialect reprapfirmware; expected corrupt, drop, lose-ok, stall-after or "
-                 "disconnect-after\n";
-    return 2;
+    return refuse("resend and reset-after are", "reprapfirmware",
+                  "corrupt, drop, lose-ok, stall-after or disconnect-after");
   }
   options.board.faults = *parsed.spec;
   options.board.seed = seed;
