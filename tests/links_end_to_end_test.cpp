@@ -15,6 +15,7 @@
 #include "host/simulated_rig.hpp"
 #include "machine_profiles/profile.hpp"
 #include "planned_commands.hpp"
+#include "shipped_profile.hpp"
 
 namespace trunnion::test {
 using host::SimulatedRig;
@@ -23,10 +24,7 @@ namespace {
 const std::string kSource = TRUNNION_SOURCE_DIR;
 
 profile::MachineProfile reference_profile() {
-  profile::LoadResult loaded =
-      profile::load_profile(kSource + "/machine_profiles/bc-table-reference.yaml");
-  EXPECT_TRUE(loaded.profile);
-  return *loaded.profile;
+  return trunnion::testing::shipped_profile("bc-table-reference");
 }
 
 // The model_1 plan's commands, planned once per test run.
@@ -36,21 +34,7 @@ const std::vector<std::string>& model_1_commands() {
   return commands;
 }
 
-// Where the last G1 leaves X Y Z B C, following every G1's words (the plan is absolute).
-std::array<double, 5> final_joints(const std::vector<std::string>& commands) {
-  std::array<double, 5> joints{};
-  const std::string letters = "XYZBC";
-  for (const std::string& command : commands) {
-    if (command.rfind("G1 ", 0) != 0) continue;
-    std::istringstream words(command.substr(3));
-    std::string word;
-    while (words >> word) {
-      const std::size_t k = letters.find(word[0]);
-      if (k != std::string::npos) joints[k] = std::stod(word.substr(1));
-    }
-  }
-  return joints;
-}
+using trunnion::testing::final_joints;
 
 // Every numbered line exactly once and in order, each as it was planned — except the
 // lines whose corruption Marlin's XOR checksum could not see, which the board flags.

@@ -34,6 +34,7 @@
 #include "host/plan_command.hpp"
 #include "machine_profiles/profile.hpp"
 #include "planned_commands.hpp"
+#include "shipped_profile.hpp"
 #include "sim_report.hpp"
 #include "simboard_pty.hpp"
 
@@ -44,10 +45,7 @@ const std::string kSource = TRUNNION_SOURCE_DIR;
 
 // bc-table-reference with the board speaking grblHAL: no grblhal profile is shipped.
 profile::MachineProfile grblhal_profile() {
-  profile::LoadResult loaded =
-      profile::load_profile(kSource + "/machine_profiles/bc-table-reference.yaml");
-  EXPECT_TRUE(loaded.profile);
-  profile::MachineProfile profile = *loaded.profile;
+  profile::MachineProfile profile = trunnion::testing::shipped_profile("bc-table-reference");
   profile.board.dialect = profile::Dialect::grblhal;
   return profile;
 }
@@ -67,22 +65,7 @@ bool grbl_refuses(const std::string& command) {
   return !((code >= 0 && code <= 5) || (code >= 7 && code <= 9) || code == 30);
 }
 
-// Where the last move leaves X Y Z B C (the plan is absolute; G28 goes to 0).
-std::array<double, 5> final_joints(const std::vector<std::string>& commands) {
-  std::array<double, 5> joints{};
-  const std::string letters = "XYZBC";
-  for (const std::string& command : commands) {
-    if (command == "G28") joints = {};
-    if (command.rfind("G1 ", 0) != 0 && command.rfind("G0 ", 0) != 0) continue;
-    std::istringstream words(command.substr(3));
-    std::string word;
-    while (words >> word) {
-      const std::size_t k = letters.find(word[0]);
-      if (k != std::string::npos) joints[k] = std::stod(word.substr(1));
-    }
-  }
-  return joints;
-}
+using trunnion::testing::final_joints;
 
 // The planner writes grblhal G-code grbl runs whole: no M83, no heater lines (comments in the
 // file, which the host does not send), no M84 (docs/links.md, "Planned G-code for grblHAL").
@@ -313,15 +296,10 @@ TEST(LinksGrblWire, StreamsToTrunnionSimboardGrblhalWithFeedHold) {
 // `trunnion sim` runs the board of the profile's dialect with its streamer: the native demo on
 // a Marlin, a RepRapFirmware and a grblHAL profile, each taken whole, near the planned time.
 TEST(LinksSimDialect, TrunnionSimRunsTheBoardOfTheProfilesDialect) {
-  const auto shipped = [](const std::string& name) {
-    profile::LoadResult loaded =
-        profile::load_profile(kSource + "/machine_profiles/" + name + ".yaml");
-    EXPECT_TRUE(loaded.profile) << name;
-    return *loaded.profile;
-  };
+  using trunnion::testing::shipped_profile;
   const std::vector<std::pair<std::string, profile::MachineProfile>> cases = {
-      {"marlin", shipped("bc-table-reference")},
-      {"reprapfirmware", shipped("head-table")},
+      {"marlin", shipped_profile("bc-table-reference")},
+      {"reprapfirmware", shipped_profile("head-table")},
       {"grblhal", grblhal_profile()}};
   for (const auto& [dialect, profile] : cases) {
     const trunnion::testing::SimOutcome sim =

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <array>
 #include <filesystem>
 #include <sstream>
 #include <string>
@@ -32,6 +33,24 @@ inline std::vector<std::string> planned_commands(const profile::MachineProfile& 
   drivers::PreparedGcode prepared = drivers::prepare_gcode(text);
   EXPECT_TRUE(prepared.errors.empty());
   return prepared.commands;
+}
+
+// Where the last move leaves X Y Z B C, following every G0/G1's words (the plan is
+// absolute; G28 goes to 0).
+inline std::array<double, 5> final_joints(const std::vector<std::string>& commands) {
+  std::array<double, 5> joints{};
+  const std::string letters = "XYZBC";
+  for (const std::string& command : commands) {
+    if (command == "G28") joints = {};
+    if (command.rfind("G1 ", 0) != 0 && command.rfind("G0 ", 0) != 0) continue;
+    std::istringstream words(command.substr(3));
+    std::string word;
+    while (words >> word) {
+      const std::size_t k = letters.find(word[0]);
+      if (k != std::string::npos) joints[k] = std::stod(word.substr(1));
+    }
+  }
+  return joints;
 }
 
 }  // namespace trunnion::testing
