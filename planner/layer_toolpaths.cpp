@@ -25,6 +25,7 @@ struct Geometry {
   std::vector<double> area;
   std::vector<double> mass;    // lumped, per vertex
   std::vector<char> boundary;  // per vertex
+  std::vector<std::array<int, 2>> boundary_edges;
   double mean_edge = 0.0;
 };
 
@@ -76,6 +77,7 @@ Geometry geometry_of(const LayerMesh& layer) {
       if (uses[edge_key(t[k], t[(k + 1) % 3])] == 1) {
         g.boundary[t[k]] = 1;
         g.boundary[t[(k + 1) % 3]] = 1;
+        g.boundary_edges.push_back({t[k], t[(k + 1) % 3]});
       }
     }
   }
@@ -136,6 +138,55 @@ std::vector<Eigen::Vector3d> gradient(const LayerMesh& layer, const Eigen::Vecto
     out[f] = (u[t[0]] * unit.cross(p2 - p1) + u[t[1]] * unit.cross(p0 - p2) +
               u[t[2]] * unit.cross(p1 - p0)) /
              twice_area;
+  }
+  return out;
+}
+
+// The straight-line distance from every vertex to the nearest boundary edge, where it is under
+// `reach` (reach elsewhere): boundary edges hashed on a grid of reach-sized cells, each vertex
+// looking in the 27 cells around its own.
+Eigen::VectorXd straight_distance(const LayerMesh& layer, const Geometry& g, double reach) {
+  const Eigen::Index n = static_cast<Eigen::Index>(layer.vertices.size());
+  Eigen::VectorXd out = Eigen::VectorXd::Constant(n, reach);
+  if (!(reach > 0.0) || g.boundary_edges.empty()) return out;
+  const auto cell = [&](const Eigen::Vector3d& p) {
+    return std::array<long, 3>{static_cast<long>(std::floor(p.x() / reach)),
+                               static_cast<long>(std::floor(p.y() / reach)),
+                               static_cast<long>(std::floor(p.z() / reach))};
+  };
+  const auto key = [](long x, long y, long z) {
+    return (static_cast<std::uint64_t>(x + (1 << 20)) << 42) |
+           (static_cast<std::uint64_t>(y + (1 << 20)) << 21) |
+           static_cast<std::uint64_t>(z + (1 << 20));
+  };
+  std::unordered_map<std::uint64_t, std::vector<int>> cells;
+  cells.reserve(2 * g.boundary_edges.size());
+  for (std::size_t e = 0; e < g.boundary_edges.size(); ++e) {
+    const Eigen::Vector3d& a = layer.vertices[g.boundary_edges[e][0]];
+    const Eigen::Vector3d& b = layer.vertices[g.boundary_edges[e][1]];
+    const auto lo = cell(a.cwiseMin(b)), hi = cell(a.cwiseMax(b));
+    for (long x = lo[0]; x <= hi[0]; ++x)
+      for (long y = lo[1]; y <= hi[1]; ++y)
+        for (long z = lo[2]; z <= hi[2]; ++z) cells[key(x, y, z)].push_back(static_cast<int>(e));
+  }
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const Eigen::Vector3d& p = layer.vertices[static_cast<std::size_t>(i)];
+    const auto c = cell(p);
+    double best = reach * reach;
+    for (long x = c[0] - 1; x <= c[0] + 1; ++x)
+      for (long y = c[1] - 1; y <= c[1] + 1; ++y)
+        for (long z = c[2] - 1; z <= c[2] + 1; ++z) {
+          const auto it = cells.find(key(x, y, z));
+          if (it == cells.end()) continue;
+          for (const int e : it->second) {
+            const Eigen::Vector3d& a = layer.vertices[g.boundary_edges[e][0]];
+            const Eigen::Vector3d ab = layer.vertices[g.boundary_edges[e][1]] - a;
+            const double l2 = ab.squaredNorm();
+            const double t = l2 > 0.0 ? std::clamp((p - a).dot(ab) / l2, 0.0, 1.0) : 0.0;
+            best = std::min(best, (a + t * ab - p).squaredNorm());
+          }
+        }
+    out[i] = std::sqrt(best);
   }
   return out;
 }
@@ -226,7 +277,9 @@ class LayerSolver {
     return x;
   }
 
-  Eigen::VectorXd distance() {
+  // The heat-method distance, raised to the straight-line distance to the nearest boundary
+  // edge where that is larger and under `exact_within` (a geodesic is never shorter).
+  Eigen::VectorXd distance(double exact_within = 0.0) {
     const Eigen::Index n = l_.rows();
     Eigen::VectorXd phi = Eigen::VectorXd::Zero(n);
     Eigen::VectorXd mass(n), source = Eigen::VectorXd::Zero(n);
@@ -256,6 +309,7 @@ class LayerSolver {
     if (!solution) return phi;
     for (Eigen::Index i = 0; i < n; ++i)
       phi[i] = g_.boundary[i] ? 0.0 : std::max(0.0, (*solution)[i]);
+    if (exact_within > 0.0) phi = phi.cwiseMax(straight_distance(layer_, g_, exact_within));
     return phi;
   }
 
@@ -276,10 +330,10 @@ class LayerSolver {
 
 }  // namespace
 
-Eigen::VectorXd boundary_distance(const LayerMesh& layer) {
+Eigen::VectorXd boundary_distance(const LayerMesh& layer, double exact_within_mm) {
   if (layer.triangles.empty())
     return Eigen::VectorXd::Zero(static_cast<Eigen::Index>(layer.vertices.size()));
-  return LayerSolver(layer).distance();
+  return LayerSolver(layer).distance(exact_within_mm);
 }
 
 Eigen::VectorXd integrate_directions(const LayerMesh& layer,
@@ -552,7 +606,7 @@ std::vector<Toolpath> layer_toolpaths(const LayerMesh& sliced, const ToolpathOpt
   LayerMesh layer = sliced;
   refine_layer(layer, options.max_edge_factor * w);
   LayerSolver solver(layer);
-  const Eigen::VectorXd phi = solver.distance();
+  const Eigen::VectorXd phi = solver.distance((options.contours + 1) * w);
   std::vector<double> contour_levels;
   for (int k = 0; k < options.contours; ++k) contour_levels.push_back((k + 0.5) * w);
   std::vector<Polyline> loops = iso_curves(layer, phi, contour_levels);

@@ -19,8 +19,11 @@ void refine_layer(LayerMesh& layer, double max_edge_mm);
 // The geodesic distance from every vertex to the mesh's boundary edges by the heat method
 // (Crane, Weischedel, Wardetzky 2013) with intrinsically mollified edge lengths, so that the
 // slivers marching tetrahedra makes do not break the cotangent Laplacian. A component without
-// a boundary gets zeros.
-Eigen::VectorXd boundary_distance(const LayerMesh& layer);
+// a boundary gets zeros. Within exact_within_mm of the boundary the heat method's value is
+// raised to the straight-line distance to the nearest boundary edge where that is larger (a
+// geodesic is never shorter; on the slivers of marching tetrahedra the heat method falls short
+// by up to 0.7 mm near the boundary, docs/slicing.md).
+Eigen::VectorXd boundary_distance(const LayerMesh& layer, double exact_within_mm = 0.0);
 
 // The least-squares field whose gradient follows `directions` (one tangent vector per
 // triangle, zero where there is none): minimises sum area |grad P - d|^2; P is 0 on average.
