@@ -142,52 +142,95 @@ std::vector<Eigen::Vector3d> gradient(const LayerMesh& layer, const Eigen::Vecto
   return out;
 }
 
+// Segments hashed on a uniform grid, for the nearest of them to a point.
+class SegmentGrid {
+ public:
+  explicit SegmentGrid(double cell) : cell_(cell) {}
+
+  void add(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+    const int index = static_cast<int>(segments_.size());
+    segments_.push_back({a, b});
+    const double l2 = (b - a).squaredNorm();
+    along_.push_back({b - a, l2 > 0.0 ? 1.0 / l2 : 0.0});
+    stamp_.push_back(0);
+    const auto lo = cell_of(a.cwiseMin(b)), hi = cell_of(a.cwiseMax(b));
+    for (long x = lo[0]; x <= hi[0]; ++x)
+      for (long y = lo[1]; y <= hi[1]; ++y)
+        for (long z = lo[2]; z <= hi[2]; ++z) cells_[key(x, y, z)].push_back(index);
+  }
+  bool empty() const { return segments_.empty(); }
+
+  // The segments in the cells that meet the box [lo, hi], each once.
+  void near(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi, std::vector<int>& out) {
+    out.clear();
+    ++visit_;
+    const auto a = cell_of(lo), b = cell_of(hi);
+    for (long x = a[0]; x <= b[0]; ++x)
+      for (long y = a[1]; y <= b[1]; ++y)
+        for (long z = a[2]; z <= b[2]; ++z) {
+          const auto it = cells_.find(key(x, y, z));
+
+          if (it == cells_.end()) continue;
+          for (const int s : it->second) {
+            if (stamp_[s] != visit_) stamp_[s] = visit_, out.push_back(s);
+          }
+        }
+  }
+
+  double squared_distance_to(int s, const Eigen::Vector3d& p) const {
+    const Along& g = along_[static_cast<std::size_t>(s)];
+    const Eigen::Vector3d& a = segments_[static_cast<std::size_t>(s)][0];
+    const double t = std::clamp((p - a).dot(g.ab) * g.inverse, 0.0, 1.0);
+    return (a + t * g.ab - p).squaredNorm();
+  }
+  double distance_to(int s, const Eigen::Vector3d& p) const {
+    return std::sqrt(squared_distance_to(s, p));
+  }
+  const std::array<Eigen::Vector3d, 2>& segment(int s) const { return segments_[s]; }
+
+  // The distance from p to the nearest segment, or `reach` if none is closer.
+  double distance(const Eigen::Vector3d& p, double reach) {
+    const Eigen::Vector3d r = Eigen::Vector3d::Constant(reach);
+    near(p - r, p + r, scratch_);
+    double best = reach;
+    for (const int s : scratch_) best = std::min(best, distance_to(s, p));
+    return best;
+  }
+
+ private:
+  std::array<long, 3> cell_of(const Eigen::Vector3d& p) const {
+    return {static_cast<long>(std::floor(p.x() / cell_)),
+            static_cast<long>(std::floor(p.y() / cell_)),
+            static_cast<long>(std::floor(p.z() / cell_))};
+  }
+  static std::uint64_t key(long x, long y, long z) {
+    return (static_cast<std::uint64_t>(x + (1 << 20)) << 42) |
+           (static_cast<std::uint64_t>(y + (1 << 20)) << 21) |
+           static_cast<std::uint64_t>(z + (1 << 20));
+  }
+  struct Along {
+    Eigen::Vector3d ab;  // b - a
+    double inverse;      // 1 / |ab|^2, 0 for a point
+  };
+  double cell_;
+  std::vector<std::array<Eigen::Vector3d, 2>> segments_;
+  std::vector<Along> along_;
+  std::vector<unsigned> stamp_;
+  unsigned visit_ = 0;
+  std::vector<int> scratch_;
+  std::unordered_map<std::uint64_t, std::vector<int>> cells_;
+};
+
 // The straight-line distance from every vertex to the nearest boundary edge, where it is under
-// `reach` (reach elsewhere): boundary edges hashed on a grid of reach-sized cells, each vertex
-// looking in the 27 cells around its own.
+// `reach` (reach elsewhere).
 Eigen::VectorXd straight_distance(const LayerMesh& layer, const Geometry& g, double reach) {
   const Eigen::Index n = static_cast<Eigen::Index>(layer.vertices.size());
   Eigen::VectorXd out = Eigen::VectorXd::Constant(n, reach);
   if (!(reach > 0.0) || g.boundary_edges.empty()) return out;
-  const auto cell = [&](const Eigen::Vector3d& p) {
-    return std::array<long, 3>{static_cast<long>(std::floor(p.x() / reach)),
-                               static_cast<long>(std::floor(p.y() / reach)),
-                               static_cast<long>(std::floor(p.z() / reach))};
-  };
-  const auto key = [](long x, long y, long z) {
-    return (static_cast<std::uint64_t>(x + (1 << 20)) << 42) |
-           (static_cast<std::uint64_t>(y + (1 << 20)) << 21) |
-           static_cast<std::uint64_t>(z + (1 << 20));
-  };
-  std::unordered_map<std::uint64_t, std::vector<int>> cells;
-  cells.reserve(2 * g.boundary_edges.size());
-  for (std::size_t e = 0; e < g.boundary_edges.size(); ++e) {
-    const Eigen::Vector3d& a = layer.vertices[g.boundary_edges[e][0]];
-    const Eigen::Vector3d& b = layer.vertices[g.boundary_edges[e][1]];
-    const auto lo = cell(a.cwiseMin(b)), hi = cell(a.cwiseMax(b));
-    for (long x = lo[0]; x <= hi[0]; ++x)
-      for (long y = lo[1]; y <= hi[1]; ++y)
-        for (long z = lo[2]; z <= hi[2]; ++z) cells[key(x, y, z)].push_back(static_cast<int>(e));
-  }
-  for (Eigen::Index i = 0; i < n; ++i) {
-    const Eigen::Vector3d& p = layer.vertices[static_cast<std::size_t>(i)];
-    const auto c = cell(p);
-    double best = reach * reach;
-    for (long x = c[0] - 1; x <= c[0] + 1; ++x)
-      for (long y = c[1] - 1; y <= c[1] + 1; ++y)
-        for (long z = c[2] - 1; z <= c[2] + 1; ++z) {
-          const auto it = cells.find(key(x, y, z));
-          if (it == cells.end()) continue;
-          for (const int e : it->second) {
-            const Eigen::Vector3d& a = layer.vertices[g.boundary_edges[e][0]];
-            const Eigen::Vector3d ab = layer.vertices[g.boundary_edges[e][1]] - a;
-            const double l2 = ab.squaredNorm();
-            const double t = l2 > 0.0 ? std::clamp((p - a).dot(ab) / l2, 0.0, 1.0) : 0.0;
-            best = std::min(best, (a + t * ab - p).squaredNorm());
-          }
-        }
-    out[i] = std::sqrt(best);
-  }
+  SegmentGrid edges(2.0 * reach);  // a query spans at most two cells a side
+  for (const auto& e : g.boundary_edges) edges.add(layer.vertices[e[0]], layer.vertices[e[1]]);
+  for (Eigen::Index i = 0; i < n; ++i)
+    out[i] = edges.distance(layer.vertices[static_cast<std::size_t>(i)], reach);
   return out;
 }
 
@@ -597,6 +640,197 @@ Polyline start_near(const Polyline& loop, const Eigen::Vector3d& from) {
   return out;
 }
 
+// Of the paths not yet taken, the one with an end nearest `at`, marked taken and turned to
+// start at that end; `squared` is that end's squared distance from `at`.
+std::size_t take_nearest(std::vector<Toolpath>& paths, std::vector<char>& taken,
+                         const Eigen::Vector3d& at, double& squared) {
+  std::size_t best = 0;
+  bool reverse = false;
+  squared = std::numeric_limits<double>::infinity();
+  for (std::size_t i = 0; i < paths.size(); ++i) {
+    if (taken[i]) continue;
+    const double d0 = (paths[i].points.front() - at).squaredNorm();
+    const double d1 = (paths[i].points.back() - at).squaredNorm();
+    if (d0 < squared) squared = d0, best = i, reverse = false;
+    if (d1 < squared) squared = d1, best = i, reverse = true;
+  }
+  taken[best] = 1;
+  if (reverse) {
+    std::reverse(paths[best].points.begin(), paths[best].points.end());
+    std::reverse(paths[best].normals.begin(), paths[best].normals.end());
+  }
+  return best;
+}
+
+// Gap fill, as a slicer does it after laying its paths: the points of the layer that are at
+// least w/2 from its edge (a bead centred closer would stick out of the model) and farther
+// than w from every path get short beads. They are found on the refined triangles, each
+// subdivided into four until it is within w of a single path segment at its three corners (the
+// distance to a segment is convex, so then it is everywhere) or its edges are under w/4, when
+// its uncovered corners are gap points. A bead joins a gap point to the farthest uncovered one
+// within 2 w (or is w/2 long along the nearest path, alone), and covers those within 3 w/4 of
+// it (every point of a leaf is within w/4 of a corner, so then within w of the bead).
+class GapFill {
+ public:
+  GapFill(const LayerMesh& layer, const Geometry& g, double w, const std::vector<Toolpath>& paths)
+      : layer_(layer), w_(w), paths_(6.0 * w), edges_(w) {
+    for (const auto& p : paths) {
+      for (std::size_t k = 1; k < p.points.size(); ++k) paths_.add(p.points[k - 1], p.points[k]);
+      if (p.points.size() == 1) paths_.add(p.points[0], p.points[0]);
+    }
+    for (const auto& e : g.boundary_edges) edges_.add(layer.vertices[e[0]], layer.vertices[e[1]]);
+  }
+
+  std::vector<Toolpath> beads() {
+    std::vector<int> candidates;
+    for (const auto& t : layer_.triangles) {
+      const Tri tri{{{layer_.vertices[t[0]], layer_.normals[t[0]]},
+                     {layer_.vertices[t[1]], layer_.normals[t[1]]},
+                     {layer_.vertices[t[2]], layer_.normals[t[2]]}}};
+      const Eigen::Vector3d centre = (tri[0].p + tri[1].p + tri[2].p) / 3.0;
+      const double radius = std::max(
+          {(tri[0].p - centre).norm(), (tri[1].p - centre).norm(), (tri[2].p - centre).norm()});
+      const Eigen::Vector3d reach = Eigen::Vector3d::Constant(w_ + radius);
+      paths_.near(centre - reach, centre + reach, candidates);
+      visit(tri, longest_edge(tri), radius, candidates, 0);
+    }
+    return cover();
+  }
+
+ private:
+  struct Corner {
+    Eigen::Vector3d p, n;
+  };
+  using Tri = std::array<Corner, 3>;
+
+  static double longest_edge(const Tri& t) {
+    return std::max({(t[0].p - t[1].p).norm(), (t[1].p - t[2].p).norm(), (t[2].p - t[0].p).norm()});
+  }
+  // The normals are normalised when a corner becomes a gap point.
+  static Corner middle(const Corner& a, const Corner& b) {
+    return {0.5 * (a.p + b.p), 0.5 * (a.n + b.n)};
+  }
+
+  // t's longest edge is e and its corners are within `radius` of its centre; its four
+  // children are t halved, so their e and radius are half of these.
+  void visit(const Tri& t, double e, double radius, const std::vector<int>& parent, int depth) {
+    const Eigen::Vector3d centre = (t[0].p + t[1].p + t[2].p) / 3.0;
+    // The segments that may be within w of a point of t (their distance to its centre is at
+    // most w + radius). One within w - radius of the centre is within w of all of t; so is
+    // one within w of its three corners (the distance to a segment is convex), which only
+    // a segment within w of the centre can be.
+    std::vector<int>& near = near_[static_cast<std::size_t>(depth)];
+    std::vector<std::pair<double, int>>& by_distance = sorted_[static_cast<std::size_t>(depth)];
+    by_distance.clear();
+    const double reach2 = (w_ + radius) * (w_ + radius), w2 = w_ * w_;
+    const double inside2 = radius < w_ ? (w_ - radius) * (w_ - radius) : -1.0;
+    // In the parent's order (nearest its centre first), so that a covered triangle usually
+    // finds its segment among the first.
+    for (const int s : parent) {
+      const double d2 = paths_.squared_distance_to(s, centre);
+      if (d2 <= inside2) return;
+      if (d2 <= w2 && paths_.squared_distance_to(s, t[0].p) <= w2 &&
+          paths_.squared_distance_to(s, t[1].p) <= w2 &&
+          paths_.squared_distance_to(s, t[2].p) <= w2)
+        return;
+      if (d2 <= reach2) by_distance.emplace_back(d2, s);
+    }
+    std::sort(by_distance.begin(), by_distance.end());
+    near.clear();
+    for (const auto& entry : by_distance) near.push_back(entry.second);
+    if (e > 0.25 * w_ && depth + 1 < kDepths) {
+      const Corner m01 = middle(t[0], t[1]), m12 = middle(t[1], t[2]), m20 = middle(t[2], t[0]);
+      const double e2 = 0.5 * e, r2 = 0.5 * radius;
+      visit({t[0], m01, m20}, e2, r2, near, depth + 1);
+      visit({m01, t[1], m12}, e2, r2, near, depth + 1);
+      visit({m20, m12, t[2]}, e2, r2, near, depth + 1);
+      visit({m01, m12, m20}, e2, r2, near, depth + 1);
+      return;
+    }
+    for (const Corner& c : t) {
+      bool covered = false;
+      for (const int s : near) covered = covered || paths_.squared_distance_to(s, c.p) <= w2;
+      if (!covered && edges_.distance(c.p, 0.5 * w_) >= 0.5 * w_)
+        gaps_.push_back({c.p, c.n.norm() > 0.0 ? Eigen::Vector3d(c.n.normalized()) : c.n});
+    }
+  }
+
+  std::vector<Toolpath> cover() {
+    std::vector<Toolpath> out;
+    if (gaps_.empty()) return out;
+    SegmentGrid points(2.0 * w_);
+    for (const Corner& c : gaps_) points.add(c.p, c.p);
+    std::vector<char> covered(gaps_.size(), 0);
+    std::vector<int> near;
+    const Eigen::Vector3d reach = Eigen::Vector3d::Constant(2.0 * w_);
+    for (std::size_t i = 0; i < gaps_.size(); ++i) {
+      if (covered[i]) continue;
+      const Corner& a = gaps_[i];
+      points.near(a.p - reach, a.p + reach, near);
+      std::size_t j = i;
+      double farthest = 0.0;
+      for (const int k : near) {
+        const double d = (gaps_[k].p - a.p).norm();
+        if (!covered[k] && d <= 2.0 * w_ && d > farthest)
+          farthest = d, j = static_cast<std::size_t>(k);
+      }
+      Toolpath bead;
+      bead.gap_fill = true;
+      if (farthest > 0.25 * w_) {
+        bead.points = {a.p, gaps_[j].p};
+        bead.normals = {a.n, gaps_[j].n};
+      } else {
+        // Alone: w/2 along the nearest path (projected on the layer), or across the normal.
+        Eigen::Vector3d along = a.n.unitOrthogonal();
+        std::vector<int> segments;
+        const Eigen::Vector3d r = Eigen::Vector3d::Constant(2.0 * w_);
+        paths_.near(a.p - r, a.p + r, segments);
+        double nearest = std::numeric_limits<double>::infinity();
+        for (const int s : segments) {
+          const double d = paths_.distance_to(s, a.p);
+          Eigen::Vector3d dir = paths_.segment(s)[1] - paths_.segment(s)[0];
+          dir -= dir.dot(a.n) * a.n;
+          if (d < nearest && dir.norm() > 1e-9) nearest = d, along = dir.normalized();
+        }
+        bead.points = {a.p - 0.25 * w_ * along, a.p + 0.25 * w_ * along};
+        bead.normals = {a.n, a.n};
+      }
+      SegmentGrid one(4.0 * w_);
+      one.add(bead.points[0], bead.points[1]);
+      const Eigen::Vector3d lo = bead.points[0].cwiseMin(bead.points[1]) - reach;
+      const Eigen::Vector3d hi = bead.points[0].cwiseMax(bead.points[1]) + reach;
+      points.near(lo, hi, near);
+      covered[i] = 1;
+      for (const int k : near)
+        covered[k] = covered[k] || one.distance_to(0, gaps_[k].p) <= 0.75 * w_;
+      out.push_back(std::move(bead));
+    }
+    return out;
+  }
+
+  static constexpr int kDepths = 12;  // enough to reach w/4 from any refined triangle
+
+  const LayerMesh& layer_;
+  double w_;
+  SegmentGrid paths_, edges_;
+  std::vector<Corner> gaps_;
+  std::array<std::vector<int>, kDepths> near_;  // the candidates at each depth, reused
+  std::array<std::vector<std::pair<double, int>>, kDepths> sorted_;
+};
+
+// Appends the gap-fill beads to `paths`, nearest first from the last path's end.
+void fill_gaps(const LayerMesh& layer, const Geometry& g, double w, std::vector<Toolpath>& paths) {
+  std::vector<Toolpath> beads = GapFill(layer, g, w, paths).beads();
+  Eigen::Vector3d at = paths.empty() ? layer.vertices.front() : paths.back().points.back();
+  std::vector<char> taken(beads.size(), 0);
+  for (std::size_t n = 0; n < beads.size(); ++n) {
+    double squared = 0.0;
+    Toolpath& b = beads[take_nearest(beads, taken, at, squared)];
+    at = b.points.back();
+    paths.push_back(std::move(b));
+  }
+}
+
 }  // namespace
 
 std::vector<Toolpath> layer_toolpaths(const LayerMesh& sliced, const ToolpathOptions& options) {
@@ -639,7 +873,10 @@ std::vector<Toolpath> layer_toolpaths(const LayerMesh& sliced, const ToolpathOpt
     paths.push_back(resample(line, options.step_mm, true));
     at = paths.back().points.back();
   }
-  if (!options.infill) return paths;
+  if (!options.infill) {
+    fill_gaps(layer, solver.geometry(), w, paths);
+    return paths;
+  }
 
   // Infill: iso-curves of P, grad P following an XY direction projected on the layer, spaced w
   // apart. Where the layer faces that direction the projection vanishes, so of the requested
@@ -693,22 +930,8 @@ std::vector<Toolpath> layer_toolpaths(const LayerMesh& sliced, const ToolpathOpt
   const double join2 = options.join_factor * w * options.join_factor * w;
   Toolpath* open = nullptr;
   for (std::size_t n = 0; n < fragments.size(); ++n) {
-    std::size_t best = 0;
-    bool reverse = false;
-    double best_d = std::numeric_limits<double>::infinity();
-    for (std::size_t i = 0; i < fragments.size(); ++i) {
-      if (taken[i]) continue;
-      const double d0 = (fragments[i].points.front() - at).squaredNorm();
-      const double d1 = (fragments[i].points.back() - at).squaredNorm();
-      if (d0 < best_d) best_d = d0, best = i, reverse = false;
-      if (d1 < best_d) best_d = d1, best = i, reverse = true;
-    }
-    taken[best] = 1;
-    Toolpath& f = fragments[best];
-    if (reverse) {
-      std::reverse(f.points.begin(), f.points.end());
-      std::reverse(f.normals.begin(), f.normals.end());
-    }
+    double best_d = 0.0;
+    Toolpath& f = fragments[take_nearest(fragments, taken, at, best_d)];
     if (open && best_d <= join2) {
       open->points.insert(open->points.end(), f.points.begin(), f.points.end());
       open->normals.insert(open->normals.end(), f.normals.begin(), f.normals.end());
@@ -718,6 +941,7 @@ std::vector<Toolpath> layer_toolpaths(const LayerMesh& sliced, const ToolpathOpt
     }
     at = open->points.back();
   }
+  fill_gaps(layer, solver.geometry(), w, paths);
   return paths;
 }
 

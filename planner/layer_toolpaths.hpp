@@ -58,8 +58,12 @@ struct Toolpath {
   std::vector<Eigen::Vector3d> points;
   std::vector<Eigen::Vector3d> normals;
   bool contour = false;
+  bool gap_fill = false;  // a short bead where the contours and infill left a gap
 };
 
+// Contours, infill, then gap fill: every point of the layer at least w/2 from its edge (by
+// straight-line distance to its boundary edges) that the paths leave farther than w from all
+// of them gets a short bead (docs/slicing.md).
 std::vector<Toolpath> layer_toolpaths(const LayerMesh& layer, const ToolpathOptions& options);
 
 }  // namespace trunnion::planner

@@ -280,7 +280,8 @@ struct SpacingStats {
   // Interior samples: at least w/2 from the layer's edge (a bead centred on the edge would
   // stick out of the model to reach a point closer to it).
   std::size_t inner_samples = 0, inner_covered = 0;
-  std::vector<Eigen::Vector3d> gaps;  // the first interior samples farther than w from a path
+  std::size_t paths = 0, gap_fill = 0;  // toolpaths, and of them gap-fill beads
+  std::vector<Eigen::Vector3d> gaps;    // the first interior samples farther than w from a path
 };
 
 // The layer's boundary edges as two-point paths.
@@ -309,6 +310,8 @@ void measure(const LayerMesh& layer, const std::vector<Toolpath>& paths, double 
              SpacingStats& stats, std::mt19937& random) {
   SegmentSet segments(2.0);
   segments.add(paths);
+  for (const auto& p : paths) stats.gap_fill += p.gap_fill;
+  stats.paths += paths.size();
   for (std::size_t p = 0; p < paths.size(); ++p) {
     double s = 0.0;
     for (std::size_t k = 0; k < paths[p].points.size(); ++k) {
@@ -369,6 +372,43 @@ TEST(LayerToolpaths, SquareIsCoveredAtTheBeadSpacing) {
       << stats.in_range << " of " << stats.waypoints;
   EXPECT_EQ(stats.inner_covered, stats.inner_samples);
   EXPECT_GE(static_cast<double>(stats.covered), 0.999 * static_cast<double>(stats.samples));
+}
+
+// Gap fill on its own: one contour and no infill leave the middle of a square empty, and the
+// gap fill covers it with short beads (at most 2 w long, every one w/2 or more inside the
+// edge), so that every interior point is still within w of a path.
+TEST(LayerToolpaths, GapFillCoversWhatThePathsLeave) {
+  const LayerMesh layer = flat_layer(6, 1.0);
+  ToolpathOptions options;
+  options.width_mm = 0.4;
+  options.contours = 1;
+  options.infill = false;
+  const auto paths = layer_toolpaths(layer, options);
+  std::size_t beads = 0;
+  for (const auto& p : paths) {
+    if (!p.gap_fill) continue;
+    ++beads;
+    EXPECT_FALSE(p.contour);
+    ASSERT_EQ(p.points.size(), 2u);
+    EXPECT_LE((p.points[1] - p.points[0]).norm(), 2.0 * options.width_mm + 1e-9);
+    for (const auto& q : p.points) {
+      EXPECT_GE(std::min({q.x(), 6.0 - q.x(), q.y(), 6.0 - q.y()}),
+                0.5 * options.width_mm - 0.25 * options.width_mm - 1e-9);
+      EXPECT_NEAR(q.z(), 0.5, 1e-9);
+    }
+  }
+  // The 5.2 mm square inside the contour, w/2 beyond it covered by the contour: about
+  // (5.2 - 0.4)^2 / (2 w * 2 w) beads at the least.
+  EXPECT_GT(beads, 30u);
+  SpacingStats stats;
+  std::mt19937 random(5);
+  measure(layer, paths, options.width_mm, stats, random);
+  EXPECT_EQ(stats.inner_covered, stats.inner_samples);
+  for (const auto& q : stats.gaps) ADD_FAILURE() << "gap at " << q.transpose();
+  // With the infill there is nothing to fill on the square.
+  options.infill = true;
+  options.contours = 2;
+  for (const auto& p : layer_toolpaths(layer, options)) EXPECT_FALSE(p.gap_fill);
 }
 
 // A flat layer at z = 0 made of the h-sized grid cells (two triangles each) whose centres are
@@ -563,16 +603,17 @@ void check_toolpaths(std::size_t every) {
   std::cout << stats.in_range << " of " << stats.waypoints << " waypoints at w +- w/2, "
             << stats.covered << " of " << stats.samples << " points within w, "
             << stats.inner_covered << " of " << stats.inner_samples
-            << " of those w/2 or more from the layer's edge\n";
-  for (const auto& q : stats.gaps) std::cout << "gap at " << q.transpose() << "\n";
+            << " of those w/2 or more from the layer's edge; " << stats.gap_fill << " of "
+            << stats.paths << " toolpaths are gap fill\n";
   EXPECT_GE(static_cast<double>(stats.in_range), 0.979 * static_cast<double>(stats.waypoints));
-  // Not quite all: 57 of 532,382 on every 5th layer (4 of 44,896 on every 50th); of the first
-  // 20 printed, 11 are within 1 mm of the model's sides (|y| = 50), 3 within 1.6 mm of its
-  // ends (|x| = 120), 4 along y = 38.2 (docs/slicing.md). The synthetic narrow necks and small
-  // islands are all covered (LayerToolpaths.NarrowNecksAndSmallIslandsAreCovered).
-  EXPECT_GE(static_cast<double>(stats.inner_covered),
-            0.9998 * static_cast<double>(stats.inner_samples));
+  // The "no gap wider than w": every interior sample (w/2 or more from the layer's
+  // boundary edges, random, one per w^2 of triangle area) is within w of a path. Before the gap
+  // fill 10 of 532,382 were not (57 before the straight-line distance near the edge).
+  EXPECT_EQ(stats.inner_covered, stats.inner_samples);
+  for (const auto& q : stats.gaps) ADD_FAILURE() << "gap at " << q.transpose();
   EXPECT_GE(static_cast<double>(stats.covered), 0.998 * static_cast<double>(stats.samples));
+  // Gap fill is the exception, not the fill.
+  EXPECT_LT(static_cast<double>(stats.gap_fill), 0.2 * static_cast<double>(stats.paths));
 }
 
 TEST(SliceBridge, ToolpathsOfEveryFiftiethLayer) {
@@ -725,11 +766,16 @@ void check_planar_slice(double a, double b) {
     const auto inset = [](const Eigen::Vector3d& p) {
       return std::min(5.0 - std::abs(p.x()), 4.0 - std::abs(p.y()));
     };
+    // The two loops, nearest first from where the nozzle is: either may be the outer one.
+    double mean_inset = 0.0;
+    for (const auto& p : paths[0]) mean_inset += inset(p) / static_cast<double>(paths[0].size());
+    const std::size_t outer = mean_inset < w ? 0 : 1;
     for (std::size_t k = 0; k < 2; ++k) {
-      ASSERT_GT(paths[k].size(), 20u);
-      EXPECT_LT((paths[k].front() - paths[k].back()).norm(), 1e-9) << "layer " << index;
+      const auto& loop = paths[k == 0 ? outer : 1 - outer];
+      ASSERT_GT(loop.size(), 20u);
+      EXPECT_LT((loop.front() - loop.back()).norm(), 1e-9) << "layer " << index;
       double worst = 0.0;
-      for (const auto& p : paths[k]) {
+      for (const auto& p : loop) {
         // Away from the corners, which the smooth distance field rounds off.
         if (std::abs(p.x()) > 5.0 - 3 * w && std::abs(p.y()) > 4.0 - 3 * w) continue;
         worst = std::max(worst, std::abs(inset(p) - (k + 0.5) * w));
