@@ -151,7 +151,7 @@ class SegmentGrid {
     const int index = static_cast<int>(segments_.size());
     segments_.push_back({a, b});
     const double l2 = (b - a).squaredNorm();
-    along_.push_back({b - a, l2 > 0.0 ? 1.0 / l2 : 0.0});
+    along_.push_back({a, b - a, l2 > 0.0 ? 1.0 / l2 : 0.0});
     stamp_.push_back(0);
     const auto lo = cell_of(a.cwiseMin(b)), hi = cell_of(a.cwiseMax(b));
     for (long x = lo[0]; x <= hi[0]; ++x)
@@ -179,9 +179,8 @@ class SegmentGrid {
 
   double squared_distance_to(int s, const Eigen::Vector3d& p) const {
     const Along& g = along_[static_cast<std::size_t>(s)];
-    const Eigen::Vector3d& a = segments_[static_cast<std::size_t>(s)][0];
-    const double t = std::clamp((p - a).dot(g.ab) * g.inverse, 0.0, 1.0);
-    return (a + t * g.ab - p).squaredNorm();
+    const double t = std::clamp((p - g.a).dot(g.ab) * g.inverse, 0.0, 1.0);
+    return (g.a + t * g.ab - p).squaredNorm();
   }
   double distance_to(int s, const Eigen::Vector3d& p) const {
     return std::sqrt(squared_distance_to(s, p));
@@ -208,7 +207,8 @@ class SegmentGrid {
            (static_cast<std::uint64_t>(y + (1 << 20)) << 21) |
            static_cast<std::uint64_t>(z + (1 << 20));
   }
-  struct Along {
+  struct Along {  // what the distance needs, together
+    Eigen::Vector3d a;
     Eigen::Vector3d ab;  // b - a
     double inverse;      // 1 / |ab|^2, 0 for a point
   };
