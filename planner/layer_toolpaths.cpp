@@ -11,6 +11,8 @@
 #include <optional>
 #include <unordered_map>
 
+#include "planner/grid_cells.hpp"
+
 namespace trunnion::planner {
 namespace {
 
@@ -145,7 +147,7 @@ std::vector<Eigen::Vector3d> gradient(const LayerMesh& layer, const Eigen::Vecto
 // Segments hashed on a uniform grid, for the nearest of them to a point.
 class SegmentGrid {
  public:
-  explicit SegmentGrid(double cell) : cell_(cell) {}
+  explicit SegmentGrid(double cell) : cells_of_{cell} {}
 
   void add(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
     const int index = static_cast<int>(segments_.size());
@@ -197,22 +199,14 @@ class SegmentGrid {
   }
 
  private:
-  std::array<long, 3> cell_of(const Eigen::Vector3d& p) const {
-    return {static_cast<long>(std::floor(p.x() / cell_)),
-            static_cast<long>(std::floor(p.y() / cell_)),
-            static_cast<long>(std::floor(p.z() / cell_))};
-  }
-  static std::uint64_t key(long x, long y, long z) {
-    return (static_cast<std::uint64_t>(x + (1 << 20)) << 42) |
-           (static_cast<std::uint64_t>(y + (1 << 20)) << 21) |
-           static_cast<std::uint64_t>(z + (1 << 20));
-  }
+  std::array<long, 3> cell_of(const Eigen::Vector3d& p) const { return cells_of_.of(p); }
+  static std::uint64_t key(long x, long y, long z) { return planner::GridCells::key(x, y, z); }
   struct Along {  // what the distance needs, together
     Eigen::Vector3d a;
     Eigen::Vector3d ab;  // b - a
     double inverse;      // 1 / |ab|^2, 0 for a point
   };
-  double cell_;
+  planner::GridCells cells_of_;
   std::vector<std::array<Eigen::Vector3d, 2>> segments_;
   std::vector<Along> along_;
   std::vector<unsigned> stamp_;

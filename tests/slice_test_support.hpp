@@ -12,6 +12,7 @@
 #include <unordered_map>
 #include <vector>
 
+#include "planner/grid_cells.hpp"
 #include "planner/iso_layers.hpp"
 #include "planner/layer_toolpaths.hpp"
 #include "planner/tet_mesh.hpp"
@@ -53,7 +54,7 @@ inline Eigen::Vector3d closest_on_triangle(const Eigen::Vector3d& p, const Eigen
 // Items with bounding boxes in a uniform grid; `nearest` visits those near a point.
 class Grid {
  public:
-  explicit Grid(double cell) : cell_(cell) {}
+  explicit Grid(double cell) : cells_of_{cell} {}
 
   void insert(int item, const Eigen::Vector3d& lo, const Eigen::Vector3d& hi) {
     const auto a = cell_of(lo), b = cell_of(hi);
@@ -79,17 +80,9 @@ class Grid {
   }
 
  private:
-  std::array<long, 3> cell_of(const Eigen::Vector3d& p) const {
-    return {static_cast<long>(std::floor(p.x() / cell_)),
-            static_cast<long>(std::floor(p.y() / cell_)),
-            static_cast<long>(std::floor(p.z() / cell_))};
-  }
-  static std::uint64_t key(long x, long y, long z) {
-    return (static_cast<std::uint64_t>(x + (1 << 20)) << 42) |
-           (static_cast<std::uint64_t>(y + (1 << 20)) << 21) |
-           static_cast<std::uint64_t>(z + (1 << 20));
-  }
-  double cell_;
+  std::array<long, 3> cell_of(const Eigen::Vector3d& p) const { return cells_of_.of(p); }
+  static std::uint64_t key(long x, long y, long z) { return planner::GridCells::key(x, y, z); }
+  planner::GridCells cells_of_;
   std::unordered_map<std::uint64_t, std::vector<int>> cells_;
 };
 
