@@ -666,8 +666,10 @@ std::size_t take_nearest(std::vector<Toolpath>& paths, std::vector<char>& taken,
 // it (every point of a leaf is within w/4 of a corner, so then within w of the bead).
 class GapFill {
  public:
-  GapFill(const LayerMesh& layer, const Geometry& g, double w, const std::vector<Toolpath>& paths)
-      : layer_(layer), w_(w), paths_(6.0 * w), edges_(w) {
+  // Triangles whose `regular` entry is non-zero are not searched (none when it is empty).
+  GapFill(const LayerMesh& layer, const Geometry& g, double w, const std::vector<Toolpath>& paths,
+          const std::vector<char>& regular)
+      : layer_(layer), w_(w), paths_(6.0 * w), edges_(w), regular_(regular) {
     for (const auto& p : paths) {
       for (std::size_t k = 1; k < p.points.size(); ++k) paths_.add(p.points[k - 1], p.points[k]);
       if (p.points.size() == 1) paths_.add(p.points[0], p.points[0]);
@@ -677,7 +679,9 @@ class GapFill {
 
   std::vector<Toolpath> beads() {
     std::vector<int> candidates;
-    for (const auto& t : layer_.triangles) {
+    for (std::size_t f = 0; f < layer_.triangles.size(); ++f) {
+      if (!regular_.empty() && regular_[f]) continue;
+      const auto& t = layer_.triangles[f];
       const Tri tri{{{layer_.vertices[t[0]], layer_.normals[t[0]]},
                      {layer_.vertices[t[1]], layer_.normals[t[1]]},
                      {layer_.vertices[t[2]], layer_.normals[t[2]]}}};
@@ -807,14 +811,16 @@ class GapFill {
   const LayerMesh& layer_;
   double w_;
   SegmentGrid paths_, edges_;
+  const std::vector<char>& regular_;
   std::vector<Corner> gaps_;
   std::array<std::vector<int>, kDepths> near_;  // the candidates at each depth, reused
   std::array<std::vector<std::pair<double, int>>, kDepths> sorted_;
 };
 
 // Appends the gap-fill beads to `paths`, nearest first from the last path's end.
-void fill_gaps(const LayerMesh& layer, const Geometry& g, double w, std::vector<Toolpath>& paths) {
-  std::vector<Toolpath> beads = GapFill(layer, g, w, paths).beads();
+void fill_gaps(const LayerMesh& layer, const Geometry& g, double w, std::vector<Toolpath>& paths,
+               const std::vector<char>& regular = {}) {
+  std::vector<Toolpath> beads = GapFill(layer, g, w, paths, regular).beads();
   Eigen::Vector3d at = paths.empty() ? layer.vertices.front() : paths.back().points.back();
   std::vector<char> taken(beads.size(), 0);
   for (std::size_t n = 0; n < beads.size(); ++n) {
@@ -935,7 +941,24 @@ std::vector<Toolpath> layer_toolpaths(const LayerMesh& sliced, const ToolpathOpt
     }
     at = open->points.back();
   }
-  fill_gaps(layer, solver.geometry(), w, paths);
+  // Deep in the infill (every corner 2 w or more beyond where the lines are clipped) the lines
+  // are the iso-curves of P, w / |grad P| apart: where |grad P| >= 0.6 on every triangle
+  // around the corners they are at most 1.67 w apart, so no point there is farther than w from
+  // one and the gap search skips those triangles (48 % of the bridge's refined triangles; the
+  // bridge test's samples there are all covered).
+  const std::vector<Eigen::Vector3d> grad_p = gradient(layer, p);
+  std::vector<double> least(layer.vertices.size(), std::numeric_limits<double>::infinity());
+  for (std::size_t f = 0; f < layer.triangles.size(); ++f) {
+    for (const int v : layer.triangles[f]) least[v] = std::min(least[v], grad_p[f].norm());
+  }
+  const double deep = (options.contours + 0.25) * w + 2.0 * w;
+  std::vector<char> regular(layer.triangles.size(), 0);
+  for (std::size_t f = 0; f < layer.triangles.size(); ++f) {
+    regular[f] = 1;
+    for (const int v : layer.triangles[f])
+      regular[f] = regular[f] && phi[v] >= deep && least[v] >= 0.6;
+  }
+  fill_gaps(layer, solver.geometry(), w, paths, regular);
   return paths;
 }
 
