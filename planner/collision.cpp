@@ -112,9 +112,15 @@ bool PrintedVolume::add(const Vector3d& point) {
     return std::clamp(static_cast<std::int64_t>(std::floor(v)), std::int64_t{0},
                       std::int64_t{kSub - 1});
   };
+  const std::array<std::int64_t, 3> sub{sub_of(in_cell.x()), sub_of(in_cell.y()),
+                                        sub_of(in_cell.z())};
   block.occupied |= std::uint64_t{1} << bit;
-  block.sub[bit][static_cast<std::size_t>(sub_of(in_cell.x()))] |=
-      std::uint64_t{1} << (sub_of(in_cell.y()) * kSub + sub_of(in_cell.z()));
+  block.sub[bit][static_cast<std::size_t>(sub[0])] |= std::uint64_t{1} << (sub[1] * kSub + sub[2]);
+  for (std::size_t k = 0; k < 3; ++k) {
+    const auto in_block = static_cast<std::uint8_t>((c[k] - b[k] * kBlock) * kSub + sub[k]);
+    block.lo[k] = std::min(block.lo[k], in_block);
+    block.hi[k] = std::max(block.hi[k], in_block);
+  }
   if (size_ == 0) {
     lo_ = hi_ = c;
   } else {
@@ -207,10 +213,14 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
   const double sub_across = 0.5 * std::sqrt(3.0) * sub_mm * slack;
   const double sub_along = 0.5 * sub_mm * a.lpNorm<1>() * slack;
   const double cell_across = kSub * sub_across, cell_along = kSub * sub_along;
-  const double block_across = kBlock * cell_across, block_along = kBlock * cell_along;
+  const Vector3d abs_a = a.cwiseAbs();
   const Vector3d half_sub = Vector3d::Constant(0.5 * sub_mm);
   const Vector3d half_cell = Vector3d::Constant(0.5 * cell_);
-  const Vector3d half_block = Vector3d::Constant(0.5 * kBlock * cell_);
+  // A subcell's h = (centre - tip)·a, the same sum term by term from a per-cell constant: only
+  // to skip subcells clear of the slab by far more than the two sums can differ (1e-13 mm
+  // here), the exact test decides everything else, so the result is that test's.
+  constexpr double kSlabMargin = 1e-9;
+  const Vector3d sub_step = sub_mm * a;
   const CellIndex block_from = block_of(from), block_to = block_of(to);
   for (std::int64_t bx = block_from[0]; bx <= block_to[0]; ++bx) {
     for (std::int64_t by = block_from[1]; by <= block_to[1]; ++by) {
@@ -220,8 +230,21 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
         const std::uint32_t entry = index_[slot];
         if (entry == 0) continue;
         const CellIndex first{bx * kBlock, by * kBlock, bz * kBlock};
-        if (box_clear(origin_of(first) + half_block, block_along, block_across) > 0.0) continue;
         const Block& block = blocks_[entry - 1];
+        // The box of the block's occupied subcell centres, half extent `extent`: a subcell
+        // in it reaches at most extent·|a| + sub_along along the axis and |extent| +
+        // sub_across from its centre, so when that box is clear each of them is.
+        Vector3d lo_sub, extent;
+        for (int k = 0; k < 3; ++k) {
+          const auto i = static_cast<std::size_t>(k);
+          lo_sub[k] = block.lo[i];
+          extent[k] = 0.5 * sub_mm * static_cast<double>(block.hi[i] - block.lo[i]);
+        }
+        const Vector3d content_centre = origin_of(first) + half_sub + sub_mm * lo_sub + extent;
+        if (box_clear(content_centre, extent.dot(abs_a) * slack + sub_along,
+                      extent.norm() * slack + sub_across) > 0.0) {
+          continue;
+        }
         for (std::uint64_t cells = block.occupied; cells != 0; cells &= cells - 1) {
           const unsigned bit = static_cast<unsigned>(std::countr_zero(cells));
           const CellIndex c{first[0] + (bit >> 4), first[1] + ((bit >> 2) & 3),
@@ -232,9 +255,16 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
           }
           const Vector3d origin = origin_of(c);
           if (box_clear(origin + half_cell, cell_along, cell_across) > 0.0) continue;
+          const double h_first = (origin + half_sub - tip).dot(a);
           for (std::size_t x = 0; x < static_cast<std::size_t>(kSub); ++x) {
+            const double h_x = h_first + static_cast<double>(x) * sub_step.x();
             for (std::uint64_t subs = block.sub[bit][x]; subs != 0; subs &= subs - 1) {
               const unsigned s = static_cast<unsigned>(std::countr_zero(subs));
+              const double h = h_x + static_cast<double>(s / kSub) * sub_step.y() +
+                               static_cast<double>(s % kSub) * sub_step.z();
+              if (h_lo - (h + sub_along) >= kSlabMargin || (h - sub_along) - h_hi >= kSlabMargin) {
+                continue;
+              }
               const Vector3d centre =
                   origin + half_sub +
                   sub_mm * Vector3d(static_cast<double>(x), static_cast<double>(s / kSub),

@@ -98,6 +98,10 @@ class PrintedVolume {
     std::uint64_t occupied = 0;  // bit (x·16 + y·4 + z) per cell with anything in it
     // Per cell, its subcells' bits: word x, bit (y·8 + z).
     std::array<std::array<std::uint64_t, 8>, 64> sub{};
+    // The box of its occupied subcells, in subcells from the block's lowest corner (0..31 a
+    // side; lo > hi while empty): a query tests the block by it, not by the whole block.
+    std::array<std::uint8_t, 3> lo{255, 255, 255};
+    std::array<std::uint8_t, 3> hi{0, 0, 0};
   };
 
   double cell_;
