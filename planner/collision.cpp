@@ -116,10 +116,24 @@ bool PrintedVolume::add(const Vector3d& point) {
                                         sub_of(in_cell.z())};
   block.occupied |= std::uint64_t{1} << bit;
   block.sub[bit][static_cast<std::size_t>(sub[0])] |= std::uint64_t{1} << (sub[1] * kSub + sub[2]);
+  bool grown = false;
   for (std::size_t k = 0; k < 3; ++k) {
     const auto in_block = static_cast<std::uint8_t>((c[k] - b[k] * kBlock) * kSub + sub[k]);
+    grown = grown || in_block < block.lo[k] || in_block > block.hi[k];
     block.lo[k] = std::min(block.lo[k], in_block);
     block.hi[k] = std::max(block.hi[k], in_block);
+  }
+  if (grown) {
+    const double sub_mm = cell_ / kSub;
+    const Vector3d first = origin_of({b[0] * kBlock, b[1] * kBlock, b[2] * kBlock});
+    double norm2 = 0.0;
+    for (std::size_t k = 0; k < 3; ++k) {
+      block.extent[k] = 0.5 * sub_mm * static_cast<double>(block.hi[k] - block.lo[k]);
+      block.centre[k] = first[static_cast<Eigen::Index>(k)] +
+                        sub_mm * (static_cast<double>(block.lo[k]) + 0.5) + block.extent[k];
+      norm2 += block.extent[k] * block.extent[k];
+    }
+    block.extent_norm = std::sqrt(norm2);
   }
   if (size_ == 0) {
     lo_ = hi_ = c;
@@ -234,15 +248,11 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
         // The box of the block's occupied subcell centres, half extent `extent`: a subcell
         // in it reaches at most extent·|a| + sub_along along the axis and |extent| +
         // sub_across from its centre, so when that box is clear each of them is.
-        Vector3d lo_sub, extent;
-        for (int k = 0; k < 3; ++k) {
-          const auto i = static_cast<std::size_t>(k);
-          lo_sub[k] = block.lo[i];
-          extent[k] = 0.5 * sub_mm * static_cast<double>(block.hi[i] - block.lo[i]);
-        }
-        const Vector3d content_centre = origin_of(first) + half_sub + sub_mm * lo_sub + extent;
-        if (box_clear(content_centre, extent.dot(abs_a) * slack + sub_along,
-                      extent.norm() * slack + sub_across) > 0.0) {
+        // (Rounding in that box's figures is far inside the slack.)
+        const Vector3d extent(block.extent[0], block.extent[1], block.extent[2]);
+        if (box_clear(Vector3d(block.centre[0], block.centre[1], block.centre[2]),
+                      extent.dot(abs_a) * slack + sub_along,
+                      block.extent_norm * slack + sub_across) > 0.0) {
           continue;
         }
         for (std::uint64_t cells = block.occupied; cells != 0; cells &= cells - 1) {

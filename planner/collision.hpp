@@ -102,6 +102,11 @@ class PrintedVolume {
     // side; lo > hi while empty): a query tests the block by it, not by the whole block.
     std::array<std::uint8_t, 3> lo{255, 255, 255};
     std::array<std::uint8_t, 3> hi{0, 0, 0};
+    // That box as its occupied subcells' centres span it, kept up to date by add(): their
+    // box's centre (mm, part frame), its half extent, and the half extent's length.
+    std::array<double, 3> centre{};
+    std::array<double, 3> extent{};
+    double extent_norm = 0.0;
   };
 
   double cell_;
