@@ -8,7 +8,6 @@
 
 #include <cmath>
 #include <filesystem>
-#include <numbers>
 #include <ostream>
 #include <streambuf>
 
@@ -17,6 +16,7 @@
 #include "planner/plan.hpp"
 #include "planner/timing.hpp"
 #include "planner/waypoint_job.hpp"
+#include "synthetic_dome.hpp"
 
 namespace {
 
@@ -38,7 +38,7 @@ class CountingBuffer final : public std::streambuf {
   }
 };
 
-// Rings of 1,000 waypoints on a dome, the nozzle tilting outwards as it rises, one layer each.
+// The synthetic dome (synthetic_dome.hpp), one ring a layer.
 class SyntheticDome final : public planner::JobSource {
  public:
   explicit SyntheticDome(std::size_t layers) : layers_(layers) {}
@@ -49,16 +49,12 @@ class SyntheticDome final : public planner::JobSource {
     layer.name = std::to_string(index_);
     layer.file = "synthetic";
     layer.tool = planner::Tool::model;
-    layer.waypoints.resize(1000);
-    // A dome 150 mm tall: each ring 0.15 mm above the last, narrowing as it rises.
-    const double z = 0.15 * (static_cast<double>(index_) + 1.0);
-    const double radius = 10.0 + 15.0 * std::cos(static_cast<double>(index_) * 0.0012);
-    for (std::size_t i = 0; i < 1000; ++i) {
-      const double a = 2.0 * std::numbers::pi * static_cast<double>(i) / 999.0;
-      const double tilt = 0.4 * static_cast<double>(index_) / 1000.0;
+    layer.waypoints.resize(bench::kDomeRing);
+    for (std::size_t i = 0; i < bench::kDomeRing; ++i) {
+      const bench::DomePoint p = bench::dome_point(index_, i);
       planner::Waypoint& w = layer.waypoints[i];
-      w.position_mm = {radius * std::cos(a), radius * std::sin(a), z};
-      w.normal = {std::sin(tilt) * std::cos(a), std::sin(tilt) * std::sin(a), std::cos(tilt)};
+      w.position_mm = {p.position_mm[0], p.position_mm[1], p.position_mm[2]};
+      w.normal = {p.normal[0], p.normal[1], p.normal[2]};
       w.travel_before = i == 0;
       w.source_line = static_cast<int>(i) + 1;
     }
@@ -72,7 +68,8 @@ class SyntheticDome final : public planner::JobSource {
 };
 
 profile::MachineProfile reference_profile() {
-  auto loaded = profile::load_profile(std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/bc-table-reference.yaml");
+  auto loaded = profile::load_profile(std::string(TRUNNION_SOURCE_DIR) +
+                                      "/machine_profiles/bc-table-reference.yaml");
   if (!loaded.profile) throw std::runtime_error(format_diagnostics(loaded.errors));
   return *loaded.profile;
 }
@@ -83,7 +80,8 @@ double peak_rss_mb() {
   return static_cast<double>(usage.ru_maxrss) / 1024.0;
 }
 
-void plan_all(benchmark::State& state, planner::JobSource& job, const profile::MachineProfile& profile) {
+void plan_all(benchmark::State& state, planner::JobSource& job,
+              const profile::MachineProfile& profile) {
   CountingBuffer buffer;
   std::ostream out(&buffer);
   planner::GcodeWriter writer(profile, out);
@@ -100,7 +98,8 @@ void plan_all(benchmark::State& state, planner::JobSource& job, const profile::M
   writer.end();
   state.counters["waypoints"] = static_cast<double>(planner.statistics().waypoints);
   state.counters["gcode_MB"] = static_cast<double>(buffer.bytes) / 1e6;
-  state.SetItemsProcessed(state.items_processed() + static_cast<int64_t>(planner.statistics().waypoints));
+  state.SetItemsProcessed(state.items_processed() +
+                          static_cast<int64_t>(planner.statistics().waypoints));
 }
 
 void BM_PlanSyntheticMillion(benchmark::State& state) {
@@ -113,7 +112,8 @@ void BM_PlanSyntheticMillion(benchmark::State& state) {
 }
 
 void BM_PlanBunnyHead(benchmark::State& state) {
-  const std::filesystem::path dir = std::string(TRUNNION_SOURCE_DIR) +
+  const std::filesystem::path dir =
+      std::string(TRUNNION_SOURCE_DIR) +
       "/../shared/data/reference/MultiAxis_3DP_MotionPlanning/DataSet/Sorce/bunnyHead/waypoint";
   if (!std::filesystem::is_directory(dir)) {
     state.SkipWithError("bunnyHead data not beside the project (../shared)");

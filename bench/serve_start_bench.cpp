@@ -15,12 +15,12 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
-#include <numbers>
 #include <sstream>
 #include <thread>
 
 #include "host/client.hpp"
 #include "host/daemon.hpp"
+#include "synthetic_dome.hpp"
 
 namespace {
 
@@ -45,14 +45,10 @@ void write_dome(const std::filesystem::path& dir, int layers) {
   std::filesystem::create_directories(dir);
   for (int index = 0; index < layers; ++index) {
     std::ofstream out(dir / fmt::format("{}.txt", index + 1));
-    const double z = 0.15 * (index + 1.0);
-    const double radius = 10.0 + 15.0 * std::cos(index * 0.0012);
-    const double tilt = 0.4 * index / 1000.0;
-    for (int i = 0; i < 1000; ++i) {
-      const double a = 2.0 * std::numbers::pi * i / 999.0;
-      out << fmt::format("{:.4f} {:.4f} {:.4f} {:.6f} {:.6f} {:.6f}\n", radius * std::cos(a),
-                         radius * std::sin(a), z, std::sin(tilt) * std::cos(a),
-                         std::sin(tilt) * std::sin(a), std::cos(tilt));
+    for (std::size_t i = 0; i < bench::kDomeRing; ++i) {
+      const bench::DomePoint p = bench::dome_point(static_cast<std::size_t>(index), i);
+      out << fmt::format("{:.4f} {:.4f} {:.4f} {:.6f} {:.6f} {:.6f}\n", p.position_mm[0],
+                         p.position_mm[1], p.position_mm[2], p.normal[0], p.normal[1], p.normal[2]);
     }
   }
 }

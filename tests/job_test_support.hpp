@@ -14,11 +14,12 @@ namespace trunnion::testing {
 
 class ScratchDirectory {
  public:
-  ScratchDirectory() {
+  // `tag` tells apart two directories of one test.
+  explicit ScratchDirectory(std::string_view tag = {}) {
     const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
     path_ = std::filesystem::temp_directory_path() /
             (std::string("trunnion-") + info->test_suite_name() + "-" + info->name() + "-" +
-             std::to_string(::getpid()));
+             (tag.empty() ? std::string() : std::string(tag) + "-") + std::to_string(::getpid()));
     std::filesystem::remove_all(path_);
     std::filesystem::create_directories(path_);
   }

@@ -14,6 +14,7 @@
 
 #include "host/plan_command.hpp"
 #include "host/sim_command.hpp"
+#include "job_test_support.hpp"
 #include "machine_profiles/line_numbers.hpp"
 #include "motion/kinematics.hpp"
 #include "planner/waypoint_job.hpp"
@@ -150,8 +151,9 @@ struct Checked {
 Checked plan_and_check(const profile::MachineProfile& profile, const std::string& job, bool y_up,
                        const std::string& name) {
   Checked c;
-  const auto dir = std::filesystem::temp_directory_path() / "trunnion_plan_replay";
-  std::filesystem::create_directories(dir);
+  // Per test and process, so that two runs at once do not write each other's files.
+  const testing::ScratchDirectory scratch("plan");
+  const std::filesystem::path& dir = scratch.path();
   host::PlanRequest request;
   request.job = job;
   request.y_up = y_up;
@@ -299,9 +301,8 @@ TEST(PlanReplay, BunnyHeadWithSupportLayers) {
     RecordProperty("worst_deviation_deg", std::to_string(c.worst_deviation_rad / kDeg));
   } else {
     // The same shape of job, made here: Y-up files, support layers between model layers.
-    const auto dir = std::filesystem::temp_directory_path() / "trunnion_bunny_like";
-    std::filesystem::remove_all(dir);
-    std::filesystem::create_directories(dir);
+    const testing::ScratchDirectory scratch("job");
+    const std::filesystem::path& dir = scratch.path();
     for (int layer = 1; layer <= 6; ++layer) {
       const bool support = layer % 2 == 1;
       std::ofstream file(dir / (std::to_string(layer * 100) + (support ? "S" : "") + ".txt"));
@@ -341,8 +342,8 @@ TEST(PlanReplay, NativeDemoWithAToolChange) {
 TEST(PlanReplay, AFailedPlanLeavesNoGcode) {
   const auto loaded = profile::load_profile(kSource + "/machine_profiles/bc-table-reference.yaml");
   ASSERT_TRUE(loaded.profile);
-  const auto dir = std::filesystem::temp_directory_path() / "trunnion_plan_fail";
-  std::filesystem::remove_all(dir);
+  const testing::ScratchDirectory scratch;
+  const std::filesystem::path& dir = scratch.path();
   std::filesystem::create_directories(dir / "job");
   // Layer 2 dips below the platform (part origin 40.5 mm above it).
   std::ofstream(dir / "job" / "1.txt") << "0 0 0.3 0 0 1\n1 0 0.3 0 0 1\n";
@@ -366,8 +367,8 @@ namespace {
 
 // `trunnion sim`: the plan printed on the in-process simulated board, every line executed.
 TEST(Sim, TheNativeDemoPrintsOnTheSimulatedBoard) {
-  const auto dir = std::filesystem::temp_directory_path() / "trunnion_sim_test";
-  std::filesystem::create_directories(dir);
+  const testing::ScratchDirectory scratch;
+  const std::filesystem::path& dir = scratch.path();
   host::SimRequest request;
   request.plan.job = kSource + "/examples/native_demo";
   request.plan.report_out = dir / "sim.json";
