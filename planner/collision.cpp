@@ -102,9 +102,11 @@ bool PrintedVolume::add(const Vector3d& point) {
   }
   if (index_[slot] == 0) {
     blocks_.emplace_back();
+    summaries_.emplace_back();
     index_[slot] = static_cast<std::uint32_t>(blocks_.size());
   }
   Block& block = blocks_[index_[slot] - 1];
+  BlockSummary& summary = summaries_[index_[slot] - 1];
   const unsigned bit = static_cast<unsigned>(
       ((c[0] - b[0] * kBlock) * kBlock + (c[1] - b[1] * kBlock)) * kBlock + (c[2] - b[2] * kBlock));
   const Vector3d in_cell = (point - origin_of(c)) * (kSub / cell_);
@@ -114,26 +116,26 @@ bool PrintedVolume::add(const Vector3d& point) {
   };
   const std::array<std::int64_t, 3> sub{sub_of(in_cell.x()), sub_of(in_cell.y()),
                                         sub_of(in_cell.z())};
-  block.occupied |= std::uint64_t{1} << bit;
+  summary.occupied |= std::uint64_t{1} << bit;
   block.sub[bit][static_cast<std::size_t>(sub[0])] |= std::uint64_t{1} << (sub[1] * kSub + sub[2]);
   bool grown = false;
   for (std::size_t k = 0; k < 3; ++k) {
     const auto in_block = static_cast<std::uint8_t>((c[k] - b[k] * kBlock) * kSub + sub[k]);
-    grown = grown || in_block < block.lo[k] || in_block > block.hi[k];
-    block.lo[k] = std::min(block.lo[k], in_block);
-    block.hi[k] = std::max(block.hi[k], in_block);
+    grown = grown || in_block < summary.lo[k] || in_block > summary.hi[k];
+    summary.lo[k] = std::min(summary.lo[k], in_block);
+    summary.hi[k] = std::max(summary.hi[k], in_block);
   }
   if (grown) {
     const double sub_mm = cell_ / kSub;
     const Vector3d first = origin_of({b[0] * kBlock, b[1] * kBlock, b[2] * kBlock});
     double norm2 = 0.0;
     for (std::size_t k = 0; k < 3; ++k) {
-      block.extent[k] = 0.5 * sub_mm * static_cast<double>(block.hi[k] - block.lo[k]);
-      block.centre[k] = first[static_cast<Eigen::Index>(k)] +
-                        sub_mm * (static_cast<double>(block.lo[k]) + 0.5) + block.extent[k];
-      norm2 += block.extent[k] * block.extent[k];
+      summary.extent[k] = 0.5 * sub_mm * static_cast<double>(summary.hi[k] - summary.lo[k]);
+      summary.centre[k] = first[static_cast<Eigen::Index>(k)] +
+                          sub_mm * (static_cast<double>(summary.lo[k]) + 0.5) + summary.extent[k];
+      norm2 += summary.extent[k] * summary.extent[k];
     }
-    block.extent_norm = std::sqrt(norm2);
+    summary.extent_norm = std::sqrt(norm2);
   }
   if (size_ == 0) {
     lo_ = hi_ = c;
@@ -148,7 +150,8 @@ bool PrintedVolume::add(const Vector3d& point) {
 }
 
 std::size_t PrintedVolume::held_bytes() const {
-  return index_.capacity() * sizeof(std::uint32_t) + blocks_.capacity() * sizeof(Block);
+  return index_.capacity() * sizeof(std::uint32_t) + blocks_.capacity() * sizeof(Block) +
+         summaries_.capacity() * sizeof(BlockSummary);
 }
 
 std::size_t PrintedVolume::max_held_bytes(const Vector3d& extent_mm) const {
@@ -161,7 +164,7 @@ std::size_t PrintedVolume::max_held_bytes(const Vector3d& extent_mm) const {
     blocks *= side;
     slots *= side + 8;
   }
-  return slots * sizeof(std::uint32_t) + 2 * blocks * sizeof(Block);
+  return slots * sizeof(std::uint32_t) + 2 * blocks * (sizeof(Block) + sizeof(BlockSummary));
 }
 
 bool PrintedVolume::head_touches(const profile::HeadModel& head, const Vector3d& tip,
@@ -239,12 +242,14 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
   for (std::int64_t bx = block_from[0]; bx <= block_to[0]; ++bx) {
     for (std::int64_t by = block_from[1]; by <= block_to[1]; ++by) {
       // The occupied cells' bounds lie inside the indexed box: every slot is valid.
-      std::size_t slot = slot_of({bx, by, block_from[2]});
+      std::size_t slot = static_cast<std::size_t>(
+          ((bx - box_lo_[0]) * box_size_[1] + (by - box_lo_[1])) * box_size_[2] +
+          (block_from[2] - box_lo_[2]));
       for (std::int64_t bz = block_from[2]; bz <= block_to[2]; ++bz, ++slot) {
         const std::uint32_t entry = index_[slot];
         if (entry == 0) continue;
         const CellIndex first{bx * kBlock, by * kBlock, bz * kBlock};
-        const Block& block = blocks_[entry - 1];
+        const BlockSummary& block = summaries_[entry - 1];
         // The box of the block's occupied subcell centres, half extent `extent`: a subcell
         // in it reaches at most extent·|a| + sub_along along the axis and |extent| +
         // sub_across from its centre, so when that box is clear each of them is.
@@ -268,7 +273,7 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
           const double h_first = (origin + half_sub - tip).dot(a);
           for (std::size_t x = 0; x < static_cast<std::size_t>(kSub); ++x) {
             const double h_x = h_first + static_cast<double>(x) * sub_step.x();
-            for (std::uint64_t subs = block.sub[bit][x]; subs != 0; subs &= subs - 1) {
+            for (std::uint64_t subs = blocks_[entry - 1].sub[bit][x]; subs != 0; subs &= subs - 1) {
               const unsigned s = static_cast<unsigned>(std::countr_zero(subs));
               const double h = h_x + static_cast<double>(s / kSub) * sub_step.y() +
                                static_cast<double>(s % kSub) * sub_step.z();

@@ -36,9 +36,9 @@ inline constexpr std::size_t kReportedHeadCollisions = 20;
 //
 // Bounded memory: a point only sets a bit, so what the volume holds is bounded by the space
 // the print occupies (at most the build volume), not by how many points or layers went into
-// it: a block takes 4 kB (64 cells of 64 bytes) and the dense index over the box of occupied blocks
-// 4 bytes a block (docs/collision.md). Points were kept one by one before (12 bytes each, about 9
-// MB a million waypoints, growing with every layer).
+// it: a block takes 4 kB (64 cells of 64 bytes, and 72 bytes of summary) and the dense index over
+// the box of occupied blocks 4 bytes a block (docs/collision.md). Points were kept one by one
+// before (12 bytes each, about 9 MB a million waypoints, growing with every layer).
 //
 // Conservative: a subcell counts as touching when it may meet the head solid (along the axis
 // by its exact extent, across it by the ball through its corners), so every printed point
@@ -94,23 +94,28 @@ class PrintedVolume {
   static constexpr std::size_t npos = static_cast<std::size_t>(-1);
   static constexpr std::size_t kMaxIndex = std::size_t{1} << 22;  // 16 MB of index at most
 
+  // A block's subcell bits, and apart from them (a query reads the summaries of many blocks
+  // and the bits of few) what a query tests first.
   struct Block {
-    std::uint64_t occupied = 0;  // bit (x·16 + y·4 + z) per cell with anything in it
     // Per cell, its subcells' bits: word x, bit (y·8 + z).
     std::array<std::array<std::uint64_t, 8>, 64> sub{};
-    // The box of its occupied subcells, in subcells from the block's lowest corner (0..31 a
-    // side; lo > hi while empty): a query tests the block by it, not by the whole block.
-    std::array<std::uint8_t, 3> lo{255, 255, 255};
-    std::array<std::uint8_t, 3> hi{0, 0, 0};
-    // That box as its occupied subcells' centres span it, kept up to date by add(): their
-    // box's centre (mm, part frame), its half extent, and the half extent's length.
+  };
+  struct BlockSummary {
+    // The box of its occupied subcell centres, kept up to date by add(): its centre (mm,
+    // part frame), half extent and the half extent's length.
     std::array<double, 3> centre{};
     std::array<double, 3> extent{};
     double extent_norm = 0.0;
+    std::uint64_t occupied = 0;  // bit (x·16 + y·4 + z) per cell with anything in it
+    // The same box in subcells from the block's lowest corner (0..31 a side; lo > hi while
+    // empty).
+    std::array<std::uint8_t, 3> lo{255, 255, 255};
+    std::array<std::uint8_t, 3> hi{0, 0, 0};
   };
 
   double cell_;
   std::vector<Block> blocks_;
+  std::vector<BlockSummary> summaries_;  // one per block, in the same order
   // The indexed box of blocks: index_ holds 1 + the block's position in blocks_, 0 for none.
   CellIndex box_lo_{0, 0, 0};
   CellIndex box_size_{0, 0, 0};
