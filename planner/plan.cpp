@@ -32,9 +32,16 @@ JointPosition lerp(const JointPosition& a, const JointPosition& b, double s) {
           a.c_rad + s * (b.c_rad - a.c_rad)};
 }
 
+constexpr std::uint64_t kGridField = 0x1FFFFF;  // a key's 21 bits of each coordinate
+
 std::uint64_t grid_coordinate(double v, double cell) {
   return static_cast<std::uint64_t>(static_cast<std::int64_t>(std::floor(v / cell)) + (1 << 20)) &
-         0x1FFFFF;
+         kGridField;
+}
+
+// Where a key's probe sequence starts in a table of `mask` + 1 slots.
+std::size_t run_slot(std::uint64_t key, std::size_t mask) {
+  return static_cast<std::size_t>((key * 0x9E3779B97F4A7C15ull) >> 32) & mask;
 }
 
 std::uint64_t grid_key(const Vector3d& p, double cell) {
@@ -263,32 +270,32 @@ double Planner::bead_height(const Vector3d& point) const {
   const double cell = previous_layer_.cell;
   double nearest2 = hi * hi;
   const auto& points = previous_layer_.points;
-  const auto scan = [&](std::uint64_t from, std::uint64_t to) {  // the keys [from, to]
-    auto it = std::lower_bound(points.begin(), points.end(), from,
-                               [](const auto& entry, std::uint64_t k) { return entry.first < k; });
-    for (; it != points.end() && it->first <= to; ++it) {
-      nearest2 = std::min(nearest2, (it->second - point).squaredNorm());
-    }
-  };
-  // The keys of the 27 cells around the point, each axis' three quantised coordinates
-  // computed once (a key's fields are independent: the same values as grid_key of the
-  // shifted point, cell boundaries included).
+  const auto& runs = previous_layer_.runs;
+  const std::size_t mask = runs.size() - 1;
+  // The 27 cells around the point, each axis' three quantised coordinates computed once (a
+  // key's fields are independent: the same values as grid_key of the shifted point, cell
+  // boundaries included). The nearest is a minimum, so the order of the points scanned does
+  // not matter: each of the 9 columns once, its points in the three cells along z.
   std::array<std::array<std::uint64_t, 3>, 3> q{};
   for (int k = 0; k < 3; ++k) {
     for (int d = -1; d <= 1; ++d) q[k][d + 1] = grid_coordinate(point[k] + cell * d, cell);
   }
-  for (int dx = 0; dx < 3; ++dx) {
-    for (int dy = 0; dy < 3; ++dy) {
-      // z has the low bits of the key, so the three cells along z are usually three
-      // consecutive keys: one search, not three.
-      const std::uint64_t xy = (q[0][dx] << 42) | (q[1][dy] << 21);
-      const std::array<std::uint64_t, 3> keys = {xy | q[2][0], xy | q[2][1], xy | q[2][2]};
-      if (keys[0] <= keys[1] && keys[1] <= keys[2] && keys[2] - keys[0] <= 2) {
-        scan(keys[0], keys[2]);
-        continue;
+  const auto scan = [&](std::uint64_t column) {
+    for (std::size_t slot = run_slot(column, mask);; slot = (slot + 1) & mask) {
+      const Grid::Run& run = runs[slot];
+      if (run.key == Grid::kNoKey) return;
+      if (run.key != column) continue;
+      for (std::uint32_t i = run.begin; i < run.end; ++i) {
+        const std::uint64_t z = points[i].first & kGridField;
+        if (z == q[2][0] || z == q[2][1] || z == q[2][2]) {
+          nearest2 = std::min(nearest2, (points[i].second - point).squaredNorm());
+        }
       }
-      for (const std::uint64_t k : keys) scan(k, k);
+      return;
     }
+  };
+  for (int dx = 0; dx < 3; ++dx) {
+    for (int dy = 0; dy < 3; ++dy) scan((q[0][dx] << 42) | (q[1][dy] << 21));
   }
   return std::clamp(std::sqrt(nearest2), lo, hi);
 }
@@ -310,6 +317,21 @@ void Planner::remember_printed(const Layer& layer) {
   }
   std::sort(previous_layer_.points.begin(), previous_layer_.points.end(),
             [](const auto& a, const auto& b) { return a.first < b.first; });
+  // The runs of equal x and y (z has the key's low bits), in a table at most half full.
+  const auto& points = previous_layer_.points;
+  std::size_t slots = 16;
+  while (slots < 2 * points.size()) slots *= 2;
+  auto& runs = previous_layer_.runs;
+  runs.assign(slots, Grid::Run{Grid::kNoKey, 0, 0});
+  for (std::size_t begin = 0; begin < points.size();) {
+    const std::uint64_t column = points[begin].first & ~kGridField;
+    std::size_t end = begin + 1;
+    while (end < points.size() && (points[end].first & ~kGridField) == column) ++end;
+    std::size_t slot = run_slot(column, slots - 1);
+    while (runs[slot].key != Grid::kNoKey) slot = (slot + 1) & (slots - 1);
+    runs[slot] = {column, static_cast<std::uint32_t>(begin), static_cast<std::uint32_t>(end)};
+    begin = end;
+  }
 }
 
 // The head at this waypoint against the earlier layers, about its realised axis; the bead
@@ -506,7 +528,8 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
 
 std::size_t Planner::held_bytes() const {
   return printed_.held_bytes() +
-         previous_layer_.points.capacity() * sizeof(previous_layer_.points[0]);
+         previous_layer_.points.capacity() * sizeof(previous_layer_.points[0]) +
+         previous_layer_.runs.capacity() * sizeof(Grid::Run);
 }
 
 void Planner::finish() {

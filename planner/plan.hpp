@@ -128,6 +128,14 @@ class Planner {
   struct Grid {
     double cell = 1.0;
     std::vector<std::pair<std::uint64_t, Eigen::Vector3d>> points;  // sorted by key
+    // Each column's (equal x and y fields) run [begin, end) of points, open addressing on a
+    // power-of-two table (kNoKey where empty): a column costs a probe, not a binary search.
+    struct Run {
+      std::uint64_t key;
+      std::uint32_t begin, end;
+    };
+    static constexpr std::uint64_t kNoKey = ~std::uint64_t{0};  // keys have 63 bits
+    std::vector<Run> runs;
   } previous_layer_;
   PrintedVolume printed_;  // every printed waypoint, part frame, for the head collision check
 };
