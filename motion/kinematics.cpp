@@ -1,35 +1,41 @@
 #include "motion/kinematics.hpp"
 
 #include <Eigen/Geometry>
+#include <array>
 #include <cmath>
 #include <numbers>
 
 namespace trunnion::motion {
 namespace {
 
-using Eigen::Matrix3d;
 using Eigen::Vector3d;
 
 constexpr double kTurn = 2.0 * std::numbers::pi;
 
-Matrix3d rotation_about_z(double angle) {
+// A rotation matrix applied to vectors by the same sums, in the same order, as Eigen's 3×3
+// product ((m00·x + m01·y) + m02·z per row, zeros included, so every result keeps its last
+// bit), written out so that it inlines: the Eigen product and the matrix it built were 8 % of
+// planning time.
+struct Rotation {
+  std::array<std::array<double, 3>, 3> m;
+  Vector3d operator*(const Vector3d& v) const {
+    return {m[0][0] * v.x() + m[0][1] * v.y() + m[0][2] * v.z(),
+            m[1][0] * v.x() + m[1][1] * v.y() + m[1][2] * v.z(),
+            m[2][0] * v.x() + m[2][1] * v.y() + m[2][2] * v.z()};
+  }
+};
+
+Rotation rotation_about_z(double angle) {
   const double c = std::cos(angle);
   const double s = std::sin(angle);
-  Matrix3d r;
-  r << c, -s, 0, s, c, 0, 0, 0, 1;
-  return r;
+  return {{{{c, -s, 0}, {s, c, 0}, {0, 0, 1}}}};
 }
 
-Matrix3d rotation_about_tilt(TiltAxis axis, double angle) {
+Rotation rotation_about_tilt(TiltAxis axis, double angle) {
   const double c = std::cos(angle);
   const double s = std::sin(angle);
-  Matrix3d r;
-  if (axis == TiltAxis::a_about_x) {
-    r << 1, 0, 0, 0, c, -s, 0, s, c;
-  } else {
-    r << c, 0, s, 0, 1, 0, -s, 0, c;
-  }
-  return r;
+  if (axis == TiltAxis::a_about_x) return {{{{1, 0, 0}, {0, c, -s}, {0, s, c}}}};
+  return {{{{c, 0, s}, {0, 1, 0}, {-s, 0, c}}}};
 }
 
 double sign_of(RotationSense sense) {
