@@ -213,7 +213,8 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
   // For a box about `centre`: `along` is how far it reaches along the axis (exactly, half
   // its edge times |a|₁) and `across` how far in any direction (half its diagonal). Nothing
   // in the box is inside the solid when this is positive.
-  const auto box_clear = [&](const Vector3d& centre, double along, double across) {
+  const auto box_clear = [&](const Vector3d& centre, double along, double across)
+      __attribute__((always_inline)) {
     const Vector3d d = centre - tip;
     const double h = d.dot(a);
     const double slab = std::max(h_lo - (h + along), (h - along) - h_hi);
