@@ -102,9 +102,11 @@ bool PrintedVolume::add(const Vector3d& point) {
   }
   if (index_[slot] == 0) {
     blocks_.emplace_back();
+    summaries_.emplace_back();
     index_[slot] = static_cast<std::uint32_t>(blocks_.size());
   }
   Block& block = blocks_[index_[slot] - 1];
+  BlockSummary& summary = summaries_[index_[slot] - 1];
   const unsigned bit = static_cast<unsigned>(
       ((c[0] - b[0] * kBlock) * kBlock + (c[1] - b[1] * kBlock)) * kBlock + (c[2] - b[2] * kBlock));
   const Vector3d in_cell = (point - origin_of(c)) * (kSub / cell_);
@@ -112,9 +114,29 @@ bool PrintedVolume::add(const Vector3d& point) {
     return std::clamp(static_cast<std::int64_t>(std::floor(v)), std::int64_t{0},
                       std::int64_t{kSub - 1});
   };
-  block.occupied |= std::uint64_t{1} << bit;
-  block.sub[bit][static_cast<std::size_t>(sub_of(in_cell.x()))] |=
-      std::uint64_t{1} << (sub_of(in_cell.y()) * kSub + sub_of(in_cell.z()));
+  const std::array<std::int64_t, 3> sub{sub_of(in_cell.x()), sub_of(in_cell.y()),
+                                        sub_of(in_cell.z())};
+  summary.occupied |= std::uint64_t{1} << bit;
+  block.sub[bit][static_cast<std::size_t>(sub[0])] |= std::uint64_t{1} << (sub[1] * kSub + sub[2]);
+  bool grown = false;
+  for (std::size_t k = 0; k < 3; ++k) {
+    const auto in_block = static_cast<std::uint8_t>((c[k] - b[k] * kBlock) * kSub + sub[k]);
+    grown = grown || in_block < summary.lo[k] || in_block > summary.hi[k];
+    summary.lo[k] = std::min(summary.lo[k], in_block);
+    summary.hi[k] = std::max(summary.hi[k], in_block);
+  }
+  if (grown) {
+    const double sub_mm = cell_ / kSub;
+    const Vector3d first = origin_of({b[0] * kBlock, b[1] * kBlock, b[2] * kBlock});
+    double norm2 = 0.0;
+    for (std::size_t k = 0; k < 3; ++k) {
+      summary.extent[k] = 0.5 * sub_mm * static_cast<double>(summary.hi[k] - summary.lo[k]);
+      summary.centre[k] = first[static_cast<Eigen::Index>(k)] +
+                          sub_mm * (static_cast<double>(summary.lo[k]) + 0.5) + summary.extent[k];
+      norm2 += summary.extent[k] * summary.extent[k];
+    }
+    summary.extent_norm = std::sqrt(norm2);
+  }
   if (size_ == 0) {
     lo_ = hi_ = c;
   } else {
@@ -128,7 +150,8 @@ bool PrintedVolume::add(const Vector3d& point) {
 }
 
 std::size_t PrintedVolume::held_bytes() const {
-  return index_.capacity() * sizeof(std::uint32_t) + blocks_.capacity() * sizeof(Block);
+  return index_.capacity() * sizeof(std::uint32_t) + blocks_.capacity() * sizeof(Block) +
+         summaries_.capacity() * sizeof(BlockSummary);
 }
 
 std::size_t PrintedVolume::max_held_bytes(const Vector3d& extent_mm) const {
@@ -141,7 +164,7 @@ std::size_t PrintedVolume::max_held_bytes(const Vector3d& extent_mm) const {
     blocks *= side;
     slots *= side + 8;
   }
-  return slots * sizeof(std::uint32_t) + 2 * blocks * sizeof(Block);
+  return slots * sizeof(std::uint32_t) + 2 * blocks * (sizeof(Block) + sizeof(BlockSummary));
 }
 
 bool PrintedVolume::head_touches(const profile::HeadModel& head, const Vector3d& tip,
@@ -190,7 +213,8 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
   // For a box about `centre`: `along` is how far it reaches along the axis (exactly, half
   // its edge times |a|₁) and `across` how far in any direction (half its diagonal). Nothing
   // in the box is inside the solid when this is positive.
-  const auto box_clear = [&](const Vector3d& centre, double along, double across) {
+  const auto box_clear = [&](const Vector3d& centre, double along, double across)
+      __attribute__((always_inline)) {
     const Vector3d d = centre - tip;
     const double h = d.dot(a);
     const double slab = std::max(h_lo - (h + along), (h - along) - h_hi);
@@ -207,21 +231,36 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
   const double sub_across = 0.5 * std::sqrt(3.0) * sub_mm * slack;
   const double sub_along = 0.5 * sub_mm * a.lpNorm<1>() * slack;
   const double cell_across = kSub * sub_across, cell_along = kSub * sub_along;
-  const double block_across = kBlock * cell_across, block_along = kBlock * cell_along;
+  const Vector3d abs_a = a.cwiseAbs();
   const Vector3d half_sub = Vector3d::Constant(0.5 * sub_mm);
   const Vector3d half_cell = Vector3d::Constant(0.5 * cell_);
-  const Vector3d half_block = Vector3d::Constant(0.5 * kBlock * cell_);
+  // A subcell's h = (centre - tip)·a, the same sum term by term from a per-cell constant: only
+  // to skip subcells clear of the slab by far more than the two sums can differ (1e-13 mm
+  // here), the exact test decides everything else, so the result is that test's.
+  constexpr double kSlabMargin = 1e-9;
+  const Vector3d sub_step = sub_mm * a;
   const CellIndex block_from = block_of(from), block_to = block_of(to);
   for (std::int64_t bx = block_from[0]; bx <= block_to[0]; ++bx) {
     for (std::int64_t by = block_from[1]; by <= block_to[1]; ++by) {
       // The occupied cells' bounds lie inside the indexed box: every slot is valid.
-      std::size_t slot = slot_of({bx, by, block_from[2]});
+      std::size_t slot = static_cast<std::size_t>(
+          ((bx - box_lo_[0]) * box_size_[1] + (by - box_lo_[1])) * box_size_[2] +
+          (block_from[2] - box_lo_[2]));
       for (std::int64_t bz = block_from[2]; bz <= block_to[2]; ++bz, ++slot) {
         const std::uint32_t entry = index_[slot];
         if (entry == 0) continue;
         const CellIndex first{bx * kBlock, by * kBlock, bz * kBlock};
-        if (box_clear(origin_of(first) + half_block, block_along, block_across) > 0.0) continue;
-        const Block& block = blocks_[entry - 1];
+        const BlockSummary& block = summaries_[entry - 1];
+        // The box of the block's occupied subcell centres, half extent `extent`: a subcell
+        // in it reaches at most extent·|a| + sub_along along the axis and |extent| +
+        // sub_across from its centre, so when that box is clear each of them is.
+        // (Rounding in that box's figures is far inside the slack.)
+        const Vector3d extent(block.extent[0], block.extent[1], block.extent[2]);
+        if (box_clear(Vector3d(block.centre[0], block.centre[1], block.centre[2]),
+                      extent.dot(abs_a) * slack + sub_along,
+                      block.extent_norm * slack + sub_across) > 0.0) {
+          continue;
+        }
         for (std::uint64_t cells = block.occupied; cells != 0; cells &= cells - 1) {
           const unsigned bit = static_cast<unsigned>(std::countr_zero(cells));
           const CellIndex c{first[0] + (bit >> 4), first[1] + ((bit >> 2) & 3),
@@ -232,9 +271,16 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
           }
           const Vector3d origin = origin_of(c);
           if (box_clear(origin + half_cell, cell_along, cell_across) > 0.0) continue;
+          const double h_first = (origin + half_sub - tip).dot(a);
           for (std::size_t x = 0; x < static_cast<std::size_t>(kSub); ++x) {
-            for (std::uint64_t subs = block.sub[bit][x]; subs != 0; subs &= subs - 1) {
+            const double h_x = h_first + static_cast<double>(x) * sub_step.x();
+            for (std::uint64_t subs = blocks_[entry - 1].sub[bit][x]; subs != 0; subs &= subs - 1) {
               const unsigned s = static_cast<unsigned>(std::countr_zero(subs));
+              const double h = h_x + static_cast<double>(s / kSub) * sub_step.y() +
+                               static_cast<double>(s % kSub) * sub_step.z();
+              if (h_lo - (h + sub_along) >= kSlabMargin || (h - sub_along) - h_hi >= kSlabMargin) {
+                continue;
+              }
               const Vector3d centre =
                   origin + half_sub +
                   sub_mm * Vector3d(static_cast<double>(x), static_cast<double>(s / kSub),
