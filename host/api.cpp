@@ -43,6 +43,7 @@ const std::vector<Method>& methods() {
       {"emergency_stop", {{"reason", json::value_t::string, false}}},
       {"reset", {}},
       {"job.list", {}},
+      {"job.validate", {{"job", json::value_t::string, true}}},
       {"auth", {{"token", json::value_t::string, true}}},
   };
   return table;

@@ -36,6 +36,7 @@
 #include "host/api.hpp"
 #include "host/api_token.hpp"
 #include "host/board_port.hpp"
+#include "host/job_validation.hpp"
 #include "host/journal.hpp"
 #include "host/line_queue.hpp"
 #include "host/machine_position.hpp"
@@ -143,13 +144,11 @@ class TimeMarks final : public planner::MoveSink {
 // not plan, or when `stop` says so between layers (then `errors` stays empty).
 bool plan_pass(const profile::MachineProfile& profile, const std::filesystem::path& job_path,
                std::ostream& out, const std::function<bool()>& stop,
-               std::vector<Diagnostic>& errors, std::size_t* layer_count = nullptr,
-               double* planned_total_s = nullptr) {
+               std::vector<Diagnostic>& errors) {
   PlanRequest request;
   request.job = job_path;
   std::unique_ptr<planner::JobSource> job = open_job(profile, request, errors);
   if (!job) return false;
-  if (layer_count) *layer_count = job->layer_count();
   planner::GcodeWriter writer(profile, out);
   TimeMarks marks(writer, out);
   planner::TrajectoryTiming timing(profile, marks);
@@ -165,40 +164,42 @@ bool plan_pass(const profile::MachineProfile& profile, const std::filesystem::pa
   timing.finish();
   writer.end();
   out.flush();
-  if (planned_total_s) *planned_total_s = marks.time_s();
   return true;
 }
 
-// The planning thread. First the whole job is planned into nothing, so that a job that
-// breaks a limit in its last layer is refused before the board hears a line of it; then it
-// is planned again (deterministically the same) layer by layer into the queue, which holds
-// only a window.
+// The planning thread. Unless the job's record says it validated (job_validation.hpp), the
+// whole job is first planned into a sink that only sums time, so that a job that breaks a
+// limit in its last layer is refused before the board hears a line of it (the result is
+// kept through `keep`); then it is planned (deterministically the same) layer by layer into
+// the queue, which holds only a window.
 void plan_into(const profile::MachineProfile& profile, std::filesystem::path job_path,
                LineQueue& queue, std::atomic<std::size_t>& layers,
-               std::atomic<double>& planned_total_s) {
-  const auto failed = [&queue](const std::vector<Diagnostic>& errors) {
-    std::string text = format_diagnostics(errors);
-    while (!text.empty() && text.back() == '\n') text.pop_back();
-    queue.close(text);
-  };
-  std::vector<Diagnostic> errors;
-  std::size_t count = 0;
-  double total_s = 0.0;
-  std::ostream nowhere(nullptr);  // discards: only whether it plans matters here
-  if (!plan_pass(
-          profile, job_path, nowhere, [&queue] { return queue.cancelled(); }, errors, &count,
-          &total_s)) {
-    if (!errors.empty()) failed(errors);
-    return;
+               std::atomic<double>& planned_total_s, std::atomic<bool>& known,
+               std::optional<ValidationRecord> validated,
+               const std::function<void(ValidationRecord)>& keep) {
+  if (!validated) {
+    validated = validate_job(profile, job_path, [&queue] { return queue.cancelled(); });
+    if (!validated) return;  // cancelled
+    keep(*validated);
+    if (!validated->valid) {
+      queue.close(validated->diagnostics);
+      return;
+    }
   }
   // Known before the first line is queued: progress has its layer count and total time.
-  layers = count;
-  planned_total_s = total_s;
+  layers = validated->layers;
+  planned_total_s = validated->planned_total_s;
+  known = true;
   QueueLineBuf buffer(queue);
   std::ostream out(&buffer);
+  std::vector<Diagnostic> errors;
   if (!plan_pass(
           profile, job_path, out, [&buffer] { return buffer.cancelled(); }, errors)) {
-    if (!errors.empty()) failed(errors);
+    if (!errors.empty()) {
+      std::string text = format_diagnostics(errors);
+      while (!text.empty() && text.back() == '\n') text.pop_back();
+      queue.close(text);
+    }
     return;
   }
   queue.close();
@@ -290,6 +291,8 @@ struct Daemon::Impl {
     std::thread worker;
     std::atomic<std::size_t> layers{0};
     std::atomic<double> planned_total_s{0.0};  // set once the whole job validated
+    std::atomic<bool> validated{false};        // layers and planned_total_s are known
+    bool prevalidated = false;                 // by its record: no validation pass at start
     double planned_time_s = 0.0;               // planned time of the lines sent
     std::uint64_t lines_sent = 0;
     std::uint64_t lines_acknowledged = 0;
@@ -363,6 +366,14 @@ struct Daemon::Impl {
   std::list<std::shared_ptr<Connection>> connections;
   asio::steady_timer tick;
   double last_journal_wall = 0.0;
+  double last_scan_wall = -1e9;
+
+  // Jobs validated before print.start (job_validation.hpp), in STATE_DIR/validated.json.
+  // Both made at start(), once the state directory is known.
+  std::unique_ptr<ValidationStore> store;
+  std::unique_ptr<JobValidator> validator;
+  // job.validate requests waiting for their job's validation, by job name.
+  std::map<std::string, std::vector<std::function<void(const ValidationRecord*)>>> validate_waiters;
 
   // ---- state --------------------------------------------------------------------------------
   double now() const { return clock ? clock->now() : 0.0; }
@@ -416,9 +427,12 @@ struct Daemon::Impl {
                 {"layers", layers},
                 {"feature", job->feature},
                 {"tool", tracker.tool()},
-                {"planning", planned                           ? "done"
-                             : job->planned_total_s.load() > 0 ? "running"
-                                                               : "validating"},
+                {"planning", planned                 ? "done"
+                             : job->validated.load() ? "running"
+                                                     : "validating"},
+                {"validation", job->prevalidated       ? "pre-validated"
+                               : job->validated.load() ? "validated at start"
+                                                       : "validating"},
                 {"parked", job->parked}};
       if (layers > 0) {
         const double fraction =
@@ -427,7 +441,7 @@ struct Daemon::Impl {
       }
       j["planned_time_s"] = job->planned_time_s;
       const double total = job->planned_total_s.load();
-      if (total > 0) {
+      if (job->validated.load() && total > 0) {
         // Once validated, the trajectory's own time says how far along and how long to go.
         j["planned_total_s"] = total;
         j["percent"] = 100.0 * std::min(1.0, job->planned_time_s / total);
@@ -850,6 +864,71 @@ struct Daemon::Impl {
         << std::endl;
   }
 
+  // ---- validated jobs -----------------------------------------------------------------------
+  static json validation_json(const JobValidator::JobState& v) {
+    json out = {{"validation", v.state}};
+    if (v.content_hash) out["content_hash"] = fmt::format("{:016x}", *v.content_hash);
+    if (v.record) {
+      out["valid"] = v.record->valid;
+      if (v.record->valid) {
+        out["planned_total_s"] = v.record->planned_total_s;
+        out["layers"] = v.record->layers;
+        out["moves"] = v.record->moves;
+        out["tool_changes"] = v.record->tool_changes;
+      } else {
+        out["diagnostics"] = v.record->diagnostics;
+      }
+      out["validation_s"] = v.record->validation_s;
+    }
+    return out;
+  }
+
+  void start_validator() {
+    store = std::make_unique<ValidationStore>(options.state_dir / "validated.json");
+    std::string error;
+    if (!store->load(error)) log << "serve: " << error << "; starting a new one" << std::endl;
+    validator = std::make_unique<JobValidator>(
+        profile, profile_hash, *store,
+        [this](const std::string& name) { asio::post(io, [this, name] { on_validated(name); }); });
+  }
+
+  void on_validated(const std::string& name) {
+    if (!validator) return;
+    const std::filesystem::path path = options.jobs_dir / name;
+    const JobValidator::JobState v = validator->state_of(name, path);
+    if (v.record && v.record->valid) {
+      log << fmt::format(
+                 "serve: validated {}: plans, {:.1f} s planned, {} layers ({:.2f} s to check)",
+                 name, v.record->planned_total_s, v.record->layers, v.record->validation_s)
+          << std::endl;
+    } else if (v.record) {
+      log << "serve: validated " << name << ": does not plan: " << v.record->diagnostics
+          << std::endl;
+    }
+    const auto waiting = validate_waiters.find(name);
+    if (waiting == validate_waiters.end() || v.state == "queued" || v.state == "validating") {
+      return;  // asked again meanwhile: the waiters hear after that one
+    }
+    auto waiters = std::move(waiting->second);
+    validate_waiters.erase(waiting);
+    for (const auto& w : waiters) w(v.record ? &*v.record : nullptr);
+  }
+
+  // The jobs directory, every options.job_scan_s: a job added or changed is validated.
+  void scan_jobs() {
+    if (!validator || options.job_scan_s <= 0) return;
+    if (wall_seconds() - last_scan_wall < options.job_scan_s) return;
+    last_scan_wall = wall_seconds();
+    std::error_code ec;
+    for (const auto& entry : std::filesystem::directory_iterator(options.jobs_dir, ec)) {
+      const std::string name = entry.path().filename().string();
+      if (name.empty() || name[0] == '.') continue;
+      if (validator->state_of(name, entry.path()).state == "unvalidated") {
+        validator->request(name, entry.path());
+      }
+    }
+  }
+
   // ---- API dispatch -------------------------------------------------------------------------
   using Reply = std::function<void(json)>;
 
@@ -929,14 +1008,57 @@ struct Daemon::Impl {
       json jobs = json::array();
       std::error_code ec;
       for (const auto& entry : std::filesystem::directory_iterator(options.jobs_dir, ec)) {
-        jobs.push_back(
-            {{"name", entry.path().filename().string()}, {"directory", entry.is_directory()}});
+        const std::string name = entry.path().filename().string();
+        json listed = {{"name", name}, {"directory", entry.is_directory()}};
+        // Listed is asked for: a job without a record for what it holds now is queued.
+        JobValidator::JobState v = validator->state_of(name, entry.path());
+        if (v.state == "unvalidated") {
+          validator->request(name, entry.path());
+          v = validator->state_of(name, entry.path());
+        }
+        listed.update(validation_json(v));
+        jobs.push_back(std::move(listed));
       }
       if (ec) {
         reply(api_error(r.id, ApiError::failed, options.jobs_dir.string() + ": " + ec.message()));
         return;
       }
       reply(api_result(r.id, {{"jobs_dir", options.jobs_dir.string()}, {"jobs", jobs}}));
+    } else if (m == "job.validate") {
+      // Answers once the job's record for what it holds now is known: at once when it is.
+      std::string error;
+      const std::optional<std::filesystem::path> path =
+          job_path_inside(options.jobs_dir, r.params["job"].get<std::string>(), error);
+      if (!path) {
+        reply(api_error(r.id, ApiError::refused, "job.validate: " + error));
+        return;
+      }
+      if (!std::filesystem::exists(*path)) {
+        reply(api_error(r.id, ApiError::invalid_params,
+                        "job.validate: " + path->string() + ": no such job"));
+        return;
+      }
+      const std::string name = path->lexically_relative(options.jobs_dir).generic_string();
+      const auto answer = [this, id = r.id, reply, name, p = *path](const ValidationRecord*) {
+        JobValidator::JobState v = validator->state_of(name, p);
+        if (!v.record) {
+          // Not readable, or changed again while it was validated: say what is known.
+          reply(api_error(id, ApiError::failed,
+                          "job.validate: " + p.string() + ": " + v.state +
+                              " (the job changed while it was validated, or cannot be read)"));
+          return;
+        }
+        json result = {{"job", name}};
+        result.update(validation_json(v));
+        reply(api_result(id, result));
+      };
+      const JobValidator::JobState now = validator->state_of(name, *path);
+      if (now.record) {
+        answer(&*now.record);
+        return;
+      }
+      validate_waiters[name].push_back(answer);
+      validator->request(name, *path);
     } else if (m == "gcode.script") {
       if (!may_move()) {
         reply(refuse(r, "wait for the job to end or pause it"));
@@ -1096,8 +1218,34 @@ struct Daemon::Impl {
                       "print.start: " + path->string() + ": no such job"));
       return;
     }
+    // A job whose record says it does not plan is refused as it is, before the board hears
+    // anything; one without a record is validated first (status: planning "validating").
+    const Lookup lookup = validation_of(*path);
+    if (lookup.record && !lookup.record->valid) {
+      reply(api_error(
+          r.id, ApiError::refused,
+          "print.start: " + path->string() + " does not plan: " + lookup.record->diagnostics));
+      return;
+    }
     begin_job(*path, 0);
-    reply(api_result(r.id, {{"job", path->string()}, {"state", state_name(machine.state())}}));
+    reply(api_result(r.id,
+                     {{"job", path->string()},
+                      {"state", state_name(machine.state())},
+                      {"validation", job && job->prevalidated ? "pre-validated" : "validating"}}));
+  }
+
+  // The job's record, by the hash of what the job holds now.
+  struct Lookup {
+    std::optional<std::uint64_t> content_hash;
+    std::optional<ValidationRecord> record;
+    std::string error;
+  };
+  Lookup validation_of(const std::filesystem::path& path) {
+    Lookup l;
+    if (!validator) return l;
+    l.content_hash = validator->content_hash(path, l.error);
+    if (l.content_hash) l.record = store->find(*l.content_hash, profile_hash);
+    return l;
   }
 
   void begin_job(const std::filesystem::path& path, std::uint64_t skip,
@@ -1112,8 +1260,32 @@ struct Daemon::Impl {
     job->started_wall = wall_seconds();
     job->queue = std::make_unique<LineQueue>(options.queue_lines);
     Job* j = job.get();
-    j->worker = std::thread(
-        [this, j] { plan_into(profile, j->path, *j->queue, j->layers, j->planned_total_s); });
+    const Lookup lookup = validation_of(path);
+    std::optional<ValidationRecord> record = lookup.record;
+    if (record && !record->valid) record.reset();  // start_print refuses those; resume retries
+    j->prevalidated = record.has_value();
+    if (record) {
+      j->layers = record->layers;
+      j->planned_total_s = record->planned_total_s;
+      j->validated = true;
+      log << fmt::format(
+                 "serve: {} validated before (planned {:.1f} s, {} layers): streaming at once",
+                 path.string(), record->planned_total_s, record->layers)
+          << std::endl;
+    }
+    j->worker = std::thread([this, j, record, hash = lookup.content_hash] {
+      plan_into(profile, j->path, *j->queue, j->layers, j->planned_total_s, j->validated, record,
+                [this, j, hash](ValidationRecord r) {
+                  if (!hash) return;
+                  r.job = j->path.filename().string();
+                  r.content_hash = *hash;
+                  r.profile_hash = profile_hash;
+                  std::string error;
+                  if (!store->put(r, error)) {
+                    asio::post(io, [this, error] { log << "serve: " << error << std::endl; });
+                  }
+                });
+    });
     event(PrinterEvent::start_print, path.string());
     write_journal();
     run_next();
@@ -1474,6 +1646,7 @@ struct Daemon::Impl {
     tick.async_wait([this](const boost::system::error_code& ec) {
       if (ec) return;
       push_status();
+      scan_jobs();
       if (job && wall_seconds() - last_journal_wall >= options.journal_interval_s) {
         write_journal();
       }
@@ -1522,6 +1695,7 @@ bool Daemon::start() {
     impl_->log << "serve: " << error << std::endl;
     return false;
   }
+  impl_->start_validator();
   impl_->load_journal();
   impl_->connect();
   impl_->on_tick();
@@ -1537,6 +1711,7 @@ void Daemon::stop() {
   impl_->connections.clear();
   impl_->abandon_session();
   impl_->drop_job();
+  impl_->validator.reset();  // waits at most for the layer being validated
   if (impl_->port) impl_->port->close();
   std::error_code ec;
   if (impl_->vpty) {

@@ -42,6 +42,9 @@ struct DaemonOptions {
   // A TCP client that has not authenticated by then is closed, so silent connections cannot
   // pile up on the loop.
   double tcp_auth_timeout_s = 10.0;
+  // The jobs directory is looked at this often; a job added or changed there is validated in
+  // the background (docs/operator.md, "Validated jobs"). 0: only job.list and job.validate.
+  double job_scan_s = 2.0;
 };
 
 // $XDG_RUNTIME_DIR/trunnion/trunnion.sock, else /run/trunnion/trunnion.sock.
