@@ -7,6 +7,7 @@
 
 #include "drivers/line_streamer.hpp"
 #include "host/api.hpp"
+#include "host/job_validation.hpp"
 #include "host/journal.hpp"
 #include "host/line_queue.hpp"
 #include "host/machine_position.hpp"
@@ -268,6 +269,117 @@ TEST(Journal, AtomicWriteReplacesTheWholeFile) {
   EXPECT_FALSE(std::filesystem::exists(path.string() + ".tmp"));
   EXPECT_FALSE(write_file_atomically(scratch.path() / "no" / "dir", "x", error));
   EXPECT_FALSE(error.empty());
+}
+
+// A job's content hash follows its bytes and its files' names, not their dates; the
+// signature (stat only) follows any write.
+TEST(JobValidation, HashesFollowTheJobsBytes) {
+  testing::ScratchDirectory scratch;
+  const auto dir = scratch.path() / "job";
+  std::filesystem::create_directories(dir);
+  std::ofstream(dir / "1.txt") << "0 0 1 0 0 1\n1 0 1 0 0 1\n";
+  std::ofstream(dir / "2.txt") << "0 0 2 0 0 1\n";
+  std::string error;
+  const std::optional<std::uint64_t> first = job_content_hash(dir, error);
+  ASSERT_TRUE(first) << error;
+  const std::optional<std::uint64_t> signature = job_signature(dir);
+  ASSERT_TRUE(signature);
+  EXPECT_EQ(job_content_hash(dir, error), first);
+  EXPECT_EQ(job_signature(dir), signature);
+  // The same bytes written again: the same content, another signature (a newer date).
+  std::filesystem::last_write_time(
+      dir / "2.txt", std::filesystem::file_time_type::clock::now() + std::chrono::seconds(5));
+  EXPECT_EQ(job_content_hash(dir, error), first);
+  EXPECT_NE(job_signature(dir), signature);
+  // One byte changed, a file renamed, a file added: each another content.
+  std::ofstream(dir / "2.txt") << "0 0 3 0 0 1\n";
+  const std::optional<std::uint64_t> changed = job_content_hash(dir, error);
+  EXPECT_NE(changed, first);
+  std::filesystem::rename(dir / "2.txt", dir / "3.txt");
+  EXPECT_NE(job_content_hash(dir, error), changed);
+  std::ofstream(dir / "4.txt");
+  const std::optional<std::uint64_t> added = job_content_hash(dir, error);
+  EXPECT_NE(added, changed);
+  // A single file job hashes its bytes; a missing one says why.
+  std::ofstream(scratch.path() / "a.gcode") << "G1 X1\n";
+  EXPECT_TRUE(job_content_hash(scratch.path() / "a.gcode", error));
+  EXPECT_FALSE(job_content_hash(scratch.path() / "none.gcode", error));
+  EXPECT_NE(error.find("none.gcode"), std::string::npos) << error;
+  EXPECT_FALSE(job_signature(scratch.path() / "none.gcode"));
+}
+
+// The records survive a restart (a new store on the same file) and refuse a damaged file.
+TEST(JobValidation, StoreKeepsRecordsByContentAndProfile) {
+  testing::ScratchDirectory scratch;
+  const auto file = scratch.path() / "validated.json";
+  ValidationRecord valid;
+  valid.job = "dome";
+  valid.content_hash = 0xfedcba9876543210ull;
+  valid.profile_hash = 7;
+  valid.valid = true;
+  valid.planned_total_s = 3639.25;
+  valid.layers = 1000;
+  valid.moves = 1000999;
+  ValidationRecord invalid = valid;
+  invalid.profile_hash = 8;
+  invalid.valid = false;
+  invalid.diagnostics = "dome/2.txt:3: outside the soft limits";
+  {
+    ValidationStore store(file);
+    std::string error;
+    ASSERT_TRUE(store.load(error)) << error;  // none yet
+    ASSERT_TRUE(store.put(valid, error)) << error;
+    ASSERT_TRUE(store.put(invalid, error)) << error;
+    valid.planned_total_s = 3640.0;  // validated again: replaces, does not add
+    ASSERT_TRUE(store.put(valid, error)) << error;
+  }
+  ValidationStore again(file);
+  std::string error;
+  ASSERT_TRUE(again.load(error)) << error;
+  const std::optional<ValidationRecord> a = again.find(valid.content_hash, 7);
+  ASSERT_TRUE(a);
+  EXPECT_TRUE(a->valid);
+  EXPECT_EQ(a->planned_total_s, 3640.0);
+  EXPECT_EQ(a->layers, 1000u);
+  const std::optional<ValidationRecord> b = again.find(valid.content_hash, 8);
+  ASSERT_TRUE(b);
+  EXPECT_FALSE(b->valid);
+  EXPECT_EQ(b->diagnostics, invalid.diagnostics);
+  EXPECT_FALSE(again.find(valid.content_hash, 9));
+  EXPECT_FALSE(again.find(1, 7));
+  std::ofstream(file) << "{\"trunnion_validated\": 1, \"records\": [{\"job\": 3}]}";
+  ValidationStore damaged(file);
+  EXPECT_FALSE(damaged.load(error));
+  EXPECT_NE(error.find("validated.json"), std::string::npos) << error;
+  EXPECT_FALSE(damaged.find(valid.content_hash, 7));
+}
+
+// The validation pass's planned time is the streamed plan's: the same planner, only no G-code.
+TEST(JobValidation, ValidatesAJobAndFindsWhatBreaksIt) {
+  testing::ScratchDirectory scratch;
+  const auto dir = scratch.path() / "job";
+  std::filesystem::create_directories(dir);
+  for (int layer = 1; layer <= 2; ++layer) {
+    std::ifstream in(std::string(TRUNNION_SOURCE_DIR) + "/examples/model_1/waypoint/" +
+                     std::to_string(layer) + ".txt");
+    std::ofstream out(dir / (std::to_string(layer) + ".txt"));
+    std::string line;
+    for (int i = 0; i < 60 && std::getline(in, line); ++i) out << line << '\n';
+  }
+  const profile::MachineProfile profile = testing::shipped_profile("bc-table-reference");
+  const std::optional<ValidationRecord> ok = validate_job(profile, dir, [] { return false; });
+  ASSERT_TRUE(ok);
+  EXPECT_TRUE(ok->valid) << ok->diagnostics;
+  EXPECT_EQ(ok->layers, 2u);
+  EXPECT_GT(ok->moves, 100u);
+  EXPECT_GT(ok->planned_total_s, 1.0);
+  EXPECT_GE(ok->tool_changes, 1u);
+  EXPECT_FALSE(validate_job(profile, dir, [] { return true; }));  // stopped: no record
+  std::ofstream(dir / "2.txt", std::ios::app) << "900 0 10 0 0 1\n";
+  const std::optional<ValidationRecord> bad = validate_job(profile, dir, [] { return false; });
+  ASSERT_TRUE(bad);
+  EXPECT_FALSE(bad->valid);
+  EXPECT_NE(bad->diagnostics.find("2.txt:61:"), std::string::npos) << bad->diagnostics;
 }
 
 TEST(LineQueue, BoundsWhatThePlannerHoldsAhead) {

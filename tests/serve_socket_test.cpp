@@ -36,9 +36,13 @@ class ServeSocket : public ::testing::Test {
  protected:
   void SetUp() override {
     write_small_job(scratch.path() / "jobs" / "small", 2, 120);
+    start_daemon();
+  }
+  void start_daemon() {
     DaemonOptions options = testing::simulated_daemon_options(scratch.path());
     options.chunk_lines = 8;
     options.virtual_port = scratch.path() / "ttyTrunnion";
+    options.job_scan_s = 0;  // jobs validate when a test asks, not when a scan finds them
     socket = options.socket_path;
     daemon =
         std::make_unique<Daemon>(io, testing::shipped_profile("bc-table-reference"), options, log);
@@ -47,11 +51,13 @@ class ServeSocket : public ::testing::Test {
     ASSERT_TRUE(client.connect(socket, error)) << error;
     ASSERT_TRUE(wait_for_state("idle")) << log.str();
   }
-  void TearDown() override {
+  void stop_daemon() {
     boost::asio::post(io, [this] { daemon->stop(); });
     if (loop.joinable()) loop.join();
     daemon.reset();
+    io.restart();
   }
+  void TearDown() override { stop_daemon(); }
 
   json call(ApiClient& c, const std::string& method, json params = json::object()) {
     std::optional<json> answer = c.call(method, params, error);
@@ -192,6 +198,94 @@ TEST_F(ServeSocket, AJobThatDoesNotPlanSendsNothingToTheBoard) {
   EXPECT_NE(reason.find("2.txt:"), std::string::npos) << reason;
   ASSERT_FALSE(reason.empty());
   EXPECT_NE(reason.back(), '\n');
+  EXPECT_FALSE(s["homed"].get<bool>()) << "the job's G28 reached the board";
+  EXPECT_EQ(s["temperatures"]["T0"]["target"], 0) << "the job's heating reached the board";
+}
+
+// job.validate plans the whole job without writing G-code and keeps the result: print.start
+// of the job then streams at once, without a validation pass, even after a restart.
+TEST_F(ServeSocket, AValidatedJobStartsWithoutValidating) {
+  const json validated = call("job.validate", {{"job", "small"}});
+  ASSERT_TRUE(validated.contains("result")) << validated.dump();
+  const json& record = validated["result"];
+  EXPECT_EQ(record["validation"], "valid");
+  EXPECT_TRUE(record["valid"].get<bool>());
+  EXPECT_EQ(record["layers"], 2);
+  const double planned = record["planned_total_s"].get<double>();
+  EXPECT_GT(planned, 1.0);
+  const json listed = call("job.list")["result"]["jobs"];
+  ASSERT_EQ(listed.size(), 1u);
+  EXPECT_EQ(listed[0]["validation"], "valid");
+  EXPECT_EQ(listed[0]["content_hash"], record["content_hash"]);
+  EXPECT_TRUE(std::filesystem::exists(scratch.path() / "state" / "validated.json"));
+
+  stop_daemon();  // the record is on disk: a restarted daemon uses it
+  start_daemon();
+  const json started = call("print.start", {{"job", "small"}});
+  ASSERT_TRUE(started.contains("result")) << started.dump();
+  EXPECT_EQ(started["result"]["validation"], "pre-validated");
+  // The first status after print.start already knows the total and never says validating.
+  const json first = status()["job"];
+  ASSERT_TRUE(first.is_object());
+  EXPECT_EQ(first["validation"], "pre-validated");
+  EXPECT_NE(first["planning"], "validating");
+  EXPECT_DOUBLE_EQ(first["planned_total_s"].get<double>(), planned);
+  EXPECT_EQ(first["layers"], 2);
+  ASSERT_TRUE(wait_until([](const json& s) {
+    return s["job"].is_object() && s["job"]["lines_acknowledged"].get<int>() > 0;
+  })) << log.str();
+  EXPECT_NE(log.str().find("validated before"), std::string::npos) << log.str();
+}
+
+// Without a record print.start validates first (today's behaviour) and keeps the result.
+TEST_F(ServeSocket, AJobWithoutARecordValidatesAtStart) {
+  const json started = call("print.start", {{"job", "small"}});
+  ASSERT_TRUE(started.contains("result")) << started.dump();
+  EXPECT_EQ(started["result"]["validation"], "validating");
+  ASSERT_TRUE(wait_until([](const json& s) {
+    return s["job"].is_object() && s["job"]["validation"] == "validated at start";
+  })) << log.str();
+  ASSERT_TRUE(call("print.cancel").contains("result"));
+  const json listed = call("job.list")["result"]["jobs"];
+  ASSERT_EQ(listed.size(), 1u);
+  EXPECT_EQ(listed[0]["validation"], "valid") << listed.dump();
+}
+
+// Changing a job's file makes its record another job's: listed as not validated, and
+// validating it again finds what the change broke.
+TEST_F(ServeSocket, AChangedJobLosesItsRecord) {
+  const json before = call("job.validate", {{"job", "small"}});
+  ASSERT_TRUE(before["result"]["valid"].get<bool>()) << before.dump();
+  std::ofstream(scratch.path() / "jobs" / "small" / "2.txt", std::ios::app) << "900 0 10 0 0 1\n";
+  const json listed = call("job.list")["result"]["jobs"];
+  ASSERT_EQ(listed.size(), 1u);
+  EXPECT_NE(listed[0]["validation"], "valid") << listed.dump();
+  const json after = call("job.validate", {{"job", "small"}});
+  ASSERT_TRUE(after.contains("result")) << after.dump();
+  EXPECT_EQ(after["result"]["validation"], "invalid");
+  EXPECT_FALSE(after["result"]["valid"].get<bool>());
+  EXPECT_NE(after["result"]["content_hash"], before["result"]["content_hash"]);
+  EXPECT_NE(after["result"]["diagnostics"].get<std::string>().find("2.txt:"), std::string::npos)
+      << after.dump();
+}
+
+// A job whose record says it does not plan is refused at print.start with the record's
+// diagnostics: the printer stays idle and the board hears nothing of it.
+TEST_F(ServeSocket, AnInvalidJobIsRefusedBeforeTheBoardHearsIt) {
+  const std::filesystem::path dir = scratch.path() / "jobs" / "far";
+  write_small_job(dir, 2, 100000);
+  std::ofstream(dir / "2.txt", std::ios::app) << "900 0 10 0 0 1\n";
+  const json validated = call("job.validate", {{"job", "far"}});
+  ASSERT_EQ(validated["result"]["validation"], "invalid") << validated.dump();
+  const json refused = call("print.start", {{"job", "far"}});
+  ASSERT_TRUE(refused.contains("error")) << refused.dump();
+  EXPECT_EQ(refused["error"]["code"], -32000);
+  const std::string message = refused["error"]["message"].get<std::string>();
+  EXPECT_NE(message.find("does not plan"), std::string::npos) << message;
+  EXPECT_NE(message.find("2.txt:"), std::string::npos) << message;
+  const json s = status();
+  EXPECT_EQ(s["state"], "idle");
+  EXPECT_TRUE(s["job"].is_null());
   EXPECT_FALSE(s["homed"].get<bool>()) << "the job's G28 reached the board";
   EXPECT_EQ(s["temperatures"]["T0"]["target"], 0) << "the job's heating reached the board";
 }
