@@ -3,7 +3,10 @@
 // holds while it prints (peak RSS against RSS before the job). A one-shot measurement (like
 // estop_latency_bench), not a Google Benchmark loop: the job is written once as a waypoint
 // directory (1,000 rings of 1,000 waypoints, plan_bench's synthetic dome) and printed for a
-// few seconds of wall time at --sim-speed 200, then cancelled.
+// few seconds of wall time at --sim-speed 200, then cancelled. Twice: without a validation
+// record (print.start validates the whole job first), then after job.validate (it streams at
+// once). Before that, the validation pass itself against planning into G-code thrown away,
+// and the job's content hash.
 #include <fmt/format.h>
 #include <sys/resource.h>
 #include <unistd.h>
@@ -21,6 +24,10 @@
 
 #include "host/client.hpp"
 #include "host/daemon.hpp"
+#include "host/job_validation.hpp"
+#include "host/plan_command.hpp"
+#include "planner/gcode_writer.hpp"
+#include "planner/timing.hpp"
 
 namespace {
 
@@ -57,6 +64,88 @@ void write_dome(const std::filesystem::path& dir, int layers) {
   }
 }
 
+double since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+// What the daemon's validation did before: the whole job planned into G-code that nobody reads.
+double plan_into_nothing(const profile::MachineProfile& profile, const std::filesystem::path& job) {
+  const auto t0 = Clock::now();
+  std::vector<Diagnostic> errors;
+  host::PlanRequest request;
+  request.job = job;
+  std::unique_ptr<planner::JobSource> source = host::open_job(profile, request, errors);
+  std::ostream nowhere(nullptr);
+  planner::GcodeWriter writer(profile, nowhere);
+  planner::TrajectoryTiming timing(profile, writer);
+  planner::Planner planner(profile, timing);
+  writer.begin("dome");
+  planner::Layer layer;
+  for (std::size_t i = 0; source && i < source->layer_count(); ++i) {
+    if (!source->next(layer, errors) || !planner.plan_layer(layer, errors)) return -1.0;
+  }
+  planner.finish();
+  timing.finish();
+  writer.end();
+  return since(t0);
+}
+
+struct StartRun {
+  double first_line_s = -1.0, first_motion_s = -1.0;
+  json last;
+  double rss_before = 0.0, rss_during = 0.0;
+  std::string validation;
+};
+
+// print.start of `dome` on a daemon whose client is `client`, until `run_s` after the first
+// motion; then cancelled and back to idle.
+StartRun measure_start(host::ApiClient& client, double run_s) {
+  std::string error;
+  const auto status = [&] {
+    std::optional<json> s = client.call("status.query", json::object(), error);
+    return s ? (*s)["result"] : json();
+  };
+  StartRun run;
+  run.rss_before = rss_mb();
+  const json idle = status();
+  const auto t0 = Clock::now();
+  const std::optional<json> started = client.call("print.start", {{"job", "dome"}}, error);
+  if (started && (*started).contains("result")) {
+    run.validation = (*started)["result"].value("validation", std::string("?"));
+  }
+  while (since(t0) < run_s + 60.0) {
+    run.last = status();
+    const double t = since(t0);
+    const json& j = run.last["job"];
+    if (run.first_line_s < 0 && j.is_object() && j.value("lines_acknowledged", 0) > 0) {
+      run.first_line_s = t;
+    }
+    if (run.first_motion_s < 0 && run.last["position"] != idle["position"]) run.first_motion_s = t;
+    if (run.first_motion_s >= 0 && t >= run.first_motion_s + run_s) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  run.rss_during = rss_mb();
+  client.call("print.cancel", json::object(), error);
+  while (status().value("state", "") == "printing") {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  return run;
+}
+
+void print_run(const char* what, const StartRun& run, int waypoints, double speed, double run_s) {
+  const json& j = run.last["job"];
+  std::cout << fmt::format(
+      "{} ({}), {} waypoints: first line acknowledged {:.3f} s after print.start, first motion "
+      "{:.3f} s (includes heating at --sim-speed {}); after {:.0f} s of printing {} lines "
+      "acknowledged, layer {} of {}, planning {}; RSS {:.1f} MB before the job, {:.1f} MB while "
+      "printing\n",
+      what, run.validation, waypoints, run.first_line_s, run.first_motion_s, speed, run_s,
+      j.is_object() ? j.value("lines_acknowledged", 0) : 0, j.is_object() ? j.value("layer", 0) : 0,
+      j.is_object() ? j.value("layers", 0) : 0,
+      j.is_object() ? j.value("planning", std::string("?")) : std::string("?"), run.rss_before,
+      run.rss_during);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -71,6 +160,28 @@ int main(int argc, char** argv) {
       std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/bc-table-reference.yaml";
   profile::LoadResult loaded = profile::load_profile(profile_path);
   if (!loaded.profile) return 1;
+
+  // The validation pass on its own: only planned time summed, against G-code thrown away.
+  {
+    auto t0 = Clock::now();
+    std::string error;
+    const std::optional<std::uint64_t> hash = host::job_content_hash(job, error);
+    const double hash_s = since(t0);
+    std::uintmax_t bytes = 0;
+    for (const auto& f : std::filesystem::directory_iterator(job)) bytes += f.file_size();
+    t0 = Clock::now();
+    const std::optional<host::ValidationRecord> record =
+        host::validate_job(*loaded.profile, job, [] { return false; });
+    const double validate_s = since(t0);
+    const double gcode_s = plan_into_nothing(*loaded.profile, job);
+    std::cout << fmt::format(
+        "content hash of {:.1f} MB: {:.3f} s ({:016x}); validation pass (time sink): {:.3f} s, "
+        "{}, {:.0f} s planned; planning into G-code thrown away: {:.3f} s\n",
+        static_cast<double>(bytes) / 1e6, hash_s, hash.value_or(0), validate_s,
+        record && record->valid ? "valid" : "INVALID", record ? record->planned_total_s : 0.0,
+        gcode_s);
+  }
+
   host::DaemonOptions options;
   options.profile_path = profile_path;
   options.simulate = true;
@@ -78,6 +189,7 @@ int main(int argc, char** argv) {
   options.socket_path = scratch / "trunnion.sock";
   options.state_dir = scratch / "state";
   options.jobs_dir = scratch / "jobs";
+  options.job_scan_s = 0;  // the first run must find no record
   boost::asio::io_context io;
   std::ostringstream log;
   host::Daemon daemon(io, *loaded.profile, options, log);
@@ -89,46 +201,39 @@ int main(int argc, char** argv) {
   host::ApiClient client;
   std::string error;
   if (!client.connect(options.socket_path, error)) return 1;
-  const auto status = [&] {
+  const auto state = [&] {
     std::optional<json> s = client.call("status.query", json::object(), error);
-    return s ? (*s)["result"] : json();
+    return s ? (*s)["result"].value("state", "") : std::string();
   };
-  while (status().value("state", "") != "idle") {
-    std::this_thread::sleep_for(std::chrono::milliseconds(5));
-  }
-  const double rss_before = rss_mb();
-  const json idle = status();
-  const auto t0 = Clock::now();
-  client.call("print.start", {{"job", "dome"}}, error);
-  double first_line_s = -1.0, first_motion_s = -1.0;
-  json last;
-  while (std::chrono::duration<double>(Clock::now() - t0).count() < run_s + 60.0) {
-    last = status();
-    const double t = std::chrono::duration<double>(Clock::now() - t0).count();
-    const json& j = last["job"];
-    if (first_line_s < 0 && j.is_object() && j.value("lines_acknowledged", 0) > 0) {
-      first_line_s = t;
-    }
-    if (first_motion_s < 0 && last["position"] != idle["position"]) first_motion_s = t;
-    if (first_motion_s >= 0 && t >= first_motion_s + run_s) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(1));
-  }
-  const double rss_during = rss_mb();
-  const double peak = peak_rss_mb();
-  const json& j = last["job"];
-  std::cout << fmt::format(
-      "{} waypoints: first line acknowledged {:.3f} s after print.start, first motion {:.3f} s "
-      "(includes heating at --sim-speed {}); after {:.0f} s of printing {} lines acknowledged, "
-      "layer {} of {}, planning {}; RSS {:.1f} MB before the job, {:.1f} MB while printing, "
-      "peak {:.1f} MB\n",
-      layers * 1000, first_line_s, first_motion_s, options.sim_speed, run_s,
-      j.is_object() ? j.value("lines_acknowledged", 0) : 0, j.is_object() ? j.value("layer", 0) : 0,
-      j.is_object() ? j.value("layers", 0) : 0,
-      j.is_object() ? j.value("planning", std::string("?")) : std::string("?"), rss_before,
-      rss_during, peak);
-  client.call("print.cancel", json::object(), error);
+  while (state() != "idle") std::this_thread::sleep_for(std::chrono::milliseconds(5));
+
+  const StartRun cold = measure_start(client, run_s);
+  // The record print.start kept is of the same bytes: drop it to time job.validate too.
+  std::filesystem::remove(options.state_dir / "validated.json");
   boost::asio::post(io, [&daemon] { daemon.stop(); });
   loop.join();
+  io.restart();
+  host::Daemon again(io, *loaded.profile, options, log);
+  if (!again.start()) {
+    std::cerr << log.str();
+    return 1;
+  }
+  loop = std::thread([&io] { io.run(); });
+  if (!client.connect(options.socket_path, error)) return 1;
+  while (state() != "idle") std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  const auto v0 = Clock::now();
+  const std::optional<json> validated = client.call("job.validate", {{"job", "dome"}}, error);
+  const double validate_call_s = since(v0);
+  const StartRun warm = measure_start(client, run_s);
+  const double peak = peak_rss_mb();
+
+  print_run("without a record", cold, layers * 1000, options.sim_speed, run_s);
+  std::cout << fmt::format("job.validate answered in {:.3f} s: {}\n", validate_call_s,
+                           validated ? (*validated)["result"].value("validation", "?") : error);
+  print_run("after job.validate", warm, layers * 1000, options.sim_speed, run_s);
+  std::cout << fmt::format("peak RSS {:.1f} MB\n", peak);
+  boost::asio::post(io, [&again] { again.stop(); });
+  loop.join();
   std::filesystem::remove_all(scratch);
-  return first_motion_s >= 0 ? 0 : 1;
+  return cold.first_motion_s >= 0 && warm.first_motion_s >= 0 ? 0 : 1;
 }

@@ -157,6 +157,18 @@ void add_operator_commands(CLI::App& app, int& status) {
     status = trunnion::host::print_standalone(*loaded.profile, request, std::cout, std::cerr);
   });
 
+  CLI::App* jobs = app.add_subcommand(
+      "jobs", "The daemon's jobs directory, each job's validation (valid, planned time, errors)");
+  socket_option(jobs);
+  client(jobs, "job.list", {});
+
+  CLI::App* validate = app.add_subcommand(
+      "validate", "Plan a job of the daemon's jobs directory completely, keep the result, so "
+                  "that print starts it at once");
+  socket_option(validate);
+  validate->add_option("job", o->job, "Job, relative to the daemon's jobs directory")->required();
+  client(validate, "job.validate", [o] { return nlohmann::json{{"job", o->job}}; });
+
   for (const auto& [name, method, help] :
        {std::tuple{"pause", "print.pause", "Pause the job: park (retract, lift)"},
         std::tuple{"resume", "print.resume",
