@@ -163,8 +163,9 @@ void add_operator_commands(CLI::App& app, int& status) {
   client(jobs, "job.list", {});
 
   CLI::App* validate = app.add_subcommand(
-      "validate", "Plan a job of the daemon's jobs directory completely, keep the result, so "
-                  "that print starts it at once");
+      "validate",
+      "Plan a job of the daemon's jobs directory completely, keep the result, so "
+      "that print starts it at once");
   socket_option(validate);
   validate->add_option("job", o->job, "Job, relative to the daemon's jobs directory")->required();
   client(validate, "job.validate", [o] { return nlohmann::json{{"job", o->job}}; });
