@@ -122,6 +122,7 @@ void BoardPort::write_next() {
   Write w = std::move(writes_.front());
   writes_.pop_front();
   in_flight_ = std::move(w.bytes);
+  if (before_write_ && w.handler) before_write_(in_flight_);
   std::weak_ptr<bool> alive = alive_;
   link_.async_write(
       std::span(reinterpret_cast<const std::uint8_t*>(in_flight_.data()), in_flight_.size()),

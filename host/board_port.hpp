@@ -35,6 +35,9 @@ class BoardPort final : public hal::ByteStream {
   void shut_down();
   // M112 on the wire as the next write, whatever is queued.
   void emergency_stop();
+  // Sees each write's bytes just before they go to the link (the daemon's write-ahead
+  // journal: what may have reached the board).
+  void before_write(std::function<void(std::string_view)> hook) { before_write_ = std::move(hook); }
 
   boost::asio::any_io_executor executor() override { return link_.executor(); }
   void async_read_some(std::span<std::uint8_t> buffer, hal::IoHandler handler) override;
@@ -52,6 +55,7 @@ class BoardPort final : public hal::ByteStream {
   std::string partial_line_;
   std::function<void(std::string_view)> monitor_;
   std::function<void()> lost_;
+  std::function<void(std::string_view)> before_write_;
   bool open_ = true;
   bool attached_ = false;
   std::deque<std::uint8_t> unread_;

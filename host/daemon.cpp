@@ -297,6 +297,13 @@ struct Daemon::Impl {
     std::uint64_t lines_sent = 0;
     std::uint64_t lines_acknowledged = 0;
     std::uint64_t lines_hash = fnv1a("");
+    // Written to the journal before each batch goes out (write-ahead): the commands that may
+    // have reached the board once the batch in flight is counted, and their hash.
+    std::uint64_t sent_bound = 0;
+    std::uint64_t sent_hash = fnv1a("");
+    // A recovered job whose board reset: once the skipped lines check out, the full approach
+    // (modes, tool, heat, lift, over, descend, prime) from wherever homing left the head.
+    bool approach_after_skip = false;
     std::uint64_t layer = 0;
     bool layer_seen = false;
     std::string feature;
@@ -350,6 +357,10 @@ struct Daemon::Impl {
   AxesPosition connected_at;            // the board's M114 answer when it connected
   std::vector<std::string> board_errors;
   std::optional<std::string> board_halted;  // the board's own word that it halted (M112, kill)
+  bool board_booted = false;                // Marlin's `start` banner seen since the port opened
+  // A journal was found and the board has no memory of the job: it reset (the banner, or it
+  // reports the power-on origin where the journal's position is not). Resume needs homing.
+  bool position_lost = false;
   bool feeding_scheduled = false;
 
   // The virtual serial port.
@@ -455,8 +466,11 @@ struct Daemon::Impl {
     }
     if (recovered) {
       out["recovered"] = {{"job", recovered->job},
-                          {"resumes_after_line", recovered->lines_acknowledged},
-                          {"layer", recovered->layer + 1}};
+                          {"resumes_after_line",
+                           position_lost ? recovered->lines_sent : recovered->lines_acknowledged},
+                          {"layer", recovered->layer + 1},
+                          {"position_lost", position_lost},
+                          {"needs_homing", position_lost && !tracker.homed()}};
     } else {
       out["recovered"] = nullptr;
     }
@@ -466,6 +480,7 @@ struct Daemon::Impl {
   // ---- the board link -----------------------------------------------------------------------
   bool open_board(std::string& error) {
     board_halted.reset();
+    board_booted = false;
     if (port) {
       port->shut_down();
       retired.push_back(std::shared_ptr<BoardPort>(std::move(port)));
@@ -496,12 +511,44 @@ struct Daemon::Impl {
       port = std::make_unique<BoardPort>(*serial);
     }
     port->start([this](std::string_view line) { on_board_line(line); }, [this] { on_link_lost(); });
+    port->before_write([this](std::string_view bytes) { before_board_write(bytes); });
     return true;
+  }
+
+  // Write-ahead: before a job line goes to the board, the journal says it may have (no fsync:
+  // a process crash keeps it; the periodic synced write covers a power loss). Job command i
+  // of a batch is line N(i+1): line 0 is the streamer's M110; a resent line raises nothing.
+  void before_board_write(std::string_view bytes) {
+    if (!job || !current || !current->job_chunk) return;
+    std::uint64_t highest = 0;
+    for (std::size_t at = 0; at < bytes.size();) {
+      const std::size_t end = std::min(bytes.find('\n', at), bytes.size());
+      const std::string_view line = bytes.substr(at, end - at);
+      at = end + 1;
+      if (line.empty() || line[0] != 'N') continue;
+      std::uint64_t n = 0;
+      for (std::size_t k = 1; k < line.size() && line[k] >= '0' && line[k] <= '9'; ++k) {
+        n = n * 10 + static_cast<std::uint64_t>(line[k] - '0');
+      }
+      highest = std::max(highest, n);
+    }
+    const std::uint64_t written = std::min<std::uint64_t>(highest, current_commands.size());
+    const std::uint64_t bound = job->lines_acknowledged + written;
+    if (bound <= job->sent_bound) return;
+    for (std::uint64_t i = job->sent_bound - job->lines_acknowledged; i < written; ++i) {
+      job->sent_hash = fnv1a(current_commands[i] + "\n", job->sent_hash);
+    }
+    job->sent_bound = bound;
+    write_journal(/*sync=*/false);
   }
 
   void on_board_line(std::string_view line) {
     if (current) current_output.emplace_back(line);
     tracker.take_m114(line);
+    if (line == "start") {
+      board_booted = true;
+      if (recovered && !position_lost) note_position_lost("its boot banner (`start`)");
+    }
     if (line.rfind("Error:", 0) == 0 && drivers::parse_marlin_reply(line).halted) {
       board_halted = std::string(line);
     }
@@ -551,6 +598,17 @@ struct Daemon::Impl {
     hello.done = [this](const drivers::LineStreamer& s, std::vector<std::string>) {
       if (s.state() == drivers::StreamState::done) {
         connected_at = tracker.position();
+        if (recovered && !position_lost) {
+          const auto at_origin = [](const std::array<double, 5>& p, double e) {
+            return std::all_of(p.begin(), p.end(), [](double v) { return v == 0.0; }) && e == 0.0;
+          };
+          if (board_booted) {
+            note_position_lost("its boot banner (`start`)");
+          } else if (at_origin(connected_at.joints, connected_at.e) &&
+                     !at_origin(recovered->position, recovered->e)) {
+            note_position_lost("M114 at the power-on origin, not where the journal left it");
+          }
+        }
         event(PrinterEvent::connected, "the board answered");
       } else {
         event(PrinterEvent::fault, "no answer from the board: " + s.failure());
@@ -710,6 +768,18 @@ struct Daemon::Impl {
               drop_job();
               return;
             }
+            if (job->approach_after_skip) {
+              job->approach_after_skip = false;
+              log << fmt::format(
+                         "serve: the board ran the first {} lines before it reset; approaching "
+                         "from home and continuing with line {}",
+                         job->lines_acknowledged, job->lines_acknowledged + 1)
+                  << std::endl;
+              job->carry.assign(std::make_move_iterator(raw.begin() + (&line - raw.data()) + 1),
+                                std::make_move_iterator(raw.end()));
+              recovery_approach(/*board_reset=*/true);
+              return;
+            }
             continue;
           }
         } else if (!same_position(tracker.position(), *job->board_at)) {
@@ -747,6 +817,8 @@ struct Daemon::Impl {
       return;
     }
     job->lines_sent += commands.size();
+    job->sent_bound = job->lines_acknowledged;  // raised by before_board_write()
+    job->sent_hash = job->lines_hash;
     Op op;
     op.label = "job";
     op.job_chunk = true;
@@ -770,12 +842,33 @@ struct Daemon::Impl {
     return std::abs(a.e - b.e) <= 2e-3;
   }
 
+  void note_position_lost(const std::string& how) {
+    position_lost = true;
+    log << fmt::format(
+               "serve: the board reset since the journal was written ({}): its position, modes "
+               "and heaters are lost. Home it (`trunnion home`); `trunnion resume` then "
+               "continues after line {}, approaching from home, reheating and priming",
+               how, recovered->lines_sent)
+        << std::endl;
+    push_status();
+  }
+
   // After a crash: lift, rotate, descend over the point the board stopped at; reheat; prime.
-  void recovery_approach() {
+  // After a board reset too (`board_reset`): first the modes, tool and heaters it forgot.
+  void recovery_approach(bool board_reset = false) {
     Op approach;
     approach.label = "recover";
-    approach.make = [this] {
+    approach.make = [this, board_reset] {
       std::vector<std::string> c;
+      if (board_reset) {
+        c.push_back("G21");
+        c.push_back("G94");  // the approach's feeds are per minute; G93 again below
+        // A board boots with T0 active.
+        if (tracker.tool() != 0) c.push_back(fmt::format("T{}", tracker.tool()));
+        if (tracker.bed_target() > 0) {
+          c.push_back(fmt::format("M190 S{}", planner::format_number(tracker.bed_target(), 1)));
+        }
+      }
       const auto targets = tracker.hotend_targets();
       for (int t = 0; t < 2; ++t) {
         if (targets[static_cast<std::size_t>(t)] > 0) {
@@ -793,6 +886,7 @@ struct Daemon::Impl {
            unpark_commands(profile, tracker, options.park_retract_mm, options.park_lift_mm)) {
         c.push_back(std::move(u));
       }
+      if (board_reset && profile.board.dialect != profile::Dialect::marlin) c.push_back("G93");
       return c;
     };
     ops.push_front(std::move(approach));
@@ -813,15 +907,18 @@ struct Daemon::Impl {
     if (wall_seconds() - last_journal_wall >= options.journal_interval_s) write_journal();
   }
 
-  void write_journal() {
+  void write_journal(bool sync = true) {
     if (!job) return;
-    last_journal_wall = wall_seconds();
+    if (sync) last_journal_wall = wall_seconds();
     JobJournal j;
     j.job = job->path.string();
     j.profile_hash = profile_hash;
     j.lines_hash = job->lines_hash;
     j.lines_acknowledged = job->lines_acknowledged;
     j.lines_executed = job->lines_acknowledged;
+    const bool ahead = job->sent_bound > job->lines_acknowledged;
+    j.lines_sent = ahead ? job->sent_bound : job->lines_acknowledged;
+    j.sent_hash = ahead ? job->sent_hash : job->lines_hash;
     const GcodePositionTracker& at = parked_at ? *parked_at : tracker;
     j.position = at.position().joints;
     j.e = at.position().e;
@@ -832,7 +929,7 @@ struct Daemon::Impl {
     j.state = std::string(state_name(machine.state()));
     j.layer = job->layer;
     std::string error;
-    if (!write_file_atomically(journal_path(), encode_journal(j), error)) {
+    if (!write_file_atomically(journal_path(), encode_journal(j), error, sync)) {
       log << "serve: journal: " << error << std::endl;
     }
   }
@@ -1257,6 +1354,9 @@ struct Daemon::Impl {
     job->skip_lines = skip;
     job->board_at = board_at;
     job->expected_hash = expected_hash;
+    // A resumed job's journal keeps its bound until the skipped lines are counted again.
+    job->sent_bound = skip;
+    if (expected_hash) job->sent_hash = *expected_hash;
     job->started_wall = wall_seconds();
     job->queue = std::make_unique<LineQueue>(options.queue_lines);
     Job* j = job.get();
@@ -1296,6 +1396,28 @@ struct Daemon::Impl {
       // After a crash: the board kept what it took; continue after the journal's line, from
       // where the board says it is.
       const JobJournal j = *recovered;
+      if (position_lost) {
+        // The board ran everything it received before it reset (it outlived the host): the
+        // journal's write-ahead bound. It must know where it is before anything moves.
+        if (!tracker.homed()) {
+          reply(refuse(r,
+                       "the board reset and lost its position: home it first (`trunnion "
+                       "home`), then resume"));
+          return;
+        }
+        log << fmt::format("serve: resuming {} after line {} (layer {}) on a board that reset",
+                           j.job, j.lines_sent, j.layer + 1)
+            << std::endl;
+        tracker = GcodePositionTracker(profile::tilt_letter(profile));
+        position_lost = false;
+        begin_job(j.job, j.lines_sent, std::nullopt,
+                  j.lines_sent > 0 ? std::optional(j.sent_hash) : std::nullopt);
+        if (job && j.lines_sent > 0) job->approach_after_skip = true;
+        reply(api_result(r.id, {{"state", state_name(machine.state())},
+                                {"resumes_after_line", j.lines_sent},
+                                {"board_reset", true}}));
+        return;
+      }
       log << fmt::format("serve: resuming {} after line {} (layer {})", j.job, j.lines_acknowledged,
                          j.layer + 1)
           << std::endl;

@@ -27,6 +27,8 @@ std::string encode_journal(const JobJournal& j) {
       {"lines_total", j.lines_total},
       {"lines_acknowledged", j.lines_acknowledged},
       {"lines_executed", j.lines_executed},
+      {"lines_sent", j.lines_sent},
+      {"sent_hash", j.sent_hash},
       {"position", j.position},
       {"e", j.e},
       {"feed", j.feed},
@@ -57,6 +59,9 @@ std::optional<JobJournal> decode_journal(std::string_view text, std::string& err
     j.lines_total = in.at("lines_total").get<std::uint64_t>();
     j.lines_acknowledged = in.at("lines_acknowledged").get<std::uint64_t>();
     j.lines_executed = in.at("lines_executed").get<std::uint64_t>();
+    // Journals written before the write-ahead bound: nothing sent beyond the acknowledged.
+    j.lines_sent = in.value("lines_sent", j.lines_acknowledged);
+    j.sent_hash = in.value("sent_hash", j.lines_hash);
     j.position = in.at("position").get<std::array<double, 5>>();
     j.e = in.at("e").get<double>();
     j.feed = in.at("feed").get<double>();
@@ -73,11 +78,15 @@ std::optional<JobJournal> decode_journal(std::string_view text, std::string& err
     error = "lines_executed exceeds lines_acknowledged";
     return std::nullopt;
   }
+  if (j.lines_sent < j.lines_acknowledged) {
+    error = "lines_sent is less than lines_acknowledged";
+    return std::nullopt;
+  }
   return j;
 }
 
 bool write_file_atomically(const std::filesystem::path& path, std::string_view text,
-                           std::string& error) {
+                           std::string& error, bool sync) {
   const std::filesystem::path temporary = path.string() + ".tmp";
   const int fd = ::open(temporary.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0640);
   if (fd < 0) {
@@ -95,7 +104,7 @@ bool write_file_atomically(const std::filesystem::path& path, std::string_view t
     }
     written += static_cast<std::size_t>(n);
   }
-  if (::fsync(fd) != 0 || ::close(fd) != 0) {
+  if ((sync && ::fsync(fd) != 0) || ::close(fd) != 0) {
     error = temporary.string() + ": " + std::strerror(errno);
     return false;
   }
@@ -103,6 +112,7 @@ bool write_file_atomically(const std::filesystem::path& path, std::string_view t
     error = path.string() + ": " + std::strerror(errno);
     return false;
   }
+  if (!sync) return true;
   const std::filesystem::path dir = path.has_parent_path() ? path.parent_path() : ".";
   const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
   if (dfd >= 0) {

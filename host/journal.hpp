@@ -19,7 +19,11 @@ struct JobJournal {
   std::uint64_t lines_total = 0;         // 0 while planning has not finished
   std::uint64_t lines_acknowledged = 0;  // job commands the board took, from the first
   std::uint64_t lines_executed = 0;      // known to have run (the board's queue drained)
-  std::array<double, 5> position{};      // after the last acknowledged line, G-code units
+  // Written ahead of each batch: the job commands that may have reached the board, and their
+  // hash. A board that reset after the host died ran all it received: resume after these.
+  std::uint64_t lines_sent = 0;
+  std::uint64_t sent_hash = 0;
+  std::array<double, 5> position{};  // after the last acknowledged line, G-code units
   double e = 0.0;
   double feed = 0.0;
   int tool = 0;
@@ -37,7 +41,9 @@ std::string encode_journal(const JobJournal& journal);
 std::optional<JobJournal> decode_journal(std::string_view text, std::string& error);
 
 // Atomic replace of `path`; false with `error` on any failure (the old file is left).
+// Without `sync` the data and the rename are not fsynced: what a process crash (kill -9) leaves
+// is still the old or the new file, a power loss may leave the old.
 bool write_file_atomically(const std::filesystem::path& path, std::string_view text,
-                           std::string& error);
+                           std::string& error, bool sync = true);
 
 }  // namespace trunnion::host

@@ -41,51 +41,56 @@ struct Daemon {
   ApiClient client;
 };
 
-TEST(ServeRecovery, KillNineMidPrintThenResumePrintsEveryLineOnce) {
-  testing::ScratchDirectory scratch;
-  // The reference machine with heaters that are at temperature at once (the board runs on
-  // wall time here).
-  std::string profile_text;
-  ASSERT_TRUE(
-      read_text_file(std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/bc-table-reference.yaml",
-                     profile_text));
-  for (const std::string from : {"temperature: 205", "temperature: 215", "temperature: 150"}) {
-    const auto at = profile_text.find(from);
-    ASSERT_NE(at, std::string::npos) << from;
-    profile_text.replace(at, from.size(), from.substr(0, from.find(':') + 1) + " 25.5");
+// The reference machine with heaters that are at temperature at once (the board runs on wall
+// time here), a job of 2 x 60 waypoints, trunnion-simboard on a pty, and the daemon as a
+// separate process that can be killed.
+class ServeRecovery : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    std::string profile_text;
+    ASSERT_TRUE(read_text_file(
+        std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/bc-table-reference.yaml",
+        profile_text));
+    for (const std::string from : {"temperature: 205", "temperature: 215", "temperature: 150"}) {
+      const auto at = profile_text.find(from);
+      ASSERT_NE(at, std::string::npos) << from;
+      profile_text.replace(at, from.size(), from.substr(0, from.find(':') + 1) + " 25.5");
+    }
+    profile_path = scratch.write("profile.yaml", profile_text);
+    std::filesystem::create_directories(jobs);
+    for (int layer = 1; layer <= 2; ++layer) {
+      std::ifstream in(std::string(TRUNNION_SOURCE_DIR) + "/examples/model_1/waypoint/" +
+                       std::to_string(layer) + ".txt");
+      std::ofstream out(jobs / (std::to_string(layer) + ".txt"));
+      std::string line;
+      for (int i = 0; i < 60 && std::getline(in, line); ++i) out << line << '\n';
+    }
   }
-  const auto profile_path = scratch.write("profile.yaml", profile_text);
-  const auto jobs = scratch.path() / "jobs" / "small";
-  std::filesystem::create_directories(jobs);
-  for (int layer = 1; layer <= 2; ++layer) {
-    std::ifstream in(std::string(TRUNNION_SOURCE_DIR) + "/examples/model_1/waypoint/" +
-                     std::to_string(layer) + ".txt");
-    std::ofstream out(jobs / (std::to_string(layer) + ".txt"));
-    std::string line;
-    for (int i = 0; i < 60 && std::getline(in, line); ++i) out << line << '\n';
-  }
-  const auto link = scratch.path() / "board";
-  const auto board_log = scratch.path() / "board.log";
-  ChildProcess board({TRUNNION_SIMBOARD, "--pty", link.string(), "--dialect", "marlin", "--profile",
-                      profile_path.string(), "--log", board_log.string()});
-  ASSERT_TRUE(test::wait_for_link(link, board));
-  const auto socket = scratch.path() / "trunnion.sock";
-  std::string error;
 
-  const auto start_daemon = [&](Daemon& d) {
-    d.process = std::make_unique<ChildProcess>(std::vector<std::string>{
-        TRUNNION_CLI, "serve", "--profile", profile_path.string(), "--port", link.string(),
-        "--socket", socket.string(), "--state-dir", (scratch.path() / "state").string(),
-        "--jobs-dir", (scratch.path() / "jobs").string(),
-        // The journal is synced only when the job starts: the board has many more lines than
-        // it records, and the restarted daemon must find them from the board's position.
-        "--journal-interval", "600"});
+  std::unique_ptr<ChildProcess> start_board(const std::filesystem::path& log) {
+    auto board = std::make_unique<ChildProcess>(
+        std::vector<std::string>{TRUNNION_SIMBOARD, "--pty", link.string(), "--dialect", "marlin",
+                                 "--profile", profile_path.string(), "--log", log.string()});
+    EXPECT_TRUE(test::wait_for_link(link, *board));
+    return board;
+  }
+
+  void start_daemon(Daemon& d, std::vector<std::string> extra = {}) {
+    std::vector<std::string> args = {TRUNNION_CLI,  "serve",
+                                     "--profile",   profile_path.string(),
+                                     "--port",      link.string(),
+                                     "--socket",    socket.string(),
+                                     "--state-dir", (scratch.path() / "state").string(),
+                                     "--jobs-dir",  (scratch.path() / "jobs").string()};
+    args.insert(args.end(), extra.begin(), extra.end());
+    d.process = std::make_unique<ChildProcess>(args);
     const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(10);
     while (!d.client.connect(socket, error) && std::chrono::steady_clock::now() < give_up) {
       std::this_thread::sleep_for(std::chrono::milliseconds(20));
     }
-  };
-  const auto wait_until = [&](Daemon& d, const std::function<bool(const json&)>& pred) {
+  }
+
+  bool wait_until(Daemon& d, const std::function<bool(const json&)>& pred) {
     const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(120);
     while (std::chrono::steady_clock::now() < give_up) {
       std::optional<json> s = d.client.call("status.query", json::object(), error);
@@ -94,33 +99,100 @@ TEST(ServeRecovery, KillNineMidPrintThenResumePrintsEveryLineOnce) {
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
     }
     return false;
-  };
+  }
 
-  std::uint64_t killed_after = 0;
-  {
+  // Starts the job and kills the daemon (-9) once the board acknowledged at least 40 lines;
+  // the number it had acknowledged then.
+  std::uint64_t print_and_kill(std::vector<std::string> extra) {
+    std::uint64_t killed_after = 0;
     Daemon first;
-    start_daemon(first);
-    ASSERT_TRUE(wait_until(first, [](const json& s) { return s["state"] == "idle"; })) << error;
-    ASSERT_TRUE(first.client.call("print.start", {{"job", "small"}}, error)->contains("result"));
-    ASSERT_TRUE(wait_until(first, [&](const json& s) {
+    start_daemon(first, std::move(extra));
+    EXPECT_TRUE(wait_until(first, [](const json& s) { return s["state"] == "idle"; })) << error;
+    const std::optional<json> started = first.client.call("print.start", {{"job", "small"}}, error);
+    EXPECT_TRUE(started && started->contains("result")) << error;
+    EXPECT_TRUE(wait_until(first, [&](const json& s) {
       if (s["job"].is_null()) return false;
       killed_after = s["job"]["lines_acknowledged"].get<std::uint64_t>();
       return killed_after >= 40;
     })) << error;
     first.process->kill_hard();
+    EXPECT_TRUE(std::filesystem::exists(scratch.path() / "state" / "journal.json"));
+    return killed_after;
   }
-  ASSERT_TRUE(std::filesystem::exists(scratch.path() / "state" / "journal.json"));
 
+  // Every planned command in the boards' logs exactly once, in order (the recovery's own
+  // commands are told apart by word order or are modal).
+  void expect_every_line_once(const std::vector<std::filesystem::path>& logs) {
+    const profile::LoadResult loaded = profile::load_profile(profile_path);
+    ASSERT_TRUE(loaded.profile);
+    PlanRequest request;
+    request.job = jobs;
+    request.gcode_out = scratch.path() / "planned.gcode";
+    std::ostringstream out, err;
+    ASSERT_EQ(plan_job(*loaded.profile, request, out, err), 0) << err.str();
+    std::string planned_text;
+    ASSERT_TRUE(read_text_file(request.gcode_out, planned_text));
+    std::vector<std::string> planned;
+    for (std::string line : lines_of(planned_text)) {
+      if (const auto c = line.find(';'); c != std::string::npos) line.erase(c);
+      while (!line.empty() && line.back() == ' ') line.pop_back();
+      if (!line.empty() && !modal(line)) planned.push_back(line);
+    }
+    std::vector<std::string> executed;
+    for (const std::filesystem::path& log : logs) {
+      std::string log_text;
+      ASSERT_TRUE(read_text_file(log, log_text));
+      for (const std::string& entry : lines_of(log_text)) {
+        std::istringstream fields(entry);
+        std::string time, number, command;
+        std::getline(fields, time, '\t');
+        std::getline(fields, number, '\t');
+        std::getline(fields, command, '\t');
+        if (!modal(command)) executed.push_back(command);
+      }
+    }
+    ASSERT_GT(planned.size(), 100u);
+    std::map<std::string, int> planned_count, executed_count;
+    for (const std::string& c : planned) ++planned_count[c];
+    for (const std::string& c : executed) ++executed_count[c];
+    for (const auto& [command, n] : planned_count) {
+      EXPECT_EQ(executed_count[command], n) << command;
+    }
+    // In order: the plan is a subsequence of the logs.
+    std::size_t next = 0;
+    for (const std::string& c : executed) {
+      if (next < planned.size() && c == planned[next]) ++next;
+    }
+    EXPECT_EQ(next, planned.size());
+  }
+
+  testing::ScratchDirectory scratch;
+  std::filesystem::path profile_path;
+  const std::filesystem::path jobs = scratch.path() / "jobs" / "small";
+  const std::filesystem::path link = scratch.path() / "board";
+  const std::filesystem::path socket = scratch.path() / "trunnion.sock";
+  std::string error;
+};
+
+TEST_F(ServeRecovery, KillNineMidPrintThenResumePrintsEveryLineOnce) {
+  const auto board_log = scratch.path() / "board.log";
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  // The journal is synced only when the job starts (its write-ahead copy, not synced, follows
+  // each line sent): the board may have lines past the journal's acknowledged count, and the
+  // restarted daemon finds them from the board's position.
+  const std::uint64_t killed_after = print_and_kill({"--journal-interval", "600"});
   {
     Daemon second;
-    start_daemon(second);
+    start_daemon(second, {"--journal-interval", "600"});
     json recovered;
     ASSERT_TRUE(wait_until(second, [&](const json& s) {
       recovered = s["recovered"];
       return s["state"] == "idle";
     })) << error;
     ASSERT_TRUE(recovered.is_object());
-    EXPECT_LT(recovered["resumes_after_line"].get<std::uint64_t>(), killed_after);
+    EXPECT_FALSE(recovered["position_lost"].get<bool>());
+    // At most what the board had acknowledged: the rest it is found from the board's M114.
+    EXPECT_LE(recovered["resumes_after_line"].get<std::uint64_t>(), killed_after);
     const std::optional<json> resumed = second.client.call("print.resume", json::object(), error);
     ASSERT_TRUE(resumed && resumed->contains("result"))
         << error << (resumed ? resumed->dump() : "");
@@ -128,47 +200,62 @@ TEST(ServeRecovery, KillNineMidPrintThenResumePrintsEveryLineOnce) {
     EXPECT_FALSE(std::filesystem::exists(scratch.path() / "state" / "journal.json"));
     second.process->stop();
   }
-  board.stop();
+  board->stop();
+  expect_every_line_once({board_log});
+}
 
-  // What the plan says, and what the board executed.
-  const profile::LoadResult loaded = profile::load_profile(profile_path);
-  ASSERT_TRUE(loaded.profile);
-  PlanRequest request;
-  request.job = jobs;
-  request.gcode_out = scratch.path() / "planned.gcode";
-  std::ostringstream out, err;
-  ASSERT_EQ(plan_job(*loaded.profile, request, out, err), 0) << err.str();
-  std::string planned_text, log_text;
-  ASSERT_TRUE(read_text_file(request.gcode_out, planned_text));
-  ASSERT_TRUE(read_text_file(board_log, log_text));
-  std::vector<std::string> planned;
-  for (std::string line : lines_of(planned_text)) {
-    if (const auto c = line.find(';'); c != std::string::npos) line.erase(c);
-    while (!line.empty() && line.back() == ' ') line.pop_back();
-    if (!line.empty() && !modal(line)) planned.push_back(line);
+// The board resets too (as a Marlin board does when the new daemon opens its port): it ran
+// what it had received, then forgot position, modes and heaters. The daemon sees it, makes
+// the operator home, and resumes after the journal's write-ahead bound with the full
+// approach; across both boards' logs every planned line ran once. One line per batch, so
+// the bound is exact.
+TEST_F(ServeRecovery, BoardResetTooHomeThenResume) {
+  const auto first_log = scratch.path() / "board1.log";
+  const auto second_log = scratch.path() / "board2.log";
+  std::unique_ptr<ChildProcess> board = start_board(first_log);
+  print_and_kill({"--chunk-lines", "1"});
+  // The board drains what it received, then reboots: a new board on the same link.
+  std::uintmax_t size = 0;
+  for (int stable = 0; stable < 10;) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    const std::uintmax_t now = std::filesystem::file_size(first_log);
+    stable = now == size ? stable + 1 : 0;
+    size = now;
   }
-  std::vector<std::string> executed;
-  for (const std::string& entry : lines_of(log_text)) {
-    std::istringstream fields(entry);
-    std::string time, number, command;
-    std::getline(fields, time, '\t');
-    std::getline(fields, number, '\t');
-    std::getline(fields, command, '\t');
-    if (!modal(command)) executed.push_back(command);
+  board->stop();
+  board = start_board(second_log);
+  {
+    Daemon second;
+    start_daemon(second, {"--chunk-lines", "1"});
+    json recovered;
+    ASSERT_TRUE(wait_until(second, [&](const json& s) {
+      recovered = s["recovered"];
+      return s["state"] == "idle";
+    })) << error;
+    ASSERT_TRUE(recovered.is_object());
+    EXPECT_TRUE(recovered["position_lost"].get<bool>()) << recovered.dump();
+    EXPECT_TRUE(recovered["needs_homing"].get<bool>()) << recovered.dump();
+    const std::optional<json> refused = second.client.call("print.resume", json::object(), error);
+    ASSERT_TRUE(refused && refused->contains("error")) << error;
+    EXPECT_NE((*refused)["error"]["message"].get<std::string>().find("home it first"),
+              std::string::npos)
+        << refused->dump();
+    const std::optional<json> homed = second.client.call("home", {{"axes", "XYZBC"}}, error);
+    ASSERT_TRUE(homed && homed->contains("result")) << error << (homed ? homed->dump() : "");
+    const std::optional<json> resumed = second.client.call("print.resume", json::object(), error);
+    ASSERT_TRUE(resumed && resumed->contains("result"))
+        << error << (resumed ? resumed->dump() : "");
+    EXPECT_TRUE((*resumed)["result"]["board_reset"].get<bool>());
+    ASSERT_TRUE(wait_until(second, [](const json& s) { return s["state"] == "done"; })) << error;
+    second.process->stop();
   }
-  ASSERT_GT(planned.size(), 100u);
-  std::map<std::string, int> planned_count, executed_count;
-  for (const std::string& c : planned) ++planned_count[c];
-  for (const std::string& c : executed) ++executed_count[c];
-  for (const auto& [command, n] : planned_count) {
-    EXPECT_EQ(executed_count[command], n) << command;
-  }
-  // In order: the plan is a subsequence of the log.
-  std::size_t next = 0;
-  for (const std::string& c : executed) {
-    if (next < planned.size() && c == planned[next]) ++next;
-  }
-  EXPECT_EQ(next, planned.size());
+  board->stop();
+  // The reheat and the approach reached the new board.
+  std::string second_text;
+  ASSERT_TRUE(read_text_file(second_log, second_text));
+  EXPECT_NE(second_text.find("M109 T0 S25.5"), std::string::npos);
+  EXPECT_NE(second_text.find("G28 X Y Z B C"), std::string::npos);
+  expect_every_line_once({first_log, second_log});
 }
 
 }  // namespace

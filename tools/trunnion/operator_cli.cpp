@@ -26,6 +26,7 @@ struct OperatorOptions {
   bool watch = false;
   bool trace = false;
   double journal_interval = 0.5;
+  std::size_t chunk_lines = 32;
   double sim_speed = 1.0, distance = 0.0, speed = 0.0, celsius = 0.0;
   bool wait = false;
   bool resume = false;
@@ -76,6 +77,11 @@ void add_operator_commands(CLI::App& app, int& status) {
       ->add_option("--journal-interval", o->journal_interval,
                    "Seconds between journal syncs while printing (0.5)")
       ->check(CLI::PositiveNumber);
+  serve
+      ->add_option("--chunk-lines", o->chunk_lines,
+                   "Job lines per batch (32): a pause waits for one; after a board reset at "
+                   "most one batch is uncertain")
+      ->check(CLI::Range(1, 4096));
   serve->add_flag("--trace", o->trace, "Log every line to and from the board");
   serve->add_option("--tcp", o->tcp,
                     "Also listen on TCP at [ADDRESS:]PORT (127.0.0.1 unless an address is "
@@ -97,6 +103,7 @@ void add_operator_commands(CLI::App& app, int& status) {
     options.sim_speed = o->sim_speed;
     options.trace = o->trace;
     options.journal_interval_s = o->journal_interval;
+    options.chunk_lines = o->chunk_lines;
     if (!o->port.empty()) options.port = o->port;
     if (o->baud) options.baud = o->baud;
     options.socket_path = o->socket;
