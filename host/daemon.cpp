@@ -881,7 +881,12 @@ struct Daemon::Impl {
       const double lifted = std::min(tracker.position().joints[2] + options.park_lift_mm,
                                      std::isfinite(z_max) ? z_max : 1e9);
       c.push_back("G90");
-      c.push_back(fmt::format("G1 Z{} F600", planner::format_number(lifted, 3)));
+      // From home (a reset board) the head may be far above: there at travel speed.
+      const double lift_feed = board_reset ? 60.0 * std::min(profile.feeds.travel_mm_s,
+                                                             profile.limits.joint[2].max_velocity)
+                                           : 600.0;
+      c.push_back(fmt::format("G1 Z{} F{}", planner::format_number(lifted, 3),
+                              planner::format_number(lift_feed, 0)));
       for (std::string& u :
            unpark_commands(profile, tracker, options.park_retract_mm, options.park_lift_mm)) {
         c.push_back(std::move(u));
