@@ -235,6 +235,7 @@ TEST(Journal, RoundTripsAndRefusesDamage) {
   j.lines_total = 41100;
   j.lines_acknowledged = 1234;
   j.lines_executed = 1200;
+  j.lines_sent = 1234;
   j.position = {1.5, -2.25, 30.0, -5.5189, 720.0};
   j.e = 12.5;
   j.tool = 1;
@@ -255,6 +256,25 @@ TEST(Journal, RoundTripsAndRefusesDamage) {
   j.lines_executed = 2000;
   EXPECT_FALSE(decode_journal(encode_journal(j), error));
   EXPECT_NE(error.find("lines_executed"), std::string::npos);
+  // The write-ahead bound: at least what was acknowledged; a journal without it (written
+  // before it existed) bounds at the acknowledged lines and their hash.
+  j.lines_executed = 1200;
+  j.lines_sent = 1240;
+  j.sent_hash = 99;
+  const std::optional<JobJournal> ahead = decode_journal(encode_journal(j), error);
+  ASSERT_TRUE(ahead) << error;
+  EXPECT_EQ(ahead->lines_sent, 1240u);
+  EXPECT_EQ(ahead->sent_hash, 99u);
+  j.lines_sent = 1000;
+  EXPECT_FALSE(decode_journal(encode_journal(j), error));
+  EXPECT_NE(error.find("lines_sent"), std::string::npos);
+  nlohmann::json old = nlohmann::json::parse(encode_journal(*ahead));
+  old.erase("lines_sent");
+  old.erase("sent_hash");
+  const std::optional<JobJournal> before = decode_journal(old.dump(), error);
+  ASSERT_TRUE(before) << error;
+  EXPECT_EQ(before->lines_sent, 1234u);
+  EXPECT_EQ(before->sent_hash, j.lines_hash);
 }
 
 TEST(Journal, AtomicWriteReplacesTheWholeFile) {
