@@ -173,10 +173,9 @@ bool plan_pass(const profile::MachineProfile& profile, const std::filesystem::pa
 // kept through `keep`); then it is planned (deterministically the same) layer by layer into
 // the queue, which holds only a window.
 void plan_into(const profile::MachineProfile& profile, std::filesystem::path job_path,
-               LineQueue& queue, std::atomic<std::size_t>& layers,
-               std::atomic<double>& planned_total_s, std::atomic<bool>& known,
-               std::optional<ValidationRecord> validated,
-               const std::function<void(ValidationRecord)>& keep) {
+               LineQueue& queue, std::optional<ValidationRecord> validated,
+               const std::function<void(ValidationRecord)>& keep,
+               const std::function<void(const ValidationRecord&)>& known) {
   if (!validated) {
     validated = validate_job(profile, job_path, [&queue] { return queue.cancelled(); });
     if (!validated) return;  // cancelled
@@ -187,9 +186,7 @@ void plan_into(const profile::MachineProfile& profile, std::filesystem::path job
     }
   }
   // Known before the first line is queued: progress has its layer count and total time.
-  layers = validated->layers;
-  planned_total_s = validated->planned_total_s;
-  known = true;
+  known(*validated);
   QueueLineBuf buffer(queue);
   std::ostream out(&buffer);
   std::vector<Diagnostic> errors;
@@ -292,8 +289,17 @@ struct Daemon::Impl {
     std::atomic<std::size_t> layers{0};
     std::atomic<double> planned_total_s{0.0};  // set once the whole job validated
     std::atomic<bool> validated{false};        // layers and planned_total_s are known
-    bool prevalidated = false;                 // by its record: no validation pass at start
-    double planned_time_s = 0.0;               // planned time of the lines sent
+    // Heating (HeaterModel): the first M109's target, the estimate of the later ones, how
+    // many M109s the job has (its tool changes) and how many the board has finished.
+    std::atomic<double> first_target_c{0.0};
+    std::atomic<double> later_heating_s{0.0};
+    std::atomic<std::uint64_t> heat_ups{0};
+    std::uint64_t heat_ups_done = 0;
+    std::optional<double> heating_started;  // board time the chunk with the first M109 began
+    double first_heating_estimate_s = 0.0;  // for that M109, from the temperature then
+    std::optional<double> heating_total_s;  // the whole job's, fixed at its first status
+    bool prevalidated = false;              // by its record: no validation pass at start
+    double planned_time_s = 0.0;            // planned time of the lines sent
     std::uint64_t lines_sent = 0;
     std::uint64_t lines_acknowledged = 0;
     std::uint64_t lines_hash = fnv1a("");
@@ -398,6 +404,30 @@ struct Daemon::Impl {
     return true;
   }
 
+  // What the job's M109s still wait for (HeaterModel): the first from the temperature the
+  // board reported (less the board time since it began), the later ones from the record's
+  // estimate, in proportion to those not finished yet. The first call fixes the job's total.
+  double heating_remaining_s(Job& j) const {
+    const HeaterModel heater;
+    const std::uint64_t n = j.heat_ups.load();
+    if (n == 0) return 0.0;
+    double first = 0.0;
+    if (j.heat_ups_done == 0) {
+      first = j.heating_started
+                  ? std::max(0.0, j.first_heating_estimate_s - (now() - *j.heating_started))
+                  : heater.seconds(measured[0].value_or(heater.ambient_c), j.first_target_c);
+    }
+    const std::uint64_t later_total = n - 1;
+    const std::uint64_t later_done =
+        std::min(later_total, j.heat_ups_done > 1 ? j.heat_ups_done - 1 : 0);
+    const double later = later_total == 0 ? 0.0
+                                          : j.later_heating_s.load() *
+                                                static_cast<double>(later_total - later_done) /
+                                                static_cast<double>(later_total);
+    if (!j.heating_total_s) j.heating_total_s = first + later;
+    return first + later;
+  }
+
   json status() const {
     const AxesPosition& p = tracker.position();
     const char tilt = tracker.tilt_letter();
@@ -453,10 +483,17 @@ struct Daemon::Impl {
       j["planned_time_s"] = job->planned_time_s;
       const double total = job->planned_total_s.load();
       if (job->validated.load() && total > 0) {
-        // Once validated, the trajectory's own time says how far along and how long to go.
+        // Once validated, the trajectory's own time and the heating estimate say how far
+        // along and how long to go.
+        const double heating = heating_remaining_s(*job);
+        const double heating_total = job->heating_total_s.value_or(heating);
+        const double motion_left = std::max(0.0, total - job->planned_time_s);
         j["planned_total_s"] = total;
-        j["percent"] = 100.0 * std::min(1.0, job->planned_time_s / total);
-        j["eta_s"] = std::max(0.0, total - job->planned_time_s);
+        j["heating_s"] = heating;
+        j["heating_total_s"] = heating_total;
+        const double done = job->planned_time_s + std::max(0.0, heating_total - heating);
+        j["percent"] = 100.0 * std::min(1.0, done / (total + heating_total));
+        j["eta_s"] = motion_left + heating;
       } else if (layers > 0) {
         j["percent"] = j["percent_by_layer"];
       }
@@ -818,6 +855,13 @@ struct Daemon::Impl {
     }
     job->lines_sent += commands.size();
     job->sent_bound = job->lines_acknowledged;  // raised by before_board_write()
+    if (job->heat_ups_done == 0 && !job->heating_started &&
+        std::any_of(commands.begin(), commands.end(),
+                    [](const std::string& c) { return c.rfind("M109", 0) == 0; })) {
+      job->heating_started = now();
+      job->first_heating_estimate_s =
+          HeaterModel{}.seconds(measured[0].value_or(HeaterModel{}.ambient_c), job->first_target_c);
+    }
     job->sent_hash = job->lines_hash;
     Op op;
     op.label = "job";
@@ -828,6 +872,7 @@ struct Daemon::Impl {
       const std::size_t taken = std::min(s.confirmed_lines(), current_commands.size());
       for (std::size_t i = 0; i < taken; ++i) {
         job->lines_hash = fnv1a(current_commands[i] + "\n", job->lines_hash);
+        if (current_commands[i].rfind("M109", 0) == 0) ++job->heat_ups_done;
       }
       job->lines_acknowledged += taken;
       maybe_write_journal();
@@ -1369,27 +1414,35 @@ struct Daemon::Impl {
     std::optional<ValidationRecord> record = lookup.record;
     if (record && !record->valid) record.reset();  // start_print refuses those; resume retries
     j->prevalidated = record.has_value();
-    if (record) {
-      j->layers = record->layers;
-      j->planned_total_s = record->planned_total_s;
+    const auto known = [j](const ValidationRecord& r) {
+      j->layers = r.layers;
+      j->planned_total_s = r.planned_total_s;
+      j->first_target_c = r.first_target_c;
+      j->later_heating_s = r.later_heating_s;
+      j->heat_ups = r.tool_changes;
       j->validated = true;
+    };
+    if (record) {
+      known(*record);
       log << fmt::format(
                  "serve: {} validated before (planned {:.1f} s, {} layers): streaming at once",
                  path.string(), record->planned_total_s, record->layers)
           << std::endl;
     }
-    j->worker = std::thread([this, j, record, hash = lookup.content_hash] {
-      plan_into(profile, j->path, *j->queue, j->layers, j->planned_total_s, j->validated, record,
-                [this, j, hash](ValidationRecord r) {
-                  if (!hash) return;
-                  r.job = j->path.filename().string();
-                  r.content_hash = *hash;
-                  r.profile_hash = profile_hash;
-                  std::string error;
-                  if (!store->put(r, error)) {
-                    asio::post(io, [this, error] { log << "serve: " << error << std::endl; });
-                  }
-                });
+    j->worker = std::thread([this, j, record, known, hash = lookup.content_hash] {
+      plan_into(
+          profile, j->path, *j->queue, record,
+          [this, j, hash](ValidationRecord r) {
+            if (!hash) return;
+            r.job = j->path.filename().string();
+            r.content_hash = *hash;
+            r.profile_hash = profile_hash;
+            std::string error;
+            if (!store->put(r, error)) {
+              asio::post(io, [this, error] { log << "serve: " << error << std::endl; });
+            }
+          },
+          known);
     });
     event(PrinterEvent::start_print, path.string());
     write_journal();

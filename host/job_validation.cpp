@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cerrno>
 #include <chrono>
+#include <cmath>
 #include <cstring>
 #include <nlohmann/json.hpp>
 #include <vector>
@@ -128,10 +129,29 @@ std::optional<std::uint64_t> job_signature(const fs::path& job) {
   return h;
 }
 
+double HeaterModel::seconds(double from_c, double to_c) const {
+  const double gap = to_c - from_c;
+  if (gap <= window_c) return 0.0;
+  return tau_s * std::log(gap / window_c);
+}
+
 void PlannedTimeSink::move(const planner::Move& move) {
   time_s_ += move.duration_s;
   ++moves_;
-  if (move.kind == planner::MoveKind::tool_change) ++tool_changes_;
+  if (move.kind != planner::MoveKind::tool_change) return;
+  ++tool_changes_;
+  const bool support = move.tool == planner::Tool::support && profile_.support_extruder;
+  const profile::Extruder& e = support ? *profile_.support_extruder : profile_.model_extruder;
+  const std::size_t k = support ? 1 : 0;
+  if (tool_changes_ == 1) {
+    first_target_c_ = e.temperature_c;
+  } else {
+    const HeaterModel heater;
+    later_heating_s_ += heater.seconds(
+        used_[k] ? std::max(e.standby_temperature_c, heater.ambient_c) : heater.ambient_c,
+        e.temperature_c);
+  }
+  used_[k] = true;
 }
 
 std::optional<ValidationRecord> validate_job(const profile::MachineProfile& profile,
@@ -154,7 +174,7 @@ std::optional<ValidationRecord> validate_job(const profile::MachineProfile& prof
   std::unique_ptr<planner::JobSource> job = open_job(profile, request, errors);
   if (!job) return invalid();
   record.layers = job->layer_count();
-  PlannedTimeSink sink;
+  PlannedTimeSink sink(profile);
   planner::TrajectoryTiming timing(profile, sink);
   planner::Planner planner(profile, timing);
   planner::Layer layer;
@@ -169,6 +189,8 @@ std::optional<ValidationRecord> validate_job(const profile::MachineProfile& prof
   record.planned_total_s = sink.time_s();
   record.moves = sink.moves();
   record.tool_changes = sink.tool_changes();
+  record.first_target_c = sink.first_target_c();
+  record.later_heating_s = sink.later_heating_s();
   record.validation_s = wall_now() - started;
   return record;
 }
@@ -186,6 +208,8 @@ std::string encode_validation_records(const std::deque<ValidationRecord>& record
                     {"layers", r.layers},
                     {"moves", r.moves},
                     {"tool_changes", r.tool_changes},
+                    {"first_target_c", r.first_target_c},
+                    {"later_heating_s", r.later_heating_s},
                     {"diagnostics", r.diagnostics},
                     {"validation_s", r.validation_s}});
   }
@@ -216,6 +240,8 @@ std::optional<std::deque<ValidationRecord>> decode_validation_records(std::strin
       v.layers = r.at("layers").get<std::uint64_t>();
       v.moves = r.at("moves").get<std::uint64_t>();
       v.tool_changes = r.at("tool_changes").get<std::uint64_t>();
+      v.first_target_c = r.value("first_target_c", 0.0);
+      v.later_heating_s = r.value("later_heating_s", 0.0);
       v.diagnostics = r.at("diagnostics").get<std::string>();
       v.validation_s = r.at("validation_s").get<double>();
       records.push_back(std::move(v));

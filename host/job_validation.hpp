@@ -5,6 +5,7 @@
 // streams at once; one whose record says invalid is refused with its diagnostics.
 #pragma once
 
+#include <array>
 #include <atomic>
 #include <condition_variable>
 #include <cstdint>
@@ -34,19 +35,39 @@ std::optional<std::uint64_t> job_content_hash(const std::filesystem::path& job, 
 // while the signature does.
 std::optional<std::uint64_t> job_signature(const std::filesystem::path& job);
 
-// Between the trajectory timing and nothing: the planned time, the moves and tool changes.
+// Heating time, first order (the profile has no heater model): T(t) approaches the target
+// with time constant `tau_s` and counts as reached within `window_c` (Marlin's TEMP_WINDOW),
+// so from `from_c` it takes tau ln(gap / window). 15 s is what the simulated board uses and
+// about a 40 W hotend's; nothing is known better until the board's reports say.
+struct HeaterModel {
+  double tau_s = 15.0;
+  double window_c = 1.0;
+  double ambient_c = 25.0;
+  double seconds(double from_c, double to_c) const;
+};
+
+// Between the trajectory timing and nothing: the planned time, the moves and tool changes,
+// and the heating the tool changes' M109s will wait for after the first (from ambient at a
+// tool's first use, from its standby temperature after).
 class PlannedTimeSink final : public planner::MoveSink {
  public:
+  explicit PlannedTimeSink(const profile::MachineProfile& profile) : profile_(profile) {}
   void layer_started(const planner::Layer&) override {}
   void move(const planner::Move& move) override;
   double time_s() const { return time_s_; }
   std::uint64_t moves() const { return moves_; }
   std::uint64_t tool_changes() const { return tool_changes_; }
+  double later_heating_s() const { return later_heating_s_; }
+  double first_target_c() const { return first_target_c_; }
 
  private:
+  const profile::MachineProfile& profile_;
   double time_s_ = 0.0;
   std::uint64_t moves_ = 0;
   std::uint64_t tool_changes_ = 0;
+  double later_heating_s_ = 0.0;
+  double first_target_c_ = 0.0;
+  std::array<bool, 2> used_{};
 };
 
 struct ValidationRecord {
@@ -58,8 +79,10 @@ struct ValidationRecord {
   std::uint64_t layers = 0;
   std::uint64_t moves = 0;
   std::uint64_t tool_changes = 0;
-  std::string diagnostics;    // `file:line: ...` lines when invalid, no trailing newline
-  double validation_s = 0.0;  // wall time the validation took
+  double first_target_c = 0.0;   // the first M109's target, heated from wherever it stands
+  double later_heating_s = 0.0;  // HeaterModel estimate of the M109s after the first
+  std::string diagnostics;       // `file:line: ...` lines when invalid, no trailing newline
+  double validation_s = 0.0;     // wall time the validation took
 };
 
 // The whole job through the planner into a PlannedTimeSink. Nullopt when `stop` said so

@@ -237,6 +237,30 @@ TEST_F(ServeSocket, AValidatedJobStartsWithoutValidating) {
   EXPECT_NE(log.str().find("validated before"), std::string::npos) << log.str();
 }
 
+// The ETA counts the heat-up the job's first M109 waits for (from the temperature the board
+// reported, else ambient), and once it is done only the trajectory's time.
+TEST_F(ServeSocket, EtaAtTheStartIncludesHeating) {
+  ASSERT_TRUE(call("job.validate", {{"job", "small"}})["result"]["valid"].get<bool>());
+  ASSERT_TRUE(call("print.start", {{"job", "small"}}).contains("result"));
+  const json first = status()["job"];
+  const double planned = first["planned_total_s"].get<double>();
+  const double heating = first["heating_s"].get<double>();
+  // 205 °C from 25 °C: 15 s x ln(180 / 1) = 77.9 s, what the simulated board takes.
+  EXPECT_NEAR(heating, 77.9, 5.0) << first.dump();
+  EXPECT_NEAR(first["eta_s"].get<double>(), planned + heating, 1.0) << first.dump();
+  EXPECT_LT(first["percent"].get<double>(), 5.0) << first.dump();
+  ASSERT_TRUE(wait_until([](const json& s) {
+    return s["job"].is_object() && s["job"]["lines_acknowledged"].get<int>() > 20;
+  })) << log.str();
+  const json later = status()["job"];
+  EXPECT_EQ(later["heating_s"], 0.0) << later.dump();
+  EXPECT_NEAR(later["heating_total_s"].get<double>(), heating, 1.0);
+  EXPECT_NEAR(later["eta_s"].get<double>(), planned - later["planned_time_s"].get<double>(), 1e-6);
+  // Percent by time counts the heat-up as done.
+  EXPECT_GT(later["percent"].get<double>(), 100.0 * heating / (planned + heating) - 1e-6);
+  ASSERT_TRUE(call("print.cancel").contains("result"));
+}
+
 // Without a record print.start validates first (today's behaviour) and keeps the result.
 TEST_F(ServeSocket, AJobWithoutARecordValidatesAtStart) {
   const json started = call("print.start", {{"job", "small"}});

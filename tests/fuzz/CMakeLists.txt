@@ -3,7 +3,7 @@
 # driver and run over their seed corpus as tests, so every build exercises them.
 set(TRUNNION_FUZZ_TARGETS profile_fuzz numbers_fuzz waypoint_line_fuzz job_manifest_fuzz
   gcode_job_fuzz marlin_reply_fuzz simboard_line_fuzz grbl_reply_fuzz grbl_board_fuzz
-  tet_mesh_fuzz api_request_fuzz host_line_fuzz)
+  tet_mesh_fuzz api_request_fuzz host_line_fuzz state_file_fuzz)
 # The lowest library each parser lives in, so the fuzz preset compiles only what it fuzzes.
 set(TRUNNION_FUZZ_LIBS_profile_fuzz trunnion_profiles)
 set(TRUNNION_FUZZ_LIBS_numbers_fuzz trunnion_profiles)
