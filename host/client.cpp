@@ -163,12 +163,18 @@ std::string format_status(const json& s) {
         j.value("path", ""), j.value("layer", 0), j.value("layers", 0), bar(percent), percent,
         j.value("lines_acknowledged", 0), j.value("feature", "-"), j.value("tool", 0));
     if (j.contains("eta_s")) out << fmt::format(", ETA {:.0f} s", number(j, "eta_s"));
+    if (number(j, "heating_s") > 0) {
+      out << fmt::format(" (heating {:.0f} s of it)", number(j, "heating_s"));
+    }
     out << '\n';
   }
   if (s.contains("recovered") && s["recovered"].is_object()) {
     const json& r = s["recovered"];
     out << fmt::format("recovered job {}: `trunnion resume` continues after line {} (layer {})\n",
                        r.value("job", ""), r.value("resumes_after_line", 0), r.value("layer", 0));
+    if (r.value("needs_homing", false)) {
+      out << "  the board reset and lost its position: `trunnion home` first\n";
+    }
   }
   if (s.contains("position") && s["position"].is_object()) {
     out << "position:";

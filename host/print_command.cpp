@@ -34,6 +34,9 @@ std::string progress_text(const json& job) {
                   std::string(static_cast<std::size_t>(30 - filled), '.'), percent);
   if (job.contains("eta_s") && job["eta_s"].is_number()) {
     text += fmt::format("  ETA {:.0f} s", job["eta_s"].get<double>());
+    if (job.value("heating_s", 0.0) > 0) {
+      text += fmt::format(" (heating {:.0f} s)", job["heating_s"].get<double>());
+    }
   }
   return text;
 }
