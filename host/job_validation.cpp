@@ -224,7 +224,8 @@ std::optional<std::deque<ValidationRecord>> decode_validation_records(std::strin
     error = "not a JSON object";
     return std::nullopt;
   }
-  if (in.value("trunnion_validated", 0) != 1) {
+  const auto version = in.find("trunnion_validated");
+  if (version == in.end() || !version->is_number_integer() || *version != 1) {
     error = "\"trunnion_validated\": expected version 1";
     return std::nullopt;
   }

@@ -47,7 +47,8 @@ std::optional<JobJournal> decode_journal(std::string_view text, std::string& err
     error = "not a JSON object";
     return std::nullopt;
   }
-  if (in.value("trunnion_journal", 0) != 1) {
+  const auto version = in.find("trunnion_journal");
+  if (version == in.end() || !version->is_number_integer() || *version != 1) {
     error = "\"trunnion_journal\": expected version 1";
     return std::nullopt;
   }
