@@ -45,17 +45,18 @@ class ServeSocket : public ::testing::Test {
     options.job_scan_s = 0;  // jobs validate when a test asks, not when a scan finds them
     socket = options.socket_path;
     daemon =
-        std::make_unique<Daemon>(io, testing::shipped_profile("bc-table-reference"), options, log);
+        std::make_unique<Daemon>(*io, testing::shipped_profile("bc-table-reference"), options, log);
     ASSERT_TRUE(daemon->start()) << log.str();
-    loop = std::thread([this] { io.run(); });
+    loop = std::thread([this] { io->run(); });
     ASSERT_TRUE(client.connect(socket, error)) << error;
     ASSERT_TRUE(wait_for_state("idle")) << log.str();
   }
   void stop_daemon() {
-    boost::asio::post(io, [this] { daemon->stop(); });
+    boost::asio::post(*io, [this] { daemon->stop(); });
     if (loop.joinable()) loop.join();
     daemon.reset();
-    io.restart();
+    // Handlers the old daemon left queued go with their io_context, never run.
+    io = std::make_unique<boost::asio::io_context>();
   }
   void TearDown() override { stop_daemon(); }
 
@@ -83,7 +84,7 @@ class ServeSocket : public ::testing::Test {
   }
 
   testing::ScratchDirectory scratch;
-  boost::asio::io_context io;
+  std::unique_ptr<boost::asio::io_context> io = std::make_unique<boost::asio::io_context>();
   std::ostringstream log;
   std::unique_ptr<Daemon> daemon;
   std::thread loop;
