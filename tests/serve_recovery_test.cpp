@@ -207,13 +207,13 @@ TEST_F(ServeRecovery, KillNineMidPrintThenResumePrintsEveryLineOnce) {
 // The board resets too (as a Marlin board does when the new daemon opens its port): it ran
 // what it had received, then forgot position, modes and heaters. The daemon sees it, makes
 // the operator home, and resumes after the journal's write-ahead bound with the full
-// approach; across both boards' logs every planned line ran once. One line per batch, so
-// the bound is exact.
+// approach; across both boards' logs every planned line ran once. Batches of the default 32
+// lines: the bound follows each line number as it is written, not the batch.
 TEST_F(ServeRecovery, BoardResetTooHomeThenResume) {
   const auto first_log = scratch.path() / "board1.log";
   const auto second_log = scratch.path() / "board2.log";
   std::unique_ptr<ChildProcess> board = start_board(first_log);
-  print_and_kill({"--chunk-lines", "1"});
+  print_and_kill({});
   // The board drains what it received, then reboots: a new board on the same link.
   std::uintmax_t size = 0;
   for (int stable = 0; stable < 10;) {
@@ -226,7 +226,7 @@ TEST_F(ServeRecovery, BoardResetTooHomeThenResume) {
   board = start_board(second_log);
   {
     Daemon second;
-    start_daemon(second, {"--chunk-lines", "1"});
+    start_daemon(second);
     json recovered;
     ASSERT_TRUE(wait_until(second, [&](const json& s) {
       recovered = s["recovered"];

@@ -79,8 +79,7 @@ void add_operator_commands(CLI::App& app, int& status) {
       ->check(CLI::PositiveNumber);
   serve
       ->add_option("--chunk-lines", o->chunk_lines,
-                   "Job lines per batch (32): a pause waits for one; after a board reset at "
-                   "most one batch is uncertain")
+                   "Job lines per batch (32): a pause waits for the batch in flight")
       ->check(CLI::Range(1, 4096));
   serve->add_flag("--trace", o->trace, "Log every line to and from the board");
   serve->add_option("--tcp", o->tcp,
