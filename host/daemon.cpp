@@ -1,7 +1,9 @@
 #include "host/daemon.hpp"
 
+#include <fcntl.h>
 #include <fmt/format.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
@@ -36,6 +38,7 @@
 #include "host/api.hpp"
 #include "host/api_token.hpp"
 #include "host/board_port.hpp"
+#include "host/job_validation.hpp"
 #include "host/journal.hpp"
 #include "host/line_queue.hpp"
 #include "host/machine_position.hpp"
@@ -143,13 +146,11 @@ class TimeMarks final : public planner::MoveSink {
 // not plan, or when `stop` says so between layers (then `errors` stays empty).
 bool plan_pass(const profile::MachineProfile& profile, const std::filesystem::path& job_path,
                std::ostream& out, const std::function<bool()>& stop,
-               std::vector<Diagnostic>& errors, std::size_t* layer_count = nullptr,
-               double* planned_total_s = nullptr) {
+               std::vector<Diagnostic>& errors) {
   PlanRequest request;
   request.job = job_path;
   std::unique_ptr<planner::JobSource> job = open_job(profile, request, errors);
   if (!job) return false;
-  if (layer_count) *layer_count = job->layer_count();
   planner::GcodeWriter writer(profile, out);
   TimeMarks marks(writer, out);
   planner::TrajectoryTiming timing(profile, marks);
@@ -165,40 +166,39 @@ bool plan_pass(const profile::MachineProfile& profile, const std::filesystem::pa
   timing.finish();
   writer.end();
   out.flush();
-  if (planned_total_s) *planned_total_s = marks.time_s();
   return true;
 }
 
-// The planning thread. First the whole job is planned into nothing, so that a job that
-// breaks a limit in its last layer is refused before the board hears a line of it; then it
-// is planned again (deterministically the same) layer by layer into the queue, which holds
-// only a window.
+// The planning thread. Unless the job's record says it validated (job_validation.hpp), the
+// whole job is first planned into a sink that only sums time, so that a job that breaks a
+// limit in its last layer is refused before the board hears a line of it (the result is
+// kept through `keep`); then it is planned (deterministically the same) layer by layer into
+// the queue, which holds only a window.
 void plan_into(const profile::MachineProfile& profile, std::filesystem::path job_path,
-               LineQueue& queue, std::atomic<std::size_t>& layers,
-               std::atomic<double>& planned_total_s) {
-  const auto failed = [&queue](const std::vector<Diagnostic>& errors) {
-    std::string text = format_diagnostics(errors);
-    while (!text.empty() && text.back() == '\n') text.pop_back();
-    queue.close(text);
-  };
-  std::vector<Diagnostic> errors;
-  std::size_t count = 0;
-  double total_s = 0.0;
-  std::ostream nowhere(nullptr);  // discards: only whether it plans matters here
-  if (!plan_pass(
-          profile, job_path, nowhere, [&queue] { return queue.cancelled(); }, errors, &count,
-          &total_s)) {
-    if (!errors.empty()) failed(errors);
-    return;
+               LineQueue& queue, std::optional<ValidationRecord> validated,
+               const std::function<void(ValidationRecord)>& keep,
+               const std::function<void(const ValidationRecord&)>& known) {
+  if (!validated) {
+    validated = validate_job(profile, job_path, [&queue] { return queue.cancelled(); });
+    if (!validated) return;  // cancelled
+    keep(*validated);
+    if (!validated->valid) {
+      queue.close(validated->diagnostics);
+      return;
+    }
   }
   // Known before the first line is queued: progress has its layer count and total time.
-  layers = count;
-  planned_total_s = total_s;
+  known(*validated);
   QueueLineBuf buffer(queue);
   std::ostream out(&buffer);
+  std::vector<Diagnostic> errors;
   if (!plan_pass(
           profile, job_path, out, [&buffer] { return buffer.cancelled(); }, errors)) {
-    if (!errors.empty()) failed(errors);
+    if (!errors.empty()) {
+      std::string text = format_diagnostics(errors);
+      while (!text.empty() && text.back() == '\n') text.pop_back();
+      queue.close(text);
+    }
     return;
   }
   queue.close();
@@ -290,10 +290,28 @@ struct Daemon::Impl {
     std::thread worker;
     std::atomic<std::size_t> layers{0};
     std::atomic<double> planned_total_s{0.0};  // set once the whole job validated
-    double planned_time_s = 0.0;               // planned time of the lines sent
+    std::atomic<bool> validated{false};        // layers and planned_total_s are known
+    // Heating (HeaterModel): the first M109's target, the estimate of the later ones, how
+    // many M109s the job has (its tool changes) and how many the board has finished.
+    std::atomic<double> first_target_c{0.0};
+    std::atomic<double> later_heating_s{0.0};
+    std::atomic<std::uint64_t> heat_ups{0};
+    std::uint64_t heat_ups_done = 0;
+    std::optional<double> heating_started;  // board time the chunk with the first M109 began
+    double first_heating_estimate_s = 0.0;  // for that M109, from the temperature then
+    std::optional<double> heating_total_s;  // the whole job's, fixed at its first status
+    bool prevalidated = false;              // by its record: no validation pass at start
+    double planned_time_s = 0.0;            // planned time of the lines sent
     std::uint64_t lines_sent = 0;
     std::uint64_t lines_acknowledged = 0;
     std::uint64_t lines_hash = fnv1a("");
+    // Written to the journal before each batch goes out (write-ahead): the commands that may
+    // have reached the board once the batch in flight is counted, and their hash.
+    std::uint64_t sent_bound = 0;
+    std::uint64_t sent_hash = fnv1a("");
+    // A recovered job whose board reset: once the skipped lines check out, the full approach
+    // (modes, tool, heat, lift, over, descend, prime) from wherever homing left the head.
+    bool approach_after_skip = false;
     std::uint64_t layer = 0;
     bool layer_seen = false;
     std::string feature;
@@ -347,6 +365,10 @@ struct Daemon::Impl {
   AxesPosition connected_at;            // the board's M114 answer when it connected
   std::vector<std::string> board_errors;
   std::optional<std::string> board_halted;  // the board's own word that it halted (M112, kill)
+  bool board_booted = false;                // Marlin's `start` banner seen since the port opened
+  // A journal was found and the board has no memory of the job: it reset (the banner, or it
+  // reports the power-on origin where the journal's position is not). Resume needs homing.
+  bool position_lost = false;
   bool feeding_scheduled = false;
 
   // The virtual serial port.
@@ -363,6 +385,14 @@ struct Daemon::Impl {
   std::list<std::shared_ptr<Connection>> connections;
   asio::steady_timer tick;
   double last_journal_wall = 0.0;
+  double last_scan_wall = -1e9;
+
+  // Jobs validated before print.start (job_validation.hpp), in STATE_DIR/validated.json.
+  // Both made at start(), once the state directory is known.
+  std::unique_ptr<ValidationStore> store;
+  std::unique_ptr<JobValidator> validator;
+  // job.validate requests waiting for their job's validation, by job name.
+  std::map<std::string, std::vector<std::function<void(const ValidationRecord*)>>> validate_waiters;
 
   // ---- state --------------------------------------------------------------------------------
   double now() const { return clock ? clock->now() : 0.0; }
@@ -374,6 +404,30 @@ struct Daemon::Impl {
     push_status();  // subscribers see every state, however short
     (void)from;
     return true;
+  }
+
+  // What the job's M109s still wait for (HeaterModel): the first from the temperature the
+  // board reported (less the board time since it began), the later ones from the record's
+  // estimate, in proportion to those not finished yet. The first call fixes the job's total.
+  double heating_remaining_s(Job& j) const {
+    const HeaterModel heater;
+    const std::uint64_t n = j.heat_ups.load();
+    if (n == 0) return 0.0;
+    double first = 0.0;
+    if (j.heat_ups_done == 0) {
+      first = j.heating_started
+                  ? std::max(0.0, j.first_heating_estimate_s - (now() - *j.heating_started))
+                  : heater.seconds(measured[0].value_or(heater.ambient_c), j.first_target_c);
+    }
+    const std::uint64_t later_total = n - 1;
+    const std::uint64_t later_done =
+        std::min(later_total, j.heat_ups_done > 1 ? j.heat_ups_done - 1 : 0);
+    const double later = later_total == 0 ? 0.0
+                                          : j.later_heating_s.load() *
+                                                static_cast<double>(later_total - later_done) /
+                                                static_cast<double>(later_total);
+    if (!j.heating_total_s) j.heating_total_s = first + later;
+    return first + later;
   }
 
   json status() const {
@@ -416,9 +470,12 @@ struct Daemon::Impl {
                 {"layers", layers},
                 {"feature", job->feature},
                 {"tool", tracker.tool()},
-                {"planning", planned                           ? "done"
-                             : job->planned_total_s.load() > 0 ? "running"
-                                                               : "validating"},
+                {"planning", planned                 ? "done"
+                             : job->validated.load() ? "running"
+                                                     : "validating"},
+                {"validation", job->prevalidated       ? "pre-validated"
+                               : job->validated.load() ? "validated at start"
+                                                       : "validating"},
                 {"parked", job->parked}};
       if (layers > 0) {
         const double fraction =
@@ -427,11 +484,18 @@ struct Daemon::Impl {
       }
       j["planned_time_s"] = job->planned_time_s;
       const double total = job->planned_total_s.load();
-      if (total > 0) {
-        // Once validated, the trajectory's own time says how far along and how long to go.
+      if (job->validated.load() && total > 0) {
+        // Once validated, the trajectory's own time and the heating estimate say how far
+        // along and how long to go.
+        const double heating = heating_remaining_s(*job);
+        const double heating_total = job->heating_total_s.value_or(heating);
+        const double motion_left = std::max(0.0, total - job->planned_time_s);
         j["planned_total_s"] = total;
-        j["percent"] = 100.0 * std::min(1.0, job->planned_time_s / total);
-        j["eta_s"] = std::max(0.0, total - job->planned_time_s);
+        j["heating_s"] = heating;
+        j["heating_total_s"] = heating_total;
+        const double done = job->planned_time_s + std::max(0.0, heating_total - heating);
+        j["percent"] = 100.0 * std::min(1.0, done / (total + heating_total));
+        j["eta_s"] = motion_left + heating;
       } else if (layers > 0) {
         j["percent"] = j["percent_by_layer"];
       }
@@ -441,8 +505,11 @@ struct Daemon::Impl {
     }
     if (recovered) {
       out["recovered"] = {{"job", recovered->job},
-                          {"resumes_after_line", recovered->lines_acknowledged},
-                          {"layer", recovered->layer + 1}};
+                          {"resumes_after_line",
+                           position_lost ? recovered->lines_sent : recovered->lines_acknowledged},
+                          {"layer", recovered->layer + 1},
+                          {"position_lost", position_lost},
+                          {"needs_homing", position_lost && !tracker.homed()}};
     } else {
       out["recovered"] = nullptr;
     }
@@ -452,6 +519,7 @@ struct Daemon::Impl {
   // ---- the board link -----------------------------------------------------------------------
   bool open_board(std::string& error) {
     board_halted.reset();
+    board_booted = false;
     if (port) {
       port->shut_down();
       retired.push_back(std::shared_ptr<BoardPort>(std::move(port)));
@@ -482,12 +550,71 @@ struct Daemon::Impl {
       port = std::make_unique<BoardPort>(*serial);
     }
     port->start([this](std::string_view line) { on_board_line(line); }, [this] { on_link_lost(); });
+    port->before_write([this](std::string_view bytes) { before_board_write(bytes); });
     return true;
+  }
+
+  // Write-ahead: before a job line goes to the board, the journal says it may have (no fsync:
+  // a process crash keeps it; the periodic synced write covers a power loss). Job command i
+  // of a batch is line N(i+1): line 0 is the streamer's M110; a resent line raises nothing.
+  void before_board_write(std::string_view bytes) {
+    if (!job || !current || !current->job_chunk) return;
+    std::uint64_t highest = 0;
+    for (std::size_t at = 0; at < bytes.size();) {
+      const std::size_t end = std::min(bytes.find('\n', at), bytes.size());
+      const std::string_view line = bytes.substr(at, end - at);
+      at = end + 1;
+      if (line.empty() || line[0] != 'N') continue;
+      std::uint64_t n = 0;
+      for (std::size_t k = 1; k < line.size() && line[k] >= '0' && line[k] <= '9'; ++k) {
+        n = n * 10 + static_cast<std::uint64_t>(line[k] - '0');
+      }
+      highest = std::max(highest, n);
+    }
+    const std::uint64_t written = std::min<std::uint64_t>(highest, current_commands.size());
+    const std::uint64_t bound = job->lines_acknowledged + written;
+    if (bound <= job->sent_bound) return;
+    for (std::uint64_t i = job->sent_bound - job->lines_acknowledged; i < written; ++i) {
+      job->sent_hash = fnv1a(current_commands[i] + "\n", job->sent_hash);
+    }
+    job->sent_bound = bound;
+    write_sent_bound();
+  }
+
+  // The write-ahead bound in a file of its own, one fixed-size record rewritten in place by a
+  // single pwrite (a process crash cannot tear it; a checksum catches anything else): a
+  // syscall per line, where rewriting journal.json per line cost the loop 80 % of its lines.
+  std::filesystem::path sent_path() const { return options.state_dir / "journal.sent"; }
+  int sent_fd = -1;
+  void write_sent_bound() {
+    if (sent_fd < 0) {
+      sent_fd = ::open(sent_path().c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0640);
+      if (sent_fd < 0) return;
+    }
+    const std::string fields = fmt::format("{:020} {:020}", job->sent_bound, job->sent_hash);
+    const std::string record = fmt::format("{} {:016x}\n", fields, fnv1a(fields));
+    if (::pwrite(sent_fd, record.data(), record.size(), 0) != static_cast<ssize_t>(record.size())) {
+      ::close(sent_fd);
+      sent_fd = -1;
+    }
+  }
+  // The record, when it is whole: (lines sent, their hash).
+  std::optional<std::pair<std::uint64_t, std::uint64_t>> read_sent_bound() const {
+    std::string text;
+    if (!read_text_file(sent_path(), text) || text.size() < 59) return std::nullopt;
+    const std::string fields = text.substr(0, 41);
+    if (fmt::format("{:016x}", fnv1a(fields)) != text.substr(42, 16)) return std::nullopt;
+    return std::pair{std::strtoull(fields.c_str(), nullptr, 10),
+                     std::strtoull(fields.c_str() + 21, nullptr, 10)};
   }
 
   void on_board_line(std::string_view line) {
     if (current) current_output.emplace_back(line);
     tracker.take_m114(line);
+    if (line == "start") {
+      board_booted = true;
+      if (recovered && !position_lost) note_position_lost("its boot banner (`start`)");
+    }
     if (line.rfind("Error:", 0) == 0 && drivers::parse_marlin_reply(line).halted) {
       board_halted = std::string(line);
     }
@@ -537,6 +664,17 @@ struct Daemon::Impl {
     hello.done = [this](const drivers::LineStreamer& s, std::vector<std::string>) {
       if (s.state() == drivers::StreamState::done) {
         connected_at = tracker.position();
+        if (recovered && !position_lost) {
+          const auto at_origin = [](const std::array<double, 5>& p, double e) {
+            return std::all_of(p.begin(), p.end(), [](double v) { return v == 0.0; }) && e == 0.0;
+          };
+          if (board_booted) {
+            note_position_lost("its boot banner (`start`)");
+          } else if (at_origin(connected_at.joints, connected_at.e) &&
+                     !at_origin(recovered->position, recovered->e)) {
+            note_position_lost("M114 at the power-on origin, not where the journal left it");
+          }
+        }
         event(PrinterEvent::connected, "the board answered");
       } else {
         event(PrinterEvent::fault, "no answer from the board: " + s.failure());
@@ -696,6 +834,18 @@ struct Daemon::Impl {
               drop_job();
               return;
             }
+            if (job->approach_after_skip) {
+              job->approach_after_skip = false;
+              log << fmt::format(
+                         "serve: the board ran the first {} lines before it reset; approaching "
+                         "from home and continuing with line {}",
+                         job->lines_acknowledged, job->lines_acknowledged + 1)
+                  << std::endl;
+              job->carry.assign(std::make_move_iterator(raw.begin() + (&line - raw.data()) + 1),
+                                std::make_move_iterator(raw.end()));
+              recovery_approach(/*board_reset=*/true);
+              return;
+            }
             continue;
           }
         } else if (!same_position(tracker.position(), *job->board_at)) {
@@ -733,6 +883,15 @@ struct Daemon::Impl {
       return;
     }
     job->lines_sent += commands.size();
+    job->sent_bound = job->lines_acknowledged;  // raised by before_board_write()
+    if (job->heat_ups_done == 0 && !job->heating_started &&
+        std::any_of(commands.begin(), commands.end(),
+                    [](const std::string& c) { return c.rfind("M109", 0) == 0; })) {
+      job->heating_started = now();
+      job->first_heating_estimate_s =
+          HeaterModel{}.seconds(measured[0].value_or(HeaterModel{}.ambient_c), job->first_target_c);
+    }
+    job->sent_hash = job->lines_hash;
     Op op;
     op.label = "job";
     op.job_chunk = true;
@@ -742,6 +901,7 @@ struct Daemon::Impl {
       const std::size_t taken = std::min(s.confirmed_lines(), current_commands.size());
       for (std::size_t i = 0; i < taken; ++i) {
         job->lines_hash = fnv1a(current_commands[i] + "\n", job->lines_hash);
+        if (current_commands[i].rfind("M109", 0) == 0) ++job->heat_ups_done;
       }
       job->lines_acknowledged += taken;
       maybe_write_journal();
@@ -756,12 +916,33 @@ struct Daemon::Impl {
     return std::abs(a.e - b.e) <= 2e-3;
   }
 
+  void note_position_lost(const std::string& how) {
+    position_lost = true;
+    log << fmt::format(
+               "serve: the board reset since the journal was written ({}): its position, modes "
+               "and heaters are lost. Home it (`trunnion home`); `trunnion resume` then "
+               "continues after line {}, approaching from home, reheating and priming",
+               how, recovered->lines_sent)
+        << std::endl;
+    push_status();
+  }
+
   // After a crash: lift, rotate, descend over the point the board stopped at; reheat; prime.
-  void recovery_approach() {
+  // After a board reset too (`board_reset`): first the modes, tool and heaters it forgot.
+  void recovery_approach(bool board_reset = false) {
     Op approach;
     approach.label = "recover";
-    approach.make = [this] {
+    approach.make = [this, board_reset] {
       std::vector<std::string> c;
+      if (board_reset) {
+        c.push_back("G21");
+        c.push_back("G94");  // the approach's feeds are per minute; G93 again below
+        // A board boots with T0 active.
+        if (tracker.tool() != 0) c.push_back(fmt::format("T{}", tracker.tool()));
+        if (tracker.bed_target() > 0) {
+          c.push_back(fmt::format("M190 S{}", planner::format_number(tracker.bed_target(), 1)));
+        }
+      }
       const auto targets = tracker.hotend_targets();
       for (int t = 0; t < 2; ++t) {
         if (targets[static_cast<std::size_t>(t)] > 0) {
@@ -774,11 +955,17 @@ struct Daemon::Impl {
       const double lifted = std::min(tracker.position().joints[2] + options.park_lift_mm,
                                      std::isfinite(z_max) ? z_max : 1e9);
       c.push_back("G90");
-      c.push_back(fmt::format("G1 Z{} F600", planner::format_number(lifted, 3)));
+      // From home (a reset board) the head may be far above: there at travel speed.
+      const double lift_feed = board_reset ? 60.0 * std::min(profile.feeds.travel_mm_s,
+                                                             profile.limits.joint[2].max_velocity)
+                                           : 600.0;
+      c.push_back(fmt::format("G1 Z{} F{}", planner::format_number(lifted, 3),
+                              planner::format_number(lift_feed, 0)));
       for (std::string& u :
            unpark_commands(profile, tracker, options.park_retract_mm, options.park_lift_mm)) {
         c.push_back(std::move(u));
       }
+      if (board_reset && profile.board.dialect != profile::Dialect::marlin) c.push_back("G93");
       return c;
     };
     ops.push_front(std::move(approach));
@@ -799,15 +986,18 @@ struct Daemon::Impl {
     if (wall_seconds() - last_journal_wall >= options.journal_interval_s) write_journal();
   }
 
-  void write_journal() {
+  void write_journal(bool sync = true) {
     if (!job) return;
-    last_journal_wall = wall_seconds();
+    if (sync) last_journal_wall = wall_seconds();
     JobJournal j;
     j.job = job->path.string();
     j.profile_hash = profile_hash;
     j.lines_hash = job->lines_hash;
     j.lines_acknowledged = job->lines_acknowledged;
     j.lines_executed = job->lines_acknowledged;
+    const bool ahead = job->sent_bound > job->lines_acknowledged;
+    j.lines_sent = ahead ? job->sent_bound : job->lines_acknowledged;
+    j.sent_hash = ahead ? job->sent_hash : job->lines_hash;
     const GcodePositionTracker& at = parked_at ? *parked_at : tracker;
     j.position = at.position().joints;
     j.e = at.position().e;
@@ -818,7 +1008,7 @@ struct Daemon::Impl {
     j.state = std::string(state_name(machine.state()));
     j.layer = job->layer;
     std::string error;
-    if (!write_file_atomically(journal_path(), encode_journal(j), error)) {
+    if (!write_file_atomically(journal_path(), encode_journal(j), error, sync)) {
       log << "serve: journal: " << error << std::endl;
     }
   }
@@ -826,6 +1016,9 @@ struct Daemon::Impl {
   void remove_journal() {
     std::error_code ec;
     std::filesystem::remove(journal_path(), ec);
+    if (sent_fd >= 0) ::close(sent_fd);
+    sent_fd = -1;
+    std::filesystem::remove(sent_path(), ec);
   }
 
   void load_journal() {
@@ -842,12 +1035,82 @@ struct Daemon::Impl {
           << std::endl;
       return;
     }
+    // The write-ahead record is newer than the journal's own copy when the job got further.
+    if (const auto sent = read_sent_bound(); sent && sent->first > j->lines_sent) {
+      j->lines_sent = sent->first;
+      j->sent_hash = sent->second;
+    }
     recovered = j;
     log << fmt::format(
                "serve: found the journal of {}: {} lines acknowledged (layer {}); `trunnion "
                "resume` continues after line {}",
                j->job, j->lines_acknowledged, j->layer + 1, j->lines_acknowledged)
         << std::endl;
+  }
+
+  // ---- validated jobs -----------------------------------------------------------------------
+  static json validation_json(const JobValidator::JobState& v) {
+    json out = {{"validation", v.state}};
+    if (v.content_hash) out["content_hash"] = fmt::format("{:016x}", *v.content_hash);
+    if (v.record) {
+      out["valid"] = v.record->valid;
+      if (v.record->valid) {
+        out["planned_total_s"] = v.record->planned_total_s;
+        out["layers"] = v.record->layers;
+        out["moves"] = v.record->moves;
+        out["tool_changes"] = v.record->tool_changes;
+      } else {
+        out["diagnostics"] = v.record->diagnostics;
+      }
+      out["validation_s"] = v.record->validation_s;
+    }
+    return out;
+  }
+
+  void start_validator() {
+    store = std::make_unique<ValidationStore>(options.state_dir / "validated.json");
+    std::string error;
+    if (!store->load(error)) log << "serve: " << error << "; starting a new one" << std::endl;
+    validator = std::make_unique<JobValidator>(
+        profile, profile_hash, *store,
+        [this](const std::string& name) { asio::post(io, [this, name] { on_validated(name); }); });
+  }
+
+  void on_validated(const std::string& name) {
+    if (!validator) return;
+    const std::filesystem::path path = options.jobs_dir / name;
+    const JobValidator::JobState v = validator->state_of(name, path);
+    if (v.record && v.record->valid) {
+      log << fmt::format(
+                 "serve: validated {}: plans, {:.1f} s planned, {} layers ({:.2f} s to check)",
+                 name, v.record->planned_total_s, v.record->layers, v.record->validation_s)
+          << std::endl;
+    } else if (v.record) {
+      log << "serve: validated " << name << ": does not plan: " << v.record->diagnostics
+          << std::endl;
+    }
+    const auto waiting = validate_waiters.find(name);
+    if (waiting == validate_waiters.end() || v.state == "queued" || v.state == "validating") {
+      return;  // asked again meanwhile: the waiters hear after that one
+    }
+    auto waiters = std::move(waiting->second);
+    validate_waiters.erase(waiting);
+    for (const auto& w : waiters) w(v.record ? &*v.record : nullptr);
+  }
+
+  // The jobs directory, every options.job_scan_s: a job added or changed is validated.
+  void scan_jobs() {
+    if (!validator || options.job_scan_s <= 0) return;
+    if (wall_seconds() - last_scan_wall < options.job_scan_s) return;
+    last_scan_wall = wall_seconds();
+    std::error_code ec;
+    for (const auto& entry : std::filesystem::directory_iterator(options.jobs_dir, ec)) {
+      const std::string name = entry.path().filename().string();
+      if (name.empty() || name[0] == '.') continue;
+      if (validator->state_of(name, entry.path()).state == "unvalidated") {
+        validator->request(name, entry.path());
+      }
+    }
   }
 
   // ---- API dispatch -------------------------------------------------------------------------
@@ -929,14 +1192,57 @@ struct Daemon::Impl {
       json jobs = json::array();
       std::error_code ec;
       for (const auto& entry : std::filesystem::directory_iterator(options.jobs_dir, ec)) {
-        jobs.push_back(
-            {{"name", entry.path().filename().string()}, {"directory", entry.is_directory()}});
+        const std::string name = entry.path().filename().string();
+        json listed = {{"name", name}, {"directory", entry.is_directory()}};
+        // Listed is asked for: a job without a record for what it holds now is queued.
+        JobValidator::JobState v = validator->state_of(name, entry.path());
+        if (v.state == "unvalidated") {
+          validator->request(name, entry.path());
+          v = validator->state_of(name, entry.path());
+        }
+        listed.update(validation_json(v));
+        jobs.push_back(std::move(listed));
       }
       if (ec) {
         reply(api_error(r.id, ApiError::failed, options.jobs_dir.string() + ": " + ec.message()));
         return;
       }
       reply(api_result(r.id, {{"jobs_dir", options.jobs_dir.string()}, {"jobs", jobs}}));
+    } else if (m == "job.validate") {
+      // Answers once the job's record for what it holds now is known: at once when it is.
+      std::string error;
+      const std::optional<std::filesystem::path> path =
+          job_path_inside(options.jobs_dir, r.params["job"].get<std::string>(), error);
+      if (!path) {
+        reply(api_error(r.id, ApiError::refused, "job.validate: " + error));
+        return;
+      }
+      if (!std::filesystem::exists(*path)) {
+        reply(api_error(r.id, ApiError::invalid_params,
+                        "job.validate: " + path->string() + ": no such job"));
+        return;
+      }
+      const std::string name = path->lexically_relative(options.jobs_dir).generic_string();
+      const auto answer = [this, id = r.id, reply, name, p = *path](const ValidationRecord*) {
+        JobValidator::JobState v = validator->state_of(name, p);
+        if (!v.record) {
+          // Not readable, or changed again while it was validated: say what is known.
+          reply(api_error(id, ApiError::failed,
+                          "job.validate: " + p.string() + ": " + v.state +
+                              " (the job changed while it was validated, or cannot be read)"));
+          return;
+        }
+        json result = {{"job", name}};
+        result.update(validation_json(v));
+        reply(api_result(id, result));
+      };
+      const JobValidator::JobState now = validator->state_of(name, *path);
+      if (now.record) {
+        answer(&*now.record);
+        return;
+      }
+      validate_waiters[name].push_back(answer);
+      validator->request(name, *path);
     } else if (m == "gcode.script") {
       if (!may_move()) {
         reply(refuse(r, "wait for the job to end or pause it"));
@@ -1096,8 +1402,34 @@ struct Daemon::Impl {
                       "print.start: " + path->string() + ": no such job"));
       return;
     }
+    // A job whose record says it does not plan is refused as it is, before the board hears
+    // anything; one without a record is validated first (status: planning "validating").
+    const Lookup lookup = validation_of(*path);
+    if (lookup.record && !lookup.record->valid) {
+      reply(api_error(
+          r.id, ApiError::refused,
+          "print.start: " + path->string() + " does not plan: " + lookup.record->diagnostics));
+      return;
+    }
     begin_job(*path, 0);
-    reply(api_result(r.id, {{"job", path->string()}, {"state", state_name(machine.state())}}));
+    reply(api_result(r.id,
+                     {{"job", path->string()},
+                      {"state", state_name(machine.state())},
+                      {"validation", job && job->prevalidated ? "pre-validated" : "validating"}}));
+  }
+
+  // The job's record, by the hash of what the job holds now.
+  struct Lookup {
+    std::optional<std::uint64_t> content_hash;
+    std::optional<ValidationRecord> record;
+    std::string error;
+  };
+  Lookup validation_of(const std::filesystem::path& path) {
+    Lookup l;
+    if (!validator) return l;
+    l.content_hash = validator->content_hash(path, l.error);
+    if (l.content_hash) l.record = store->find(*l.content_hash, profile_hash);
+    return l;
   }
 
   void begin_job(const std::filesystem::path& path, std::uint64_t skip,
@@ -1109,12 +1441,52 @@ struct Daemon::Impl {
     job->skip_lines = skip;
     job->board_at = board_at;
     job->expected_hash = expected_hash;
+    // A resumed job's journal keeps its bound until the skipped lines are counted again.
+    job->sent_bound = skip;
+    if (expected_hash) job->sent_hash = *expected_hash;
     job->started_wall = wall_seconds();
     job->queue = std::make_unique<LineQueue>(options.queue_lines);
     Job* j = job.get();
-    j->worker = std::thread(
-        [this, j] { plan_into(profile, j->path, *j->queue, j->layers, j->planned_total_s); });
+    const Lookup lookup = validation_of(path);
+    std::optional<ValidationRecord> record = lookup.record;
+    if (record && !record->valid) record.reset();  // start_print refuses those; resume retries
+    j->prevalidated = record.has_value();
+    const auto known = [j](const ValidationRecord& r) {
+      j->layers = r.layers;
+      j->planned_total_s = r.planned_total_s;
+      j->first_target_c = r.first_target_c;
+      j->later_heating_s = r.later_heating_s;
+      j->heat_ups = r.tool_changes;
+      j->validated = true;
+    };
+    if (record) {
+      known(*record);
+      log << fmt::format(
+                 "serve: {} validated before (planned {:.1f} s, {} layers): streaming at once",
+                 path.string(), record->planned_total_s, record->layers)
+          << std::endl;
+    }
+    j->worker = std::thread([this, j, record, known, hash = lookup.content_hash] {
+      plan_into(
+          profile, j->path, *j->queue, record,
+          [this, j, hash](ValidationRecord r) {
+            if (!hash) return;
+            r.job = j->path.filename().string();
+            r.content_hash = *hash;
+            r.profile_hash = profile_hash;
+            std::string error;
+            if (!store->put(r, error)) {
+              asio::post(io, [this, error] { log << "serve: " << error << std::endl; });
+            }
+          },
+          known);
+    });
     event(PrinterEvent::start_print, path.string());
+    // A write-ahead record left by another job's crash is not this job's.
+    if (sent_fd >= 0) ::close(sent_fd);
+    sent_fd = -1;
+    std::error_code ignored;
+    std::filesystem::remove(sent_path(), ignored);
     write_journal();
     run_next();
   }
@@ -1124,6 +1496,28 @@ struct Daemon::Impl {
       // After a crash: the board kept what it took; continue after the journal's line, from
       // where the board says it is.
       const JobJournal j = *recovered;
+      if (position_lost) {
+        // The board ran everything it received before it reset (it outlived the host): the
+        // journal's write-ahead bound. It must know where it is before anything moves.
+        if (!tracker.homed()) {
+          reply(refuse(r,
+                       "the board reset and lost its position: home it first (`trunnion "
+                       "home`), then resume"));
+          return;
+        }
+        log << fmt::format("serve: resuming {} after line {} (layer {}) on a board that reset",
+                           j.job, j.lines_sent, j.layer + 1)
+            << std::endl;
+        tracker = GcodePositionTracker(profile::tilt_letter(profile));
+        position_lost = false;
+        begin_job(j.job, j.lines_sent, std::nullopt,
+                  j.lines_sent > 0 ? std::optional(j.sent_hash) : std::nullopt);
+        if (job && j.lines_sent > 0) job->approach_after_skip = true;
+        reply(api_result(r.id, {{"state", state_name(machine.state())},
+                                {"resumes_after_line", j.lines_sent},
+                                {"board_reset", true}}));
+        return;
+      }
       log << fmt::format("serve: resuming {} after line {} (layer {})", j.job, j.lines_acknowledged,
                          j.layer + 1)
           << std::endl;
@@ -1474,6 +1868,7 @@ struct Daemon::Impl {
     tick.async_wait([this](const boost::system::error_code& ec) {
       if (ec) return;
       push_status();
+      scan_jobs();
       if (job && wall_seconds() - last_journal_wall >= options.journal_interval_s) {
         write_journal();
       }
@@ -1500,6 +1895,7 @@ Daemon::Daemon(asio::io_context& io, profile::MachineProfile profile, DaemonOpti
 
 Daemon::~Daemon() {
   impl_->drop_job();
+  if (impl_->sent_fd >= 0) ::close(impl_->sent_fd);
   std::error_code ec;
   if (impl_->acceptor.is_open()) std::filesystem::remove(impl_->options.socket_path, ec);
 }
@@ -1522,6 +1918,7 @@ bool Daemon::start() {
     impl_->log << "serve: " << error << std::endl;
     return false;
   }
+  impl_->start_validator();
   impl_->load_journal();
   impl_->connect();
   impl_->on_tick();
@@ -1537,6 +1934,7 @@ void Daemon::stop() {
   impl_->connections.clear();
   impl_->abandon_session();
   impl_->drop_job();
+  impl_->validator.reset();  // waits at most for the layer being validated
   if (impl_->port) impl_->port->close();
   std::error_code ec;
   if (impl_->vpty) {

@@ -26,6 +26,7 @@ struct OperatorOptions {
   bool watch = false;
   bool trace = false;
   double journal_interval = 0.5;
+  std::size_t chunk_lines = 32;
   double sim_speed = 1.0, distance = 0.0, speed = 0.0, celsius = 0.0;
   bool wait = false;
   bool resume = false;
@@ -76,6 +77,10 @@ void add_operator_commands(CLI::App& app, int& status) {
       ->add_option("--journal-interval", o->journal_interval,
                    "Seconds between journal syncs while printing (0.5)")
       ->check(CLI::PositiveNumber);
+  serve
+      ->add_option("--chunk-lines", o->chunk_lines,
+                   "Job lines per batch (32): a pause waits for the batch in flight")
+      ->check(CLI::Range(1, 4096));
   serve->add_flag("--trace", o->trace, "Log every line to and from the board");
   serve->add_option("--tcp", o->tcp,
                     "Also listen on TCP at [ADDRESS:]PORT (127.0.0.1 unless an address is "
@@ -97,6 +102,7 @@ void add_operator_commands(CLI::App& app, int& status) {
     options.sim_speed = o->sim_speed;
     options.trace = o->trace;
     options.journal_interval_s = o->journal_interval;
+    options.chunk_lines = o->chunk_lines;
     if (!o->port.empty()) options.port = o->port;
     if (o->baud) options.baud = o->baud;
     options.socket_path = o->socket;
@@ -156,6 +162,19 @@ void add_operator_commands(CLI::App& app, int& status) {
     std::signal(SIGINT, [](int) { interrupts.fetch_add(1); });
     status = trunnion::host::print_standalone(*loaded.profile, request, std::cout, std::cerr);
   });
+
+  CLI::App* jobs = app.add_subcommand(
+      "jobs", "The daemon's jobs directory, each job's validation (valid, planned time, errors)");
+  socket_option(jobs);
+  client(jobs, "job.list", {});
+
+  CLI::App* validate = app.add_subcommand(
+      "validate",
+      "Plan a job of the daemon's jobs directory completely, keep the result, so "
+      "that print starts it at once");
+  socket_option(validate);
+  validate->add_option("job", o->job, "Job, relative to the daemon's jobs directory")->required();
+  client(validate, "job.validate", [o] { return nlohmann::json{{"job", o->job}}; });
 
   for (const auto& [name, method, help] :
        {std::tuple{"pause", "print.pause", "Pause the job: park (retract, lift)"},
