@@ -101,6 +101,18 @@ class ServeRecovery : public ::testing::Test {
     return false;
   }
 
+  // The restarted daemon's `recovered` status once it is idle (null when it never gets there).
+  json recovery_once_idle(Daemon& d) {
+    json recovered;
+    if (!wait_until(d, [&](const json& s) {
+          recovered = s["recovered"];
+          return s["state"] == "idle";
+        })) {
+      return json();
+    }
+    return recovered;
+  }
+
   // Starts the job and kills the daemon (-9) once the board acknowledged at least 40 lines;
   // the number it had acknowledged then.
   std::uint64_t print_and_kill(std::vector<std::string> extra) {
@@ -184,12 +196,8 @@ TEST_F(ServeRecovery, KillNineMidPrintThenResumePrintsEveryLineOnce) {
   {
     Daemon second;
     start_daemon(second, {"--journal-interval", "600"});
-    json recovered;
-    ASSERT_TRUE(wait_until(second, [&](const json& s) {
-      recovered = s["recovered"];
-      return s["state"] == "idle";
-    })) << error;
-    ASSERT_TRUE(recovered.is_object());
+    const json recovered = recovery_once_idle(second);
+    ASSERT_TRUE(recovered.is_object()) << error;
     EXPECT_FALSE(recovered["position_lost"].get<bool>());
     // At most what the board had acknowledged: the rest it is found from the board's M114.
     EXPECT_LE(recovered["resumes_after_line"].get<std::uint64_t>(), killed_after);
@@ -227,12 +235,8 @@ TEST_F(ServeRecovery, BoardResetTooHomeThenResume) {
   {
     Daemon second;
     start_daemon(second);
-    json recovered;
-    ASSERT_TRUE(wait_until(second, [&](const json& s) {
-      recovered = s["recovered"];
-      return s["state"] == "idle";
-    })) << error;
-    ASSERT_TRUE(recovered.is_object());
+    const json recovered = recovery_once_idle(second);
+    ASSERT_TRUE(recovered.is_object()) << error;
     EXPECT_TRUE(recovered["position_lost"].get<bool>()) << recovered.dump();
     EXPECT_TRUE(recovered["needs_homing"].get<bool>()) << recovered.dump();
     const std::optional<json> refused = second.client.call("print.resume", json::object(), error);
