@@ -39,7 +39,7 @@ struct Replay {
   double tilt_travel_deg = 0.0;
   double c_travel_deg = 0.0;
   std::size_t tool_changes = 0;
-  std::size_t longest_line = 0;
+  std::size_t longest_line = 0;              // of a command as sent: no comment
   std::vector<motion::ToolPose> print_ends;  // part frame, the active nozzle's tip
 };
 
@@ -54,7 +54,10 @@ Replay replay(const profile::MachineProfile& profile, const std::string& path) {
   int tool = -1;
   std::string line;
   while (std::getline(in, line)) {
-    r.longest_line = std::max(r.longest_line, line.size());
+    // What the streamer sends: the command without its comment (the header's comment names
+    // the job, as long as the job's directory name is).
+    r.longest_line = std::max(
+        r.longest_line, trim_whitespace(std::string_view(line).substr(0, line.find(';'))).size());
     if (line == "G93") inverse_time = true;
     if (line == "G94") inverse_time = false;
     if (line == "T0" || line == "T1") {
