@@ -219,16 +219,9 @@ std::string encode_validation_records(const std::deque<ValidationRecord>& record
 
 std::optional<std::deque<ValidationRecord>> decode_validation_records(std::string_view text,
                                                                       std::string& error) {
-  const nlohmann::json in = nlohmann::json::parse(text.begin(), text.end(), nullptr, false);
-  if (in.is_discarded() || !in.is_object()) {
-    error = "not a JSON object";
-    return std::nullopt;
-  }
-  const auto version = in.find("trunnion_validated");
-  if (version == in.end() || !version->is_number_integer() || *version != 1) {
-    error = "\"trunnion_validated\": expected version 1";
-    return std::nullopt;
-  }
+  const std::optional<nlohmann::json> parsed = parse_state_file(text, "trunnion_validated", error);
+  if (!parsed) return std::nullopt;
+  const nlohmann::json& in = *parsed;
   std::deque<ValidationRecord> records;
   try {
     for (const nlohmann::json& r : in.at("records")) {

@@ -41,17 +41,25 @@ std::string encode_journal(const JobJournal& j) {
   return out.dump() + "\n";
 }
 
-std::optional<JobJournal> decode_journal(std::string_view text, std::string& error) {
-  const nlohmann::json in = nlohmann::json::parse(text.begin(), text.end(), nullptr, false);
+std::optional<nlohmann::json> parse_state_file(std::string_view text, std::string_view version_key,
+                                               std::string& error) {
+  nlohmann::json in = nlohmann::json::parse(text.begin(), text.end(), nullptr, false);
   if (in.is_discarded() || !in.is_object()) {
     error = "not a JSON object";
     return std::nullopt;
   }
-  const auto version = in.find("trunnion_journal");
+  const auto version = in.find(version_key);
   if (version == in.end() || !version->is_number_integer() || *version != 1) {
-    error = "\"trunnion_journal\": expected version 1";
+    error = "\"" + std::string(version_key) + "\": expected version 1";
     return std::nullopt;
   }
+  return in;
+}
+
+std::optional<JobJournal> decode_journal(std::string_view text, std::string& error) {
+  const std::optional<nlohmann::json> parsed = parse_state_file(text, "trunnion_journal", error);
+  if (!parsed) return std::nullopt;
+  const nlohmann::json& in = *parsed;
   JobJournal j;
   try {
     j.job = in.at("job").get<std::string>();

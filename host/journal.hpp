@@ -6,6 +6,7 @@
 #include <array>
 #include <cstdint>
 #include <filesystem>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -35,6 +36,11 @@ struct JobJournal {
 
 // FNV-1a, 64 bit: the profile's text, and the commands one by one (each followed by '\n').
 std::uint64_t fnv1a(std::string_view bytes, std::uint64_t seed = 14695981039346656037ull);
+
+// A state file's text as a JSON object whose `version_key` is 1 (the journal's and the
+// validation records' shared frame); nullopt, with `error`, otherwise.
+std::optional<nlohmann::json> parse_state_file(std::string_view text, std::string_view version_key,
+                                               std::string& error);
 
 std::string encode_journal(const JobJournal& journal);
 // Nullopt, with `error` saying what is wrong, when the text is not a journal.
