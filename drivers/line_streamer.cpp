@@ -53,6 +53,10 @@ StreamerConfig reprapfirmware_streamer(StreamerConfig base) {
   return base;
 }
 
+std::string_view gcode_command(std::string_view line) {
+  return trim_whitespace(line.substr(0, line.find(';')));
+}
+
 PreparedGcode prepare_gcode(std::string_view text, std::size_t max_line_length) {
   PreparedGcode prepared;
   std::size_t line_number = 0;
@@ -61,7 +65,7 @@ PreparedGcode prepare_gcode(std::string_view text, std::size_t max_line_length) 
     std::string_view line = text.substr(0, end);
     text = end == std::string_view::npos ? std::string_view{} : text.substr(end + 1);
     ++line_number;
-    line = trim_whitespace(line.substr(0, line.find(';')));
+    line = gcode_command(line);
     if (line.empty()) continue;
     // The largest number the stream will give a line is the command count; allow for it.
     const std::string numbered =

@@ -15,6 +15,10 @@ namespace trunnion::drivers {
 
 using Seconds = double;
 
+// One line of G-code as the board gets it: no comment (from ';'), no white space around it;
+// empty when nothing is left to send.
+std::string_view gcode_command(std::string_view line);
+
 // The commands of a G-code text as the board should get them: comments and blank lines
 // gone, each with the line of the file it came from. `errors` names lines the board could
 // never take (too long once numbered and checksummed).

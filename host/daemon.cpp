@@ -204,17 +204,6 @@ void plan_into(const profile::MachineProfile& profile, std::filesystem::path job
   queue.close();
 }
 
-// A command as the board gets it: no comment, no trailing blanks.
-std::string strip_comment(std::string line) {
-  if (const auto at = line.find(';'); at != std::string::npos) line.erase(at);
-  while (!line.empty() && (line.back() == ' ' || line.back() == '\r' || line.back() == '\t')) {
-    line.pop_back();
-  }
-  std::size_t start = 0;
-  while (start < line.size() && (line[start] == ' ' || line[start] == '\t')) ++start;
-  return line.substr(start);
-}
-
 double wall_seconds() {
   using namespace std::chrono;
   return duration<double>(steady_clock::now().time_since_epoch()).count();
@@ -816,7 +805,7 @@ struct Daemon::Impl {
         const auto space = line.rfind(' ');
         job->feature = space == std::string::npos ? "" : line.substr(space + 1);
       }
-      std::string command = strip_comment(line);
+      std::string command(drivers::gcode_command(line));
       if (command.empty()) continue;
       if (job->skip_lines > 0 || job->board_at) {  // recovered: the board may have it
         bool skip = job->skip_lines > 0;
@@ -1253,7 +1242,8 @@ struct Daemon::Impl {
       std::size_t start = 0;
       while (start <= text.size()) {
         const std::size_t end = std::min(text.find('\n', start), text.size());
-        std::string command = strip_comment(text.substr(start, end - start));
+        std::string command(
+            drivers::gcode_command(std::string_view(text).substr(start, end - start)));
         start = end + 1;
         if (command.empty()) continue;
         if (command == "M112") {

@@ -6,15 +6,10 @@
 #include <charconv>
 
 #include "drivers/line_streamer.hpp"
+#include "machine_profiles/line_numbers.hpp"
 
 namespace trunnion::host {
 namespace {
-
-std::string_view trim(std::string_view s) {
-  while (!s.empty() && std::isspace(static_cast<unsigned char>(s.front()))) s.remove_prefix(1);
-  while (!s.empty() && std::isspace(static_cast<unsigned char>(s.back()))) s.remove_suffix(1);
-  return s;
-}
 
 std::optional<long> integer(std::string_view s) {
   long value = 0;
@@ -36,18 +31,18 @@ std::string upper_code(std::string_view command) {
 
 HostLine parse_host_line(std::string_view line) {
   HostLine out;
-  std::string_view text = trim(line);
+  std::string_view text = trim_whitespace(line);
   // Checksum: '*' and digits at the end, the XOR of every byte before '*'.
   if (const auto star = text.rfind('*'); star != std::string_view::npos) {
     out.has_checksum = true;
-    const std::optional<long> sum = integer(trim(text.substr(star + 1)));
+    const std::optional<long> sum = integer(trim_whitespace(text.substr(star + 1)));
     out.checksum_ok = sum && *sum == drivers::line_checksum(text.substr(0, star));
     text = text.substr(0, star);
   }
   if (const auto comment = text.find(';'); comment != std::string_view::npos) {
     text = text.substr(0, comment);
   }
-  text = trim(text);
+  text = trim_whitespace(text);
   if (!text.empty() && (text.front() == 'N' || text.front() == 'n')) {
     std::size_t end = 1;
     while (end < text.size() && (std::isdigit(static_cast<unsigned char>(text[end])) ||
@@ -56,7 +51,7 @@ HostLine parse_host_line(std::string_view line) {
     }
     out.number = integer(text.substr(1, end - 1));
     if (!out.number) out.checksum_ok = false;  // "N" without digits: not a valid line
-    text = trim(text.substr(end));
+    text = trim_whitespace(text.substr(end));
   }
   out.command = std::string(text);
   return out;
@@ -108,7 +103,8 @@ VirtualReply VirtualMarlin::receive(std::string_view raw, const VirtualBoardStat
     // Unnumbered M110 N<k>.
     const auto n = line.command.find_first_of("Nn", 4);
     if (n != std::string::npos) {
-      if (const auto v = integer(trim(std::string_view(line.command).substr(n + 1)))) last_ = *v;
+      if (const auto v = integer(trim_whitespace(std::string_view(line.command).substr(n + 1))))
+        last_ = *v;
     }
     reply.lines.push_back("ok");
   } else if (code == "M105") {

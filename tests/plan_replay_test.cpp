@@ -12,6 +12,7 @@
 #include <numbers>
 #include <sstream>
 
+#include "drivers/line_streamer.hpp"
 #include "host/plan_command.hpp"
 #include "host/sim_command.hpp"
 #include "job_test_support.hpp"
@@ -56,8 +57,7 @@ Replay replay(const profile::MachineProfile& profile, const std::string& path) {
   while (std::getline(in, line)) {
     // What the streamer sends: the command without its comment (the header's comment names
     // the job, as long as the job's directory name is).
-    r.longest_line = std::max(
-        r.longest_line, trim_whitespace(std::string_view(line).substr(0, line.find(';'))).size());
+    r.longest_line = std::max(r.longest_line, drivers::gcode_command(line).size());
     if (line == "G93") inverse_time = true;
     if (line == "G94") inverse_time = false;
     if (line == "T0" || line == "T1") {

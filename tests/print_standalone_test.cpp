@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "child_process.hpp"
+#include "drivers/line_streamer.hpp"
 #include "host/plan_command.hpp"
 #include "host/print_command.hpp"
 #include "job_test_support.hpp"
@@ -194,8 +195,7 @@ TEST_F(PrintStandalone, KillNineThenResumeContinuesFromTheJournal) {
   std::string line;
   std::size_t checked = 0;
   while (std::getline(planned, line)) {
-    if (const auto c = line.find(';'); c != std::string::npos) line.erase(c);
-    while (!line.empty() && line.back() == ' ') line.pop_back();
+    line = drivers::gcode_command(line);
     if (line.rfind("G1 ", 0) != 0) continue;
     ++checked;
     ++planned_count[line];

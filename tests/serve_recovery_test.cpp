@@ -10,6 +10,7 @@
 #include <thread>
 
 #include "child_process.hpp"
+#include "drivers/line_streamer.hpp"
 #include "host/client.hpp"
 #include "host/plan_command.hpp"
 #include "job_test_support.hpp"
@@ -146,8 +147,7 @@ class ServeRecovery : public ::testing::Test {
     ASSERT_TRUE(read_text_file(request.gcode_out, planned_text));
     std::vector<std::string> planned;
     for (std::string line : lines_of(planned_text)) {
-      if (const auto c = line.find(';'); c != std::string::npos) line.erase(c);
-      while (!line.empty() && line.back() == ' ') line.pop_back();
+      line = drivers::gcode_command(line);
       if (!line.empty() && !modal(line)) planned.push_back(line);
     }
     std::vector<std::string> executed;
