@@ -25,17 +25,26 @@ struct Rotation {
   }
 };
 
-Rotation rotation_about_z(double angle) {
-  const double c = std::cos(angle);
-  const double s = std::sin(angle);
-  return {{{{c, -s, 0}, {s, c, 0}, {0, 0, 1}}}};
+// The sine and cosine of a physical angle. Negating an angle negates its sine and keeps its
+// cosine bit for bit (std::sin is odd and std::cos even, exactly), so a joint's sines give
+// those of every angle derived from it by a sign.
+struct SinCos {
+  double sin = 0.0;
+  double cos = 1.0;
+  SinCos operator-() const { return {-sin, cos}; }
+};
+
+SinCos sincos_of(double angle) {
+  return {std::sin(angle), std::cos(angle)};
 }
 
-Rotation rotation_about_tilt(TiltAxis axis, double angle) {
-  const double c = std::cos(angle);
-  const double s = std::sin(angle);
-  if (axis == TiltAxis::a_about_x) return {{{{1, 0, 0}, {0, c, -s}, {0, s, c}}}};
-  return {{{{c, 0, s}, {0, 1, 0}, {-s, 0, c}}}};
+Rotation rotation_about_z(SinCos a) {
+  return {{{{a.cos, -a.sin, 0}, {a.sin, a.cos, 0}, {0, 0, 1}}}};
+}
+
+Rotation rotation_about_tilt(TiltAxis axis, SinCos a) {
+  if (axis == TiltAxis::a_about_x) return {{{{1, 0, 0}, {0, a.cos, -a.sin}, {0, a.sin, a.cos}}}};
+  return {{{{a.cos, 0, a.sin}, {0, 1, 0}, {-a.sin, 0, a.cos}}}};
 }
 
 double sign_of(RotationSense sense) {
@@ -43,11 +52,14 @@ double sign_of(RotationSense sense) {
 }
 
 // Physical angles: right-handed rotations of the moving body about +X/+Y and +Z.
-double tilt_angle(const MachineGeometry& g, double tilt_joint) {
-  return sign_of(g.tilt_sense) * tilt_joint;
-}
 double c_angle(const MachineGeometry& g, double c_joint) {
   return sign_of(g.c_sense) * c_joint;
+}
+SinCos tilt_angle(const MachineGeometry& g, const RotaryAngles& r) {
+  return {sign_of(g.tilt_sense) * r.sin_tilt, r.cos_tilt};
+}
+SinCos c_angle(const MachineGeometry& g, const RotaryAngles& r) {
+  return {sign_of(g.c_sense) * r.sin_c, r.cos_c};
 }
 
 // With C turned so that the nozzle axis lies in the plane the tilt sweeps, the axis is
@@ -69,9 +81,35 @@ bool within_singular_cone(const Vector3d& axis, double cone_rad) {
   return axis.z() >= std::cos(cone_rad);
 }
 
+RotaryAngles RotaryAngles::of(double tilt_rad, double c_rad) {
+  return {tilt_rad,           c_rad,           std::sin(tilt_rad),
+          std::cos(tilt_rad), std::sin(c_rad), std::cos(c_rad)};
+}
+
+RotaryAngles RotaryAngles::with_tilt(double tilt) const {
+  RotaryAngles turned = *this;
+  turned.tilt_rad = tilt;
+  turned.sin_tilt = std::sin(tilt);
+  turned.cos_tilt = std::cos(tilt);
+  return turned;
+}
+
+RotaryAngles add_angles(const RotaryAngles& a, const RotaryAngles& b) {
+  return {a.tilt_rad + b.tilt_rad,
+          a.c_rad + b.c_rad,
+          a.sin_tilt * b.cos_tilt + a.cos_tilt * b.sin_tilt,
+          a.cos_tilt * b.cos_tilt - a.sin_tilt * b.sin_tilt,
+          a.sin_c * b.cos_c + a.cos_c * b.sin_c,
+          a.cos_c * b.cos_c - a.sin_c * b.sin_c};
+}
+
 Vector3d realised_axis(const MachineGeometry& g, double tilt_rad, double c_rad) {
-  const double tilt = tilt_angle(g, tilt_rad);
-  const double c = c_angle(g, c_rad);
+  return realised_axis(g, RotaryAngles::of(tilt_rad, c_rad));
+}
+
+Vector3d realised_axis(const MachineGeometry& g, const RotaryAngles& r) {
+  const SinCos tilt = tilt_angle(g, r);
+  const SinCos c = c_angle(g, r);
   switch (g.type) {
     case KinematicsType::table_table:
       return rotation_about_z(-c) * (rotation_about_tilt(g.tilt_axis, -tilt) * Vector3d::UnitZ());
@@ -84,26 +122,30 @@ Vector3d realised_axis(const MachineGeometry& g, double tilt_rad, double c_rad) 
 }
 
 ToolPose forward(const MachineGeometry& g, const JointPosition& joints) {
-  return ToolPose{forward_tip(g, joints), realised_axis(g, joints.tilt_rad, joints.c_rad)};
+  const RotaryAngles rotary = RotaryAngles::of(joints.tilt_rad, joints.c_rad);
+  return ToolPose{forward_tip(g, joints.linear_mm, rotary), realised_axis(g, rotary)};
 }
 
 Vector3d forward_tip(const MachineGeometry& g, const JointPosition& joints) {
-  const double tilt = tilt_angle(g, joints.tilt_rad);
-  const double c = c_angle(g, joints.c_rad);
-  Vector3d table_point = joints.linear_mm;
+  return forward_tip(g, joints.linear_mm, RotaryAngles::of(joints.tilt_rad, joints.c_rad));
+}
+
+Vector3d forward_tip(const MachineGeometry& g, const Vector3d& linear_mm, const RotaryAngles& r) {
+  const SinCos tilt = tilt_angle(g, r);
+  const SinCos c = c_angle(g, r);
+  Vector3d table_point = linear_mm;
   switch (g.type) {
     case KinematicsType::table_table: {
       // Undo the tilt about its axis, then the C rotation about its axis.
-      const Vector3d untilted =
-          g.tilt_axis_point_mm +
-          rotation_about_tilt(g.tilt_axis, -tilt) * (joints.linear_mm - g.tilt_axis_point_mm);
+      const Vector3d untilted = g.tilt_axis_point_mm + rotation_about_tilt(g.tilt_axis, -tilt) *
+                                                           (linear_mm - g.tilt_axis_point_mm);
       table_point = g.c_axis_point_mm + rotation_about_z(-c) * (untilted - g.c_axis_point_mm);
       break;
     }
     case KinematicsType::head_table: {
       const Vector3d pivot_to_tip = Vector3d(0, 0, -g.tool_length_mm);
       const Vector3d tip_machine =
-          joints.linear_mm - pivot_to_tip + rotation_about_tilt(g.tilt_axis, tilt) * pivot_to_tip;
+          linear_mm - pivot_to_tip + rotation_about_tilt(g.tilt_axis, tilt) * pivot_to_tip;
       table_point = g.c_axis_point_mm + rotation_about_z(-c) * (tip_machine - g.c_axis_point_mm);
       break;
     }
@@ -115,21 +157,25 @@ Vector3d forward_tip(const MachineGeometry& g, const JointPosition& joints) {
 
 Vector3d linear_joints_for_tip(const MachineGeometry& g, const Vector3d& tip_mm, double tilt_rad,
                                double c_rad) {
+  return linear_joints_for_tip(g, tip_mm, RotaryAngles::of(tilt_rad, c_rad));
+}
+
+Vector3d linear_joints_for_tip(const MachineGeometry& g, const Vector3d& tip_mm,
+                               const RotaryAngles& r) {
   const Vector3d table_point = tip_mm + g.part_origin_mm;
-  const double tilt = tilt_angle(g, tilt_rad);
-  const double c = c_angle(g, c_rad);
   switch (g.type) {
     case KinematicsType::table_table: {
       const Vector3d turned =
-          g.c_axis_point_mm + rotation_about_z(c) * (table_point - g.c_axis_point_mm);
+          g.c_axis_point_mm + rotation_about_z(c_angle(g, r)) * (table_point - g.c_axis_point_mm);
       return g.tilt_axis_point_mm +
-             rotation_about_tilt(g.tilt_axis, tilt) * (turned - g.tilt_axis_point_mm);
+             rotation_about_tilt(g.tilt_axis, tilt_angle(g, r)) * (turned - g.tilt_axis_point_mm);
     }
     case KinematicsType::head_table: {
       const Vector3d tip_machine =
-          g.c_axis_point_mm + rotation_about_z(c) * (table_point - g.c_axis_point_mm);
+          g.c_axis_point_mm + rotation_about_z(c_angle(g, r)) * (table_point - g.c_axis_point_mm);
       const Vector3d pivot_to_tip = Vector3d(0, 0, -g.tool_length_mm);
-      return tip_machine + pivot_to_tip - rotation_about_tilt(g.tilt_axis, tilt) * pivot_to_tip;
+      return tip_machine + pivot_to_tip -
+             rotation_about_tilt(g.tilt_axis, tilt_angle(g, r)) * pivot_to_tip;
     }
     case KinematicsType::cartesian:
       break;
@@ -137,26 +183,21 @@ Vector3d linear_joints_for_tip(const MachineGeometry& g, const Vector3d& tip_mm,
   return table_point;
 }
 
-InverseSolution inverse(const MachineGeometry& g, const ToolPose& pose,
-                        const InverseOptions& options) {
-  InverseSolution solution;
-  if (g.type == KinematicsType::cartesian) {
-    const JointPosition only{linear_joints_for_tip(g, pose.tip_mm, 0.0, 0.0), 0.0, 0.0};
-    solution.branch = {only, only};
-    solution.singular = within_singular_cone(pose.axis.normalized(), options.singular_cone_rad);
-    return solution;
-  }
+RotaryInverse inverse_rotaries(const MachineGeometry& g, const Vector3d& axis,
+                               const InverseOptions& options) {
+  RotaryInverse solution;
+  const Vector3d n = axis.normalized();
+  solution.singular = within_singular_cone(n, options.singular_cone_rad);
+  if (g.type == KinematicsType::cartesian) return solution;
 
-  const Vector3d n = pose.axis.normalized();
   const Vector3d w = tilt_sweep_direction(g);
   double tilt = 0.0;
   double c = 0.0;
-  solution.singular = within_singular_cone(n, options.singular_cone_rad);
   if (solution.singular) {
     // C is held; the tilt realises the projection of the axis on the plane it sweeps,
     // which is never farther from the requested axis than the cone is wide.
     c = c_angle(g, options.c_to_keep_rad);
-    const Vector3d turned = rotation_about_z(c) * n;
+    const Vector3d turned = rotation_about_z(sincos_of(c)) * n;
     tilt = std::atan2(turned.dot(w), turned.z());
   } else {
     // Turn the axis' azimuth onto w, then tilt it up to Z.
@@ -171,10 +212,21 @@ InverseSolution inverse(const MachineGeometry& g, const ToolPose& pose,
   const double twin_c_joint = solution.singular
                                   ? c_joint + std::numbers::pi
                                   : unwrap_near(c_joint + std::numbers::pi, options.c_near_rad);
-  solution.branch[0] = {linear_joints_for_tip(g, pose.tip_mm, tilt_joint, c_joint), tilt_joint,
-                        c_joint};
-  solution.branch[1] = {linear_joints_for_tip(g, pose.tip_mm, -tilt_joint, twin_c_joint),
-                        -tilt_joint, twin_c_joint};
+  solution.branch[0] = {tilt_joint, c_joint};
+  solution.branch[1] = {-tilt_joint, twin_c_joint};
+  return solution;
+}
+
+InverseSolution inverse(const MachineGeometry& g, const ToolPose& pose,
+                        const InverseOptions& options) {
+  const RotaryInverse rotaries = inverse_rotaries(g, pose.axis, options);
+  InverseSolution solution;
+  solution.singular = rotaries.singular;
+  for (std::size_t k = 0; k < 2; ++k) {
+    const RotaryJoints& r = rotaries.branch[k];
+    solution.branch[k] = {linear_joints_for_tip(g, pose.tip_mm, r.tilt_rad, r.c_rad), r.tilt_rad,
+                          r.c_rad};
+  }
   return solution;
 }
 

@@ -72,11 +72,49 @@ struct InverseSolution {
   bool singular = false;
 };
 
+// Rotary joints with their sines and cosines, for callers that evaluate the kinematics
+// several times at the same joints (the planner: head check, linear joints, the next move's
+// subdivision samples). A function given them computes what it computes from the bare angles,
+// bit for bit, without the trigonometry.
+struct RotaryAngles {
+  double tilt_rad = 0.0;
+  double c_rad = 0.0;
+  double sin_tilt = 0.0;
+  double cos_tilt = 1.0;
+  double sin_c = 0.0;
+  double cos_c = 1.0;
+
+  // std::sin and std::cos of both joints.
+  static RotaryAngles of(double tilt_rad, double c_rad);
+  // The same C (its sines kept), another tilt.
+  RotaryAngles with_tilt(double tilt_rad) const;
+};
+
+// a + b by angle addition (a complex product per joint), no trigonometry: within a few ulp of
+// RotaryAngles::of(a.tilt_rad + b.tilt_rad, a.c_rad + b.c_rad), not bit for bit the same
+// (tests/kinematics_test.cpp states the bound).
+RotaryAngles add_angles(const RotaryAngles& a, const RotaryAngles& b);
+
 ToolPose forward(const MachineGeometry& geometry, const JointPosition& joints);
 
 // forward(...).tip_mm alone, computed the same way (bit for bit), without the axis: half the
 // trigonometry, for callers that only check where the tip goes (the planner's subdivision).
 Eigen::Vector3d forward_tip(const MachineGeometry& geometry, const JointPosition& joints);
+Eigen::Vector3d forward_tip(const MachineGeometry& geometry, const Eigen::Vector3d& linear_mm,
+                            const RotaryAngles& rotary);
+
+// The rotary half of the inverse: each branch's tilt and C, the same bits as inverse(...)'s,
+// without the linear joints (and their trigonometry).
+struct RotaryJoints {
+  double tilt_rad = 0.0;
+  double c_rad = 0.0;
+};
+struct RotaryInverse {
+  std::array<RotaryJoints, 2> branch;
+  bool singular = false;
+};
+RotaryInverse inverse_rotaries(const MachineGeometry& geometry, const Eigen::Vector3d& axis,
+                               const InverseOptions& options = {});
 
 InverseSolution inverse(const MachineGeometry& geometry, const ToolPose& pose,
                         const InverseOptions& options = {});
@@ -85,9 +123,12 @@ InverseSolution inverse(const MachineGeometry& geometry, const ToolPose& pose,
 // rotary joints: the position half of the inverse, used wherever the rotaries are chosen.
 Eigen::Vector3d linear_joints_for_tip(const MachineGeometry& geometry,
                                       const Eigen::Vector3d& tip_mm, double tilt_rad, double c_rad);
+Eigen::Vector3d linear_joints_for_tip(const MachineGeometry& geometry,
+                                      const Eigen::Vector3d& tip_mm, const RotaryAngles& rotary);
 
 // The nozzle axis in the part frame that the rotary joints realise.
 Eigen::Vector3d realised_axis(const MachineGeometry& geometry, double tilt_rad, double c_rad);
+Eigen::Vector3d realised_axis(const MachineGeometry& geometry, const RotaryAngles& rotary);
 
 // True when the unit `axis` is within `cone_rad` of the C axis (+Z of the part frame).
 bool within_singular_cone(const Eigen::Vector3d& axis, double cone_rad);

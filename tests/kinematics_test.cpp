@@ -2,7 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <bit>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <numbers>
 #include <random>
 #include <vector>
@@ -218,6 +221,106 @@ TEST(Kinematics, SingularConeHoldsTheGivenCAndStaysWithinTheCone) {
       }
     }
   }
+}
+
+// The planner computes a waypoint's sines once and hands them to every function; those give
+// the bits the bare angles give. A left-handed joint's physical angle is the negated joint:
+// its sines are the joint's with the sine's sign flipped, which is exact only because std::sin
+// is odd and std::cos even bit for bit. Compared with a right-handed machine at the negated
+// joints (std::sin of the negated angle), both must agree to the last bit.
+TEST(Kinematics, SharedSinesGiveTheBitsOfTheBareAngles) {
+  const auto bits_equal = [](const Vector3d& a, const Vector3d& b) {
+    return std::memcmp(a.data(), b.data(), sizeof(double) * 3) == 0;
+  };
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> coordinate(-150.0, 150.0);
+  std::uniform_real_distribution<double> angle(-7.0, 7.0);
+  for (const auto& [name, g] : geometries()) {
+    MachineGeometry right = g;
+    right.tilt_sense = RotationSense::right_handed;
+    right.c_sense = RotationSense::right_handed;
+    const double tilt_sign = g.tilt_sense == RotationSense::left_handed ? -1.0 : 1.0;
+    const double c_sign = g.c_sense == RotationSense::left_handed ? -1.0 : 1.0;
+    for (int i = 0; i < 5000; ++i) {
+      const Vector3d p(coordinate(rng), coordinate(rng), coordinate(rng));
+      const double t = i % 100 == 0 ? 0.0 : angle(rng);
+      const double c = i % 100 == 1 ? 0.0 : angle(rng);
+      const RotaryAngles r = RotaryAngles::of(t, c);
+      ASSERT_TRUE(bits_equal(realised_axis(g, r), realised_axis(g, t, c))) << name;
+      ASSERT_TRUE(bits_equal(linear_joints_for_tip(g, p, r), linear_joints_for_tip(g, p, t, c)));
+      ASSERT_TRUE(bits_equal(forward_tip(g, p, r), forward_tip(g, JointPosition{p, t, c})));
+      const ToolPose pose = forward(g, JointPosition{p, t, c});
+      ASSERT_TRUE(bits_equal(pose.tip_mm, forward_tip(g, p, r))) << name;
+      ASSERT_TRUE(bits_equal(pose.axis, realised_axis(g, r))) << name;
+      ASSERT_TRUE(bits_equal(realised_axis(g, r), realised_axis(right, tilt_sign * t, c_sign * c)))
+          << name << " at " << t << ", " << c;
+      ASSERT_TRUE(bits_equal(linear_joints_for_tip(g, p, r),
+                             linear_joints_for_tip(right, p, tilt_sign * t, c_sign * c)))
+          << name;
+      ASSERT_TRUE(
+          bits_equal(forward_tip(g, p, r), forward_tip(right, {p, tilt_sign * t, c_sign * c})))
+          << name;
+      const double other_tilt = angle(rng);
+      const RotaryAngles turned = r.with_tilt(other_tilt);
+      const RotaryAngles direct = RotaryAngles::of(other_tilt, c);
+      ASSERT_EQ(std::memcmp(&turned, &direct, sizeof turned), 0);
+    }
+  }
+}
+
+TEST(Kinematics, InverseRotariesAreTheInversesJoints) {
+  std::mt19937_64 rng(9);
+  std::uniform_real_distribution<double> coordinate(-120.0, 120.0);
+  std::uniform_real_distribution<double> hint(-10.0, 10.0);
+  std::uniform_real_distribution<double> cone(0.0, 0.2);
+  for (const auto& [name, g] : geometries()) {
+    for (int i = 0; i < 2000; ++i) {
+      const ToolPose pose{{coordinate(rng), coordinate(rng), coordinate(rng)},
+                          random_axis_outside_cone(rng, i % 2 ? 0.0 : 0.3)};
+      const InverseOptions options{i % 3 == 0 ? 0.0 : cone(rng), hint(rng), hint(rng)};
+      const InverseSolution full = inverse(g, pose, options);
+      const RotaryInverse rotaries = inverse_rotaries(g, pose.axis, options);
+      ASSERT_EQ(full.singular, rotaries.singular) << name;
+      for (std::size_t k = 0; k < 2; ++k) {
+        ASSERT_EQ(std::bit_cast<std::uint64_t>(full.branch[k].tilt_rad),
+                  std::bit_cast<std::uint64_t>(rotaries.branch[k].tilt_rad))
+            << name;
+        ASSERT_EQ(std::bit_cast<std::uint64_t>(full.branch[k].c_rad),
+                  std::bit_cast<std::uint64_t>(rotaries.branch[k].c_rad))
+            << name;
+      }
+    }
+  }
+}
+
+// The subdivision's samples: three quarter steps added to a move's start, against std::sin and
+// std::cos of the angle the joints' interpolation gives there. The measured worst over 2 M
+// such moves was 1.4e-15 (6.3 ulp of 1), which includes the reference angle's own rounding
+// (up to 4.4e-16 for angles within 7 rad).
+TEST(Kinematics, AngleAdditionStaysWithinNineUlpOfDirectSines) {
+  constexpr double kBound = 2e-15;
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> angle(-7.0, 7.0);
+  double worst = 0.0;
+  for (int i = 0; i < 200000; ++i) {
+    const double tilt_from = angle(rng), c_from = angle(rng);
+    const double scale = i % 2 ? 1.0 : 0.01;  // long turns and the usual small ones
+    const double tilt_step = 0.25 * scale * (angle(rng) - tilt_from);
+    const double c_step = 0.25 * scale * (angle(rng) - c_from);
+    const RotaryAngles quarter = RotaryAngles::of(tilt_step, c_step);
+    RotaryAngles sample = RotaryAngles::of(tilt_from, c_from);
+    for (int k = 1; k <= 3; ++k) {
+      sample = add_angles(sample, quarter);
+      const RotaryAngles direct = RotaryAngles::of(tilt_from + k * tilt_step, c_from + k * c_step);
+      worst =
+          std::max({worst, std::abs(sample.sin_tilt - direct.sin_tilt),
+                    std::abs(sample.cos_tilt - direct.cos_tilt),
+                    std::abs(sample.sin_c - direct.sin_c), std::abs(sample.cos_c - direct.cos_c)});
+      ASSERT_NEAR(sample.tilt_rad, direct.tilt_rad, 1e-14);
+      ASSERT_NEAR(sample.c_rad, direct.c_rad, 1e-14);
+    }
+  }
+  EXPECT_LE(worst, kBound);
 }
 
 TEST(Kinematics, UnwrapNearMovesByWholeTurns) {
