@@ -90,20 +90,21 @@ Planner::Planner(const profile::MachineProfile& profile, MoveSink& sink)
 
 // Joints that put the active tool's tip on `tip_mm`: the support nozzle sits at its offset
 // from the model nozzle, so the carriage goes the other way (machine frame).
-JointPosition Planner::tip_joints(const Vector3d& tip_mm, double tilt_rad, double c_rad) const {
-  Vector3d linear = motion::linear_joints_for_tip(profile_.geometry, tip_mm, tilt_rad, c_rad);
+JointPosition Planner::tip_joints(const Vector3d& tip_mm,
+                                  const motion::RotaryAngles& rotary) const {
+  Vector3d linear = motion::linear_joints_for_tip(profile_.geometry, tip_mm, rotary);
   if (tool_ == Tool::support && profile_.support_extruder)
     linear -= profile_.support_extruder->offset_mm;
-  return {linear, tilt_rad, c_rad};
+  return {linear, rotary.tilt_rad, rotary.c_rad};
 }
 
 // Where the active tool's tip is, part frame: tip_joints() undone.
-Vector3d Planner::tool_tip(const JointPosition& joints) const {
-  JointPosition model_nozzle = joints;
+Vector3d Planner::tool_tip(const Vector3d& linear_mm, const motion::RotaryAngles& rotary) const {
+  Vector3d model_nozzle = linear_mm;
   if (tool_ == Tool::support && profile_.support_extruder) {
-    model_nozzle.linear_mm += profile_.support_extruder->offset_mm;
+    model_nozzle += profile_.support_extruder->offset_mm;
   }
-  return motion::forward_tip(profile_.geometry, model_nozzle);
+  return motion::forward_tip(profile_.geometry, model_nozzle, rotary);
 }
 
 void Planner::emit(Move move) {
@@ -232,17 +233,26 @@ void Planner::travel_to(const Pose& target) {
 
 void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_per_mm, double feed,
                             std::uint32_t layer, int depth) {
-  // The board interpolates joints linearly; check the tip against the part-frame segment.
+  // The board interpolates joints linearly; check the tip against the part-frame segment. The
+  // samples' sines follow from the start's by adding a quarter of the move's turn (a few ulp
+  // from std::sin's, motion::add_angles): one sine and cosine a joint instead of three.
+  const JointPosition& a = from.joints;
+  const JointPosition& b = to.joints;
+  const motion::RotaryAngles quarter =
+      motion::RotaryAngles::of(0.25 * (b.tilt_rad - a.tilt_rad), 0.25 * (b.c_rad - a.c_rad));
+  motion::RotaryAngles sample = from.rotary;
   double worst = 0.0;
   for (double s : {0.25, 0.5, 0.75}) {
-    const Vector3d tip = tool_tip(lerp(from.joints, to.joints, s));
+    sample = motion::add_angles(sample, quarter);
+    const Vector3d tip = tool_tip(a.linear_mm + s * (b.linear_mm - a.linear_mm), sample);
     worst = std::max(worst, distance_to_segment(tip, from.tip_mm, to.tip_mm));
   }
   if (worst > 0.8 * profile_.planning.tip_tolerance_mm && depth < kMaxSubdivisionDepth) {
     Pose middle;
     middle.tip_mm = 0.5 * (from.tip_mm + to.tip_mm);
-    middle.joints = lerp(from.joints, to.joints, 0.5);
-    middle.joints = tip_joints(middle.tip_mm, middle.joints.tilt_rad, middle.joints.c_rad);
+    const JointPosition halfway = lerp(from.joints, to.joints, 0.5);
+    middle.rotary = motion::RotaryAngles::of(halfway.tilt_rad, halfway.c_rad);
+    middle.joints = tip_joints(middle.tip_mm, middle.rotary);
     print_segment(from, middle, extrusion_per_mm, feed, layer, depth + 1);
     print_segment(middle, to, extrusion_per_mm, feed, layer, depth + 1);
     return;
@@ -340,11 +350,10 @@ void Planner::remember_printed(const Layer& layer) {
 // chosen rotaries first; where none clears, the waypoint cannot be printed from here.
 bool Planner::clear_head(const Layer& layer, const Waypoint& w, double bead, RotaryChoice& choice) {
   const auto& g = profile_.geometry;
-  const auto touches = [&](double tilt, double c) {
-    return printed_.head_touches(profile_.head, w.position_mm, motion::realised_axis(g, tilt, c),
-                                 1.5 * bead);
+  const auto touches = [&](const Vector3d& realised_axis) {
+    return printed_.head_touches(profile_.head, w.position_mm, realised_axis, 1.5 * bead);
   };
-  if (!touches(choice.tilt_rad, choice.c_rad)) return true;
+  if (!touches(motion::realised_axis(g, choice.rotary))) return true;
   ++stats_.head_collisions;
   if (stats_.first_head_collisions.size() < kReportedHeadCollisions) {
     stats_.first_head_collisions.push_back({layer.index, w.source_line});
@@ -366,21 +375,20 @@ bool Planner::clear_head(const Layer& layer, const Waypoint& w, double bead, Rot
   double best_cost = std::numeric_limits<double>::infinity();
   RotaryChoice best = choice;
   for (const Vector3d& axis : axes) {
-    const motion::InverseSolution ik = motion::inverse(g, motion::ToolPose{w.position_mm, axis},
-                                                       {0.0, choice.c_rad, choice.c_rad});
-    for (const motion::JointPosition& branch : ik.branch) {
-      if (!profile_.limits[Joint::tilt].contains(branch.tilt_rad) ||
-          touches(branch.tilt_rad, branch.c_rad)) {
-        continue;
-      }
-      const double cost =
-          std::abs(branch.tilt_rad - choice.tilt_rad) + std::abs(branch.c_rad - choice.c_rad);
+    const motion::RotaryInverse ik =
+        motion::inverse_rotaries(g, axis, {0.0, choice.rotary.c_rad, choice.rotary.c_rad});
+    for (const motion::RotaryJoints& branch : ik.branch) {
+      if (!profile_.limits[Joint::tilt].contains(branch.tilt_rad)) continue;
+      const motion::RotaryAngles candidate =
+          motion::RotaryAngles::of(branch.tilt_rad, branch.c_rad);
+      const Vector3d realised = motion::realised_axis(g, candidate);
+      if (touches(realised)) continue;
+      const double cost = std::abs(branch.tilt_rad - choice.rotary.tilt_rad) +
+                          std::abs(branch.c_rad - choice.rotary.c_rad);
       if (cost < best_cost) {
         best_cost = cost;
-        best.tilt_rad = branch.tilt_rad;
-        best.c_rad = branch.c_rad;
-        best.deviation_rad = std::acos(
-            std::clamp(motion::realised_axis(g, branch.tilt_rad, branch.c_rad).dot(n), -1.0, 1.0));
+        best.rotary = candidate;
+        best.deviation_rad = std::acos(std::clamp(realised.dot(n), -1.0, 1.0));
       }
     }
   }
@@ -470,6 +478,7 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
       choices = std::move(path.choices);
     }
     const double width = extruder.line_width_mm;
+    Pose previous;  // the last waypoint's: where the next print move starts (at_)
     for (std::size_t i = 0; i < usable; ++i) {
       const Waypoint& w = section[i];
       current_line_ = w.source_line;
@@ -493,17 +502,15 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
       current_singular_ = choices[i].singular;
       Pose pose;
       pose.tip_mm = w.position_mm;
-      pose.joints = tip_joints(w.position_mm, choices[i].tilt_rad, choices[i].c_rad);
+      pose.rotary = choices[i].rotary;
+      pose.joints = tip_joints(w.position_mm, pose.rotary);
       if (i == 0) {
         travel_to(pose);
       } else {
-        const Waypoint& previous = section[i - 1];
         const double bead_width = w.width_mm > 0.0 ? w.width_mm : width;
-        Pose from;
-        from.tip_mm = previous.position_mm;
-        from.joints = *at_;
-        print_segment(from, pose, bead_width * bead / filament_area, feed, index, 0);
+        print_segment(previous, pose, bead_width * bead / filament_area, feed, index, 0);
       }
+      previous = pose;
     }
     if (usable < section.size()) {
       ++stats_.breaks;  // the rest of the section starts again after a travel

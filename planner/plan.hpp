@@ -85,12 +85,14 @@ class Planner {
  private:
   struct Pose {
     motion::JointPosition joints;
-    Eigen::Vector3d tip_mm;  // part frame
+    motion::RotaryAngles rotary;  // joints' tilt and C with their sines
+    Eigen::Vector3d tip_mm;       // part frame
   };
 
-  motion::JointPosition tip_joints(const Eigen::Vector3d& tip_mm, double tilt_rad,
-                                   double c_rad) const;
-  Eigen::Vector3d tool_tip(const motion::JointPosition& joints) const;
+  motion::JointPosition tip_joints(const Eigen::Vector3d& tip_mm,
+                                   const motion::RotaryAngles& rotary) const;
+  Eigen::Vector3d tool_tip(const Eigen::Vector3d& linear_mm,
+                           const motion::RotaryAngles& rotary) const;
   void emit(Move move);
   void check_soft_limits(const motion::JointPosition& joints);
   void retract();

@@ -1,7 +1,9 @@
 #include "planner/rotary_path.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <numbers>
 
@@ -24,10 +26,10 @@ Interval intersect(const Interval& a, const Interval& b) {
 
 // Where the axis is within `bound` of vertical every C works; otherwise C may miss the
 // azimuth by asin(sin(bound) / sin(polar)) and keep the deviation within the bound.
-double c_half_width(const Eigen::Vector3d& n, double bound) {
+double c_half_width(const Eigen::Vector3d& n, double sin_bound, double cos_bound) {
   const double sin_polar = std::hypot(n.x(), n.y());
-  if (sin_polar <= std::sin(bound) || n.z() >= std::cos(bound)) return kInf;
-  return std::asin(std::sin(bound) / sin_polar);
+  if (sin_polar <= sin_bound || n.z() >= cos_bound) return kInf;
+  return std::asin(sin_bound / sin_polar);
 }
 
 Interval c_range(const motion::JointLimits& c) {
@@ -101,6 +103,8 @@ RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
 
   const Interval limits = c_range(options.c);
   const double c_speed = options.c.max_velocity;
+  const double sin_bound = std::sin(options.max_deviation_rad);
+  const double cos_bound = std::cos(options.max_deviation_rad);
 
   // 1. Each waypoint's admissible C interval, unwrapped along the section: after a free
   //    stretch (near vertical) the copy of either branch that is cheapest to reach wins;
@@ -110,14 +114,14 @@ RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
   bool constrained_before = false;
   for (std::size_t i = 0; i < n; ++i) {
     const Eigen::Vector3d& normal = section[i].normal;
-    const double half = c_half_width(normal, options.max_deviation_rad);
+    const double half = c_half_width(normal, sin_bound, cos_bound);
     if (std::isinf(half)) {
       admissible[i] = limits;
       constrained_before = false;
       continue;
     }
-    const motion::InverseSolution exact = motion::inverse(
-        geometry, motion::ToolPose{section[i].position_mm, normal}, {0.0, 0.0, reference});
+    const motion::RotaryInverse exact =
+        motion::inverse_rotaries(geometry, normal, {0.0, 0.0, reference});
     // Candidates: the nearest copy of each branch, and for bounded C the copies in range.
     double best_centre = 0.0;
     double best_cost = kInf;
@@ -166,17 +170,20 @@ RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
   path.choices.resize(m);
   std::vector<Interval> tilt_admissible(m);
   std::vector<double> best_tilt(m);
+  std::vector<motion::RotaryAngles> best(m);  // C's sines are kept for step 4
+  // A hair inside the bound, so that rounding never takes the deviation past it.
+  const double bound = options.max_deviation_rad * (1.0 - 1e-6);
+  const double cos_inner_bound = std::cos(bound);
   for (std::size_t i = 0; i < m; ++i) {
     const Waypoint& w = section[i];
     // Holding C, the inverse gives the tilt that realises the axis best.
-    const motion::InverseSolution held = motion::inverse(
-        geometry, motion::ToolPose{w.position_mm, w.normal}, {kPi, c_path[i], c_path[i]});
+    const motion::RotaryInverse held =
+        motion::inverse_rotaries(geometry, w.normal, {kPi, c_path[i], c_path[i]});
     best_tilt[i] = held.branch[0].tilt_rad;
-    const Eigen::Vector3d realised = motion::realised_axis(geometry, best_tilt[i], c_path[i]);
+    best[i] = motion::RotaryAngles::of(best_tilt[i], c_path[i]);
+    const Eigen::Vector3d realised = motion::realised_axis(geometry, best[i]);
     const double closest = std::acos(std::clamp(realised.dot(w.normal), -1.0, 1.0));
-    // A hair inside the bound, so that rounding never takes the deviation past it.
-    const double bound = options.max_deviation_rad * (1.0 - 1e-6);
-    const double slack = closest < bound ? std::acos(std::cos(bound) / std::cos(closest)) : 0.0;
+    const double slack = closest < bound ? std::acos(cos_inner_bound / std::cos(closest)) : 0.0;
     tilt_admissible[i] = {best_tilt[i] - slack, best_tilt[i] + slack};
     if (!options.tilt.continuous) {
       const Interval within = intersect(tilt_admissible[i], {options.tilt.min, options.tilt.max});
@@ -188,12 +195,15 @@ RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
   for (std::size_t i = 0; i < m; ++i) {
     const Waypoint& w = section[i];
     RotaryChoice& choice = path.choices[i];
-    choice.tilt_rad = tilt_path[i];
-    choice.c_rad = c_path[i];
-    const Eigen::Vector3d realised = motion::realised_axis(geometry, choice.tilt_rad, choice.c_rad);
+    // Where the string runs through the best tilt, its sines are known (the bits compared, so
+    // that -0 keeps its sign).
+    const bool best_tilt_kept = std::bit_cast<std::uint64_t>(tilt_path[i]) ==
+                                std::bit_cast<std::uint64_t>(best[i].tilt_rad);
+    choice.rotary = best_tilt_kept ? best[i] : best[i].with_tilt(tilt_path[i]);
+    const Eigen::Vector3d realised = motion::realised_axis(geometry, choice.rotary);
     choice.deviation_rad = std::acos(std::clamp(realised.dot(w.normal), -1.0, 1.0));
     choice.singular = motion::within_singular_cone(w.normal, options.singular_cone_rad);
-    if (!options.tilt.contains(choice.tilt_rad)) {
+    if (!options.tilt.contains(choice.rotary.tilt_rad)) {
       path.break_at = i;
       path.choices.resize(i);
       break;

@@ -19,10 +19,9 @@
 namespace trunnion::planner {
 
 struct RotaryChoice {
-  double tilt_rad = 0.0;
-  double c_rad = 0.0;
-  double deviation_rad = 0.0;  // realised axis vs requested
-  bool singular = false;       // requested axis within the singular cone
+  motion::RotaryAngles rotary;  // the joints with their sines, for the planner's kinematics
+  double deviation_rad = 0.0;   // realised axis vs requested
+  bool singular = false;        // requested axis within the singular cone
 };
 
 struct RotaryPathOptions {
