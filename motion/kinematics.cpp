@@ -62,6 +62,12 @@ SinCos c_angle(const MachineGeometry& g, const RotaryAngles& r) {
   return {sign_of(g.c_sense) * r.sin_c, r.cos_c};
 }
 
+// The bare-angle forms' sines: none for a cartesian machine, whose kinematics ignore them.
+RotaryAngles rotary_angles(const MachineGeometry& g, double tilt_rad, double c_rad) {
+  if (g.type == KinematicsType::cartesian) return {tilt_rad, c_rad, 0.0, 1.0, 0.0, 1.0};
+  return RotaryAngles::of(tilt_rad, c_rad);
+}
+
 // With C turned so that the nozzle axis lies in the plane the tilt sweeps, the axis is
 // cos(tilt) * Z + sin(tilt) * w. The table tilting the part one way is the head tilting
 // the other way, hence the opposite w.
@@ -104,7 +110,7 @@ RotaryAngles add_angles(const RotaryAngles& a, const RotaryAngles& b) {
 }
 
 Vector3d realised_axis(const MachineGeometry& g, double tilt_rad, double c_rad) {
-  return realised_axis(g, RotaryAngles::of(tilt_rad, c_rad));
+  return realised_axis(g, rotary_angles(g, tilt_rad, c_rad));
 }
 
 Vector3d realised_axis(const MachineGeometry& g, const RotaryAngles& r) {
@@ -122,12 +128,12 @@ Vector3d realised_axis(const MachineGeometry& g, const RotaryAngles& r) {
 }
 
 ToolPose forward(const MachineGeometry& g, const JointPosition& joints) {
-  const RotaryAngles rotary = RotaryAngles::of(joints.tilt_rad, joints.c_rad);
+  const RotaryAngles rotary = rotary_angles(g, joints.tilt_rad, joints.c_rad);
   return ToolPose{forward_tip(g, joints.linear_mm, rotary), realised_axis(g, rotary)};
 }
 
 Vector3d forward_tip(const MachineGeometry& g, const JointPosition& joints) {
-  return forward_tip(g, joints.linear_mm, RotaryAngles::of(joints.tilt_rad, joints.c_rad));
+  return forward_tip(g, joints.linear_mm, rotary_angles(g, joints.tilt_rad, joints.c_rad));
 }
 
 Vector3d forward_tip(const MachineGeometry& g, const Vector3d& linear_mm, const RotaryAngles& r) {
@@ -157,7 +163,7 @@ Vector3d forward_tip(const MachineGeometry& g, const Vector3d& linear_mm, const 
 
 Vector3d linear_joints_for_tip(const MachineGeometry& g, const Vector3d& tip_mm, double tilt_rad,
                                double c_rad) {
-  return linear_joints_for_tip(g, tip_mm, RotaryAngles::of(tilt_rad, c_rad));
+  return linear_joints_for_tip(g, tip_mm, rotary_angles(g, tilt_rad, c_rad));
 }
 
 Vector3d linear_joints_for_tip(const MachineGeometry& g, const Vector3d& tip_mm,
