@@ -5,6 +5,7 @@
 #include <array>
 #include <charconv>
 #include <cmath>
+#include <cstring>
 #include <numbers>
 
 namespace trunnion::planner {
@@ -19,6 +20,101 @@ double rounded(double value, int decimals) {
   const double scale = std::pow(10.0, decimals);
   return std::round(value * scale) / scale;
 }
+
+// 2^52: from here up every double is a whole number.
+constexpr double kWholeFrom = 4503599627370496.0;
+
+// std::round and std::floor, bit for bit (sign of zero included), without the library call
+// for the values the writer meets (|x| < 2^52, where the truncating conversion is exact).
+double round_half_away(double x) {
+  if (!(std::abs(x) < kWholeFrom)) return std::round(x);
+  double t = static_cast<double>(static_cast<long long>(x));
+  const double fraction = x - t;  // exact
+  if (fraction >= 0.5) {
+    t += 1.0;
+  } else if (fraction <= -0.5) {
+    t -= 1.0;
+  }
+  return std::copysign(t, x);
+}
+
+double round_down(double x) {
+  if (!(std::abs(x) < kWholeFrom)) return std::floor(x);
+  double t = static_cast<double>(static_cast<long long>(x));
+  if (t > x) t -= 1.0;
+  return std::copysign(t, x);
+}
+
+// A word's value as the writer writes it: `value` is whole / 10^decimals, as rounded() or the
+// F floor compute it, and `whole` the integer itself (exact below 2^52).
+struct Scaled {
+  double value;
+  double whole;
+};
+
+constexpr std::array<double, 7> kScale = {1.0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6};
+
+Scaled scaled_round(double value, int decimals) {
+  const double scale = kScale[static_cast<std::size_t>(decimals)];
+  const double whole = round_half_away(value * scale);
+  return {whole / scale, whole};
+}
+
+Scaled scaled_floor(double value, int decimals) {
+  const double scale = kScale[static_cast<std::size_t>(decimals)];
+  const double whole = round_down(value * scale);
+  return {whole / scale, whole};
+}
+
+constexpr char kDigitPairs[] =
+    "00010203040506070809101112131415161718192021222324252627282930313233343536373839"
+    "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
+    "8081828384858687888990919293949596979899";
+
+// The text of k / 10^decimals (k a whole number, |k| < 2^63), trailing zeros and point
+// trimmed, "0" for zero, written backwards so that it ends just before `end`; returns its
+// first character.
+char* write_whole_decimals_backwards(char* end, long long k, int decimals) {
+  char* p = end;
+  if (k == 0) {
+    *--p = '0';  // also for -0 and what rounds to it, as the general path trims "-0"
+    return p;
+  }
+  unsigned long long magnitude =
+      k < 0 ? static_cast<unsigned long long>(-k) : static_cast<unsigned long long>(k);
+  // The fraction, trailing zeros dropped, then the point, then the whole part.
+  int fraction = decimals;
+  while (fraction > 0 && magnitude % 10 == 0) {
+    magnitude /= 10;
+    --fraction;
+  }
+  for (; fraction > 0; --fraction) {
+    *--p = static_cast<char>('0' + magnitude % 10);
+    magnitude /= 10;
+  }
+  if (p != end) *--p = '.';
+  while (magnitude >= 100) {
+    const std::size_t pair = static_cast<std::size_t>(magnitude % 100) * 2;
+    magnitude /= 100;
+    p -= 2;
+    p[0] = kDigitPairs[pair];
+    p[1] = kDigitPairs[pair + 1];
+  }
+  if (magnitude >= 10) {
+    const std::size_t pair = static_cast<std::size_t>(magnitude) * 2;
+    p -= 2;
+    p[0] = kDigitPairs[pair];
+    p[1] = kDigitPairs[pair + 1];
+  } else {
+    *--p = static_cast<char>('0' + magnitude);
+  }
+  if (k < 0) *--p = '-';
+  return p;
+}
+
+// Below this, a value that is a whole number of 10^-decimals (decimals <= 6) has a double
+// error far below half its last digit, so its exactly rounded text is that whole number's.
+constexpr double kWholeDecimalsBelow = 1e9;
 
 int tool_number(Tool tool) {
   return tool == Tool::support ? 1 : 0;
@@ -35,40 +131,44 @@ namespace {
 // general conversion (std::to_chars with a precision took 170 ns a number, a sixth of the
 // writer's time). False, with nothing written, for any other value.
 bool append_whole_decimals(std::string& out, double value, int decimals) {
-  static constexpr std::array<double, 7> kScale = {1.0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6};
-  if (decimals < 0 || decimals >= static_cast<int>(kScale.size()) || !(std::abs(value) < 1e9)) {
+  if (decimals < 0 || decimals >= static_cast<int>(kScale.size()) ||
+      !(std::abs(value) < kWholeDecimalsBelow)) {
     return false;
   }
   const double scale = kScale[static_cast<std::size_t>(decimals)];
   const long long k = std::llround(value * scale);
   if (static_cast<double>(k) / scale != value) return false;
-  if (k == 0) {
-    out += '0';  // also for -0 and what rounds to it, as the general path trims "-0"
-    return true;
-  }
   char digits[32];
   char* end = digits + sizeof digits;
-  char* p = end;
-  unsigned long long magnitude =
-      k < 0 ? static_cast<unsigned long long>(-k) : static_cast<unsigned long long>(k);
-  // The fraction, trailing zeros dropped, then the point, then the whole part.
-  int fraction = decimals;
-  while (fraction > 0 && magnitude % 10 == 0) {
-    magnitude /= 10;
-    --fraction;
-  }
-  for (; fraction > 0; --fraction) {
-    *--p = static_cast<char>('0' + magnitude % 10);
-    magnitude /= 10;
-  }
-  if (p != end) *--p = '.';
-  do {
-    *--p = static_cast<char>('0' + magnitude % 10);
-    magnitude /= 10;
-  } while (magnitude != 0);
-  if (k < 0) *--p = '-';
-  out.append(p, end);
+  out.append(write_whole_decimals_backwards(end, k, decimals), end);
   return true;
+}
+
+// Writes " <letter><number>" at `length` in `text` (not at its end: `text` is a buffer kept
+// longer than the line's fast words, kMaxFastWord each) and moves `length` past it; a long
+// number (1e300) goes through append_number and grows the buffer.
+constexpr std::size_t kMaxFastWord = 32;
+
+void append_word(std::string& text, std::size_t& length, char letter, const Scaled& number,
+                 int decimals) {
+  if (std::abs(number.value) < kWholeDecimalsBelow) {
+    char digits[kMaxFastWord];
+    char* end = digits + sizeof digits;
+    char* first =
+        write_whole_decimals_backwards(end, static_cast<long long>(number.whole), decimals);
+    *--first = letter;
+    *--first = ' ';
+    const auto size = static_cast<std::size_t>(end - first);
+    std::memcpy(text.data() + length, first, size);
+    length += size;
+  } else {
+    std::string long_word = {' ', letter};
+    append_number(long_word, number.value, decimals);
+    const std::size_t needed = length + long_word.size() + 8 * kMaxFastWord + 8;
+    if (text.size() < needed) text.resize(needed);
+    std::memcpy(text.data() + length, long_word.data(), long_word.size());
+    length += long_word.size();
+  }
 }
 
 }  // namespace
@@ -159,47 +259,53 @@ void GcodeWriter::move(const Move& m) {
     return;
   }
   const bool rotary = profile_.geometry.type != motion::KinematicsType::cartesian;
-  const std::array<double, 5> target = {rounded(m.end.linear_mm.x(), kLinearDecimals),
-                                        rounded(m.end.linear_mm.y(), kLinearDecimals),
-                                        rounded(m.end.linear_mm.z(), kLinearDecimals),
-                                        rounded(m.end.tilt_rad / kDegree, kAngleDecimals),
-                                        rounded(m.end.c_rad / kDegree, kAngleDecimals)};
+  const std::array<Scaled, 5> target = {scaled_round(m.end.linear_mm.x(), kLinearDecimals),
+                                        scaled_round(m.end.linear_mm.y(), kLinearDecimals),
+                                        scaled_round(m.end.linear_mm.z(), kLinearDecimals),
+                                        scaled_round(m.end.tilt_rad / kDegree, kAngleDecimals),
+                                        scaled_round(m.end.c_rad / kDegree, kAngleDecimals)};
   const char letters[5] = {'X', 'Y', 'Z', tilt_letter_, 'C'};
   // G1 for travel too: a rapid (G0) would ignore the planned duration. The line is built in
-  // one reused buffer: no allocation per move.
+  // one reused buffer, kept longer than the longest line of fast words (8 of them): no
+  // allocation per move, one write to the stream per line.
   std::string& text = text_;
-  text.assign("G1");
+  if (text.size() < 8 * kMaxFastWord + 8) text.resize(8 * kMaxFastWord + 8);
+  text[0] = 'G';
+  text[1] = '1';
+  std::size_t length = 2;
   double linear2 = 0.0;
   std::array<double, 5> deltas{};
   double angular2 = 0.0;
   bool changed = false;
   for (std::size_t k = 0; k < (rotary ? 5u : 3u); ++k) {
-    if (last_[k] && *last_[k] == target[k]) continue;
-    const double delta = last_[k] ? target[k] - *last_[k] : 0.0;
+    if (last_[k] && *last_[k] == target[k].value) continue;
+    const double delta = last_[k] ? target[k].value - *last_[k] : 0.0;
     deltas[k] = delta;
     (k < 3 ? linear2 : angular2) += delta * delta;
-    text += ' ';
-    text += letters[k];
-    append_number(text, target[k], k < 3 ? kLinearDecimals : kAngleDecimals);
-    last_[k] = target[k];
+    append_word(text, length, letters[k], target[k], k < 3 ? kLinearDecimals : kAngleDecimals);
+    last_[k] = target[k].value;
     changed = true;
   }
-  const double e = rounded(m.extrusion_mm, kExtrusionDecimals);
-  if (e != 0.0) {
-    if (grbl_) e_total_ = rounded(e_total_ + e, kExtrusionDecimals);
-    text += " E";
-    append_number(text, grbl_ ? e_total_ : e, kExtrusionDecimals);
+  const Scaled e = scaled_round(m.extrusion_mm, kExtrusionDecimals);
+  if (e.value != 0.0) {
+    if (grbl_) {
+      e_total_ = rounded(e_total_ + e.value, kExtrusionDecimals);
+      append_word(text, length, 'E', scaled_round(e_total_, kExtrusionDecimals),
+                  kExtrusionDecimals);
+    } else {
+      append_word(text, length, 'E', e, kExtrusionDecimals);
+    }
   }
-  if (!changed && e == 0.0) return;  // nothing for the board to do
+  if (!changed && e.value == 0.0) return;  // nothing for the board to do
 
   // The board must take m.duration_s; in inverse time mode every G1 carries its F. A move
   // from an unknown position (the first one, after homing) has no planned duration: it
   // runs at the travel feed in units-per-minute mode.
   if (m.duration_s <= 0.0) {
-    text += " F";
-    append_number(text, profile_.feeds.travel_mm_s * 60.0, 2);
+    std::string start = text.substr(0, length) + " F";
+    append_number(start, profile_.feeds.travel_mm_s * 60.0, 2);
     if (inverse_time_) line("G94");
-    line(text);
+    line(start);
     if (inverse_time_) line("G93");
     return;
   }
@@ -213,20 +319,17 @@ void GcodeWriter::move(const Move& m) {
     seconds = std::max(seconds, step / profile_.limits[joints[k]].max_velocity);
   }
   const double minutes = seconds / 60.0;
-  const auto floored = [](double value, int decimals) {
-    const double scale = std::pow(10.0, decimals);
-    return std::floor(value * scale) / scale;
-  };
-  text += " F";
   if (inverse_time_) {
-    append_number(text, floored(1.0 / minutes, 4), 4);
+    append_word(text, length, 'F', scaled_floor(1.0 / minutes, 4), 4);
   } else {
-    const double length = linear2 > 0.0    ? std::sqrt(linear2)
-                          : angular2 > 0.0 ? std::sqrt(angular2)
-                                           : std::abs(e);
-    append_number(text, floored(length / minutes, 2), 2);
+    const double length_moved = linear2 > 0.0    ? std::sqrt(linear2)
+                                : angular2 > 0.0 ? std::sqrt(angular2)
+                                                 : std::abs(e.value);
+    append_word(text, length, 'F', scaled_floor(length_moved / minutes, 2), 2);
   }
-  line(text);
+  text[length++] = '\n';
+  out_.write(text.data(), static_cast<std::streamsize>(length));
+  ++lines_;
 }
 
 void GcodeWriter::end() {
