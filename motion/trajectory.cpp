@@ -89,7 +89,9 @@ TrajectoryPlanner::TrajectoryPlanner(const TrajectoryLimits& limits, std::size_t
 
 void TrajectoryPlanner::push(const PathSegment& path) {
   Pending p;
-  p.path = path;
+  p.fixed_duration_s = path.fixed_duration_s;
+  p.id = path.id;
+  p.stop_after = path.stop_after;
   JointVector direction{};
   for (std::size_t j = 0; j < kJointCount; ++j) {
     p.length = std::max(p.length, std::abs(path.delta[j]) / limits_.max_velocity[j]);
@@ -129,8 +131,8 @@ void TrajectoryPlanner::push(const PathSegment& path) {
   }
   segments_.push_back(p);
   plan();
-  if (window_ > 0 && segments_.size() > window_) {
-    release_front(std::min(segments_[1].entry, segments_[0].ceiling));
+  if (window_ > 0 && pending() > window_) {
+    release_front(std::min(at(1).entry, at(0).ceiling));
   }
 }
 
@@ -141,14 +143,15 @@ void TrajectoryPlanner::push(const PathSegment& path) {
 // smooth paths. The forward limit (what the front can reach from its fixed entry) is applied
 // as segments are released.
 void TrajectoryPlanner::plan() {
-  const std::size_t n = segments_.size();
+  Pending* const first = segments_.data() + front_;
+  const std::size_t n = pending();
   double next_entry = 0.0;  // the window ends at rest
   for (std::size_t k = n; k-- > 0;) {
-    Pending& s = segments_[k];
-    const double exit_limit = s.path.stop_after ? 0.0 : next_entry;
+    Pending& s = first[k];
+    const double exit_limit = s.stop_after ? 0.0 : next_entry;
     const double braking = std::sqrt(exit_limit * exit_limit + 2.0 * s.acceleration * s.length);
     double entry = std::min({s.junction, s.ceiling, braking});
-    if (k > 0) entry = std::min(entry, segments_[k - 1].ceiling);
+    if (k > 0) entry = std::min(entry, first[k - 1].ceiling);
     if (k + 1 < n && entry == s.entry) break;
     s.entry = entry;
     next_entry = entry;
@@ -156,26 +159,26 @@ void TrajectoryPlanner::plan() {
 }
 
 void TrajectoryPlanner::release_front(double exit_speed) {
-  Pending& s = segments_.front();
+  const Pending& s = at(0);
   TimedSegment timed;
   if (s.length <= 0.0) {
-    timed.duration_s = s.path.fixed_duration_s;
+    timed.duration_s = s.fixed_duration_s;
     exit_speed = 0.0;
   } else {
     const double reach =
         std::sqrt(entry_of_front_ * entry_of_front_ + 2.0 * s.acceleration * s.length);
-    exit_speed = s.path.stop_after ? 0.0 : std::min(exit_speed, reach);
+    exit_speed = s.stop_after ? 0.0 : std::min(exit_speed, reach);
     timed = time_segment(s.length, entry_of_front_, exit_speed, s.ceiling, s.acceleration);
   }
   // The lower bounds, from this segment's own limits and what it touches: rest at an exact
   // stop (a stop after it, a stop or filament-only move before or after it, the path's ends),
   // and with junctions, the caps at both ends and the neighbours' ceilings (w is continuous).
   if (s.length <= 0.0) {
-    timed.velocity_limited_s = timed.least_at_stops_s = timed.least_s = s.path.fixed_duration_s;
+    timed.velocity_limited_s = timed.least_at_stops_s = timed.least_s = s.fixed_duration_s;
     ceiling_of_last_ = 0.0;
   } else {
-    const Pending* next = segments_.size() > 1 ? &segments_[1] : nullptr;
-    const bool stop_at_end = s.path.stop_after || next == nullptr || next->after_stop;
+    const Pending* next = pending() > 1 ? &at(1) : nullptr;
+    const bool stop_at_end = s.stop_after || next == nullptr || next->after_stop;
     const double entry_at_stops = s.after_stop ? 0.0 : s.ceiling;
     const double exit_at_stops = stop_at_end ? 0.0 : s.ceiling;
     const double entry_cap = s.after_stop ? 0.0 : std::min(s.junction, ceiling_of_last_);
@@ -186,15 +189,22 @@ void TrajectoryPlanner::release_front(double exit_speed) {
     timed.least_s = least_time(s.length, entry_cap, exit_cap, s.ceiling, s.acceleration);
     ceiling_of_last_ = stop_at_end ? 0.0 : s.ceiling;
   }
-  timed.id = s.path.id;
+  timed.id = s.id;
   entry_of_front_ = exit_speed;
-  segments_.pop_front();
+  ++front_;
+  if (front_ == segments_.size()) {
+    segments_.clear();
+    front_ = 0;
+  } else if (front_ >= segments_.size() - front_) {
+    segments_.erase(segments_.begin(), segments_.begin() + static_cast<std::ptrdiff_t>(front_));
+    front_ = 0;
+  }
   on_ready_(timed);
 }
 
 void TrajectoryPlanner::flush() {
-  while (!segments_.empty()) {
-    const double exit = segments_.size() > 1 ? segments_[1].entry : 0.0;
+  while (pending() > 0) {
+    const double exit = pending() > 1 ? at(1).entry : 0.0;
     release_front(exit);
   }
   have_last_direction_ = false;

@@ -12,8 +12,8 @@
 
 #include <array>
 #include <cstddef>
-#include <deque>
 #include <functional>
+#include <vector>
 
 #include "motion/limits.hpp"
 
@@ -68,11 +68,14 @@ class TrajectoryPlanner {
   // The path ends: everything left is timed, coming to rest at the end.
   void flush();
 
-  std::size_t pending() const { return segments_.size(); }
+  std::size_t pending() const { return segments_.size() - front_; }
 
  private:
+  // What the planning needs of a pushed segment (its delta is spent once pushed).
   struct Pending {
-    PathSegment path;
+    double fixed_duration_s = 0.0;
+    std::size_t id = 0;
+    bool stop_after = false;
     double length = 0.0;   // λ
     double ceiling = 1.0;  // max w
     double acceleration = 0.0;
@@ -83,11 +86,17 @@ class TrajectoryPlanner {
 
   void plan();
   void release_front(double exit_speed);
+  // The k-th pending segment from the front.
+  Pending& at(std::size_t k) { return segments_[front_ + k]; }
 
   TrajectoryLimits limits_;
   std::size_t window_;
   std::function<void(const TimedSegment&)> on_ready_;
-  std::deque<Pending> segments_;
+  // Pending segments are segments_[front_...]: a vector, not a deque, so the window is
+  // contiguous and pushing allocates nothing once it has grown; the released front is erased
+  // in bulk when it is as long as what is left.
+  std::vector<Pending> segments_;
+  std::size_t front_ = 0;
   double entry_of_front_ = 0.0;   // fixed: the exit speed of the last released segment
   double ceiling_of_last_ = 0.0;  // the last released segment's ceiling (0 when it stopped)
   JointVector last_direction_{};
