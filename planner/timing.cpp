@@ -39,27 +39,35 @@ void TrajectoryTiming::layer_started(const Layer& layer) {
   header.source_piece = layer.source_piece;
   header.repaired_normals = layer.repaired_normals;
   header.flipped_normals = layer.flipped_normals;
-  if (held_.empty()) {
+  if (held_count() == 0) {
     downstream_.layer_started(header);
     return;
   }
-  // Built in place: assigning into a default optional<Layer> trips GCC 12's
-  // maybe-uninitialized at -O1.
-  held_.push_back(Held{std::move(header), Move{}, motion::JointPosition{}, false});
+  layer_starts_.push_back(std::move(header));
+  held_.push_back(Held{HeldKind::layer_start, Move{}, motion::JointPosition{}});
+}
+
+void TrajectoryTiming::pop_held() {
+  ++front_;
+  if (front_ == held_.size()) {
+    held_.clear();
+    front_ = 0;
+  } else if (front_ >= held_.size() - front_) {
+    held_.erase(held_.begin(), held_.begin() + static_cast<std::ptrdiff_t>(front_));
+    front_ = 0;
+  }
 }
 
 void TrajectoryTiming::move(const Move& m) {
   if (m.kind == MoveKind::tool_change || !at_) {
     // Nothing to time: a tool change, or the first move, from an unknown position.
-    Held h;
-    h.move = m;
-    h.start = at_.value_or(m.end);
+    const motion::JointPosition start = at_.value_or(m.end);
     if (m.kind != MoveKind::tool_change) at_ = m.end;
-    if (held_.empty()) {
+    if (held_count() == 0) {
       downstream_.move(m);
       clock_s_ += m.duration_s;
     } else {
-      held_.push_back(std::move(h));
+      held_.push_back(Held{HeldKind::untimed_move, m, start});
     }
     if (m.kind == MoveKind::tool_change) {
       // An exact stop: time everything before it.
@@ -81,29 +89,28 @@ void TrajectoryTiming::move(const Move& m) {
   // Travel legs (up, over, down) meet at right angles: stop between them.
   segment.stop_after = m.kind == MoveKind::travel;
   segment.id = next_id_++;
-  Held h;
-  h.move = m;
-  h.start = *at_;
-  h.timed_move = true;
+  held_.push_back(Held{HeldKind::timed_move, m, *at_});
   at_ = m.end;
-  held_.push_back(std::move(h));
   trajectory_.push(segment);
 }
 
 void TrajectoryTiming::timed(const motion::TimedSegment& segment) {
   // Pass on everything up to and including the move this timing belongs to.
-  while (!held_.empty()) {
-    Held h = std::move(held_.front());
-    held_.pop_front();
-    if (h.layer_start) {
-      downstream_.layer_started(*h.layer_start);
+  while (held_count() > 0) {
+    Held& h = held_[front_];
+    if (h.kind == HeldKind::layer_start) {
+      const Layer header = std::move(layer_starts_.front());
+      layer_starts_.pop_front();
+      pop_held();
+      downstream_.layer_started(header);
       continue;
     }
-    if (!h.timed_move) {
+    if (h.kind == HeldKind::untimed_move) {
       downstream_.move(h.move);
+      pop_held();
       continue;
     }
-    Move m = h.move;
+    Move& m = h.move;
     m.duration_s = segment.duration_s;
     sample(h.start, m, segment);
     time_by_kind_[static_cast<std::size_t>(m.kind)] += m.duration_s;
@@ -114,6 +121,7 @@ void TrajectoryTiming::timed(const motion::TimedSegment& segment) {
     }
     clock_s_ += m.duration_s;
     downstream_.move(m);
+    pop_held();
     break;
   }
 }
@@ -143,13 +151,17 @@ void TrajectoryTiming::sample(const motion::JointPosition& start, const Move& m,
 
 void TrajectoryTiming::finish() {
   trajectory_.flush();
-  while (!held_.empty()) {
-    Held h = std::move(held_.front());
-    held_.pop_front();
-    if (h.layer_start)
-      downstream_.layer_started(*h.layer_start);
-    else
+  while (held_count() > 0) {
+    const Held& h = held_[front_];
+    if (h.kind == HeldKind::layer_start) {
+      const Layer header = std::move(layer_starts_.front());
+      layer_starts_.pop_front();
+      pop_held();
+      downstream_.layer_started(header);
+    } else {
       downstream_.move(h.move);
+      pop_held();
+    }
   }
 }
 
