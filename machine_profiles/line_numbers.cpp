@@ -40,32 +40,44 @@ namespace {
 // waypoint job). When the digits, as an integer w, are at most 2^53 and there are at most 22
 // after the point, w and 10^k are exact doubles and one IEEE division rounds w / 10^k
 // correctly: the same double from_chars gives (Clinger's fast path). Anything else (an
-// exponent, more digits, nan, a stray character) is left to from_chars: nullopt here.
-std::optional<double> parse_plain_decimal(std::string_view text) {
+// exponent, more digits, nan, a stray character) is left to from_chars.
+//
+// This reads one from `first` up to the first character that cannot continue it (or `last`)
+// and returns where it stopped, the number in `value`; nullptr when what it read is not a
+// plain decimal within those bounds. The caller decides whether the stop ends the field.
+const char* scan_plain_decimal(const char* first, const char* last, double& value) {
   static constexpr double kPowers[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
                                        1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
                                        1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
-  std::size_t i = 0;
-  const bool negative = !text.empty() && text[0] == '-';
-  if (negative) ++i;
+  const char* p = first;
+  const bool negative = p != last && *p == '-';
+  if (negative) ++p;
   std::uint64_t w = 0;
   int digits = 0, fraction = 0;
   bool point = false;
-  for (; i < text.size(); ++i) {
-    const char c = text[i];
+  for (; p != last; ++p) {
+    const char c = *p;
     if (c >= '0' && c <= '9') {
-      if (++digits > 19) return std::nullopt;  // w could overflow
+      if (++digits > 19) return nullptr;  // w could overflow
       w = w * 10 + static_cast<std::uint64_t>(c - '0');
       if (point) ++fraction;
     } else if (c == '.' && !point) {
       point = true;
     } else {
-      return std::nullopt;
+      break;
     }
   }
-  if (digits == 0 || w > (std::uint64_t{1} << 53) || fraction > 22) return std::nullopt;
-  const double value = static_cast<double>(w) / kPowers[fraction];
-  return negative ? -value : value;
+  if (digits == 0 || w > (std::uint64_t{1} << 53) || fraction > 22) return nullptr;
+  const double magnitude = static_cast<double>(w) / kPowers[fraction];
+  value = negative ? -magnitude : magnitude;
+  return p;
+}
+
+std::optional<double> parse_plain_decimal(std::string_view text) {
+  const char* last = text.data() + text.size();
+  double value = 0.0;
+  if (scan_plain_decimal(text.data(), last, value) != last) return std::nullopt;
+  return value;
 }
 
 }  // namespace
@@ -89,16 +101,31 @@ std::optional<double> parse_number(std::string_view field, NonFinite non_finite)
 std::string parse_numbers(std::string_view line, std::span<double> out, NonFinite non_finite) {
   std::size_t count = 0;
   std::size_t position = 0;
-  while (const auto field = next_field(line, position)) {
+  const char* const begin = line.data();
+  const char* const last = begin + line.size();
+  for (;;) {
+    while (position < line.size() && is_space(line[position])) ++position;
+    if (position == line.size()) break;
     if (count == out.size()) {
       return fmt::format("expected {} numbers, found more", out.size());
     }
-    const auto value = parse_number(*field, non_finite);
-    if (!value) {
+    // A plain decimal is converted as it is scanned, one pass over the field; any other
+    // field (a '+', an exponent, nan, a bad one) goes through next_field and parse_number,
+    // which give a plain decimal the same value.
+    double value = 0.0;
+    const char* stop = scan_plain_decimal(begin + position, last, value);
+    if (stop != nullptr && (stop == last || is_space(*stop))) {
+      out[count++] = value;
+      position = static_cast<std::size_t>(stop - begin);
+      continue;
+    }
+    const auto field = next_field(line, position);
+    const auto parsed = parse_number(*field, non_finite);
+    if (!parsed) {
       return fmt::format("'{}' is not a {}number", *field,
                          non_finite == NonFinite::reject ? "finite " : "");
     }
-    out[count++] = *value;
+    out[count++] = *parsed;
   }
   if (count != out.size()) return fmt::format("expected {} numbers, found {}", out.size(), count);
   return {};

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <array>
 #include <charconv>
 #include <cstring>
 #include <random>
@@ -134,6 +135,72 @@ TEST(LineNumbers, PlainDecimalsParseToTheDoubleFromCharsGives) {
   }
   EXPECT_EQ(parse_number("1e3"), 1000.0);  // not plain: from_chars
   EXPECT_EQ(parse_number("-2.5E-1"), -0.25);
+}
+
+// parse_numbers reads plain decimals as it scans them; a line must give, bit for bit, what
+// its fields give one by one through next_field and parse_number, and the same message for
+// a bad field, whatever separates them and whatever follows a plain prefix ("1.2.3", "5e1").
+TEST(LineNumbers, ALineParsesAsItsFieldsDoOneByOne) {
+  std::mt19937_64 random(11);
+  const std::vector<std::string> fields = {"0",
+                                           "-0",
+                                           "7",
+                                           "-12.345678",
+                                           ".5",
+                                           "1.",
+                                           "+2.5",
+                                           "+-2.5",
+                                           "1e3",
+                                           "5e1",
+                                           "-2.5E-1",
+                                           "nan",
+                                           "inf",
+                                           "1.2.3",
+                                           "1-",
+                                           "--1",
+                                           "-",
+                                           ".",
+                                           "+",
+                                           "0x10",
+                                           "12a",
+                                           "1e400",
+                                           "9007199254740993",
+                                           "0.1234567890123456789",
+                                           "123456789012345678901",
+                                           "-0.000"};
+  const std::vector<std::string> separators = {" ", "  ", "\t", " \r", "\f", "\v"};
+  for (int i = 0; i < 20000; ++i) {
+    const std::size_t count = 1 + random() % 4;
+    std::string line = random() % 2 ? separators[random() % separators.size()] : "";
+    for (std::size_t k = 0; k < count; ++k) {
+      if (k > 0) line += separators[random() % separators.size()];
+      line += fields[random() % fields.size()];
+    }
+    if (random() % 2) line += separators[random() % separators.size()];
+    for (const NonFinite mode : {NonFinite::reject, NonFinite::accept}) {
+      std::array<double, 4> by_line{};
+      const std::string problem = parse_numbers(line, std::span(by_line.data(), count), mode);
+      // The same, field by field.
+      std::array<double, 4> by_field{};
+      std::string expected_problem;
+      std::size_t position = 0;
+      std::size_t parsed = 0;
+      while (const auto field = next_field(line, position)) {
+        const auto value = parse_number(*field, mode);
+        if (!value) {
+          expected_problem = "'" + std::string(*field) + "' is not a " +
+                             (mode == NonFinite::reject ? "finite " : "") + "number";
+          break;
+        }
+        by_field[parsed++] = *value;
+      }
+      ASSERT_EQ(problem, expected_problem) << line;
+      if (!problem.empty()) continue;
+      for (std::size_t k = 0; k < count; ++k) {
+        EXPECT_EQ(std::memcmp(&by_line[k], &by_field[k], sizeof(double)), 0) << line;
+      }
+    }
+  }
 }
 
 }  // namespace
