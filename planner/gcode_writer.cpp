@@ -30,18 +30,15 @@ double round_half_away(double x) {
   if (!(std::abs(x) < kWholeFrom)) return std::round(x);
   double t = static_cast<double>(static_cast<long long>(x));
   const double fraction = x - t;  // exact
-  if (fraction >= 0.5) {
-    t += 1.0;
-  } else if (fraction <= -0.5) {
-    t -= 1.0;
-  }
+  // Without branches: which way a word rounds is a coin toss the predictor would lose.
+  t += static_cast<double>(fraction >= 0.5) - static_cast<double>(fraction <= -0.5);
   return std::copysign(t, x);
 }
 
 double round_down(double x) {
   if (!(std::abs(x) < kWholeFrom)) return std::floor(x);
   double t = static_cast<double>(static_cast<long long>(x));
-  if (t > x) t -= 1.0;
+  t -= static_cast<double>(t > x);
   return std::copysign(t, x);
 }
 
