@@ -52,22 +52,26 @@ const char* scan_plain_decimal(const char* first, const char* last, double& valu
   const char* p = first;
   const bool negative = p != last && *p == '-';
   if (negative) ++p;
+  // The whole part's digits, then the fraction's: w may wrap past 19 digits, which are
+  // refused after the scan.
   std::uint64_t w = 0;
-  int digits = 0, fraction = 0;
-  bool point = false;
-  for (; p != last; ++p) {
-    const char c = *p;
-    if (c >= '0' && c <= '9') {
-      if (++digits > 19) return nullptr;  // w could overflow
-      w = w * 10 + static_cast<std::uint64_t>(c - '0');
-      if (point) ++fraction;
-    } else if (c == '.' && !point) {
-      point = true;
-    } else {
-      break;
+  const auto scan_digits = [&] {
+    const char* start = p;
+    for (; p != last && static_cast<unsigned>(*p - '0') < 10; ++p) {
+      w = w * 10 + static_cast<std::uint64_t>(*p - '0');
     }
+    return static_cast<int>(p - start);
+  };
+  int digits = scan_digits();
+  int fraction = 0;
+  if (p != last && *p == '.') {
+    ++p;
+    fraction = scan_digits();
+    digits += fraction;
   }
-  if (digits == 0 || w > (std::uint64_t{1} << 53) || fraction > 22) return nullptr;
+  if (digits == 0 || digits > 19 || w > (std::uint64_t{1} << 53) || fraction > 22) {
+    return nullptr;
+  }
   const double magnitude = static_cast<double>(w) / kPowers[fraction];
   value = negative ? -magnitude : magnitude;
   return p;
