@@ -186,7 +186,10 @@ void TrajectoryPlanner::release_front(double exit_speed) {
     timed.velocity_limited_s = s.length / s.ceiling;
     timed.least_at_stops_s =
         least_time(s.length, entry_at_stops, exit_at_stops, s.ceiling, s.acceleration);
-    timed.least_s = least_time(s.length, entry_cap, exit_cap, s.ceiling, s.acceleration);
+    // Often the caps are the ceilings (a smooth path at one feed): the same bound again.
+    timed.least_s = entry_cap == entry_at_stops && exit_cap == exit_at_stops
+                        ? timed.least_at_stops_s
+                        : least_time(s.length, entry_cap, exit_cap, s.ceiling, s.acceleration);
     ceiling_of_last_ = stop_at_end ? 0.0 : s.ceiling;
   }
   timed.id = s.id;
