@@ -1,12 +1,14 @@
 #include "machine_profiles/line_numbers.hpp"
 
+#include <fcntl.h>
 #include <fmt/format.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
+#include <cerrno>
 #include <charconv>
 #include <cmath>
 #include <cstdint>
-#include <fstream>
-#include <iterator>
 #include <limits>
 
 namespace trunnion {
@@ -38,32 +40,48 @@ namespace {
 // waypoint job). When the digits, as an integer w, are at most 2^53 and there are at most 22
 // after the point, w and 10^k are exact doubles and one IEEE division rounds w / 10^k
 // correctly: the same double from_chars gives (Clinger's fast path). Anything else (an
-// exponent, more digits, nan, a stray character) is left to from_chars: nullopt here.
-std::optional<double> parse_plain_decimal(std::string_view text) {
+// exponent, more digits, nan, a stray character) is left to from_chars.
+//
+// This reads one from `first` up to the first character that cannot continue it (or `last`)
+// and returns where it stopped, the number in `value`; nullptr when what it read is not a
+// plain decimal within those bounds. The caller decides whether the stop ends the field.
+const char* scan_plain_decimal(const char* first, const char* last, double& value) {
   static constexpr double kPowers[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
                                        1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
                                        1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
-  std::size_t i = 0;
-  const bool negative = !text.empty() && text[0] == '-';
-  if (negative) ++i;
+  const char* p = first;
+  const bool negative = p != last && *p == '-';
+  if (negative) ++p;
+  // The whole part's digits, then the fraction's: w may wrap past 19 digits, which are
+  // refused after the scan.
   std::uint64_t w = 0;
-  int digits = 0, fraction = 0;
-  bool point = false;
-  for (; i < text.size(); ++i) {
-    const char c = text[i];
-    if (c >= '0' && c <= '9') {
-      if (++digits > 19) return std::nullopt;  // w could overflow
-      w = w * 10 + static_cast<std::uint64_t>(c - '0');
-      if (point) ++fraction;
-    } else if (c == '.' && !point) {
-      point = true;
-    } else {
-      return std::nullopt;
+  const auto scan_digits = [&] {
+    const char* start = p;
+    for (; p != last && static_cast<unsigned>(*p - '0') < 10; ++p) {
+      w = w * 10 + static_cast<std::uint64_t>(*p - '0');
     }
+    return static_cast<int>(p - start);
+  };
+  int digits = scan_digits();
+  int fraction = 0;
+  if (p != last && *p == '.') {
+    ++p;
+    fraction = scan_digits();
+    digits += fraction;
   }
-  if (digits == 0 || w > (std::uint64_t{1} << 53) || fraction > 22) return std::nullopt;
-  const double value = static_cast<double>(w) / kPowers[fraction];
-  return negative ? -value : value;
+  if (digits == 0 || digits > 19 || w > (std::uint64_t{1} << 53) || fraction > 22) {
+    return nullptr;
+  }
+  const double magnitude = static_cast<double>(w) / kPowers[fraction];
+  value = negative ? -magnitude : magnitude;
+  return p;
+}
+
+std::optional<double> parse_plain_decimal(std::string_view text) {
+  const char* last = text.data() + text.size();
+  double value = 0.0;
+  if (scan_plain_decimal(text.data(), last, value) != last) return std::nullopt;
+  return value;
 }
 
 }  // namespace
@@ -87,26 +105,64 @@ std::optional<double> parse_number(std::string_view field, NonFinite non_finite)
 std::string parse_numbers(std::string_view line, std::span<double> out, NonFinite non_finite) {
   std::size_t count = 0;
   std::size_t position = 0;
-  while (const auto field = next_field(line, position)) {
+  const char* const begin = line.data();
+  const char* const last = begin + line.size();
+  for (;;) {
+    while (position < line.size() && is_space(line[position])) ++position;
+    if (position == line.size()) break;
     if (count == out.size()) {
       return fmt::format("expected {} numbers, found more", out.size());
     }
-    const auto value = parse_number(*field, non_finite);
-    if (!value) {
+    // A plain decimal is converted as it is scanned, one pass over the field; any other
+    // field (a '+', an exponent, nan, a bad one) goes through next_field and parse_number,
+    // which give a plain decimal the same value.
+    double value = 0.0;
+    const char* stop = scan_plain_decimal(begin + position, last, value);
+    if (stop != nullptr && (stop == last || is_space(*stop))) {
+      out[count++] = value;
+      position = static_cast<std::size_t>(stop - begin);
+      continue;
+    }
+    const auto field = next_field(line, position);
+    const auto parsed = parse_number(*field, non_finite);
+    if (!parsed) {
       return fmt::format("'{}' is not a {}number", *field,
                          non_finite == NonFinite::reject ? "finite " : "");
     }
-    out[count++] = *value;
+    out[count++] = *parsed;
   }
   if (count != out.size()) return fmt::format("expected {} numbers, found {}", out.size(), count);
   return {};
 }
 
 bool read_text_file(const std::filesystem::path& path, std::string& text) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return false;
-  text.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
-  return !in.bad();
+  // One open, one read of the whole file into `text` (plus one to see the end): reading
+  // through an istreambuf_iterator went a character at a time into a temporary string,
+  // copied after. The size is a hint only (a pipe has none, a file may grow).
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return false;
+  struct stat status {};
+  const std::size_t hint = ::fstat(fd, &status) == 0 && status.st_size > 0
+                               ? static_cast<std::size_t>(status.st_size)
+                               : 0;
+  text.resize(hint + 1);
+  std::size_t filled = 0;
+  bool ok = true;
+  for (;;) {
+    if (filled == text.size()) text.resize(2 * text.size());
+    const ssize_t got = ::read(fd, text.data() + filled, text.size() - filled);
+    if (got > 0) {
+      filled += static_cast<std::size_t>(got);
+    } else if (got == 0) {
+      break;
+    } else if (errno != EINTR) {
+      ok = false;
+      break;
+    }
+  }
+  ::close(fd);
+  text.resize(filled);
+  return ok;
 }
 
 bool is_blank_or_comment(std::string_view line) {
