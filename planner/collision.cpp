@@ -20,6 +20,11 @@ double upper_radius(const profile::HeadModel& head, double h_mm, double slope) {
   return head.radius_mm + (h_mm - head.nozzle_length_mm) * slope;
 }
 
+// v / n rounded down, for any sign of v (n > 0).
+std::int64_t floor_div(std::int64_t v, std::int64_t n) {
+  return v >= 0 ? v / n : -((-v + n - 1) / n);
+}
+
 }  // namespace
 
 double head_radius_at(const profile::HeadModel& head, double h_mm) {
@@ -41,10 +46,7 @@ Vector3d PrintedVolume::origin_of(const CellIndex& c) const {
 }
 
 PrintedVolume::CellIndex PrintedVolume::block_of(const CellIndex& c) {
-  const auto down = [](std::int64_t v) {
-    return v >= 0 ? v / kBlock : -((-v + kBlock - 1) / kBlock);
-  };
-  return {down(c[0]), down(c[1]), down(c[2])};
+  return {floor_div(c[0], kBlock), floor_div(c[1], kBlock), floor_div(c[2], kBlock)};
 }
 
 std::size_t PrintedVolume::slot_of(const CellIndex& b) const {
@@ -85,7 +87,16 @@ bool PrintedVolume::cover(const CellIndex& b) {
       }
     }
   }
+  std::vector<ColumnSummary> columns(static_cast<std::size_t>(size[0] * size[1]));
+  for (std::int64_t x = 0; x < box_size_[0]; ++x) {
+    for (std::int64_t y = 0; y < box_size_[1]; ++y) {
+      columns[static_cast<std::size_t>((x + box_lo_[0] - lo[0]) * size[1] +
+                                       (y + box_lo_[1] - lo[1]))] =
+          columns_[static_cast<std::size_t>(x * box_size_[1] + y)];
+    }
+  }
   index_ = std::move(index);
+  columns_ = std::move(columns);
   box_lo_ = lo;
   box_size_ = size;
   return true;
@@ -137,6 +148,32 @@ bool PrintedVolume::add(const Vector3d& point) {
     }
     summary.extent_norm = std::sqrt(norm2);
   }
+  ColumnSummary& column =
+      columns_[static_cast<std::size_t>((b[0] - box_lo_[0]) * box_size_[1] + (b[1] - box_lo_[1]))];
+  const std::int64_t z = c[2] * kSub + sub[2];
+  grown = z < column.lo_z || z > column.hi_z;
+  column.lo_z = std::min(column.lo_z, z);
+  column.hi_z = std::max(column.hi_z, z);
+  for (std::size_t k = 0; k < 2; ++k) {
+    const auto in_column = static_cast<std::uint8_t>((c[k] - b[k] * kBlock) * kSub + sub[k]);
+    grown = grown || in_column < column.lo[k] || in_column > column.hi[k];
+    column.lo[k] = std::min(column.lo[k], in_column);
+    column.hi[k] = std::max(column.hi[k], in_column);
+  }
+  if (grown) {
+    const double sub_mm = cell_ / kSub;
+    const Vector3d first = origin_of({b[0] * kBlock, b[1] * kBlock, 0});
+    double norm2 = 0.0;
+    for (std::size_t k = 0; k < 3; ++k) {
+      const double lo = k < 2 ? column.lo[k] : static_cast<double>(column.lo_z);
+      const double hi = k < 2 ? column.hi[k] : static_cast<double>(column.hi_z);
+      column.extent[k] = 0.5 * sub_mm * (hi - lo);
+      column.centre[k] =
+          first[static_cast<Eigen::Index>(k)] + sub_mm * (lo + 0.5) + column.extent[k];
+      norm2 += column.extent[k] * column.extent[k];
+    }
+    column.extent_norm = std::sqrt(norm2);
+  }
   if (size_ == 0) {
     lo_ = hi_ = c;
   } else {
@@ -151,20 +188,23 @@ bool PrintedVolume::add(const Vector3d& point) {
 
 std::size_t PrintedVolume::held_bytes() const {
   return index_.capacity() * sizeof(std::uint32_t) + blocks_.capacity() * sizeof(Block) +
-         summaries_.capacity() * sizeof(BlockSummary);
+         summaries_.capacity() * sizeof(BlockSummary) + columns_.capacity() * sizeof(ColumnSummary);
 }
 
 std::size_t PrintedVolume::max_held_bytes(const Vector3d& extent_mm) const {
   // Points within the extent occupy at most ceil(extent / block) + 1 blocks a side (a box
   // need not start on a block boundary); the index covers them with kSlack (4) more a side;
   // blocks_ may have up to twice its blocks' room reserved by its growth.
-  std::size_t blocks = 1, slots = 1;
+  // A column summary per (x, y) of the index.
+  std::size_t blocks = 1, slots = 1, columns = 1;
   for (int k = 0; k < 3; ++k) {
     const auto side = static_cast<std::size_t>(std::ceil(extent_mm[k] / (kBlock * cell_))) + 1;
     blocks *= side;
     slots *= side + 8;
+    if (k < 2) columns *= side + 8;
   }
-  return slots * sizeof(std::uint32_t) + 2 * blocks * (sizeof(Block) + sizeof(BlockSummary));
+  return slots * sizeof(std::uint32_t) + 2 * blocks * (sizeof(Block) + sizeof(BlockSummary)) +
+         columns * sizeof(ColumnSummary);
 }
 
 bool PrintedVolume::head_touches(const profile::HeadModel& head, const Vector3d& tip,
@@ -240,13 +280,27 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
   constexpr double kSlabMargin = 1e-9;
   const Vector3d sub_step = sub_mm * a;
   const CellIndex block_from = block_of(from), block_to = block_of(to);
+  constexpr std::int64_t kColumnSubs = kBlock * kSub;  // subcells a block edge
   for (std::int64_t bx = block_from[0]; bx <= block_to[0]; ++bx) {
     for (std::int64_t by = block_from[1]; by <= block_to[1]; ++by) {
       // The occupied cells' bounds lie inside the indexed box: every slot is valid.
-      std::size_t slot = static_cast<std::size_t>(
-          ((bx - box_lo_[0]) * box_size_[1] + (by - box_lo_[1])) * box_size_[2] +
-          (block_from[2] - box_lo_[2]));
-      for (std::int64_t bz = block_from[2]; bz <= block_to[2]; ++bz, ++slot) {
+      const std::size_t column_at =
+          static_cast<std::size_t>((bx - box_lo_[0]) * box_size_[1] + (by - box_lo_[1]));
+      const ColumnSummary& column = columns_[column_at];
+      if (column.lo_z > column.hi_z) continue;
+      // The column's box, tested as a block's below: clear means every block in it is.
+      const Vector3d column_extent(column.extent[0], column.extent[1], column.extent[2]);
+      if (box_clear(Vector3d(column.centre[0], column.centre[1], column.centre[2]),
+                    column_extent.dot(abs_a) * slack + sub_along,
+                    column.extent_norm * slack + sub_across) > 0.0) {
+        continue;
+      }
+      // Only the blocks between the column's lowest and highest occupied subcells.
+      const std::int64_t z_from = std::max(block_from[2], floor_div(column.lo_z, kColumnSubs));
+      const std::int64_t z_to = std::min(block_to[2], floor_div(column.hi_z, kColumnSubs));
+      std::size_t slot = column_at * static_cast<std::size_t>(box_size_[2]) +
+                         static_cast<std::size_t>(z_from - box_lo_[2]);
+      for (std::int64_t bz = z_from; bz <= z_to; ++bz, ++slot) {
         const std::uint32_t entry = index_[slot];
         if (entry == 0) continue;
         const CellIndex first{bx * kBlock, by * kBlock, bz * kBlock};

@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 #include <optional>
 #include <vector>
 
@@ -113,6 +114,22 @@ class PrintedVolume {
     std::array<std::uint8_t, 3> hi{0, 0, 0};
   };
 
+  // What a column of blocks (equal x and y) holds, over all its z: the box of its occupied
+  // subcell centres, as BlockSummary's, so that a query skips a column whose material all
+  // lies below the ignore band (most of them: the print under the head) without reading its
+  // blocks.
+  struct ColumnSummary {
+    std::array<double, 3> centre{};
+    std::array<double, 3> extent{};
+    double extent_norm = 0.0;
+    // In subcells: x and y from the column's lowest corner (0..31), z from z = 0; lo > hi
+    // while empty.
+    std::int64_t lo_z = std::numeric_limits<std::int64_t>::max();
+    std::int64_t hi_z = std::numeric_limits<std::int64_t>::min();
+    std::array<std::uint8_t, 2> lo{255, 255};
+    std::array<std::uint8_t, 2> hi{0, 0};
+  };
+
   double cell_;
   std::vector<Block> blocks_;
   std::vector<BlockSummary> summaries_;  // one per block, in the same order
@@ -120,6 +137,8 @@ class PrintedVolume {
   CellIndex box_lo_{0, 0, 0};
   CellIndex box_size_{0, 0, 0};
   std::vector<std::uint32_t> index_;
+  // One per (x, y) of the indexed box, x major, as index_.
+  std::vector<ColumnSummary> columns_;
   std::size_t size_ = 0;
   // The occupied cells' bounds: a query never visits a cell outside them.
   CellIndex lo_{0, 0, 0};
