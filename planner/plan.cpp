@@ -317,10 +317,15 @@ void Planner::remember_printed(const Layer& layer) {
   }
   std::sort(previous_layer_.points.begin(), previous_layer_.points.end(),
             [](const auto& a, const auto& b) { return a.first < b.first; });
-  // The runs of equal x and y (z has the key's low bits), in a table at most half full.
+  // The runs of equal x and y (z has the key's low bits), in a table at most half full of
+  // columns (sized by them, not by the points: a third of the size, so it stays in L1).
   const auto& points = previous_layer_.points;
+  std::size_t columns = 0;
+  for (std::size_t i = 0; i < points.size(); ++i) {
+    columns += i == 0 || (points[i].first & ~kGridField) != (points[i - 1].first & ~kGridField);
+  }
   std::size_t slots = 16;
-  while (slots < 2 * points.size()) slots *= 2;
+  while (slots < 2 * columns) slots *= 2;
   auto& runs = previous_layer_.runs;
   runs.assign(slots, Grid::Run{Grid::kNoKey, 0, 0});
   for (std::size_t begin = 0; begin < points.size();) {
