@@ -20,11 +20,6 @@ double upper_radius(const profile::HeadModel& head, double h_mm, double slope) {
   return head.radius_mm + (h_mm - head.nozzle_length_mm) * slope;
 }
 
-// v / n rounded down, for any sign of v (n > 0).
-std::int64_t floor_div(std::int64_t v, std::int64_t n) {
-  return v >= 0 ? v / n : -((-v + n - 1) / n);
-}
-
 }  // namespace
 
 double head_radius_at(const profile::HeadModel& head, double h_mm) {
@@ -46,7 +41,10 @@ Vector3d PrintedVolume::origin_of(const CellIndex& c) const {
 }
 
 PrintedVolume::CellIndex PrintedVolume::block_of(const CellIndex& c) {
-  return {floor_div(c[0], kBlock), floor_div(c[1], kBlock), floor_div(c[2], kBlock)};
+  const auto down = [](std::int64_t v) {
+    return v >= 0 ? v / kBlock : -((-v + kBlock - 1) / kBlock);
+  };
+  return {down(c[0]), down(c[1]), down(c[2])};
 }
 
 std::size_t PrintedVolume::slot_of(const CellIndex& b) const {
@@ -87,29 +85,9 @@ bool PrintedVolume::cover(const CellIndex& b) {
       }
     }
   }
-  std::vector<Bounds> columns(static_cast<std::size_t>(size[0] * size[1]));
-  for (std::int64_t x = 0; x < box_size_[0]; ++x) {
-    for (std::int64_t y = 0; y < box_size_[1]; ++y) {
-      columns[static_cast<std::size_t>((x + box_lo_[0] - lo[0]) * size[1] +
-                                       (y + box_lo_[1] - lo[1]))] =
-          columns_[static_cast<std::size_t>(x * box_size_[1] + y)];
-    }
-  }
   index_ = std::move(index);
-  columns_ = std::move(columns);
   box_lo_ = lo;
   box_size_ = size;
-  group_rows_ = (size[1] + 1) / 2;
-  groups_.assign(static_cast<std::size_t>((size[0] + 1) / 2 * group_rows_), Bounds{});
-  for (std::int64_t x = 0; x < size[0]; ++x) {
-    for (std::int64_t y = 0; y < size[1]; ++y) {
-      const Bounds& column = columns_[static_cast<std::size_t>(x * size[1] + y)];
-      if (!column.empty()) {
-        include(groups_[static_cast<std::size_t>(x / 2 * group_rows_ + y / 2)], column.lo,
-                column.hi);
-      }
-    }
-  }
   return true;
 }
 
@@ -159,10 +137,6 @@ bool PrintedVolume::add(const Vector3d& point) {
     }
     summary.extent_norm = std::sqrt(norm2);
   }
-  const SubcellIndex at{c[0] * kSub + sub[0], c[1] * kSub + sub[1], c[2] * kSub + sub[2]};
-  const std::int64_t x = b[0] - box_lo_[0], y = b[1] - box_lo_[1];
-  include(columns_[static_cast<std::size_t>(x * box_size_[1] + y)], at, at);
-  include(groups_[static_cast<std::size_t>(x / 2 * group_rows_ + y / 2)], at, at);
   if (size_ == 0) {
     lo_ = hi_ = c;
   } else {
@@ -175,44 +149,22 @@ bool PrintedVolume::add(const Vector3d& point) {
   return true;
 }
 
-void PrintedVolume::include(Bounds& bounds, const SubcellIndex& lo, const SubcellIndex& hi) const {
-  bool grown = false;
-  for (std::size_t k = 0; k < 3; ++k) {
-    grown = grown || lo[k] < bounds.lo[k] || hi[k] > bounds.hi[k];
-    bounds.lo[k] = std::min(bounds.lo[k], lo[k]);
-    bounds.hi[k] = std::max(bounds.hi[k], hi[k]);
-  }
-  if (!grown) return;
-  const double sub_mm = cell_ / kSub;
-  double norm2 = 0.0;
-  for (std::size_t k = 0; k < 3; ++k) {
-    bounds.extent[k] = 0.5 * sub_mm * static_cast<double>(bounds.hi[k] - bounds.lo[k]);
-    bounds.centre[k] = sub_mm * (static_cast<double>(bounds.lo[k]) + 0.5) + bounds.extent[k];
-    norm2 += bounds.extent[k] * bounds.extent[k];
-  }
-  bounds.extent_norm = std::sqrt(norm2);
-}
-
 std::size_t PrintedVolume::held_bytes() const {
   return index_.capacity() * sizeof(std::uint32_t) + blocks_.capacity() * sizeof(Block) +
-         summaries_.capacity() * sizeof(BlockSummary) +
-         (columns_.capacity() + groups_.capacity()) * sizeof(Bounds);
+         summaries_.capacity() * sizeof(BlockSummary);
 }
 
 std::size_t PrintedVolume::max_held_bytes(const Vector3d& extent_mm) const {
   // Points within the extent occupy at most ceil(extent / block) + 1 blocks a side (a box
   // need not start on a block boundary); the index covers them with kSlack (4) more a side;
   // blocks_ may have up to twice its blocks' room reserved by its growth.
-  // Bounds per (x, y) of the index and per 2 × 2 of those.
-  std::size_t blocks = 1, slots = 1, columns = 1;
+  std::size_t blocks = 1, slots = 1;
   for (int k = 0; k < 3; ++k) {
     const auto side = static_cast<std::size_t>(std::ceil(extent_mm[k] / (kBlock * cell_))) + 1;
     blocks *= side;
     slots *= side + 8;
-    if (k < 2) columns *= side + 8 + 1;
   }
-  return slots * sizeof(std::uint32_t) + 2 * blocks * (sizeof(Block) + sizeof(BlockSummary)) +
-         2 * columns * sizeof(Bounds);
+  return slots * sizeof(std::uint32_t) + 2 * blocks * (sizeof(Block) + sizeof(BlockSummary));
 }
 
 bool PrintedVolume::head_touches(const profile::HeadModel& head, const Vector3d& tip,
@@ -288,77 +240,52 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
   constexpr double kSlabMargin = 1e-9;
   const Vector3d sub_step = sub_mm * a;
   const CellIndex block_from = block_of(from), block_to = block_of(to);
-  constexpr std::int64_t kColumnSubs = kBlock * kSub;  // subcells a block edge
-  // A group's or column's box, tested as a block's below: clear means every block in it is.
-  const auto bounds_clear = [&](const Bounds& bounds) __attribute__((always_inline)) {
-    const Vector3d extent(bounds.extent[0], bounds.extent[1], bounds.extent[2]);
-    return box_clear(Vector3d(bounds.centre[0], bounds.centre[1], bounds.centre[2]),
-                     extent.dot(abs_a) * slack + sub_along,
-                     bounds.extent_norm * slack + sub_across) > 0.0;
-  };
-  // The occupied cells' bounds lie inside the indexed box: every group, column and slot
-  // below is valid.
-  const std::int64_t x_from = block_from[0] - box_lo_[0], x_to = block_to[0] - box_lo_[0];
-  const std::int64_t y_from = block_from[1] - box_lo_[1], y_to = block_to[1] - box_lo_[1];
-  for (std::int64_t gx = x_from / 2; gx <= x_to / 2; ++gx) {
-    for (std::int64_t gy = y_from / 2; gy <= y_to / 2; ++gy) {
-      const Bounds& group = groups_[static_cast<std::size_t>(gx * group_rows_ + gy)];
-      if (group.empty() || bounds_clear(group)) continue;
-      for (std::int64_t x = std::max(x_from, 2 * gx); x <= std::min(x_to, 2 * gx + 1); ++x) {
-        for (std::int64_t y = std::max(y_from, 2 * gy); y <= std::min(y_to, 2 * gy + 1); ++y) {
-          const std::size_t column_at = static_cast<std::size_t>(x * box_size_[1] + y);
-          const Bounds& column = columns_[column_at];
-          if (column.empty() || bounds_clear(column)) continue;
-          const std::int64_t bx = x + box_lo_[0], by = y + box_lo_[1];
-          // Only the blocks between the column's lowest and highest occupied subcells.
-          const std::int64_t z_from = std::max(block_from[2], floor_div(column.lo[2], kColumnSubs));
-          const std::int64_t z_to = std::min(block_to[2], floor_div(column.hi[2], kColumnSubs));
-          std::size_t slot = column_at * static_cast<std::size_t>(box_size_[2]) +
-                             static_cast<std::size_t>(z_from - box_lo_[2]);
-          for (std::int64_t bz = z_from; bz <= z_to; ++bz, ++slot) {
-            const std::uint32_t entry = index_[slot];
-            if (entry == 0) continue;
-            const CellIndex first{bx * kBlock, by * kBlock, bz * kBlock};
-            const BlockSummary& block = summaries_[entry - 1];
-            // The box of the block's occupied subcell centres, half extent `extent`: a subcell
-            // in it reaches at most extent·|a| + sub_along along the axis and |extent| +
-            // sub_across from its centre, so when that box is clear each of them is.
-            // (Rounding in that box's figures is far inside the slack.)
-            const Vector3d extent(block.extent[0], block.extent[1], block.extent[2]);
-            if (box_clear(Vector3d(block.centre[0], block.centre[1], block.centre[2]),
-                          extent.dot(abs_a) * slack + sub_along,
-                          block.extent_norm * slack + sub_across) > 0.0) {
-              continue;
-            }
-            for (std::uint64_t cells = block.occupied; cells != 0; cells &= cells - 1) {
-              const unsigned bit = static_cast<unsigned>(std::countr_zero(cells));
-              const CellIndex c{first[0] + (bit >> 4), first[1] + ((bit >> 2) & 3),
-                                first[2] + (bit & 3)};
-              if (c[0] < from[0] || c[0] > to[0] || c[1] < from[1] || c[1] > to[1] ||
-                  c[2] < from[2] || c[2] > to[2]) {
+  for (std::int64_t bx = block_from[0]; bx <= block_to[0]; ++bx) {
+    for (std::int64_t by = block_from[1]; by <= block_to[1]; ++by) {
+      // The occupied cells' bounds lie inside the indexed box: every slot is valid.
+      std::size_t slot = static_cast<std::size_t>(
+          ((bx - box_lo_[0]) * box_size_[1] + (by - box_lo_[1])) * box_size_[2] +
+          (block_from[2] - box_lo_[2]));
+      for (std::int64_t bz = block_from[2]; bz <= block_to[2]; ++bz, ++slot) {
+        const std::uint32_t entry = index_[slot];
+        if (entry == 0) continue;
+        const CellIndex first{bx * kBlock, by * kBlock, bz * kBlock};
+        const BlockSummary& block = summaries_[entry - 1];
+        // The box of the block's occupied subcell centres, half extent `extent`: a subcell
+        // in it reaches at most extent·|a| + sub_along along the axis and |extent| +
+        // sub_across from its centre, so when that box is clear each of them is.
+        // (Rounding in that box's figures is far inside the slack.)
+        const Vector3d extent(block.extent[0], block.extent[1], block.extent[2]);
+        if (box_clear(Vector3d(block.centre[0], block.centre[1], block.centre[2]),
+                      extent.dot(abs_a) * slack + sub_along,
+                      block.extent_norm * slack + sub_across) > 0.0) {
+          continue;
+        }
+        for (std::uint64_t cells = block.occupied; cells != 0; cells &= cells - 1) {
+          const unsigned bit = static_cast<unsigned>(std::countr_zero(cells));
+          const CellIndex c{first[0] + (bit >> 4), first[1] + ((bit >> 2) & 3),
+                            first[2] + (bit & 3)};
+          if (c[0] < from[0] || c[0] > to[0] || c[1] < from[1] || c[1] > to[1] || c[2] < from[2] ||
+              c[2] > to[2]) {
+            continue;
+          }
+          const Vector3d origin = origin_of(c);
+          if (box_clear(origin + half_cell, cell_along, cell_across) > 0.0) continue;
+          const double h_first = (origin + half_sub - tip).dot(a);
+          for (std::size_t x = 0; x < static_cast<std::size_t>(kSub); ++x) {
+            const double h_x = h_first + static_cast<double>(x) * sub_step.x();
+            for (std::uint64_t subs = blocks_[entry - 1].sub[bit][x]; subs != 0; subs &= subs - 1) {
+              const unsigned s = static_cast<unsigned>(std::countr_zero(subs));
+              const double h = h_x + static_cast<double>(s / kSub) * sub_step.y() +
+                               static_cast<double>(s % kSub) * sub_step.z();
+              if (h_lo - (h + sub_along) >= kSlabMargin || (h - sub_along) - h_hi >= kSlabMargin) {
                 continue;
               }
-              const Vector3d origin = origin_of(c);
-              if (box_clear(origin + half_cell, cell_along, cell_across) > 0.0) continue;
-              const double h_first = (origin + half_sub - tip).dot(a);
-              for (std::size_t x = 0; x < static_cast<std::size_t>(kSub); ++x) {
-                const double h_x = h_first + static_cast<double>(x) * sub_step.x();
-                for (std::uint64_t subs = blocks_[entry - 1].sub[bit][x]; subs != 0;
-                     subs &= subs - 1) {
-                  const unsigned s = static_cast<unsigned>(std::countr_zero(subs));
-                  const double h = h_x + static_cast<double>(s / kSub) * sub_step.y() +
-                                   static_cast<double>(s % kSub) * sub_step.z();
-                  if (h_lo - (h + sub_along) >= kSlabMargin ||
-                      (h - sub_along) - h_hi >= kSlabMargin) {
-                    continue;
-                  }
-                  const Vector3d centre =
-                      origin + half_sub +
-                      sub_mm * Vector3d(static_cast<double>(x), static_cast<double>(s / kSub),
-                                        static_cast<double>(s % kSub));
-                  if (box_clear(centre, sub_along, sub_across) <= 0.0) return centre;
-                }
-              }
+              const Vector3d centre =
+                  origin + half_sub +
+                  sub_mm * Vector3d(static_cast<double>(x), static_cast<double>(s / kSub),
+                                    static_cast<double>(s % kSub));
+              if (box_clear(centre, sub_along, sub_across) <= 0.0) return centre;
             }
           }
         }

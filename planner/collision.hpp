@@ -11,7 +11,6 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
-#include <limits>
 #include <optional>
 #include <vector>
 
@@ -114,26 +113,6 @@ class PrintedVolume {
     std::array<std::uint8_t, 3> hi{0, 0, 0};
   };
 
-  // The box of the occupied subcell centres of a column of blocks (equal x and y, all z), or
-  // of a group of 2 × 2 columns, kept by add() as a block's: a query skips a group or column
-  // whose material all lies below the ignore band (most of them: the print under the head)
-  // without reading its blocks.
-  struct Bounds {
-    std::array<double, 3> centre{};
-    std::array<double, 3> extent{};
-    double extent_norm = 0.0;
-    // In subcells from the origin; lo > hi while empty.
-    std::array<std::int64_t, 3> lo{std::numeric_limits<std::int64_t>::max(),
-                                   std::numeric_limits<std::int64_t>::max(),
-                                   std::numeric_limits<std::int64_t>::max()};
-    std::array<std::int64_t, 3> hi{std::numeric_limits<std::int64_t>::min(),
-                                   std::numeric_limits<std::int64_t>::min(),
-                                   std::numeric_limits<std::int64_t>::min()};
-    bool empty() const { return lo[0] > hi[0]; }
-  };
-  using SubcellIndex = std::array<std::int64_t, 3>;
-  void include(Bounds& bounds, const SubcellIndex& lo, const SubcellIndex& hi) const;
-
   double cell_;
   std::vector<Block> blocks_;
   std::vector<BlockSummary> summaries_;  // one per block, in the same order
@@ -141,11 +120,6 @@ class PrintedVolume {
   CellIndex box_lo_{0, 0, 0};
   CellIndex box_size_{0, 0, 0};
   std::vector<std::uint32_t> index_;
-  // One per (x, y) of the indexed box, x major, as index_; and one per 2 × 2 of them from
-  // the box's lowest corner, group_rows_ a row.
-  std::vector<Bounds> columns_;
-  std::vector<Bounds> groups_;
-  std::int64_t group_rows_ = 0;
   std::size_t size_ = 0;
   // The occupied cells' bounds: a query never visits a cell outside them.
   CellIndex lo_{0, 0, 0};
