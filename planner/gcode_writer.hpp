@@ -40,7 +40,7 @@ class GcodeWriter final : public MoveSink {
   std::array<std::optional<double>, 5> last_;
   std::optional<Tool> tool_;
   std::uint64_t lines_ = 0;
-  std::string text_;  // the move being written, reused
+  std::string text_;  // one move's line is built here: kept at its size, never reallocated per move
   // grblHAL: no M83, no heaters (see docs/links.md, "Planned G-code for grblHAL"): E is an
   // absolute axis like the others, its running total written; heater lines are comments.
   bool grbl_ = false;
