@@ -6,7 +6,9 @@
 #include <benchmark/benchmark.h>
 #include <sys/resource.h>
 
+#include <array>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <ostream>
 #include <streambuf>
@@ -22,20 +24,28 @@ namespace {
 
 using namespace trunnion;
 
-// Counts the bytes written and keeps none.
+// Counts the bytes written and keeps none. Buffered like std::filebuf (BUFSIZ bytes), so the
+// writer pays what it pays writing to a G-code file, less the write(2) calls: an unbuffered
+// streambuf would make every one of its writes a virtual call.
 class CountingBuffer final : public std::streambuf {
  public:
-  std::size_t bytes = 0;
+  CountingBuffer() { setp(buffer_.data(), buffer_.data() + buffer_.size()); }
+  std::size_t bytes() const { return flushed_ + static_cast<std::size_t>(pptr() - pbase()); }
 
  protected:
-  std::streamsize xsputn(const char*, std::streamsize n) override {
-    bytes += static_cast<std::size_t>(n);
-    return n;
-  }
   int overflow(int c) override {
-    ++bytes;
-    return c;
+    flushed_ += static_cast<std::size_t>(pptr() - pbase());
+    setp(buffer_.data(), buffer_.data() + buffer_.size());
+    if (!traits_type::eq_int_type(c, traits_type::eof())) {
+      *pptr() = traits_type::to_char_type(c);
+      pbump(1);
+    }
+    return traits_type::not_eof(c);
   }
+
+ private:
+  std::array<char, BUFSIZ> buffer_{};
+  std::size_t flushed_ = 0;
 };
 
 // The synthetic dome (synthetic_dome.hpp), one ring a layer.
@@ -97,7 +107,7 @@ void plan_all(benchmark::State& state, planner::JobSource& job,
   timing.finish();
   writer.end();
   state.counters["waypoints"] = static_cast<double>(planner.statistics().waypoints);
-  state.counters["gcode_MB"] = static_cast<double>(buffer.bytes) / 1e6;
+  state.counters["gcode_MB"] = static_cast<double>(buffer.bytes()) / 1e6;
   state.SetItemsProcessed(state.items_processed() +
                           static_cast<int64_t>(planner.statistics().waypoints));
 }
