@@ -143,7 +143,7 @@ void TrajectoryPlanner::push(const PathSegment& path) {
 // smooth paths. The forward limit (what the front can reach from its fixed entry) is applied
 // as segments are released.
 void TrajectoryPlanner::plan() {
-  Pending* const first = segments_.data() + front_;
+  Pending* const first = segments_.data();
   const std::size_t n = pending();
   double next_entry = 0.0;  // the window ends at rest
   for (std::size_t k = n; k-- > 0;) {
@@ -194,14 +194,7 @@ void TrajectoryPlanner::release_front(double exit_speed) {
   }
   timed.id = s.id;
   entry_of_front_ = exit_speed;
-  ++front_;
-  if (front_ == segments_.size()) {
-    segments_.clear();
-    front_ = 0;
-  } else if (front_ >= segments_.size() - front_) {
-    segments_.erase(segments_.begin(), segments_.begin() + static_cast<std::ptrdiff_t>(front_));
-    front_ = 0;
-  }
+  segments_.pop_front();
   on_ready_(timed);
 }
 

@@ -15,6 +15,7 @@
 #include <functional>
 #include <vector>
 
+#include "motion/front_queue.hpp"
 #include "motion/limits.hpp"
 
 namespace trunnion::motion {
@@ -68,7 +69,7 @@ class TrajectoryPlanner {
   // The path ends: everything left is timed, coming to rest at the end.
   void flush();
 
-  std::size_t pending() const { return segments_.size() - front_; }
+  std::size_t pending() const { return segments_.size(); }
 
  private:
   // What the planning needs of a pushed segment (its delta is spent once pushed).
@@ -87,16 +88,13 @@ class TrajectoryPlanner {
   void plan();
   void release_front(double exit_speed);
   // The k-th pending segment from the front.
-  Pending& at(std::size_t k) { return segments_[front_ + k]; }
+  Pending& at(std::size_t k) { return segments_[k]; }
 
   TrajectoryLimits limits_;
   std::size_t window_;
   std::function<void(const TimedSegment&)> on_ready_;
-  // Pending segments are segments_[front_...]: a vector, not a deque, so the window is
-  // contiguous and pushing allocates nothing once it has grown; the released front is erased
-  // in bulk when it is as long as what is left.
-  std::vector<Pending> segments_;
-  std::size_t front_ = 0;
+  // The window, contiguous for the backward pass.
+  FrontQueue<Pending> segments_;
   double entry_of_front_ = 0.0;   // fixed: the exit speed of the last released segment
   double ceiling_of_last_ = 0.0;  // the last released segment's ceiling (0 when it stopped)
   JointVector last_direction_{};

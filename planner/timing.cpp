@@ -39,7 +39,7 @@ void TrajectoryTiming::layer_started(const Layer& layer) {
   header.source_piece = layer.source_piece;
   header.repaired_normals = layer.repaired_normals;
   header.flipped_normals = layer.flipped_normals;
-  if (held_count() == 0) {
+  if (held_.empty()) {
     downstream_.layer_started(header);
     return;
   }
@@ -47,23 +47,12 @@ void TrajectoryTiming::layer_started(const Layer& layer) {
   held_.push_back(Held{HeldKind::layer_start, Move{}, motion::JointPosition{}});
 }
 
-void TrajectoryTiming::pop_held() {
-  ++front_;
-  if (front_ == held_.size()) {
-    held_.clear();
-    front_ = 0;
-  } else if (front_ >= held_.size() - front_) {
-    held_.erase(held_.begin(), held_.begin() + static_cast<std::ptrdiff_t>(front_));
-    front_ = 0;
-  }
-}
-
 void TrajectoryTiming::move(const Move& m) {
   if (m.kind == MoveKind::tool_change || !at_) {
     // Nothing to time: a tool change, or the first move, from an unknown position.
     const motion::JointPosition start = at_.value_or(m.end);
     if (m.kind != MoveKind::tool_change) at_ = m.end;
-    if (held_count() == 0) {
+    if (held_.empty()) {
       downstream_.move(m);
       clock_s_ += m.duration_s;
     } else {
@@ -96,18 +85,18 @@ void TrajectoryTiming::move(const Move& m) {
 
 void TrajectoryTiming::timed(const motion::TimedSegment& segment) {
   // Pass on everything up to and including the move this timing belongs to.
-  while (held_count() > 0) {
-    Held& h = held_[front_];
+  while (!held_.empty()) {
+    Held& h = held_.front();
     if (h.kind == HeldKind::layer_start) {
       const Layer header = std::move(layer_starts_.front());
       layer_starts_.pop_front();
-      pop_held();
+      held_.pop_front();
       downstream_.layer_started(header);
       continue;
     }
     if (h.kind == HeldKind::untimed_move) {
       downstream_.move(h.move);
-      pop_held();
+      held_.pop_front();
       continue;
     }
     Move& m = h.move;
@@ -121,7 +110,7 @@ void TrajectoryTiming::timed(const motion::TimedSegment& segment) {
     }
     clock_s_ += m.duration_s;
     downstream_.move(m);
-    pop_held();
+    held_.pop_front();
     break;
   }
 }
@@ -151,16 +140,16 @@ void TrajectoryTiming::sample(const motion::JointPosition& start, const Move& m,
 
 void TrajectoryTiming::finish() {
   trajectory_.flush();
-  while (held_count() > 0) {
-    const Held& h = held_[front_];
+  while (!held_.empty()) {
+    const Held& h = held_.front();
     if (h.kind == HeldKind::layer_start) {
       const Layer header = std::move(layer_starts_.front());
       layer_starts_.pop_front();
-      pop_held();
+      held_.pop_front();
       downstream_.layer_started(header);
     } else {
       downstream_.move(h.move);
-      pop_held();
+      held_.pop_front();
     }
   }
 }

@@ -29,7 +29,7 @@ class TrajectoryTiming final : public MoveSink {
   void finish();  // the path ends at rest: everything pending is timed and passed on
 
   // Moves (and layer starts) held for the lookahead: at most about the window.
-  std::size_t held() const { return held_count(); }
+  std::size_t held() const { return held_.size(); }
   double total_time_s() const { return clock_s_; }
   double time_s(MoveKind kind) const { return time_by_kind_[static_cast<std::size_t>(kind)]; }
 
@@ -53,19 +53,15 @@ class TrajectoryTiming final : public MoveSink {
   const profile::MachineProfile& profile_;
   MoveSink& downstream_;
   motion::TrajectoryPlanner trajectory_;
-  // Moves (and layer starts) waiting for their timing, in order: held_[front_...], a vector
-  // with its released front erased in bulk (as the trajectory's window), so holding a move
-  // allocates nothing once it has grown. A layer start's header waits in layer_starts_.
+  // Moves (and layer starts) waiting for their timing, in order; holding a move allocates
+  // nothing once the queue has grown. A layer start's header waits in layer_starts_.
   enum class HeldKind : std::uint8_t { layer_start, untimed_move, timed_move };
   struct Held {
     HeldKind kind = HeldKind::untimed_move;
     Move move;
     motion::JointPosition start;
   };
-  std::size_t held_count() const { return held_.size() - front_; }
-  void pop_held();
-  std::vector<Held> held_;
-  std::size_t front_ = 0;
+  motion::FrontQueue<Held> held_;
   std::deque<Layer> layer_starts_;
   std::optional<motion::JointPosition> at_;
   std::size_t next_id_ = 0;

@@ -317,5 +317,30 @@ TEST(Trajectory, RotariesSlowTheTipOnlyWhereTheyMustTurnFast) {
   RecordProperty("line_tip_speed_mm_s", std::to_string(line_fastest));
 }
 
+// The trajectory's window and the timing's held moves: first in, first out across the bulk
+// erases of the taken prefix, and the items left always one array in order.
+TEST(FrontQueue, KeepsOrderAndContiguityAcrossCompaction) {
+  motion::FrontQueue<int> queue;
+  int next_in = 0, next_out = 0;
+  for (int round = 0; round < 200; ++round) {
+    for (int k = 0; k < round % 7 + 1; ++k) queue.push_back(next_in++);
+    for (int k = 0; k < round % 5 + 1 && !queue.empty(); ++k) {
+      ASSERT_EQ(queue.front(), next_out);
+      queue.pop_front();
+      ++next_out;
+    }
+    ASSERT_EQ(queue.size(), static_cast<std::size_t>(next_in - next_out));
+    for (std::size_t k = 0; k < queue.size(); ++k) {
+      ASSERT_EQ(queue[k], next_out + static_cast<int>(k));
+      ASSERT_EQ(queue.data()[k], next_out + static_cast<int>(k));
+    }
+  }
+  while (!queue.empty()) {
+    ASSERT_EQ(queue.front(), next_out++);
+    queue.pop_front();
+  }
+  EXPECT_EQ(next_out, next_in);
+}
+
 }  // namespace
 }  // namespace trunnion
