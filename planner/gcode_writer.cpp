@@ -5,6 +5,7 @@
 #include <array>
 #include <charconv>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <numbers>
 
@@ -68,42 +69,88 @@ constexpr char kDigitPairs[] =
     "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
     "8081828384858687888990919293949596979899";
 
-// The text of k / 10^decimals (k a whole number, |k| < 2^63), trailing zeros and point
-// trimmed, "0" for zero, written backwards so that it ends just before `end`; returns its
-// first character.
-char* write_whole_decimals_backwards(char* end, long long k, int decimals) {
+// Two digits of `pair` (< 100) just before `p`.
+char* write_pair_backwards(char* p, unsigned pair) {
+  p -= 2;
+  std::memcpy(p, kDigitPairs + 2 * pair, 2);
+  return p;
+}
+
+// The text of `magnitude` / 10^Decimals, trailing zeros and point trimmed, written backwards
+// to end just before `end`; returns its first character. The split into whole part and
+// fraction is one division by a constant (a multiplication), the digits go two at a time,
+// and the fraction (below 10^6) is worked in 32 bits.
+template <int Decimals>
+char* write_scaled_backwards(char* end, unsigned long long magnitude) {
+  constexpr unsigned long long scale = [] {
+    unsigned long long s = 1;
+    for (int i = 0; i < Decimals; ++i) s *= 10;
+    return s;
+  }();
   char* p = end;
-  if (k == 0) {
-    *--p = '0';  // also for -0 and what rounds to it, as the general path trims "-0"
-    return p;
+  unsigned long long whole = magnitude;
+  if constexpr (Decimals > 0) {
+    whole = magnitude / scale;
+    auto fraction = static_cast<std::uint32_t>(magnitude - whole * scale);
+    if (fraction != 0) {
+      int digits = Decimals;
+      while (fraction % 10 == 0) {
+        fraction /= 10;
+        --digits;
+      }
+      for (; digits >= 2; digits -= 2) {
+        p = write_pair_backwards(p, fraction % 100);
+        fraction /= 100;
+      }
+      if (digits == 1) *--p = static_cast<char>('0' + fraction);
+      *--p = '.';
+    }
   }
-  unsigned long long magnitude =
-      k < 0 ? static_cast<unsigned long long>(-k) : static_cast<unsigned long long>(k);
-  // The fraction, trailing zeros dropped, then the point, then the whole part.
-  int fraction = decimals;
-  while (fraction > 0 && magnitude % 10 == 0) {
-    magnitude /= 10;
-    --fraction;
+  while (whole >= 100) {
+    p = write_pair_backwards(p, static_cast<unsigned>(whole % 100));
+    whole /= 100;
   }
-  for (; fraction > 0; --fraction) {
-    *--p = static_cast<char>('0' + magnitude % 10);
-    magnitude /= 10;
-  }
-  if (p != end) *--p = '.';
-  while (magnitude >= 100) {
-    const std::size_t pair = static_cast<std::size_t>(magnitude % 100) * 2;
-    magnitude /= 100;
-    p -= 2;
-    p[0] = kDigitPairs[pair];
-    p[1] = kDigitPairs[pair + 1];
-  }
-  if (magnitude >= 10) {
-    const std::size_t pair = static_cast<std::size_t>(magnitude) * 2;
-    p -= 2;
-    p[0] = kDigitPairs[pair];
-    p[1] = kDigitPairs[pair + 1];
+  if (whole >= 10) {
+    p = write_pair_backwards(p, static_cast<unsigned>(whole));
   } else {
-    *--p = static_cast<char>('0' + magnitude);
+    *--p = static_cast<char>('0' + whole);
+  }
+  return p;
+}
+
+// The text of k / 10^decimals (k a whole number, |k| < 2^63, 0 <= decimals <= 6), trailing
+// zeros and point trimmed, "0" for zero, written backwards so that it ends just before `end`;
+// returns its first character.
+char* write_whole_decimals_backwards(char* end, long long k, int decimals) {
+  if (k == 0) {
+    *--end = '0';  // also for -0 and what rounds to it, as the general path trims "-0"
+    return end;
+  }
+  const unsigned long long magnitude =
+      k < 0 ? static_cast<unsigned long long>(-k) : static_cast<unsigned long long>(k);
+  char* p = end;
+  switch (decimals) {
+    case 0:
+      p = write_scaled_backwards<0>(end, magnitude);
+      break;
+    case 1:
+      p = write_scaled_backwards<1>(end, magnitude);
+      break;
+    case 2:
+      p = write_scaled_backwards<2>(end, magnitude);
+      break;
+    case 3:
+      p = write_scaled_backwards<3>(end, magnitude);
+      break;
+    case 4:
+      p = write_scaled_backwards<4>(end, magnitude);
+      break;
+    case 5:
+      p = write_scaled_backwards<5>(end, magnitude);
+      break;
+    default:
+      p = write_scaled_backwards<6>(end, magnitude);
+      break;
   }
   if (k < 0) *--p = '-';
   return p;
@@ -149,15 +196,17 @@ constexpr std::size_t kMaxFastWord = 32;
 void append_word(std::string& text, std::size_t& length, char letter, const Scaled& number,
                  int decimals) {
   if (std::abs(number.value) < kWholeDecimalsBelow) {
-    char digits[kMaxFastWord];
-    char* end = digits + sizeof digits;
+    // The word ends at the middle of `digits` and kMaxFastWord bytes from its start are
+    // copied: a copy of fixed size is a few moves, not a call (what follows the word in
+    // `text` is overwritten by the next word or not written out).
+    char digits[2 * kMaxFastWord];
+    char* end = digits + kMaxFastWord;
     char* first =
         write_whole_decimals_backwards(end, static_cast<long long>(number.whole), decimals);
     *--first = letter;
     *--first = ' ';
-    const auto size = static_cast<std::size_t>(end - first);
-    std::memcpy(text.data() + length, first, size);
-    length += size;
+    std::memcpy(text.data() + length, first, kMaxFastWord);
+    length += static_cast<std::size_t>(end - first);
   } else {
     std::string long_word = {' ', letter};
     append_number(long_word, number.value, decimals);

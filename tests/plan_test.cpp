@@ -264,6 +264,16 @@ TEST(GcodeWriter, NumbersAreExactlyRoundedFixedNotationTrimmed) {
       0.0,    -0.0,   1.0,      -1.0,   0.5,   0.0005, -0.0005,
       1.0005, 2.675,  123.4565, 1e-9,   -1e-9, 1e8,    -999999999.0,
       1e9,    1.5e12, 1e300,    -1e300, 0.1,   0.2,    0.30000000000000004};
+  // Every count of trailing zeros in the fraction and of digits in the whole part (the fast
+  // path writes them two at a time): d / 10^f for d of 1 to 10 digits, with either sign.
+  for (int f = 0; f <= 6; ++f) {
+    for (double d = 1.0; d < 1e10; d *= 10.0) {
+      for (const double digits : {d, 7.0 * d, d + 3.0, 10.0 * d - 1.0}) {
+        values.push_back(digits / std::pow(10.0, f));
+        values.push_back(-digits / std::pow(10.0, f));
+      }
+    }
+  }
   for (int i = 0; i < 20000; ++i) values.push_back(wide(random));
   for (int decimals = 0; decimals <= 6; ++decimals) {
     const double scale = std::pow(10.0, decimals);
