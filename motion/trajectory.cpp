@@ -30,16 +30,22 @@ TimedSegment time_segment(double length, double entry, double exit, double ceili
   return t;
 }
 
-// The least time over length λ with w within `ceiling`, |dw/dt| within `acceleration`,
-// entering at no more than `entry` and leaving at no more than `exit`: the fastest trapezoid
-// between the highest entry and exit speeds that can still be joined within the length.
+}  // namespace
+
 double least_time(double length, double entry, double exit, double ceiling, double acceleration) {
+  // Both ends allowed at least the ceiling (a segment inside a smooth path at one feed): the
+  // trapezoid below is all cruise at the ceiling, and computes exactly length / ceiling.
+  // sqrt(x * x + y) >= x for y >= 0 (sqrt(fl(x * x)) is x in round-to-nearest), so both
+  // ends become the ceiling; up, down and both ramps' times are 0 / (a > 0), which is 0, and
+  // the duration is 0 + 0 + length / ceiling.
+  if (entry >= ceiling && exit >= ceiling && ceiling > kTiny && acceleration > 0.0 &&
+      length >= 0.0) {
+    return length / ceiling;
+  }
   entry = std::min({entry, ceiling, std::sqrt(exit * exit + 2.0 * acceleration * length)});
   exit = std::min({exit, ceiling, std::sqrt(entry * entry + 2.0 * acceleration * length)});
   return time_segment(length, entry, exit, ceiling, acceleration).duration_s;
 }
-
-}  // namespace
 
 TrajectoryLimits trajectory_limits(const MachineLimits& limits, double jerk_fraction) {
   TrajectoryLimits t;

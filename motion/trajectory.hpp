@@ -54,6 +54,12 @@ struct TimedSegment {
   double least_s = 0.0;             // and within the junction caps and neighbours' ceilings
 };
 
+// The least time over length λ with w within `ceiling`, |dw/dt| within `acceleration`,
+// entering at no more than `entry` and leaving at no more than `exit`: the fastest trapezoid
+// between the highest entry and exit speeds that can still be joined within the length.
+// The per-segment lower bounds of TimedSegment are this with the caps there.
+double least_time(double length, double entry, double exit, double ceiling, double acceleration);
+
 // Where along a timed segment (fraction of λ) the path is `t` seconds after its start.
 double fraction_at(const TimedSegment& segment, double t);
 // The path speed w there.

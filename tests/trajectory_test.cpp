@@ -4,8 +4,12 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
+#include <cstdint>
+#include <limits>
 #include <numbers>
+#include <random>
 #include <sstream>
 #include <vector>
 
@@ -315,6 +319,55 @@ TEST(Trajectory, RotariesSlowTheTipOnlyWhereTheyMustTurnFast) {
   RecordProperty("curl_tip_speed_mm_s", std::to_string(curl_fastest));
   RecordProperty("curl_c_speed_deg_s", std::to_string(c_fastest));
   RecordProperty("line_tip_speed_mm_s", std::to_string(line_fastest));
+}
+
+// least_time's shortcut for ends allowed at least the ceiling gives the bits of the full
+// trapezoid: the plain computation here, over random speeds around the ceiling (equal to it,
+// just above and below, infinite caps), accelerations and lengths, zeros included.
+TEST(Trajectory, LeastTimeMatchesTheFullTrapezoidBitForBit) {
+  const auto plain = [](double length, double entry, double exit, double ceiling, double a) {
+    entry = std::min({entry, ceiling, std::sqrt(exit * exit + 2.0 * a * length)});
+    exit = std::min({exit, ceiling, std::sqrt(entry * entry + 2.0 * a * length)});
+    const double reachable =
+        std::sqrt(std::max(0.0, (2.0 * a * length + entry * entry + exit * exit) / 2.0));
+    const double peak = std::max({std::min(ceiling, reachable), entry, exit});
+    const double up = (peak * peak - entry * entry) / (2.0 * a);
+    const double down = (peak * peak - exit * exit) / (2.0 * a);
+    const double cruise = std::max(0.0, length - up - down);
+    return (peak - entry) / a + (peak - exit) / a + (peak > 1e-12 ? cruise / peak : 0.0);
+  };
+  std::mt19937_64 random(11);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const double infinity = std::numeric_limits<double>::infinity();
+  const auto around = [&](double ceiling) {
+    switch (random() % 6) {
+      case 0:
+        return ceiling;
+      case 1:
+        return std::nextafter(ceiling, infinity);
+      case 2:
+        return std::nextafter(ceiling, 0.0);
+      case 3:
+        return infinity;
+      case 4:
+        return ceiling * (1.0 + unit(random));
+      default:
+        return ceiling * unit(random);
+    }
+  };
+  int shortcut = 0;
+  for (int i = 0; i < 200000; ++i) {
+    const double ceiling = i % 97 == 0 ? 1e-13 : std::pow(10.0, -6.0 * unit(random));
+    const double a = i % 89 == 0 ? infinity : std::pow(10.0, 4.0 * unit(random) - 2.0);
+    const double length = i % 83 == 0 ? 0.0 : std::pow(10.0, 6.0 * unit(random) - 5.0);
+    const double entry = around(ceiling), exit = around(ceiling);
+    shortcut += entry >= ceiling && exit >= ceiling;
+    const double fast = motion::least_time(length, entry, exit, ceiling, a);
+    const double reference = plain(length, entry, exit, ceiling, a);
+    ASSERT_EQ(std::bit_cast<std::uint64_t>(fast), std::bit_cast<std::uint64_t>(reference))
+        << length << " " << entry << " " << exit << " " << ceiling << " " << a;
+  }
+  EXPECT_GT(shortcut, 50000);  // the shortcut was exercised
 }
 
 // The trajectory's window and the timing's held moves: first in, first out across the bulk
