@@ -25,6 +25,11 @@ class FrontQueue {
   T* data() { return items_.data() + front_; }
 
   void push_back(T item) { items_.push_back(std::move(item)); }
+  // Built in place: an item that is not cheap to copy (a held move) is written once.
+  template <class... Args>
+  void emplace_back(Args&&... args) {
+    items_.emplace_back(std::forward<Args>(args)...);
+  }
   void pop_front() {
     ++front_;
     if (front_ == items_.size()) {

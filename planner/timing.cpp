@@ -56,7 +56,7 @@ void TrajectoryTiming::move(const Move& m) {
       downstream_.move(m);
       clock_s_ += m.duration_s;
     } else {
-      held_.push_back(Held{HeldKind::untimed_move, m, start});
+      held_.emplace_back(HeldKind::untimed_move, m, start);
     }
     if (m.kind == MoveKind::tool_change) {
       // An exact stop: time everything before it.
@@ -78,7 +78,7 @@ void TrajectoryTiming::move(const Move& m) {
   // Travel legs (up, over, down) meet at right angles: stop between them.
   segment.stop_after = m.kind == MoveKind::travel;
   segment.id = next_id_++;
-  held_.push_back(Held{HeldKind::timed_move, m, *at_});
+  held_.emplace_back(HeldKind::timed_move, m, *at_);
   at_ = m.end;
   trajectory_.push(segment);
 }

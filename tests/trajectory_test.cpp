@@ -376,7 +376,13 @@ TEST(FrontQueue, KeepsOrderAndContiguityAcrossCompaction) {
   motion::FrontQueue<int> queue;
   int next_in = 0, next_out = 0;
   for (int round = 0; round < 200; ++round) {
-    for (int k = 0; k < round % 7 + 1; ++k) queue.push_back(next_in++);
+    for (int k = 0; k < round % 7 + 1; ++k) {
+      if (k % 2 == 0) {
+        queue.push_back(next_in++);
+      } else {
+        queue.emplace_back(next_in++);
+      }
+    }
     for (int k = 0; k < round % 5 + 1 && !queue.empty(); ++k) {
       ASSERT_EQ(queue.front(), next_out);
       queue.pop_front();
