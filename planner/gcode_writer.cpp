@@ -261,6 +261,21 @@ void GcodeWriter::line(std::string_view text) {
   ++lines_;
 }
 
+// A move's line, newline included, straight to the stream's buffer when the stream is good and
+// has no tie or unitbuf to honour: ostream::write would do the same after building a sentry
+// per line; anything else goes through it.
+void GcodeWriter::write_line(const char* text, std::size_t size) {
+  std::streambuf* const buffer = out_.rdbuf();
+  const auto count = static_cast<std::streamsize>(size);
+  if (buffer != nullptr && out_.good() && out_.tie() == nullptr &&
+      !(out_.flags() & std::ios_base::unitbuf)) {
+    if (buffer->sputn(text, count) != count) out_.setstate(std::ios_base::badbit);
+  } else {
+    out_.write(text, count);
+  }
+  ++lines_;
+}
+
 void GcodeWriter::begin(const std::string& job_name) {
   line(fmt::format("; trunnion plan of {} for {} ({})", job_name, profile_.name,
                    profile::dialect_name(profile_.board.dialect)));
@@ -374,8 +389,7 @@ void GcodeWriter::move(const Move& m) {
     append_word(text, length, 'F', scaled_floor(length_moved / minutes, 2), 2);
   }
   text[length++] = '\n';
-  out_.write(text.data(), static_cast<std::streamsize>(length));
-  ++lines_;
+  write_line(text.data(), length);
 }
 
 void GcodeWriter::end() {

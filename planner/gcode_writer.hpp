@@ -28,6 +28,7 @@ class GcodeWriter final : public MoveSink {
 
  private:
   void line(std::string_view text);
+  void write_line(const char* text, std::size_t size);
   void tool_change(Tool tool);
   void heater(const std::string& command);
 
