@@ -52,13 +52,13 @@ struct Scaled {
 
 constexpr std::array<double, 7> kScale = {1.0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6};
 
-Scaled scaled_round(double value, int decimals) {
+inline Scaled scaled_round(double value, int decimals) {
   const double scale = kScale[static_cast<std::size_t>(decimals)];
   const double whole = round_half_away(value * scale);
   return {whole / scale, whole};
 }
 
-Scaled scaled_floor(double value, int decimals) {
+inline Scaled scaled_floor(double value, int decimals) {
   const double scale = kScale[static_cast<std::size_t>(decimals)];
   const double whole = round_down(value * scale);
   return {whole / scale, whole};
@@ -118,42 +118,40 @@ char* write_scaled_backwards(char* end, unsigned long long magnitude) {
   return p;
 }
 
-// The text of k / 10^decimals (k a whole number, |k| < 2^63, 0 <= decimals <= 6), trailing
-// zeros and point trimmed, "0" for zero, written backwards so that it ends just before `end`;
-// returns its first character.
-char* write_whole_decimals_backwards(char* end, long long k, int decimals) {
+// The text of k / 10^Decimals (k a whole number, |k| < 2^63), trailing zeros and point
+// trimmed, "0" for zero, written backwards so that it ends just before `end`; returns its
+// first character.
+template <int Decimals>
+char* write_whole_backwards(char* end, long long k) {
   if (k == 0) {
     *--end = '0';  // also for -0 and what rounds to it, as the general path trims "-0"
     return end;
   }
   const unsigned long long magnitude =
       k < 0 ? static_cast<unsigned long long>(-k) : static_cast<unsigned long long>(k);
-  char* p = end;
-  switch (decimals) {
-    case 0:
-      p = write_scaled_backwards<0>(end, magnitude);
-      break;
-    case 1:
-      p = write_scaled_backwards<1>(end, magnitude);
-      break;
-    case 2:
-      p = write_scaled_backwards<2>(end, magnitude);
-      break;
-    case 3:
-      p = write_scaled_backwards<3>(end, magnitude);
-      break;
-    case 4:
-      p = write_scaled_backwards<4>(end, magnitude);
-      break;
-    case 5:
-      p = write_scaled_backwards<5>(end, magnitude);
-      break;
-    default:
-      p = write_scaled_backwards<6>(end, magnitude);
-      break;
-  }
+  char* p = write_scaled_backwards<Decimals>(end, magnitude);
   if (k < 0) *--p = '-';
   return p;
+}
+
+// The same for 0 <= decimals <= 6 known only at run time.
+char* write_whole_decimals_backwards(char* end, long long k, int decimals) {
+  switch (decimals) {
+    case 0:
+      return write_whole_backwards<0>(end, k);
+    case 1:
+      return write_whole_backwards<1>(end, k);
+    case 2:
+      return write_whole_backwards<2>(end, k);
+    case 3:
+      return write_whole_backwards<3>(end, k);
+    case 4:
+      return write_whole_backwards<4>(end, k);
+    case 5:
+      return write_whole_backwards<5>(end, k);
+    default:
+      return write_whole_backwards<6>(end, k);
+  }
 }
 
 // Below this, a value that is a whole number of 10^-decimals (decimals <= 6) has a double
@@ -193,16 +191,17 @@ bool append_whole_decimals(std::string& out, double value, int decimals) {
 // number (1e300) goes through append_number and grows the buffer.
 constexpr std::size_t kMaxFastWord = 32;
 
-void append_word(std::string& text, std::size_t& length, char letter, const Scaled& number,
-                 int decimals) {
+// `Decimals` is known where each word is written, so its digits are written inline.
+template <int Decimals>
+void append_word(std::string& text, std::size_t& length, char letter, const Scaled& number) {
+  constexpr int decimals = Decimals;
   if (std::abs(number.value) < kWholeDecimalsBelow) {
     // The word ends at the middle of `digits` and kMaxFastWord bytes from its start are
     // copied: a copy of fixed size is a few moves, not a call (what follows the word in
     // `text` is overwritten by the next word or not written out).
     char digits[2 * kMaxFastWord];
     char* end = digits + kMaxFastWord;
-    char* first =
-        write_whole_decimals_backwards(end, static_cast<long long>(number.whole), decimals);
+    char* first = write_whole_backwards<Decimals>(end, static_cast<long long>(number.whole));
     *--first = letter;
     *--first = ' ';
     std::memcpy(text.data() + length, first, kMaxFastWord);
@@ -343,7 +342,11 @@ void GcodeWriter::move(const Move& m) {
     const double delta = last_[k] ? target[k].value - *last_[k] : 0.0;
     deltas[k] = delta;
     (k < 3 ? linear2 : angular2) += delta * delta;
-    append_word(text, length, letters[k], target[k], k < 3 ? kLinearDecimals : kAngleDecimals);
+    if (k < 3) {
+      append_word<kLinearDecimals>(text, length, letters[k], target[k]);
+    } else {
+      append_word<kAngleDecimals>(text, length, letters[k], target[k]);
+    }
     last_[k] = target[k].value;
     changed = true;
   }
@@ -351,10 +354,10 @@ void GcodeWriter::move(const Move& m) {
   if (e.value != 0.0) {
     if (grbl_) {
       e_total_ = rounded(e_total_ + e.value, kExtrusionDecimals);
-      append_word(text, length, 'E', scaled_round(e_total_, kExtrusionDecimals),
-                  kExtrusionDecimals);
+      append_word<kExtrusionDecimals>(text, length, 'E',
+                                      scaled_round(e_total_, kExtrusionDecimals));
     } else {
-      append_word(text, length, 'E', e, kExtrusionDecimals);
+      append_word<kExtrusionDecimals>(text, length, 'E', e);
     }
   }
   if (!changed && e.value == 0.0) return;  // nothing for the board to do
@@ -381,12 +384,12 @@ void GcodeWriter::move(const Move& m) {
   }
   const double minutes = seconds / 60.0;
   if (inverse_time_) {
-    append_word(text, length, 'F', scaled_floor(1.0 / minutes, 4), 4);
+    append_word<4>(text, length, 'F', scaled_floor(1.0 / minutes, 4));
   } else {
     const double length_moved = linear2 > 0.0    ? std::sqrt(linear2)
                                 : angular2 > 0.0 ? std::sqrt(angular2)
                                                  : std::abs(e.value);
-    append_word(text, length, 'F', scaled_floor(length_moved / minutes, 2), 2);
+    append_word<2>(text, length, 'F', scaled_floor(length_moved / minutes, 2));
   }
   text[length++] = '\n';
   write_line(text.data(), length);
