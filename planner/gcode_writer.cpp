@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 
 #include <array>
+#include <bit>
 #include <charconv>
 #include <cmath>
 #include <cstdint>
@@ -76,36 +77,77 @@ char* write_pair_backwards(char* p, unsigned pair) {
   return p;
 }
 
-// The text of `magnitude` / 10^Decimals, trailing zeros and point trimmed, written backwards
-// to end just before `end`; returns its first character. The split into whole part and
-// fraction is one division by a constant (a multiplication), the digits go two at a time,
-// and the fraction (below 10^6) is worked in 32 bits.
+// `magnitude` / 10^Decimals as its text is written: the whole part, and the fraction with
+// its trailing zeros dropped, `digits` of them left (0: no point). The split is one division
+// by a constant (a multiplication); the fraction (below 10^6) is worked in 32 bits.
+struct Split {
+  unsigned long long whole = 0;
+  std::uint32_t fraction = 0;
+  int digits = 0;
+};
+
 template <int Decimals>
-char* write_scaled_backwards(char* end, unsigned long long magnitude) {
-  constexpr unsigned long long scale = [] {
-    unsigned long long s = 1;
-    for (int i = 0; i < Decimals; ++i) s *= 10;
-    return s;
-  }();
-  char* p = end;
-  unsigned long long whole = magnitude;
+Split split_scaled(unsigned long long magnitude) {
+  Split split;
+  split.whole = magnitude;
   if constexpr (Decimals > 0) {
-    whole = magnitude / scale;
-    auto fraction = static_cast<std::uint32_t>(magnitude - whole * scale);
-    if (fraction != 0) {
-      int digits = Decimals;
-      while (fraction % 10 == 0) {
-        fraction /= 10;
-        --digits;
+    constexpr unsigned long long scale = [] {
+      unsigned long long s = 1;
+      for (int i = 0; i < Decimals; ++i) s *= 10;
+      return s;
+    }();
+    split.whole = magnitude / scale;
+    split.fraction = static_cast<std::uint32_t>(magnitude - split.whole * scale);
+    if (split.fraction != 0) {
+      split.digits = Decimals;
+      while (split.fraction % 10 == 0) {
+        split.fraction /= 10;
+        --split.digits;
       }
-      for (; digits >= 2; digits -= 2) {
-        p = write_pair_backwards(p, fraction % 100);
-        fraction /= 100;
-      }
-      if (digits == 1) *--p = static_cast<char>('0' + fraction);
-      *--p = '.';
     }
   }
+  return split;
+}
+
+constexpr std::array<unsigned long long, 20> kPowersOfTen = [] {
+  std::array<unsigned long long, 20> powers{};
+  unsigned long long power = 1;
+  for (auto& p : powers) {
+    p = power;
+    power *= 10;
+  }
+  return powers;
+}();
+
+// How many decimal digits `x` has (1 for 0): log10 from the bit width (1233 / 4096 is just
+// above log10(2)), corrected by one comparison. x | 1 has as many digits as x (0 included:
+// 1 is the only odd power of ten, so x | 1 is never a power of ten x is one short of).
+int decimal_digits(unsigned long long x) {
+  const unsigned long long odd = x | 1;
+  const int guess = (std::bit_width(odd) * 1233) >> 12;
+  return guess + 1 - (odd < kPowersOfTen[static_cast<std::size_t>(guess)]);
+}
+
+// The length of a split's text.
+std::size_t split_size(const Split& split) {
+  return static_cast<std::size_t>(decimal_digits(split.whole) +
+                                  (split.digits > 0 ? split.digits + 1 : 0));
+}
+
+// A split's text written backwards, two digits a step, so that it ends just before `end`;
+// returns its first character.
+char* write_split_backwards(char* end, Split split) {
+  char* p = end;
+  if (split.digits > 0) {
+    int digits = split.digits;
+    for (; digits >= 2; digits -= 2) {
+      p = write_pair_backwards(p, split.fraction % 100);
+      split.fraction /= 100;
+    }
+    if (digits == 1) *--p = static_cast<char>('0' + split.fraction);
+    *--p = '.';
+  }
+  unsigned long long whole = split.whole;
   while (whole >= 100) {
     p = write_pair_backwards(p, static_cast<unsigned>(whole % 100));
     whole /= 100;
@@ -118,6 +160,10 @@ char* write_scaled_backwards(char* end, unsigned long long magnitude) {
   return p;
 }
 
+unsigned long long magnitude_of(long long k) {
+  return k < 0 ? static_cast<unsigned long long>(-k) : static_cast<unsigned long long>(k);
+}
+
 // The text of k / 10^Decimals (k a whole number, |k| < 2^63), trailing zeros and point
 // trimmed, "0" for zero, written backwards so that it ends just before `end`; returns its
 // first character.
@@ -127,9 +173,7 @@ char* write_whole_backwards(char* end, long long k) {
     *--end = '0';  // also for -0 and what rounds to it, as the general path trims "-0"
     return end;
   }
-  const unsigned long long magnitude =
-      k < 0 ? static_cast<unsigned long long>(-k) : static_cast<unsigned long long>(k);
-  char* p = write_scaled_backwards<Decimals>(end, magnitude);
+  char* p = write_split_backwards(end, split_scaled<Decimals>(magnitude_of(k)));
   if (k < 0) *--p = '-';
   return p;
 }
@@ -196,16 +240,23 @@ template <int Decimals>
 void append_word(std::string& text, std::size_t& length, char letter, const Scaled& number) {
   constexpr int decimals = Decimals;
   if (std::abs(number.value) < kWholeDecimalsBelow) {
-    // The word ends at the middle of `digits` and kMaxFastWord bytes from its start are
-    // copied: a copy of fixed size is a few moves, not a call (what follows the word in
-    // `text` is overwritten by the next word or not written out).
-    char digits[2 * kMaxFastWord];
-    char* end = digits + kMaxFastWord;
-    char* first = write_whole_backwards<Decimals>(end, static_cast<long long>(number.whole));
-    *--first = letter;
-    *--first = ' ';
-    std::memcpy(text.data() + length, first, kMaxFastWord);
-    length += static_cast<std::size_t>(end - first);
+    // Its length first, then the text backwards in place: built elsewhere and copied, the
+    // copy's wide loads of bytes just stored one or two at a time stalled on every word.
+    char* const word = text.data() + length;
+    word[0] = ' ';
+    word[1] = letter;
+    const auto k = static_cast<long long>(number.whole);
+    std::size_t size = 3;
+    if (k == 0) {
+      word[2] = '0';  // also for -0 and what rounds to it, as the general path trims "-0"
+    } else {
+      const Split split = split_scaled<Decimals>(magnitude_of(k));
+      const std::size_t sign = k < 0 ? 1 : 0;
+      size = 2 + sign + split_size(split);
+      write_split_backwards(word + size, split);
+      if (sign) word[2] = '-';
+    }
+    length += size;
   } else {
     std::string long_word = {' ', letter};
     append_number(long_word, number.value, decimals);

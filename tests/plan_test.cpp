@@ -4,10 +4,13 @@
 
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <numbers>
+#include <optional>
 #include <random>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -288,4 +291,73 @@ TEST(GcodeWriter, NumbersAreExactlyRoundedFixedNotationTrimmed) {
           << floored << " " << decimals;
     }
   }
+}
+
+// The writer writes its words' digits in place (not through format_number): every word of
+// random moves, of every length, sign and count of trailing zeros, must read as
+// format_number gives its rounded value.
+TEST(GcodeWriter, MoveWordsReadAsFormatNumberGivesThem) {
+  using trunnion::planner::format_number;
+  const trunnion::profile::MachineProfile profile =
+      trunnion::testing::shipped_profile("bc-table-reference");
+  std::ostringstream out;
+  trunnion::planner::GcodeWriter writer(profile, out);
+  std::mt19937_64 random(7);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  // Magnitudes from 1e-5 to 1e8, either sign, some exactly whole or on few decimals.
+  const auto value = [&] {
+    const double magnitude = std::pow(10.0, 13.0 * unit(random) - 5.0);
+    const double v = random() % 2 ? -magnitude : magnitude;
+    switch (random() % 4) {
+      case 0:
+        return std::round(v);
+      case 1:
+        return std::round(v * 10.0) / 10.0;
+      default:
+        return v;
+    }
+  };
+  constexpr double kDegree = std::numbers::pi / 180.0;
+  const auto rounded = [](double v, int decimals) {
+    const double scale = std::pow(10.0, decimals);
+    return std::round(v * scale) / scale;
+  };
+  std::vector<std::string> expected;
+  std::array<std::optional<double>, 5> last;
+  for (int i = 0; i < 20000; ++i) {
+    trunnion::planner::Move m;
+    m.end.linear_mm = {value(), value(), value()};
+    m.end.tilt_rad = value() * kDegree;
+    m.end.c_rad = value() * kDegree;
+    m.extrusion_mm = random() % 3 ? value() : 0.0;
+    m.duration_s = 1.0;
+    const std::array<double, 5> words = {
+        rounded(m.end.linear_mm.x(), 3), rounded(m.end.linear_mm.y(), 3),
+        rounded(m.end.linear_mm.z(), 3), rounded(m.end.tilt_rad / kDegree, 4),
+        rounded(m.end.c_rad / kDegree, 4)};
+    const char letters[] = {'X', 'Y', 'Z', 'B', 'C'};
+    std::string line = "G1";
+    for (std::size_t k = 0; k < 5; ++k) {
+      if (last[k] && *last[k] == words[k]) continue;
+      last[k] = words[k];
+      line += std::string(" ") + letters[k] + format_number(words[k], k < 3 ? 3 : 4);
+    }
+    const double e = rounded(m.extrusion_mm, 5);
+    if (e != 0.0) line += " E" + format_number(e, 5);
+    if (line == "G1") continue;  // nothing to write
+    expected.push_back(line);
+    writer.move(m);
+  }
+  std::istringstream lines(out.str());
+  std::size_t index = 0;
+  for (std::string line; std::getline(lines, line);) {
+    if (line.rfind("G1 ", 0) != 0) continue;
+    ASSERT_LT(index, expected.size());
+    // The writer's F word (the feed rule's) ends the line; the test does not compute it.
+    const std::size_t feed = line.rfind(" F");
+    ASSERT_NE(feed, std::string::npos) << line;
+    EXPECT_EQ(line.substr(0, feed), expected[index]) << index;
+    ++index;
+  }
+  EXPECT_EQ(index, expected.size());
 }
