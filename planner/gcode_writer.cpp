@@ -128,12 +128,6 @@ int decimal_digits(unsigned long long x) {
   return guess + 1 - (odd < kPowersOfTen[static_cast<std::size_t>(guess)]);
 }
 
-// The length of a split's text.
-std::size_t split_size(const Split& split) {
-  return static_cast<std::size_t>(decimal_digits(split.whole) +
-                                  (split.digits > 0 ? split.digits + 1 : 0));
-}
-
 // A split's text written backwards, two digits a step, so that it ends just before `end`;
 // returns its first character.
 char* write_split_backwards(char* end, Split split) {
@@ -240,22 +234,51 @@ template <int Decimals>
 void append_word(std::string& text, std::size_t& length, char letter, const Scaled& number) {
   constexpr int decimals = Decimals;
   if (std::abs(number.value) < kWholeDecimalsBelow) {
-    // Its length first, then the text backwards in place: built elsewhere and copied, the
-    // copy's wide loads of bytes just stored one or two at a time stalled on every word.
+    // Written in place (built elsewhere and copied, the copy's wide loads of bytes just
+    // stored one or two at a time stalled on every word), with fixed-width stores where
+    // that is safe, so that how many digits a word has costs no branch: a whole part below
+    // 1000 as three digits ending at the point (its leading zeros fall on the letter and
+    // sign, written after), and all Decimals digits of the fraction (its trailing zeros
+    // fall beyond the word, where the next word or nothing goes).
     char* const word = text.data() + length;
+    const auto k = static_cast<long long>(number.whole);
+    const unsigned long long magnitude = magnitude_of(k);
+    Split split = {magnitude, 0, 0};
+    if constexpr (Decimals > 0) {
+      split.whole = magnitude / kPowersOfTen[Decimals];
+      split.fraction = static_cast<std::uint32_t>(magnitude - split.whole * kPowersOfTen[Decimals]);
+    }
+    const std::size_t sign = k < 0 ? 1 : 0;
+    char* const point = word + 2 + sign + decimal_digits(split.whole);
+    if (split.whole < 1000) {
+      const auto whole = static_cast<unsigned>(split.whole);
+      std::memcpy(point - 2, kDigitPairs + 2 * (whole % 100), 2);
+      point[-3] = static_cast<char>('0' + whole / 100);
+    } else {
+      write_split_backwards(point, Split{split.whole, 0, 0});
+    }
+    std::size_t size = static_cast<std::size_t>(point - word);
+    if constexpr (Decimals > 0) {
+      *point = '.';
+      std::uint32_t rest = split.fraction;
+      char* q = point + 1 + Decimals;
+      for (int pair = 0; pair < Decimals / 2; ++pair) {
+        q -= 2;
+        std::memcpy(q, kDigitPairs + 2 * (rest % 100), 2);
+        rest /= 100;
+      }
+      if constexpr (Decimals % 2 == 1) *--q = static_cast<char>('0' + rest);
+      if (split.fraction != 0) {
+        int digits = Decimals;
+        for (std::uint32_t f = split.fraction; f % 10 == 0; f /= 10) --digits;
+        size += 1 + static_cast<std::size_t>(digits);
+      }
+    }
     word[0] = ' ';
     word[1] = letter;
-    const auto k = static_cast<long long>(number.whole);
-    std::size_t size = 3;
-    if (k == 0) {
-      word[2] = '0';  // also for -0 and what rounds to it, as the general path trims "-0"
-    } else {
-      const Split split = split_scaled<Decimals>(magnitude_of(k));
-      const std::size_t sign = k < 0 ? 1 : 0;
-      size = 2 + sign + split_size(split);
-      write_split_backwards(word + size, split);
-      if (sign) word[2] = '-';
-    }
+    // k = 0 (-0 too) has no sign: "0", as the general path trims "-0". A select, not a
+    // branch: the sign is a coin toss.
+    word[2] = sign ? '-' : word[2];
     length += size;
   } else {
     std::string long_word = {' ', letter};
