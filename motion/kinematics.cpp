@@ -77,6 +77,23 @@ Vector3d tilt_sweep_direction(const MachineGeometry& g) {
   return g.type == KinematicsType::head_table ? head_direction : Vector3d(-head_direction);
 }
 
+// std::atan2(w.y(), w.x()) for w = tilt_sweep_direction(g), without the call: w's components
+// are ±1 and signed zeros, for which atan2's values are IEEE 754's special cases (±0, ±π,
+// ±π/2, correctly rounded), so these are its bits (tests/kinematics_test.cpp checks them).
+double tilt_sweep_azimuth(const MachineGeometry& g) {
+  const Vector3d w = tilt_sweep_direction(g);
+  constexpr double pi = std::numbers::pi;
+  if (w.y() == 0.0) return w.x() > 0.0 ? w.y() : std::copysign(pi, w.y());
+  return w.y() > 0.0 ? 0.5 * pi : -0.5 * pi;
+}
+
+// With C's physical angle `c` held, the tilt (joint sense) that realises the unit axis `n`
+// most closely: the projection of `n` on the plane the tilt sweeps.
+double tilt_for_held_c(const MachineGeometry& g, const Vector3d& n, SinCos c) {
+  const Vector3d turned = rotation_about_z(c) * n;
+  return sign_of(g.tilt_sense) * std::atan2(turned.dot(tilt_sweep_direction(g)), turned.z());
+}
+
 }  // namespace
 
 double unwrap_near(double angle_rad, double near_rad) {
@@ -84,7 +101,11 @@ double unwrap_near(double angle_rad, double near_rad) {
 }
 
 bool within_singular_cone(const Vector3d& axis, double cone_rad) {
-  return axis.z() >= std::cos(cone_rad);
+  return within_cone_of_cosine(axis, std::cos(cone_rad));
+}
+
+bool within_cone_of_cosine(const Vector3d& axis, double cos_cone) {
+  return axis.z() >= cos_cone;
 }
 
 RotaryAngles RotaryAngles::of(double tilt_rad, double c_rad) {
@@ -196,22 +217,18 @@ RotaryInverse inverse_rotaries(const MachineGeometry& g, const Vector3d& axis,
   solution.singular = within_singular_cone(n, options.singular_cone_rad);
   if (g.type == KinematicsType::cartesian) return solution;
 
-  const Vector3d w = tilt_sweep_direction(g);
-  double tilt = 0.0;
+  double tilt_joint = 0.0;
   double c = 0.0;
   if (solution.singular) {
     // C is held; the tilt realises the projection of the axis on the plane it sweeps,
     // which is never farther from the requested axis than the cone is wide.
-    c = c_angle(g, options.c_to_keep_rad);
-    const Vector3d turned = rotation_about_z(sincos_of(c)) * n;
-    tilt = std::atan2(turned.dot(w), turned.z());
+    tilt_joint = tilt_for_held_c(g, n, sincos_of(c_angle(g, options.c_to_keep_rad)));
   } else {
-    // Turn the axis' azimuth onto w, then tilt it up to Z.
-    c = std::atan2(w.y(), w.x()) - std::atan2(n.y(), n.x());
-    tilt = std::atan2(std::hypot(n.x(), n.y()), n.z());
+    // Turn the axis' azimuth onto the tilt's sweep direction, then tilt it up to Z.
+    c = tilt_sweep_azimuth(g) - std::atan2(n.y(), n.x());
+    tilt_joint = sign_of(g.tilt_sense) * std::atan2(std::hypot(n.x(), n.y()), n.z());
   }
 
-  const double tilt_joint = sign_of(g.tilt_sense) * tilt;
   const double c_joint = solution.singular
                              ? options.c_to_keep_rad
                              : unwrap_near(sign_of(g.c_sense) * c, options.c_near_rad);
@@ -221,6 +238,15 @@ RotaryInverse inverse_rotaries(const MachineGeometry& g, const Vector3d& axis,
   solution.branch[0] = {tilt_joint, c_joint};
   solution.branch[1] = {-tilt_joint, twin_c_joint};
   return solution;
+}
+
+RotaryAngles best_tilt_for_c(const MachineGeometry& g, const Vector3d& axis, double c_rad) {
+  // std::sin is odd and std::cos even (bit for bit), so C's sines give its physical angle's.
+  const double sin_c = std::sin(c_rad);
+  const double cos_c = std::cos(c_rad);
+  if (g.type == KinematicsType::cartesian) return {0.0, c_rad, 0.0, 1.0, sin_c, cos_c};
+  const double tilt = tilt_for_held_c(g, axis.normalized(), {sign_of(g.c_sense) * sin_c, cos_c});
+  return {tilt, c_rad, std::sin(tilt), std::cos(tilt), sin_c, cos_c};
 }
 
 InverseSolution inverse(const MachineGeometry& g, const ToolPose& pose,

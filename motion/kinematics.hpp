@@ -116,6 +116,13 @@ struct RotaryInverse {
 RotaryInverse inverse_rotaries(const MachineGeometry& geometry, const Eigen::Vector3d& axis,
                                const InverseOptions& options = {});
 
+// The tilt that realises `axis` most closely with C held at `c_rad`, with both joints' sines:
+// inverse_rotaries(geometry, axis, {π, c_rad, c_rad}).branch[0] (C held everywhere) passed to
+// RotaryAngles::of, bit for bit, with one sine and cosine of C instead of two and no cone test.
+// A cartesian machine has no tilt: 0.
+RotaryAngles best_tilt_for_c(const MachineGeometry& geometry, const Eigen::Vector3d& axis,
+                             double c_rad);
+
 InverseSolution inverse(const MachineGeometry& geometry, const ToolPose& pose,
                         const InverseOptions& options = {});
 
@@ -132,6 +139,8 @@ Eigen::Vector3d realised_axis(const MachineGeometry& geometry, const RotaryAngle
 
 // True when the unit `axis` is within `cone_rad` of the C axis (+Z of the part frame).
 bool within_singular_cone(const Eigen::Vector3d& axis, double cone_rad);
+// The same test given the cone's cosine, for callers that test many axes against one cone.
+bool within_cone_of_cosine(const Eigen::Vector3d& axis, double cos_cone);
 
 // `angle_rad` moved by whole turns to lie within half a turn of `near_rad`.
 double unwrap_near(double angle_rad, double near_rad);

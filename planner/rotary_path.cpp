@@ -171,19 +171,30 @@ RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
   std::vector<Interval> tilt_admissible(m);
   std::vector<double> best_tilt(m);
   std::vector<motion::RotaryAngles> best(m);  // C's sines are kept for step 4
+  // The best tilt's deviation where it was computed (step 4 reuses it where the string keeps
+  // the best tilt: the same joints give the same bits), NaN where it was not.
+  std::vector<double> closest(m);
   // A hair inside the bound, so that rounding never takes the deviation past it.
   const double bound = options.max_deviation_rad * (1.0 - 1e-6);
   const double cos_inner_bound = std::cos(bound);
+  // A cosine below this is an angle past the bound by far more than acos' error (its slope is
+  // at least 1 in magnitude, its error under an ulp), so acos(cos) >= bound whatever the
+  // rounding, and the slack is 0 without computing the angle: the same decision as the angle's.
+  const double cos_surely_past_bound = cos_inner_bound - 1e-9;
+  constexpr double kNotComputed = std::numeric_limits<double>::quiet_NaN();
   for (std::size_t i = 0; i < m; ++i) {
     const Waypoint& w = section[i];
     // Holding C, the inverse gives the tilt that realises the axis best.
-    const motion::RotaryInverse held =
-        motion::inverse_rotaries(geometry, w.normal, {kPi, c_path[i], c_path[i]});
-    best_tilt[i] = held.branch[0].tilt_rad;
-    best[i] = motion::RotaryAngles::of(best_tilt[i], c_path[i]);
+    best[i] = motion::best_tilt_for_c(geometry, w.normal, c_path[i]);
+    best_tilt[i] = best[i].tilt_rad;
     const Eigen::Vector3d realised = motion::realised_axis(geometry, best[i]);
-    const double closest = std::acos(std::clamp(realised.dot(w.normal), -1.0, 1.0));
-    const double slack = closest < bound ? std::acos(cos_inner_bound / std::cos(closest)) : 0.0;
+    const double cos_closest = std::clamp(realised.dot(w.normal), -1.0, 1.0);
+    double slack = 0.0;
+    closest[i] = kNotComputed;
+    if (cos_closest >= cos_surely_past_bound) {
+      closest[i] = std::acos(cos_closest);
+      if (closest[i] < bound) slack = std::acos(cos_inner_bound / std::cos(closest[i]));
+    }
     tilt_admissible[i] = {best_tilt[i] - slack, best_tilt[i] + slack};
     if (!options.tilt.continuous) {
       const Interval within = intersect(tilt_admissible[i], {options.tilt.min, options.tilt.max});
@@ -192,17 +203,23 @@ RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
   }
   const std::vector<double> tilt_path = taut_string(at_feed, tilt_admissible, best_tilt[0]);
 
+  const double cos_singular_cone = std::cos(options.singular_cone_rad);
   for (std::size_t i = 0; i < m; ++i) {
     const Waypoint& w = section[i];
     RotaryChoice& choice = path.choices[i];
     // Where the string runs through the best tilt, its sines are known (the bits compared, so
-    // that -0 keeps its sign).
+    // that -0 keeps its sign), and so is its deviation if step 3 computed it.
     const bool best_tilt_kept = std::bit_cast<std::uint64_t>(tilt_path[i]) ==
                                 std::bit_cast<std::uint64_t>(best[i].tilt_rad);
-    choice.rotary = best_tilt_kept ? best[i] : best[i].with_tilt(tilt_path[i]);
-    const Eigen::Vector3d realised = motion::realised_axis(geometry, choice.rotary);
-    choice.deviation_rad = std::acos(std::clamp(realised.dot(w.normal), -1.0, 1.0));
-    choice.singular = motion::within_singular_cone(w.normal, options.singular_cone_rad);
+    if (best_tilt_kept && !std::isnan(closest[i])) {
+      choice.rotary = best[i];
+      choice.deviation_rad = closest[i];
+    } else {
+      choice.rotary = best_tilt_kept ? best[i] : best[i].with_tilt(tilt_path[i]);
+      const Eigen::Vector3d realised = motion::realised_axis(geometry, choice.rotary);
+      choice.deviation_rad = std::acos(std::clamp(realised.dot(w.normal), -1.0, 1.0));
+    }
+    choice.singular = motion::within_cone_of_cosine(w.normal, cos_singular_cone);
     if (!options.tilt.contains(choice.rotary.tilt_rad)) {
       path.break_at = i;
       path.choices.resize(i);

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
 #include <bit>
 #include <cmath>
 #include <cstdint>
@@ -293,6 +294,55 @@ TEST(Kinematics, InverseRotariesAreTheInversesJoints) {
   }
 }
 
+// The held-C tilt with its sines, against the inverse it shortens, over axes all round (past
+// the horizontal too) and C over several turns, C = 0 and -0 included.
+TEST(Kinematics, BestTiltForCIsTheHeldInverseBitForBit) {
+  std::mt19937_64 rng(12);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  std::uniform_real_distribution<double> c_angle(-15.0, 15.0);
+  for (const auto& [name, g] : geometries()) {
+    for (int i = 0; i < 20000; ++i) {
+      const Vector3d axis =
+          i % 7 == 0 ? Vector3d::UnitZ() : Vector3d(unit(rng), unit(rng), unit(rng));
+      const double c = i % 11 == 0 ? (i % 22 == 0 ? 0.0 : -0.0) : c_angle(rng);
+      const RotaryInverse held = inverse_rotaries(g, axis, {std::numbers::pi, c, c});
+      ASSERT_TRUE(held.singular);
+      const RotaryAngles expected = RotaryAngles::of(held.branch[0].tilt_rad, held.branch[0].c_rad);
+      const RotaryAngles got = best_tilt_for_c(g, axis, c);
+      ASSERT_EQ(std::memcmp(&got, &expected, sizeof got), 0) << name << " at C " << c;
+    }
+  }
+}
+
+// C outside the cone turns the axis' azimuth onto the tilt's sweep direction w; the inverse
+// takes atan2 of w's components as constants, which must be std::atan2's bits (signed zeros
+// decide between π and -π, 0 and -0).
+TEST(Kinematics, InverseCIsTheAzimuthDifferenceFromTheSweepDirection) {
+  std::mt19937_64 rng(13);
+  std::uniform_real_distribution<double> hint(-10.0, 10.0);
+  for (const auto& [name, g] : geometries()) {
+    const Vector3d u = g.tilt_axis == TiltAxis::a_about_x ? Vector3d::UnitX() : Vector3d::UnitY();
+    const Vector3d head_direction = u.cross(Vector3d::UnitZ());
+    const Vector3d w =
+        g.type == KinematicsType::head_table ? head_direction : Vector3d(-head_direction);
+    const double c_sign = g.c_sense == RotationSense::left_handed ? -1.0 : 1.0;
+    for (int i = 0; i < 5000; ++i) {
+      // Axes on the half planes where atan2(n.y, n.x) is ±π or ±0 too.
+      Vector3d n = random_axis_outside_cone(rng, 0.0);
+      if (i % 10 == 0) n.y() = i % 20 == 0 ? 0.0 : -0.0;
+      const double near = i % 5 == 0 ? 0.0 : hint(rng);
+      const RotaryInverse solution = inverse_rotaries(g, n, {0.0, 0.0, near});
+      ASSERT_FALSE(solution.singular);
+      const Vector3d unit_n = n.normalized();
+      const double expected = unwrap_near(
+          c_sign * (std::atan2(w.y(), w.x()) - std::atan2(unit_n.y(), unit_n.x())), near);
+      ASSERT_EQ(std::bit_cast<std::uint64_t>(solution.branch[0].c_rad),
+                std::bit_cast<std::uint64_t>(expected))
+          << name << " azimuth of w " << std::atan2(w.y(), w.x());
+    }
+  }
+}
+
 // The subdivision's samples: three quarter steps added to a move's start, against std::sin and
 // std::cos of the angle the joints' interpolation gives there. The measured worst over 2 M
 // such moves was 1.4e-15 (6.3 ulp of 1), which includes the reference angle's own rounding
@@ -334,6 +384,14 @@ TEST(Kinematics, SingularConeTestUsesTheAngleFromZ) {
   const double t = 5.0 * kDeg;
   EXPECT_TRUE(within_singular_cone({std::sin(t), 0.0, std::cos(t)}, 6.0 * kDeg));
   EXPECT_FALSE(within_singular_cone({std::sin(t), 0.0, std::cos(t)}, 4.0 * kDeg));
+  // The hoisted cosine's test is the same at and around the boundary.
+  for (double cone : {0.0, 4.0 * kDeg, 6.0 * kDeg, std::numbers::pi}) {
+    for (double z : {std::cos(cone), std::nextafter(std::cos(cone), 2.0),
+                     std::nextafter(std::cos(cone), -2.0), 1.0, -1.0}) {
+      const Vector3d axis(0.0, 0.0, z);
+      EXPECT_EQ(within_cone_of_cosine(axis, std::cos(cone)), within_singular_cone(axis, cone));
+    }
+  }
 }
 
 }  // namespace
