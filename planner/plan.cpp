@@ -270,7 +270,7 @@ void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_p
   emit(move);
 }
 
-double Planner::bead_height(const Vector3d& point) const {
+double Planner::bead_height(const Vector3d& point) {
   const double lo = profile_.layers.min_mm, hi = profile_.layers.max_mm;
   if (previous_layer_.points.empty()) {
     const auto& g = profile_.geometry;
@@ -290,22 +290,42 @@ double Planner::bead_height(const Vector3d& point) const {
   for (int k = 0; k < 3; ++k) {
     for (int d = -1; d <= 1; ++d) q[k][d + 1] = grid_coordinate(point[k] + cell * d, cell);
   }
-  const auto scan = [&](std::uint64_t column) {
+  const auto find_run = [&](std::uint64_t column) {
     for (std::size_t slot = run_slot(column, mask);; slot = (slot + 1) & mask) {
       const Grid::Run& run = runs[slot];
-      if (run.key == Grid::kNoKey) return;
-      if (run.key != column) continue;
+      if (run.key == Grid::kNoKey) return Grid::Run{column, 0, 0};  // an empty column
+      if (run.key == column) return run;
+    }
+  };
+  // Where each of this point's x (and y) fields was one of the last point's: -1 where not.
+  Grid::Columns& last = previous_layer_.last;
+  std::array<int, 3> last_x{-1, -1, -1}, last_y{-1, -1, -1};
+  if (last.valid) {
+    for (int d = 0; d < 3; ++d) {
+      for (int e = 0; e < 3; ++e) {
+        if (q[0][d] == last.x[e]) last_x[d] = e;
+        if (q[1][d] == last.y[e]) last_y[d] = e;
+      }
+    }
+  }
+  std::array<std::array<Grid::Run, 3>, 3> column_runs;
+  for (int dx = 0; dx < 3; ++dx) {
+    for (int dy = 0; dy < 3; ++dy) {
+      column_runs[dx][dy] = last_x[dx] >= 0 && last_y[dy] >= 0
+                                ? last.run[last_x[dx]][last_y[dy]]
+                                : find_run((q[0][dx] << 42) | (q[1][dy] << 21));
+    }
+  }
+  last = {q[0], q[1], column_runs, true};
+  for (const auto& row : column_runs) {
+    for (const Grid::Run& run : row) {
       for (std::uint32_t i = run.begin; i < run.end; ++i) {
         const std::uint64_t z = points[i].first & kGridField;
         if (z == q[2][0] || z == q[2][1] || z == q[2][2]) {
           nearest2 = std::min(nearest2, (points[i].second - point).squaredNorm());
         }
       }
-      return;
     }
-  };
-  for (int dx = 0; dx < 3; ++dx) {
-    for (int dy = 0; dy < 3; ++dy) scan((q[0][dx] << 42) | (q[1][dy] << 21));
   }
   return std::clamp(std::sqrt(nearest2), lo, hi);
 }
@@ -313,6 +333,7 @@ double Planner::bead_height(const Vector3d& point) const {
 void Planner::remember_printed(const Layer& layer) {
   const auto& g = profile_.geometry;
   previous_layer_.points.clear();
+  previous_layer_.last.valid = false;
   for (const Waypoint& w : layer.waypoints) {
     const Vector3d table = w.position_mm + g.part_origin_mm;
     printed_radius_mm_ = std::max(printed_radius_mm_, (table - g.c_axis_point_mm).norm());

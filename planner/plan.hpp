@@ -103,7 +103,7 @@ class Planner {
                      std::uint32_t layer, int depth);
   double joint_time(const motion::JointPosition& from, const motion::JointPosition& to) const;
   double safe_height_mm() const;
-  double bead_height(const Eigen::Vector3d& point) const;
+  double bead_height(const Eigen::Vector3d& point);
   void remember_printed(const Layer& layer);
   bool clear_head(const Layer& layer, const Waypoint& w, double bead, RotaryChoice& choice);
 
@@ -138,6 +138,14 @@ class Planner {
     };
     static constexpr std::uint64_t kNoKey = ~std::uint64_t{0};  // keys have 63 bits
     std::vector<Run> runs;
+    // The last bead_height's 3 x 3 columns (their keys' x and y fields) and their runs: the
+    // next waypoint, about a millimetre on, shares most of them, and a column's run depends on
+    // its key alone. Invalid while the grid is rebuilt.
+    struct Columns {
+      std::array<std::uint64_t, 3> x{}, y{};
+      std::array<std::array<Run, 3>, 3> run{};
+      bool valid = false;
+    } last;
   } previous_layer_;
   PrintedVolume printed_;  // every printed waypoint, part frame, for the head collision check
 };

@@ -4,8 +4,10 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <numbers>
 #include <random>
 #include <string>
@@ -178,6 +180,74 @@ TEST(Planner, ExtrusionIsVolumetricAlongThePartFramePath) {
   // The polygon's length, whatever the subdivision and however far the rotaries turned.
   EXPECT_NEAR(length, 120 * 2.0 * 20.0 * std::sin(std::numbers::pi / 120), 1e-9);
   EXPECT_NEAR(filament, 0.5 * 0.3 * length / area, 1e-9);
+}
+
+// The bead under a waypoint is its distance to the nearest point of the previous layer,
+// clamped to the profile's layer thicknesses: the planner's grid search (and its reuse of the
+// last waypoint's columns) against the plain minimum over every point, on random layers whose
+// steps are shorter and longer than a grid cell, with jumps, repeats and thicknesses past
+// either clamp.
+TEST(Planner, BeadHeightIsTheNearestPointOfThePreviousLayer) {
+  const auto profile = reference_profile();
+  const double lo = profile.layers.min_mm, hi = profile.layers.max_mm;
+  const double area = std::numbers::pi * 0.25 * 1.75 * 1.75;
+  std::mt19937_64 rng(31);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  std::uniform_real_distribution<double> step(0.0, 3.0);
+  const auto random_layer = [&](std::size_t index, double z0, double spread) {
+    Layer layer;
+    layer.name = "random";
+    layer.file = "random.txt";
+    layer.index = index;
+    Eigen::Vector3d p(10.0 * unit(rng), 10.0 * unit(rng), z0);
+    for (int i = 0; i < 1500; ++i) {
+      if (i % 97 == 0) {
+        p.head<2>() = Eigen::Vector2d(15.0 * unit(rng), 15.0 * unit(rng));  // a jump
+      } else if (i % 31 != 0) {                                             // else a repeat
+        const double a = std::numbers::pi * unit(rng);
+        const double d = step(rng);
+        p.x() = std::clamp(p.x() + d * std::cos(a), -20.0, 20.0);
+        p.y() = std::clamp(p.y() + d * std::sin(a), -20.0, 20.0);
+      }
+      p.z() = z0 + spread * unit(rng) + 0.05 * p.x();
+      Waypoint w;
+      w.position_mm = p;
+      w.normal = Eigen::Vector3d::UnitZ();
+      w.width_mm = 0.5;
+      w.travel_before = i == 0;
+      w.source_line = i + 1;
+      layer.waypoints.push_back(w);
+    }
+    return layer;
+  };
+  for (int trial = 0; trial < 4; ++trial) {
+    Recorder sink;
+    Planner planner(profile, sink);
+    std::vector<Diagnostic> errors;
+    const Layer below = random_layer(0, 5.0, 0.2);
+    ASSERT_TRUE(planner.plan_layer(below, errors));
+    const Layer layer = random_layer(1, 5.0 + 0.7 + 0.3 * trial, 0.6);
+    sink.moves.clear();
+    ASSERT_TRUE(planner.plan_layer(layer, errors));
+    std::size_t checked = 0, clamped_lo = 0, clamped_hi = 0;
+    for (const Move& m : sink.moves) {
+      if (m.kind != MoveKind::print || m.tip_length_mm < 1e-6) continue;
+      const Eigen::Vector3d& p =
+          layer.waypoints[static_cast<std::size_t>(m.source_line - 1)].position_mm;
+      double nearest2 = std::numeric_limits<double>::infinity();
+      for (const Waypoint& q : below.waypoints) {
+        nearest2 = std::min(nearest2, (q.position_mm - p).squaredNorm());
+      }
+      const double expected = std::clamp(std::sqrt(nearest2), lo, hi);
+      ASSERT_NEAR(m.extrusion_mm / m.tip_length_mm * area / 0.5, expected, 1e-9)
+          << "trial " << trial << ", waypoint " << m.source_line;
+      ++checked;
+      clamped_lo += expected == lo;
+      clamped_hi += expected == hi;
+    }
+    EXPECT_GT(checked, 1000u);
+    EXPECT_GT(checked - clamped_lo - clamped_hi, 100u);  // not only the clamps
+  }
 }
 
 // The support nozzle sits at an offset: the subdivision must check its tip, not the model
