@@ -4,6 +4,7 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -39,9 +40,13 @@ std::uint64_t grid_coordinate(double v, double cell) {
          kGridField;
 }
 
-// Where a key's probe sequence starts in a table of `mask` + 1 slots.
+// Where a key's probe sequence starts in a table of `mask` + 1 (a power of two, at least 2)
+// slots: the product's top bits (Fibonacci hashing). Its bits from 32 up, as before, ignored a
+// column key's x field (bits 42 up) in tables under 1024 slots, so every column of a row
+// shared a cluster: 5.4 probes a lookup on bunnyHead.
 std::size_t run_slot(std::uint64_t key, std::size_t mask) {
-  return static_cast<std::size_t>((key * 0x9E3779B97F4A7C15ull) >> 32) & mask;
+  return static_cast<std::size_t>((key * 0x9E3779B97F4A7C15ull) >>
+                                  std::countl_zero(static_cast<std::uint64_t>(mask)));
 }
 
 std::uint64_t grid_key(const Vector3d& p, double cell) {
@@ -317,9 +322,25 @@ double Planner::bead_height(const Vector3d& point) {
     }
   }
   last = {q[0], q[1], column_runs, true};
+  // A column's points are sorted by key, so by z field: those that can match lie in the keys
+  // from the least z field wanted to the greatest (all three, unless rounding repeated one or
+  // the field wrapped round, when the whole run is scanned). The test below still decides.
+  const auto [z_lo, z_hi] = std::minmax({q[2][0], q[2][1], q[2][2]});
+  const bool z_contiguous = z_hi - z_lo <= 2;
   for (const auto& row : column_runs) {
     for (const Grid::Run& run : row) {
-      for (std::uint32_t i = run.begin; i < run.end; ++i) {
+      std::uint32_t first = run.begin;
+      std::uint32_t stop = run.end;
+      if (z_contiguous && run.end - run.begin > 1) {
+        const auto begin = points.begin() + run.begin, end = points.begin() + run.end;
+        const auto below = [](const auto& p, std::uint64_t key) { return p.first < key; };
+        first = static_cast<std::uint32_t>(std::lower_bound(begin, end, run.key | z_lo, below) -
+                                           points.begin());
+        stop = static_cast<std::uint32_t>(
+            std::lower_bound(points.begin() + first, end, (run.key | z_hi) + 1, below) -
+            points.begin());
+      }
+      for (std::uint32_t i = first; i < stop; ++i) {
         const std::uint64_t z = points[i].first & kGridField;
         if (z == q[2][0] || z == q[2][1] || z == q[2][2]) {
           nearest2 = std::min(nearest2, (points[i].second - point).squaredNorm());
