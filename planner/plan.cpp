@@ -295,7 +295,15 @@ double Planner::bead_height(const Vector3d& point) {
   for (int k = 0; k < 3; ++k) {
     for (int d = -1; d <= 1; ++d) q[k][d + 1] = grid_coordinate(point[k] + cell * d, cell);
   }
-  const auto find_run = [&](std::uint64_t column) {
+  const Grid& grid = previous_layer_;
+  const auto find_run = [&](std::uint64_t qx, std::uint64_t qy) {
+    const std::uint64_t column = (qx << 42) | (qy << 21);
+    if (!grid.box.empty()) {
+      const std::uint64_t i = qx - grid.box_x0, j = qy - grid.box_y0;  // below the box wraps
+      if (i >= grid.box_nx || j >= grid.box_ny) return Grid::Run{column, 0, 0};
+      const auto [begin, end] = grid.box[i * grid.box_ny + j];
+      return Grid::Run{column, begin, end};
+    }
     for (std::size_t slot = run_slot(column, mask);; slot = (slot + 1) & mask) {
       const Grid::Run& run = runs[slot];
       if (run.key == Grid::kNoKey) return Grid::Run{column, 0, 0};  // an empty column
@@ -316,9 +324,8 @@ double Planner::bead_height(const Vector3d& point) {
   std::array<std::array<Grid::Run, 3>, 3> column_runs;
   for (int dx = 0; dx < 3; ++dx) {
     for (int dy = 0; dy < 3; ++dy) {
-      column_runs[dx][dy] = last_x[dx] >= 0 && last_y[dy] >= 0
-                                ? last.run[last_x[dx]][last_y[dy]]
-                                : find_run((q[0][dx] << 42) | (q[1][dy] << 21));
+      column_runs[dx][dy] = last_x[dx] >= 0 && last_y[dy] >= 0 ? last.run[last_x[dx]][last_y[dy]]
+                                                               : find_run(q[0][dx], q[1][dy]);
     }
   }
   last = {q[0], q[1], column_runs, true};
@@ -376,14 +383,42 @@ void Planner::remember_printed(const Layer& layer) {
   for (std::size_t i = 0; i < points.size(); ++i) {
     columns += i == 0 || (points[i].first & ~kGridField) != (points[i - 1].first & ~kGridField);
   }
+  // The columns' box: x is the key's top field, so the sorted keys give its range at once.
+  std::uint64_t y_min = kGridField, y_max = 0;
+  for (const auto& p : points) {
+    y_min = std::min(y_min, (p.first >> 21) & kGridField);
+    y_max = std::max(y_max, (p.first >> 21) & kGridField);
+  }
+  auto& grid = previous_layer_;
+  auto& runs = grid.runs;
+  grid.box.clear();
+  runs.clear();
+  if (points.empty()) return;
+  const std::uint64_t x_min = points.front().first >> 42, x_max = points.back().first >> 42;
+  const std::uint64_t box_cells = (x_max - x_min + 1) * (y_max - y_min + 1);
+  const bool dense = box_cells <= 8 * points.size() + 4096;
   std::size_t slots = 16;
   while (slots < 2 * columns) slots *= 2;
-  auto& runs = previous_layer_.runs;
-  runs.assign(slots, Grid::Run{Grid::kNoKey, 0, 0});
+  if (dense) {
+    grid.box_x0 = x_min;
+    grid.box_y0 = y_min;
+    grid.box_nx = x_max - x_min + 1;
+    grid.box_ny = y_max - y_min + 1;
+    grid.box.assign(box_cells, {0, 0});
+  } else {
+    runs.assign(slots, Grid::Run{Grid::kNoKey, 0, 0});
+  }
   for (std::size_t begin = 0; begin < points.size();) {
     const std::uint64_t column = points[begin].first & ~kGridField;
     std::size_t end = begin + 1;
     while (end < points.size() && (points[end].first & ~kGridField) == column) ++end;
+    if (dense) {
+      const std::uint64_t i = (column >> 42) - x_min, j = ((column >> 21) & kGridField) - y_min;
+      grid.box[i * grid.box_ny + j] = {static_cast<std::uint32_t>(begin),
+                                       static_cast<std::uint32_t>(end)};
+      begin = end;
+      continue;
+    }
     std::size_t slot = run_slot(column, slots - 1);
     while (runs[slot].key != Grid::kNoKey) slot = (slot + 1) & (slots - 1);
     runs[slot] = {column, static_cast<std::uint32_t>(begin), static_cast<std::uint32_t>(end)};
@@ -583,7 +618,8 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
 std::size_t Planner::held_bytes() const {
   return printed_.held_bytes() +
          previous_layer_.points.capacity() * sizeof(previous_layer_.points[0]) +
-         previous_layer_.runs.capacity() * sizeof(Grid::Run);
+         previous_layer_.runs.capacity() * sizeof(Grid::Run) +
+         previous_layer_.box.capacity() * sizeof(previous_layer_.box[0]);
 }
 
 void Planner::finish() {

@@ -138,6 +138,11 @@ class Planner {
     };
     static constexpr std::uint64_t kNoKey = ~std::uint64_t{0};  // keys have 63 bits
     std::vector<Run> runs;
+    // Where the columns fill their xy box densely (at most 8 cells a point, plus a few
+    // thousand), the runs laid out over the box instead, x-major, indexed by the key's fields
+    // less the box's least: a lookup is an index, no probes. `runs` is empty then.
+    std::vector<std::pair<std::uint32_t, std::uint32_t>> box;
+    std::uint64_t box_x0 = 0, box_y0 = 0, box_nx = 0, box_ny = 0;
     // The last bead_height's 3 x 3 columns (their keys' x and y fields) and their runs: the
     // next waypoint, about a millimetre on, shares most of them, and a column's run depends on
     // its key alone. Invalid while the grid is rebuilt.

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -186,7 +187,7 @@ TEST(Planner, ExtrusionIsVolumetricAlongThePartFramePath) {
 // clamped to the profile's layer thicknesses: the planner's grid search (and its reuse of the
 // last waypoint's columns) against the plain minimum over every point, on random layers whose
 // steps are shorter and longer than a grid cell, with jumps, repeats and thicknesses past
-// either clamp.
+// either clamp; compact layers (the columns laid out over their box) and sparse ones (hashed).
 TEST(Planner, BeadHeightIsTheNearestPointOfThePreviousLayer) {
   const auto profile = reference_profile();
   const double lo = profile.layers.min_mm, hi = profile.layers.max_mm;
@@ -194,49 +195,57 @@ TEST(Planner, BeadHeightIsTheNearestPointOfThePreviousLayer) {
   std::mt19937_64 rng(31);
   std::uniform_real_distribution<double> unit(-1.0, 1.0);
   std::uniform_real_distribution<double> step(0.0, 3.0);
-  const auto random_layer = [&](std::size_t index, double z0, double spread) {
-    Layer layer;
-    layer.name = "random";
-    layer.file = "random.txt";
-    layer.index = index;
-    Eigen::Vector3d p(10.0 * unit(rng), 10.0 * unit(rng), z0);
+  const auto waypoint = [](const Eigen::Vector3d& p, int i) {
+    Waypoint w;
+    w.position_mm = p;
+    w.normal = Eigen::Vector3d::UnitZ();
+    w.width_mm = 0.5;
+    w.travel_before = i == 0;
+    w.source_line = i + 1;
+    return w;
+  };
+  for (int trial = 0; trial < 6; ++trial) {
+    const double jump = trial % 2 == 0 ? 15.0 : 110.0;  // compact, or sparse over the table
+    Layer below;
+    below.name = below.file = "below.txt";
+    below.index = 0;
+    Eigen::Vector3d p(10.0 * unit(rng), 10.0 * unit(rng), 5.0);
     for (int i = 0; i < 1500; ++i) {
       if (i % 97 == 0) {
-        p.head<2>() = Eigen::Vector2d(15.0 * unit(rng), 15.0 * unit(rng));  // a jump
-      } else if (i % 31 != 0) {                                             // else a repeat
+        p.head<2>() = Eigen::Vector2d(jump * unit(rng), jump * unit(rng));
+      } else if (i % 31 != 0) {  // else a repeat
         const double a = std::numbers::pi * unit(rng);
         const double d = step(rng);
-        p.x() = std::clamp(p.x() + d * std::cos(a), -20.0, 20.0);
-        p.y() = std::clamp(p.y() + d * std::sin(a), -20.0, 20.0);
+        p.x() = std::clamp(p.x() + d * std::cos(a), -120.0, 120.0);
+        p.y() = std::clamp(p.y() + d * std::sin(a), -120.0, 120.0);
       }
-      p.z() = z0 + spread * unit(rng) + 0.05 * p.x();
-      Waypoint w;
-      w.position_mm = p;
-      w.normal = Eigen::Vector3d::UnitZ();
-      w.width_mm = 0.5;
-      w.travel_before = i == 0;
-      w.source_line = i + 1;
-      layer.waypoints.push_back(w);
+      p.z() = 5.0 + 0.2 * unit(rng) + 0.01 * p.x();
+      below.waypoints.push_back(waypoint(p, i));
     }
-    return layer;
-  };
-  for (int trial = 0; trial < 4; ++trial) {
+    // The layer above follows the one below, a random distance over and up.
+    Layer layer;
+    layer.name = layer.file = "above.txt";
+    layer.index = 1;
+    const double rise = std::array{0.3, 0.7, 1.0}[static_cast<std::size_t>(trial / 2)];
+    for (std::size_t i = 0; i < below.waypoints.size(); ++i) {
+      const Eigen::Vector3d q = below.waypoints[i].position_mm +
+                                Eigen::Vector3d(unit(rng), unit(rng), rise + 0.5 * unit(rng));
+      layer.waypoints.push_back(waypoint(q, static_cast<int>(i)));
+    }
     Recorder sink;
     Planner planner(profile, sink);
     std::vector<Diagnostic> errors;
-    const Layer below = random_layer(0, 5.0, 0.2);
     ASSERT_TRUE(planner.plan_layer(below, errors));
-    const Layer layer = random_layer(1, 5.0 + 0.7 + 0.3 * trial, 0.6);
     sink.moves.clear();
     ASSERT_TRUE(planner.plan_layer(layer, errors));
     std::size_t checked = 0, clamped_lo = 0, clamped_hi = 0;
     for (const Move& m : sink.moves) {
       if (m.kind != MoveKind::print || m.tip_length_mm < 1e-6) continue;
-      const Eigen::Vector3d& p =
+      const Eigen::Vector3d& at =
           layer.waypoints[static_cast<std::size_t>(m.source_line - 1)].position_mm;
       double nearest2 = std::numeric_limits<double>::infinity();
       for (const Waypoint& q : below.waypoints) {
-        nearest2 = std::min(nearest2, (q.position_mm - p).squaredNorm());
+        nearest2 = std::min(nearest2, (q.position_mm - at).squaredNorm());
       }
       const double expected = std::clamp(std::sqrt(nearest2), lo, hi);
       ASSERT_NEAR(m.extrusion_mm / m.tip_length_mm * area / 0.5, expected, 1e-9)
@@ -246,7 +255,7 @@ TEST(Planner, BeadHeightIsTheNearestPointOfThePreviousLayer) {
       clamped_hi += expected == hi;
     }
     EXPECT_GT(checked, 1000u);
-    EXPECT_GT(checked - clamped_lo - clamped_hi, 100u);  // not only the clamps
+    EXPECT_GT(checked - clamped_lo - clamped_hi, 300u) << "trial " << trial;  // not only clamps
   }
 }
 
