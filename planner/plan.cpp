@@ -4,6 +4,7 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -39,9 +40,13 @@ std::uint64_t grid_coordinate(double v, double cell) {
          kGridField;
 }
 
-// Where a key's probe sequence starts in a table of `mask` + 1 slots.
+// Where a key's probe sequence starts in a table of `mask` + 1 (a power of two, at least 2)
+// slots: the product's top bits (Fibonacci hashing). Its bits from 32 up, as before, ignored a
+// column key's x field (bits 42 up) in tables under 1024 slots, so every column of a row
+// shared a cluster: 5.4 probes a lookup on bunnyHead.
 std::size_t run_slot(std::uint64_t key, std::size_t mask) {
-  return static_cast<std::size_t>((key * 0x9E3779B97F4A7C15ull) >> 32) & mask;
+  return static_cast<std::size_t>((key * 0x9E3779B97F4A7C15ull) >>
+                                  std::countl_zero(static_cast<std::uint64_t>(mask)));
 }
 
 std::uint64_t grid_key(const Vector3d& p, double cell) {
@@ -270,7 +275,7 @@ void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_p
   emit(move);
 }
 
-double Planner::bead_height(const Vector3d& point) const {
+double Planner::bead_height(const Vector3d& point) {
   const double lo = profile_.layers.min_mm, hi = profile_.layers.max_mm;
   if (previous_layer_.points.empty()) {
     const auto& g = profile_.geometry;
@@ -290,22 +295,65 @@ double Planner::bead_height(const Vector3d& point) const {
   for (int k = 0; k < 3; ++k) {
     for (int d = -1; d <= 1; ++d) q[k][d + 1] = grid_coordinate(point[k] + cell * d, cell);
   }
-  const auto scan = [&](std::uint64_t column) {
+  const Grid& grid = previous_layer_;
+  const auto find_run = [&](std::uint64_t qx, std::uint64_t qy) {
+    const std::uint64_t column = (qx << 42) | (qy << 21);
+    if (!grid.box.empty()) {
+      const std::uint64_t i = qx - grid.box_x0, j = qy - grid.box_y0;  // below the box wraps
+      if (i >= grid.box_nx || j >= grid.box_ny) return Grid::Run{column, 0, 0};
+      const auto [begin, end] = grid.box[i * grid.box_ny + j];
+      return Grid::Run{column, begin, end};
+    }
     for (std::size_t slot = run_slot(column, mask);; slot = (slot + 1) & mask) {
       const Grid::Run& run = runs[slot];
-      if (run.key == Grid::kNoKey) return;
-      if (run.key != column) continue;
-      for (std::uint32_t i = run.begin; i < run.end; ++i) {
+      if (run.key == Grid::kNoKey) return Grid::Run{column, 0, 0};  // an empty column
+      if (run.key == column) return run;
+    }
+  };
+  // Where each of this point's x (and y) fields was one of the last point's: -1 where not.
+  Grid::Columns& last = previous_layer_.last;
+  std::array<int, 3> last_x{-1, -1, -1}, last_y{-1, -1, -1};
+  if (last.valid) {
+    for (int d = 0; d < 3; ++d) {
+      for (int e = 0; e < 3; ++e) {
+        if (q[0][d] == last.x[e]) last_x[d] = e;
+        if (q[1][d] == last.y[e]) last_y[d] = e;
+      }
+    }
+  }
+  std::array<std::array<Grid::Run, 3>, 3> column_runs;
+  for (int dx = 0; dx < 3; ++dx) {
+    for (int dy = 0; dy < 3; ++dy) {
+      column_runs[dx][dy] = last_x[dx] >= 0 && last_y[dy] >= 0 ? last.run[last_x[dx]][last_y[dy]]
+                                                               : find_run(q[0][dx], q[1][dy]);
+    }
+  }
+  last = {q[0], q[1], column_runs, true};
+  // A column's points are sorted by key, so by z field: those that can match lie in the keys
+  // from the least z field wanted to the greatest (all three, unless rounding repeated one or
+  // the field wrapped round, when the whole run is scanned). The test below still decides.
+  const auto [z_lo, z_hi] = std::minmax({q[2][0], q[2][1], q[2][2]});
+  const bool z_contiguous = z_hi - z_lo <= 2;
+  for (const auto& row : column_runs) {
+    for (const Grid::Run& run : row) {
+      std::uint32_t first = run.begin;
+      std::uint32_t stop = run.end;
+      if (z_contiguous && run.end - run.begin > 1) {
+        const auto begin = points.begin() + run.begin, end = points.begin() + run.end;
+        const auto below = [](const auto& p, std::uint64_t key) { return p.first < key; };
+        first = static_cast<std::uint32_t>(std::lower_bound(begin, end, run.key | z_lo, below) -
+                                           points.begin());
+        stop = static_cast<std::uint32_t>(
+            std::lower_bound(points.begin() + first, end, (run.key | z_hi) + 1, below) -
+            points.begin());
+      }
+      for (std::uint32_t i = first; i < stop; ++i) {
         const std::uint64_t z = points[i].first & kGridField;
         if (z == q[2][0] || z == q[2][1] || z == q[2][2]) {
           nearest2 = std::min(nearest2, (points[i].second - point).squaredNorm());
         }
       }
-      return;
     }
-  };
-  for (int dx = 0; dx < 3; ++dx) {
-    for (int dy = 0; dy < 3; ++dy) scan((q[0][dx] << 42) | (q[1][dy] << 21));
   }
   return std::clamp(std::sqrt(nearest2), lo, hi);
 }
@@ -313,6 +361,7 @@ double Planner::bead_height(const Vector3d& point) const {
 void Planner::remember_printed(const Layer& layer) {
   const auto& g = profile_.geometry;
   previous_layer_.points.clear();
+  previous_layer_.last.valid = false;
   for (const Waypoint& w : layer.waypoints) {
     const Vector3d table = w.position_mm + g.part_origin_mm;
     printed_radius_mm_ = std::max(printed_radius_mm_, (table - g.c_axis_point_mm).norm());
@@ -334,14 +383,42 @@ void Planner::remember_printed(const Layer& layer) {
   for (std::size_t i = 0; i < points.size(); ++i) {
     columns += i == 0 || (points[i].first & ~kGridField) != (points[i - 1].first & ~kGridField);
   }
+  // The columns' box: x is the key's top field, so the sorted keys give its range at once.
+  std::uint64_t y_min = kGridField, y_max = 0;
+  for (const auto& p : points) {
+    y_min = std::min(y_min, (p.first >> 21) & kGridField);
+    y_max = std::max(y_max, (p.first >> 21) & kGridField);
+  }
+  auto& grid = previous_layer_;
+  auto& runs = grid.runs;
+  grid.box.clear();
+  runs.clear();
+  if (points.empty()) return;
+  const std::uint64_t x_min = points.front().first >> 42, x_max = points.back().first >> 42;
+  const std::uint64_t box_cells = (x_max - x_min + 1) * (y_max - y_min + 1);
+  const bool dense = box_cells <= 8 * points.size() + 4096;
   std::size_t slots = 16;
   while (slots < 2 * columns) slots *= 2;
-  auto& runs = previous_layer_.runs;
-  runs.assign(slots, Grid::Run{Grid::kNoKey, 0, 0});
+  if (dense) {
+    grid.box_x0 = x_min;
+    grid.box_y0 = y_min;
+    grid.box_nx = x_max - x_min + 1;
+    grid.box_ny = y_max - y_min + 1;
+    grid.box.assign(box_cells, {0, 0});
+  } else {
+    runs.assign(slots, Grid::Run{Grid::kNoKey, 0, 0});
+  }
   for (std::size_t begin = 0; begin < points.size();) {
     const std::uint64_t column = points[begin].first & ~kGridField;
     std::size_t end = begin + 1;
     while (end < points.size() && (points[end].first & ~kGridField) == column) ++end;
+    if (dense) {
+      const std::uint64_t i = (column >> 42) - x_min, j = ((column >> 21) & kGridField) - y_min;
+      grid.box[i * grid.box_ny + j] = {static_cast<std::uint32_t>(begin),
+                                       static_cast<std::uint32_t>(end)};
+      begin = end;
+      continue;
+    }
     std::size_t slot = run_slot(column, slots - 1);
     while (runs[slot].key != Grid::kNoKey) slot = (slot + 1) & (slots - 1);
     runs[slot] = {column, static_cast<std::uint32_t>(begin), static_cast<std::uint32_t>(end)};
@@ -541,7 +618,8 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
 std::size_t Planner::held_bytes() const {
   return printed_.held_bytes() +
          previous_layer_.points.capacity() * sizeof(previous_layer_.points[0]) +
-         previous_layer_.runs.capacity() * sizeof(Grid::Run);
+         previous_layer_.runs.capacity() * sizeof(Grid::Run) +
+         previous_layer_.box.capacity() * sizeof(previous_layer_.box[0]);
 }
 
 void Planner::finish() {

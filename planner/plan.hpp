@@ -103,7 +103,7 @@ class Planner {
                      std::uint32_t layer, int depth);
   double joint_time(const motion::JointPosition& from, const motion::JointPosition& to) const;
   double safe_height_mm() const;
-  double bead_height(const Eigen::Vector3d& point) const;
+  double bead_height(const Eigen::Vector3d& point);
   void remember_printed(const Layer& layer);
   bool clear_head(const Layer& layer, const Waypoint& w, double bead, RotaryChoice& choice);
 
@@ -138,6 +138,19 @@ class Planner {
     };
     static constexpr std::uint64_t kNoKey = ~std::uint64_t{0};  // keys have 63 bits
     std::vector<Run> runs;
+    // Where the columns fill their xy box densely (at most 8 cells a point, plus a few
+    // thousand), the runs laid out over the box instead, x-major, indexed by the key's fields
+    // less the box's least: a lookup is an index, no probes. `runs` is empty then.
+    std::vector<std::pair<std::uint32_t, std::uint32_t>> box;
+    std::uint64_t box_x0 = 0, box_y0 = 0, box_nx = 0, box_ny = 0;
+    // The last bead_height's 3 x 3 columns (their keys' x and y fields) and their runs: the
+    // next waypoint, about a millimetre on, shares most of them, and a column's run depends on
+    // its key alone. Invalid while the grid is rebuilt.
+    struct Columns {
+      std::array<std::uint64_t, 3> x{}, y{};
+      std::array<std::array<Run, 3>, 3> run{};
+      bool valid = false;
+    } last;
   } previous_layer_;
   PrintedVolume printed_;  // every printed waypoint, part frame, for the head collision check
 };
