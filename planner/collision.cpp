@@ -27,6 +27,9 @@ double head_radius_at(const profile::HeadModel& head, double h_mm) {
                                        : upper_radius(head, h_mm, radius_slope(head));
 }
 
+HeadSolid::HeadSolid(const profile::HeadModel& head)
+    : model(head), slope(radius_slope(head)), cone_scale(1.0 / std::sqrt(1.0 + slope * slope)) {}
+
 PrintedVolume::PrintedVolume(double cell_mm) : cell_(cell_mm > 0.0 ? cell_mm : 2.0) {}
 
 PrintedVolume::CellIndex PrintedVolume::cell_of(const Vector3d& p) const {
@@ -169,12 +172,24 @@ std::size_t PrintedVolume::max_held_bytes(const Vector3d& extent_mm) const {
 
 bool PrintedVolume::head_touches(const profile::HeadModel& head, const Vector3d& tip,
                                  const Vector3d& axis, double ignore_below_mm) const {
-  return touching_point(head, tip, axis, ignore_below_mm).has_value();
+  return touching_point(HeadSolid(head), tip, axis, ignore_below_mm).has_value();
 }
 
 std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& head,
                                                       const Vector3d& tip, const Vector3d& axis,
                                                       double ignore_below_mm) const {
+  return touching_point(HeadSolid(head), tip, axis, ignore_below_mm);
+}
+
+bool PrintedVolume::head_touches(const HeadSolid& head, const Vector3d& tip, const Vector3d& axis,
+                                 double ignore_below_mm) const {
+  return touching_point(head, tip, axis, ignore_below_mm).has_value();
+}
+
+std::optional<Vector3d> PrintedVolume::touching_point(const HeadSolid& solid, const Vector3d& tip,
+                                                      const Vector3d& axis,
+                                                      double ignore_below_mm) const {
+  const profile::HeadModel& head = solid.model;
   const double axis_norm = axis.norm();
   if (size_ == 0 || !(axis_norm > 0.0) || !std::isfinite(axis_norm)) return std::nullopt;
   const Vector3d a = axis / axis_norm;
@@ -188,7 +203,7 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
   // and a frustum lies within the box of its two end disks. A disk of radius r about a
   // unit normal a spans r·sqrt(1 - a_k²) along axis k.
   // (Just above nozzle_length the radius is the upper part's, not the nozzle's.)
-  const double slope = radius_slope(head);
+  const double slope = solid.slope;
   const double r_lo = std::max(head.nozzle_radius_mm,
                                upper_radius(head, std::max(h_lo, head.nozzle_length_mm), slope));
   const double r_hi = std::max(r_lo, upper_radius(head, h_hi, slope));
@@ -209,7 +224,7 @@ std::optional<Vector3d> PrintedVolume::touching_point(const profile::HeadModel& 
   // h <= nozzle_length. The distance to that union (each part's bounded below by the larger
   // of the distances to its two half-planes) bounds the distance to the solid from below;
   // 3D distances are at least meridian ones.
-  const double cone_scale = 1.0 / std::sqrt(1.0 + slope * slope);
+  const double cone_scale = solid.cone_scale;
   // For a box about `centre`: `along` is how far it reaches along the axis (exactly, half
   // its edge times |a|₁) and `across` how far in any direction (half its diagonal). Nothing
   // in the box is inside the solid when this is positive.

@@ -22,6 +22,15 @@ namespace trunnion::planner {
 // holds only ignore_below < h <= height_mm).
 double head_radius_at(const profile::HeadModel& head, double h_mm);
 
+// The head model with what every query needs from it computed once: tan of the half angle
+// and the cone's distance scale (tan alone was about a thirtieth of a bunnyHead query).
+struct HeadSolid {
+  explicit HeadSolid(const profile::HeadModel& head);
+  profile::HeadModel model;
+  double slope;       // how fast the radius grows above the nozzle: tan(half_angle), 0 cylinder
+  double cone_scale;  // 1 / sqrt(1 + slope²): the cone's half-plane distance per unit of radius
+};
+
 // One waypoint where the head touched printed material, for the plan report.
 struct HeadCollision {
   std::size_t layer_index = 0;  // Layer::index
@@ -77,6 +86,12 @@ class PrintedVolume {
   // found, not the deepest), for messages and tests.
   std::optional<Eigen::Vector3d> touching_point(const profile::HeadModel& head,
                                                 const Eigen::Vector3d& tip,
+                                                const Eigen::Vector3d& axis,
+                                                double ignore_below_mm) const;
+  // The same two for a head prepared once (the planner's: the same answers, less per query).
+  bool head_touches(const HeadSolid& head, const Eigen::Vector3d& tip, const Eigen::Vector3d& axis,
+                    double ignore_below_mm) const;
+  std::optional<Eigen::Vector3d> touching_point(const HeadSolid& head, const Eigen::Vector3d& tip,
                                                 const Eigen::Vector3d& axis,
                                                 double ignore_below_mm) const;
 

@@ -356,7 +356,7 @@ void Planner::remember_printed(const Layer& layer) {
 bool Planner::clear_head(const Layer& layer, const Waypoint& w, double bead, RotaryChoice& choice) {
   const auto& g = profile_.geometry;
   const auto touches = [&](const Vector3d& realised_axis) {
-    return printed_.head_touches(profile_.head, w.position_mm, realised_axis, 1.5 * bead);
+    return printed_.head_touches(head_, w.position_mm, realised_axis, 1.5 * bead);
   };
   if (!touches(motion::realised_axis(g, choice.rotary))) return true;
   ++stats_.head_collisions;

@@ -140,6 +140,7 @@ class Planner {
     std::vector<Run> runs;
   } previous_layer_;
   PrintedVolume printed_;  // every printed waypoint, part frame, for the head collision check
+  HeadSolid head_{profile_.head};  // the profile's head, prepared once for clear_head
 };
 
 }  // namespace trunnion::planner

@@ -82,6 +82,22 @@ TEST(Collision, ConeRadiusFollowsTheProfileFormula) {
   EXPECT_DOUBLE_EQ(head_radius_at(cylinder(), 15.0), 5.0);
 }
 
+TEST(Collision, APreparedHeadKeepsTheConesSlopeAndScale) {
+  const HeadSolid prepared(cone());
+  EXPECT_NEAR(prepared.slope, std::tan(40.0 * kDeg), 1e-15);
+  EXPECT_NEAR(prepared.cone_scale, std::cos(40.0 * kDeg), 1e-15);  // 1 / sqrt(1 + tan²)
+  HeadModel tilted_cylinder = cylinder();
+  tilted_cylinder.half_angle_rad = 30.0 * kDeg;  // ignored: a cylinder does not widen
+  const HeadSolid straight(tilted_cylinder);
+  EXPECT_EQ(straight.slope, 0.0);
+  EXPECT_EQ(straight.cone_scale, 1.0);
+  // Queried through the prepared head, the answers are the model's.
+  PrintedVolume volume(2.0);
+  volume.add({0.0, 0.0, 5.0});
+  EXPECT_TRUE(volume.head_touches(prepared, Vector3d::Zero(), Vector3d::UnitZ(), 0.0));
+  EXPECT_FALSE(volume.head_touches(prepared, {20.0, 0.0, 0.0}, Vector3d::UnitZ(), 0.0));
+}
+
 TEST(Collision, PointsInsideAndOutsideTheCone) {
   const HeadModel h = cone();
   EXPECT_TRUE(touches(h, {0.0, 0.0, 1.0}));    // on the nozzle's axis
