@@ -153,6 +153,7 @@ class Planner {
     } last;
   } previous_layer_;
   PrintedVolume printed_;  // every printed waypoint, part frame, for the head collision check
+  HeadSolid head_{profile_.head};  // the profile's head, prepared once for clear_head
 };
 
 }  // namespace trunnion::planner
