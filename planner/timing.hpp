@@ -57,6 +57,10 @@ class TrajectoryTiming final : public MoveSink {
   // nothing once the queue has grown. A layer start's header waits in layer_starts_.
   enum class HeldKind : std::uint8_t { layer_start, untimed_move, timed_move };
   struct Held {
+    // A constructor, not an aggregate: FrontQueue::emplace_back builds it in place with
+    // parentheses, which clang 14 (the fuzz build's) does not allow for aggregates.
+    Held(HeldKind kind_, const Move& move_, const motion::JointPosition& start_)
+        : kind(kind_), move(move_), start(start_) {}
     HeldKind kind = HeldKind::untimed_move;
     Move move;
     motion::JointPosition start;
