@@ -34,11 +34,17 @@ std::vector<ToolPose> random_poses() {
   return poses;
 }
 
+// The planner's singular cone (bc-table-reference: 6 deg), for both inverses.
+InverseOptions bench_options() {
+  InverseOptions options;
+  options.singular_cone_rad = 6.0 * M_PI / 180.0;
+  return options;
+}
+
 void BM_Inverse(benchmark::State& state) {
   const MachineGeometry g = geometry_of(static_cast<int>(state.range(0)));
   const auto poses = random_poses();
-  InverseOptions options;
-  options.singular_cone_rad = 6.0 * M_PI / 180.0;
+  const InverseOptions options = bench_options();
   std::size_t i = 0;
   for (auto _ : state) {
     benchmark::DoNotOptimize(inverse(g, poses[i++ & 4095], options));
@@ -61,8 +67,7 @@ void BM_Forward(benchmark::State& state) {
 void BM_InverseRotaries(benchmark::State& state) {
   const MachineGeometry g = geometry_of(static_cast<int>(state.range(0)));
   const auto poses = random_poses();
-  InverseOptions options;
-  options.singular_cone_rad = 6.0 * M_PI / 180.0;
+  const InverseOptions options = bench_options();
   std::size_t i = 0;
   for (auto _ : state) {
     benchmark::DoNotOptimize(inverse_rotaries(g, poses[i++ & 4095].axis, options));
