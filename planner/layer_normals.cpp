@@ -43,10 +43,16 @@ bool repair_normals(Layer& layer, std::vector<Diagnostic>& errors,
     Eigen::Vector3d& normal = points[i].normal;
     if (!normal.allFinite()) {
       flaws[i] = Flaw::not_finite;
-    } else if (normal.norm() < options.min_length) {
+      continue;
+    }
+    // A finite normal with a component above ~1e154 overflows the plain norm's squares (and
+    // normalize() would zero it): its length then comes from the scaled norm.
+    double length = normal.norm();
+    if (!std::isfinite(length)) length = normal.stableNorm();
+    if (length < options.min_length) {
       flaws[i] = Flaw::zero_length;
     } else {
-      normal.normalize();
+      normal /= length;
     }
   }
 

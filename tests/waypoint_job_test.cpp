@@ -327,5 +327,15 @@ TEST(WaypointJob, BunnyHeadNamingYUpAndFlips) {
   EXPECT_EQ(piece->tool, Tool::model);
 }
 
+// A finite normal whose squared length overflows (found by the waypoint_line fuzzer) is still
+// a direction: it normalises to a unit vector, not to zero.
+TEST(WaypointJob, AHugeFiniteNormalNormalisesToAUnitVector) {
+  Layer layer;
+  EXPECT_EQ(parse("-0.20 0 0 0  0.024E220  10\n", layer), "");
+  ASSERT_EQ(layer.waypoints.size(), 1u);
+  EXPECT_NEAR(layer.waypoints[0].normal.norm(), 1.0, 1e-12);
+  EXPECT_NEAR(layer.waypoints[0].normal.y(), 1.0, 1e-12);
+}
+
 }  // namespace
 }  // namespace trunnion::planner
