@@ -20,6 +20,28 @@ double upper_radius(const profile::HeadModel& head, double h_mm, double slope) {
   return head.radius_mm + (h_mm - head.nozzle_length_mm) * slope;
 }
 
+// The cells of a block (bit x·16 + y·4 + z) whose coordinate along axis m is one of a 4-bit
+// set (bit n for coordinate n): kCellsAlong[m][set].
+constexpr std::array<std::array<std::uint64_t, 16>, 3> kCellsAlong = [] {
+  std::array<std::array<std::uint64_t, 16>, 3> along{};
+  for (unsigned set = 0; set < 16; ++set) {
+    for (unsigned bit = 0; bit < 64; ++bit) {
+      const std::array<unsigned, 3> coordinate{bit >> 4, (bit >> 2) & 3, bit & 3};
+      for (std::size_t m = 0; m < 3; ++m) {
+        if ((set >> coordinate[m]) & 1) along[m][set] |= std::uint64_t{1} << bit;
+      }
+    }
+  }
+  return along;
+}();
+
+// The 4-bit set of coordinates first..last (each 0..3; empty when first > last).
+constexpr unsigned cells_in_range(std::int64_t first, std::int64_t last) {
+  return first > last
+             ? 0u
+             : (0xFu >> static_cast<unsigned>(3 - last)) & (0xFu << static_cast<unsigned>(first));
+}
+
 }  // namespace
 
 double head_radius_at(const profile::HeadModel& head, double h_mm) {
@@ -276,14 +298,17 @@ std::optional<Vector3d> PrintedVolume::touching_point(const HeadSolid& solid, co
                       block.extent_norm * slack + sub_across) > 0.0) {
           continue;
         }
-        for (std::uint64_t cells = block.occupied; cells != 0; cells &= cells - 1) {
+        // Its occupied cells within the bounding box, by a mask per coordinate rather than a
+        // test per cell (a block at the box's edge often holds many cells outside it).
+        std::uint64_t in_box = block.occupied;
+        for (std::size_t k = 0; k < 3; ++k) {
+          in_box &= kCellsAlong[k][cells_in_range(std::max(from[k] - first[k], std::int64_t{0}),
+                                                  std::min(to[k] - first[k], kBlock - 1))];
+        }
+        for (std::uint64_t cells = in_box; cells != 0; cells &= cells - 1) {
           const unsigned bit = static_cast<unsigned>(std::countr_zero(cells));
           const CellIndex c{first[0] + (bit >> 4), first[1] + ((bit >> 2) & 3),
                             first[2] + (bit & 3)};
-          if (c[0] < from[0] || c[0] > to[0] || c[1] < from[1] || c[1] > to[1] || c[2] < from[2] ||
-              c[2] > to[2]) {
-            continue;
-          }
           const Vector3d origin = origin_of(c);
           if (box_clear(origin + half_cell, cell_along, cell_across) > 0.0) continue;
           const double h_first = (origin + half_sub - tip).dot(a);

@@ -2,7 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <numbers>
@@ -237,6 +239,191 @@ TEST(Collision, CellBoundariesAndNegativeCoordinates) {
       EXPECT_LT(agreed_touching, 280) << "cell " << cell;
     }
   }
+}
+
+// The plain computation the query must agree with: every occupied subcell (the subcell of each
+// point, as PrintedVolume::add sets it) in the cells of the head solid's bounding box, each put
+// to the exact test on its own (the lower bound on its centre's distance from the solid, less
+// its reach, as planner/collision.cpp states it). No blocks, no walk order, no pruning.
+struct PlainVolume {
+  double cell;
+  std::vector<Vector3d> centres;  // of the occupied subcells, each once
+
+  PlainVolume(double cell_mm, const std::vector<Vector3d>& points) : cell(cell_mm) {
+    std::vector<std::array<long long, 6>> seen;
+    for (const Vector3d& p : points) {
+      std::array<long long, 6> key{};
+      for (int k = 0; k < 3; ++k) {
+        const double c = std::floor(p[k] / cell);
+        key[k] = static_cast<long long>(c);
+        key[k + 3] = std::clamp(static_cast<long long>(std::floor((p[k] - cell * c) * 8.0 / cell)),
+                                0LL, 7LL);
+      }
+      if (std::find(seen.begin(), seen.end(), key) != seen.end()) continue;
+      seen.push_back(key);
+      Vector3d centre;
+      for (int k = 0; k < 3; ++k) {
+        centre[k] = cell * static_cast<double>(key[k]) +
+                    (static_cast<double>(key[k + 3]) + 0.5) * cell / 8.0;
+      }
+      centres.push_back(centre);
+    }
+  }
+
+  // Whether a subcell about `centre` may meet the solid (the query's exact test).
+  static bool subcell_touches(const HeadModel& head, const Vector3d& centre, const Vector3d& tip,
+                              const Vector3d& a, double h_lo, double sub) {
+    const double slope = head.shape == HeadShape::cylinder ? 0.0 : std::tan(head.half_angle_rad);
+    const double slack = 1.0 + 1e-6;
+    const double along = 0.5 * sub * a.lpNorm<1>() * slack;
+    const double across = 0.5 * std::sqrt(3.0) * sub * slack;
+    const Vector3d d = centre - tip;
+    const double h = d.dot(a);
+    const double slab = std::max(h_lo - (h + along), (h - along) - head.height_mm);
+    if (slab > 0.0) return false;
+    if (slab == 0.0) return true;
+    const double r = std::sqrt(std::max(0.0, d.squaredNorm() - h * h));
+    const double radius = head.radius_mm + (h - head.nozzle_length_mm) * slope;
+    const double upper =
+        std::max((r - radius) / std::sqrt(1.0 + slope * slope), head.nozzle_length_mm - h);
+    const double nozzle = std::max(r - head.nozzle_radius_mm, h - head.nozzle_length_mm);
+    return std::min(upper, nozzle) - across <= 0.0;
+  }
+
+  // Whether a cell lies in the bounding box the query takes the solid to lie in.
+  bool cell_in_box(const HeadModel& head, const Vector3d& centre, const Vector3d& tip,
+                   const Vector3d& a, double h_lo) const {
+    const double slope = head.shape == HeadShape::cylinder ? 0.0 : std::tan(head.half_angle_rad);
+    const auto upper_radius = [&](double h) {
+      return head.radius_mm + (h - head.nozzle_length_mm) * slope;
+    };
+    const double r_lo =
+        std::max(head.nozzle_radius_mm, upper_radius(std::max(h_lo, head.nozzle_length_mm)));
+    const double r_hi = std::max(r_lo, upper_radius(head.height_mm));
+    for (int k = 0; k < 3; ++k) {
+      const double spread = std::sqrt(std::max(0.0, 1.0 - a[k] * a[k]));
+      const double lo_end = tip[k] + h_lo * a[k], hi_end = tip[k] + head.height_mm * a[k];
+      const double box_lo = std::min(lo_end - r_lo * spread, hi_end - r_hi * spread);
+      const double box_hi = std::max(lo_end + r_lo * spread, hi_end + r_hi * spread);
+      const double c = std::floor(centre[k] / cell);
+      if (c < std::floor(box_lo / cell) || c > std::floor(box_hi / cell)) return false;
+    }
+    return true;
+  }
+
+  bool touches(const HeadModel& head, const Vector3d& tip, const Vector3d& axis,
+               double ignore) const {
+    const Vector3d a = axis.normalized();
+    const double h_lo = std::max(ignore, 0.0);
+    if (!(h_lo < head.height_mm)) return false;
+    for (const Vector3d& centre : centres) {
+      if (cell_in_box(head, centre, tip, a, h_lo) &&
+          subcell_touches(head, centre, tip, a, h_lo, cell / 8.0)) {
+        return true;
+      }
+    }
+    return false;
+  }
+};
+
+// The query against the plain computation over many random volumes and queries: every axis
+// direction, near and exactly along ±x, ±y, ±z, in a coordinate plane (a component zero),
+// cone and cylinder heads, ignore bands from none to beyond the head, tips inside and outside
+// the printed box. The answer must be the same on every query; a reported point must be an
+// occupied subcell's centre that the exact test accepts.
+TEST(Collision, TheQueryAgreesWithThePlainComputation) {
+  std::mt19937_64 rng(2026);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  std::uniform_real_distribution<double> fraction(0.0, 1.0);
+  HeadModel small_cone = cone();
+  small_cone.height_mm = 9.0;
+  small_cone.radius_mm = 1.5;
+  small_cone.half_angle_rad = 35.0 * kDeg;
+  HeadModel wide_cone = cone();  // the reference machine's shape at a smaller scale
+  wide_cone.height_mm = 14.0;
+  wide_cone.radius_mm = 2.0;
+  wide_cone.half_angle_rad = 45.0 * kDeg;
+  HeadModel thin = cylinder();
+  thin.radius_mm = 2.5;
+  thin.height_mm = 10.0;
+  const std::vector<Vector3d> axes_exact{Vector3d::UnitX(),  -Vector3d::UnitX(), Vector3d::UnitY(),
+                                         -Vector3d::UnitY(), Vector3d::UnitZ(),  -Vector3d::UnitZ(),
+                                         Vector3d(1, 1, 0),  Vector3d(0, -1, 1), Vector3d(-1, 0, 1),
+                                         Vector3d(1, 1, 1)};
+  int touching = 0, clear = 0;
+  for (int volume_index = 0; volume_index < 6; ++volume_index) {
+    const double cell = std::array<double, 3>{0.5, 1.0, 2.0}[volume_index % 3];
+    // A tilted, wavy sheet of points (a printed layer) and a scattered cloud about it.
+    std::vector<Vector3d> points;
+    const Vector3d normal = Vector3d(unit(rng), unit(rng), 1.5 + unit(rng)).normalized();
+    const Vector3d u = normal.unitOrthogonal(), v = normal.cross(u);
+    const Vector3d offset(20.0 * unit(rng), 20.0 * unit(rng), 20.0 * unit(rng));
+    for (int n = 0; n < 900; ++n) {
+      const double s = 14.0 * unit(rng), t = 14.0 * unit(rng);
+      points.push_back(offset + s * u + t * v + (0.6 * std::sin(s) + 0.3 * unit(rng)) * normal);
+    }
+    for (int n = 0; n < 300; ++n) {
+      points.push_back(offset + Vector3d(12.0 * unit(rng), 12.0 * unit(rng), 12.0 * unit(rng)));
+    }
+    PrintedVolume volume(cell);
+    for (const Vector3d& p : points) ASSERT_TRUE(volume.add(p));
+    const PlainVolume plain(cell, points);
+    for (const HeadModel& head : {small_cone, wide_cone, thin}) {
+      for (int q = 0; q < 250; ++q) {
+        Vector3d axis;
+        switch (q % 5) {
+          case 0:  // exactly along a listed direction
+            axis = axes_exact[static_cast<std::size_t>(q / 5) % axes_exact.size()];
+            break;
+          case 1: {  // within 1e-9..1e-3 rad of one, either side
+            axis = axes_exact[static_cast<std::size_t>(q / 5) % axes_exact.size()].normalized() +
+                   std::pow(10.0, -9.0 + 6.0 * fraction(rng)) *
+                       Vector3d(unit(rng), unit(rng), unit(rng));
+            break;
+          }
+          case 2:  // in a coordinate plane: one component zero
+            axis = Vector3d(unit(rng), unit(rng), unit(rng));
+            axis[q % 3] = 0.0;
+            break;
+          default:
+            axis = Vector3d(unit(rng), unit(rng), unit(rng));
+        }
+        if (axis.norm() < 1e-6) axis = Vector3d::UnitZ();
+        // Tips on the sheet (where the planner queries), in the cloud, or outside it all.
+        Vector3d tip = offset + 14.0 * unit(rng) * u + 14.0 * unit(rng) * v;
+        if (q % 4 == 1)
+          tip = offset + Vector3d(12.0 * unit(rng), 12.0 * unit(rng), 12.0 * unit(rng));
+        if (q % 4 == 2)
+          tip = offset + Vector3d(40.0 * unit(rng), 40.0 * unit(rng), 40.0 * unit(rng));
+        if (q % 4 == 3) tip += 1.0 * unit(rng) * normal;
+        const double ignore = q % 7 == 0   ? 0.0
+                              : q % 7 == 1 ? head.height_mm * (1.0 + fraction(rng))
+                              : q % 7 == 2 ? -1.0
+                                           : head.height_mm * fraction(rng) * fraction(rng);
+        const bool expected = plain.touches(head, tip, axis, ignore);
+        const auto found = volume.touching_point(head, tip, axis, ignore);
+        ASSERT_EQ(found.has_value(), expected)
+            << "volume " << volume_index << " query " << q << " axis " << axis.transpose()
+            << " tip " << tip.transpose() << " ignore " << ignore;
+        ASSERT_EQ(volume.head_touches(head, tip, axis, ignore), expected);
+        if (!found) {
+          ++clear;
+          continue;
+        }
+        ++touching;
+        // What it reports is an occupied subcell's centre that the exact test accepts.
+        const auto same = [&](const Vector3d& c) { return (c - *found).norm() < 1e-9; };
+        EXPECT_TRUE(std::any_of(plain.centres.begin(), plain.centres.end(), same));
+        EXPECT_TRUE(PlainVolume::subcell_touches(head, *found, tip, axis.normalized(),
+                                                 std::max(ignore, 0.0), cell / 8.0));
+      }
+    }
+  }
+  // Both answers occur often, so the comparison means something.
+  EXPECT_GT(touching, 600);
+  EXPECT_GT(clear, 1500);
+  RecordProperty("touching", touching);
+  RecordProperty("clear", clear);
 }
 
 // model_1 (the reference machine's job): layers 1..16 printed, then layer 17's waypoints with
