@@ -239,6 +239,47 @@ std::optional<Vector3d> PrintedVolume::touching_point(const HeadSolid& solid, co
     to[k] = std::min(to[k], hi_[k]);
     if (from[k] > to[k]) return std::nullopt;
   }
+  // Where the cells left reach less high along the axis than the head, the box of what may
+  // touch there is smaller: a subcell the exact test below reports has its centre c at
+  // h_lo - along <= h(c) <= top + along (top: the most h over those cells' extent; along, across:
+  // its reach, as below) and at most max(nozzle_radius + across, R(h) + across / cone_scale)
+  // from the axis. That radius is convex in h, so all such centres lie in the frustum between
+  // the end disks, and its box keeps every cell (of those left) that one can lie in: the walk
+  // below visits the same reported subcells in the same order, and skips only cells without.
+  // (margin: far above the rounding of these figures.)
+  {
+    const double reach_along = 0.5 * (cell_ / kSub) * a.lpNorm<1>() * (1.0 + 1e-6);
+    const double reach_across = 0.5 * std::sqrt(3.0) * (cell_ / kSub) * (1.0 + 1e-6);
+    const double margin = 1e-6 * (1.0 + tip.cwiseAbs().maxCoeff() + h_hi);
+    for (int pass = 0; pass < 2; ++pass) {
+      double top = 0.0;
+      for (std::size_t k = 0; k < 3; ++k) {
+        const auto m = static_cast<Eigen::Index>(k);
+        const double near = cell_ * static_cast<double>(from[k]) - tip[m];
+        const double far = cell_ * static_cast<double>(to[k] + 1) - tip[m];
+        top += std::max(a[m] * near, a[m] * far);
+      }
+      const double h_end = top + reach_along + margin;
+      if (!(h_end < h_hi)) break;
+      const auto radius_at = [&](double h) {
+        return std::max(head.nozzle_radius_mm + reach_across,
+                        upper_radius(head, h, slope) + reach_across / solid.cone_scale) +
+               margin;
+      };
+      const double h_start = h_lo - reach_along - margin;
+      const Vector3d start = tip + h_start * a, end = tip + h_end * a;
+      const Vector3d low =
+          (start - radius_at(h_start) * spread).cwiseMin(end - radius_at(h_end) * spread);
+      const Vector3d high =
+          (start + radius_at(h_start) * spread).cwiseMax(end + radius_at(h_end) * spread);
+      const CellIndex low_cell = cell_of(low), high_cell = cell_of(high);
+      for (std::size_t k = 0; k < 3; ++k) {
+        from[k] = std::max(from[k], low_cell[k]);
+        to[k] = std::min(to[k], high_cell[k]);
+        if (from[k] > to[k]) return std::nullopt;
+      }
+    }
+  }
 
   // In a point's meridian plane (h along the axis, r from it) the solid lies within the slab
   // h_lo < h <= h_hi and within the union of the upper part, r <= radius +

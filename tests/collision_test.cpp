@@ -396,6 +396,16 @@ TEST(Collision, TheQueryAgreesWithThePlainComputation) {
         if (q % 4 == 2)
           tip = offset + Vector3d(40.0 * unit(rng), 40.0 * unit(rng), 40.0 * unit(rng));
         if (q % 4 == 3) tip += 1.0 * unit(rng) * normal;
+        if (q % 3 == 0) {
+          // A printed point near the solid's surface, at any height up the head: the
+          // highest material in the head's box is then often well below its top.
+          const Vector3d a = axis.normalized();
+          const Vector3d across = a.unitOrthogonal();
+          const double h = head.height_mm * fraction(rng);
+          const double r = head_radius_at(head, h) + 0.6 * unit(rng);
+          tip = points[static_cast<std::size_t>(fraction(rng) * 0.999 * points.size())] - h * a -
+                r * (std::cos(3.0 * q) * across + std::sin(3.0 * q) * a.cross(across));
+        }
         const double ignore = q % 7 == 0   ? 0.0
                               : q % 7 == 1 ? head.height_mm * (1.0 + fraction(rng))
                               : q % 7 == 2 ? -1.0
@@ -420,8 +430,8 @@ TEST(Collision, TheQueryAgreesWithThePlainComputation) {
     }
   }
   // Both answers occur often, so the comparison means something.
-  EXPECT_GT(touching, 600);
-  EXPECT_GT(clear, 1500);
+  EXPECT_GT(touching, 1000);
+  EXPECT_GT(clear, 1000);
   RecordProperty("touching", touching);
   RecordProperty("clear", clear);
 }
