@@ -370,6 +370,232 @@ TEST(Trajectory, LeastTimeMatchesTheFullTrapezoidBitForBit) {
   EXPECT_GT(shortcut, 50000);  // the shortcut was exercised
 }
 
+// The plain computation of the trajectory (every quotient divided out, every trapezoid's
+// ramps computed), which the planner's shortcuts must reproduce bit for bit: one division
+// a group of equal limits, junction caps skipped when no jump exceeds its allowance, ramps
+// of no height not divided.
+class PlainTrajectory {
+ public:
+  PlainTrajectory(const motion::TrajectoryLimits& limits, std::size_t window)
+      : limits_(limits), window_(window) {}
+
+  void push(const motion::PathSegment& path) {
+    Pending p;
+    p.fixed = path.fixed_duration_s;
+    p.id = path.id;
+    p.stop_after = path.stop_after;
+    motion::JointVector direction{};
+    for (std::size_t j = 0; j < motion::kJointCount; ++j) {
+      p.length = std::max(p.length, std::abs(path.delta[j]) / limits_.max_velocity[j]);
+    }
+    if (p.length > kTiny && path.fixed_duration_s <= 0.0) {
+      p.ceiling = 1.0;
+      if (path.feed_mm_s > 0.0 && path.tip_length_mm > kTiny) {
+        p.ceiling = std::min(1.0, path.feed_mm_s * p.length / path.tip_length_mm);
+      }
+      p.acceleration = kInfinity;
+      for (std::size_t j = 0; j < motion::kJointCount; ++j) {
+        direction[j] = path.delta[j] / p.length;
+        if (std::abs(path.delta[j]) > kTiny) {
+          p.acceleration = std::min(
+              p.acceleration, limits_.max_acceleration[j] * p.length / std::abs(path.delta[j]));
+        }
+      }
+      p.junction = 0.0;
+      if (have_last_) {
+        p.junction = kInfinity;
+        for (std::size_t j = 0; j < motion::kJointCount; ++j) {
+          const double jump = std::abs(direction[j] - last_[j]);
+          if (jump > kTiny) p.junction = std::min(p.junction, limits_.max_jerk[j] / jump);
+        }
+        ++(p.junction >= 1.0 ? junctions_not_limiting : junctions_limiting);
+      }
+      p.after_stop = !have_last_;
+      last_ = direction;
+      have_last_ = !path.stop_after;
+    } else {
+      p.length = 0.0;
+      p.ceiling = 0.0;
+      p.acceleration = 1.0;
+      have_last_ = false;
+    }
+    window_items_.push_back(p);
+    // The whole backward pass, without stopping early.
+    double next_entry = 0.0;
+    for (std::size_t k = window_items_.size(); k-- > 0;) {
+      Pending& q = window_items_[k];
+      const double exit = q.stop_after ? 0.0 : next_entry;
+      double entry = std::min(
+          {q.junction, q.ceiling, std::sqrt(exit * exit + 2.0 * q.acceleration * q.length)});
+      if (k > 0) entry = std::min(entry, window_items_[k - 1].ceiling);
+      q.entry = next_entry = entry;
+    }
+    if (window_ > 0 && window_items_.size() > window_) {
+      release(std::min(window_items_[1].entry, window_items_[0].ceiling));
+    }
+  }
+
+  void flush() {
+    while (!window_items_.empty()) {
+      release(window_items_.size() > 1 ? window_items_[1].entry : 0.0);
+    }
+    have_last_ = false;
+  }
+
+  std::vector<motion::TimedSegment> out;
+  std::size_t junctions_limiting = 0;
+  std::size_t junctions_not_limiting = 0;
+  std::size_t flat_ramps = 0;  // trapezoids entering or leaving at their peak
+
+ private:
+  static constexpr double kTiny = 1e-12;
+  static constexpr double kInfinity = std::numeric_limits<double>::infinity();
+  struct Pending {
+    double fixed = 0.0;
+    std::size_t id = 0;
+    bool stop_after = false;
+    double length = 0.0, ceiling = 1.0, acceleration = 0.0, junction = 0.0, entry = 0.0;
+    bool after_stop = true;
+  };
+
+  motion::TimedSegment trapezoid(double length, double entry, double exit, double ceiling,
+                                 double a) {
+    motion::TimedSegment t;
+    t.length = length;
+    t.entry_speed = entry;
+    t.exit_speed = exit;
+    t.acceleration = a;
+    const double reachable =
+        std::sqrt(std::max(0.0, (2.0 * a * length + entry * entry + exit * exit) / 2.0));
+    const double peak = std::max({std::min(ceiling, reachable), entry, exit});
+    t.peak_speed = peak;
+    flat_ramps += peak == entry || peak == exit;
+    const double up = (peak * peak - entry * entry) / (2.0 * a);
+    const double down = (peak * peak - exit * exit) / (2.0 * a);
+    const double cruise = std::max(0.0, length - up - down);
+    t.duration_s = (peak - entry) / a + (peak - exit) / a + (peak > kTiny ? cruise / peak : 0.0);
+    return t;
+  }
+
+  double least(double length, double entry, double exit, double ceiling, double a) {
+    entry = std::min({entry, ceiling, std::sqrt(exit * exit + 2.0 * a * length)});
+    exit = std::min({exit, ceiling, std::sqrt(entry * entry + 2.0 * a * length)});
+    return trapezoid(length, entry, exit, ceiling, a).duration_s;
+  }
+
+  void release(double exit) {
+    const Pending s = window_items_.front();
+    window_items_.erase(window_items_.begin());
+    motion::TimedSegment t;
+    if (s.length <= 0.0) {
+      t.duration_s = t.velocity_limited_s = t.least_at_stops_s = t.least_s = s.fixed;
+      exit = 0.0;
+      ceiling_of_last_ = 0.0;
+    } else {
+      const double reach = std::sqrt(entry_ * entry_ + 2.0 * s.acceleration * s.length);
+      exit = s.stop_after ? 0.0 : std::min(exit, reach);
+      t = trapezoid(s.length, entry_, exit, s.ceiling, s.acceleration);
+      const Pending* next = window_items_.empty() ? nullptr : &window_items_.front();
+      const bool stop_at_end = s.stop_after || next == nullptr || next->after_stop;
+      const double entry_cap = s.after_stop ? 0.0 : std::min(s.junction, ceiling_of_last_);
+      const double exit_cap = stop_at_end ? 0.0 : std::min(next->junction, next->ceiling);
+      t.velocity_limited_s = s.length / s.ceiling;
+      t.least_at_stops_s = least(s.length, s.after_stop ? 0.0 : s.ceiling,
+                                 stop_at_end ? 0.0 : s.ceiling, s.ceiling, s.acceleration);
+      t.least_s = least(s.length, entry_cap, exit_cap, s.ceiling, s.acceleration);
+      ceiling_of_last_ = stop_at_end ? 0.0 : s.ceiling;
+    }
+    t.id = s.id;
+    entry_ = exit;
+    out.push_back(t);
+  }
+
+  motion::TrajectoryLimits limits_;
+  std::size_t window_;
+  std::vector<Pending> window_items_;
+  double entry_ = 0.0;
+  double ceiling_of_last_ = 0.0;
+  motion::JointVector last_{};
+  bool have_last_ = false;
+};
+
+std::uint64_t bits(double x) {
+  return std::bit_cast<std::uint64_t>(x);
+}
+
+// Random paths (smooth runs with small turns, sharp corners, tiny and zero joint steps,
+// filament-only moves, stops, feed ceilings) under limits with joints that share a velocity
+// or acceleration, all distinct ones, and zero jerk allowances, through windows of several
+// sizes: every field of every timed segment as the plain computation gives it.
+TEST(Trajectory, PlanMatchesThePlainComputationBitForBit) {
+  std::mt19937_64 random(23);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const auto pick = [&](std::initializer_list<double> values) {
+    return *(values.begin() + random() % values.size());
+  };
+  std::size_t limiting = 0, not_limiting = 0, flat_ramps = 0;
+  for (int run = 0; run < 60; ++run) {
+    motion::TrajectoryLimits limits;
+    for (std::size_t j = 0; j < motion::kJointCount; ++j) {
+      const bool shared = run % 3 != 2;
+      limits.max_velocity[j] = shared ? pick({100.0, 90.0 * kDeg}) : 10.0 + 100.0 * unit(random);
+      limits.max_acceleration[j] =
+          shared ? pick({1500.0, 1350.0 * kDeg, 0.0}) : 100.0 + 2000.0 * unit(random);
+      limits.max_jerk[j] = run % 5 == 4 ? 0.0 : pick({5.0, 4.5 * kDeg, 50.0});
+    }
+    const std::size_t window = pick({0.0, 1.0, 3.0, 256.0});
+    std::vector<motion::TimedSegment> fast;
+    motion::TrajectoryPlanner recorded(limits, window,
+                                       [&](const motion::TimedSegment& s) { fast.push_back(s); });
+    PlainTrajectory plain(limits, window);
+    motion::JointVector heading = {1.0, 0.5, 0.1, 0.01, 0.02};
+    for (std::size_t i = 0; i < 2000; ++i) {
+      motion::PathSegment s;
+      const double turn = random() % 10 == 0 ? 1.0 : 0.01;
+      for (std::size_t j = 0; j < motion::kJointCount; ++j) {
+        heading[j] += turn * (unit(random) - 0.5);
+        const double size = pick({1.0, 1.0, 1.0, 1e-13, 0.0});
+        s.delta[j] = size * heading[j] * pick({1.0, 0.1, 3.0});
+      }
+      s.tip_length_mm = random() % 4 == 0 ? 0.0 : 0.1 + 2.0 * unit(random);
+      s.feed_mm_s = random() % 3 == 0 ? 0.0 : pick({25.0, 87.5, 1e4});
+      s.fixed_duration_s = random() % 50 == 0 ? 0.1 : 0.0;
+      s.stop_after = random() % 40 == 0;
+      s.id = i;
+      recorded.push(s);
+      plain.push(s);
+      if (random() % 500 == 0) {
+        recorded.flush();
+        plain.flush();
+      }
+    }
+    recorded.flush();
+    plain.flush();
+    ASSERT_EQ(fast.size(), plain.out.size());
+    for (std::size_t i = 0; i < fast.size(); ++i) {
+      const motion::TimedSegment& a = fast[i];
+      const motion::TimedSegment& b = plain.out[i];
+      ASSERT_EQ(a.id, b.id);
+      ASSERT_EQ(bits(a.duration_s), bits(b.duration_s)) << "run " << run << " segment " << i;
+      ASSERT_EQ(bits(a.length), bits(b.length));
+      ASSERT_EQ(bits(a.entry_speed), bits(b.entry_speed));
+      ASSERT_EQ(bits(a.peak_speed), bits(b.peak_speed));
+      ASSERT_EQ(bits(a.exit_speed), bits(b.exit_speed));
+      ASSERT_EQ(bits(a.acceleration), bits(b.acceleration));
+      ASSERT_EQ(bits(a.velocity_limited_s), bits(b.velocity_limited_s));
+      ASSERT_EQ(bits(a.least_at_stops_s), bits(b.least_at_stops_s));
+      ASSERT_EQ(bits(a.least_s), bits(b.least_s)) << "run " << run << " segment " << i;
+    }
+    limiting += plain.junctions_limiting;
+    not_limiting += plain.junctions_not_limiting;
+    flat_ramps += plain.flat_ramps;
+  }
+  // Both sides of the shortcuts were exercised.
+  EXPECT_GT(limiting, 1000u);
+  EXPECT_GT(not_limiting, 1000u);
+  EXPECT_GT(flat_ramps, 1000u);
+}
+
 // The trajectory's window and the timing's held moves: first in, first out across the bulk
 // erases of the taken prefix, and the items left always one array in order.
 TEST(FrontQueue, KeepsOrderAndContiguityAcrossCompaction) {
