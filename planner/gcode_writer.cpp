@@ -28,7 +28,9 @@ constexpr double kWholeFrom = 4503599627370496.0;
 
 // std::round and std::floor, bit for bit (sign of zero included), without the library call
 // for the values the writer meets (|x| < 2^52, where the truncating conversion is exact).
-double round_half_away(double x) {
+// Inlined always: a call a word costs more than the rounding (GCC stops inlining it at
+// seven uses in move()).
+[[gnu::always_inline]] inline double round_half_away(double x) {
   if (!(std::abs(x) < kWholeFrom)) return std::round(x);
   double t = static_cast<double>(static_cast<long long>(x));
   const double fraction = x - t;  // exact
@@ -37,32 +39,29 @@ double round_half_away(double x) {
   return std::copysign(t, x);
 }
 
-double round_down(double x) {
+[[gnu::always_inline]] inline double round_down(double x) {
   if (!(std::abs(x) < kWholeFrom)) return std::floor(x);
   double t = static_cast<double>(static_cast<long long>(x));
   t -= static_cast<double>(t > x);
   return std::copysign(t, x);
 }
 
-// A word's value as the writer writes it: `value` is whole / 10^decimals, as rounded() or the
-// F floor compute it, and `whole` the integer itself (exact below 2^52).
-struct Scaled {
-  double value;
-  double whole;
-};
-
+// A word as the writer writes it: the whole number of 10^-decimals that rounded() or the F
+// floor give (exact below 2^52). Its value, whole / 10^decimals, is divided out only where it
+// is used: the joints' words that change (their steps, for the feed rule), grbl's running E,
+// and a word too long for the fast digits.
 constexpr std::array<double, 7> kScale = {1.0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6};
 
-inline Scaled scaled_round(double value, int decimals) {
-  const double scale = kScale[static_cast<std::size_t>(decimals)];
-  const double whole = round_half_away(value * scale);
-  return {whole / scale, whole};
+inline double whole_round(double value, int decimals) {
+  return round_half_away(value * kScale[static_cast<std::size_t>(decimals)]);
 }
 
-inline Scaled scaled_floor(double value, int decimals) {
-  const double scale = kScale[static_cast<std::size_t>(decimals)];
-  const double whole = round_down(value * scale);
-  return {whole / scale, whole};
+inline double whole_floor(double value, int decimals) {
+  return round_down(value * kScale[static_cast<std::size_t>(decimals)]);
+}
+
+inline double value_of(double whole, int decimals) {
+  return whole / kScale[static_cast<std::size_t>(decimals)];
 }
 
 constexpr char kDigitPairs[] =
@@ -230,10 +229,13 @@ bool append_whole_decimals(std::string& out, double value, int decimals) {
 constexpr std::size_t kMaxFastWord = 32;
 
 // `Decimals` is known where each word is written, so its digits are written inline.
+// `whole` is a word's whole number of 10^-Decimals (whole_round, whole_floor).
 template <int Decimals>
-void append_word(std::string& text, std::size_t& length, char letter, const Scaled& number) {
+void append_word(std::string& text, std::size_t& length, char letter, double whole) {
   constexpr int decimals = Decimals;
-  if (std::abs(number.value) < kWholeDecimalsBelow) {
+  // |whole / 10^Decimals| < 1e9 exactly when |whole| < 1e9 * 10^Decimals (an exact double):
+  // below it the quotient is at least 10^-Decimals, far more than its rounding, short of 1e9.
+  if (std::abs(whole) < kWholeDecimalsBelow * kScale[Decimals]) {
     // Written in place (built elsewhere and copied, the copy's wide loads of bytes just
     // stored one or two at a time stalled on every word), with fixed-width stores where
     // that is safe, so that how many digits a word has costs no branch: a whole part below
@@ -241,7 +243,7 @@ void append_word(std::string& text, std::size_t& length, char letter, const Scal
     // sign, written after), and all Decimals digits of the fraction (its trailing zeros
     // fall beyond the word, where the next word or nothing goes).
     char* const word = text.data() + length;
-    const auto k = static_cast<long long>(number.whole);
+    const auto k = static_cast<long long>(whole);
     const unsigned long long magnitude = magnitude_of(k);
     Split split = {magnitude, 0, 0};
     if constexpr (Decimals > 0) {
@@ -282,7 +284,7 @@ void append_word(std::string& text, std::size_t& length, char letter, const Scal
     length += size;
   } else {
     std::string long_word = {' ', letter};
-    append_number(long_word, number.value, decimals);
+    append_number(long_word, value_of(whole, decimals), decimals);
     const std::size_t needed = length + long_word.size() + 8 * kMaxFastWord + 8;
     if (text.size() < needed) text.resize(needed);
     std::memcpy(text.data() + length, long_word.data(), long_word.size());
@@ -326,7 +328,14 @@ GcodeWriter::GcodeWriter(const profile::MachineProfile& profile, std::ostream& o
       out_(out),
       inverse_time_(profile.board.dialect != profile::Dialect::marlin),
       tilt_letter_(profile::tilt_letter(profile)),
-      grbl_(profile.board.dialect == profile::Dialect::grblhal) {}
+      grbl_(profile.board.dialect == profile::Dialect::grblhal) {
+  joint_words_ = profile.geometry.type != motion::KinematicsType::cartesian ? 5 : 3;
+  const std::array<motion::Joint, 5> joints = {motion::Joint::x, motion::Joint::y, motion::Joint::z,
+                                               motion::Joint::tilt, motion::Joint::c};
+  for (std::size_t k = 0; k < joints.size(); ++k) {
+    joint_velocity_[k] = profile.limits[joints[k]].max_velocity;
+  }
+}
 
 void GcodeWriter::line(std::string_view text) {
   out_.write(text.data(), static_cast<std::streamsize>(text.size()));
@@ -392,12 +401,11 @@ void GcodeWriter::move(const Move& m) {
     tool_change(m.tool);
     return;
   }
-  const bool rotary = profile_.geometry.type != motion::KinematicsType::cartesian;
-  const std::array<Scaled, 5> target = {scaled_round(m.end.linear_mm.x(), kLinearDecimals),
-                                        scaled_round(m.end.linear_mm.y(), kLinearDecimals),
-                                        scaled_round(m.end.linear_mm.z(), kLinearDecimals),
-                                        scaled_round(m.end.tilt_rad / kDegree, kAngleDecimals),
-                                        scaled_round(m.end.c_rad / kDegree, kAngleDecimals)};
+  const std::array<double, 5> target = {whole_round(m.end.linear_mm.x(), kLinearDecimals),
+                                        whole_round(m.end.linear_mm.y(), kLinearDecimals),
+                                        whole_round(m.end.linear_mm.z(), kLinearDecimals),
+                                        whole_round(m.end.tilt_rad / kDegree, kAngleDecimals),
+                                        whole_round(m.end.c_rad / kDegree, kAngleDecimals)};
   const char letters[5] = {'X', 'Y', 'Z', tilt_letter_, 'C'};
   // G1 for travel too: a rapid (G0) would ignore the planned duration. The line is built in
   // one reused buffer, kept longer than the longest line of fast words (8 of them): no
@@ -411,9 +419,20 @@ void GcodeWriter::move(const Move& m) {
   std::array<double, 5> deltas{};
   double angular2 = 0.0;
   bool changed = false;
-  for (std::size_t k = 0; k < (rotary ? 5u : 3u); ++k) {
-    if (last_[k] && *last_[k] == target[k].value) continue;
-    const double delta = last_[k] ? target[k].value - *last_[k] : 0.0;
+  for (std::size_t k = 0; k < joint_words_; ++k) {
+    const int decimals = k < 3 ? kLinearDecimals : kAngleDecimals;
+    Last& last = last_[k];
+    if (last.written) {
+      // A repeat is the same whole number: below 2^52 distinct whole numbers of 10^-d have
+      // quotients more than an ulp apart, so their values are equal exactly when they are.
+      // Larger ones (never a real move) compare their values, as written.
+      const bool same = std::abs(target[k]) < kWholeFrom && std::abs(last.whole) < kWholeFrom
+                            ? target[k] == last.whole
+                            : value_of(target[k], decimals) == last.value;
+      if (same) continue;
+    }
+    const double value = value_of(target[k], decimals);
+    const double delta = last.written ? value - last.value : 0.0;
     deltas[k] = delta;
     (k < 3 ? linear2 : angular2) += delta * delta;
     if (k < 3) {
@@ -421,20 +440,22 @@ void GcodeWriter::move(const Move& m) {
     } else {
       append_word<kAngleDecimals>(text, length, letters[k], target[k]);
     }
-    last_[k] = target[k].value;
+    last = Last{true, target[k], value};
     changed = true;
   }
-  const Scaled e = scaled_round(m.extrusion_mm, kExtrusionDecimals);
-  if (e.value != 0.0) {
+  // The value is 0 exactly when the whole number is (a whole number of 10^-5 is 0 or at
+  // least 10^-5 in magnitude; NaN is neither).
+  const double e_whole = whole_round(m.extrusion_mm, kExtrusionDecimals);
+  const bool extrudes = e_whole != 0.0;
+  if (extrudes) {
     if (grbl_) {
-      e_total_ = rounded(e_total_ + e.value, kExtrusionDecimals);
-      append_word<kExtrusionDecimals>(text, length, 'E',
-                                      scaled_round(e_total_, kExtrusionDecimals));
+      e_total_ = rounded(e_total_ + value_of(e_whole, kExtrusionDecimals), kExtrusionDecimals);
+      append_word<kExtrusionDecimals>(text, length, 'E', whole_round(e_total_, kExtrusionDecimals));
     } else {
-      append_word<kExtrusionDecimals>(text, length, 'E', e);
+      append_word<kExtrusionDecimals>(text, length, 'E', e_whole);
     }
   }
-  if (!changed && e.value == 0.0) return;  // nothing for the board to do
+  if (!changed && !extrudes) return;  // nothing for the board to do
 
   // The board must take m.duration_s; in inverse time mode every G1 carries its F. A move
   // from an unknown position (the first one, after homing) has no planned duration: it
@@ -450,20 +471,24 @@ void GcodeWriter::move(const Move& m) {
   // Rounding the words may lengthen a joint's step a little: never ask the board for
   // more than a joint's limit because of it, and round F down, never up.
   double seconds = m.duration_s;
-  const std::array<motion::Joint, 5> joints = {motion::Joint::x, motion::Joint::y, motion::Joint::z,
-                                               motion::Joint::tilt, motion::Joint::c};
-  for (std::size_t k = 0; k < (rotary ? 5u : 3u); ++k) {
+  for (std::size_t k = 0; k < joint_words_; ++k) {
     const double step = std::abs(deltas[k]) * (k < 3 ? 1.0 : kDegree);
-    seconds = std::max(seconds, step / profile_.limits[joints[k]].max_velocity);
+    // step / v raises `seconds` only if step > seconds * v: when step is below that product
+    // with a margin far above its rounding error (both normal, positive), the quotient
+    // (rounded, monotone) is at most `seconds` and max() keeps `seconds`: no division.
+    const double v = joint_velocity_[k];
+    const double product = seconds * v;
+    if (product >= 1e-300 && product < 1e300 && step < product * (1.0 - 1e-15)) continue;
+    seconds = std::max(seconds, step / v);
   }
   const double minutes = seconds / 60.0;
   if (inverse_time_) {
-    append_word<4>(text, length, 'F', scaled_floor(1.0 / minutes, 4));
+    append_word<4>(text, length, 'F', whole_floor(1.0 / minutes, 4));
   } else {
     const double length_moved = linear2 > 0.0    ? std::sqrt(linear2)
                                 : angular2 > 0.0 ? std::sqrt(angular2)
-                                                 : std::abs(e.value);
-    append_word<2>(text, length, 'F', scaled_floor(length_moved / minutes, 2));
+                                                 : std::abs(value_of(e_whole, kExtrusionDecimals));
+    append_word<2>(text, length, 'F', whole_floor(length_moved / minutes, 2));
   }
   text[length++] = '\n';
   write_line(text.data(), length);

@@ -36,9 +36,17 @@ class GcodeWriter final : public MoveSink {
   std::ostream& out_;
   bool inverse_time_ = false;
   char tilt_letter_ = 'B';
-  // Last value written per word X Y Z T C, rounded as written, for omitting repeats and
-  // for the feed rule, which the board applies to what it was given.
-  std::array<std::optional<double>, 5> last_;
+  // Last word written per X Y Z T C, as its whole number of 10^-decimals and its value (as
+  // rounded), for omitting repeats and for the feed rule, which the board applies to what
+  // it was given.
+  struct Last {
+    bool written = false;
+    double whole = 0.0;
+    double value = 0.0;
+  };
+  std::array<Last, 5> last_;
+  std::size_t joint_words_ = 5;             // X Y Z, and the rotaries unless cartesian
+  std::array<double, 5> joint_velocity_{};  // each word's joint's max velocity, for the feed rule
   std::optional<Tool> tool_;
   std::uint64_t lines_ = 0;
   std::string text_;  // one move's line is built here: kept at its size, never reallocated per move

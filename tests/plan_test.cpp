@@ -439,3 +439,103 @@ TEST(GcodeWriter, MoveWordsReadAsFormatNumberGivesThem) {
   }
   EXPECT_EQ(index, expected.size());
 }
+
+// The feed rule: F from the longest of the planned duration and each rounded joint step at
+// its max velocity (the writer divides only where a step could lengthen the move), F
+// floored. Random small moves whose durations sit at, just around and away from their
+// joints' least time, in units-per-minute (Marlin) and inverse-time (RepRapFirmware)
+// dialects: every F as the plain rule gives it.
+TEST(GcodeWriter, FeedWordsFollowThePlainFeedRule) {
+  using trunnion::planner::format_number;
+  constexpr double kDegree = std::numbers::pi / 180.0;
+  for (const char* name : {"bc-table-reference", "head-table"}) {
+    const trunnion::profile::MachineProfile profile = trunnion::testing::shipped_profile(name);
+    const bool inverse_time = profile.board.dialect != trunnion::profile::Dialect::marlin;
+    std::ostringstream out;
+    trunnion::planner::GcodeWriter writer(profile, out);
+    std::mt19937_64 random(5);
+    std::uniform_real_distribution<double> unit(0.0, 1.0);
+    const auto rounded = [](double v, int decimals) {
+      const double scale = std::pow(10.0, decimals);
+      return std::round(v * scale) / scale;
+    };
+    const std::array<trunnion::motion::Joint, 5> joints = {
+        trunnion::motion::Joint::x, trunnion::motion::Joint::y, trunnion::motion::Joint::z,
+        trunnion::motion::Joint::tilt, trunnion::motion::Joint::c};
+    std::array<double, 5> at = {0, 0, 0, 0, 0};  // degrees for the rotaries
+    std::vector<std::string> expected;
+    bool first = true;
+    for (int i = 0; i < 20000; ++i) {
+      std::array<double, 5> next = at;
+      for (std::size_t k = 0; k < 5; ++k) {
+        if (random() % 4 == 0) continue;  // this word repeats
+        next[k] += (unit(random) - 0.5) * (random() % 2 ? 2.0 : 0.01);
+      }
+      trunnion::planner::Move m;
+      m.end.linear_mm = {next[0], next[1], next[2]};
+      m.end.tilt_rad = next[3] * kDegree;
+      m.end.c_rad = next[4] * kDegree;
+      m.extrusion_mm = random() % 2 ? 0.01 + unit(random) : 0.0;
+      // The words as written, and the least time of their steps.
+      const std::array<double, 5> written = {next[0], next[1], next[2], m.end.tilt_rad / kDegree,
+                                             m.end.c_rad / kDegree};
+      double least = 0.0, linear2 = 0.0, angular2 = 0.0;
+      bool changed = first;
+      for (std::size_t k = 0; k < 5; ++k) {
+        const int decimals = k < 3 ? 3 : 4;
+        const double from = rounded(at[k], decimals);
+        const double to = rounded(written[k], decimals);
+        changed = changed || from != to;
+        const double delta = first || from == to ? 0.0 : to - from;
+        (k < 3 ? linear2 : angular2) += delta * delta;
+        least = std::max(least, std::abs(delta) * (k < 3 ? 1.0 : kDegree) /
+                                    profile.limits[joints[k]].max_velocity);
+      }
+      switch (random() % 6) {
+        case 0:
+          m.duration_s = least;
+          break;
+        case 1:
+          m.duration_s = std::nextafter(least, 1.0);
+          break;
+        case 2:
+          m.duration_s = std::nextafter(least, 0.0);
+          break;
+        case 3:
+          m.duration_s = least * (1.0 - 1e-15);
+          break;
+        default:
+          m.duration_s = least * (0.5 + unit(random));
+          break;
+      }
+      if (first) m.duration_s = 0.0;  // the first move runs at the travel feed
+      writer.move(m);
+      at = written;
+      const double e = rounded(m.extrusion_mm, 5);
+      if (!changed && e == 0.0) continue;  // nothing written
+      if (first || m.duration_s <= 0.0) {
+        first = false;
+        expected.emplace_back();  // no planned duration: not this rule
+        continue;
+      }
+      const double minutes = std::max(m.duration_s, least) / 60.0;
+      const double moved = linear2 > 0.0    ? std::sqrt(linear2)
+                           : angular2 > 0.0 ? std::sqrt(angular2)
+                                            : std::abs(e);
+      const double feed = inverse_time ? std::floor(1.0 / minutes * 1e4) / 1e4
+                                       : std::floor(moved / minutes * 100.0) / 100.0;
+      expected.push_back(format_number(feed, inverse_time ? 4 : 2));
+    }
+    std::istringstream lines(out.str());
+    std::size_t index = 0;
+    for (std::string line; std::getline(lines, line);) {
+      if (line.rfind("G1 ", 0) != 0) continue;
+      ASSERT_LT(index, expected.size());
+      if (!expected[index].empty()) {
+        EXPECT_EQ(line.substr(line.rfind(" F") + 2), expected[index]) << name << " " << line;
+      }
+      ++index;
+    }
+    EXPECT_EQ(index, expected.size()) << name;
+  }
+}
