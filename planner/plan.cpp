@@ -141,6 +141,14 @@ void Planner::emit(Move move) {
 // Every move's end inside the soft limits; joints interpolate linearly, so the whole move is.
 void Planner::check_soft_limits(const JointPosition& j) {
   const auto& l = profile_.limits;
+  // Nearly every move is inside: five comparisons decide it, without building the list below
+  // (contains() is the same test).
+  const bool rotary_inside = profile_.geometry.type == motion::KinematicsType::cartesian ||
+                             (l[Joint::tilt].contains(j.tilt_rad) & l[Joint::c].contains(j.c_rad));
+  if (rotary_inside & l[Joint::x].contains(j.linear_mm.x()) &
+      l[Joint::y].contains(j.linear_mm.y()) & l[Joint::z].contains(j.linear_mm.z())) {
+    return;
+  }
   const std::array<std::pair<Joint, double>, 5> values = {{{Joint::x, j.linear_mm.x()},
                                                            {Joint::y, j.linear_mm.y()},
                                                            {Joint::z, j.linear_mm.z()},
