@@ -22,18 +22,11 @@ TimedSegment time_segment(double length, double entry, double exit, double ceili
       std::sqrt(std::max(0.0, (2.0 * acceleration * length + entry * entry + exit * exit) / 2.0));
   const double peak = std::max({std::min(ceiling, reachable), entry, exit});
   t.peak_speed = peak;
-  // A ramp of no height (entering or leaving at the peak, the usual case inside a smooth
-  // path) has length (x·x - x·x) / 2a and time (x - x) / a: +0 / a, which is +0 for a > 0
-  // (infinity included). Written as 0 without the divisions: the same bits.
-  const bool a_positive = acceleration > 0.0;
-  const bool flat_up = a_positive && peak == entry;
-  const bool flat_down = a_positive && peak == exit;
-  const double up = flat_up ? 0.0 : (peak * peak - entry * entry) / (2.0 * acceleration);
-  const double down = flat_down ? 0.0 : (peak * peak - exit * exit) / (2.0 * acceleration);
+  const double up = (peak * peak - entry * entry) / (2.0 * acceleration);
+  const double down = (peak * peak - exit * exit) / (2.0 * acceleration);
   const double cruise = std::max(0.0, length - up - down);
-  const double up_s = flat_up ? 0.0 : (peak - entry) / acceleration;
-  const double down_s = flat_down ? 0.0 : (peak - exit) / acceleration;
-  t.duration_s = up_s + down_s + (peak > kTiny ? cruise / peak : 0.0);
+  t.duration_s = (peak - entry) / acceleration + (peak - exit) / acceleration +
+                 (peak > kTiny ? cruise / peak : 0.0);
   return t;
 }
 
@@ -98,31 +91,7 @@ double speed_at(const TimedSegment& s, double t) {
 
 TrajectoryPlanner::TrajectoryPlanner(const TrajectoryLimits& limits, std::size_t window,
                                      std::function<void(const TimedSegment&)> on_ready)
-    : limits_(limits), window_(window), on_ready_(std::move(on_ready)) {
-  // Only limits for which the quotient is monotone in the numerator join a group: x / v is
-  // non-decreasing in x for v > 0, (a·λ) / x non-increasing in x > 0 for a >= 0. A NaN limit
-  // equals nothing and stays alone.
-  for (std::size_t j = 0; j < kJointCount; ++j) {
-    velocity_group_[j] = acceleration_group_[j] = j;
-    for (std::size_t i = j; i-- > 0;) {
-      if (limits_.max_velocity[j] > 0.0 && limits_.max_velocity[i] == limits_.max_velocity[j]) {
-        velocity_group_[j] = velocity_group_[i];
-      }
-      if (limits_.max_acceleration[j] >= 0.0 &&
-          limits_.max_acceleration[i] == limits_.max_acceleration[j]) {
-        acceleration_group_[j] = acceleration_group_[i];
-      }
-    }
-  }
-}
-
-namespace {
-
-// At or above this a junction cap cannot limit anything: it only ever enters a minimum with
-// a ceiling, and ceilings are at most 1 (w <= 1 is every joint within its velocity).
-constexpr double kJunctionNeverLimits = 1.0;
-
-}  // namespace
+    : limits_(limits), window_(window), on_ready_(std::move(on_ready)) {}
 
 void TrajectoryPlanner::push(const PathSegment& path) {
   Pending p;
@@ -130,19 +99,8 @@ void TrajectoryPlanner::push(const PathSegment& path) {
   p.id = path.id;
   p.stop_after = path.stop_after;
   JointVector direction{};
-  JointVector magnitude{};
-  for (std::size_t j = 0; j < kJointCount; ++j) magnitude[j] = std::abs(path.delta[j]);
-  // λ = max_j |Δq_j| / v_j. Division rounds monotonically, so within a group of joints of one
-  // velocity the largest |Δq| gives the largest quotient: one division a group, the same
-  // value (a NaN is passed over by std::max either way).
-  JointVector largest{};
   for (std::size_t j = 0; j < kJointCount; ++j) {
-    largest[velocity_group_[j]] = std::max(largest[velocity_group_[j]], magnitude[j]);
-  }
-  for (std::size_t j = 0; j < kJointCount; ++j) {
-    if (velocity_group_[j] == j) {
-      p.length = std::max(p.length, largest[j] / limits_.max_velocity[j]);
-    }
+    p.length = std::max(p.length, std::abs(path.delta[j]) / limits_.max_velocity[j]);
   }
   const bool moves = p.length > kTiny && path.fixed_duration_s <= 0.0;
   if (moves) {
@@ -150,42 +108,21 @@ void TrajectoryPlanner::push(const PathSegment& path) {
     if (path.feed_mm_s > 0.0 && path.tip_length_mm > kTiny) {
       p.ceiling = std::min(1.0, path.feed_mm_s * p.length / path.tip_length_mm);
     }
-    // The acceleration cap min_j (a_j λ) / |Δq_j| over the joints that move: within a group
-    // of one acceleration, the largest moving |Δq| gives the least quotient (as above).
-    JointVector largest_moving{};
-    for (std::size_t j = 0; j < kJointCount; ++j) {
-      direction[j] = path.delta[j] / p.length;  // joint velocity at w = 1
-      if (magnitude[j] > kTiny) {
-        largest_moving[acceleration_group_[j]] =
-            std::max(largest_moving[acceleration_group_[j]], magnitude[j]);
-      }
-    }
     p.acceleration = std::numeric_limits<double>::infinity();
     for (std::size_t j = 0; j < kJointCount; ++j) {
-      if (acceleration_group_[j] == j && largest_moving[j] > kTiny) {
-        p.acceleration =
-            std::min(p.acceleration, limits_.max_acceleration[j] * p.length / largest_moving[j]);
+      direction[j] = path.delta[j] / p.length;  // joint velocity at w = 1
+      if (std::abs(path.delta[j]) > kTiny) {
+        p.acceleration = std::min(p.acceleration,
+                                  limits_.max_acceleration[j] * p.length / std::abs(path.delta[j]));
       }
     }
-    // The junction: joint velocities jump from last_direction*w to direction*w. When every
-    // jump is within its joint's allowance, each max_jerk / jump is at least 1 (rounding
-    // cannot take a quotient >= 1 below 1), so the cap is at least kJunctionNeverLimits and
-    // its exact value is never needed: the divisions are skipped.
+    // The junction: joint velocities jump from last_direction*w to direction*w.
     p.junction = 0.0;
     if (have_last_direction_) {
-      JointVector jump{};
-      bool within = true;
+      p.junction = std::numeric_limits<double>::infinity();
       for (std::size_t j = 0; j < kJointCount; ++j) {
-        jump[j] = std::abs(direction[j] - last_direction_[j]);
-        within = within & ((jump[j] <= kTiny) | (jump[j] <= limits_.max_jerk[j]));
-      }
-      if (within) {
-        p.junction = kJunctionNeverLimits;
-      } else {
-        p.junction = std::numeric_limits<double>::infinity();
-        for (std::size_t j = 0; j < kJointCount; ++j) {
-          if (jump[j] > kTiny) p.junction = std::min(p.junction, limits_.max_jerk[j] / jump[j]);
-        }
+        const double jump = std::abs(direction[j] - last_direction_[j]);
+        if (jump > kTiny) p.junction = std::min(p.junction, limits_.max_jerk[j] / jump);
       }
     }
     p.after_stop = !have_last_direction_;

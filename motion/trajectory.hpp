@@ -97,11 +97,6 @@ class TrajectoryPlanner {
   Pending& at(std::size_t k) { return segments_[k]; }
 
   TrajectoryLimits limits_;
-  // For each joint, the first joint with the same (positive) max velocity, and the first
-  // with the same (non-negative) max acceleration: a quotient by a joint's limit is monotone
-  // in its numerator, so each such group needs one division (trajectory.cpp, push).
-  std::array<std::size_t, kJointCount> velocity_group_{};
-  std::array<std::size_t, kJointCount> acceleration_group_{};
   std::size_t window_;
   std::function<void(const TimedSegment&)> on_ready_;
   // The window, contiguous for the backward pass.

@@ -371,9 +371,9 @@ TEST(Trajectory, LeastTimeMatchesTheFullTrapezoidBitForBit) {
 }
 
 // The plain computation of the trajectory (every quotient divided out, every trapezoid's
-// ramps computed), which the planner's shortcuts must reproduce bit for bit: one division
-// a group of equal limits, junction caps skipped when no jump exceeds its allowance, ramps
-// of no height not divided.
+// ramps computed, the whole backward pass), which the planner must reproduce bit for bit:
+// its backward pass stops where the entries stop changing, its lower bounds share a
+// trapezoid where the caps are the ceilings, and any shortcut taken later must keep the bits.
 class PlainTrajectory {
  public:
   PlainTrajectory(const motion::TrajectoryLimits& limits, std::size_t window)
@@ -590,7 +590,7 @@ TEST(Trajectory, PlanMatchesThePlainComputationBitForBit) {
     not_limiting += plain.junctions_not_limiting;
     flat_ramps += plain.flat_ramps;
   }
-  // Both sides of the shortcuts were exercised.
+  // Junctions that limit and that cannot, and ramps of no height, were all exercised.
   EXPECT_GT(limiting, 1000u);
   EXPECT_GT(not_limiting, 1000u);
   EXPECT_GT(flat_ramps, 1000u);
