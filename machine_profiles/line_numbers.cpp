@@ -14,8 +14,9 @@
 namespace trunnion {
 namespace {
 
+// ' ', and '\t' '\n' '\v' '\f' '\r', which are 9 to 13: one comparison for the five.
 bool is_space(char c) {
-  return c == ' ' || c == '\t' || c == '\r' || c == '\n' || c == '\f' || c == '\v';
+  return c == ' ' || static_cast<unsigned char>(c - '\t') < 5;
 }
 
 }  // namespace
@@ -45,7 +46,9 @@ namespace {
 // This reads one from `first` up to the first character that cannot continue it (or `last`)
 // and returns where it stopped, the number in `value`; nullptr when what it read is not a
 // plain decimal within those bounds. The caller decides whether the stop ends the field.
-const char* scan_plain_decimal(const char* first, const char* last, double& value) {
+// Inlined always: called once a field, the call cost a fifth of the scan (GCC would not).
+[[gnu::always_inline]] inline const char* scan_plain_decimal(const char* first, const char* last,
+                                                             double& value) {
   static constexpr double kPowers[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
                                        1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
                                        1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
