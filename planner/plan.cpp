@@ -144,9 +144,9 @@ void Planner::check_soft_limits(const JointPosition& j) {
   // Nearly every move is inside: five comparisons decide it, without building the list below
   // (contains() is the same test).
   const bool rotary_inside = profile_.geometry.type == motion::KinematicsType::cartesian ||
-                             (l[Joint::tilt].contains(j.tilt_rad) & l[Joint::c].contains(j.c_rad));
-  if (rotary_inside & l[Joint::x].contains(j.linear_mm.x()) &
-      l[Joint::y].contains(j.linear_mm.y()) & l[Joint::z].contains(j.linear_mm.z())) {
+                             (l[Joint::tilt].contains(j.tilt_rad) && l[Joint::c].contains(j.c_rad));
+  if (rotary_inside && l[Joint::x].contains(j.linear_mm.x()) &&
+      l[Joint::y].contains(j.linear_mm.y()) && l[Joint::z].contains(j.linear_mm.z())) {
     return;
   }
   const std::array<std::pair<Joint, double>, 5> values = {{{Joint::x, j.linear_mm.x()},
