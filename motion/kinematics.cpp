@@ -1,6 +1,7 @@
 #include "motion/kinematics.hpp"
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <numbers>
@@ -101,7 +102,8 @@ double unwrap_near(double angle_rad, double near_rad) {
 }
 
 bool within_singular_cone(const Vector3d& axis, double cone_rad) {
-  return within_cone_of_cosine(axis, std::cos(cone_rad));
+  // std::cos(±0) is 1 exactly: the planner's cone-less inverses (one a waypoint) skip the call.
+  return within_cone_of_cosine(axis, cone_rad == 0.0 ? 1.0 : std::cos(cone_rad));
 }
 
 bool within_cone_of_cosine(const Vector3d& axis, double cos_cone) {
@@ -210,6 +212,23 @@ Vector3d linear_joints_for_tip(const MachineGeometry& g, const Vector3d& tip_mm,
   return table_point;
 }
 
+namespace {
+
+// Outside the singular cone: both branches' C joints for the unit axis `n` (the azimuth turned
+// onto the tilt's sweep direction), and the tilt that then takes the axis up to Z.
+std::array<double, 2> branch_c_joints(const MachineGeometry& g, const Vector3d& n,
+                                      double c_near_rad) {
+  const double c = tilt_sweep_azimuth(g) - std::atan2(n.y(), n.x());
+  const double c_joint = unwrap_near(sign_of(g.c_sense) * c, c_near_rad);
+  return {c_joint, unwrap_near(c_joint + std::numbers::pi, c_near_rad)};
+}
+
+double tilt_up_to_z(const MachineGeometry& g, const Vector3d& n) {
+  return sign_of(g.tilt_sense) * std::atan2(std::hypot(n.x(), n.y()), n.z());
+}
+
+}  // namespace
+
 RotaryInverse inverse_rotaries(const MachineGeometry& g, const Vector3d& axis,
                                const InverseOptions& options) {
   RotaryInverse solution;
@@ -217,27 +236,97 @@ RotaryInverse inverse_rotaries(const MachineGeometry& g, const Vector3d& axis,
   solution.singular = within_singular_cone(n, options.singular_cone_rad);
   if (g.type == KinematicsType::cartesian) return solution;
 
-  double tilt_joint = 0.0;
-  double c = 0.0;
   if (solution.singular) {
     // C is held; the tilt realises the projection of the axis on the plane it sweeps,
     // which is never farther from the requested axis than the cone is wide.
-    tilt_joint = tilt_for_held_c(g, n, sincos_of(c_angle(g, options.c_to_keep_rad)));
-  } else {
-    // Turn the axis' azimuth onto the tilt's sweep direction, then tilt it up to Z.
-    c = tilt_sweep_azimuth(g) - std::atan2(n.y(), n.x());
-    tilt_joint = sign_of(g.tilt_sense) * std::atan2(std::hypot(n.x(), n.y()), n.z());
+    const double tilt_joint = tilt_for_held_c(g, n, sincos_of(c_angle(g, options.c_to_keep_rad)));
+    solution.branch[0] = {tilt_joint, options.c_to_keep_rad};
+    solution.branch[1] = {-tilt_joint, options.c_to_keep_rad + std::numbers::pi};
+    return solution;
   }
-
-  const double c_joint = solution.singular
-                             ? options.c_to_keep_rad
-                             : unwrap_near(sign_of(g.c_sense) * c, options.c_near_rad);
-  const double twin_c_joint = solution.singular
-                                  ? c_joint + std::numbers::pi
-                                  : unwrap_near(c_joint + std::numbers::pi, options.c_near_rad);
-  solution.branch[0] = {tilt_joint, c_joint};
-  solution.branch[1] = {-tilt_joint, twin_c_joint};
+  const std::array<double, 2> c = branch_c_joints(g, n, options.c_near_rad);
+  const double tilt_joint = tilt_up_to_z(g, n);
+  solution.branch[0] = {tilt_joint, c[0]};
+  solution.branch[1] = {-tilt_joint, c[1]};
   return solution;
+}
+
+namespace {
+
+// The polar angle's cosine at `angle` moved by `shift`, for the tests below: the angle taken
+// into [0, π], where the cosine decreases.
+double cos_of_polar(double angle, double shift) {
+  return std::cos(std::clamp(angle + shift, 0.0, std::numbers::pi));
+}
+
+}  // namespace
+
+TiltLimitTest::TiltLimitTest(const MachineGeometry& g, const JointLimits& tilt)
+    : continuous_(tilt.continuous || g.type == KinematicsType::cartesian), tilt_(tilt) {
+  if (continuous_) return;
+  // Branch 0's tilt is sense·θ and branch 1's -sense·θ, θ the polar angle in [0, π]: each
+  // branch admits θ in [lo, hi].
+  const double sense = sign_of(g.tilt_sense);
+  for (std::size_t k = 0; k < 2; ++k) {
+    const double s = k == 0 ? sense : -sense;
+    const double lo = s > 0 ? tilt.min : -tilt.max;
+    const double hi = s > 0 ? tilt.max : -tilt.min;
+    Branch& b = branch_[k];
+    // θ computed as atan2(hypot(x, y), z) of a unit axis lies within 1e-15 of acos(z): n.z
+    // past the cosine of a limit moved 1e-9 rad by more than 1e-12 (far more than the cosine's
+    // and the axis' rounding) puts θ on that side of the limit whatever the rounding.
+    // atan2 of a non-negative hypot is never below +0, so a lower limit at or below 0 holds.
+    b.lo_holds_always = lo <= 0.0;
+    b.lo_holds_below = cos_of_polar(lo, kMargin) - kCosineMargin;
+    b.lo_fails_above = cos_of_polar(lo, -kMargin) + kCosineMargin;
+    b.hi_holds_above = cos_of_polar(hi, -kMargin) + kCosineMargin;
+    b.hi_fails_below = cos_of_polar(hi, kMargin) - kCosineMargin;
+    b.empty = lo > hi || lo > std::numbers::pi || hi < 0.0;
+  }
+}
+
+TiltLimitTest::Decision TiltLimitTest::decide(const Vector3d& n, std::size_t branch) const {
+  if (continuous_) return Decision::inside;
+  const Branch& b = branch_[branch];
+  // Only for a unit axis (the zero axis, whose θ is 0 whatever n.z says, and NaN are left to
+  // the angle).
+  const double norm2 = n.squaredNorm();
+  if (b.empty || !(std::abs(norm2 - 1.0) < 1e-12)) return Decision::undecided;
+  const double z = n.z();
+  const bool lo_holds = b.lo_holds_always || z < b.lo_holds_below;
+  if (lo_holds && z > b.hi_holds_above) return Decision::inside;
+  if ((!b.lo_holds_always && z > b.lo_fails_above) || z < b.hi_fails_below) {
+    return Decision::outside;
+  }
+  return Decision::undecided;
+}
+
+BranchCs inverse_c_within(const MachineGeometry& g, const Vector3d& axis,
+                          const InverseOptions& options, const TiltLimitTest& tilt_limits) {
+  const Vector3d n = axis.normalized();
+  BranchCs result;
+  if (g.type == KinematicsType::cartesian || within_singular_cone(n, options.singular_cone_rad)) {
+    const RotaryInverse full = inverse_rotaries(g, axis, options);
+    for (std::size_t k = 0; k < 2; ++k) {
+      result.c_rad[k] = full.branch[k].c_rad;
+      result.tilt_within[k] = tilt_limits.limits().contains(full.branch[k].tilt_rad);
+    }
+    return result;
+  }
+  result.c_rad = branch_c_joints(g, n, options.c_near_rad);
+  double tilt = 0.0;
+  bool tilt_known = false;
+  for (std::size_t k = 0; k < 2; ++k) {
+    const TiltLimitTest::Decision decision = tilt_limits.decide(n, k);
+    if (decision != TiltLimitTest::Decision::undecided) {
+      result.tilt_within[k] = decision == TiltLimitTest::Decision::inside;
+      continue;
+    }
+    if (!tilt_known) tilt = tilt_up_to_z(g, n);
+    tilt_known = true;
+    result.tilt_within[k] = tilt_limits.limits().contains(k == 0 ? tilt : -tilt);
+  }
+  return result;
 }
 
 RotaryAngles best_tilt_for_c(const MachineGeometry& g, const Vector3d& axis, double c_rad) {

@@ -10,6 +10,9 @@
 
 #include <Eigen/Core>
 #include <array>
+#include <cstddef>
+
+#include "motion/limits.hpp"
 
 namespace trunnion::motion {
 
@@ -115,6 +118,46 @@ struct RotaryInverse {
 };
 RotaryInverse inverse_rotaries(const MachineGeometry& geometry, const Eigen::Vector3d& axis,
                                const InverseOptions& options = {});
+
+// Whether the tilts of inverse_rotaries' branches outside the singular cone, ±sense·θ with θ
+// = atan2(hypot(n.x, n.y), n.z) of the unit axis n, lie within a joint's limits, decided from
+// n.z against the cosines of the limits moved 1e-9 rad either way (computed once here), so
+// that θ is needed only for an axis within about 1e-9 rad of a limit.
+class TiltLimitTest {
+ public:
+  enum class Decision { inside, outside, undecided };
+  TiltLimitTest(const MachineGeometry& geometry, const JointLimits& tilt);
+  // For branch 0 (tilt sense·θ) or 1 (-sense·θ): the decision of limits().contains(tilt), or
+  // undecided (the caller computes the tilt).
+  Decision decide(const Eigen::Vector3d& unit_axis, std::size_t branch) const;
+  const JointLimits& limits() const { return tilt_; }
+
+ private:
+  static constexpr double kMargin = 1e-9;         // rad, the limits moved either way
+  static constexpr double kCosineMargin = 1e-12;  // on their cosines
+  struct Branch {
+    bool empty = false;  // no θ in [0, π] is admitted: left to the angle
+    bool lo_holds_always = false;
+    double lo_holds_below = 0.0;  // n.z below this: θ above the lower limit
+    double lo_fails_above = 0.0;  // n.z above this: θ below it
+    double hi_holds_above = 0.0;  // n.z above this: θ below the upper limit
+    double hi_fails_below = 0.0;  // n.z below this: θ above it
+  };
+  bool continuous_ = false;
+  JointLimits tilt_;
+  std::array<Branch, 2> branch_{};
+};
+
+// inverse_rotaries(geometry, axis, options)'s branches' C, bit for bit, and for each branch
+// whether its tilt lies within `tilt_limits`: the same decisions as limits().contains(tilt),
+// with the tilt's atan2 and hypot computed only where TiltLimitTest leaves it undecided (the
+// rotary path's first pass, which compares the tilt with its limits and nothing else).
+struct BranchCs {
+  std::array<double, 2> c_rad{};
+  std::array<bool, 2> tilt_within{};
+};
+BranchCs inverse_c_within(const MachineGeometry& geometry, const Eigen::Vector3d& axis,
+                          const InverseOptions& options, const TiltLimitTest& tilt_limits);
 
 // The tilt that realises `axis` most closely with C held at `c_rad`, with both joints' sines:
 // inverse_rotaries(geometry, axis, {π, c_rad, c_rad}).branch[0] (C held everywhere) passed to

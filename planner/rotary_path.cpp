@@ -105,6 +105,7 @@ RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
   const double c_speed = options.c.max_velocity;
   const double sin_bound = std::sin(options.max_deviation_rad);
   const double cos_bound = std::cos(options.max_deviation_rad);
+  const motion::TiltLimitTest tilt_limits(geometry, options.tilt);
 
   // 1. Each waypoint's admissible C interval, unwrapped along the section: after a free
   //    stretch (near vertical) the copy of either branch that is cheapest to reach wins;
@@ -120,18 +121,18 @@ RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
       constrained_before = false;
       continue;
     }
-    const motion::RotaryInverse exact =
-        motion::inverse_rotaries(geometry, normal, {0.0, 0.0, reference});
+    // Each branch's tilt is only tested against its limits here: decided without the angle.
+    const motion::BranchCs exact =
+        motion::inverse_c_within(geometry, normal, {0.0, 0.0, reference}, tilt_limits);
     // Candidates: the nearest copy of each branch, and for bounded C the copies in range.
     double best_centre = 0.0;
     double best_cost = kInf;
-    for (int branch = 0; branch < 2; ++branch) {
-      const double centre = exact.branch[branch].c_rad;
+    for (std::size_t branch = 0; branch < 2; ++branch) {
+      const double centre = exact.c_rad[branch];
       for (double shift : {0.0, -2.0 * kPi, 2.0 * kPi}) {
         const double c = centre + shift;
         if (!options.c.continuous && (c + half < limits.lo || c - half > limits.hi)) continue;
-        const double tilt = exact.branch[branch].tilt_rad;
-        if (!options.tilt.contains(tilt)) continue;
+        if (!exact.tilt_within[branch]) continue;
         const double turn = std::max(0.0, std::abs(c - reference) - half);
         const double cost = turn / c_speed;
         if (cost < best_cost) {

@@ -343,6 +343,75 @@ TEST(Kinematics, InverseCIsTheAzimuthDifferenceFromTheSweepDirection) {
   }
 }
 
+// The rotary path's first pass: both branches' C and their tilt-limit decisions against
+// inverse_rotaries' tilts tested with JointLimits::contains, bit for bit and decision for
+// decision, over every polar angle (straight down included), limits placed within a few ulp of
+// the axis' own tilt (where the cosine test must leave it to the angle), limits past ±π,
+// empty and continuous ranges, and the zero axis.
+TEST(Kinematics, InverseCWithinDecidesTheTiltLimitsAsTheAngleDoes) {
+  std::mt19937_64 rng(17);
+  std::uniform_real_distribution<double> polar(0.0, std::numbers::pi);
+  std::uniform_real_distribution<double> azimuth(-std::numbers::pi, std::numbers::pi);
+  std::uniform_real_distribution<double> limit(-4.0, 4.0);
+  std::uniform_real_distribution<double> hint(-10.0, 10.0);
+  std::uniform_int_distribution<int> ulps(-4, 4);
+  std::size_t decided = 0, total = 0;
+  for (const auto& [name, g] : geometries()) {
+    for (int i = 0; i < 4000; ++i) {
+      const double t = i % 97 == 0 ? std::numbers::pi : polar(rng);
+      const double a = azimuth(rng);
+      Vector3d n(std::sin(t) * std::cos(a), std::sin(t) * std::sin(a), std::cos(t));
+      if (i % 13 == 0) n *= 1.0 + 1e-3 * (i % 5);  // not unit: normalised first
+      if (i == 0) n = Vector3d::Zero();
+      const double near = hint(rng);
+      const RotaryInverse full = inverse_rotaries(g, n, {0.0, 0.0, near});
+      JointLimits tilt;
+      switch (i % 6) {
+        case 0:  // random, possibly empty or past ±π
+          tilt.min = limit(rng);
+          tilt.max = limit(rng);
+          break;
+        case 1:
+        case 2: {  // an edge within a few ulp of either branch's tilt
+          double edge = full.branch[static_cast<std::size_t>(i % 2)].tilt_rad;
+          for (int k = ulps(rng); k != 0; k += k > 0 ? -1 : 1) {
+            edge = std::nextafter(edge, k > 0 ? 10.0 : -10.0);
+          }
+          tilt.min = i % 4 < 2 ? edge : -100.0 * kDeg;
+          tilt.max = i % 4 < 2 ? 100.0 * kDeg : edge;
+          break;
+        }
+        case 3:
+          tilt.min = -100.0 * kDeg;
+          tilt.max = 100.0 * kDeg;
+          break;
+        case 4:
+          tilt.min = 0.0;
+          tilt.max = i % 12 == 4 ? -0.0 : std::numbers::pi;
+          break;
+        default:
+          tilt.continuous = true;
+          break;
+      }
+      const TiltLimitTest test(g, tilt);
+      const BranchCs within = inverse_c_within(g, n, {0.0, 0.0, near}, test);
+      for (std::size_t k = 0; k < 2; ++k) {
+        ASSERT_EQ(std::bit_cast<std::uint64_t>(within.c_rad[k]),
+                  std::bit_cast<std::uint64_t>(full.branch[k].c_rad))
+            << name << " axis " << n.transpose();
+        ASSERT_EQ(within.tilt_within[k], tilt.contains(full.branch[k].tilt_rad))
+            << name << " branch " << k << " tilt " << full.branch[k].tilt_rad << " in [" << tilt.min
+            << ", " << tilt.max << "]";
+        decided += test.decide(n.normalized(), k) != TiltLimitTest::Decision::undecided;
+        ++total;
+      }
+    }
+  }
+  // The point of it: the angle is needed only near an edge (a third of these cases put one
+  // within a few ulp of the axis' tilt on purpose) and for the zero axis.
+  EXPECT_GT(decided, total / 2);
+}
+
 // The subdivision's samples: three quarter steps added to a move's start, against std::sin and
 // std::cos of the angle the joints' interpolation gives there. The measured worst over 2 M
 // such moves was 1.4e-15 (6.3 ulp of 1), which includes the reference angle's own rounding
