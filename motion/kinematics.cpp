@@ -184,6 +184,18 @@ Vector3d forward_tip(const MachineGeometry& g, const Vector3d& linear_mm, const 
   return table_point - g.part_origin_mm;
 }
 
+double table_table_chord_error_bound(const MachineGeometry& g, const Vector3d& linear_a_mm,
+                                     const Vector3d& linear_b_mm, double tilt_turn_rad,
+                                     double c_turn_rad) {
+  const double rate = std::abs(tilt_turn_rad) + std::abs(c_turn_rad);
+  const double lever = std::max((linear_a_mm - g.tilt_axis_point_mm).norm(),
+                                (linear_b_mm - g.tilt_axis_point_mm).norm());
+  const double second_derivative =
+      rate * rate * lever + 2.0 * rate * (linear_b_mm - linear_a_mm).norm() +
+      c_turn_rad * c_turn_rad * (g.tilt_axis_point_mm - g.c_axis_point_mm).norm();
+  return 0.125 * second_derivative;
+}
+
 Vector3d linear_joints_for_tip(const MachineGeometry& g, const Vector3d& tip_mm, double tilt_rad,
                                double c_rad) {
   return linear_joints_for_tip(g, tip_mm, rotary_angles(g, tilt_rad, c_rad));

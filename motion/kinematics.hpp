@@ -176,6 +176,17 @@ Eigen::Vector3d linear_joints_for_tip(const MachineGeometry& geometry,
 Eigen::Vector3d linear_joints_for_tip(const MachineGeometry& geometry,
                                       const Eigen::Vector3d& tip_mm, const RotaryAngles& rotary);
 
+// For a table-table machine, an upper bound on how far the exact part-frame tip strays from
+// the chord of its ends while the joints move linearly from (linear_a, tilt, C) to (linear_b,
+// tilt + tilt_turn, C + c_turn), whatever tilt and C: the tip is R(s)·q(s) + Rz(s)·d (q the
+// linear joints from the tilt axis point, d that point from the C axis point), whose second
+// derivative is at most W²·max|q| + 2W·|Δq| + Δc²·|d|, W = |Δtilt| + |ΔC| (the rotations'
+// rates add); a curve strays from its chord by at most an eighth of that. No rounding.
+double table_table_chord_error_bound(const MachineGeometry& geometry,
+                                     const Eigen::Vector3d& linear_a_mm,
+                                     const Eigen::Vector3d& linear_b_mm, double tilt_turn_rad,
+                                     double c_turn_rad);
+
 // The nozzle axis in the part frame that the rotary joints realise.
 Eigen::Vector3d realised_axis(const MachineGeometry& geometry, double tilt_rad, double c_rad);
 Eigen::Vector3d realised_axis(const MachineGeometry& geometry, const RotaryAngles& rotary);

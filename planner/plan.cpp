@@ -238,11 +238,31 @@ void Planner::travel_to(const Pose& target) {
 
 void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_per_mm, double feed,
                             std::uint32_t layer, int depth) {
+  const JointPosition& a = from.joints;
+  const JointPosition& b = to.joints;
+  const double tolerance = profile_.planning.tip_tolerance_mm;
+  if (!move_tip_errors_ && profile_.geometry.type == motion::KinematicsType::table_table) {
+    const Vector3d offset = tool_ == Tool::support && profile_.support_extruder
+                                ? profile_.support_extruder->offset_mm
+                                : Vector3d::Zero();
+    // The samples' worst is at most the bound: the exact tip's straying from the chord of
+    // the exact ends, plus the rounding (the ends' round trip through tip_joints, the samples'
+    // sines, the distance: each about 1e-13 mm at this machine's sizes, the slack is 1e-9).
+    // Then it would not subdivide (that needs more than 0.8 of the tolerance) nor raise the
+    // job's maximum: nothing it decides or records depends on the samples.
+    constexpr double kRoundingSlackMm = 1e-9;
+    const double bound = motion::table_table_chord_error_bound(
+                             profile_.geometry, a.linear_mm + offset, b.linear_mm + offset,
+                             b.tilt_rad - a.tilt_rad, b.c_rad - a.c_rad) +
+                         kRoundingSlackMm;
+    if (bound <= 0.8 * tolerance && bound <= stats_.max_tip_error_mm) {
+      emit_print(from, to, extrusion_per_mm, feed, layer, std::numeric_limits<double>::quiet_NaN());
+      return;
+    }
+  }
   // The board interpolates joints linearly; check the tip against the part-frame segment. The
   // samples' sines follow from the start's by adding a quarter of the move's turn (a few ulp
   // from std::sin's, motion::add_angles): one sine and cosine a joint instead of three.
-  const JointPosition& a = from.joints;
-  const JointPosition& b = to.joints;
   const motion::RotaryAngles quarter =
       motion::RotaryAngles::of(0.25 * (b.tilt_rad - a.tilt_rad), 0.25 * (b.c_rad - a.c_rad));
   motion::RotaryAngles sample = from.rotary;
@@ -252,7 +272,7 @@ void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_p
     const Vector3d tip = tool_tip(a.linear_mm + s * (b.linear_mm - a.linear_mm), sample);
     worst = std::max(worst, distance_to_segment(tip, from.tip_mm, to.tip_mm));
   }
-  if (worst > 0.8 * profile_.planning.tip_tolerance_mm && depth < kMaxSubdivisionDepth) {
+  if (worst > 0.8 * tolerance && depth < kMaxSubdivisionDepth) {
     Pose middle;
     middle.tip_mm = 0.5 * (from.tip_mm + to.tip_mm);
     const JointPosition halfway = lerp(from.joints, to.joints, 0.5);
@@ -263,6 +283,11 @@ void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_p
     return;
   }
   stats_.max_tip_error_mm = std::max(stats_.max_tip_error_mm, worst);
+  emit_print(from, to, extrusion_per_mm, feed, layer, worst);
+}
+
+void Planner::emit_print(const Pose& from, const Pose& to, double extrusion_per_mm, double feed,
+                         std::uint32_t layer, double tip_error_mm) {
   const double length = (to.tip_mm - from.tip_mm).norm();
   Move move{MoveKind::print,
             tool_,
@@ -271,7 +296,7 @@ void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_p
             length,
             std::max(length / feed, joint_time(from.joints, to.joints)),
             layer};
-  move.tip_error_mm = worst;
+  move.tip_error_mm = tip_error_mm;
   emit(move);
 }
 

@@ -76,6 +76,12 @@ class Planner {
   // Retract and lift clear at the end of the job.
   void finish();
 
+  // Whether each print Move carries its own tip_error_mm (host/dry_run_report bins them; the
+  // G-code and the statistics do not need them). Without, a move that a bound proves within
+  // the tolerance and under the job's worst so far skips its subdivision samples and carries
+  // NaN: the G-code and every statistic stay the same. On unless a caller turns it off.
+  void set_move_tip_errors(bool wanted) { move_tip_errors_ = wanted; }
+
   const PlanStatistics& statistics() const { return stats_; }
   // What the planner holds between layers, in bytes: the head check's volume and the previous
   // layer's grid. Bounded by the space printed, not by the number of layers (docs/collision.md).
@@ -101,6 +107,8 @@ class Planner {
   void travel_to(const Pose& target);
   void print_segment(const Pose& from, const Pose& to, double extrusion_per_mm, double feed,
                      std::uint32_t layer, int depth);
+  void emit_print(const Pose& from, const Pose& to, double extrusion_per_mm, double feed,
+                  std::uint32_t layer, double tip_error_mm);
   double joint_time(const motion::JointPosition& from, const motion::JointPosition& to) const;
   double safe_height_mm() const;
   double bead_height(const Eigen::Vector3d& point);
@@ -122,6 +130,7 @@ class Planner {
   bool current_singular_ = false;
   double current_deviation_rad_ = 0.0;
   bool pending_break_ = false;  // the next travel move follows a break
+  bool move_tip_errors_ = true;
   std::vector<Diagnostic> limit_errors_;
   std::vector<Diagnostic> head_errors_;
   double printed_radius_mm_ = 0.0;  // farthest printed point from the C axis point

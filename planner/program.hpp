@@ -31,7 +31,7 @@ struct Move {
   int source_line = 0;         // the waypoint being planned when the move was emitted
   bool singular = false;       // print move to a waypoint inside the singular cone
   bool after_break = false;    // the first travel move after a section broke
-  double tip_error_mm = 0.0;   // print: worst tip distance from the segment at the samples
+  double tip_error_mm = 0.0;   // print: worst distance at the samples (or NaN: plan.hpp)
   double deviation_rad = 0.0;  // realised vs requested nozzle axis of that waypoint
 };
 

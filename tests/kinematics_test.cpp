@@ -412,6 +412,43 @@ TEST(Kinematics, InverseCWithinDecidesTheTiltLimitsAsTheAngleDoes) {
   EXPECT_GT(decided, total / 2);
 }
 
+// The subdivision's skip: the exact tip of a table-table machine, its joints interpolated
+// linearly, never strays from the chord of its ends by more than the bound, for moves from
+// tiny to half-turn rotations, long and short linear moves, offset axes and centred ones.
+TEST(Kinematics, ChordErrorBoundHoldsAlongTableTableMoves) {
+  std::mt19937_64 rng(19);
+  std::uniform_real_distribution<double> coordinate(-150.0, 150.0);
+  std::uniform_real_distribution<double> angle(-4.0, 4.0);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  double tightest = 0.0;  // the largest straying seen, as a fraction of the bound
+  for (const auto& [name, g] : geometries()) {
+    if (g.type != KinematicsType::table_table) continue;
+    for (int i = 0; i < 3000; ++i) {
+      const double scale = std::pow(10.0, -3.0 + (i % 4));  // turns 1e-3 .. 1 of a radian
+      const Vector3d la(coordinate(rng), coordinate(rng), coordinate(rng));
+      const Vector3d lb =
+          i % 3 == 0
+              ? la
+              : Vector3d(la + Vector3d(unit(rng), unit(rng), unit(rng)) * (i % 2 ? 1.0 : 50.0));
+      const double t0 = angle(rng), c0 = angle(rng);
+      const double dt = i % 5 == 0 ? 0.0 : scale * unit(rng);
+      const double dc = i % 7 == 0 ? 0.0 : scale * unit(rng);
+      const double bound = table_table_chord_error_bound(g, la, lb, dt, dc);
+      const Vector3d tip_a = forward_tip(g, {la, t0, c0});
+      const Vector3d tip_b = forward_tip(g, {lb, t0 + dt, c0 + dc});
+      for (int k = 1; k < 32; ++k) {
+        const double s = k / 32.0;
+        const Vector3d tip = forward_tip(g, {la + s * (lb - la), t0 + s * dt, c0 + s * dc});
+        const double straying = (tip - (tip_a + s * (tip_b - tip_a))).norm();
+        ASSERT_LE(straying, bound + 1e-11) << name << " move " << i << " at " << s;
+        if (bound > 1e-6) tightest = std::max(tightest, straying / bound);
+      }
+    }
+  }
+  // Not uselessly loose: some moves come within a factor of 4 of it.
+  EXPECT_GT(tightest, 0.25);
+}
+
 // The subdivision's samples: three quarter steps added to a move's start, against std::sin and
 // std::cos of the angle the joints' interpolation gives there. The measured worst over 2 M
 // such moves was 1.4e-15 (6.3 ulp of 1), which includes the reference angle's own rounding

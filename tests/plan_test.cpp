@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -279,6 +280,66 @@ TEST(Planner, SupportMovesAreCheckedAtTheSupportNozzle) {
     nozzle.linear_mm += trunnion_table.support_extruder->offset_mm;
     const Eigen::Vector3d tip = motion::forward(trunnion_table.geometry, nozzle).tip_mm;
     EXPECT_NEAR(std::hypot(tip.x(), tip.y()), 20.0, 0.011);
+  }
+}
+
+// Without per-move tip errors the planner skips the samples of moves a bound proves within
+// the tolerance and under the job's worst so far: the same moves, bit for bit, and the same
+// statistics, on rings that subdivide (tilted far, both tools) and rings that do not.
+TEST(Planner, SkippingProvenSamplesChangesNoMoveNorStatistic) {
+  const auto same = [](double a, double b) {
+    return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
+  };
+  for (const char* name : {"bc-table-reference", "ac-table-trt"}) {
+    const profile::MachineProfile profile = testing::shipped_profile(name);
+    Recorder with, without;
+    Planner full(profile, with), skipping(profile, without);
+    skipping.set_move_tip_errors(false);
+    std::vector<Diagnostic> errors;
+    // A coarse ring first (every tenth waypoint: 30° of C a move), which subdivides, so the
+    // job's worst is well above the fine rings' errors.
+    Layer coarse = ring(0.4, 60.0 * kDeg, 1);
+    std::vector<Waypoint> every_tenth;
+    for (std::size_t i = 0; i < coarse.waypoints.size(); i += 10) {
+      every_tenth.push_back(coarse.waypoints[i]);
+    }
+    coarse.waypoints = every_tenth;
+    ASSERT_TRUE(full.plan_layer(coarse, errors)) << format_diagnostics(errors);
+    ASSERT_TRUE(skipping.plan_layer(coarse, errors)) << format_diagnostics(errors);
+    EXPECT_GT(full.statistics().max_tip_error_mm, 0.2 * profile.planning.tip_tolerance_mm);
+    std::size_t index = 1;
+    for (double tilt : {0.0, 20.0 * kDeg, 60.0 * kDeg, 85.0 * kDeg}) {
+      for (Tool tool : {Tool::model, Tool::support}) {
+        const Layer layer = ring(0.4 + 0.4 * static_cast<double>(index), tilt, 2, index, tool);
+        ASSERT_TRUE(full.plan_layer(layer, errors)) << format_diagnostics(errors);
+        ASSERT_TRUE(skipping.plan_layer(layer, errors)) << format_diagnostics(errors);
+        ++index;
+      }
+    }
+    ASSERT_EQ(with.moves.size(), without.moves.size()) << name;
+    std::size_t skipped = 0;
+    for (std::size_t i = 0; i < with.moves.size(); ++i) {
+      const Move& a = with.moves[i];
+      const Move& b = without.moves[i];
+      ASSERT_EQ(a.kind, b.kind);
+      for (int k = 0; k < 3; ++k) ASSERT_TRUE(same(a.end.linear_mm[k], b.end.linear_mm[k]));
+      ASSERT_TRUE(same(a.end.tilt_rad, b.end.tilt_rad) && same(a.end.c_rad, b.end.c_rad));
+      ASSERT_TRUE(same(a.extrusion_mm, b.extrusion_mm) && same(a.duration_s, b.duration_s));
+      ASSERT_TRUE(same(a.deviation_rad, b.deviation_rad));
+      if (std::isnan(b.tip_error_mm)) {
+        ++skipped;
+        EXPECT_LE(a.tip_error_mm, full.statistics().max_tip_error_mm);
+      } else {
+        ASSERT_TRUE(same(a.tip_error_mm, b.tip_error_mm));
+      }
+      ASSERT_FALSE(std::isnan(a.tip_error_mm));
+    }
+    // The vertical rings' moves skip (no turn); the tilted ones', C turning 3° a move about
+    // a 20 mm lever, are sampled (their bound is above the worst).
+    EXPECT_GT(skipped, with.moves.size() / 5) << name;
+    EXPECT_TRUE(same(full.statistics().max_tip_error_mm, skipping.statistics().max_tip_error_mm));
+    EXPECT_EQ(full.statistics().print_moves, skipping.statistics().print_moves);
+    EXPECT_TRUE(same(full.statistics().estimated_time_s, skipping.statistics().estimated_time_s));
   }
 }
 
