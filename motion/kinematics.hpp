@@ -10,6 +10,9 @@
 
 #include <Eigen/Core>
 #include <array>
+#include <cstddef>
+
+#include "motion/limits.hpp"
 
 namespace trunnion::motion {
 
@@ -116,6 +119,46 @@ struct RotaryInverse {
 RotaryInverse inverse_rotaries(const MachineGeometry& geometry, const Eigen::Vector3d& axis,
                                const InverseOptions& options = {});
 
+// Whether the tilts of inverse_rotaries' branches outside the singular cone, ±sense·θ with θ
+// = atan2(hypot(n.x, n.y), n.z) of the unit axis n, lie within a joint's limits, decided from
+// n.z against the cosines of the limits moved 1e-9 rad either way (computed once here), so
+// that θ is needed only for an axis within about 1e-9 rad of a limit.
+class TiltLimitTest {
+ public:
+  enum class Decision { inside, outside, undecided };
+  TiltLimitTest(const MachineGeometry& geometry, const JointLimits& tilt);
+  // For branch 0 (tilt sense·θ) or 1 (-sense·θ): the decision of limits().contains(tilt), or
+  // undecided (the caller computes the tilt).
+  Decision decide(const Eigen::Vector3d& unit_axis, std::size_t branch) const;
+  const JointLimits& limits() const { return tilt_; }
+
+ private:
+  static constexpr double kMargin = 1e-9;         // rad, the limits moved either way
+  static constexpr double kCosineMargin = 1e-12;  // on their cosines
+  struct Branch {
+    bool empty = false;  // no θ in [0, π] is admitted: left to the angle
+    bool lo_holds_always = false;
+    double lo_holds_below = 0.0;  // n.z below this: θ above the lower limit
+    double lo_fails_above = 0.0;  // n.z above this: θ below it
+    double hi_holds_above = 0.0;  // n.z above this: θ below the upper limit
+    double hi_fails_below = 0.0;  // n.z below this: θ above it
+  };
+  bool continuous_ = false;
+  JointLimits tilt_;
+  std::array<Branch, 2> branch_{};
+};
+
+// inverse_rotaries(geometry, axis, options)'s branches' C, bit for bit, and for each branch
+// whether its tilt lies within `tilt_limits`: the same decisions as limits().contains(tilt),
+// with the tilt's atan2 and hypot computed only where TiltLimitTest leaves it undecided (the
+// rotary path's first pass, which compares the tilt with its limits and nothing else).
+struct BranchCs {
+  std::array<double, 2> c_rad{};
+  std::array<bool, 2> tilt_within{};
+};
+BranchCs inverse_c_within(const MachineGeometry& geometry, const Eigen::Vector3d& axis,
+                          const InverseOptions& options, const TiltLimitTest& tilt_limits);
+
 // The tilt that realises `axis` most closely with C held at `c_rad`, with both joints' sines:
 // inverse_rotaries(geometry, axis, {π, c_rad, c_rad}).branch[0] (C held everywhere) passed to
 // RotaryAngles::of, bit for bit, with one sine and cosine of C instead of two and no cone test.
@@ -132,6 +175,17 @@ Eigen::Vector3d linear_joints_for_tip(const MachineGeometry& geometry,
                                       const Eigen::Vector3d& tip_mm, double tilt_rad, double c_rad);
 Eigen::Vector3d linear_joints_for_tip(const MachineGeometry& geometry,
                                       const Eigen::Vector3d& tip_mm, const RotaryAngles& rotary);
+
+// For a table-table machine, an upper bound on how far the exact part-frame tip strays from
+// the chord of its ends while the joints move linearly from (linear_a, tilt, C) to (linear_b,
+// tilt + tilt_turn, C + c_turn), whatever tilt and C: the tip is R(s)·q(s) + Rz(s)·d (q the
+// linear joints from the tilt axis point, d that point from the C axis point), whose second
+// derivative is at most W²·max|q| + 2W·|Δq| + Δc²·|d|, W = |Δtilt| + |ΔC| (the rotations'
+// rates add); a curve strays from its chord by at most an eighth of that. No rounding.
+double table_table_chord_error_bound(const MachineGeometry& geometry,
+                                     const Eigen::Vector3d& linear_a_mm,
+                                     const Eigen::Vector3d& linear_b_mm, double tilt_turn_rad,
+                                     double c_turn_rad);
 
 // The nozzle axis in the part frame that the rotary joints realise.
 Eigen::Vector3d realised_axis(const MachineGeometry& geometry, double tilt_rad, double c_rad);
