@@ -94,13 +94,53 @@ bool PrintedVolume::cover(const CellIndex& b) {
   return true;
 }
 
+void PrintedVolume::BlockStore::emplace_back() {
+  if (size_ == chunks_.size() * kChunk) chunks_.push_back(std::make_unique<Chunk>());
+  ++size_;
+}
+
+std::size_t PrintedVolume::BlockStore::held_bytes() const {
+  return chunks_.capacity() * sizeof(chunks_[0]) + chunks_.size() * sizeof(Chunk);
+}
+
 bool PrintedVolume::add(const Vector3d& point) {
-  if (!point.allFinite()) return false;
+  const std::optional<SubcellBit> bit = place(point);
+  if (bit) set(*bit);
+  return bit.has_value();
+}
+
+// A layer's bits are found first and written after: finding them reads the index and the
+// summaries (small, cached), writing them reads each point's subcell word, which the layer
+// last touched a layer ago (a cache miss a point). Written in a loop of their own, the misses
+// overlap, with the words prefetched a few points ahead. The order of the writes changes
+// nothing (each ORs a bit); the blocks are allocated in the points' order, as add() would.
+void PrintedVolume::add(std::span<const Vector3d> points, std::vector<std::size_t>& not_added) {
+  std::vector<SubcellBit> bits;
+  bits.reserve(points.size());
+  for (std::size_t i = 0; i < points.size(); ++i) {
+    if (const std::optional<SubcellBit> bit = place(points[i])) {
+      bits.push_back(*bit);
+    } else {
+      not_added.push_back(i);
+    }
+  }
+  constexpr std::size_t kAhead = 8;
+  for (std::size_t i = 0; i < bits.size(); ++i) {
+    if (i + kAhead < bits.size()) {
+      const SubcellBit& next = bits[i + kAhead];
+      __builtin_prefetch(&blocks_[next.block].sub[next.word / 8][next.word % 8], 1);
+    }
+    set(bits[i]);
+  }
+}
+
+std::optional<PrintedVolume::SubcellBit> PrintedVolume::place(const Vector3d& point) {
+  if (!point.allFinite()) return std::nullopt;
   const CellIndex c = cell_of(point);
   const CellIndex b = block_of(c);
   std::size_t slot = slot_of(b);
   if (slot == npos) {
-    if (!cover(b)) return false;
+    if (!cover(b)) return std::nullopt;
     slot = slot_of(b);
   }
   if (index_[slot] == 0) {
@@ -108,7 +148,6 @@ bool PrintedVolume::add(const Vector3d& point) {
     summaries_.emplace_back();
     index_[slot] = static_cast<std::uint32_t>(blocks_.size());
   }
-  Block& block = blocks_[index_[slot] - 1];
   BlockSummary& summary = summaries_[index_[slot] - 1];
   const unsigned bit = static_cast<unsigned>(
       ((c[0] - b[0] * kBlock) * kBlock + (c[1] - b[1] * kBlock)) * kBlock + (c[2] - b[2] * kBlock));
@@ -120,7 +159,6 @@ bool PrintedVolume::add(const Vector3d& point) {
   const std::array<std::int64_t, 3> sub{sub_of(in_cell.x()), sub_of(in_cell.y()),
                                         sub_of(in_cell.z())};
   summary.occupied |= std::uint64_t{1} << bit;
-  block.sub[bit][static_cast<std::size_t>(sub[0])] |= std::uint64_t{1} << (sub[1] * kSub + sub[2]);
   bool grown = false;
   for (std::size_t k = 0; k < 3; ++k) {
     const auto in_block = static_cast<std::uint8_t>((c[k] - b[k] * kBlock) * kSub + sub[k]);
@@ -149,25 +187,29 @@ bool PrintedVolume::add(const Vector3d& point) {
     }
   }
   ++size_;
-  return true;
+  return SubcellBit{index_[slot] - 1, static_cast<std::uint32_t>(bit * kSub + sub[0]),
+                    std::uint64_t{1} << (sub[1] * kSub + sub[2])};
 }
 
 std::size_t PrintedVolume::held_bytes() const {
-  return index_.capacity() * sizeof(std::uint32_t) + blocks_.capacity() * sizeof(Block) +
+  return index_.capacity() * sizeof(std::uint32_t) + blocks_.held_bytes() +
          summaries_.capacity() * sizeof(BlockSummary);
 }
 
 std::size_t PrintedVolume::max_held_bytes(const Vector3d& extent_mm) const {
   // Points within the extent occupy at most ceil(extent / block) + 1 blocks a side (a box
   // need not start on a block boundary); the index covers them with kSlack (4) more a side;
-  // blocks_ may have up to twice its blocks' room reserved by its growth.
+  // blocks_ holds up to a chunk less one block more than it uses, with a pointer a chunk (its
+  // vector up to twice the room), and summaries_ up to twice its summaries' room.
   std::size_t blocks = 1, slots = 1;
   for (int k = 0; k < 3; ++k) {
     const auto side = static_cast<std::size_t>(std::ceil(extent_mm[k] / (kBlock * cell_))) + 1;
     blocks *= side;
     slots *= side + 8;
   }
-  return slots * sizeof(std::uint32_t) + 2 * blocks * (sizeof(Block) + sizeof(BlockSummary));
+  const std::size_t chunks = (blocks + BlockStore::kChunk - 1) / BlockStore::kChunk;
+  return slots * sizeof(std::uint32_t) + chunks * BlockStore::kChunk * sizeof(Block) +
+         2 * chunks * sizeof(std::unique_ptr<Block>) + 2 * blocks * sizeof(BlockSummary);
 }
 
 bool PrintedVolume::head_touches(const profile::HeadModel& head, const Vector3d& tip,

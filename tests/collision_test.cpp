@@ -5,7 +5,9 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <numbers>
+#include <optional>
 #include <random>
 #include <string>
 #include <vector>
@@ -237,6 +239,76 @@ TEST(Collision, CellBoundariesAndNegativeCoordinates) {
       EXPECT_LT(agreed_touching, 280) << "cell " << cell;
     }
   }
+}
+
+// A layer added at once (the planner's way) holds what adding its points one by one does, in
+// any order: the same answers to every query, whatever the order the points came in (the bits,
+// boxes and bounds do not depend on it), and the same points refused, reported in order.
+TEST(Collision, AddingALayerAtOnceHoldsWhatAddingItPointByPointDoes) {
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> coordinate(-30.0, 30.0);
+  std::uniform_real_distribution<double> component(-1.0, 1.0);
+  std::uniform_int_distribution<int> cell_index(-12, 12);
+  for (double cell : {2.0, 0.7}) {
+    std::vector<Vector3d> points;
+    for (int i = 0; i < 3000; ++i) {
+      if (i % 5 == 0) {  // on cell (and block) boundaries, negative ones too
+        points.emplace_back(cell * cell_index(rng), cell * cell_index(rng), cell * cell_index(rng));
+      } else {
+        points.emplace_back(coordinate(rng), coordinate(rng), 0.3 * coordinate(rng));
+      }
+    }
+    std::vector<Vector3d> shuffled = points;
+    std::shuffle(shuffled.begin(), shuffled.end(), rng);
+    PrintedVolume one_by_one(cell), at_once(cell), shuffled_at_once(cell),
+        shuffled_one_by_one(cell);
+    for (const Vector3d& p : points) ASSERT_TRUE(one_by_one.add(p));
+    for (const Vector3d& p : shuffled) ASSERT_TRUE(shuffled_one_by_one.add(p));
+    std::vector<std::size_t> not_added;
+    at_once.add(points, not_added);
+    shuffled_at_once.add(shuffled, not_added);
+    EXPECT_TRUE(not_added.empty());
+    EXPECT_EQ(at_once.size(), points.size());
+    EXPECT_EQ(shuffled_at_once.size(), points.size());
+    EXPECT_EQ(at_once.held_bytes(), one_by_one.held_bytes());
+    int touching = 0;
+    for (int q = 0; q < 2000; ++q) {
+      const HeadModel head = q % 2 == 0 ? cone() : cylinder();
+      const Vector3d tip(coordinate(rng), coordinate(rng), coordinate(rng));
+      const Vector3d axis(component(rng), component(rng), component(rng));
+      const double ignore = 4.0 * (component(rng) + 1.0);
+      const std::optional<Vector3d> expected = one_by_one.touching_point(head, tip, axis, ignore);
+      touching += expected.has_value();
+      for (const PrintedVolume* volume : {&at_once, &shuffled_at_once, &shuffled_one_by_one}) {
+        const std::optional<Vector3d> found = volume->touching_point(head, tip, axis, ignore);
+        ASSERT_EQ(found.has_value(), expected.has_value()) << "cell " << cell << " query " << q;
+        if (found) {
+          EXPECT_EQ(*found, *expected) << "cell " << cell << " query " << q;
+        }
+      }
+    }
+    // Both answers occur, so the comparison means something.
+    EXPECT_GT(touching, 200) << "cell " << cell;
+    EXPECT_LT(touching, 1800) << "cell " << cell;
+  }
+
+  // Points add() refuses (not finite, or too far from the rest to index) among ones it takes.
+  const double inf = std::numeric_limits<double>::infinity();
+  const std::vector<Vector3d> mixed{{1.0, 2.0, 3.0},          {inf, 0.0, 0.0}, {-5.0, 4.0, 0.5},
+                                    {0.0, std::nan(""), 0.0}, {1e7, 0.0, 0.0}, {6.0, -7.0, 1.0},
+                                    {0.0, 0.0, -1e7},         {2.0, 2.0, 2.0}};
+  PrintedVolume one_by_one, at_once;
+  std::vector<std::size_t> refused;
+  for (std::size_t i = 0; i < mixed.size(); ++i) {
+    if (!one_by_one.add(mixed[i])) refused.push_back(i);
+  }
+  std::vector<std::size_t> not_added{99};  // appended to, not replaced
+  at_once.add(mixed, not_added);
+  refused.insert(refused.begin(), 99);
+  EXPECT_EQ(not_added, refused);
+  EXPECT_EQ(refused.size(), 5u);
+  EXPECT_EQ(at_once.size(), one_by_one.size());
+  EXPECT_EQ(at_once.size(), 4u);
 }
 
 // model_1 (the reference machine's job): layers 1..16 printed, then layer 17's waypoints with
