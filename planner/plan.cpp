@@ -33,25 +33,25 @@ JointPosition lerp(const JointPosition& a, const JointPosition& b, double s) {
           a.c_rad + s * (b.c_rad - a.c_rad)};
 }
 
-constexpr std::uint64_t kGridField = 0x1FFFFF;  // a key's 21 bits of each coordinate
+constexpr std::uint64_t kGridField = 0x1FFFFF;  // a column key's 21 bits of x and of y
 
-std::uint64_t grid_coordinate(double v, double cell) {
-  return static_cast<std::uint64_t>(static_cast<std::int64_t>(std::floor(v / cell)) + (1 << 20)) &
-         kGridField;
+// The cell holding coordinate v on a grid of 1 / inverse_cell.
+std::int64_t grid_cell(double v, double inverse_cell) {
+  return static_cast<std::int64_t>(std::floor(v * inverse_cell));
+}
+
+// A cell as a key field. Fields wrap at 2^21 cells, so far points may share a column with near
+// ones; a search that measures every point of the columns it visits only meets more points.
+std::uint64_t grid_field(std::int64_t cell) {
+  return static_cast<std::uint64_t>(cell + (std::int64_t{1} << 20)) & kGridField;
 }
 
 // Where a key's probe sequence starts in a table of `mask` + 1 (a power of two, at least 2)
 // slots: the product's top bits (Fibonacci hashing). Its bits from 32 up, as before, ignored a
-// column key's x field (bits 42 up) in tables under 1024 slots, so every column of a row
-// shared a cluster: 5.4 probes a lookup on bunnyHead.
+// column key's x field in tables under 1024 slots, so every column of a row shared a cluster.
 std::size_t run_slot(std::uint64_t key, std::size_t mask) {
   return static_cast<std::size_t>((key * 0x9E3779B97F4A7C15ull) >>
                                   std::countl_zero(static_cast<std::uint64_t>(mask)));
-}
-
-std::uint64_t grid_key(const Vector3d& p, double cell) {
-  return (grid_coordinate(p.x(), cell) << 42) | (grid_coordinate(p.y(), cell) << 21) |
-         grid_coordinate(p.z(), cell);
 }
 
 const profile::Extruder& extruder_of(const profile::MachineProfile& p, Tool tool) {
@@ -91,6 +91,7 @@ double DeviationHistogram::percentile(double fraction) const {
 Planner::Planner(const profile::MachineProfile& profile, MoveSink& sink)
     : profile_(profile), sink_(sink) {
   previous_layer_.cell = std::max(profile.layers.max_mm, 0.1);
+  previous_layer_.inverse_cell = 1.0 / previous_layer_.cell;
 }
 
 // Joints that put the active tool's tip on `tip_mm`: the support nozzle sits at its offset
@@ -277,151 +278,177 @@ void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_p
 
 double Planner::bead_height(const Vector3d& point) {
   const double lo = profile_.layers.min_mm, hi = profile_.layers.max_mm;
-  if (previous_layer_.points.empty()) {
+  Grid& grid = previous_layer_;
+  if (grid.points.empty()) {
     const auto& g = profile_.geometry;
     const double above_table = point.z() + g.part_origin_mm.z() - g.c_axis_point_mm.z();
     return std::clamp(above_table, lo, hi);
   }
-  const double cell = previous_layer_.cell;
+  // The answer is the least squared distance from the point to the layer's points, hi² at
+  // most: a minimum, so exact whatever order the points are measured in and whichever are
+  // skipped, provided none is skipped that could be nearer than the least found so far.
+  // So the search starts from an upper bound, a real point of the layer: the last waypoint's
+  // nearest, walked along the layer's path while its neighbours come nearer (consecutive
+  // layers run alongside, so this lands within a step of the nearest). Only the columns
+  // within that bound of the point are then measured (one to four, not nine), every point in
+  // them, so every point nearer than the bound is measured: the plain minimum over all points.
   double nearest2 = hi * hi;
-  const auto& points = previous_layer_.points;
-  const auto& runs = previous_layer_.runs;
-  const std::size_t mask = runs.size() - 1;
-  // The 27 cells around the point, each axis' three quantised coordinates computed once (a
-  // key's fields are independent: the same values as grid_key of the shifted point, cell
-  // boundaries included). The nearest is a minimum, so the order of the points scanned does
-  // not matter: each of the 9 columns once, its points in the three cells along z.
-  std::array<std::array<std::uint64_t, 3>, 3> q{};
-  for (int k = 0; k < 3; ++k) {
-    for (int d = -1; d <= 1; ++d) q[k][d + 1] = grid_coordinate(point[k] + cell * d, cell);
+  const auto& path = grid.path;
+  if (grid.nearest != Grid::kNoPoint) {
+    constexpr int kMaxWalk = 8;  // the bound needs no more: the columns decide
+    std::uint32_t at = grid.nearest;
+    double at2 = (path[at] - point).squaredNorm();
+    for (const std::uint32_t step : {std::uint32_t{1}, ~std::uint32_t{0}}) {  // on, then back
+      const std::uint32_t from = at;
+      for (int walked = 0; walked < kMaxWalk; ++walked) {
+        const std::uint32_t next = at + step;  // past either end wraps to past the end
+        if (next >= path.size()) break;
+        const double next2 = (path[next] - point).squaredNorm();
+        if (!(next2 < at2)) break;
+        at = next;
+        at2 = next2;
+      }
+      if (at != from) break;  // walking on came nearer: back would not
+    }
+    grid.nearest = at;
+    nearest2 = std::min(nearest2, at2);
   }
-  const Grid& grid = previous_layer_;
-  const auto find_run = [&](std::uint64_t qx, std::uint64_t qy) {
-    const std::uint64_t column = (qx << 42) | (qy << 21);
+  const double cell = grid.cell, inverse_cell = grid.inverse_cell;
+  const double reach = std::sqrt(nearest2);
+  // A point's column is floor(coordinate / cell) to within a few ulps of the quotient, far
+  // inside these margins, so the columns and gaps below never exclude a point they hold.
+  constexpr double kCellMargin = 1e-6;  // cells
+  constexpr double kGapMargin = 1e-6;   // mm²
+  const auto first_cell = [&](double v) {
+    return static_cast<std::int64_t>(std::floor((v - reach) * inverse_cell - kCellMargin));
+  };
+  const auto last_cell = [&](double v) {
+    return static_cast<std::int64_t>(std::floor((v + reach) * inverse_cell + kCellMargin));
+  };
+  const std::int64_t x_first = first_cell(point.x()), x_last = last_cell(point.x());
+  const std::int64_t y_first = first_cell(point.y()), y_last = last_cell(point.y());
+  // How far a column's points lie at the least from the point, along one axis.
+  const auto gap = [cell](std::int64_t column, double v) {
+    const double from = static_cast<double>(column) * cell;
+    return std::max({0.0, from - v, v - (from + cell)});
+  };
+  const auto find_run = [&grid](std::uint64_t qx, std::uint64_t qy) {
     if (!grid.box.empty()) {
       const std::uint64_t i = qx - grid.box_x0, j = qy - grid.box_y0;  // below the box wraps
-      if (i >= grid.box_nx || j >= grid.box_ny) return Grid::Run{column, 0, 0};
-      const auto [begin, end] = grid.box[i * grid.box_ny + j];
-      return Grid::Run{column, begin, end};
+      if (i >= grid.box_nx || j >= grid.box_ny) return std::pair<std::uint32_t, std::uint32_t>{};
+      return grid.box[i * grid.box_ny + j];
     }
+    const std::uint64_t column = (qx << 21) | qy;
+    const std::size_t mask = grid.runs.size() - 1;
     for (std::size_t slot = run_slot(column, mask);; slot = (slot + 1) & mask) {
-      const Grid::Run& run = runs[slot];
-      if (run.key == Grid::kNoKey) return Grid::Run{column, 0, 0};  // an empty column
-      if (run.key == column) return run;
+      const Grid::Run& run = grid.runs[slot];
+      if (run.key == Grid::kNoKey) return std::pair<std::uint32_t, std::uint32_t>{};
+      if (run.key == column) return std::pair{run.begin, run.end};
     }
   };
-  // Where each of this point's x (and y) fields was one of the last point's: -1 where not.
-  Grid::Columns& last = previous_layer_.last;
-  std::array<int, 3> last_x{-1, -1, -1}, last_y{-1, -1, -1};
-  if (last.valid) {
-    for (int d = 0; d < 3; ++d) {
-      for (int e = 0; e < 3; ++e) {
-        if (q[0][d] == last.x[e]) last_x[d] = e;
-        if (q[1][d] == last.y[e]) last_y[d] = e;
-      }
-    }
-  }
-  std::array<std::array<Grid::Run, 3>, 3> column_runs;
-  for (int dx = 0; dx < 3; ++dx) {
-    for (int dy = 0; dy < 3; ++dy) {
-      column_runs[dx][dy] = last_x[dx] >= 0 && last_y[dy] >= 0 ? last.run[last_x[dx]][last_y[dy]]
-                                                               : find_run(q[0][dx], q[1][dy]);
-    }
-  }
-  last = {q[0], q[1], column_runs, true};
-  // A column's points are sorted by key, so by z field: those that can match lie in the keys
-  // from the least z field wanted to the greatest (all three, unless rounding repeated one or
-  // the field wrapped round, when the whole run is scanned). The test below still decides.
-  const auto [z_lo, z_hi] = std::minmax({q[2][0], q[2][1], q[2][2]});
-  const bool z_contiguous = z_hi - z_lo <= 2;
-  for (const auto& row : column_runs) {
-    for (const Grid::Run& run : row) {
-      std::uint32_t first = run.begin;
-      std::uint32_t stop = run.end;
-      if (z_contiguous && run.end - run.begin > 1) {
-        const auto begin = points.begin() + run.begin, end = points.begin() + run.end;
-        const auto below = [](const auto& p, std::uint64_t key) { return p.first < key; };
-        first = static_cast<std::uint32_t>(std::lower_bound(begin, end, run.key | z_lo, below) -
-                                           points.begin());
-        stop = static_cast<std::uint32_t>(
-            std::lower_bound(points.begin() + first, end, (run.key | z_hi) + 1, below) -
-            points.begin());
-      }
-      for (std::uint32_t i = first; i < stop; ++i) {
-        const std::uint64_t z = points[i].first & kGridField;
-        if (z == q[2][0] || z == q[2][1] || z == q[2][2]) {
-          nearest2 = std::min(nearest2, (points[i].second - point).squaredNorm());
+  std::uint32_t nearest = Grid::kNoPoint;  // in `points`
+  for (std::int64_t x = x_first; x <= x_last; ++x) {
+    const double gap_x = gap(x, point.x());
+    for (std::int64_t y = y_first; y <= y_last; ++y) {
+      const double gap_y = gap(y, point.y());
+      if (gap_x * gap_x + gap_y * gap_y > nearest2 + kGapMargin) continue;
+      const auto [begin, end] = find_run(grid_field(x), grid_field(y));
+      for (std::uint32_t i = begin; i < end; ++i) {
+        const double d2 = (grid.points[i] - point).squaredNorm();
+        if (d2 < nearest2) {
+          nearest2 = d2;
+          nearest = i;
         }
       }
     }
   }
+  if (nearest != Grid::kNoPoint) grid.nearest = grid.source_of[nearest];
   return std::clamp(std::sqrt(nearest2), lo, hi);
 }
 
 void Planner::remember_printed(const Layer& layer) {
   const auto& g = profile_.geometry;
-  previous_layer_.points.clear();
-  previous_layer_.last.valid = false;
+  Grid& grid = previous_layer_;
+  grid.path.clear();
+  grid.columns.clear();
+  grid.nearest = Grid::kNoPoint;
+  std::uint64_t x_min = kGridField, x_max = 0, y_min = kGridField, y_max = 0;
   for (const Waypoint& w : layer.waypoints) {
     const Vector3d table = w.position_mm + g.part_origin_mm;
     printed_radius_mm_ = std::max(printed_radius_mm_, (table - g.c_axis_point_mm).norm());
     printed_top_mm_ = std::max(printed_top_mm_, table.z());
-    previous_layer_.points.emplace_back(grid_key(w.position_mm, previous_layer_.cell),
-                                        w.position_mm);
-    if (!printed_.add(w.position_mm)) {
-      head_errors_.push_back({layer.file.string(), w.source_line, 0,
-                              "this waypoint lies too far from the rest of the print to check the "
-                              "head against it; expected a job within the build volume"});
-    }
+    grid.path.push_back(w.position_mm);
+    const std::uint64_t x = grid_field(grid_cell(w.position_mm.x(), grid.inverse_cell));
+    const std::uint64_t y = grid_field(grid_cell(w.position_mm.y(), grid.inverse_cell));
+    x_min = std::min(x_min, x);
+    x_max = std::max(x_max, x);
+    y_min = std::min(y_min, y);
+    y_max = std::max(y_max, y);
+    grid.columns.push_back((x << 21) | y);
   }
-  std::sort(previous_layer_.points.begin(), previous_layer_.points.end(),
-            [](const auto& a, const auto& b) { return a.first < b.first; });
-  // The runs of equal x and y (z has the key's low bits), in a table at most half full of
-  // columns (sized by them, not by the points: a third of the size, so it stays in L1).
-  const auto& points = previous_layer_.points;
-  std::size_t columns = 0;
-  for (std::size_t i = 0; i < points.size(); ++i) {
-    columns += i == 0 || (points[i].first & ~kGridField) != (points[i - 1].first & ~kGridField);
+  std::vector<std::size_t> not_added;
+  printed_.add(grid.path, not_added);
+  for (const std::size_t i : not_added) {
+    head_errors_.push_back({layer.file.string(), layer.waypoints[i].source_line, 0,
+                            "this waypoint lies too far from the rest of the print to check the "
+                            "head against it; expected a job within the build volume"});
   }
-  // The columns' box: x is the key's top field, so the sorted keys give its range at once.
-  std::uint64_t y_min = kGridField, y_max = 0;
-  for (const auto& p : points) {
-    y_min = std::min(y_min, (p.first >> 21) & kGridField);
-    y_max = std::max(y_max, (p.first >> 21) & kGridField);
-  }
-  auto& grid = previous_layer_;
-  auto& runs = grid.runs;
+  const std::size_t n = grid.path.size();
+  grid.points.resize(n);
+  grid.source_of.resize(n);
   grid.box.clear();
-  runs.clear();
-  if (points.empty()) return;
-  const std::uint64_t x_min = points.front().first >> 42, x_max = points.back().first >> 42;
+  grid.runs.clear();
+  if (n == 0) return;
   const std::uint64_t box_cells = (x_max - x_min + 1) * (y_max - y_min + 1);
-  const bool dense = box_cells <= 8 * points.size() + 4096;
-  std::size_t slots = 16;
-  while (slots < 2 * columns) slots *= 2;
-  if (dense) {
+  if (box_cells <= 8 * n + 4096) {
+    // The runs laid out over the box, filled by a counting sort: each column's count, then
+    // its begin, then its points placed in source order from there. bead_height takes a
+    // minimum over a column's points, so their order within it does not matter.
     grid.box_x0 = x_min;
     grid.box_y0 = y_min;
     grid.box_nx = x_max - x_min + 1;
     grid.box_ny = y_max - y_min + 1;
     grid.box.assign(box_cells, {0, 0});
-  } else {
-    runs.assign(slots, Grid::Run{Grid::kNoKey, 0, 0});
-  }
-  for (std::size_t begin = 0; begin < points.size();) {
-    const std::uint64_t column = points[begin].first & ~kGridField;
-    std::size_t end = begin + 1;
-    while (end < points.size() && (points[end].first & ~kGridField) == column) ++end;
-    if (dense) {
-      const std::uint64_t i = (column >> 42) - x_min, j = ((column >> 21) & kGridField) - y_min;
-      grid.box[i * grid.box_ny + j] = {static_cast<std::uint32_t>(begin),
-                                       static_cast<std::uint32_t>(end)};
-      begin = end;
-      continue;
+    const auto run_of = [&grid](std::uint64_t column) -> auto& {
+      return grid.box[((column >> 21) - grid.box_x0) * grid.box_ny +
+                      ((column & kGridField) - grid.box_y0)];
+    };
+    for (const std::uint64_t column : grid.columns) ++run_of(column).second;
+    std::uint32_t begin = 0;
+    for (auto& run : grid.box) {
+      const std::uint32_t count = run.second;
+      run = {begin, begin};
+      begin += count;
     }
+    for (std::uint32_t i = 0; i < n; ++i) {
+      auto& run = run_of(grid.columns[i]);
+      grid.points[run.second] = grid.path[i];
+      grid.source_of[run.second] = i;
+      ++run.second;
+    }
+    return;
+  }
+  // Sparse: the points' indices sorted by column, and the columns' runs hashed in a table at
+  // most half full (sized by the columns, not the points, so it stays small).
+  for (std::uint32_t i = 0; i < n; ++i) grid.source_of[i] = i;
+  std::sort(
+      grid.source_of.begin(), grid.source_of.end(),
+      [&grid](std::uint32_t a, std::uint32_t b) { return grid.columns[a] < grid.columns[b]; });
+  std::size_t columns = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    grid.points[i] = grid.path[grid.source_of[i]];
+    columns += i == 0 || grid.columns[grid.source_of[i]] != grid.columns[grid.source_of[i - 1]];
+  }
+  std::size_t slots = 16;
+  while (slots < 2 * columns) slots *= 2;
+  grid.runs.assign(slots, Grid::Run{Grid::kNoKey, 0, 0});
+  for (std::size_t begin = 0; begin < n;) {
+    const std::uint64_t column = grid.columns[grid.source_of[begin]];
+    std::size_t end = begin + 1;
+    while (end < n && grid.columns[grid.source_of[end]] == column) ++end;
     std::size_t slot = run_slot(column, slots - 1);
-    while (runs[slot].key != Grid::kNoKey) slot = (slot + 1) & (slots - 1);
-    runs[slot] = {column, static_cast<std::uint32_t>(begin), static_cast<std::uint32_t>(end)};
+    while (grid.runs[slot].key != Grid::kNoKey) slot = (slot + 1) & (slots - 1);
+    grid.runs[slot] = {column, static_cast<std::uint32_t>(begin), static_cast<std::uint32_t>(end)};
     begin = end;
   }
 }
@@ -616,10 +643,12 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
 }
 
 std::size_t Planner::held_bytes() const {
-  return printed_.held_bytes() +
-         previous_layer_.points.capacity() * sizeof(previous_layer_.points[0]) +
-         previous_layer_.runs.capacity() * sizeof(Grid::Run) +
-         previous_layer_.box.capacity() * sizeof(previous_layer_.box[0]);
+  const Grid& grid = previous_layer_;
+  return printed_.held_bytes() + grid.path.capacity() * sizeof(grid.path[0]) +
+         grid.points.capacity() * sizeof(grid.points[0]) +
+         grid.source_of.capacity() * sizeof(grid.source_of[0]) +
+         grid.columns.capacity() * sizeof(grid.columns[0]) +
+         grid.runs.capacity() * sizeof(Grid::Run) + grid.box.capacity() * sizeof(grid.box[0]);
 }
 
 void Planner::finish() {

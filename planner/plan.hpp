@@ -126,31 +126,32 @@ class Planner {
   std::vector<Diagnostic> head_errors_;
   double printed_radius_mm_ = 0.0;  // farthest printed point from the C axis point
   double printed_top_mm_ = -1e9;    // highest printed table-frame z (head-table, cartesian)
-  // The previous layer, hashed on a grid, for bead heights from the layer spacing.
+  // The previous layer, on a grid of columns (cells in x and y, all z), for bead heights from
+  // the layer spacing.
   struct Grid {
     double cell = 1.0;
-    std::vector<std::pair<std::uint64_t, Eigen::Vector3d>> points;  // sorted by key
-    // Each column's (equal x and y fields) run [begin, end) of points, open addressing on a
-    // power-of-two table (kNoKey where empty): a column costs a probe, not a binary search.
+    double inverse_cell = 1.0;
+    std::vector<Eigen::Vector3d> path;     // the layer's points in source order
+    std::vector<Eigen::Vector3d> points;   // the same, grouped by column (any order within one)
+    std::vector<std::uint32_t> source_of;  // each of `points`' index in `path`
+    std::vector<std::uint64_t> columns;    // remember_printed's scratch: each path point's column
+    // Where in `path` the last bead_height's nearest point lies (kNoPoint when unknown): the
+    // next waypoint's search starts from it.
+    static constexpr std::uint32_t kNoPoint = ~std::uint32_t{0};
+    std::uint32_t nearest = kNoPoint;
+    // Each column's (key: x field << 21 | y field) run [begin, end) of points, open addressing
+    // on a power-of-two table (kNoKey where empty): a column costs a probe, not a search.
     struct Run {
       std::uint64_t key;
       std::uint32_t begin, end;
     };
-    static constexpr std::uint64_t kNoKey = ~std::uint64_t{0};  // keys have 63 bits
+    static constexpr std::uint64_t kNoKey = ~std::uint64_t{0};  // keys have 42 bits
     std::vector<Run> runs;
     // Where the columns fill their xy box densely (at most 8 cells a point, plus a few
     // thousand), the runs laid out over the box instead, x-major, indexed by the key's fields
     // less the box's least: a lookup is an index, no probes. `runs` is empty then.
     std::vector<std::pair<std::uint32_t, std::uint32_t>> box;
     std::uint64_t box_x0 = 0, box_y0 = 0, box_nx = 0, box_ny = 0;
-    // The last bead_height's 3 x 3 columns (their keys' x and y fields) and their runs: the
-    // next waypoint, about a millimetre on, shares most of them, and a column's run depends on
-    // its key alone. Invalid while the grid is rebuilt.
-    struct Columns {
-      std::array<std::uint64_t, 3> x{}, y{};
-      std::array<std::array<Run, 3>, 3> run{};
-      bool valid = false;
-    } last;
   } previous_layer_;
   PrintedVolume printed_;  // every printed waypoint, part frame, for the head collision check
   HeadSolid head_{profile_.head};  // the profile's head, prepared once for clear_head

@@ -261,6 +261,111 @@ TEST(Planner, BeadHeightIsTheNearestPointOfThePreviousLayer) {
   }
 }
 
+// The same against the plain minimum, layer after layer, for the search's edge cases: the
+// search starts from the last waypoint's nearest point and walks the layer's path, so query
+// sequences that walk beside the layer below, run against it, jump about (where the start is
+// useless) or sit on cell boundaries; layers below on cell boundaries (negative coordinates
+// included), of one point, empty (the height above the table, clamped, as for a first layer)
+// and spread over the table (hashed columns).
+TEST(Planner, BeadHeightSearchMatchesThePlainMinimumOnEdgeCases) {
+  const auto profile = reference_profile();
+  const double lo = profile.layers.min_mm, hi = profile.layers.max_mm;
+  const double cell = std::max(hi, 0.1);  // the planner's grid
+  const auto& g = profile.geometry;
+  const double area = std::numbers::pi * 0.25 * 1.75 * 1.75;
+  std::mt19937_64 rng(47);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  std::uniform_int_distribution<int> cells(-25, 25);
+  const auto waypoint = [](const Eigen::Vector3d& p, int i, bool travel) {
+    Waypoint w;
+    w.position_mm = p;
+    w.normal = Eigen::Vector3d::UnitZ();
+    w.width_mm = 0.5;
+    w.travel_before = travel;
+    w.source_line = i + 1;
+    return w;
+  };
+  const auto on_boundary = [&] { return cell * cells(rng); };
+  // A layer's points: a walk of `count` steps of up to `step` mm, jumping every `jump_every`
+  // to anywhere within `spread` mm, every fourth point on cell boundaries when `boundaries`.
+  const auto layer_of = [&](int count, double step, int jump_every, double spread, double z,
+                            bool boundaries) {
+    Layer layer;
+    layer.name = layer.file = "layer.txt";
+    Eigen::Vector3d p(spread * unit(rng), spread * unit(rng), z);
+    for (int i = 0; i < count; ++i) {
+      if (i > 0 && i % jump_every == 0) {
+        p.head<2>() = Eigen::Vector2d(spread * unit(rng), spread * unit(rng));
+      } else {
+        p.x() = std::clamp(p.x() + step * unit(rng), -spread, spread);
+        p.y() = std::clamp(p.y() + step * unit(rng), -spread, spread);
+      }
+      Eigen::Vector3d q = p;
+      q.z() = z + 0.3 * unit(rng);
+      if (boundaries && i % 4 == 0) q = {on_boundary(), on_boundary(), z + cell * (i % 3)};
+      layer.waypoints.push_back(waypoint(q, i, i == 0 || i % 50 == 0));
+    }
+    return layer;
+  };
+  std::size_t checked = 0, inside = 0, table = 0;
+  for (int trial = 0; trial < 8; ++trial) {
+    Recorder sink;
+    Planner planner(profile, sink);
+    std::vector<Diagnostic> errors;
+    std::vector<Layer> layers;
+    const double spread = trial % 4 == 3 ? 110.0 : 20.0;
+    const bool boundaries = trial % 2 == 0;
+    layers.push_back(layer_of(800, 1.5, 200, spread, 5.0, boundaries));  // walks
+    layers.push_back(layer_of(800, 1.0, 5, spread, 5.8, boundaries));    // jumps about
+    layers.push_back(layer_of(1, 0.0, 1, spread, 6.4, false));           // one point
+    layers.push_back(layer_of(300, 2.0, 1000, 3.0, 7.0, boundaries));    // close to that point
+    layers.push_back(Layer{});                                           // empty
+    layers.back().name = layers.back().file = "empty.txt";
+    layers.push_back(layer_of(300, 1.0, 40, spread, 7.5, boundaries));  // after the empty one
+    // The same path as the layer below, raised, run forwards or backwards: the walk's case.
+    Layer along = layers.front();
+    if (trial % 2 == 1) std::reverse(along.waypoints.begin(), along.waypoints.end());
+    for (std::size_t i = 0; i < along.waypoints.size(); ++i) {
+      along.waypoints[i].position_mm += Eigen::Vector3d(0.4 * unit(rng), 0.4 * unit(rng), 4.0);
+      along.waypoints[i].travel_before = i == 0;
+      along.waypoints[i].source_line = static_cast<int>(i) + 1;
+    }
+    layers.push_back(layers.front());
+    for (Waypoint& w : layers.back().waypoints) w.position_mm.z() += 3.5;
+    layers.push_back(along);
+    for (std::size_t k = 0; k < layers.size(); ++k) {
+      layers[k].index = k;
+      sink.moves.clear();
+      ASSERT_TRUE(planner.plan_layer(layers[k], errors)) << format_diagnostics(errors);
+      if (k == 0) continue;
+      const Layer& below = layers[k - 1];
+      for (const Move& m : sink.moves) {
+        if (m.kind != MoveKind::print || m.tip_length_mm < 1e-6) continue;
+        const Eigen::Vector3d& at =
+            layers[k].waypoints[static_cast<std::size_t>(m.source_line - 1)].position_mm;
+        double expected = 0.0;
+        if (below.waypoints.empty()) {
+          expected = std::clamp(at.z() + g.part_origin_mm.z() - g.c_axis_point_mm.z(), lo, hi);
+          ++table;
+        } else {
+          double nearest2 = std::numeric_limits<double>::infinity();
+          for (const Waypoint& q : below.waypoints) {
+            nearest2 = std::min(nearest2, (q.position_mm - at).squaredNorm());
+          }
+          expected = std::clamp(std::sqrt(nearest2), lo, hi);
+          inside += expected > lo && expected < hi;
+        }
+        ASSERT_NEAR(m.extrusion_mm / m.tip_length_mm * area / 0.5, expected, 1e-9)
+            << "trial " << trial << ", layer " << k << ", waypoint " << m.source_line;
+        ++checked;
+      }
+    }
+  }
+  EXPECT_GT(checked, 20000u);
+  EXPECT_GT(inside, 3000u);  // not only clamps
+  EXPECT_GT(table, 1000u);
+}
+
 // The support nozzle sits at an offset: the subdivision must check its tip, not the model
 // nozzle's, or every support move would look 18 mm off and split without end.
 TEST(Planner, SupportMovesAreCheckedAtTheSupportNozzle) {
