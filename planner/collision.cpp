@@ -94,15 +94,6 @@ bool PrintedVolume::cover(const CellIndex& b) {
   return true;
 }
 
-void PrintedVolume::BlockStore::emplace_back() {
-  if (size_ == chunks_.size() * kChunk) chunks_.push_back(std::make_unique<Chunk>());
-  ++size_;
-}
-
-std::size_t PrintedVolume::BlockStore::held_bytes() const {
-  return chunks_.capacity() * sizeof(chunks_[0]) + chunks_.size() * sizeof(Chunk);
-}
-
 bool PrintedVolume::add(const Vector3d& point) {
   const std::optional<SubcellBit> bit = place(point);
   if (bit) set(*bit);
@@ -192,24 +183,21 @@ std::optional<PrintedVolume::SubcellBit> PrintedVolume::place(const Vector3d& po
 }
 
 std::size_t PrintedVolume::held_bytes() const {
-  return index_.capacity() * sizeof(std::uint32_t) + blocks_.held_bytes() +
+  return index_.capacity() * sizeof(std::uint32_t) + blocks_.capacity() * sizeof(Block) +
          summaries_.capacity() * sizeof(BlockSummary);
 }
 
 std::size_t PrintedVolume::max_held_bytes(const Vector3d& extent_mm) const {
   // Points within the extent occupy at most ceil(extent / block) + 1 blocks a side (a box
   // need not start on a block boundary); the index covers them with kSlack (4) more a side;
-  // blocks_ holds up to a chunk less one block more than it uses, with a pointer a chunk (its
-  // vector up to twice the room), and summaries_ up to twice its summaries' room.
+  // blocks_ may have up to twice its blocks' room reserved by its growth.
   std::size_t blocks = 1, slots = 1;
   for (int k = 0; k < 3; ++k) {
     const auto side = static_cast<std::size_t>(std::ceil(extent_mm[k] / (kBlock * cell_))) + 1;
     blocks *= side;
     slots *= side + 8;
   }
-  const std::size_t chunks = (blocks + BlockStore::kChunk - 1) / BlockStore::kChunk;
-  return slots * sizeof(std::uint32_t) + chunks * BlockStore::kChunk * sizeof(Block) +
-         2 * chunks * sizeof(std::unique_ptr<Block>) + 2 * blocks * sizeof(BlockSummary);
+  return slots * sizeof(std::uint32_t) + 2 * blocks * (sizeof(Block) + sizeof(BlockSummary));
 }
 
 bool PrintedVolume::head_touches(const profile::HeadModel& head, const Vector3d& tip,

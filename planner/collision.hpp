@@ -11,7 +11,6 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
-#include <memory>
 #include <optional>
 #include <span>
 #include <vector>
@@ -47,8 +46,7 @@ inline constexpr std::size_t kReportedHeadCollisions = 20;
 //
 // Bounded memory: a point only sets a bit, so what the volume holds is bounded by the space
 // the print occupies (at most the build volume), not by how many points or layers went into
-// it: a block takes 4 kB (64 cells of 64 bytes, and 72 bytes of summary; blocks are allocated 16
-// at a time) and the dense index over
+// it: a block takes 4 kB (64 cells of 64 bytes, and 72 bytes of summary) and the dense index over
 // the box of occupied blocks 4 bytes a block (docs/collision.md). Points were kept one by one
 // before (12 bytes each, about 9 MB a million waypoints, growing with every layer).
 //
@@ -134,22 +132,6 @@ class PrintedVolume {
     std::array<std::uint8_t, 3> hi{0, 0, 0};
   };
 
-  // Blocks in chunks allocated once and never moved, indexed like a vector: growing copies
-  // and zero-fills nothing already held (a vector of blocks did both at every reallocation).
-  class BlockStore {
-   public:
-    Block& operator[](std::size_t i) { return (*chunks_[i / kChunk])[i % kChunk]; }
-    const Block& operator[](std::size_t i) const { return (*chunks_[i / kChunk])[i % kChunk]; }
-    std::size_t size() const { return size_; }
-    void emplace_back();  // an empty block at the end
-    std::size_t held_bytes() const;
-    static constexpr std::size_t kChunk = 16;  // blocks a chunk: 64 kB
-
-   private:
-    using Chunk = std::array<Block, kChunk>;
-    std::vector<std::unique_ptr<Chunk>> chunks_;
-    std::size_t size_ = 0;
-  };
   // A point's bit, found and its block's summary and the bounds updated, not yet written.
   struct SubcellBit {
     std::uint32_t block;  // in blocks_
@@ -160,7 +142,7 @@ class PrintedVolume {
   void set(const SubcellBit& s) { blocks_[s.block].sub[s.word / 8][s.word % 8] |= s.bit; }
 
   double cell_;
-  BlockStore blocks_;
+  std::vector<Block> blocks_;
   std::vector<BlockSummary> summaries_;  // one per block, in the same order
   // The indexed box of blocks: index_ holds 1 + the block's position in blocks_, 0 for none.
   CellIndex box_lo_{0, 0, 0};

@@ -473,8 +473,10 @@ Streamed stream_tube(std::size_t layers) {
   s.held_bytes = planner.held_bytes();
   s.points = planner.printed().size();
   // The most the volume may hold for anything within the tube's box, however many points.
+  // and the previous layer's 120 points (twice, for the vectors' growth): in path order and by
+  // column, each with its index and its column's key.
   s.bound = planner.printed().max_held_bytes(Vector3d(26.0, 26.0, 22.0)) +
-            120 * sizeof(std::pair<std::uint64_t, Vector3d>) * 2;
+            120 * (2 * sizeof(Vector3d) + sizeof(std::uint32_t) + sizeof(std::uint64_t)) * 2;
   return s;
 }
 
