@@ -117,12 +117,43 @@ bool PrintedVolume::cover(const CellIndex& b) {
 }
 
 bool PrintedVolume::add(const Vector3d& point) {
-  if (!point.allFinite()) return false;
+  const std::optional<SubcellBit> bit = place(point);
+  if (bit) set(*bit);
+  return bit.has_value();
+}
+
+// A layer's bits are found first and written after: finding them reads the index and the
+// summaries (small, cached), writing them reads each point's subcell word, which the layer
+// last touched a layer ago (a cache miss a point). Written in a loop of their own, the misses
+// overlap, with the words prefetched a few points ahead. The order of the writes changes
+// nothing (each ORs a bit); the blocks are allocated in the points' order, as add() would.
+void PrintedVolume::add(std::span<const Vector3d> points, std::vector<std::size_t>& not_added) {
+  std::vector<SubcellBit> bits;
+  bits.reserve(points.size());
+  for (std::size_t i = 0; i < points.size(); ++i) {
+    if (const std::optional<SubcellBit> bit = place(points[i])) {
+      bits.push_back(*bit);
+    } else {
+      not_added.push_back(i);
+    }
+  }
+  constexpr std::size_t kAhead = 8;
+  for (std::size_t i = 0; i < bits.size(); ++i) {
+    if (i + kAhead < bits.size()) {
+      const SubcellBit& next = bits[i + kAhead];
+      __builtin_prefetch(&blocks_[next.block].sub[next.word / 8][next.word % 8], 1);
+    }
+    set(bits[i]);
+  }
+}
+
+std::optional<PrintedVolume::SubcellBit> PrintedVolume::place(const Vector3d& point) {
+  if (!point.allFinite()) return std::nullopt;
   const CellIndex c = cell_of(point);
   const CellIndex b = block_of(c);
   std::size_t slot = slot_of(b);
   if (slot == npos) {
-    if (!cover(b)) return false;
+    if (!cover(b)) return std::nullopt;
     slot = slot_of(b);
   }
   if (index_[slot] == 0) {
@@ -130,7 +161,6 @@ bool PrintedVolume::add(const Vector3d& point) {
     summaries_.emplace_back();
     index_[slot] = static_cast<std::uint32_t>(blocks_.size());
   }
-  Block& block = blocks_[index_[slot] - 1];
   BlockSummary& summary = summaries_[index_[slot] - 1];
   const unsigned bit = static_cast<unsigned>(
       ((c[0] - b[0] * kBlock) * kBlock + (c[1] - b[1] * kBlock)) * kBlock + (c[2] - b[2] * kBlock));
@@ -142,7 +172,6 @@ bool PrintedVolume::add(const Vector3d& point) {
   const std::array<std::int64_t, 3> sub{sub_of(in_cell.x()), sub_of(in_cell.y()),
                                         sub_of(in_cell.z())};
   summary.occupied |= std::uint64_t{1} << bit;
-  block.sub[bit][static_cast<std::size_t>(sub[0])] |= std::uint64_t{1} << (sub[1] * kSub + sub[2]);
   bool grown = false;
   for (std::size_t k = 0; k < 3; ++k) {
     const auto in_block = static_cast<std::uint8_t>((c[k] - b[k] * kBlock) * kSub + sub[k]);
@@ -171,7 +200,8 @@ bool PrintedVolume::add(const Vector3d& point) {
     }
   }
   ++size_;
-  return true;
+  return SubcellBit{index_[slot] - 1, static_cast<std::uint32_t>(bit * kSub + sub[0]),
+                    std::uint64_t{1} << (sub[1] * kSub + sub[2])};
 }
 
 std::size_t PrintedVolume::held_bytes() const {

@@ -12,6 +12,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <optional>
+#include <span>
 #include <vector>
 
 #include "machine_profiles/profile.hpp"
@@ -65,6 +66,9 @@ class PrintedVolume {
   // False, with nothing recorded, for a point that is not finite or so far from the others
   // that the index over them would pass kMaxIndex blocks (about 1.3 m across with 2 mm cells).
   bool add(const Eigen::Vector3d& point);
+  // The same for many points (a layer's): the same volume as adding them one by one in this
+  // order, cheaper. Appends to `not_added` the index of each point add() would refuse, in order.
+  void add(std::span<const Eigen::Vector3d> points, std::vector<std::size_t>& not_added);
   std::size_t size() const { return size_; }  // points added
   bool empty() const { return size_ == 0; }
   double cell_mm() const { return cell_; }
@@ -127,6 +131,15 @@ class PrintedVolume {
     std::array<std::uint8_t, 3> lo{255, 255, 255};
     std::array<std::uint8_t, 3> hi{0, 0, 0};
   };
+
+  // A point's bit, found and its block's summary and the bounds updated, not yet written.
+  struct SubcellBit {
+    std::uint32_t block;  // in blocks_
+    std::uint32_t word;   // cell · 8 + subcell x, in the block's sub
+    std::uint64_t bit;
+  };
+  std::optional<SubcellBit> place(const Eigen::Vector3d& point);
+  void set(const SubcellBit& s) { blocks_[s.block].sub[s.word / 8][s.word % 8] |= s.bit; }
 
   double cell_;
   std::vector<Block> blocks_;
