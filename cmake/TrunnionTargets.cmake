@@ -13,9 +13,17 @@ if(TRUNNION_FUZZ)
   target_link_options(trunnion_options INTERFACE -fsanitize=address,undefined)
 endif()
 
-# trunnion_library(NAME SOURCES... DEPENDS deps...): one library per folder.
+# trunnion_library(NAME [HOT] SOURCES... DEPENDS deps...): one library per folder.
+# HOT: the planning pipeline's pure computation (motion/, planner/, the number parsing in
+# machine_profiles/), compiled at -O3 in optimised builds: about 5 % off bench/plan_bench,
+# with the same output (no -ffast-math: IEEE arithmetic is unchanged, only loops and inlining).
+# Not for the rest: GCC 12 at -O3 gives a false -Wrestrict in std::string's operator+
+# (drivers/), which -Werror rejects. Sanitizer and fuzz builds keep their own -O level.
 function(trunnion_library name)
-  cmake_parse_arguments(ARG "" "" "SOURCES;DEPENDS" ${ARGN})
+  cmake_parse_arguments(ARG "HOT" "" "SOURCES;DEPENDS" ${ARGN})
   add_library(${name} STATIC ${ARG_SOURCES})
   target_link_libraries(${name} PUBLIC trunnion_options ${ARG_DEPENDS})
+  if(ARG_HOT AND NOT TRUNNION_SANITIZE AND NOT TRUNNION_FUZZ)
+    target_compile_options(${name} PRIVATE $<$<CONFIG:Release,RelWithDebInfo>:-O3>)
+  endif()
 endfunction()

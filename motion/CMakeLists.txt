@@ -1,3 +1,3 @@
-trunnion_library(trunnion_motion
+trunnion_library(trunnion_motion HOT
   SOURCES kinematics.cpp trajectory.cpp
   DEPENDS Eigen3::Eigen)

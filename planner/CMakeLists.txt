@@ -1,4 +1,4 @@
-trunnion_library(trunnion_planner
+trunnion_library(trunnion_planner HOT
   SOURCES collision.cpp layer_normals.cpp waypoint_job.cpp native_job.cpp gcode_job.cpp rotary_path.cpp
           plan.cpp timing.cpp gcode_writer.cpp
           tet_mesh.cpp iso_layers.cpp layer_toolpaths.cpp
