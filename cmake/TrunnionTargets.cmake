@@ -15,8 +15,10 @@ endif()
 
 # trunnion_library(NAME [HOT] SOURCES... DEPENDS deps...): one library per folder.
 # HOT: the planning pipeline's pure computation (motion/, planner/, the number parsing in
-# machine_profiles/), compiled at -O3 in optimised builds: about 5 % off bench/plan_bench,
-# with the same output (no -ffast-math: IEEE arithmetic is unchanged, only loops and inlining).
+# machine_profiles/), compiled at -O3 and -fno-math-errno in optimised builds: 4 % fewer
+# instructions in bench/plan_bench (callgrind) with the same output. No -ffast-math: IEEE
+# arithmetic is unchanged; -fno-math-errno only stops libm calls setting errno, which nothing
+# reads, so sqrt becomes one instruction with no call for negative arguments.
 # Not for the rest: GCC 12 at -O3 gives a false -Wrestrict in std::string's operator+
 # (drivers/), which -Werror rejects. Sanitizer and fuzz builds keep their own -O level.
 function(trunnion_library name)
@@ -24,6 +26,6 @@ function(trunnion_library name)
   add_library(${name} STATIC ${ARG_SOURCES})
   target_link_libraries(${name} PUBLIC trunnion_options ${ARG_DEPENDS})
   if(ARG_HOT AND NOT TRUNNION_SANITIZE AND NOT TRUNNION_FUZZ)
-    target_compile_options(${name} PRIVATE $<$<CONFIG:Release,RelWithDebInfo>:-O3>)
+    target_compile_options(${name} PRIVATE $<$<CONFIG:Release,RelWithDebInfo>:-O3 -fno-math-errno>)
   endif()
 endfunction()
