@@ -98,6 +98,7 @@ void plan_all(benchmark::State& state, planner::JobSource& job,
   planner::TrajectoryTiming timing(profile, writer);
   planner::Planner planner(profile, timing);
   planner.set_move_tip_errors(false);  // as `trunnion plan` without a report directory
+  planner.set_move_deviations(false);
   writer.begin("bench");
   planner::Layer layer;
   std::vector<Diagnostic> errors;

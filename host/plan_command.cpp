@@ -189,8 +189,9 @@ int plan_job(const profile::MachineProfile& profile, const PlanRequest& request,
     timing.sample_to(trajectory_csv, request.trajectory_step_s);
   }
   planner::Planner planner(profile, timing);
-  // Only the dry-run report (--report DIR) reads each move's tip error.
+  // Only the dry-run report (--report DIR) reads each move's tip error and deviation.
   planner.set_move_tip_errors(request.report_dir.has_value());
+  planner.set_move_deviations(request.report_dir.has_value());
   writer.begin(request.job.filename().string());
   planner::Layer layer;
   bool ok = true;

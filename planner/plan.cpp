@@ -4,6 +4,7 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <cmath>
 #include <limits>
@@ -66,6 +67,59 @@ void DeviationHistogram::add(double deviation_rad) {
   ++bins_[bin];
   ++count_;
   max_ = std::max(max_, deviation_rad);
+}
+
+namespace {
+
+constexpr std::size_t kLastDeviationBin = 4500;
+
+// Bin k's lower edge's cosine: cos(k hundredths of a degree).
+const std::array<double, kLastDeviationBin + 1>& deviation_edge_cosines() {
+  static const std::array<double, kLastDeviationBin + 1> cosines = [] {
+    std::array<double, kLastDeviationBin + 1> c{};
+    for (std::size_t k = 0; k <= kLastDeviationBin; ++k) {
+      c[k] = std::cos(static_cast<double>(k) / 100.0 * kDegree);
+    }
+    return c;
+  }();
+  return cosines;
+}
+
+}  // namespace
+
+void DeviationHistogram::add_cosine(double cos_deviation) {
+  // Why the bin is add()'s: cos is 1-Lipschitz, so a cosine 1e-12 below an edge's (itself
+  // within 2e-16 of the exact cosine of the edge angle E, which is within 3e-16 relative of k
+  // hundredths of a degree) is an angle at least 0.99e-12 rad past E, and acos (error under an
+  // ulp, 4.5e-16 rad) and add()'s division and product (relative 2.3e-16) keep it past k by
+  // ~5.6e-9 of a bin; likewise 1e-12 above the next edge's cosine keeps it below k + 1.
+  constexpr double kEdgeGuard = 1e-12;
+  // And the maximum: a cosine 1e-14 above one whose angle was taken is an angle smaller by
+  // 1e-14 rad, more than two ulps of acos', so its computed angle is below that one's, which
+  // max_ already holds: only cosines within 1e-14 of the least so far can raise it.
+  constexpr double kMaximumGuard = 1e-14;
+  const std::array<double, kLastDeviationBin + 1>& edge = deviation_edge_cosines();
+  const double x = cos_deviation;
+  // The bin guessed from acos(1 - u)'s series, sqrt(2u)(1 + u/12 + 3u²/160 + 5u³/896 +
+  // 35u⁴/18432) (under 2e-6 relative up to 45°), then proven by the edges or left to the angle.
+  std::size_t bin = kLastDeviationBin;
+  if (x > edge[kLastDeviationBin]) {
+    const double u = 1.0 - x;
+    const double series =
+        1.0 + u * (1.0 / 12.0 + u * (3.0 / 160.0 + u * (5.0 / 896.0 + u * (35.0 / 18432.0))));
+    const double hundredths = std::sqrt(2.0 * u) * series / kDegree * 100.0;
+    bin = static_cast<std::size_t>(std::min(hundredths, static_cast<double>(kLastDeviationBin)));
+  }
+  const bool past_lower = bin == 0 || x <= edge[bin] - kEdgeGuard;
+  const bool before_upper = bin == kLastDeviationBin || x > edge[bin + 1] + kEdgeGuard;
+  // NaN fails every comparison: add() has it.
+  if (!(past_lower && before_upper && x > least_cosine_ + kMaximumGuard)) {
+    least_cosine_ = std::min(least_cosine_, x);
+    add(std::acos(x));
+    return;
+  }
+  ++bins_[bin];
+  ++count_;
 }
 
 std::uint64_t DeviationHistogram::count_between(double lo_deg, double hi_deg) const {
@@ -597,6 +651,7 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
   options.feed_mm_s = feed;
   options.tilt = profile_.limits[Joint::tilt];
   options.c = profile_.limits[Joint::c];
+  options.deviation_angles = move_deviations_;
   const bool rotary = g.type != motion::KinematicsType::cartesian;
 
   const auto& points = layer.waypoints;
@@ -625,9 +680,14 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
       const Waypoint& w = section[i];
       current_line_ = w.source_line;
       // A cartesian nozzle is always vertical: its deviation is the requested tilt.
-      current_deviation_rad_ =
-          rotary ? choices[i].deviation_rad : std::acos(std::clamp(w.normal.z(), -1.0, 1.0));
-      stats_.deviation.add(current_deviation_rad_);
+      if (rotary && !move_deviations_) {
+        current_deviation_rad_ = std::numeric_limits<double>::quiet_NaN();
+        stats_.deviation.add_cosine(choices[i].cos_deviation);
+      } else {
+        current_deviation_rad_ =
+            rotary ? choices[i].deviation_rad : std::acos(std::clamp(w.normal.z(), -1.0, 1.0));
+        stats_.deviation.add(current_deviation_rad_);
+      }
       // The bead under this waypoint: for the head's ignore band and for extrusion.
       const double bead = w.height_mm > 0.0 ? w.height_mm
                           : rotary || i > 0 ? bead_height(w.position_mm)

@@ -27,6 +27,10 @@ class MoveSink {
 class DeviationHistogram {
  public:
   void add(double deviation_rad);
+  // add(std::acos(cos_deviation)), the same bins and maximum bit for bit, mostly without the
+  // angle: acos decreases, so the bin is decided against its edges' cosines, the angle taken
+  // only near an edge's cosine or at most a hair above the least cosine so far.
+  void add_cosine(double cos_deviation);
   double percentile(double fraction) const;  // radians
   double max() const { return max_; }
   std::uint64_t count() const { return count_; }
@@ -37,6 +41,7 @@ class DeviationHistogram {
   std::vector<std::uint64_t> bins_ = std::vector<std::uint64_t>(4501, 0);
   std::uint64_t count_ = 0;
   double max_ = 0.0;
+  double least_cosine_ = 2.0;  // of those add_cosine took the angle of (none yet: above all)
 };
 
 struct PlanStatistics {
@@ -81,6 +86,10 @@ class Planner {
   // the tolerance and under the job's worst so far skips its subdivision samples and carries
   // NaN: the G-code and every statistic stay the same. On unless a caller turns it off.
   void set_move_tip_errors(bool wanted) { move_tip_errors_ = wanted; }
+  // Whether each Move carries its own deviation_rad (host/dry_run_report reads it; the G-code
+  // and the statistics do not). Without, it is NaN and the histogram bins the deviation's
+  // cosine (the same bins and maximum), one acos a waypoint fewer. On unless turned off.
+  void set_move_deviations(bool wanted) { move_deviations_ = wanted; }
 
   const PlanStatistics& statistics() const { return stats_; }
   // What the planner holds between layers, in bytes: the head check's volume and the previous
@@ -131,6 +140,7 @@ class Planner {
   double current_deviation_rad_ = 0.0;
   bool pending_break_ = false;  // the next travel move follows a break
   bool move_tip_errors_ = true;
+  bool move_deviations_ = true;
   std::vector<Diagnostic> limit_errors_;
   std::vector<Diagnostic> head_errors_;
   double printed_radius_mm_ = 0.0;  // farthest printed point from the C axis point

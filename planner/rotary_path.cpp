@@ -175,6 +175,7 @@ RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
   // The best tilt's deviation where it was computed (step 4 reuses it where the string keeps
   // the best tilt: the same joints give the same bits), NaN where it was not.
   std::vector<double> closest(m);
+  std::vector<double> cos_closest(m);
   // A hair inside the bound, so that rounding never takes the deviation past it.
   const double bound = options.max_deviation_rad * (1.0 - 1e-6);
   const double cos_inner_bound = std::cos(bound);
@@ -189,11 +190,11 @@ RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
     best[i] = motion::best_tilt_for_c(geometry, w.normal, c_path[i]);
     best_tilt[i] = best[i].tilt_rad;
     const Eigen::Vector3d realised = motion::realised_axis(geometry, best[i]);
-    const double cos_closest = std::clamp(realised.dot(w.normal), -1.0, 1.0);
+    cos_closest[i] = std::clamp(realised.dot(w.normal), -1.0, 1.0);
     double slack = 0.0;
     closest[i] = kNotComputed;
-    if (cos_closest >= cos_surely_past_bound) {
-      closest[i] = std::acos(cos_closest);
+    if (cos_closest[i] >= cos_surely_past_bound) {
+      closest[i] = std::acos(cos_closest[i]);
       if (closest[i] < bound) slack = std::acos(cos_inner_bound / std::cos(closest[i]));
     }
     tilt_admissible[i] = {best_tilt[i] - slack, best_tilt[i] + slack};
@@ -212,13 +213,19 @@ RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
     // that -0 keeps its sign), and so is its deviation if step 3 computed it.
     const bool best_tilt_kept = std::bit_cast<std::uint64_t>(tilt_path[i]) ==
                                 std::bit_cast<std::uint64_t>(best[i].tilt_rad);
-    if (best_tilt_kept && !std::isnan(closest[i])) {
+    if (best_tilt_kept) {
       choice.rotary = best[i];
+      choice.cos_deviation = cos_closest[i];
       choice.deviation_rad = closest[i];
     } else {
-      choice.rotary = best_tilt_kept ? best[i] : best[i].with_tilt(tilt_path[i]);
+      choice.rotary = best[i].with_tilt(tilt_path[i]);
       const Eigen::Vector3d realised = motion::realised_axis(geometry, choice.rotary);
-      choice.deviation_rad = std::acos(std::clamp(realised.dot(w.normal), -1.0, 1.0));
+      choice.cos_deviation = std::clamp(realised.dot(w.normal), -1.0, 1.0);
+      choice.deviation_rad = kNotComputed;
+    }
+    // The angle of the same cosine: the same bits wherever it is computed.
+    if (options.deviation_angles && std::isnan(choice.deviation_rad)) {
+      choice.deviation_rad = std::acos(choice.cos_deviation);
     }
     choice.singular = motion::within_cone_of_cosine(w.normal, cos_singular_cone);
     if (!options.tilt.contains(choice.rotary.tilt_rad)) {

@@ -20,7 +20,8 @@ namespace trunnion::planner {
 
 struct RotaryChoice {
   motion::RotaryAngles rotary;  // the joints with their sines, for the planner's kinematics
-  double deviation_rad = 0.0;   // realised axis vs requested
+  double deviation_rad = 0.0;   // realised axis vs requested (NaN unless deviation_angles)
+  double cos_deviation = 1.0;   // its cosine: the realised and requested axes' dot, clamped
   bool singular = false;        // requested axis within the singular cone
 };
 
@@ -30,6 +31,9 @@ struct RotaryPathOptions {
   double feed_mm_s = 25.0;
   motion::JointLimits tilt;
   motion::JointLimits c;
+  // Whether each choice carries deviation_rad. Without, the cosine alone (a histogram bins it
+  // from the cosine, DeviationHistogram::add_cosine) and one acos a waypoint fewer.
+  bool deviation_angles = true;
 };
 
 struct RotaryPath {

@@ -448,6 +448,109 @@ TEST(Planner, SkippingProvenSamplesChangesNoMoveNorStatistic) {
   }
 }
 
+// add_cosine(x) bins and takes the maximum as add(std::acos(x)) does, bit for bit: random
+// angles over the whole range and near the bound, every bin edge's cosine a few ulps either
+// way, the ends (1, -1, cos 45°) and runs that fall and rise (the maximum changing or not).
+TEST(DeviationHistogram, ACosineIsBinnedAsItsAngle) {
+  std::mt19937_64 random(20261218);
+  std::vector<double> cosines = {
+      1.0, -1.0, 0.0, -0.0, std::cos(45.0 * kDeg), std::nextafter(1.0, 0.0)};
+  for (int k = 0; k <= 4501; ++k) {
+    double edge = std::cos(static_cast<double>(k) / 100.0 * kDeg);
+    for (int step = 0; step < 4; ++step) edge = std::nextafter(edge, 2.0);
+    for (int step = 0; step < 8; ++step, edge = std::nextafter(edge, -2.0)) {
+      cosines.push_back(std::clamp(edge, -1.0, 1.0));
+    }
+  }
+  std::uniform_real_distribution<double> any_angle(0.0, std::numbers::pi);
+  std::uniform_real_distribution<double> near_bound(0.0, 6.0 * kDeg);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  for (int i = 0; i < 200000; ++i) cosines.push_back(std::cos(any_angle(random)));
+  for (int i = 0; i < 200000; ++i) cosines.push_back(std::cos(near_bound(random)));
+  for (int i = 0; i < 50000; ++i) cosines.push_back(unit(random));
+  // At the bound, within a few ulps, again and again (the taut string's touching points).
+  const double at_bound = std::cos(6.0 * kDeg * (1.0 - 1e-6));
+  for (int i = 0; i < 20000; ++i) {
+    double x = at_bound;
+    for (int step = static_cast<int>(random() % 9); step > 0; --step) x = std::nextafter(x, 2.0);
+    for (int step = static_cast<int>(random() % 9); step > 0; --step) x = std::nextafter(x, -2.0);
+    cosines.push_back(x);
+  }
+  // Falling and rising angles: the maximum rises a little at a time, then never.
+  for (int i = 0; i < 20000; ++i) cosines.push_back(std::cos(static_cast<double>(i) * 1e-5));
+  for (int i = 20000; i > 0; --i) cosines.push_back(std::cos(static_cast<double>(i) * 1e-5));
+  const auto same = [](double a, double b) {
+    return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
+  };
+  for (const bool shuffled : {false, true}) {
+    if (shuffled) std::shuffle(cosines.begin(), cosines.end(), random);
+    DeviationHistogram by_angle, by_cosine;
+    for (const double x : cosines) {
+      by_angle.add(std::acos(x));
+      by_cosine.add_cosine(x);
+      ASSERT_TRUE(same(by_angle.max(), by_cosine.max())) << x;
+    }
+    ASSERT_EQ(by_angle.count(), by_cosine.count());
+    for (int bin = 0; bin <= 4500; ++bin) {
+      const double from = static_cast<double>(bin) / 100.0;
+      ASSERT_EQ(by_angle.count_between(from, from + 0.005),
+                by_cosine.count_between(from, from + 0.005))
+          << bin;
+    }
+    for (const double fraction : {0.0, 0.5, 0.9, 0.99, 0.999, 1.0}) {
+      EXPECT_TRUE(same(by_angle.percentile(fraction), by_cosine.percentile(fraction)));
+    }
+  }
+}
+
+// Without per-move deviations the moves carry NaN for it and nothing else changes: every
+// move bit for bit and the deviation statistics (binned from the cosine) the same.
+TEST(Planner, MovesWithoutTheirDeviationChangeNoOtherMoveNorStatistic) {
+  const auto same = [](double a, double b) {
+    return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
+  };
+  for (const char* name : {"bc-table-reference", "ac-table-trt"}) {
+    const profile::MachineProfile profile = testing::shipped_profile(name);
+    Recorder with, without;
+    Planner full(profile, with), lean(profile, without);
+    lean.set_move_deviations(false);
+    std::vector<Diagnostic> errors;
+    std::size_t index = 0;
+    for (double tilt : {0.0, 3.0 * kDeg, 20.0 * kDeg, 60.0 * kDeg, 85.0 * kDeg}) {
+      const Layer layer = ring(0.4 + 0.4 * static_cast<double>(index), tilt, 2, index);
+      ASSERT_TRUE(full.plan_layer(layer, errors)) << format_diagnostics(errors);
+      ASSERT_TRUE(lean.plan_layer(layer, errors)) << format_diagnostics(errors);
+      ++index;
+    }
+    ASSERT_EQ(with.moves.size(), without.moves.size()) << name;
+    for (std::size_t i = 0; i < with.moves.size(); ++i) {
+      const Move& a = with.moves[i];
+      const Move& b = without.moves[i];
+      ASSERT_EQ(a.kind, b.kind);
+      for (int k = 0; k < 3; ++k) ASSERT_TRUE(same(a.end.linear_mm[k], b.end.linear_mm[k]));
+      ASSERT_TRUE(same(a.end.tilt_rad, b.end.tilt_rad) && same(a.end.c_rad, b.end.c_rad));
+      ASSERT_TRUE(same(a.extrusion_mm, b.extrusion_mm) && same(a.duration_s, b.duration_s));
+      ASSERT_TRUE(same(a.tip_error_mm, b.tip_error_mm));
+      ASSERT_FALSE(std::isnan(a.deviation_rad));
+      if (a.kind == MoveKind::print) {
+        ASSERT_TRUE(std::isnan(b.deviation_rad));
+      }
+    }
+    const DeviationHistogram& d = full.statistics().deviation;
+    const DeviationHistogram& e = lean.statistics().deviation;
+    EXPECT_GT(d.max(), 1.0 * kDeg) << name;  // the tilted rings deviate
+    EXPECT_TRUE(same(d.max(), e.max()));
+    EXPECT_EQ(d.count(), e.count());
+    for (int bin = 0; bin <= 700; ++bin) {
+      const double from = static_cast<double>(bin) / 100.0;
+      ASSERT_EQ(d.count_between(from, from + 0.005), e.count_between(from, from + 0.005)) << bin;
+    }
+    for (const double fraction : {0.5, 0.9, 0.99, 1.0}) {
+      EXPECT_TRUE(same(d.percentile(fraction), e.percentile(fraction)));
+    }
+  }
+}
+
 // A ring printed first, 3 mm above where the next ring goes and `offset` mm outside it: the
 // head (a 45-degree cone, 2 mm wide 2 mm up) over the lower ring meets it.
 Layer overhang(double radius) {
