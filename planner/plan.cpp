@@ -107,7 +107,8 @@ void DeviationHistogram::add_cosine(double cos_deviation) {
     const double u = 1.0 - x;
     const double series =
         1.0 + u * (1.0 / 12.0 + u * (3.0 / 160.0 + u * (5.0 / 896.0 + u * (35.0 / 18432.0))));
-    const double hundredths = std::sqrt(2.0 * u) * series / kDegree * 100.0;
+    constexpr double kHundredthsPerRadian = 100.0 / kDegree;
+    const double hundredths = std::sqrt(2.0 * u) * series * kHundredthsPerRadian;
     bin = static_cast<std::size_t>(std::min(hundredths, static_cast<double>(kLastDeviationBin)));
   }
   const bool past_lower = bin == 0 || x <= edge[bin] - kEdgeGuard;
@@ -144,7 +145,7 @@ double DeviationHistogram::percentile(double fraction) const {
 
 Planner::Planner(const profile::MachineProfile& profile, MoveSink& sink)
     : profile_(profile), sink_(sink) {
-  previous_layer_.cell = std::max(profile.layers.max_mm, 0.1);
+  previous_layer_.cell = std::max(2.0 * profile.layers.max_mm, 0.1);
   previous_layer_.inverse_cell = 1.0 / previous_layer_.cell;
 }
 
