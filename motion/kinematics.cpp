@@ -188,8 +188,9 @@ double table_table_chord_error_bound(const MachineGeometry& g, const Vector3d& l
                                      const Vector3d& linear_b_mm, double tilt_turn_rad,
                                      double c_turn_rad) {
   const double rate = std::abs(tilt_turn_rad) + std::abs(c_turn_rad);
-  const double lever = std::max((linear_a_mm - g.tilt_axis_point_mm).norm(),
-                                (linear_b_mm - g.tilt_axis_point_mm).norm());
+  // The larger norm, as the root of the larger square (the root never decreases): one root.
+  const double lever = std::sqrt(std::max((linear_a_mm - g.tilt_axis_point_mm).squaredNorm(),
+                                          (linear_b_mm - g.tilt_axis_point_mm).squaredNorm()));
   const double second_derivative =
       rate * rate * lever + 2.0 * rate * (linear_b_mm - linear_a_mm).norm() +
       c_turn_rad * c_turn_rad * (g.tilt_axis_point_mm - g.c_axis_point_mm).norm();

@@ -22,11 +22,14 @@ using motion::JointPosition;
 constexpr double kDegree = std::numbers::pi / 180.0;
 constexpr int kMaxSubdivisionDepth = 24;
 
-double distance_to_segment(const Vector3d& p, const Vector3d& a, const Vector3d& b) {
+// The squared distance: norm() is the square root of squaredNorm(), and a correctly rounded
+// square root never decreases, so the largest distance of several is the root of the largest
+// square, bit for bit (one root instead of one each).
+double squared_distance_to_segment(const Vector3d& p, const Vector3d& a, const Vector3d& b) {
   const Vector3d ab = b - a;
   const double length2 = ab.squaredNorm();
   const double t = length2 > 0.0 ? std::clamp((p - a).dot(ab) / length2, 0.0, 1.0) : 0.0;
-  return (p - (a + t * ab)).norm();
+  return (p - (a + t * ab)).squaredNorm();
 }
 
 JointPosition lerp(const JointPosition& a, const JointPosition& b, double s) {
@@ -330,12 +333,13 @@ void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_p
   const motion::RotaryAngles quarter =
       motion::RotaryAngles::of(0.25 * (b.tilt_rad - a.tilt_rad), 0.25 * (b.c_rad - a.c_rad));
   motion::RotaryAngles sample = from.rotary;
-  double worst = 0.0;
+  double worst2 = 0.0;
   for (double s : {0.25, 0.5, 0.75}) {
     sample = motion::add_angles(sample, quarter);
     const Vector3d tip = tool_tip(a.linear_mm + s * (b.linear_mm - a.linear_mm), sample);
-    worst = std::max(worst, distance_to_segment(tip, from.tip_mm, to.tip_mm));
+    worst2 = std::max(worst2, squared_distance_to_segment(tip, from.tip_mm, to.tip_mm));
   }
+  const double worst = std::sqrt(worst2);
   if (worst > 0.8 * tolerance && depth < kMaxSubdivisionDepth) {
     Pose middle;
     middle.tip_mm = 0.5 * (from.tip_mm + to.tip_mm);

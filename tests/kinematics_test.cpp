@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
+#include <algorithm>
+#include <array>
 #include <bit>
 #include <cmath>
 #include <cstdint>
@@ -434,6 +436,15 @@ TEST(Kinematics, ChordErrorBoundHoldsAlongTableTableMoves) {
       const double dt = i % 5 == 0 ? 0.0 : scale * unit(rng);
       const double dc = i % 7 == 0 ? 0.0 : scale * unit(rng);
       const double bound = table_table_chord_error_bound(g, la, lb, dt, dc);
+      // The plain formula, the larger lever by two norms: the same bits (the root of the
+      // larger square is the larger root).
+      const double rate = std::abs(dt) + std::abs(dc);
+      const double lever =
+          std::max((la - g.tilt_axis_point_mm).norm(), (lb - g.tilt_axis_point_mm).norm());
+      const double plain = 0.125 * (rate * rate * lever + 2.0 * rate * (lb - la).norm() +
+                                    dc * dc * (g.tilt_axis_point_mm - g.c_axis_point_mm).norm());
+      ASSERT_EQ(std::bit_cast<std::uint64_t>(bound), std::bit_cast<std::uint64_t>(plain))
+          << name << " move " << i;
       const Vector3d tip_a = forward_tip(g, {la, t0, c0});
       const Vector3d tip_b = forward_tip(g, {lb, t0 + dt, c0 + dc});
       for (int k = 1; k < 32; ++k) {
@@ -447,6 +458,30 @@ TEST(Kinematics, ChordErrorBoundHoldsAlongTableTableMoves) {
   }
   // Not uselessly loose: some moves come within a factor of 4 of it.
   EXPECT_GT(tightest, 0.25);
+}
+
+// The planner's largest distance of several as the root of the largest square: a correctly
+// rounded square root never decreases, so it is the largest root bit for bit, for squares
+// apart by far, a few ulps apart, equal, zero, subnormal and huge.
+TEST(Kinematics, TheRootOfTheLargestSquareIsTheLargestRoot) {
+  std::mt19937_64 rng(23);
+  std::uniform_real_distribution<double> exponent(-320.0, 300.0);
+  std::uniform_int_distribution<int> ulps(0, 4);
+  for (int i = 0; i < 1000000; ++i) {
+    std::array<double, 3> squares{};
+    squares[0] = i % 1000 == 0 ? 0.0 : std::pow(10.0, exponent(rng));
+    for (std::size_t k = 1; k < 3; ++k) {
+      double x = i % 2 ? squares[0] : std::pow(10.0, exponent(rng));
+      for (int step = ulps(rng); step > 0; --step) x = std::nextafter(x, k == 1 ? 0.0 : 1e308);
+      squares[k] = x;
+    }
+    const double root_of_largest = std::sqrt(std::max({squares[0], squares[1], squares[2]}));
+    const double largest_root =
+        std::max({std::sqrt(squares[0]), std::sqrt(squares[1]), std::sqrt(squares[2])});
+    ASSERT_EQ(std::bit_cast<std::uint64_t>(root_of_largest),
+              std::bit_cast<std::uint64_t>(largest_root))
+        << squares[0] << " " << squares[1] << " " << squares[2];
+  }
 }
 
 // The subdivision's samples: three quarter steps added to a move's start, against std::sin and
