@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <limits>
 #include <string>
 
 namespace trunnion::planner {
@@ -34,6 +35,21 @@ double angle_between(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
 
 }  // namespace
 
+AngleAbove::AngleAbove(double angle_rad) : angle_rad_(angle_rad) {
+  constexpr double kMargin = 1e-9;
+  const bool decidable = angle_rad > 0.001 && angle_rad < 3.14;
+  const double cosine = std::cos(angle_rad);
+  not_above_ = decidable ? cosine + kMargin : std::numeric_limits<double>::quiet_NaN();
+  above_ = decidable ? cosine - kMargin : std::numeric_limits<double>::quiet_NaN();
+}
+
+bool AngleAbove::operator()(const Eigen::Vector3d& a, const Eigen::Vector3d& b) const {
+  const double dot = a.dot(b);
+  if (dot > not_above_) return false;
+  if (dot < above_) return true;
+  return std::acos(std::clamp(dot, -1.0, 1.0)) > angle_rad_;
+}
+
 bool repair_normals(Layer& layer, std::vector<Diagnostic>& errors,
                     const NormalRepairOptions& options) {
   std::vector<Waypoint>& points = layer.waypoints;
@@ -60,8 +76,10 @@ bool repair_normals(Layer& layer, std::vector<Diagnostic>& errors,
   // not depend on the order of the scan.
   const auto good = [&](std::size_t i) { return flaws[i] == Flaw::none; };
   std::vector<Flaw> outliers(n, Flaw::none);
+  // Judged once a waypoint: on the dot product, acos only near the threshold.
+  const AngleAbove beyond_outlier_angle(options.outlier_angle_rad);
   const auto far = [&](std::size_t a, std::size_t b) {
-    return angle_between(points[a].normal, points[b].normal) > options.outlier_angle_rad;
+    return beyond_outlier_angle(points[a].normal, points[b].normal);
   };
   const auto agree = [&](std::size_t a, std::size_t b) {
     return angle_between(points[a].normal, points[b].normal) <= options.neighbour_agreement_rad;

@@ -28,6 +28,23 @@ struct NormalRepairOptions {
 bool repair_normals(Layer& layer, std::vector<Diagnostic>& errors,
                     const NormalRepairOptions& options = {});
 
+// Whether the angle between two unit vectors, acos(clamp(a·b, -1, 1)), exceeds `angle_rad`:
+// the same answer as computing it, decided on the dot product against cos(angle_rad) where the
+// two are more than 1e-9 apart (|acos x - acos y| >= |x - y|, so the angle is then over 1e-9
+// from the threshold, far beyond acos's and cos's rounding), computed only in between.
+class AngleAbove {
+ public:
+  explicit AngleAbove(double angle_rad);
+  bool operator()(const Eigen::Vector3d& a, const Eigen::Vector3d& b) const;
+
+ private:
+  double angle_rad_;
+  // a·b above `not_above_` is an angle below the threshold, below `above_` one above it;
+  // both NaN (always compute) for a threshold outside (0.001, 3.14) rad.
+  double not_above_;
+  double above_;
+};
+
 // The research tools' Y-up part frame to trunnion's Z-up one: y' = -z, z' = y.
 inline Eigen::Vector3d y_up_to_z_up(const Eigen::Vector3d& v) {
   return {v.x(), -v.z(), v.y()};

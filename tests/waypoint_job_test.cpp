@@ -5,6 +5,8 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <numbers>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -335,6 +337,50 @@ TEST(WaypointJob, AHugeFiniteNormalNormalisesToAUnitVector) {
   ASSERT_EQ(layer.waypoints.size(), 1u);
   EXPECT_NEAR(layer.waypoints[0].normal.norm(), 1.0, 1e-12);
   EXPECT_NEAR(layer.waypoints[0].normal.y(), 1.0, 1e-12);
+}
+
+// The outlier test without acos gives the acos test's answer: random pairs of unit vectors,
+// pairs within 1e-15 to 1e-6 rad of the threshold (where the dot product alone cannot
+// decide), dot products just outside [-1, 1], and thresholds at and beyond the fast range.
+TEST(WaypointJob, AngleAboveAgreesWithTheAcosOfTheDotProduct) {
+  std::mt19937_64 random(7);
+  std::normal_distribution<double> gaussian;
+  const auto unit = [&] {
+    return Eigen::Vector3d(gaussian(random), gaussian(random), gaussian(random)).normalized();
+  };
+  const double pi = std::numbers::pi;
+  const std::vector<double> thresholds = {pi / 3, pi / 6, 1e-4, 0.001, 0.0011, 1.0, 3.1399,
+                                          3.14,   pi,     4.0,  0.0,   -1.0,   1e-9};
+  const std::vector<double> offsets = {0.0,    1e-15,  -1e-15,  1e-12, -1e-12, 1e-10, -1e-10, 9e-10,
+                                       -9e-10, 1.1e-9, -1.1e-9, 1e-8,  -1e-8,  1e-6,  -1e-6};
+  std::size_t cases = 0;
+  for (const double threshold : thresholds) {
+    const AngleAbove above(threshold);
+    const auto plain = [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+      return std::acos(std::clamp(a.dot(b), -1.0, 1.0)) > threshold;
+    };
+    for (int i = 0; i < 20000; ++i) {
+      const Eigen::Vector3d a = unit(), b = unit();
+      ASSERT_EQ(above(a, b), plain(a, b))
+          << threshold << " " << a.transpose() << " " << b.transpose();
+      // b turned from a by the threshold plus an offset, in the plane of a and b.
+      const Eigen::Vector3d across = (b - a.dot(b) * a).normalized();
+      for (const double offset : offsets) {
+        const double angle = threshold + offset;
+        const Eigen::Vector3d turned = std::cos(angle) * a + std::sin(angle) * across;
+        ASSERT_EQ(above(a, turned), plain(a, turned)) << threshold << " " << offset;
+        ++cases;
+      }
+    }
+    // Dot products rounded just past 1 and -1, and longer than unit vectors.
+    const Eigen::Vector3d x = Eigen::Vector3d::UnitX();
+    for (const Eigen::Vector3d& b :
+         {Eigen::Vector3d(1.0 + 1e-16, 0, 0), Eigen::Vector3d(-1.0 - 1e-15, 0, 0),
+          Eigen::Vector3d(2, 0, 0), Eigen::Vector3d(-2, 0, 0), Eigen::Vector3d(0, 1, 0)}) {
+      EXPECT_EQ(above(x, b), plain(x, b)) << threshold << " " << b.transpose();
+    }
+  }
+  EXPECT_GT(cases, 1000000u);
 }
 
 }  // namespace
