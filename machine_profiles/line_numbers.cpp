@@ -5,10 +5,16 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
+#include <bit>
 #include <cerrno>
 #include <charconv>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 
 namespace trunnion {
@@ -36,6 +42,10 @@ std::optional<std::string_view> next_field(std::string_view line, std::size_t& p
 
 namespace {
 
+constexpr double kPowers[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
+                              1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
+                              1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
+
 // Plain decimals ("-12.3456", "7", ".5"), the bulk of every job file, without the general
 // conversion (std::from_chars for double took about 250 ns a number here, ~10% of planning a
 // waypoint job). When the digits, as an integer w, are at most 2^53 and there are at most 22
@@ -49,9 +59,6 @@ namespace {
 // Inlined always: called once a field, the call cost a fifth of the scan (GCC would not).
 [[gnu::always_inline]] inline const char* scan_plain_decimal(const char* first, const char* last,
                                                              double& value) {
-  static constexpr double kPowers[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
-                                       1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
-                                       1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
   const char* p = first;
   const bool negative = p != last && *p == '-';
   if (negative) ++p;
@@ -80,6 +87,71 @@ namespace {
   return p;
 }
 
+constexpr std::uint64_t kWholePowersOfTen[] = {1,      10,      100,      1000,     10000,
+                                               100000, 1000000, 10000000, 100000000};
+
+#if defined(__SSE2__)
+// The plain decimal scan without a loop, for a field with 24 readable bytes from `first`
+// (`first` < `last`): a field of the form [-]digits[.digits], at most 8 digits each side,
+// ending within 16 bytes at a space or at `last`. The digit loops' exits (a field's length
+// is a coin toss) cost a mispredicted branch or two a number; here the field's end, point and
+// digit counts come from masks of one 16-byte block, and each side's digits from one 8-byte
+// load, converted in three multiplications. The value is scan_plain_decimal's: the same
+// integer w of all the digits (below 10^16, exact) divided by the same 10^fraction.
+// Returns where the field ends, nullptr when the block does not decide (another form, a
+// longer field): then the loop decides.
+constexpr std::size_t kBlockReadable = 24;
+
+// The `count` (0 to 8) digits at the low end of `chars` (the first in the lowest byte) as a
+// number: moved to the top with zero bytes (leading zeros) below, then the pairs, quads and
+// the eight combined (bytes & 0x0F: what follows the digits is shifted out first).
+[[gnu::always_inline]] inline std::uint64_t digits_value(std::uint64_t chars, unsigned count) {
+  std::uint64_t v = count == 0 ? 0 : chars << (64 - 8 * count);
+  v = ((v & 0x0F0F0F0F0F0F0F0F) * 2561) >> 8;
+  v = ((v & 0x00FF00FF00FF00FF) * 6553601) >> 16;
+  return ((v & 0x0000FFFF0000FFFF) * 42949672960001) >> 32;
+}
+
+[[gnu::always_inline]] inline std::uint64_t load_8(const char* p) {
+  std::uint64_t chars = 0;
+  std::memcpy(&chars, p, sizeof chars);
+  return chars;
+}
+
+[[gnu::always_inline]] inline const char* scan_plain_decimal_block(const char* first,
+                                                                   const char* last,
+                                                                   double& value) {
+  const __m128i block = _mm_loadu_si128(reinterpret_cast<const __m128i*>(first));
+  const __m128i offsets = _mm_sub_epi8(block, _mm_set1_epi8('0'));
+  // c - '0' at most 9, unsigned: a digit.
+  const __m128i digit = _mm_cmpeq_epi8(_mm_min_epu8(offsets, _mm_set1_epi8(9)), offsets);
+  const __m128i point = _mm_cmpeq_epi8(block, _mm_set1_epi8('.'));
+  const auto available = static_cast<std::size_t>(last - first);
+  const std::uint32_t in_line = available >= 16 ? 0xFFFFu : (1u << available) - 1;
+  const auto digits = static_cast<std::uint32_t>(_mm_movemask_epi8(digit)) & in_line;
+  const auto points = static_cast<std::uint32_t>(_mm_movemask_epi8(point)) & in_line;
+  const unsigned sign = *first == '-' ? 1 : 0;
+  // The run of digits and points after the sign, and where it ends.
+  const unsigned end = sign + static_cast<unsigned>(std::countr_one((digits | points) >> sign));
+  if (end >= 16 || (end < available && !is_space(first[end]))) return nullptr;
+  const std::uint32_t field_points = points & ((1u << end) - 1);
+  if ((field_points & (field_points - 1)) != 0) return nullptr;  // two points: not plain
+  const unsigned at =
+      field_points != 0 ? static_cast<unsigned>(std::countr_zero(field_points)) : end;
+  const unsigned whole_digits = at - sign;
+  const unsigned fraction_digits = field_points != 0 ? end - at - 1 : 0;
+  if (whole_digits + fraction_digits == 0 || whole_digits > 8 || fraction_digits > 8) {
+    return nullptr;
+  }
+  const std::uint64_t w =
+      digits_value(load_8(first + sign), whole_digits) * kWholePowersOfTen[fraction_digits] +
+      digits_value(load_8(first + at + 1), fraction_digits);
+  const double magnitude = static_cast<double>(w) / kPowers[fraction_digits];
+  value = sign != 0 ? -magnitude : magnitude;
+  return first + end;
+}
+#endif
+
 std::optional<double> parse_plain_decimal(std::string_view text) {
   const char* last = text.data() + text.size();
   double value = 0.0;
@@ -105,11 +177,13 @@ std::optional<double> parse_number(std::string_view field, NonFinite non_finite)
   return value;
 }
 
-std::string parse_numbers(std::string_view line, std::span<double> out, NonFinite non_finite) {
+std::string parse_numbers(std::string_view line, std::span<double> out, NonFinite non_finite,
+                          const char* readable_end) {
   std::size_t count = 0;
   std::size_t position = 0;
   const char* const begin = line.data();
   const char* const last = begin + line.size();
+  const char* const readable = readable_end != nullptr && readable_end > last ? readable_end : last;
   for (;;) {
     while (position < line.size() && is_space(line[position])) ++position;
     if (position == line.size()) break;
@@ -120,8 +194,18 @@ std::string parse_numbers(std::string_view line, std::span<double> out, NonFinit
     // field (a '+', an exponent, nan, a bad one) goes through next_field and parse_number,
     // which give a plain decimal the same value.
     double value = 0.0;
-    const char* stop = scan_plain_decimal(begin + position, last, value);
-    if (stop != nullptr && (stop == last || is_space(*stop))) {
+    const char* const first = begin + position;
+    const char* stop = nullptr;
+#if defined(__SSE2__)
+    if (static_cast<std::size_t>(readable - first) >= kBlockReadable) {
+      stop = scan_plain_decimal_block(first, last, value);
+    }
+#endif
+    if (stop == nullptr) {
+      stop = scan_plain_decimal(first, last, value);
+      if (stop != nullptr && stop != last && !is_space(*stop)) stop = nullptr;
+    }
+    if (stop != nullptr) {
       out[count++] = value;
       position = static_cast<std::size_t>(stop - begin);
       continue;

@@ -17,8 +17,12 @@ enum class NonFinite { reject, accept };
 
 // Fills `out` with exactly out.size() numbers from `line`. Returns an empty string on
 // success, otherwise what is wrong ("expected 5 numbers, found 4", "'1.2.3' is not a number").
+// `readable_end` (nullptr: the line's end) is how far past the line its memory may be read,
+// never used: a reader of a whole file passes the file's end, so that fields can be read in
+// blocks of fixed size.
 std::string parse_numbers(std::string_view line, std::span<double> out,
-                          NonFinite non_finite = NonFinite::reject);
+                          NonFinite non_finite = NonFinite::reject,
+                          const char* readable_end = nullptr);
 
 // True for lines with nothing but white space, or a comment starting with '#'.
 bool is_blank_or_comment(std::string_view line);

@@ -65,7 +65,8 @@ bool parse_waypoint_layer(std::string_view text, const WaypointJobOptions& optio
     if (is_blank_or_comment(line)) return;
     std::array<double, 6> v{};
     // Normals may be nan or inf here: that is a bad normal, repaired below when it can be.
-    const std::string problem = parse_numbers(line, v, NonFinite::accept);
+    const std::string problem =
+        parse_numbers(line, v, NonFinite::accept, text.data() + text.size());
     if (!problem.empty()) {
       errors.push_back(Diagnostic{file, number, 0, fmt::format("{}; {}", problem, kColumns)});
       return;

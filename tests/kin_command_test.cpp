@@ -203,5 +203,76 @@ TEST(LineNumbers, ALineParsesAsItsFieldsDoOneByOne) {
   }
 }
 
+// With memory readable past the line (a whole file's text), fields are read in 16-byte blocks:
+// every line, whatever follows it in memory, parses as its fields do one by one (the scalar
+// scan), bit for bit and message for message. Random plain decimals of 0 to 10 digits each
+// side of the point (the block takes up to 8, within 16 bytes), other fields, and bytes after
+// the line that would continue a number.
+TEST(LineNumbers, ALineReadInBlocksParsesAsItsFieldsDoOneByOne) {
+  std::mt19937_64 random(12);
+  const std::vector<std::string> others = {
+      "+2.5",  "1e3", "-2.5E-1", "nan",   "inf",
+      "1.2.3", "1-",  "--1",     "-",     ".",
+      "-.",    "12a", "-0",      "1e400", "0.1234567890123456789"};
+  const std::string digits = "0123456789";
+  const auto plain = [&] {
+    std::string field = random() % 2 ? "-" : "";
+    for (std::size_t n = random() % 11; n > 0; --n) field += digits[random() % 10];
+    if (random() % 4 != 0) {
+      field += '.';
+      for (std::size_t n = random() % 11; n > 0; --n) field += digits[random() % 10];
+    }
+    return field.empty() ? std::string("7") : field;  // an empty one would merge its neighbours
+  };
+  const std::vector<std::string> separators = {" ", "  ", "\t", " \r", "\r"};
+  const std::string tail_characters = "0123456789.-+e \n\rx";
+  std::size_t block_fields = 0;
+  for (int i = 0; i < 200000; ++i) {
+    const std::size_t count = 1 + random() % 6;
+    std::string line = random() % 4 == 0 ? separators[random() % separators.size()] : "";
+    for (std::size_t k = 0; k < count; ++k) {
+      if (k > 0) line += separators[random() % separators.size()];
+      line += random() % 8 == 0 ? others[random() % others.size()] : plain();
+    }
+    if (random() % 4 == 0) line += separators[random() % separators.size()];
+    std::string text = line;
+    for (std::size_t n = random() % 41; n > 0; --n) {
+      text += tail_characters[random() % tail_characters.size()];
+    }
+    const std::string_view in_text(text.data(), line.size());
+    for (const NonFinite mode : {NonFinite::reject, NonFinite::accept}) {
+      std::array<double, 6> by_line{};
+      const std::string problem =
+          parse_numbers(in_text, std::span(by_line.data(), count), mode, text.data() + text.size());
+      std::array<double, 8> by_field{};
+      std::string expected_problem;
+      std::size_t position = 0;
+      std::size_t parsed = 0;
+      while (const auto field = next_field(line, position)) {
+        const auto value = parse_number(*field, mode);
+        if (!value) {
+          expected_problem = "'" + std::string(*field) + "' is not a " +
+                             (mode == NonFinite::reject ? "finite " : "") + "number";
+          break;
+        }
+        if (parsed == count) {
+          expected_problem = "expected " + std::to_string(count) + " numbers, found more";
+          break;
+        }
+        by_field[parsed++] = *value;
+        if (text.size() - static_cast<std::size_t>(field->data() - line.data()) >= 24) {
+          ++block_fields;
+        }
+      }
+      ASSERT_EQ(problem, expected_problem) << line;
+      if (!problem.empty()) continue;
+      for (std::size_t k = 0; k < count; ++k) {
+        ASSERT_EQ(std::memcmp(&by_line[k], &by_field[k], sizeof(double)), 0) << line;
+      }
+    }
+  }
+  EXPECT_GT(block_fields, 500000u);
+}
+
 }  // namespace
 }  // namespace trunnion::host
