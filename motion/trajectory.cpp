@@ -154,6 +154,14 @@ void TrajectoryPlanner::plan() {
   double next_entry = 0.0;  // the window ends at rest
   for (std::size_t k = n; k-- > 0;) {
     Pending& s = first[k];
+    // Known to stay, without the braking's square root (on the pass's chain of dependent
+    // steps): entries only ever rise, so an entry its fixed caps already bound (a segment
+    // before the front: its predecessor stays the same), or one braking to an exact stop
+    // (from the same exit, 0), is what the computation below would give again.
+    if (k > 0 && k + 1 < n &&
+        (s.stop_after || s.entry == std::min({s.junction, s.ceiling, first[k - 1].ceiling}))) {
+      break;
+    }
     const double exit_limit = s.stop_after ? 0.0 : next_entry;
     const double braking = std::sqrt(exit_limit * exit_limit + 2.0 * s.acceleration * s.length);
     double entry = std::min({s.junction, s.ceiling, braking});
