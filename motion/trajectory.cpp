@@ -91,7 +91,30 @@ double speed_at(const TimedSegment& s, double t) {
 
 TrajectoryPlanner::TrajectoryPlanner(const TrajectoryLimits& limits, std::size_t window,
                                      std::function<void(const TimedSegment&)> on_ready)
-    : limits_(limits), window_(window), on_ready_(std::move(on_ready)) {}
+    : limits_(limits), window_(window), on_ready_(std::move(on_ready)) {
+  static_assert(kJointCount == 5);
+  const auto paired = [](const JointVector& v) {
+    return v[0] > 0.0 && v[0] == v[1] && v[0] == v[2] && v[3] > 0.0 && v[3] == v[4];
+  };
+  velocity_paired_ = paired(limits_.max_velocity);
+  acceleration_paired_ = paired(limits_.max_acceleration);
+  jerk_paired_ = paired(limits_.max_jerk);
+}
+
+namespace {
+
+// The larger magnitude of X Y Z's and of the rotaries' components.
+struct GroupMax {
+  double linear;
+  double rotary;
+};
+
+GroupMax group_max(const JointVector& v) {
+  return {std::max({std::abs(v[0]), std::abs(v[1]), std::abs(v[2])}),
+          std::max(std::abs(v[3]), std::abs(v[4]))};
+}
+
+}  // namespace
 
 void TrajectoryPlanner::push(const PathSegment& path) {
   Pending p;
@@ -99,8 +122,21 @@ void TrajectoryPlanner::push(const PathSegment& path) {
   p.id = path.id;
   p.stop_after = path.stop_after;
   JointVector direction{};
-  for (std::size_t j = 0; j < kJointCount; ++j) {
-    p.length = std::max(p.length, std::abs(path.delta[j]) / limits_.max_velocity[j]);
+  // Where joints share a limit, one division serves the group: correctly rounded division
+  // is monotone in each operand, so fl(x / v) over the group is largest at the largest x,
+  // and fl(a / x) least there (for the acceleration and junction caps, among the x above
+  // kTiny: the largest is one of them if any is). The same doubles as one division a joint,
+  // whose max and min (no NaN: the deltas are finite) do not depend on the order.
+  const JointVector& delta = path.delta;
+  const bool finite = std::isfinite(delta[0] + delta[1] + delta[2] + delta[3] + delta[4]);
+  const GroupMax steps = group_max(delta);
+  if (velocity_paired_ && finite) {
+    p.length = std::max(
+        {0.0, steps.linear / limits_.max_velocity[0], steps.rotary / limits_.max_velocity[3]});
+  } else {
+    for (std::size_t j = 0; j < kJointCount; ++j) {
+      p.length = std::max(p.length, std::abs(delta[j]) / limits_.max_velocity[j]);
+    }
   }
   const bool moves = p.length > kTiny && path.fixed_duration_s <= 0.0;
   if (moves) {
@@ -110,19 +146,42 @@ void TrajectoryPlanner::push(const PathSegment& path) {
     }
     p.acceleration = std::numeric_limits<double>::infinity();
     for (std::size_t j = 0; j < kJointCount; ++j) {
-      direction[j] = path.delta[j] / p.length;  // joint velocity at w = 1
-      if (std::abs(path.delta[j]) > kTiny) {
-        p.acceleration = std::min(p.acceleration,
-                                  limits_.max_acceleration[j] * p.length / std::abs(path.delta[j]));
+      direction[j] = delta[j] / p.length;  // joint velocity at w = 1
+    }
+    if (acceleration_paired_ && finite) {
+      if (steps.linear > kTiny) {
+        p.acceleration = limits_.max_acceleration[0] * p.length / steps.linear;
+      }
+      if (steps.rotary > kTiny) {
+        p.acceleration =
+            std::min(p.acceleration, limits_.max_acceleration[3] * p.length / steps.rotary);
+      }
+    } else {
+      for (std::size_t j = 0; j < kJointCount; ++j) {
+        if (std::abs(delta[j]) > kTiny) {
+          p.acceleration =
+              std::min(p.acceleration, limits_.max_acceleration[j] * p.length / std::abs(delta[j]));
+        }
       }
     }
     // The junction: joint velocities jump from last_direction*w to direction*w.
     p.junction = 0.0;
     if (have_last_direction_) {
       p.junction = std::numeric_limits<double>::infinity();
-      for (std::size_t j = 0; j < kJointCount; ++j) {
-        const double jump = std::abs(direction[j] - last_direction_[j]);
-        if (jump > kTiny) p.junction = std::min(p.junction, limits_.max_jerk[j] / jump);
+      JointVector jumps{};
+      for (std::size_t j = 0; j < kJointCount; ++j) jumps[j] = direction[j] - last_direction_[j];
+      // (The previous direction too is finite unless a non-finite delta came before.)
+      if (jerk_paired_ && std::isfinite(jumps[0] + jumps[1] + jumps[2] + jumps[3] + jumps[4])) {
+        const GroupMax largest = group_max(jumps);
+        if (largest.linear > kTiny) p.junction = limits_.max_jerk[0] / largest.linear;
+        if (largest.rotary > kTiny) {
+          p.junction = std::min(p.junction, limits_.max_jerk[3] / largest.rotary);
+        }
+      } else {
+        for (std::size_t j = 0; j < kJointCount; ++j) {
+          const double jump = std::abs(jumps[j]);
+          if (jump > kTiny) p.junction = std::min(p.junction, limits_.max_jerk[j] / jump);
+        }
       }
     }
     p.after_stop = !have_last_direction_;

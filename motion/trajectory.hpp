@@ -105,6 +105,11 @@ class TrajectoryPlanner {
   double ceiling_of_last_ = 0.0;  // the last released segment's ceiling (0 when it stopped)
   JointVector last_direction_{};
   bool have_last_direction_ = false;
+  // Whether X, Y and Z share one limit and the two rotaries another (positive ones), for each
+  // of velocity, acceleration and jerk: push() then divides once a group (trajectory.cpp).
+  bool velocity_paired_ = false;
+  bool acceleration_paired_ = false;
+  bool jerk_paired_ = false;
 };
 
 }  // namespace trunnion::motion
