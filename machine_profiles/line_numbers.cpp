@@ -146,8 +146,12 @@ constexpr std::size_t kBlockReadable = 24;
   const std::uint64_t w =
       digits_value(load_8(first + sign), whole_digits) * kWholePowersOfTen[fraction_digits] +
       digits_value(load_8(first + at + 1), fraction_digits);
-  const double magnitude = static_cast<double>(w) / kPowers[fraction_digits];
-  value = sign != 0 ? -magnitude : magnitude;
+  // w < 10^16 converts as a signed integer (no branch for the unsigned range); the sign is
+  // set as a bit (-magnitude, -0 for 0), not a branch: it is a coin toss.
+  const double magnitude =
+      static_cast<double>(static_cast<std::int64_t>(w)) / kPowers[fraction_digits];
+  value = std::bit_cast<double>(std::bit_cast<std::uint64_t>(magnitude) |
+                                (static_cast<std::uint64_t>(sign) << 63));
   return first + end;
 }
 #endif
