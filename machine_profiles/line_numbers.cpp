@@ -87,10 +87,10 @@ constexpr double kPowers[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
   return p;
 }
 
+#if defined(__SSE2__)
 constexpr std::uint64_t kWholePowersOfTen[] = {1,      10,      100,      1000,     10000,
                                                100000, 1000000, 10000000, 100000000};
 
-#if defined(__SSE2__)
 // The plain decimal scan without a loop, for a field with 24 readable bytes from `first`
 // (`first` < `last`): a field of the form [-]digits[.digits], at most 8 digits each side,
 // ending within 16 bytes at a space or at `last`. The digit loops' exits (a field's length
