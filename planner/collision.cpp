@@ -35,6 +35,14 @@ constexpr std::array<std::array<std::uint64_t, 16>, 3> kCellsAlong = [] {
   return along;
 }();
 
+// floor(v) as an integer without the libm call (the x86-64 baseline has no rounding
+// instruction): the cast truncates toward zero, one less where that went up. Exact wherever
+// static_cast<std::int64_t>(std::floor(v)) is defined (|v| < 2^63; from 2^52 on v is whole).
+std::int64_t floor_to_int(double v) {
+  const auto t = static_cast<std::int64_t>(v);
+  return t - (static_cast<double>(t) > v ? 1 : 0);
+}
+
 // The 4-bit set of coordinates first..last (each 0..3; empty when first > last).
 constexpr unsigned cells_in_range(std::int64_t first, std::int64_t last) {
   return first > last
@@ -52,12 +60,20 @@ double head_radius_at(const profile::HeadModel& head, double h_mm) {
 HeadSolid::HeadSolid(const profile::HeadModel& head)
     : model(head), slope(radius_slope(head)), cone_scale(1.0 / std::sqrt(1.0 + slope * slope)) {}
 
-PrintedVolume::PrintedVolume(double cell_mm) : cell_(cell_mm > 0.0 ? cell_mm : 2.0) {}
+PrintedVolume::PrintedVolume(double cell_mm) : cell_(cell_mm > 0.0 ? cell_mm : 2.0) {
+  // For a power of two (the planner's 2 mm) 1 / cell_ is exact, and v · (1 / cell_) and
+  // v / cell_ are both the correctly rounded value of the same real number: the same bits.
+  int exponent = 0;
+  const double inverse = 1.0 / cell_;
+  if (std::frexp(cell_, &exponent) == 0.5 && std::isnormal(inverse)) inverse_cell_ = inverse;
+}
+
+std::int64_t PrintedVolume::cell_coordinate(double v) const {
+  return floor_to_int(inverse_cell_ != 0.0 ? v * inverse_cell_ : v / cell_);
+}
 
 PrintedVolume::CellIndex PrintedVolume::cell_of(const Vector3d& p) const {
-  return {static_cast<std::int64_t>(std::floor(p.x() / cell_)),
-          static_cast<std::int64_t>(std::floor(p.y() / cell_)),
-          static_cast<std::int64_t>(std::floor(p.z() / cell_))};
+  return {cell_coordinate(p.x()), cell_coordinate(p.y()), cell_coordinate(p.z())};
 }
 
 Vector3d PrintedVolume::origin_of(const CellIndex& c) const {
@@ -97,20 +113,25 @@ bool PrintedVolume::cover(const CellIndex& b) {
     if (count > kMaxIndex) return false;
   }
   std::vector<std::uint32_t> index(count, 0);
+  const auto words = static_cast<std::size_t>((size[2] + 63) / 64);
+  std::vector<std::uint64_t> columns(static_cast<std::size_t>(size[0] * size[1]) * words, 0);
   for (std::int64_t x = 0; x < box_size_[0]; ++x) {
     for (std::int64_t y = 0; y < box_size_[1]; ++y) {
       for (std::int64_t z = 0; z < box_size_[2]; ++z) {
         const std::uint32_t entry =
             index_[static_cast<std::size_t>((x * box_size_[1] + y) * box_size_[2] + z)];
         if (entry == 0) continue;
-        const std::size_t at = static_cast<std::size_t>(
-            ((x + box_lo_[0] - lo[0]) * size[1] + (y + box_lo_[1] - lo[1])) * size[2] +
-            (z + box_lo_[2] - lo[2]));
-        index[at] = entry;
+        const auto column =
+            static_cast<std::size_t>((x + box_lo_[0] - lo[0]) * size[1] + (y + box_lo_[1] - lo[1]));
+        const auto z_at = static_cast<std::size_t>(z + box_lo_[2] - lo[2]);
+        index[column * static_cast<std::size_t>(size[2]) + z_at] = entry;
+        columns[column * words + z_at / 64] |= std::uint64_t{1} << (z_at % 64);
       }
     }
   }
   index_ = std::move(index);
+  column_bits_ = std::move(columns);
+  column_words_ = words;
   box_lo_ = lo;
   box_size_ = size;
   return true;
@@ -151,23 +172,31 @@ std::optional<PrintedVolume::SubcellBit> PrintedVolume::place(const Vector3d& po
   if (!point.allFinite()) return std::nullopt;
   const CellIndex c = cell_of(point);
   const CellIndex b = block_of(c);
-  std::size_t slot = slot_of(b);
-  if (slot == npos) {
-    if (!cover(b)) return std::nullopt;
-    slot = slot_of(b);
+  if (last_entry_ == 0 || b != last_block_) {
+    std::size_t slot = slot_of(b);
+    if (slot == npos) {
+      if (!cover(b)) return std::nullopt;
+      slot = slot_of(b);
+    }
+    if (index_[slot] == 0) {
+      blocks_.emplace_back();
+      summaries_.emplace_back();
+      index_[slot] = static_cast<std::uint32_t>(blocks_.size());
+      const auto column =
+          static_cast<std::size_t>((b[0] - box_lo_[0]) * box_size_[1] + (b[1] - box_lo_[1]));
+      const auto z_at = static_cast<std::size_t>(b[2] - box_lo_[2]);
+      column_bits_[column * column_words_ + z_at / 64] |= std::uint64_t{1} << (z_at % 64);
+    }
+    last_block_ = b;
+    last_entry_ = index_[slot];  // a block keeps its entry when cover() re-lays the index
   }
-  if (index_[slot] == 0) {
-    blocks_.emplace_back();
-    summaries_.emplace_back();
-    index_[slot] = static_cast<std::uint32_t>(blocks_.size());
-  }
-  BlockSummary& summary = summaries_[index_[slot] - 1];
+  const std::uint32_t entry = last_entry_;
+  BlockSummary& summary = summaries_[entry - 1];
   const unsigned bit = static_cast<unsigned>(
       ((c[0] - b[0] * kBlock) * kBlock + (c[1] - b[1] * kBlock)) * kBlock + (c[2] - b[2] * kBlock));
   const Vector3d in_cell = (point - origin_of(c)) * (kSub / cell_);
   const auto sub_of = [](double v) {
-    return std::clamp(static_cast<std::int64_t>(std::floor(v)), std::int64_t{0},
-                      std::int64_t{kSub - 1});
+    return std::clamp(floor_to_int(v), std::int64_t{0}, std::int64_t{kSub - 1});
   };
   const std::array<std::int64_t, 3> sub{sub_of(in_cell.x()), sub_of(in_cell.y()),
                                         sub_of(in_cell.z())};
@@ -200,26 +229,32 @@ std::optional<PrintedVolume::SubcellBit> PrintedVolume::place(const Vector3d& po
     }
   }
   ++size_;
-  return SubcellBit{index_[slot] - 1, static_cast<std::uint32_t>(bit * kSub + sub[0]),
+  return SubcellBit{entry - 1, static_cast<std::uint32_t>(bit * kSub + sub[0]),
                     std::uint64_t{1} << (sub[1] * kSub + sub[2])};
 }
 
 std::size_t PrintedVolume::held_bytes() const {
-  return index_.capacity() * sizeof(std::uint32_t) + blocks_.capacity() * sizeof(Block) +
+  return index_.capacity() * sizeof(std::uint32_t) +
+         column_bits_.capacity() * sizeof(std::uint64_t) + blocks_.capacity() * sizeof(Block) +
          summaries_.capacity() * sizeof(BlockSummary);
 }
 
 std::size_t PrintedVolume::max_held_bytes(const Vector3d& extent_mm) const {
   // Points within the extent occupy at most ceil(extent / block) + 1 blocks a side (a box
   // need not start on a block boundary); the index covers them with kSlack (4) more a side;
-  // blocks_ may have up to twice its blocks' room reserved by its growth.
+  // blocks_ may have up to twice its blocks' room reserved by its growth; the column bits
+  // take a word per 64 slots of a column, rounded up.
   std::size_t blocks = 1, slots = 1;
   for (int k = 0; k < 3; ++k) {
     const auto side = static_cast<std::size_t>(std::ceil(extent_mm[k] / (kBlock * cell_))) + 1;
     blocks *= side;
     slots *= side + 8;
   }
-  return slots * sizeof(std::uint32_t) + 2 * blocks * (sizeof(Block) + sizeof(BlockSummary));
+  const std::size_t column_height =
+      static_cast<std::size_t>(std::ceil(extent_mm[2] / (kBlock * cell_))) + 1 + 8;
+  const std::size_t column_words = slots / column_height * ((column_height + 63) / 64);
+  return slots * sizeof(std::uint32_t) + column_words * sizeof(std::uint64_t) +
+         2 * blocks * (sizeof(Block) + sizeof(BlockSummary));
 }
 
 bool PrintedVolume::head_touches(const profile::HeadModel& head, const Vector3d& tip,
@@ -319,19 +354,22 @@ std::optional<Vector3d> PrintedVolume::touching_point(const HeadSolid& solid, co
   // 3D distances are at least meridian ones.
   const double cone_scale = solid.cone_scale;
   // For a box about `centre`: `along` is how far it reaches along the axis (exactly, half
-  // its edge times |a|₁) and `across` how far in any direction (half its diagonal). Nothing
-  // in the box is inside the solid when this is positive.
+  // its edge times |a|₁) and `across` how far in any direction (half its diagonal). True
+  // (nothing in the box is inside the solid) when the bound is positive; the slab at >= 0
+  // decides alone.
+  const double nozzle_length = head.nozzle_length_mm, nozzle_radius = head.nozzle_radius_mm;
   const auto box_clear = [&](const Vector3d& centre, double along, double across)
       __attribute__((always_inline)) {
     const Vector3d d = centre - tip;
     const double h = d.dot(a);
     const double slab = std::max(h_lo - (h + along), (h - along) - h_hi);
-    if (slab >= 0.0) return slab;
-    const double r = std::sqrt(std::max(0.0, d.squaredNorm() - h * h));
-    const double upper =
-        std::max((r - upper_radius(head, h, slope)) * cone_scale, head.nozzle_length_mm - h);
-    const double nozzle = std::max(r - head.nozzle_radius_mm, h - head.nozzle_length_mm);
-    return std::min(upper, nozzle) - across;
+    if (slab >= 0.0) return slab > 0.0;
+    const double q = std::max(0.0, d.squaredNorm() - h * h);
+    const double radius = upper_radius(head, h, slope);
+    const double r = std::sqrt(q);
+    const double upper_bound = std::max((r - radius) * cone_scale, nozzle_length - h);
+    const double nozzle_bound = std::max(r - nozzle_radius, h - nozzle_length);
+    return std::min(upper_bound, nozzle_bound) - across > 0.0;
   };
   // Blocks, then their occupied cells, then the cells' occupied subcells.
   const double sub_mm = cell_ / kSub;
@@ -348,58 +386,79 @@ std::optional<Vector3d> PrintedVolume::touching_point(const HeadSolid& solid, co
   constexpr double kSlabMargin = 1e-9;
   const Vector3d sub_step = sub_mm * a;
   const CellIndex block_from = block_of(from), block_to = block_of(to);
+  // The occupied cells' bounds lie inside the indexed box: every slot is valid. A column's
+  // slots from z_from to z_to are taken by its bits, occupied ones only, in order of z.
+  const auto z_from = static_cast<std::size_t>(block_from[2] - box_lo_[2]);
+  const auto z_to = static_cast<std::size_t>(block_to[2] - box_lo_[2]);
+  const std::size_t word_from = z_from / 64, word_to = z_to / 64;
+  const auto column_height = static_cast<std::size_t>(box_size_[2]);
+  const std::uint64_t first_mask = ~std::uint64_t{0} << (z_from % 64);
+  const std::uint64_t last_mask = ~std::uint64_t{0} >> (63 - z_to % 64);
   for (std::int64_t bx = block_from[0]; bx <= block_to[0]; ++bx) {
-    for (std::int64_t by = block_from[1]; by <= block_to[1]; ++by) {
-      // The occupied cells' bounds lie inside the indexed box: every slot is valid.
-      std::size_t slot = static_cast<std::size_t>(
-          ((bx - box_lo_[0]) * box_size_[1] + (by - box_lo_[1])) * box_size_[2] +
-          (block_from[2] - box_lo_[2]));
-      for (std::int64_t bz = block_from[2]; bz <= block_to[2]; ++bz, ++slot) {
-        const std::uint32_t entry = index_[slot];
-        if (entry == 0) continue;
-        const CellIndex first{bx * kBlock, by * kBlock, bz * kBlock};
-        const BlockSummary& block = summaries_[entry - 1];
-        // The box of the block's occupied subcell centres, half extent `extent`: a subcell
-        // in it reaches at most extent·|a| + sub_along along the axis and |extent| +
-        // sub_across from its centre, so when that box is clear each of them is.
-        // (Rounding in that box's figures is far inside the slack.)
-        const Vector3d extent(block.extent[0], block.extent[1], block.extent[2]);
-        if (box_clear(Vector3d(block.centre[0], block.centre[1], block.centre[2]),
-                      extent.dot(abs_a) * slack + sub_along,
-                      block.extent_norm * slack + sub_across) > 0.0) {
-          continue;
-        }
-        // Its occupied cells within the bounding box, by a mask per coordinate rather than a
-        // test per cell (a block at the box's edge often holds many cells outside it).
-        std::uint64_t in_box = block.occupied;
-        for (std::size_t k = 0; k < 3; ++k) {
-          in_box &= kCellsAlong[k][cells_in_range(std::max(from[k] - first[k], std::int64_t{0}),
-                                                  std::min(to[k] - first[k], kBlock - 1))];
-        }
-        for (std::uint64_t cells = in_box; cells != 0; cells &= cells - 1) {
-          const unsigned bit = static_cast<unsigned>(std::countr_zero(cells));
-          const CellIndex c{first[0] + (bit >> 4), first[1] + ((bit >> 2) & 3),
-                            first[2] + (bit & 3)};
-          const Vector3d origin = origin_of(c);
-          if (box_clear(origin + half_cell, cell_along, cell_across) > 0.0) continue;
-          const double h_first = (origin + half_sub - tip).dot(a);
-          for (std::size_t x = 0; x < static_cast<std::size_t>(kSub); ++x) {
-            const double h_x = h_first + static_cast<double>(x) * sub_step.x();
-            for (std::uint64_t subs = blocks_[entry - 1].sub[bit][x]; subs != 0; subs &= subs - 1) {
-              const unsigned s = static_cast<unsigned>(std::countr_zero(subs));
-              const double h = h_x + static_cast<double>(s / kSub) * sub_step.y() +
-                               static_cast<double>(s % kSub) * sub_step.z();
-              if (h_lo - (h + sub_along) >= kSlabMargin || (h - sub_along) - h_hi >= kSlabMargin) {
-                continue;
+    std::size_t column =
+        static_cast<std::size_t>((bx - box_lo_[0]) * box_size_[1] + (block_from[1] - box_lo_[1]));
+    for (std::int64_t by = block_from[1]; by <= block_to[1]; ++by, ++column) {
+      const std::uint64_t* column_bits = &column_bits_[column * column_words_];
+      std::uint64_t occupied = column_bits[word_from] & first_mask;
+      for (std::size_t word = word_from;; occupied = column_bits[++word]) {
+        if (word == word_to) occupied &= last_mask;
+        for (; occupied != 0; occupied &= occupied - 1) {
+          const std::size_t z = word * 64 + static_cast<std::size_t>(std::countr_zero(occupied));
+          const std::uint32_t entry = index_[column * column_height + z];
+          const std::int64_t bz = box_lo_[2] + static_cast<std::int64_t>(z);
+          const CellIndex first{bx * kBlock, by * kBlock, bz * kBlock};
+          const BlockSummary& block = summaries_[entry - 1];
+          // The box of the block's occupied subcell centres, half extent `extent`: a subcell
+          // in it reaches at most extent·|a| + sub_along along the axis and |extent| +
+          // sub_across from its centre, so when that box is clear each of them is.
+          // (Rounding in that box's figures is far inside the slack.)
+          const Vector3d extent(block.extent[0], block.extent[1], block.extent[2]);
+          if (box_clear(Vector3d(block.centre[0], block.centre[1], block.centre[2]),
+                        extent.dot(abs_a) * slack + sub_along,
+                        block.extent_norm * slack + sub_across)) {
+            continue;
+          }
+          // Its occupied cells within the bounding box, by a mask per coordinate rather than a
+          // test per cell (a block at the box's edge often holds many cells outside it).
+          std::uint64_t in_box = block.occupied;
+          for (std::size_t k = 0; k < 3; ++k) {
+            in_box &= kCellsAlong[k][cells_in_range(std::max(from[k] - first[k], std::int64_t{0}),
+                                                    std::min(to[k] - first[k], kBlock - 1))];
+          }
+          // The cells' lowest corners, as origin_of gives them (cell_ · index, per coordinate).
+          std::array<std::array<double, kBlock>, 3> corner;
+          for (std::size_t k = 0; k < 3; ++k) {
+            for (std::size_t i = 0; i < static_cast<std::size_t>(kBlock); ++i) {
+              corner[k][i] = cell_ * static_cast<double>(first[k] + static_cast<std::int64_t>(i));
+            }
+          }
+          for (std::uint64_t cells = in_box; cells != 0; cells &= cells - 1) {
+            const unsigned bit = static_cast<unsigned>(std::countr_zero(cells));
+            const Vector3d origin(corner[0][bit >> 4], corner[1][(bit >> 2) & 3],
+                                  corner[2][bit & 3]);
+            if (box_clear(origin + half_cell, cell_along, cell_across)) continue;
+            const double h_first = (origin + half_sub - tip).dot(a);
+            for (std::size_t x = 0; x < static_cast<std::size_t>(kSub); ++x) {
+              const double h_x = h_first + static_cast<double>(x) * sub_step.x();
+              for (std::uint64_t subs = blocks_[entry - 1].sub[bit][x]; subs != 0;
+                   subs &= subs - 1) {
+                const unsigned s = static_cast<unsigned>(std::countr_zero(subs));
+                const double h = h_x + static_cast<double>(s / kSub) * sub_step.y() +
+                                 static_cast<double>(s % kSub) * sub_step.z();
+                if (h_lo - (h + sub_along) >= kSlabMargin ||
+                    (h - sub_along) - h_hi >= kSlabMargin) {
+                  continue;
+                }
+                const Vector3d centre =
+                    origin + half_sub +
+                    sub_mm * Vector3d(static_cast<double>(x), static_cast<double>(s / kSub),
+                                      static_cast<double>(s % kSub));
+                if (!box_clear(centre, sub_along, sub_across)) return centre;
               }
-              const Vector3d centre =
-                  origin + half_sub +
-                  sub_mm * Vector3d(static_cast<double>(x), static_cast<double>(s / kSub),
-                                    static_cast<double>(s % kSub));
-              if (box_clear(centre, sub_along, sub_across) <= 0.0) return centre;
             }
           }
         }
+        if (word == word_to) break;
       }
     }
   }

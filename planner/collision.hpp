@@ -107,6 +107,8 @@ class PrintedVolume {
   // Index of block b in index_, or npos when b lies outside the indexed box.
   std::size_t slot_of(const CellIndex& b) const;
   bool cover(const CellIndex& b);  // grows the indexed box to hold block b
+  // floor(v / cell_) as an integer, exactly that (by a product where 1 / cell_ is exact).
+  std::int64_t cell_coordinate(double v) const;
 
   static constexpr std::int64_t kBlock = 4;  // cells per block edge: 64 cells, one bit each
   static constexpr int kSub = 8;             // subcells per cell edge: 512, one bit each
@@ -142,12 +144,21 @@ class PrintedVolume {
   void set(const SubcellBit& s) { blocks_[s.block].sub[s.word / 8][s.word % 8] |= s.bit; }
 
   double cell_;
+  // 1 / cell_ when that is exact (cell_ a power of two): v · it is then v / cell_ to the bit.
+  double inverse_cell_ = 0.0;
   std::vector<Block> blocks_;
   std::vector<BlockSummary> summaries_;  // one per block, in the same order
   // The indexed box of blocks: index_ holds 1 + the block's position in blocks_, 0 for none.
   CellIndex box_lo_{0, 0, 0};
   CellIndex box_size_{0, 0, 0};
   std::vector<std::uint32_t> index_;
+  // Per column of the indexed box (block x, y), which of its slots hold a block: bit z % 64 of
+  // its word z / 64, column_words_ words a column, so a query reads only occupied slots.
+  std::vector<std::uint64_t> column_bits_;
+  std::size_t column_words_ = 0;
+  // The block the last point fell in (consecutive points mostly share one) and its entry.
+  CellIndex last_block_{0, 0, 0};
+  std::uint32_t last_entry_ = 0;
   std::size_t size_ = 0;
   // The occupied cells' bounds: a query never visits a cell outside them.
   CellIndex lo_{0, 0, 0};

@@ -329,10 +329,12 @@ struct PlainVolume {
 };
 
 // The query against the plain computation over many random volumes and queries: every axis
-// direction, near and exactly along ±x, ±y, ±z, in a coordinate plane (a component zero),
-// cone and cylinder heads, ignore bands from none to beyond the head, tips inside and outside
-// the printed box. The answer must be the same on every query; a reported point must be an
-// occupied subcell's centre that the exact test accepts.
+// direction, near and exactly along ±x, ±y, ±z, in a coordinate plane (a component zero or
+// within 1e-13 of it, either sign), cone and cylinder heads, ignore bands from none to beyond
+// the head, tips inside and outside the printed box; volumes queried while they grow (the
+// index re-laid between), and towers taller than 64 blocks (a column's bits in two words and
+// more). The answer must be the same on every query; a reported point must be an occupied
+// subcell's centre that the exact test accepts.
 TEST(Collision, TheQueryAgreesWithThePlainComputation) {
   std::mt19937_64 rng(2026);
   std::uniform_real_distribution<double> unit(-1.0, 1.0);
@@ -353,81 +355,104 @@ TEST(Collision, TheQueryAgreesWithThePlainComputation) {
                                          Vector3d(1, 1, 0),  Vector3d(0, -1, 1), Vector3d(-1, 0, 1),
                                          Vector3d(1, 1, 1)};
   int touching = 0, clear = 0;
-  for (int volume_index = 0; volume_index < 6; ++volume_index) {
-    const double cell = std::array<double, 3>{0.5, 1.0, 2.0}[volume_index % 3];
-    // A tilted, wavy sheet of points (a printed layer) and a scattered cloud about it.
+  for (int volume_index = 0; volume_index < 8; ++volume_index) {
+    const bool tower = volume_index >= 6;
+    const double cell = tower ? std::array<double, 2>{0.25, 0.5}[volume_index - 6]
+                              : std::array<double, 3>{0.5, 1.0, 2.0}[volume_index % 3];
+    // A tilted, wavy sheet of points (a printed layer) and a scattered cloud about it; or a
+    // helix up a tower 80 or 150 mm tall (80 and 75 blocks, more with the index's slack).
     std::vector<Vector3d> points;
     const Vector3d normal = Vector3d(unit(rng), unit(rng), 1.5 + unit(rng)).normalized();
     const Vector3d u = normal.unitOrthogonal(), v = normal.cross(u);
     const Vector3d offset(20.0 * unit(rng), 20.0 * unit(rng), 20.0 * unit(rng));
-    for (int n = 0; n < 900; ++n) {
-      const double s = 14.0 * unit(rng), t = 14.0 * unit(rng);
-      points.push_back(offset + s * u + t * v + (0.6 * std::sin(s) + 0.3 * unit(rng)) * normal);
+    if (tower) {
+      const double tall = cell == 0.25 ? 80.0 : 150.0;
+      for (int n = 0; n < 1200; ++n) {
+        const double turn = 0.05 * n;
+        points.push_back(offset + Vector3d(3.0 * std::cos(turn) + 0.3 * unit(rng),
+                                           3.0 * std::sin(turn) + 0.3 * unit(rng),
+                                           tall * (n / 1200.0 - 0.5)));
+      }
+    } else {
+      for (int n = 0; n < 900; ++n) {
+        const double s = 14.0 * unit(rng), t = 14.0 * unit(rng);
+        points.push_back(offset + s * u + t * v + (0.6 * std::sin(s) + 0.3 * unit(rng)) * normal);
+      }
+      for (int n = 0; n < 300; ++n) {
+        points.push_back(offset + Vector3d(12.0 * unit(rng), 12.0 * unit(rng), 12.0 * unit(rng)));
+      }
     }
-    for (int n = 0; n < 300; ++n) {
-      points.push_back(offset + Vector3d(12.0 * unit(rng), 12.0 * unit(rng), 12.0 * unit(rng)));
-    }
+    // Queried twice: with the first 40 % of the points (in an order that starts in the middle,
+    // so the rest grows the index both ways), and with all of them.
+    std::rotate(points.begin(), points.begin() + static_cast<std::ptrdiff_t>(points.size() / 3),
+                points.end());
     PrintedVolume volume(cell);
-    for (const Vector3d& p : points) ASSERT_TRUE(volume.add(p));
-    const PlainVolume plain(cell, points);
-    for (const HeadModel& head : {small_cone, wide_cone, thin}) {
-      for (int q = 0; q < 250; ++q) {
-        Vector3d axis;
-        switch (q % 5) {
-          case 0:  // exactly along a listed direction
-            axis = axes_exact[static_cast<std::size_t>(q / 5) % axes_exact.size()];
-            break;
-          case 1: {  // within 1e-9..1e-3 rad of one, either side
-            axis = axes_exact[static_cast<std::size_t>(q / 5) % axes_exact.size()].normalized() +
-                   std::pow(10.0, -9.0 + 6.0 * fraction(rng)) *
-                       Vector3d(unit(rng), unit(rng), unit(rng));
-            break;
+    for (const std::size_t stage_size : {points.size() * 2 / 5, points.size()}) {
+      const std::vector<Vector3d> stage_points(
+          points.begin(), points.begin() + static_cast<std::ptrdiff_t>(stage_size));
+      for (std::size_t i = volume.size(); i < stage_size; ++i) ASSERT_TRUE(volume.add(points[i]));
+      const PlainVolume plain(cell, stage_points);
+      for (const HeadModel& head : {small_cone, wide_cone, thin}) {
+        for (int q = 0; q < 250; ++q) {
+          Vector3d axis;
+          switch (q % 5) {
+            case 0:  // exactly along a listed direction
+              axis = axes_exact[static_cast<std::size_t>(q / 5) % axes_exact.size()];
+              break;
+            case 1: {  // within 1e-9..1e-3 rad of one, either side
+              axis = axes_exact[static_cast<std::size_t>(q / 5) % axes_exact.size()].normalized() +
+                     std::pow(10.0, -9.0 + 6.0 * fraction(rng)) *
+                         Vector3d(unit(rng), unit(rng), unit(rng));
+              break;
+            }
+            case 2:  // in a coordinate plane: one component zero, or next to it either side
+              axis = Vector3d(unit(rng), unit(rng), unit(rng));
+              axis[q % 3] = std::array<double, 4>{0.0, -0.0, 1e-13, -1e-13}[(q / 5) % 4];
+              break;
+            default:
+              axis = Vector3d(unit(rng), unit(rng), unit(rng));
           }
-          case 2:  // in a coordinate plane: one component zero
-            axis = Vector3d(unit(rng), unit(rng), unit(rng));
-            axis[q % 3] = 0.0;
-            break;
-          default:
-            axis = Vector3d(unit(rng), unit(rng), unit(rng));
+          if (axis.norm() < 1e-6) axis = Vector3d::UnitZ();
+          // Tips on the sheet (where the planner queries), in the cloud, or outside it all.
+          Vector3d tip = offset + 14.0 * unit(rng) * u + 14.0 * unit(rng) * v;
+          if (q % 4 == 1)
+            tip = offset + Vector3d(12.0 * unit(rng), 12.0 * unit(rng), 12.0 * unit(rng));
+          if (q % 4 == 2)
+            tip = offset + Vector3d(40.0 * unit(rng), 40.0 * unit(rng), 40.0 * unit(rng));
+          if (q % 4 == 3) tip += 1.0 * unit(rng) * normal;
+          if (tower && q % 4 == 1) tip.z() = offset.z() + 75.0 * unit(rng);
+          if (q % 3 == 0) {
+            // A printed point near the solid's surface, at any height up the head: the
+            // highest material in the head's box is then often well below its top.
+            const Vector3d a = axis.normalized();
+            const Vector3d across = a.unitOrthogonal();
+            const double h = head.height_mm * fraction(rng);
+            const double r = head_radius_at(head, h) + 0.6 * unit(rng);
+            tip = stage_points[static_cast<std::size_t>(fraction(rng) * 0.999 *
+                                                        stage_points.size())] -
+                  h * a - r * (std::cos(3.0 * q) * across + std::sin(3.0 * q) * a.cross(across));
+          }
+          const double ignore = q % 7 == 0   ? 0.0
+                                : q % 7 == 1 ? head.height_mm * (1.0 + fraction(rng))
+                                : q % 7 == 2 ? -1.0
+                                             : head.height_mm * fraction(rng) * fraction(rng);
+          const bool expected = plain.touches(head, tip, axis, ignore);
+          const auto found = volume.touching_point(head, tip, axis, ignore);
+          ASSERT_EQ(found.has_value(), expected)
+              << "volume " << volume_index << " query " << q << " axis " << axis.transpose()
+              << " tip " << tip.transpose() << " ignore " << ignore;
+          ASSERT_EQ(volume.head_touches(head, tip, axis, ignore), expected);
+          if (!found) {
+            ++clear;
+            continue;
+          }
+          ++touching;
+          // What it reports is an occupied subcell's centre that the exact test accepts.
+          const auto same = [&](const Vector3d& c) { return (c - *found).norm() < 1e-9; };
+          EXPECT_TRUE(std::any_of(plain.centres.begin(), plain.centres.end(), same));
+          EXPECT_TRUE(PlainVolume::subcell_touches(head, *found, tip, axis.normalized(),
+                                                   std::max(ignore, 0.0), cell / 8.0));
         }
-        if (axis.norm() < 1e-6) axis = Vector3d::UnitZ();
-        // Tips on the sheet (where the planner queries), in the cloud, or outside it all.
-        Vector3d tip = offset + 14.0 * unit(rng) * u + 14.0 * unit(rng) * v;
-        if (q % 4 == 1)
-          tip = offset + Vector3d(12.0 * unit(rng), 12.0 * unit(rng), 12.0 * unit(rng));
-        if (q % 4 == 2)
-          tip = offset + Vector3d(40.0 * unit(rng), 40.0 * unit(rng), 40.0 * unit(rng));
-        if (q % 4 == 3) tip += 1.0 * unit(rng) * normal;
-        if (q % 3 == 0) {
-          // A printed point near the solid's surface, at any height up the head: the
-          // highest material in the head's box is then often well below its top.
-          const Vector3d a = axis.normalized();
-          const Vector3d across = a.unitOrthogonal();
-          const double h = head.height_mm * fraction(rng);
-          const double r = head_radius_at(head, h) + 0.6 * unit(rng);
-          tip = points[static_cast<std::size_t>(fraction(rng) * 0.999 * points.size())] - h * a -
-                r * (std::cos(3.0 * q) * across + std::sin(3.0 * q) * a.cross(across));
-        }
-        const double ignore = q % 7 == 0   ? 0.0
-                              : q % 7 == 1 ? head.height_mm * (1.0 + fraction(rng))
-                              : q % 7 == 2 ? -1.0
-                                           : head.height_mm * fraction(rng) * fraction(rng);
-        const bool expected = plain.touches(head, tip, axis, ignore);
-        const auto found = volume.touching_point(head, tip, axis, ignore);
-        ASSERT_EQ(found.has_value(), expected)
-            << "volume " << volume_index << " query " << q << " axis " << axis.transpose()
-            << " tip " << tip.transpose() << " ignore " << ignore;
-        ASSERT_EQ(volume.head_touches(head, tip, axis, ignore), expected);
-        if (!found) {
-          ++clear;
-          continue;
-        }
-        ++touching;
-        // What it reports is an occupied subcell's centre that the exact test accepts.
-        const auto same = [&](const Vector3d& c) { return (c - *found).norm() < 1e-9; };
-        EXPECT_TRUE(std::any_of(plain.centres.begin(), plain.centres.end(), same));
-        EXPECT_TRUE(PlainVolume::subcell_touches(head, *found, tip, axis.normalized(),
-                                                 std::max(ignore, 0.0), cell / 8.0));
       }
     }
   }
@@ -436,6 +461,70 @@ TEST(Collision, TheQueryAgreesWithThePlainComputation) {
   EXPECT_GT(clear, 1000);
   RecordProperty("touching", touching);
   RecordProperty("clear", clear);
+}
+
+// The box test at the edge of what it accepts: one printed point (one subcell), the tip placed
+// so that the subcell's centre lies within 1e-11..1e-6 (relative) of the bound's zero, inside
+// or outside, beside the nozzle and beside the upper part, for cones and a cylinder, along
+// tilted axes. The query must answer as the plain computation, and by the side of the zero.
+TEST(Collision, TheBoxTestDecidesAsTheBoundAtItsEdge) {
+  std::mt19937_64 rng(404);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  std::uniform_real_distribution<double> fraction(0.0, 1.0);
+  HeadModel wide_cone = cone();
+  wide_cone.radius_mm = 2.0;
+  wide_cone.half_angle_rad = 45.0 * kDeg;
+  wide_cone.height_mm = 30.0;
+  int inside = 0, outside = 0, in_box = 0;
+  for (const HeadModel& head : {cone(), wide_cone, cylinder()}) {
+    const double slope = head.shape == HeadShape::cylinder ? 0.0 : std::tan(head.half_angle_rad);
+    for (double cell : {2.0, 0.7}) {
+      const double sub = cell / 8.0;
+      const double across = 0.5 * std::sqrt(3.0) * sub * (1.0 + 1e-6);
+      for (int q = 0; q < 400; ++q) {
+        const Vector3d point(30.0 * unit(rng), 30.0 * unit(rng), 30.0 * unit(rng));
+        PrintedVolume volume(cell);
+        ASSERT_TRUE(volume.add(point));
+        const PlainVolume plain(cell, {point});
+        const Vector3d centre = plain.centres.front();
+        const Vector3d axis =
+            q % 4 == 0 ? Vector3d::UnitZ() : Vector3d(unit(rng), unit(rng), unit(rng));
+        const Vector3d a = axis.normalized();
+        const double along = 0.5 * sub * a.lpNorm<1>() * (1.0 + 1e-6);
+        // Beside the nozzle (its radius decides) or beside the upper part (its cone does).
+        const bool by_nozzle = q % 2 == 0;
+        const double h = by_nozzle ? along + (head.nozzle_length_mm - across - along) *
+                                                 (0.1 + 0.8 * fraction(rng))
+                                   : head.nozzle_length_mm + across +
+                                         (head.height_mm - along - head.nozzle_length_mm - across) *
+                                             (0.1 + 0.8 * fraction(rng));
+        const double edge = by_nozzle ? head.nozzle_radius_mm + across
+                                      : head.radius_mm + (h - head.nozzle_length_mm) * slope +
+                                            across * std::sqrt(1.0 + slope * slope);
+        const double offset =
+            (q % 3 == 0 ? -1.0 : 1.0) * std::pow(10.0, -11.0 + 5.0 * fraction(rng));
+        const double r = edge * (1.0 + offset);
+        const Vector3d side = a.unitOrthogonal();
+        const double turn = 6.0 * fraction(rng);
+        const Vector3d tip =
+            centre - h * a - r * (std::cos(turn) * side + std::sin(turn) * a.cross(side));
+        const bool expected = plain.touches(head, tip, axis, 0.0);
+        const std::optional<Vector3d> found = volume.touching_point(head, tip, axis, 0.0);
+        ASSERT_EQ(found.has_value(), expected)
+            << "cell " << cell << " query " << q << " offset " << offset;
+        // Where the cell is in the bounding box, the side of the zero decides.
+        if (plain.cell_in_box(head, centre, tip, a, 0.0)) {
+          ++in_box;
+          EXPECT_EQ(expected, offset < 0.0) << "cell " << cell << " query " << q;
+        }
+        (expected ? inside : outside) += 1;
+      }
+    }
+  }
+  // Both sides occur often, and most cases are decided by the side of the zero.
+  EXPECT_GT(inside, 600);
+  EXPECT_GT(outside, 600);
+  EXPECT_GT(in_box, 1800);
 }
 
 // A layer added at once (the planner's way) holds what adding its points one by one does, in
