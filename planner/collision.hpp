@@ -47,7 +47,8 @@ inline constexpr std::size_t kReportedHeadCollisions = 20;
 // Bounded memory: a point only sets a bit, so what the volume holds is bounded by the space
 // the print occupies (at most the build volume), not by how many points or layers went into
 // it: a block takes 4 kB (64 cells of 64 bytes, and 72 bytes of summary) and the dense index over
-// the box of occupied blocks 4 bytes a block (docs/collision.md). Points were kept one by one
+// the box of occupied blocks 4 bytes a block, and a bit a block for its columns' masks
+// (docs/collision.md). Points were kept one by one
 // before (12 bytes each, about 9 MB a million waypoints, growing with every layer).
 //
 // Conservative: a subcell counts as touching when it may meet the head solid (along the axis
@@ -55,7 +56,8 @@ inline constexpr std::size_t kReportedHeadCollisions = 20;
 // inside the solid is found, and a touch means a printed point within `resolution_mm()` (the
 // subcell's diagonal) of the solid.
 //
-// A query walks the blocks of the head solid's bounding box by index, skips empty blocks,
+// A query walks the blocks of the head solid's bounding box by index (the occupied ones, by
+// their columns' masks), skips empty blocks,
 // cells and subcells by their bits, and tests what is left by a lower bound on its distance
 // from the solid, coarse to fine. A hash of cells, as before, cost a probe per block and cell
 // in the box; the bits make empty space free.
