@@ -8,6 +8,7 @@
 #include <random>
 #include <sstream>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "machine_profiles/line_numbers.hpp"
@@ -137,6 +138,34 @@ TEST(LineNumbers, PlainDecimalsParseToTheDoubleFromCharsGives) {
   EXPECT_EQ(parse_number("-2.5E-1"), -0.25);
 }
 
+// What parse_numbers must give for a line of `count` numbers, from its fields one by one
+// through next_field and parse_number: the values, where each parsed field starts in the
+// line, and the message for the first bad field or for more fields than `count`.
+struct FieldByField {
+  std::vector<double> values;
+  std::vector<std::size_t> starts;
+  std::string problem;
+};
+FieldByField parse_field_by_field(std::string_view line, std::size_t count, NonFinite mode) {
+  FieldByField expected;
+  std::size_t position = 0;
+  while (const auto field = next_field(line, position)) {
+    const auto value = parse_number(*field, mode);
+    if (!value) {
+      expected.problem = "'" + std::string(*field) + "' is not a " +
+                         (mode == NonFinite::reject ? "finite " : "") + "number";
+      break;
+    }
+    if (expected.values.size() == count) {
+      expected.problem = "expected " + std::to_string(count) + " numbers, found more";
+      break;
+    }
+    expected.values.push_back(*value);
+    expected.starts.push_back(static_cast<std::size_t>(field->data() - line.data()));
+  }
+  return expected;
+}
+
 // parse_numbers reads plain decimals as it scans them; a line must give, bit for bit, what
 // its fields give one by one through next_field and parse_number, and the same message for
 // a bad field, whatever separates them and whatever follows a plain prefix ("1.2.3", "5e1").
@@ -180,24 +209,12 @@ TEST(LineNumbers, ALineParsesAsItsFieldsDoOneByOne) {
     for (const NonFinite mode : {NonFinite::reject, NonFinite::accept}) {
       std::array<double, 4> by_line{};
       const std::string problem = parse_numbers(line, std::span(by_line.data(), count), mode);
-      // The same, field by field.
-      std::array<double, 4> by_field{};
-      std::string expected_problem;
-      std::size_t position = 0;
-      std::size_t parsed = 0;
-      while (const auto field = next_field(line, position)) {
-        const auto value = parse_number(*field, mode);
-        if (!value) {
-          expected_problem = "'" + std::string(*field) + "' is not a " +
-                             (mode == NonFinite::reject ? "finite " : "") + "number";
-          break;
-        }
-        by_field[parsed++] = *value;
-      }
-      ASSERT_EQ(problem, expected_problem) << line;
+      const FieldByField expected = parse_field_by_field(line, count, mode);
+      ASSERT_EQ(problem, expected.problem) << line;
       if (!problem.empty()) continue;
+      ASSERT_EQ(expected.values.size(), count) << line;
       for (std::size_t k = 0; k < count; ++k) {
-        EXPECT_EQ(std::memcmp(&by_line[k], &by_field[k], sizeof(double)), 0) << line;
+        EXPECT_EQ(std::memcmp(&by_line[k], &expected.values[k], sizeof(double)), 0) << line;
       }
     }
   }
@@ -244,30 +261,15 @@ TEST(LineNumbers, ALineReadInBlocksParsesAsItsFieldsDoOneByOne) {
       std::array<double, 6> by_line{};
       const std::string problem =
           parse_numbers(in_text, std::span(by_line.data(), count), mode, text.data() + text.size());
-      std::array<double, 8> by_field{};
-      std::string expected_problem;
-      std::size_t position = 0;
-      std::size_t parsed = 0;
-      while (const auto field = next_field(line, position)) {
-        const auto value = parse_number(*field, mode);
-        if (!value) {
-          expected_problem = "'" + std::string(*field) + "' is not a " +
-                             (mode == NonFinite::reject ? "finite " : "") + "number";
-          break;
-        }
-        if (parsed == count) {
-          expected_problem = "expected " + std::to_string(count) + " numbers, found more";
-          break;
-        }
-        by_field[parsed++] = *value;
-        if (text.size() - static_cast<std::size_t>(field->data() - line.data()) >= 24) {
-          ++block_fields;
-        }
+      const FieldByField expected = parse_field_by_field(line, count, mode);
+      for (const std::size_t start : expected.starts) {
+        if (text.size() - start >= 24) ++block_fields;
       }
-      ASSERT_EQ(problem, expected_problem) << line;
+      ASSERT_EQ(problem, expected.problem) << line;
       if (!problem.empty()) continue;
+      ASSERT_EQ(expected.values.size(), count) << line;
       for (std::size_t k = 0; k < count; ++k) {
-        ASSERT_EQ(std::memcmp(&by_line[k], &by_field[k], sizeof(double)), 0) << line;
+        ASSERT_EQ(std::memcmp(&by_line[k], &expected.values[k], sizeof(double)), 0) << line;
       }
     }
   }

@@ -388,13 +388,27 @@ TEST(Planner, SupportMovesAreCheckedAtTheSupportNozzle) {
   }
 }
 
+// Bit for bit, NaN and the sign of zero included.
+bool same(double a, double b) {
+  return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
+}
+
+// Two moves that make the same G-code and timing: kind, end joints, extrusion and duration,
+// bit for bit.
+::testing::AssertionResult same_motion(const Move& a, const Move& b) {
+  bool joints = same(a.end.tilt_rad, b.end.tilt_rad) && same(a.end.c_rad, b.end.c_rad);
+  for (int k = 0; k < 3; ++k) joints = joints && same(a.end.linear_mm[k], b.end.linear_mm[k]);
+  if (a.kind != b.kind || !joints || !same(a.extrusion_mm, b.extrusion_mm) ||
+      !same(a.duration_s, b.duration_s)) {
+    return ::testing::AssertionFailure() << "moves differ in kind, joints, extrusion or duration";
+  }
+  return ::testing::AssertionSuccess();
+}
+
 // Without per-move tip errors the planner skips the samples of moves a bound proves within
 // the tolerance and under the job's worst so far: the same moves, bit for bit, and the same
 // statistics, on rings that subdivide (tilted far, both tools) and rings that do not.
 TEST(Planner, SkippingProvenSamplesChangesNoMoveNorStatistic) {
-  const auto same = [](double a, double b) {
-    return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
-  };
   for (const char* name : {"bc-table-reference", "ac-table-trt"}) {
     const profile::MachineProfile profile = testing::shipped_profile(name);
     Recorder with, without;
@@ -426,10 +440,7 @@ TEST(Planner, SkippingProvenSamplesChangesNoMoveNorStatistic) {
     for (std::size_t i = 0; i < with.moves.size(); ++i) {
       const Move& a = with.moves[i];
       const Move& b = without.moves[i];
-      ASSERT_EQ(a.kind, b.kind);
-      for (int k = 0; k < 3; ++k) ASSERT_TRUE(same(a.end.linear_mm[k], b.end.linear_mm[k]));
-      ASSERT_TRUE(same(a.end.tilt_rad, b.end.tilt_rad) && same(a.end.c_rad, b.end.c_rad));
-      ASSERT_TRUE(same(a.extrusion_mm, b.extrusion_mm) && same(a.duration_s, b.duration_s));
+      ASSERT_TRUE(same_motion(a, b)) << i;
       ASSERT_TRUE(same(a.deviation_rad, b.deviation_rad));
       if (std::isnan(b.tip_error_mm)) {
         ++skipped;
@@ -479,9 +490,6 @@ TEST(DeviationHistogram, ACosineIsBinnedAsItsAngle) {
   // Falling and rising angles: the maximum rises a little at a time, then never.
   for (int i = 0; i < 20000; ++i) cosines.push_back(std::cos(static_cast<double>(i) * 1e-5));
   for (int i = 20000; i > 0; --i) cosines.push_back(std::cos(static_cast<double>(i) * 1e-5));
-  const auto same = [](double a, double b) {
-    return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
-  };
   for (const bool shuffled : {false, true}) {
     if (shuffled) std::shuffle(cosines.begin(), cosines.end(), random);
     DeviationHistogram by_angle, by_cosine;
@@ -506,9 +514,6 @@ TEST(DeviationHistogram, ACosineIsBinnedAsItsAngle) {
 // Without per-move deviations the moves carry NaN for it and nothing else changes: every
 // move bit for bit and the deviation statistics (binned from the cosine) the same.
 TEST(Planner, MovesWithoutTheirDeviationChangeNoOtherMoveNorStatistic) {
-  const auto same = [](double a, double b) {
-    return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
-  };
   for (const char* name : {"bc-table-reference", "ac-table-trt"}) {
     const profile::MachineProfile profile = testing::shipped_profile(name);
     Recorder with, without;
@@ -526,10 +531,7 @@ TEST(Planner, MovesWithoutTheirDeviationChangeNoOtherMoveNorStatistic) {
     for (std::size_t i = 0; i < with.moves.size(); ++i) {
       const Move& a = with.moves[i];
       const Move& b = without.moves[i];
-      ASSERT_EQ(a.kind, b.kind);
-      for (int k = 0; k < 3; ++k) ASSERT_TRUE(same(a.end.linear_mm[k], b.end.linear_mm[k]));
-      ASSERT_TRUE(same(a.end.tilt_rad, b.end.tilt_rad) && same(a.end.c_rad, b.end.c_rad));
-      ASSERT_TRUE(same(a.extrusion_mm, b.extrusion_mm) && same(a.duration_s, b.duration_s));
+      ASSERT_TRUE(same_motion(a, b)) << i;
       ASSERT_TRUE(same(a.tip_error_mm, b.tip_error_mm));
       ASSERT_FALSE(std::isnan(a.deviation_rad));
       if (a.kind == MoveKind::print) {
