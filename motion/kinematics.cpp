@@ -6,6 +6,8 @@
 #include <cmath>
 #include <numbers>
 
+#include "motion/rounding.hpp"
+
 namespace trunnion::motion {
 namespace {
 
@@ -98,7 +100,7 @@ double tilt_for_held_c(const MachineGeometry& g, const Vector3d& n, SinCos c) {
 }  // namespace
 
 double unwrap_near(double angle_rad, double near_rad) {
-  return angle_rad + kTurn * std::round((near_rad - angle_rad) / kTurn);
+  return angle_rad + kTurn * round_half_away((near_rad - angle_rad) / kTurn);
 }
 
 bool within_singular_cone(const Vector3d& axis, double cone_rad) {

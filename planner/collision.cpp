@@ -4,6 +4,8 @@
 #include <bit>
 #include <cmath>
 
+#include "motion/rounding.hpp"
+
 namespace trunnion::planner {
 namespace {
 
@@ -35,13 +37,7 @@ constexpr std::array<std::array<std::uint64_t, 16>, 3> kCellsAlong = [] {
   return along;
 }();
 
-// floor(v) as an integer without the libm call (the x86-64 baseline has no rounding
-// instruction): the cast truncates toward zero, one less where that went up. Exact wherever
-// static_cast<std::int64_t>(std::floor(v)) is defined (|v| < 2^63; from 2^52 on v is whole).
-std::int64_t floor_to_int(double v) {
-  const auto t = static_cast<std::int64_t>(v);
-  return t - (static_cast<double>(t) > v ? 1 : 0);
-}
+using motion::floor_to_int;
 
 // The 4-bit set of coordinates first..last (each 0..3; empty when first > last).
 constexpr unsigned cells_in_range(std::int64_t first, std::int64_t last) {

@@ -10,6 +10,8 @@
 #include <cstring>
 #include <numbers>
 
+#include "motion/rounding.hpp"
+
 namespace trunnion::planner {
 namespace {
 
@@ -23,28 +25,9 @@ double rounded(double value, int decimals) {
   return std::round(value * scale) / scale;
 }
 
-// 2^52: from here up every double is a whole number.
-constexpr double kWholeFrom = 4503599627370496.0;
-
-// std::round and std::floor, bit for bit (sign of zero included), without the library call
-// for the values the writer meets (|x| < 2^52, where the truncating conversion is exact).
-// Inlined always: a call a word costs more than the rounding (GCC stops inlining it at
-// seven uses in move()).
-[[gnu::always_inline]] inline double round_half_away(double x) {
-  if (!(std::abs(x) < kWholeFrom)) return std::round(x);
-  double t = static_cast<double>(static_cast<long long>(x));
-  const double fraction = x - t;  // exact
-  // Without branches: which way a word rounds is a coin toss the predictor would lose.
-  t += static_cast<double>(fraction >= 0.5) - static_cast<double>(fraction <= -0.5);
-  return std::copysign(t, x);
-}
-
-[[gnu::always_inline]] inline double round_down(double x) {
-  if (!(std::abs(x) < kWholeFrom)) return std::floor(x);
-  double t = static_cast<double>(static_cast<long long>(x));
-  t -= static_cast<double>(t > x);
-  return std::copysign(t, x);
-}
+using motion::kWholeFrom;
+using motion::round_down;
+using motion::round_half_away;
 
 // A word as the writer writes it: the whole number of 10^-decimals that rounded() or the F
 // floor give (exact below 2^52). Its value, whole / 10^decimals, is divided out only where it

@@ -10,6 +10,7 @@
 #include <limits>
 #include <numbers>
 
+#include "motion/rounding.hpp"
 #include "planner/rotary_path.hpp"
 
 namespace trunnion::planner {
@@ -41,7 +42,7 @@ constexpr std::uint64_t kGridField = 0x1FFFFF;  // a column key's 21 bits of x a
 
 // The cell holding coordinate v on a grid of 1 / inverse_cell.
 std::int64_t grid_cell(double v, double inverse_cell) {
-  return static_cast<std::int64_t>(std::floor(v * inverse_cell));
+  return motion::floor_to_int(v * inverse_cell);
 }
 
 // A cell as a key field. Fields wrap at 2^21 cells, so far points may share a column with near
@@ -412,10 +413,10 @@ double Planner::bead_height(const Vector3d& point) {
   constexpr double kCellMargin = 1e-6;  // cells
   constexpr double kGapMargin = 1e-6;   // mm²
   const auto first_cell = [&](double v) {
-    return static_cast<std::int64_t>(std::floor((v - reach) * inverse_cell - kCellMargin));
+    return motion::floor_to_int((v - reach) * inverse_cell - kCellMargin);
   };
   const auto last_cell = [&](double v) {
-    return static_cast<std::int64_t>(std::floor((v + reach) * inverse_cell + kCellMargin));
+    return motion::floor_to_int((v + reach) * inverse_cell + kCellMargin);
   };
   const std::int64_t x_first = first_cell(point.x()), x_last = last_cell(point.x());
   const std::int64_t y_first = first_cell(point.y()), y_last = last_cell(point.y());

@@ -9,9 +9,12 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <limits>
 #include <numbers>
 #include <random>
 #include <vector>
+
+#include "motion/rounding.hpp"
 
 namespace trunnion::motion {
 namespace {
@@ -531,6 +534,55 @@ TEST(Kinematics, SingularConeTestUsesTheAngleFromZ) {
                      std::nextafter(std::cos(cone), -2.0), 1.0, -1.0}) {
       const Vector3d axis(0.0, 0.0, z);
       EXPECT_EQ(within_cone_of_cosine(axis, std::cos(cone)), within_singular_cone(axis, cone));
+    }
+  }
+}
+
+// The inline rounding is the library's, bit for bit: halves and their neighbours either side,
+// whole numbers, signed zeros, tiny and subnormal values, the 2^52 and 2^53 boundaries, huge
+// values, infinities and NaN, and random values at many scales.
+TEST(Rounding, MatchesTheLibraryBitForBit) {
+  const auto bits = [](double v) { return std::bit_cast<std::uint64_t>(v); };
+  std::vector<double> values = {0.0,
+                                -0.0,
+                                std::numeric_limits<double>::denorm_min(),
+                                -std::numeric_limits<double>::denorm_min(),
+                                std::numeric_limits<double>::min(),
+                                std::numeric_limits<double>::max(),
+                                -std::numeric_limits<double>::max(),
+                                std::numeric_limits<double>::infinity(),
+                                -std::numeric_limits<double>::infinity(),
+                                std::numeric_limits<double>::quiet_NaN(),
+                                kWholeFrom,
+                                -kWholeFrom,
+                                2.0 * kWholeFrom,
+                                -2.0 * kWholeFrom,
+                                0x1p62,
+                                -0x1p62};
+  for (double whole = -40.0; whole <= 40.0; whole += 1.0) {
+    for (const double v : {whole, whole + 0.5, whole - 0.5}) {
+      values.push_back(v);
+      values.push_back(std::nextafter(v, 1e300));
+      values.push_back(std::nextafter(v, -1e300));
+    }
+  }
+  for (const double edge : {kWholeFrom, 2.0 * kWholeFrom}) {
+    for (const double v : {edge, -edge, edge - 0.5, -edge + 0.5, edge - 1.5, -edge + 1.5}) {
+      values.push_back(v);
+      values.push_back(std::nextafter(v, 0.0));
+      values.push_back(std::nextafter(v, 1e300));
+      values.push_back(std::nextafter(v, -1e300));
+    }
+  }
+  std::mt19937_64 rng(52);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  std::uniform_int_distribution<int> exponent(-30, 64);
+  for (int i = 0; i < 400000; ++i) values.push_back(std::ldexp(unit(rng), exponent(rng)));
+  for (const double v : values) {
+    ASSERT_EQ(bits(round_half_away(v)), bits(std::round(v))) << v;
+    ASSERT_EQ(bits(round_down(v)), bits(std::floor(v))) << v;
+    if (std::abs(v) < 0x1p62) {
+      ASSERT_EQ(floor_to_int(v), static_cast<std::int64_t>(std::floor(v))) << v;
     }
   }
 }
