@@ -43,6 +43,23 @@ HeadModel cylinder() {
   return h;
 }
 
+// The default nozzle under another upper part: a cone of that height, radius and half angle,
+// or a cylinder of that radius and height.
+HeadModel cone(double height_mm, double radius_mm, double half_angle_deg) {
+  HeadModel h = cone();
+  h.height_mm = height_mm;
+  h.radius_mm = radius_mm;
+  h.half_angle_rad = half_angle_deg * kDeg;
+  return h;
+}
+
+HeadModel cylinder(double radius_mm, double height_mm) {
+  HeadModel h = cylinder();
+  h.radius_mm = radius_mm;
+  h.height_mm = height_mm;
+  return h;
+}
+
 // One point against one head: the volume holds only that point. The default cell (0.04 mm,
 // subcells of 5 µm, 8.7 µm across) is fine enough for the definition's own edges below.
 bool touches(const HeadModel& head, const Vector3d& point, const Vector3d& tip = Vector3d::Zero(),
@@ -200,13 +217,8 @@ TEST(Collision, CellBoundariesAndNegativeCoordinates) {
   std::uniform_real_distribution<double> component(-1.0, 1.0);
   std::vector<Vector3d> points(1500);
   for (Vector3d& p : points) p = {coordinate(rng), coordinate(rng), coordinate(rng)};
-  HeadModel small = cone();
-  small.height_mm = 6.0;
-  small.radius_mm = 1.0;
-  small.half_angle_rad = 20.0 * kDeg;
-  HeadModel thin = cylinder();
-  thin.radius_mm = 2.0;
-  thin.height_mm = 9.0;
+  const HeadModel small = cone(6.0, 1.0, 20.0);
+  const HeadModel thin = cylinder(2.0, 9.0);
   for (const HeadModel& head : {small, thin}) {
     for (double cell : {0.3, 1.0, 2.0, 7.0}) {
       PrintedVolume volume(cell);
@@ -339,17 +351,9 @@ TEST(Collision, TheQueryAgreesWithThePlainComputation) {
   std::mt19937_64 rng(2026);
   std::uniform_real_distribution<double> unit(-1.0, 1.0);
   std::uniform_real_distribution<double> fraction(0.0, 1.0);
-  HeadModel small_cone = cone();
-  small_cone.height_mm = 9.0;
-  small_cone.radius_mm = 1.5;
-  small_cone.half_angle_rad = 35.0 * kDeg;
-  HeadModel wide_cone = cone();  // the reference machine's shape at a smaller scale
-  wide_cone.height_mm = 14.0;
-  wide_cone.radius_mm = 2.0;
-  wide_cone.half_angle_rad = 45.0 * kDeg;
-  HeadModel thin = cylinder();
-  thin.radius_mm = 2.5;
-  thin.height_mm = 10.0;
+  const HeadModel small_cone = cone(9.0, 1.5, 35.0);
+  const HeadModel wide_cone = cone(14.0, 2.0, 45.0);  // the reference machine's shape, smaller
+  const HeadModel thin = cylinder(2.5, 10.0);
   const std::vector<Vector3d> axes_exact{Vector3d::UnitX(),  -Vector3d::UnitX(), Vector3d::UnitY(),
                                          -Vector3d::UnitY(), Vector3d::UnitZ(),  -Vector3d::UnitZ(),
                                          Vector3d(1, 1, 0),  Vector3d(0, -1, 1), Vector3d(-1, 0, 1),
@@ -471,10 +475,7 @@ TEST(Collision, TheBoxTestDecidesAsTheBoundAtItsEdge) {
   std::mt19937_64 rng(404);
   std::uniform_real_distribution<double> unit(-1.0, 1.0);
   std::uniform_real_distribution<double> fraction(0.0, 1.0);
-  HeadModel wide_cone = cone();
-  wide_cone.radius_mm = 2.0;
-  wide_cone.half_angle_rad = 45.0 * kDeg;
-  wide_cone.height_mm = 30.0;
+  const HeadModel wide_cone = cone(30.0, 2.0, 45.0);
   int inside = 0, outside = 0, in_box = 0;
   for (const HeadModel& head : {cone(), wide_cone, cylinder()}) {
     const double slope = head.shape == HeadShape::cylinder ? 0.0 : std::tan(head.half_angle_rad);
