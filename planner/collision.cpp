@@ -231,15 +231,16 @@ std::optional<PrintedVolume::SubcellBit> PrintedVolume::place(const Vector3d& po
 
 std::size_t PrintedVolume::held_bytes() const {
   return index_.capacity() * sizeof(std::uint32_t) +
-         column_bits_.capacity() * sizeof(std::uint64_t) + blocks_.capacity() * sizeof(Block) +
+         column_bits_.capacity() * sizeof(std::uint64_t) +
+         hal::huge_page_rounded(blocks_.capacity() * sizeof(Block)) +
          summaries_.capacity() * sizeof(BlockSummary);
 }
 
 std::size_t PrintedVolume::max_held_bytes(const Vector3d& extent_mm) const {
   // Points within the extent occupy at most ceil(extent / block) + 1 blocks a side (a box
   // need not start on a block boundary); the index covers them with kSlack (4) more a side;
-  // blocks_ may have up to twice its blocks' room reserved by its growth; the column bits
-  // take a word per 64 slots of a column, rounded up.
+  // blocks_ may have up to twice its blocks' room reserved by its growth, in whole huge pages
+  // from one up; the column bits take a word per 64 slots of a column, rounded up.
   std::size_t blocks = 1, slots = 1;
   for (int k = 0; k < 3; ++k) {
     const auto side = static_cast<std::size_t>(std::ceil(extent_mm[k] / (kBlock * cell_))) + 1;
@@ -250,7 +251,7 @@ std::size_t PrintedVolume::max_held_bytes(const Vector3d& extent_mm) const {
       static_cast<std::size_t>(std::ceil(extent_mm[2] / (kBlock * cell_))) + 1 + 8;
   const std::size_t column_words = slots / column_height * ((column_height + 63) / 64);
   return slots * sizeof(std::uint32_t) + column_words * sizeof(std::uint64_t) +
-         2 * blocks * (sizeof(Block) + sizeof(BlockSummary));
+         hal::huge_page_rounded(2 * blocks * sizeof(Block)) + 2 * blocks * sizeof(BlockSummary);
 }
 
 bool PrintedVolume::head_touches(const profile::HeadModel& head, const Vector3d& tip,

@@ -13,6 +13,7 @@ if(TRUNNION_TESTS)
     plan_replay_test.cpp
     plan_test.cpp
     collision_test.cpp
+    huge_pages_test.cpp
     trajectory_test.cpp
     links_streamer_test.cpp
     links_board_test.cpp
