@@ -11,6 +11,7 @@
 #include <numbers>
 
 #include "motion/rounding.hpp"
+#include "planner/decimal_digits.hpp"
 
 namespace trunnion::planner {
 namespace {
@@ -211,10 +212,11 @@ bool append_whole_decimals(std::string& out, double value, int decimals) {
 // number (1e300) goes through append_number and grows the buffer.
 constexpr std::size_t kMaxFastWord = 32;
 
-// `Decimals` is known where each word is written, so its digits are written inline.
-// `whole` is a word's whole number of 10^-Decimals (whole_round, whole_floor).
+// Words of 10^8 and more of 10^-Decimals (none in a real job), out of line: append_word,
+// inlined, keeps no registers for it.
 template <int Decimals>
-void append_word(std::string& text, std::size_t& length, char letter, double whole) {
+[[gnu::noinline]] void append_long_word(std::string& text, std::size_t& length, char letter,
+                                        double whole) {
   constexpr int decimals = Decimals;
   // |whole / 10^Decimals| < 1e9 exactly when |whole| < 1e9 * 10^Decimals (an exact double):
   // below it the quotient is at least 10^-Decimals, far more than its rounding, short of 1e9.
@@ -273,6 +275,52 @@ void append_word(std::string& text, std::size_t& length, char letter, double who
     std::memcpy(text.data() + length, long_word.data(), long_word.size());
     length += long_word.size();
   }
+}
+
+// `Decimals` is known where each word is written, so its digits are written inline.
+// `whole` is a word's whole number of 10^-Decimals (whole_round, whole_floor).
+template <int Decimals>
+[[gnu::always_inline]] inline void append_word(std::string& text, std::size_t& length, char letter,
+                                               double whole) {
+  static_assert(Decimals >= 1 && Decimals <= 7);
+  // Below 10^8 (every word of a real job), all the digits at once (eight_digits) and no
+  // branch on the value: the word's text is those digits less the whole part's leading zeros
+  // (keeping its last digit) and the fraction's trailing zeros, with the point between them
+  // unless the fraction is 0. Those counts are found on the digits' bytes: the first nonzero
+  // byte of the whole part, the last of the fraction. Written as two 8-byte stores, the whole
+  // part's digits first (what they write past it, the point and the fraction overwrite), into
+  // the line buffer, which has kMaxFastWord bytes a word.
+  if (!(std::abs(whole) < 1e8)) {
+    append_long_word<Decimals>(text, length, letter, whole);
+    return;
+  }
+  constexpr unsigned kWholeDigits = 8 - Decimals;
+  char* const word = text.data() + length;
+  const auto k = static_cast<std::int32_t>(whole);  // exact: whole is a whole number
+  const std::uint32_t magnitude =
+      k < 0 ? 0u - static_cast<std::uint32_t>(k) : static_cast<std::uint32_t>(k);
+  const std::uint64_t digits = eight_digits(magnitude);
+  const std::uint64_t text_digits = digits + 0x3030303030303030;
+  const auto leading_zeros = static_cast<unsigned>(std::countr_zero(
+                                 digits | (std::uint64_t{1} << (8 * (kWholeDigits - 1))))) /
+                             8;
+  const std::uint64_t fraction = digits >> (8 * kWholeDigits);
+  // bit_width(fraction), without the branch for 0 (2f + 1 is never 0; f < 2^56).
+  const auto fraction_bits = static_cast<unsigned>(63 - __builtin_clzll(2 * fraction + 1));
+  const unsigned fraction_digits = (fraction_bits + 7) / 8;
+  // k = 0 (-0 too) has no sign: "0", as the general path trims "-0".
+  const unsigned sign = k < 0 ? 1 : 0;
+  word[0] = ' ';
+  word[1] = letter;
+  word[2] = '-';
+  char* const whole_part = word + 2 + sign;
+  const std::uint64_t whole_text = text_digits >> (8 * leading_zeros);
+  std::memcpy(whole_part, &whole_text, sizeof whole_text);
+  char* const point = whole_part + (kWholeDigits - leading_zeros);
+  *point = '.';
+  const std::uint64_t fraction_text = text_digits >> (8 * kWholeDigits);
+  std::memcpy(point + 1, &fraction_text, sizeof fraction_text);
+  length += static_cast<std::size_t>(point - word) + fraction_digits + (fraction_digits != 0);
 }
 
 }  // namespace

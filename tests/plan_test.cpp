@@ -17,6 +17,7 @@
 #include <string>
 #include <vector>
 
+#include "planner/decimal_digits.hpp"
 #include "planner/gcode_writer.hpp"
 #include "shipped_profile.hpp"
 
@@ -653,15 +654,24 @@ TEST(GcodeWriter, MoveWordsReadAsFormatNumberGivesThem) {
   trunnion::planner::GcodeWriter writer(profile, out);
   std::mt19937_64 random(7);
   std::uniform_real_distribution<double> unit(0.0, 1.0);
-  // Magnitudes from 1e-5 to 1e8, either sign, some exactly whole or on few decimals.
+  // Magnitudes from 1e-5 to 1e8, either sign, some exactly whole or on few decimals, and
+  // some at the edges of the writer's 8-digit path (10^8 of 10^-3, -4, -5: 100000 mm, 10000
+  // deg, 1000 mm of filament) and of the digit counts, or rounding onto them.
+  const std::array<double, 12> edges = {99999.999, 100000.0,   99999.9995, 9999.9999,
+                                        10000.0,   9999.99995, 999.99999,  1000.0,
+                                        0.00001,   0.0001,     0.0005,     0.0};
   const auto value = [&] {
     const double magnitude = std::pow(10.0, 13.0 * unit(random) - 5.0);
     const double v = random() % 2 ? -magnitude : magnitude;
-    switch (random() % 4) {
+    switch (random() % 5) {
       case 0:
         return std::round(v);
       case 1:
         return std::round(v * 10.0) / 10.0;
+      case 2: {
+        const double edge = edges[random() % edges.size()];
+        return random() % 2 ? -edge : edge;
+      }
       default:
         return v;
     }
@@ -709,6 +719,30 @@ TEST(GcodeWriter, MoveWordsReadAsFormatNumberGivesThem) {
     ++index;
   }
   EXPECT_EQ(index, expected.size());
+}
+
+// The writer's digits: eight_digits against printf's, at every power of ten and one below,
+// and over random numbers below 10^8.
+TEST(GcodeWriter, EightDigitsAreTheDecimalDigits) {
+  std::vector<std::uint32_t> numbers = {0, 99999999, 12345678, 10000001};
+  for (std::uint32_t p = 1; p <= 10000000; p *= 10) {
+    for (const std::uint32_t n : {p, p - 1, p + 1, 9 * p, 10 * p - 1}) numbers.push_back(n);
+  }
+  std::mt19937 random(11);
+  std::uniform_int_distribution<std::uint32_t> below(0, 99999999);
+  for (int i = 0; i < 200000; ++i) numbers.push_back(below(random));
+  for (const std::uint32_t n : numbers) {
+    char expected[16];
+    std::snprintf(expected, sizeof expected, "%08u", n);
+    const std::uint64_t digits = trunnion::planner::eight_digits(n);
+    std::string text(8, ' ');
+    for (std::size_t i = 0; i < 8; ++i) {
+      const auto digit = static_cast<unsigned>((digits >> (8 * i)) & 0xFF);
+      ASSERT_LT(digit, 10u) << n;
+      text[i] = static_cast<char>('0' + digit);
+    }
+    ASSERT_EQ(text, expected) << n;
+  }
 }
 
 // The feed rule: F from the longest of the planned duration and each rounded joint step at
