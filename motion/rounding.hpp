@@ -17,10 +17,12 @@ inline constexpr double kWholeFrom = 4503599627370496.0;
 // coin toss a predictor would lose.
 [[gnu::always_inline]] inline double round_half_away(double x) {
   if (!(std::abs(x) < kWholeFrom)) return std::round(x);
-  double t = static_cast<double>(static_cast<long long>(x));
-  const double fraction = x - t;  // exact
-  t += static_cast<double>(fraction >= 0.5) - static_cast<double>(fraction <= -0.5);
-  return std::copysign(t, x);
+  const auto whole = static_cast<long long>(x);
+  const double fraction = x - static_cast<double>(whole);  // exact
+  // The step added as an integer (exact, as adding 1.0 to a double below 2^52 is): GCC 12
+  // compiles the same step on doubles to a branch on fraction >= 0.5, and this to flags.
+  const long long step = (fraction >= 0.5 ? 1 : 0) - (fraction <= -0.5 ? 1 : 0);
+  return std::copysign(static_cast<double>(whole + step), x);
 }
 
 // std::floor, bit for bit, the same way.
