@@ -450,29 +450,35 @@ void GcodeWriter::move(const Move& m) {
   std::array<double, 5> deltas{};
   double angular2 = 0.0;
   bool changed = false;
-  for (std::size_t k = 0; k < joint_words_; ++k) {
-    const int decimals = k < 3 ? kLinearDecimals : kAngleDecimals;
-    Last& last = last_[k];
+  // One joint's word, K known at compile time (a loop over k took a mispredicted branch or
+  // two a line on what depends on k < 3).
+  const auto joint_word = [&]<std::size_t K>() {
+    constexpr bool kLinear = K < 3;
+    constexpr int decimals = kLinear ? kLinearDecimals : kAngleDecimals;
+    Last& last = last_[K];
     if (last.written) {
       // A repeat is the same whole number: below 2^52 distinct whole numbers of 10^-d have
       // quotients more than an ulp apart, so their values are equal exactly when they are.
       // Larger ones (never a real move) compare their values, as written.
-      const bool same = std::abs(target[k]) < kWholeFrom && std::abs(last.whole) < kWholeFrom
-                            ? target[k] == last.whole
-                            : value_of(target[k], decimals) == last.value;
-      if (same) continue;
+      const bool same = std::abs(target[K]) < kWholeFrom && std::abs(last.whole) < kWholeFrom
+                            ? target[K] == last.whole
+                            : value_of(target[K], decimals) == last.value;
+      if (same) return;
     }
-    const double value = value_of(target[k], decimals);
+    const double value = value_of(target[K], decimals);
     const double delta = last.written ? value - last.value : 0.0;
-    deltas[k] = delta;
-    (k < 3 ? linear2 : angular2) += delta * delta;
-    if (k < 3) {
-      append_word<kLinearDecimals>(text, length, letters[k], target[k]);
-    } else {
-      append_word<kAngleDecimals>(text, length, letters[k], target[k]);
-    }
-    last = Last{true, target[k], value};
+    deltas[K] = delta;
+    (kLinear ? linear2 : angular2) += delta * delta;
+    append_word<decimals>(text, length, letters[K], target[K]);
+    last = Last{true, target[K], value};
     changed = true;
+  };
+  joint_word.operator()<0>();
+  joint_word.operator()<1>();
+  joint_word.operator()<2>();
+  if (joint_words_ == 5) {
+    joint_word.operator()<3>();
+    joint_word.operator()<4>();
   }
   // The value is 0 exactly when the whole number is (a whole number of 10^-5 is 0 or at
   // least 10^-5 in magnitude; NaN is neither).
