@@ -508,15 +508,23 @@ void GcodeWriter::move(const Move& m) {
   // Rounding the words may lengthen a joint's step a little: never ask the board for
   // more than a joint's limit because of it, and round F down, never up.
   double seconds = m.duration_s;
-  for (std::size_t k = 0; k < joint_words_; ++k) {
-    const double step = std::abs(deltas[k]) * (k < 3 ? 1.0 : kDegree);
+  // Joint by joint in order, as the words (K a constant, not a loop's k).
+  const auto feed_rule = [&]<std::size_t K>() {
+    const double step = K < 3 ? std::abs(deltas[K]) : std::abs(deltas[K]) * kDegree;
     // step / v raises `seconds` only if step > seconds * v: when step is below that product
     // with a margin far above its rounding error (both normal, positive), the quotient
     // (rounded, monotone) is at most `seconds` and max() keeps `seconds`: no division.
-    const double v = joint_velocity_[k];
+    const double v = joint_velocity_[K];
     const double product = seconds * v;
-    if (product >= 1e-300 && product < 1e300 && step < product * (1.0 - 1e-15)) continue;
+    if (product >= 1e-300 && product < 1e300 && step < product * (1.0 - 1e-15)) return;
     seconds = std::max(seconds, step / v);
+  };
+  feed_rule.operator()<0>();
+  feed_rule.operator()<1>();
+  feed_rule.operator()<2>();
+  if (joint_words_ == 5) {
+    feed_rule.operator()<3>();
+    feed_rule.operator()<4>();
   }
   const double minutes = seconds / 60.0;
   if (inverse_time_) {
