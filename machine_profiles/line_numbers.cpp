@@ -143,9 +143,19 @@ constexpr std::size_t kBlockReadable = 24;
   if (whole_digits + fraction_digits == 0 || whole_digits > 8 || fraction_digits > 8) {
     return nullptr;
   }
-  const std::uint64_t w =
-      digits_value(load_8(first + sign), whole_digits) * kWholePowersOfTen[fraction_digits] +
-      digits_value(load_8(first + at + 1), fraction_digits);
+  const std::uint64_t whole_chars = load_8(first + sign);
+  const std::uint64_t fraction_chars = load_8(first + at + 1);
+  std::uint64_t w = 0;
+  if (fraction_digits != 0 && whole_digits + fraction_digits <= 8) {
+    // All the digits fit one conversion (most fields: "15.1587", "-0.577596"): the
+    // fraction's moved up against the whole part's, over the point. The same integer.
+    const std::uint64_t whole_part = whole_chars & ((std::uint64_t{1} << (8 * whole_digits)) - 1);
+    w = digits_value(whole_part | (fraction_chars << (8 * whole_digits)),
+                     whole_digits + fraction_digits);
+  } else {
+    w = digits_value(whole_chars, whole_digits) * kWholePowersOfTen[fraction_digits] +
+        digits_value(fraction_chars, fraction_digits);
+  }
   // w < 10^16 converts as a signed integer (no branch for the unsigned range); the sign is
   // set as a bit (-magnitude, -0 for 0), not a branch: it is a coin toss.
   const double magnitude =
