@@ -450,11 +450,11 @@ void GcodeWriter::move(const Move& m) {
   std::array<double, 5> deltas{};
   double angular2 = 0.0;
   bool changed = false;
-  // One joint's word, K known at compile time (a loop over k took a mispredicted branch or
-  // two a line on what depends on k < 3).
-  const auto joint_word = [&]<std::size_t K>() {
-    constexpr bool kLinear = K < 3;
-    constexpr int decimals = kLinear ? kLinearDecimals : kAngleDecimals;
+  std::array<bool, 5> word_written{};  // which joints' words this line carries
+  // One joint's step, K known at compile time (a loop over k took a mispredicted branch or
+  // two a line on what depends on k < 3): whether it changes, its value and step.
+  const auto joint_step = [&]<std::size_t K>() {
+    constexpr int decimals = K < 3 ? kLinearDecimals : kAngleDecimals;
     Last& last = last_[K];
     if (last.written) {
       // A repeat is the same whole number: below 2^52 distinct whole numbers of 10^-d have
@@ -468,10 +468,68 @@ void GcodeWriter::move(const Move& m) {
     const double value = value_of(target[K], decimals);
     const double delta = last.written ? value - last.value : 0.0;
     deltas[K] = delta;
-    (kLinear ? linear2 : angular2) += delta * delta;
-    append_word<decimals>(text, length, letters[K], target[K]);
+    (K < 3 ? linear2 : angular2) += delta * delta;
     last = Last{true, target[K], value};
+    word_written[K] = true;
     changed = true;
+  };
+  joint_step.operator()<0>();
+  joint_step.operator()<1>();
+  joint_step.operator()<2>();
+  if (joint_words_ == 5) {
+    joint_step.operator()<3>();
+    joint_step.operator()<4>();
+  }
+  // The value is 0 exactly when the whole number is (a whole number of 10^-5 is 0 or at
+  // least 10^-5 in magnitude; NaN is neither).
+  const double e_whole = whole_round(m.extrusion_mm, kExtrusionDecimals);
+  const bool extrudes = e_whole != 0.0;
+  if (!changed && !extrudes) return;  // nothing for the board to do
+
+  // F is worked out from the steps before any word's digits are written: its square root and
+  // divisions, a chain of dependent steps, then run alongside the digits instead of after
+  // them. The board must take m.duration_s; in inverse time mode every G1 carries its F. A
+  // move from an unknown position (the first one, after homing) has no planned duration: it
+  // runs at the travel feed in units-per-minute mode (below, after the words).
+  const bool timed = m.duration_s > 0.0;
+  double feed_whole = 0.0;
+  if (timed) {
+    // Rounding the words may lengthen a joint's step a little: never ask the board for
+    // more than a joint's limit because of it, and round F down, never up.
+    double seconds = m.duration_s;
+    // Joint by joint in order, as the words (K a constant, not a loop's k).
+    const auto feed_rule = [&]<std::size_t K>() {
+      const double step = K < 3 ? std::abs(deltas[K]) : std::abs(deltas[K]) * kDegree;
+      // step / v raises `seconds` only if step > seconds * v: when step is below that product
+      // with a margin far above its rounding error (both normal, positive), the quotient
+      // (rounded, monotone) is at most `seconds` and max() keeps `seconds`: no division.
+      const double v = joint_velocity_[K];
+      const double product = seconds * v;
+      if (product >= 1e-300 && product < 1e300 && step < product * (1.0 - 1e-15)) return;
+      seconds = std::max(seconds, step / v);
+    };
+    feed_rule.operator()<0>();
+    feed_rule.operator()<1>();
+    feed_rule.operator()<2>();
+    if (joint_words_ == 5) {
+      feed_rule.operator()<3>();
+      feed_rule.operator()<4>();
+    }
+    const double minutes = seconds / 60.0;
+    if (inverse_time_) {
+      feed_whole = whole_floor(1.0 / minutes, 4);
+    } else {
+      const double length_moved = linear2 > 0.0 ? std::sqrt(linear2)
+                                  : angular2 > 0.0
+                                      ? std::sqrt(angular2)
+                                      : std::abs(value_of(e_whole, kExtrusionDecimals));
+      feed_whole = whole_floor(length_moved / minutes, 2);
+    }
+  }
+
+  const auto joint_word = [&]<std::size_t K>() {
+    constexpr int decimals = K < 3 ? kLinearDecimals : kAngleDecimals;
+    if (word_written[K]) append_word<decimals>(text, length, letters[K], target[K]);
   };
   joint_word.operator()<0>();
   joint_word.operator()<1>();
@@ -480,10 +538,6 @@ void GcodeWriter::move(const Move& m) {
     joint_word.operator()<3>();
     joint_word.operator()<4>();
   }
-  // The value is 0 exactly when the whole number is (a whole number of 10^-5 is 0 or at
-  // least 10^-5 in magnitude; NaN is neither).
-  const double e_whole = whole_round(m.extrusion_mm, kExtrusionDecimals);
-  const bool extrudes = e_whole != 0.0;
   if (extrudes) {
     if (grbl_) {
       e_total_ = rounded(e_total_ + value_of(e_whole, kExtrusionDecimals), kExtrusionDecimals);
@@ -492,12 +546,7 @@ void GcodeWriter::move(const Move& m) {
       append_word<kExtrusionDecimals>(text, length, 'E', e_whole);
     }
   }
-  if (!changed && !extrudes) return;  // nothing for the board to do
-
-  // The board must take m.duration_s; in inverse time mode every G1 carries its F. A move
-  // from an unknown position (the first one, after homing) has no planned duration: it
-  // runs at the travel feed in units-per-minute mode.
-  if (m.duration_s <= 0.0) {
+  if (!timed) {
     std::string start = text.substr(0, length) + " F";
     append_number(start, profile_.feeds.travel_mm_s * 60.0, 2);
     if (inverse_time_) line("G94");
@@ -505,35 +554,10 @@ void GcodeWriter::move(const Move& m) {
     if (inverse_time_) line("G93");
     return;
   }
-  // Rounding the words may lengthen a joint's step a little: never ask the board for
-  // more than a joint's limit because of it, and round F down, never up.
-  double seconds = m.duration_s;
-  // Joint by joint in order, as the words (K a constant, not a loop's k).
-  const auto feed_rule = [&]<std::size_t K>() {
-    const double step = K < 3 ? std::abs(deltas[K]) : std::abs(deltas[K]) * kDegree;
-    // step / v raises `seconds` only if step > seconds * v: when step is below that product
-    // with a margin far above its rounding error (both normal, positive), the quotient
-    // (rounded, monotone) is at most `seconds` and max() keeps `seconds`: no division.
-    const double v = joint_velocity_[K];
-    const double product = seconds * v;
-    if (product >= 1e-300 && product < 1e300 && step < product * (1.0 - 1e-15)) return;
-    seconds = std::max(seconds, step / v);
-  };
-  feed_rule.operator()<0>();
-  feed_rule.operator()<1>();
-  feed_rule.operator()<2>();
-  if (joint_words_ == 5) {
-    feed_rule.operator()<3>();
-    feed_rule.operator()<4>();
-  }
-  const double minutes = seconds / 60.0;
   if (inverse_time_) {
-    append_word<4>(text, length, 'F', whole_floor(1.0 / minutes, 4));
+    append_word<4>(text, length, 'F', feed_whole);
   } else {
-    const double length_moved = linear2 > 0.0    ? std::sqrt(linear2)
-                                : angular2 > 0.0 ? std::sqrt(angular2)
-                                                 : std::abs(value_of(e_whole, kExtrusionDecimals));
-    append_word<2>(text, length, 'F', whole_floor(length_moved / minutes, 2));
+    append_word<2>(text, length, 'F', feed_whole);
   }
   text[length++] = '\n';
   write_line(text.data(), length);
