@@ -11,6 +11,7 @@
 #include <numbers>
 
 #include "motion/rounding.hpp"
+#include "planner/decimal_digits.hpp"
 
 namespace trunnion::planner {
 namespace {
@@ -211,10 +212,11 @@ bool append_whole_decimals(std::string& out, double value, int decimals) {
 // number (1e300) goes through append_number and grows the buffer.
 constexpr std::size_t kMaxFastWord = 32;
 
-// `Decimals` is known where each word is written, so its digits are written inline.
-// `whole` is a word's whole number of 10^-Decimals (whole_round, whole_floor).
+// Words of 10^8 and more of 10^-Decimals (none in a real job), out of line: append_word,
+// inlined, keeps no registers for it.
 template <int Decimals>
-void append_word(std::string& text, std::size_t& length, char letter, double whole) {
+[[gnu::noinline]] void append_long_word(std::string& text, std::size_t& length, char letter,
+                                        double whole) {
   constexpr int decimals = Decimals;
   // |whole / 10^Decimals| < 1e9 exactly when |whole| < 1e9 * 10^Decimals (an exact double):
   // below it the quotient is at least 10^-Decimals, far more than its rounding, short of 1e9.
@@ -273,6 +275,52 @@ void append_word(std::string& text, std::size_t& length, char letter, double who
     std::memcpy(text.data() + length, long_word.data(), long_word.size());
     length += long_word.size();
   }
+}
+
+// `Decimals` is known where each word is written, so its digits are written inline.
+// `whole` is a word's whole number of 10^-Decimals (whole_round, whole_floor).
+template <int Decimals>
+[[gnu::always_inline]] inline void append_word(std::string& text, std::size_t& length, char letter,
+                                               double whole) {
+  static_assert(Decimals >= 1 && Decimals <= 7);
+  // Below 10^8 (every word of a real job), all the digits at once (eight_digits) and no
+  // branch on the value: the word's text is those digits less the whole part's leading zeros
+  // (keeping its last digit) and the fraction's trailing zeros, with the point between them
+  // unless the fraction is 0. Those counts are found on the digits' bytes: the first nonzero
+  // byte of the whole part, the last of the fraction. Written as two 8-byte stores, the whole
+  // part's digits first (what they write past it, the point and the fraction overwrite), into
+  // the line buffer, which has kMaxFastWord bytes a word.
+  if (!(std::abs(whole) < 1e8)) {
+    append_long_word<Decimals>(text, length, letter, whole);
+    return;
+  }
+  constexpr unsigned kWholeDigits = 8 - Decimals;
+  char* const word = text.data() + length;
+  const auto k = static_cast<std::int32_t>(whole);  // exact: whole is a whole number
+  const std::uint32_t magnitude =
+      k < 0 ? 0u - static_cast<std::uint32_t>(k) : static_cast<std::uint32_t>(k);
+  const std::uint64_t digits = eight_digits(magnitude);
+  const std::uint64_t text_digits = digits + 0x3030303030303030;
+  const auto leading_zeros = static_cast<unsigned>(std::countr_zero(
+                                 digits | (std::uint64_t{1} << (8 * (kWholeDigits - 1))))) /
+                             8;
+  const std::uint64_t fraction = digits >> (8 * kWholeDigits);
+  // bit_width(fraction), without the branch for 0 (2f + 1 is never 0; f < 2^56).
+  const auto fraction_bits = static_cast<unsigned>(63 - __builtin_clzll(2 * fraction + 1));
+  const unsigned fraction_digits = (fraction_bits + 7) / 8;
+  // k = 0 (-0 too) has no sign: "0", as the general path trims "-0".
+  const unsigned sign = k < 0 ? 1 : 0;
+  word[0] = ' ';
+  word[1] = letter;
+  word[2] = '-';
+  char* const whole_part = word + 2 + sign;
+  const std::uint64_t whole_text = text_digits >> (8 * leading_zeros);
+  std::memcpy(whole_part, &whole_text, sizeof whole_text);
+  char* const point = whole_part + (kWholeDigits - leading_zeros);
+  *point = '.';
+  const std::uint64_t fraction_text = text_digits >> (8 * kWholeDigits);
+  std::memcpy(point + 1, &fraction_text, sizeof fraction_text);
+  length += static_cast<std::size_t>(point - word) + fraction_digits + (fraction_digits != 0);
 }
 
 }  // namespace
@@ -402,34 +450,94 @@ void GcodeWriter::move(const Move& m) {
   std::array<double, 5> deltas{};
   double angular2 = 0.0;
   bool changed = false;
-  for (std::size_t k = 0; k < joint_words_; ++k) {
-    const int decimals = k < 3 ? kLinearDecimals : kAngleDecimals;
-    Last& last = last_[k];
+  std::array<bool, 5> word_written{};  // which joints' words this line carries
+  // One joint's step, K known at compile time (a loop over k took a mispredicted branch or
+  // two a line on what depends on k < 3): whether it changes, its value and step.
+  const auto joint_step = [&]<std::size_t K>() {
+    constexpr int decimals = K < 3 ? kLinearDecimals : kAngleDecimals;
+    Last& last = last_[K];
     if (last.written) {
       // A repeat is the same whole number: below 2^52 distinct whole numbers of 10^-d have
       // quotients more than an ulp apart, so their values are equal exactly when they are.
       // Larger ones (never a real move) compare their values, as written.
-      const bool same = std::abs(target[k]) < kWholeFrom && std::abs(last.whole) < kWholeFrom
-                            ? target[k] == last.whole
-                            : value_of(target[k], decimals) == last.value;
-      if (same) continue;
+      const bool same = std::abs(target[K]) < kWholeFrom && std::abs(last.whole) < kWholeFrom
+                            ? target[K] == last.whole
+                            : value_of(target[K], decimals) == last.value;
+      if (same) return;
     }
-    const double value = value_of(target[k], decimals);
+    const double value = value_of(target[K], decimals);
     const double delta = last.written ? value - last.value : 0.0;
-    deltas[k] = delta;
-    (k < 3 ? linear2 : angular2) += delta * delta;
-    if (k < 3) {
-      append_word<kLinearDecimals>(text, length, letters[k], target[k]);
-    } else {
-      append_word<kAngleDecimals>(text, length, letters[k], target[k]);
-    }
-    last = Last{true, target[k], value};
+    deltas[K] = delta;
+    (K < 3 ? linear2 : angular2) += delta * delta;
+    last = Last{true, target[K], value};
+    word_written[K] = true;
     changed = true;
+  };
+  joint_step.operator()<0>();
+  joint_step.operator()<1>();
+  joint_step.operator()<2>();
+  if (joint_words_ == 5) {
+    joint_step.operator()<3>();
+    joint_step.operator()<4>();
   }
   // The value is 0 exactly when the whole number is (a whole number of 10^-5 is 0 or at
   // least 10^-5 in magnitude; NaN is neither).
   const double e_whole = whole_round(m.extrusion_mm, kExtrusionDecimals);
   const bool extrudes = e_whole != 0.0;
+  if (!changed && !extrudes) return;  // nothing for the board to do
+
+  // F is worked out from the steps before any word's digits are written: its square root and
+  // divisions, a chain of dependent steps, then run alongside the digits instead of after
+  // them. The board must take m.duration_s; in inverse time mode every G1 carries its F. A
+  // move from an unknown position (the first one, after homing) has no planned duration: it
+  // runs at the travel feed in units-per-minute mode (below, after the words).
+  const bool timed = m.duration_s > 0.0;
+  double feed_whole = 0.0;
+  if (timed) {
+    // Rounding the words may lengthen a joint's step a little: never ask the board for
+    // more than a joint's limit because of it, and round F down, never up.
+    double seconds = m.duration_s;
+    // Joint by joint in order, as the words (K a constant, not a loop's k).
+    const auto feed_rule = [&]<std::size_t K>() {
+      const double step = K < 3 ? std::abs(deltas[K]) : std::abs(deltas[K]) * kDegree;
+      // step / v raises `seconds` only if step > seconds * v: when step is below that product
+      // with a margin far above its rounding error (both normal, positive), the quotient
+      // (rounded, monotone) is at most `seconds` and max() keeps `seconds`: no division.
+      const double v = joint_velocity_[K];
+      const double product = seconds * v;
+      if (product >= 1e-300 && product < 1e300 && step < product * (1.0 - 1e-15)) return;
+      seconds = std::max(seconds, step / v);
+    };
+    feed_rule.operator()<0>();
+    feed_rule.operator()<1>();
+    feed_rule.operator()<2>();
+    if (joint_words_ == 5) {
+      feed_rule.operator()<3>();
+      feed_rule.operator()<4>();
+    }
+    const double minutes = seconds / 60.0;
+    if (inverse_time_) {
+      feed_whole = whole_floor(1.0 / minutes, 4);
+    } else {
+      const double length_moved = linear2 > 0.0 ? std::sqrt(linear2)
+                                  : angular2 > 0.0
+                                      ? std::sqrt(angular2)
+                                      : std::abs(value_of(e_whole, kExtrusionDecimals));
+      feed_whole = whole_floor(length_moved / minutes, 2);
+    }
+  }
+
+  const auto joint_word = [&]<std::size_t K>() {
+    constexpr int decimals = K < 3 ? kLinearDecimals : kAngleDecimals;
+    if (word_written[K]) append_word<decimals>(text, length, letters[K], target[K]);
+  };
+  joint_word.operator()<0>();
+  joint_word.operator()<1>();
+  joint_word.operator()<2>();
+  if (joint_words_ == 5) {
+    joint_word.operator()<3>();
+    joint_word.operator()<4>();
+  }
   if (extrudes) {
     if (grbl_) {
       e_total_ = rounded(e_total_ + value_of(e_whole, kExtrusionDecimals), kExtrusionDecimals);
@@ -438,12 +546,7 @@ void GcodeWriter::move(const Move& m) {
       append_word<kExtrusionDecimals>(text, length, 'E', e_whole);
     }
   }
-  if (!changed && !extrudes) return;  // nothing for the board to do
-
-  // The board must take m.duration_s; in inverse time mode every G1 carries its F. A move
-  // from an unknown position (the first one, after homing) has no planned duration: it
-  // runs at the travel feed in units-per-minute mode.
-  if (m.duration_s <= 0.0) {
+  if (!timed) {
     std::string start = text.substr(0, length) + " F";
     append_number(start, profile_.feeds.travel_mm_s * 60.0, 2);
     if (inverse_time_) line("G94");
@@ -451,27 +554,10 @@ void GcodeWriter::move(const Move& m) {
     if (inverse_time_) line("G93");
     return;
   }
-  // Rounding the words may lengthen a joint's step a little: never ask the board for
-  // more than a joint's limit because of it, and round F down, never up.
-  double seconds = m.duration_s;
-  for (std::size_t k = 0; k < joint_words_; ++k) {
-    const double step = std::abs(deltas[k]) * (k < 3 ? 1.0 : kDegree);
-    // step / v raises `seconds` only if step > seconds * v: when step is below that product
-    // with a margin far above its rounding error (both normal, positive), the quotient
-    // (rounded, monotone) is at most `seconds` and max() keeps `seconds`: no division.
-    const double v = joint_velocity_[k];
-    const double product = seconds * v;
-    if (product >= 1e-300 && product < 1e300 && step < product * (1.0 - 1e-15)) continue;
-    seconds = std::max(seconds, step / v);
-  }
-  const double minutes = seconds / 60.0;
   if (inverse_time_) {
-    append_word<4>(text, length, 'F', whole_floor(1.0 / minutes, 4));
+    append_word<4>(text, length, 'F', feed_whole);
   } else {
-    const double length_moved = linear2 > 0.0    ? std::sqrt(linear2)
-                                : angular2 > 0.0 ? std::sqrt(angular2)
-                                                 : std::abs(value_of(e_whole, kExtrusionDecimals));
-    append_word<2>(text, length, 'F', whole_floor(length_moved / minutes, 2));
+    append_word<2>(text, length, 'F', feed_whole);
   }
   text[length++] = '\n';
   write_line(text.data(), length);
