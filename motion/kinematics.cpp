@@ -90,11 +90,24 @@ double tilt_sweep_azimuth(const MachineGeometry& g) {
   return w.y() > 0.0 ? 0.5 * pi : -0.5 * pi;
 }
 
-// With C's physical angle `c` held, the tilt (joint sense) that realises the unit axis `n`
-// most closely: the projection of `n` on the plane the tilt sweeps.
-double tilt_for_held_c(const MachineGeometry& g, const Vector3d& n, SinCos c) {
+// With C's physical angle `c` held, the unit axis `n` turned by C, in the plane the tilt sweeps:
+// its component along the sweep direction and along Z (its projection on that plane).
+struct InSweptPlane {
+  double along = 0.0;
+  double z = 1.0;
+};
+InSweptPlane in_swept_plane(const MachineGeometry& g, const Vector3d& n, SinCos c) {
   const Vector3d turned = rotation_about_z(c) * n;
-  return sign_of(g.tilt_sense) * std::atan2(turned.dot(tilt_sweep_direction(g)), turned.z());
+  return {turned.dot(tilt_sweep_direction(g)), turned.z()};
+}
+
+// The tilt (joint sense) that realises the axis most closely: the projection's angle.
+double tilt_of_projection(const MachineGeometry& g, InSweptPlane p) {
+  return sign_of(g.tilt_sense) * std::atan2(p.along, p.z);
+}
+
+double tilt_for_held_c(const MachineGeometry& g, const Vector3d& n, SinCos c) {
+  return tilt_of_projection(g, in_swept_plane(g, n, c));
 }
 
 }  // namespace
@@ -345,12 +358,28 @@ BranchCs inverse_c_within(const MachineGeometry& g, const Vector3d& axis,
 }
 
 RotaryAngles best_tilt_for_c(const MachineGeometry& g, const Vector3d& axis, double c_rad) {
+  return held_c_tilt(g, axis, c_rad).angles();
+}
+
+RotaryAngles HeldCTilt::with_tilt(double tilt) const {
+  return RotaryAngles{0.0, c_rad, 0.0, 1.0, sin_c, cos_c}.with_tilt(tilt);
+}
+
+HeldCTilt held_c_tilt(const MachineGeometry& g, const Vector3d& axis, double c_rad) {
   // std::sin is odd and std::cos even (bit for bit), so C's sines give its physical angle's.
   const double sin_c = std::sin(c_rad);
   const double cos_c = std::cos(c_rad);
-  if (g.type == KinematicsType::cartesian) return {0.0, c_rad, 0.0, 1.0, sin_c, cos_c};
-  const double tilt = tilt_for_held_c(g, axis.normalized(), {sign_of(g.c_sense) * sin_c, cos_c});
-  return {tilt, c_rad, std::sin(tilt), std::cos(tilt), sin_c, cos_c};
+  // A cartesian machine's tilt is 0 and its realised axis +Z: the dot is axis.z exactly.
+  if (g.type == KinematicsType::cartesian) return {0.0, c_rad, sin_c, cos_c, axis.z()};
+  // Why the estimate holds: the realised axis is the unit vector at the tilt's angle in the
+  // swept plane, which atan2 puts within an ulp or two of the projection's direction, so its
+  // dot with the turned axis is |axis| times the projection's length, less its length times the
+  // square of that angle's error (1e-31); C's rounded sines (the same both ways, within 5e-16
+  // of orthogonal), the normalisation, the tilt's sines and the sums add a few 1e-16 each:
+  // about 3e-15 in all against the 1e-13 claimed (kinematics_test measures it).
+  const InSweptPlane p = in_swept_plane(g, axis.normalized(), {sign_of(g.c_sense) * sin_c, cos_c});
+  const double reach2 = p.along * p.along + p.z * p.z;
+  return {tilt_of_projection(g, p), c_rad, sin_c, cos_c, std::sqrt(reach2 * axis.squaredNorm())};
 }
 
 InverseSolution inverse(const MachineGeometry& g, const ToolPose& pose,

@@ -166,6 +166,25 @@ BranchCs inverse_c_within(const MachineGeometry& geometry, const Eigen::Vector3d
 RotaryAngles best_tilt_for_c(const MachineGeometry& geometry, const Eigen::Vector3d& axis,
                              double c_rad);
 
+// best_tilt_for_c without the tilt's sines (the rotary path needs them only where a tilt gate
+// decides its string), and an estimate of how closely that tilt realises the axis.
+struct HeldCTilt {
+  double tilt_rad = 0.0;  // best_tilt_for_c's, bit for bit
+  double c_rad = 0.0;
+  double sin_c = 0.0;  // C's sines, std::sin's and std::cos's
+  double cos_c = 1.0;
+  // realised_axis(g, angles()).dot(axis) is within kDotEstimateError of this for an axis whose
+  // squared norm is within 1e-12 of 1: it is |axis| times the length of the (normalised) axis'
+  // projection on the plane the tilt sweeps at this C, the cosine of the least deviation.
+  double dot_estimate = 1.0;
+  static constexpr double kDotEstimateError = 1e-13;
+  // The joints with the tilt's sines: best_tilt_for_c's bits.
+  RotaryAngles angles() const { return with_tilt(tilt_rad); }
+  // C with its sines and another tilt with std::sin's and std::cos's.
+  RotaryAngles with_tilt(double tilt) const;
+};
+HeldCTilt held_c_tilt(const MachineGeometry& geometry, const Eigen::Vector3d& axis, double c_rad);
+
 InverseSolution inverse(const MachineGeometry& geometry, const ToolPose& pose,
                         const InverseOptions& options = {});
 

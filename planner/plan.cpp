@@ -555,7 +555,7 @@ bool Planner::clear_head(const Layer& layer, const Waypoint& w, double bead, Rot
   const auto touches = [&](const Vector3d& realised_axis) {
     return printed_.head_touches(head_, w.position_mm, realised_axis, 1.5 * bead);
   };
-  if (!touches(motion::realised_axis(g, choice.rotary))) return true;
+  if (!touches(choice.realised_axis)) return true;
   ++stats_.head_collisions;
   if (stats_.first_head_collisions.size() < kReportedHeadCollisions) {
     stats_.first_head_collisions.push_back({layer.index, w.source_line});
@@ -590,6 +590,7 @@ bool Planner::clear_head(const Layer& layer, const Waypoint& w, double bead, Rot
       if (cost < best_cost) {
         best_cost = cost;
         best.rotary = candidate;
+        best.realised_axis = realised;
         best.deviation_rad = std::acos(std::clamp(realised.dot(n), -1.0, 1.0));
       }
     }

@@ -20,9 +20,10 @@ namespace trunnion::planner {
 
 struct RotaryChoice {
   motion::RotaryAngles rotary;  // the joints with their sines, for the planner's kinematics
-  double deviation_rad = 0.0;   // realised axis vs requested (NaN unless deviation_angles)
-  double cos_deviation = 1.0;   // its cosine: the realised and requested axes' dot, clamped
-  bool singular = false;        // requested axis within the singular cone
+  Eigen::Vector3d realised_axis = Eigen::Vector3d::UnitZ();  // motion::realised_axis of rotary
+  double deviation_rad = 0.0;  // realised axis vs requested (NaN unless deviation_angles)
+  double cos_deviation = 1.0;  // its cosine: the realised and requested axes' dot, clamped
+  bool singular = false;       // requested axis within the singular cone
 };
 
 struct RotaryPathOptions {
@@ -34,6 +35,9 @@ struct RotaryPathOptions {
   // Whether each choice carries deviation_rad. Without, the cosine alone (a histogram bins it
   // from the cosine, DeviationHistogram::add_cosine) and one acos a waypoint fewer.
   bool deviation_angles = true;
+  // Every tilt gate computed exactly before the tilt's string runs: the plain computation,
+  // which the bounded gates must reproduce bit for bit (tests compare the two).
+  bool exact_tilt_gates = false;
 };
 
 struct RotaryPath {

@@ -319,6 +319,37 @@ TEST(Kinematics, BestTiltForCIsTheHeldInverseBitForBit) {
   }
 }
 
+// The held-C tilt without its sines is best_tilt_for_c's, and its estimate of the realised
+// axis' dot with the axis lies within the claimed error (measured: about 1e-15), for unit axes
+// all round, axes a few 1e-13 off unit, axes on the tilt axis and along Z, C over turns and ±0.
+TEST(Kinematics, HeldCTiltEstimatesTheRealisedDotWithinItsBound) {
+  std::mt19937_64 rng(21);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  std::uniform_real_distribution<double> c_angle(-15.0, 15.0);
+  std::uniform_real_distribution<double> off_unit(-4e-13, 4e-13);
+  double worst = 0.0;
+  for (const auto& [name, g] : geometries()) {
+    const Vector3d tilt_axis =
+        g.tilt_axis == TiltAxis::a_about_x ? Vector3d::UnitX() : Vector3d::UnitY();
+    for (int i = 0; i < 40000; ++i) {
+      Vector3d axis = Vector3d(unit(rng), unit(rng), unit(rng)).normalized();
+      if (i % 13 == 0) axis = i % 26 == 0 ? Vector3d::UnitZ() : tilt_axis;
+      if (i % 5 == 0) axis *= 1.0 + off_unit(rng);
+      const double c = i % 11 == 0 ? (i % 22 == 0 ? 0.0 : -0.0) : c_angle(rng);
+      const HeldCTilt held = held_c_tilt(g, axis, c);
+      const RotaryAngles expected = best_tilt_for_c(g, axis, c);
+      const RotaryAngles got = held.angles();
+      ASSERT_EQ(std::memcmp(&got, &expected, sizeof got), 0) << name << " at C " << c;
+      const double dot = realised_axis(g, expected).dot(axis);
+      const double error = std::abs(held.dot_estimate - dot);
+      ASSERT_LE(error, HeldCTilt::kDotEstimateError) << name << " at C " << c;
+      worst = std::max(worst, error);
+    }
+  }
+  // Far inside the claim, which the rotary path's gates rely on.
+  EXPECT_LT(worst, 0.1 * HeldCTilt::kDotEstimateError);
+}
+
 // C outside the cone turns the axis' azimuth onto the tilt's sweep direction w; the inverse
 // takes atan2 of w's components as constants, which must be std::atan2's bits (signed zeros
 // decide between π and -π, 0 and -0).

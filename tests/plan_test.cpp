@@ -810,3 +810,110 @@ TEST(GcodeWriter, FeedWordsFollowThePlainFeedRule) {
     EXPECT_EQ(index, expected.size()) << name;
   }
 }
+
+namespace trunnion::planner {
+namespace {
+
+// The rotary path's tilt gates, bounded first and computed exactly only where the string
+// touches them or cannot pass them by their bounds, give the plain computation's choices bit
+// for bit: over random sections (smooth and jumping normals, vertical stretches, repeated
+// waypoints, normals a hair off unit and far off it), deviation bounds from 0 to past the
+// series' reach, tilt limits that clip the gates or empty them, continuous or bounded joints.
+TEST(RotaryPath, BoundedTiltGatesGiveThePlainChoicesBitForBit) {
+  using Eigen::Vector3d;
+  constexpr double kDegree = std::numbers::pi / 180.0;
+  std::mt19937_64 rng(31);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  std::uniform_real_distribution<double> fraction(0.0, 1.0);
+  const auto same_bits = [](double a, double b) {
+    return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
+  };
+  std::size_t compared = 0;
+  for (const char* name : {"bc-table-reference", "ac-table-trt", "head-table"}) {
+    const profile::MachineProfile profile = testing::shipped_profile(name);
+    const motion::MachineGeometry& g = profile.geometry;
+    for (int trial = 0; trial < 1500; ++trial) {
+      RotaryPathOptions options;
+      const double bounds_deg[] = {0.0, 0.5, 2.0, 6.0, 6.0, 6.0, 15.0, 40.0, 60.0};
+      options.max_deviation_rad = bounds_deg[trial % 9] * kDegree;
+      options.singular_cone_rad = trial % 4 == 0 ? 0.0 : 2.0 * kDegree;
+      options.feed_mm_s = trial % 3 == 0 ? 5.0 : 40.0;
+      options.deviation_angles = trial % 2 == 0;
+      options.tilt = profile.limits[motion::Joint::tilt];
+      options.c = profile.limits[motion::Joint::c];
+      switch (trial % 5) {
+        case 1:  // narrow: clips most gates, empties some
+          options.tilt.continuous = false;
+          options.tilt.min = -12.0 * kDegree;
+          options.tilt.max = 12.0 * kDegree;
+          break;
+        case 2:  // one-sided, its edge at the vertical
+          options.tilt.continuous = false;
+          options.tilt.min = 0.0;
+          options.tilt.max = 95.0 * kDegree;
+          break;
+        case 3:
+          options.tilt.continuous = true;
+          options.c.continuous = true;
+          break;
+        default:
+          break;
+      }
+      // A walk over the sphere: tilts up to ~70 degrees, steps from none to jumps.
+      const std::size_t n = 1 + static_cast<std::size_t>(fraction(rng) * 240.0);
+      std::vector<Waypoint> section(n);
+      Vector3d position(unit(rng) * 30.0, unit(rng) * 30.0, 5.0);
+      Vector3d normal = Vector3d(0.5 * unit(rng), 0.5 * unit(rng), 1.0).normalized();
+      const double wander = trial % 7 == 0 ? 0.6 : 0.05 * fraction(rng);
+      for (std::size_t i = 0; i < n; ++i) {
+        const double r = fraction(rng);
+        if (r > 0.1) position += Vector3d(unit(rng), unit(rng), 0.0) * 0.8;  // else repeated
+        if (r < 0.03) {
+          normal = Vector3d::UnitZ();
+        } else {
+          normal = (normal + wander * Vector3d(unit(rng), unit(rng), unit(rng))).normalized();
+          if (normal.z() < 0.3) normal = (normal + Vector3d(0.0, 0.0, 0.5)).normalized();
+        }
+        section[i].position_mm = position;
+        section[i].normal = normal;
+        if (r > 0.98) section[i].normal *= 1.0 + 1e-13 * unit(rng);  // a hair off unit
+        if (r > 0.995) section[i].normal *= 1.0 + 1e-6;              // far off: exact gates
+      }
+      const double c_start = unit(rng) * 4.0;
+      options.exact_tilt_gates = true;
+      const RotaryPath plain = choose_rotaries(g, section, c_start, options);
+      options.exact_tilt_gates = false;
+      const RotaryPath bounded = choose_rotaries(g, section, c_start, options);
+      ASSERT_EQ(bounded.break_at, plain.break_at) << name << " trial " << trial;
+      ASSERT_EQ(bounded.choices.size(), plain.choices.size()) << name << " trial " << trial;
+      for (std::size_t i = 0; i < plain.choices.size(); ++i) {
+        const RotaryChoice& a = bounded.choices[i];
+        const RotaryChoice& b = plain.choices[i];
+        const std::array<std::pair<double, double>, 11> fields = {{
+            {a.rotary.tilt_rad, b.rotary.tilt_rad},
+            {a.rotary.c_rad, b.rotary.c_rad},
+            {a.rotary.sin_tilt, b.rotary.sin_tilt},
+            {a.rotary.cos_tilt, b.rotary.cos_tilt},
+            {a.rotary.sin_c, b.rotary.sin_c},
+            {a.rotary.cos_c, b.rotary.cos_c},
+            {a.realised_axis.x(), b.realised_axis.x()},
+            {a.realised_axis.y(), b.realised_axis.y()},
+            {a.realised_axis.z(), b.realised_axis.z()},
+            {a.cos_deviation, b.cos_deviation},
+            {a.deviation_rad, b.deviation_rad},
+        }};
+        for (std::size_t f = 0; f < fields.size(); ++f) {
+          ASSERT_TRUE(same_bits(fields[f].first, fields[f].second))
+              << name << " trial " << trial << " waypoint " << i << " field " << f << ": "
+              << fields[f].first << " against " << fields[f].second;
+        }
+        ASSERT_EQ(a.singular, b.singular);
+        ++compared;
+      }
+    }
+  }
+  EXPECT_GT(compared, 100000u);
+}
+
+}  // namespace
+}  // namespace trunnion::planner
