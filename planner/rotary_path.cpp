@@ -93,7 +93,9 @@ std::vector<double> taut_string(const std::vector<double>& x, Gates& gates, doub
       return Slope{s, s};
     } else {
       const GateEnclosure& e = gates.enclosure(gate);
-      return Slope{(e.lo_min - apex_y) / dx, (e.lo_max - apex_y) / dx};
+      const double s = (e.lo_min - apex_y) / dx;
+      if (e.lo_max == e.lo_min) return Slope{s, s};  // exact, or bounded to a point
+      return Slope{s, (e.lo_max - apex_y) / dx};
     }
   };
   const auto to_upper = [&](std::size_t gate) {
@@ -103,7 +105,9 @@ std::vector<double> taut_string(const std::vector<double>& x, Gates& gates, doub
       return Slope{s, s};
     } else {
       const GateEnclosure& e = gates.enclosure(gate);
-      return Slope{(e.hi_min - apex_y) / dx, (e.hi_max - apex_y) / dx};
+      const double s = (e.hi_min - apex_y) / dx;
+      if (e.hi_max == e.hi_min) return Slope{s, s};  // exact, or bounded to a point
+      return Slope{s, (e.hi_max - apex_y) / dx};
     }
   };
   // The slope to gate `gate`'s lower or upper end, made exact (`gate` is n for the funnel's
@@ -223,8 +227,9 @@ class TiltGates {
   const GateEnclosure& enclosure(std::size_t i) const { return enclosures_[i]; }
   Interval exact(std::size_t i) const { return {enclosures_[i].lo_min, enclosures_[i].hi_min}; }
 
-  // The plain computation.
-  void make_exact(std::size_t i) {
+  // The plain computation (out of line: the string's loop, which calls it seldom, keeps its
+  // registers).
+  [[gnu::noinline]] void make_exact(std::size_t i) {
     if (exact_[i]) return;
     const motion::HeldCTilt& best = best_[i];
     const Eigen::Vector3d realised = motion::realised_axis(geometry_, best.angles());
