@@ -17,6 +17,20 @@ namespace trunnion::planner {
 namespace {
 
 constexpr double kDegree = std::numbers::pi / 180.0;
+
+// Calls step<K>() for each joint word K in order, X Y Z and, with five words, the tilt and C:
+// K a constant in each call, so the per-joint choices (decimals, linear or angular) cost no
+// branch.
+template <class Step>
+[[gnu::always_inline]] inline void for_each_joint(std::size_t joint_words, const Step& step) {
+  step.template operator()<0>();
+  step.template operator()<1>();
+  step.template operator()<2>();
+  if (joint_words == 5) {
+    step.template operator()<3>();
+    step.template operator()<4>();
+  }
+}
 constexpr int kLinearDecimals = 3;  // 1 µm
 constexpr int kAngleDecimals = 4;   // 0.0001°: 0.17 µm at 100 mm from the axis
 constexpr int kExtrusionDecimals = 5;
@@ -473,13 +487,7 @@ void GcodeWriter::move(const Move& m) {
     word_written[K] = true;
     changed = true;
   };
-  joint_step.operator()<0>();
-  joint_step.operator()<1>();
-  joint_step.operator()<2>();
-  if (joint_words_ == 5) {
-    joint_step.operator()<3>();
-    joint_step.operator()<4>();
-  }
+  for_each_joint(joint_words_, joint_step);
   // The value is 0 exactly when the whole number is (a whole number of 10^-5 is 0 or at
   // least 10^-5 in magnitude; NaN is neither).
   const double e_whole = whole_round(m.extrusion_mm, kExtrusionDecimals);
@@ -508,13 +516,7 @@ void GcodeWriter::move(const Move& m) {
       if (product >= 1e-300 && product < 1e300 && step < product * (1.0 - 1e-15)) return;
       seconds = std::max(seconds, step / v);
     };
-    feed_rule.operator()<0>();
-    feed_rule.operator()<1>();
-    feed_rule.operator()<2>();
-    if (joint_words_ == 5) {
-      feed_rule.operator()<3>();
-      feed_rule.operator()<4>();
-    }
+    for_each_joint(joint_words_, feed_rule);
     const double minutes = seconds / 60.0;
     if (inverse_time_) {
       feed_whole = whole_floor(1.0 / minutes, 4);
@@ -531,13 +533,7 @@ void GcodeWriter::move(const Move& m) {
     constexpr int decimals = K < 3 ? kLinearDecimals : kAngleDecimals;
     if (word_written[K]) append_word<decimals>(text, length, letters[K], target[K]);
   };
-  joint_word.operator()<0>();
-  joint_word.operator()<1>();
-  joint_word.operator()<2>();
-  if (joint_words_ == 5) {
-    joint_word.operator()<3>();
-    joint_word.operator()<4>();
-  }
+  for_each_joint(joint_words_, joint_word);
   if (extrudes) {
     if (grbl_) {
       e_total_ = rounded(e_total_ + value_of(e_whole, kExtrusionDecimals), kExtrusionDecimals);

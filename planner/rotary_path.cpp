@@ -86,30 +86,23 @@ std::vector<double> taut_string(const std::vector<double>& x, Gates& gates, doub
   struct Slope {
     double min, max;
   };
-  const auto to_lower = [&](std::size_t gate) {
+  // The slope to a gate's lower (Lower) or upper end.
+  const auto to_end = [&]<bool Lower>(std::size_t gate) {
     const double dx = x[gate] - x[apex];
     if constexpr (Gates::kExact) {
-      const double s = (gates.exact(gate).lo - apex_y) / dx;
+      const Interval& g = gates.exact(gate);
+      const double s = ((Lower ? g.lo : g.hi) - apex_y) / dx;
       return Slope{s, s};
     } else {
       const GateEnclosure& e = gates.enclosure(gate);
-      const double s = (e.lo_min - apex_y) / dx;
-      if (e.lo_max == e.lo_min) return Slope{s, s};  // exact, or bounded to a point
-      return Slope{s, (e.lo_max - apex_y) / dx};
+      const double end_min = Lower ? e.lo_min : e.hi_min, end_max = Lower ? e.lo_max : e.hi_max;
+      const double s = (end_min - apex_y) / dx;
+      if (end_max == end_min) return Slope{s, s};  // exact, or bounded to a point
+      return Slope{s, (end_max - apex_y) / dx};
     }
   };
-  const auto to_upper = [&](std::size_t gate) {
-    const double dx = x[gate] - x[apex];
-    if constexpr (Gates::kExact) {
-      const double s = (gates.exact(gate).hi - apex_y) / dx;
-      return Slope{s, s};
-    } else {
-      const GateEnclosure& e = gates.enclosure(gate);
-      const double s = (e.hi_min - apex_y) / dx;
-      if (e.hi_max == e.hi_min) return Slope{s, s};  // exact, or bounded to a point
-      return Slope{s, (e.hi_max - apex_y) / dx};
-    }
-  };
+  const auto to_lower = [&](std::size_t gate) { return to_end.template operator()<true>(gate); };
+  const auto to_upper = [&](std::size_t gate) { return to_end.template operator()<false>(gate); };
   // The slope to gate `gate`'s lower or upper end, made exact (`gate` is n for the funnel's
   // opening, ±infinity, and for 0, which are exact).
   const auto sharpen = [&](Slope& s, std::size_t gate, bool lower) {
