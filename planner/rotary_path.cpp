@@ -34,6 +34,11 @@ Interval c_range(const motion::JointLimits& c) {
   return c.continuous ? Interval{} : Interval{c.min, c.max};
 }
 
+// A value known to lie within [min, max] (a point when they are equal).
+struct Bounds {
+  double min, max;
+};
+
 // A gate known to lie within bounds: its lower end within [lo_min, lo_max], its upper within
 // [hi_min, hi_max] (each a point once the gate is exact).
 struct GateEnclosure {
@@ -82,10 +87,8 @@ std::vector<double> taut_string(const std::vector<double>& x, Gates& gates, doub
   const auto run_to = [&](std::size_t last, double slope) {
     for (std::size_t k = apex + 1; k <= last; ++k) y[k] = apex_y + slope * (x[k] - x[apex]);
   };
-  // A slope from the apex to a gate's end, within [min, max] (a point for exact gates).
-  struct Slope {
-    double min, max;
-  };
+  // A slope from the apex to a gate's end, within bounds (a point for exact gates).
+  using Slope = Bounds;
   // The slope to a gate's lower (Lower) or upper end.
   const auto to_end = [&]<bool Lower>(std::size_t gate) {
     const double dx = x[gate] - x[apex];
@@ -174,10 +177,7 @@ std::vector<double> taut_string(const std::vector<double>& x, Gates& gates, doub
 // c_k = C(2k, k) / (8^k (2k + 1)), each positive and under half the one before, so the sum to
 // u^5 is below the series and 2·c_6·u^6 bounds the rest; the evaluation's rounding is under
 // 2e-15 relative (a value at most 1.05), and kRounding covers it and acos' own ulp.
-struct Enclosed {
-  double min, max;
-};
-Enclosed acos_near_one(double x) {
+Bounds acos_near_one(double x) {
   constexpr double kRounding = 1e-14;
   const double u = 1.0 - x;
   const double root = std::sqrt(2.0 * u);
@@ -274,8 +274,8 @@ class TiltGates {
     constexpr double kInsideBound = 1e-9;
     if (!(cos_min > cos_inner_bound_ + kInsideBound)) return false;
     constexpr double kQuotientError = 2e-15;
-    const Enclosed at_least = acos_near_one((cos_inner_bound_ / cos_min) * (1.0 + kQuotientError));
-    const Enclosed at_most = acos_near_one((cos_inner_bound_ / cos_max) * (1.0 - kQuotientError));
+    const Bounds at_least = acos_near_one((cos_inner_bound_ / cos_min) * (1.0 + kQuotientError));
+    const Bounds at_most = acos_near_one((cos_inner_bound_ / cos_max) * (1.0 - kQuotientError));
     const double slack_min = std::max(at_least.min, 0.0), slack_max = at_most.max;
     GateEnclosure e{tilt - slack_max, tilt - slack_min, tilt + slack_min, tilt + slack_max};
     if (!limits_.continuous) {
