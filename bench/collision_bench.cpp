@@ -92,6 +92,25 @@ void BM_HeadTouches(benchmark::State& state) {
       static_cast<double>(touching) / static_cast<double>(std::max<std::size_t>(i, 1));
 }
 
+// The same queries in the layer's order through a HeadSweep, as the planner asks them.
+void BM_HeadSweep(benchmark::State& state) {
+  const Model1& m = model_1();
+  const planner::HeadSolid head(head_of(static_cast<int>(state.range(0))));
+  planner::PrintedVolume volume(static_cast<double>(state.range(1)) / 10.0);
+  for (const Vector3d& p : m.printed) volume.add(p);
+  planner::HeadSweep sweep(head);
+  std::size_t i = 0, touching = 0;
+  for (auto _ : state) {
+    const Query& q = m.queries[i++ % m.queries.size()];
+    const bool touches = sweep.touches(volume, q.tip, q.axis, q.ignore_below_mm);
+    touching += touches ? 1 : 0;
+    benchmark::DoNotOptimize(touches);
+  }
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations()));
+  state.counters["touching"] =
+      static_cast<double>(touching) / static_cast<double>(std::max<std::size_t>(i, 1));
+}
+
 // Adding model_1's 31,704 printed points to an empty volume (2 mm cells).
 void BM_Add(benchmark::State& state) {
   const Model1& m = model_1();
@@ -111,6 +130,7 @@ BENCHMARK(BM_HeadTouches)
     ->Args({0, 40})
     ->Args({1, 10})
     ->Args({1, 40});
+BENCHMARK(BM_HeadSweep)->Args({0, 20})->Args({1, 20})->Args({2, 20});
 BENCHMARK(BM_Add);
 
 }  // namespace

@@ -1,6 +1,7 @@
 #include "planner/collision.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <bit>
 #include <cmath>
 
@@ -39,6 +40,12 @@ constexpr std::array<std::array<std::uint64_t, 16>, 3> kCellsAlong = [] {
 
 using motion::floor_to_int;
 
+// A stamp for a volume's contents: never the same twice in a process.
+std::uint64_t next_stamp() {
+  static std::atomic<std::uint64_t> last{0};
+  return ++last;
+}
+
 // The 4-bit set of coordinates first..last (each 0..3; empty when first > last).
 constexpr unsigned cells_in_range(std::int64_t first, std::int64_t last) {
   return first > last
@@ -56,7 +63,8 @@ double head_radius_at(const profile::HeadModel& head, double h_mm) {
 HeadSolid::HeadSolid(const profile::HeadModel& head)
     : model(head), slope(radius_slope(head)), cone_scale(1.0 / std::sqrt(1.0 + slope * slope)) {}
 
-PrintedVolume::PrintedVolume(double cell_mm) : cell_(cell_mm > 0.0 ? cell_mm : 2.0) {
+PrintedVolume::PrintedVolume(double cell_mm)
+    : cell_(cell_mm > 0.0 ? cell_mm : 2.0), stamp_(next_stamp()) {
   // For a power of two (the planner's 2 mm) 1 / cell_ is exact, and v · (1 / cell_) and
   // v / cell_ are both the correctly rounded value of the same real number: the same bits.
   int exponent = 0;
@@ -135,6 +143,7 @@ bool PrintedVolume::cover(const CellIndex& b) {
 
 bool PrintedVolume::add(const Vector3d& point) {
   const std::optional<SubcellBit> bit = place(point);
+  stamp_ = next_stamp();  // place() may have changed the index and summaries, even on refusal
   if (bit) set(*bit);
   return bit.has_value();
 }
@@ -145,6 +154,7 @@ bool PrintedVolume::add(const Vector3d& point) {
 // overlap, with the words prefetched a few points ahead. The order of the writes changes
 // nothing (each ORs a bit); the blocks are allocated in the points' order, as add() would.
 void PrintedVolume::add(std::span<const Vector3d> points, std::vector<std::size_t>& not_added) {
+  stamp_ = next_stamp();
   std::vector<SubcellBit> bits;
   bits.reserve(points.size());
   for (std::size_t i = 0; i < points.size(); ++i) {
@@ -270,9 +280,57 @@ bool PrintedVolume::head_touches(const HeadSolid& head, const Vector3d& tip, con
   return touching_point(head, tip, axis, ignore_below_mm).has_value();
 }
 
-std::optional<Vector3d> PrintedVolume::touching_point(const HeadSolid& solid, const Vector3d& tip,
-                                                      const Vector3d& axis,
-                                                      double ignore_below_mm) const {
+// In a point's meridian plane (h along the axis, r from it) the solid lies within the slab
+// h_lo < h <= h_hi and within the union of the upper part, r <= radius +
+// (h - nozzle_length)·slope with h >= nozzle_length, and the nozzle, r <= nozzle_radius with
+// h <= nozzle_length. The distance to that union (each part's bounded below by the larger
+// of the distances to its two half-planes) bounds the distance to the solid from below;
+// 3D distances are at least meridian ones.
+struct PrintedVolume::Query {
+  Vector3d tip, a;
+  double h_lo, h_hi;
+  CellIndex from, to;  // the cells a touching subcell may lie in
+  double radius, slope, cone_scale, nozzle_length, nozzle_radius;
+  double sub_mm, cell_mm;
+  // Reaches of a subcell and a cell about their centres: along the axis (exactly, half the
+  // edge times |a|₁) and in any direction (half the diagonal), with a relative slack far
+  // above the rounding of the figures they are compared with.
+  static constexpr double kSlack = 1.0 + 1e-6;
+  double sub_along, sub_across, cell_along, cell_across;
+  Vector3d abs_a, half_sub, half_cell, sub_step;
+
+  // For a box about `centre` reaching `along` along the axis and `across` in any direction,
+  // a lower bound on its distance from the solid: it is clear when this is positive. The slab
+  // alone decides where it clears the box.
+  [[gnu::always_inline]] double clearance(const Vector3d& centre, double along,
+                                          double across) const {
+    const Vector3d d = centre - tip;
+    const double h = d.dot(a);
+    const double slab = std::max(h_lo - (h + along), (h - along) - h_hi);
+    if (slab > 0.0) return slab;
+    const double q = std::max(0.0, d.squaredNorm() - h * h);
+    const double r = std::sqrt(q);
+    const double upper_bound = std::max((r - upper_radius(h)) * cone_scale, nozzle_length - h);
+    const double nozzle_bound = std::max(r - nozzle_radius, h - nozzle_length);
+    return std::max(slab, std::min(upper_bound, nozzle_bound) - across);
+  }
+  double upper_radius(double h) const { return radius + (h - nozzle_length) * slope; }
+  // A block's occupied box (its subcell centres' box, and a subcell's reach about them).
+  double block_along(const BlockSummary& block) const {
+    return Vector3d(block.extent[0], block.extent[1], block.extent[2]).dot(abs_a) * kSlack +
+           sub_along;
+  }
+  double block_across(const BlockSummary& block) const {
+    return block.extent_norm * kSlack + sub_across;
+  }
+  static Vector3d centre_of(const BlockSummary& block) {
+    return {block.centre[0], block.centre[1], block.centre[2]};
+  }
+};
+
+[[gnu::always_inline]] inline std::optional<PrintedVolume::Query> PrintedVolume::prepare(
+    const HeadSolid& solid, const Vector3d& tip, const Vector3d& axis,
+    double ignore_below_mm) const {
   const profile::HeadModel& head = solid.model;
   const double axis_norm = axis.norm();
   if (size_ == 0 || !(axis_norm > 0.0) || !std::isfinite(axis_norm)) return std::nullopt;
@@ -343,46 +401,34 @@ std::optional<Vector3d> PrintedVolume::touching_point(const HeadSolid& solid, co
     }
   }
 
-  // In a point's meridian plane (h along the axis, r from it) the solid lies within the slab
-  // h_lo < h <= h_hi and within the union of the upper part, r <= radius +
-  // (h - nozzle_length)·slope with h >= nozzle_length, and the nozzle, r <= nozzle_radius with
-  // h <= nozzle_length. The distance to that union (each part's bounded below by the larger
-  // of the distances to its two half-planes) bounds the distance to the solid from below;
-  // 3D distances are at least meridian ones.
-  const double cone_scale = solid.cone_scale;
-  // For a box about `centre`: `along` is how far it reaches along the axis (exactly, half
-  // its edge times |a|₁) and `across` how far in any direction (half its diagonal). True
-  // (nothing in the box is inside the solid) when the bound is positive; the slab at >= 0
-  // decides alone.
-  const double nozzle_length = head.nozzle_length_mm, nozzle_radius = head.nozzle_radius_mm;
-  const auto box_clear = [&](const Vector3d& centre, double along, double across)
-      __attribute__((always_inline)) {
-    const Vector3d d = centre - tip;
-    const double h = d.dot(a);
-    const double slab = std::max(h_lo - (h + along), (h - along) - h_hi);
-    if (slab >= 0.0) return slab > 0.0;
-    const double q = std::max(0.0, d.squaredNorm() - h * h);
-    const double radius = upper_radius(head, h, slope);
-    const double r = std::sqrt(q);
-    const double upper_bound = std::max((r - radius) * cone_scale, nozzle_length - h);
-    const double nozzle_bound = std::max(r - nozzle_radius, h - nozzle_length);
-    return std::min(upper_bound, nozzle_bound) - across > 0.0;
-  };
-  // Blocks, then their occupied cells, then the cells' occupied subcells.
-  const double sub_mm = cell_ / kSub;
-  const double slack = 1.0 + 1e-6;
-  const double sub_across = 0.5 * std::sqrt(3.0) * sub_mm * slack;
-  const double sub_along = 0.5 * sub_mm * a.lpNorm<1>() * slack;
-  const double cell_across = kSub * sub_across, cell_along = kSub * sub_along;
-  const Vector3d abs_a = a.cwiseAbs();
-  const Vector3d half_sub = Vector3d::Constant(0.5 * sub_mm);
-  const Vector3d half_cell = Vector3d::Constant(0.5 * cell_);
-  // A subcell's h = (centre - tip)·a, the same sum term by term from a per-cell constant: only
-  // to skip subcells clear of the slab by far more than the two sums can differ (1e-13 mm
-  // here), the exact test decides everything else, so the result is that test's.
-  constexpr double kSlabMargin = 1e-9;
-  const Vector3d sub_step = sub_mm * a;
-  const CellIndex block_from = block_of(from), block_to = block_of(to);
+  Query q;
+  q.tip = tip;
+  q.a = a;
+  q.h_lo = h_lo;
+  q.h_hi = h_hi;
+  q.from = from;
+  q.to = to;
+  q.radius = head.radius_mm;
+  q.slope = slope;
+  q.cone_scale = solid.cone_scale;
+  q.nozzle_length = head.nozzle_length_mm;
+  q.nozzle_radius = head.nozzle_radius_mm;
+  q.sub_mm = cell_ / kSub;
+  q.cell_mm = cell_;
+  q.sub_across = 0.5 * std::sqrt(3.0) * q.sub_mm * Query::kSlack;
+  q.sub_along = 0.5 * q.sub_mm * a.lpNorm<1>() * Query::kSlack;
+  q.cell_across = kSub * q.sub_across;
+  q.cell_along = kSub * q.sub_along;
+  q.abs_a = a.cwiseAbs();
+  q.half_sub = Vector3d::Constant(0.5 * q.sub_mm);
+  q.half_cell = Vector3d::Constant(0.5 * cell_);
+  q.sub_step = q.sub_mm * a;
+  return q;
+}
+
+template <class Visit>
+[[gnu::always_inline]] inline bool PrintedVolume::for_each_occupied_block(
+    const CellIndex& block_from, const CellIndex& block_to, Visit&& visit) const {
   // The occupied cells' bounds lie inside the indexed box: every slot is valid. A column's
   // slots from z_from to z_to are taken by its bits, occupied ones only, in order of z.
   const auto z_from = static_cast<std::size_t>(block_from[2] - box_lo_[2]);
@@ -401,65 +447,138 @@ std::optional<Vector3d> PrintedVolume::touching_point(const HeadSolid& solid, co
         if (word == word_to) occupied &= last_mask;
         for (; occupied != 0; occupied &= occupied - 1) {
           const std::size_t z = word * 64 + static_cast<std::size_t>(std::countr_zero(occupied));
-          const std::uint32_t entry = index_[column * column_height + z];
-          const std::int64_t bz = box_lo_[2] + static_cast<std::int64_t>(z);
-          const CellIndex first{bx * kBlock, by * kBlock, bz * kBlock};
-          const BlockSummary& block = summaries_[entry - 1];
-          // The box of the block's occupied subcell centres, half extent `extent`: a subcell
-          // in it reaches at most extent·|a| + sub_along along the axis and |extent| +
-          // sub_across from its centre, so when that box is clear each of them is.
-          // (Rounding in that box's figures is far inside the slack.)
-          const Vector3d extent(block.extent[0], block.extent[1], block.extent[2]);
-          if (box_clear(Vector3d(block.centre[0], block.centre[1], block.centre[2]),
-                        extent.dot(abs_a) * slack + sub_along,
-                        block.extent_norm * slack + sub_across)) {
-            continue;
-          }
-          // Its occupied cells within the bounding box, by a mask per coordinate rather than a
-          // test per cell (a block at the box's edge often holds many cells outside it).
-          std::uint64_t in_box = block.occupied;
-          for (std::size_t k = 0; k < 3; ++k) {
-            in_box &= kCellsAlong[k][cells_in_range(std::max(from[k] - first[k], std::int64_t{0}),
-                                                    std::min(to[k] - first[k], kBlock - 1))];
-          }
-          // The cells' lowest corners, as origin_of gives them (cell_ · index, per coordinate).
-          std::array<std::array<double, kBlock>, 3> corner;
-          for (std::size_t k = 0; k < 3; ++k) {
-            for (std::size_t i = 0; i < static_cast<std::size_t>(kBlock); ++i) {
-              corner[k][i] = cell_ * static_cast<double>(first[k] + static_cast<std::int64_t>(i));
-            }
-          }
-          for (std::uint64_t cells = in_box; cells != 0; cells &= cells - 1) {
-            const unsigned bit = static_cast<unsigned>(std::countr_zero(cells));
-            const Vector3d origin(corner[0][bit >> 4], corner[1][(bit >> 2) & 3],
-                                  corner[2][bit & 3]);
-            if (box_clear(origin + half_cell, cell_along, cell_across)) continue;
-            const double h_first = (origin + half_sub - tip).dot(a);
-            for (std::size_t x = 0; x < static_cast<std::size_t>(kSub); ++x) {
-              const double h_x = h_first + static_cast<double>(x) * sub_step.x();
-              for (std::uint64_t subs = blocks_[entry - 1].sub[bit][x]; subs != 0;
-                   subs &= subs - 1) {
-                const unsigned s = static_cast<unsigned>(std::countr_zero(subs));
-                const double h = h_x + static_cast<double>(s / kSub) * sub_step.y() +
-                                 static_cast<double>(s % kSub) * sub_step.z();
-                if (h_lo - (h + sub_along) >= kSlabMargin ||
-                    (h - sub_along) - h_hi >= kSlabMargin) {
-                  continue;
-                }
-                const Vector3d centre =
-                    origin + half_sub +
-                    sub_mm * Vector3d(static_cast<double>(x), static_cast<double>(s / kSub),
-                                      static_cast<double>(s % kSub));
-                if (!box_clear(centre, sub_along, sub_across)) return centre;
-              }
-            }
-          }
+          const CellIndex block{bx, by, box_lo_[2] + static_cast<std::int64_t>(z)};
+          if (visit(index_[column * column_height + z], block)) return true;
         }
         if (word == word_to) break;
       }
     }
   }
+  return false;
+}
+
+// A block is tested by the box of its occupied subcell centres: a subcell in it reaches at most
+// extent·|a| + sub_along along the axis and |extent| + sub_across from its centre, so when
+// that box is clear each of them is. (Rounding in that box's figures is far inside the
+// slack.) Then its occupied cells, then their occupied subcells.
+[[gnu::always_inline]] inline std::optional<Vector3d> PrintedVolume::touching_block(
+    const Query& q, std::uint32_t entry, const CellIndex& block) const {
+  const BlockSummary& summary = summaries_[entry - 1];
+  if (q.clearance(Query::centre_of(summary), q.block_along(summary), q.block_across(summary)) >
+      0.0) {
+    return std::nullopt;
+  }
+  const CellIndex first{block[0] * kBlock, block[1] * kBlock, block[2] * kBlock};
+  // Its occupied cells within the bounding box, by a mask per coordinate rather than a test
+  // per cell (a block at the box's edge often holds many cells outside it).
+  std::uint64_t in_box = summary.occupied;
+  for (std::size_t k = 0; k < 3; ++k) {
+    in_box &= kCellsAlong[k][cells_in_range(std::max(q.from[k] - first[k], std::int64_t{0}),
+                                            std::min(q.to[k] - first[k], kBlock - 1))];
+  }
+  // The cells' lowest corners, as origin_of gives them (cell_ · index, per coordinate).
+  std::array<std::array<double, kBlock>, 3> corner;
+  for (std::size_t k = 0; k < 3; ++k) {
+    for (std::size_t i = 0; i < static_cast<std::size_t>(kBlock); ++i) {
+      corner[k][i] = cell_ * static_cast<double>(first[k] + static_cast<std::int64_t>(i));
+    }
+  }
+  // A subcell's h = (centre - tip)·a, the same sum term by term from a per-cell constant: only
+  // to skip subcells clear of the slab by far more than the two sums can differ (1e-13 mm
+  // here), the exact test decides everything else, so the result is that test's.
+  constexpr double kSlabMargin = 1e-9;
+  for (std::uint64_t cells = in_box; cells != 0; cells &= cells - 1) {
+    const unsigned bit = static_cast<unsigned>(std::countr_zero(cells));
+    const Vector3d origin(corner[0][bit >> 4], corner[1][(bit >> 2) & 3], corner[2][bit & 3]);
+    if (q.clearance(origin + q.half_cell, q.cell_along, q.cell_across) > 0.0) continue;
+    const double h_first = (origin + q.half_sub - q.tip).dot(q.a);
+    for (std::size_t x = 0; x < static_cast<std::size_t>(kSub); ++x) {
+      const double h_x = h_first + static_cast<double>(x) * q.sub_step.x();
+      for (std::uint64_t subs = blocks_[entry - 1].sub[bit][x]; subs != 0; subs &= subs - 1) {
+        const unsigned s = static_cast<unsigned>(std::countr_zero(subs));
+        const double h = h_x + static_cast<double>(s / kSub) * q.sub_step.y() +
+                         static_cast<double>(s % kSub) * q.sub_step.z();
+        if (q.h_lo - (h + q.sub_along) >= kSlabMargin ||
+            (h - q.sub_along) - q.h_hi >= kSlabMargin) {
+          continue;
+        }
+        const Vector3d centre =
+            origin + q.half_sub +
+            q.sub_mm * Vector3d(static_cast<double>(x), static_cast<double>(s / kSub),
+                                static_cast<double>(s % kSub));
+        if (!(q.clearance(centre, q.sub_along, q.sub_across) > 0.0)) return centre;
+      }
+    }
+  }
   return std::nullopt;
+}
+
+std::optional<Vector3d> PrintedVolume::touching_point(const HeadSolid& solid, const Vector3d& tip,
+                                                      const Vector3d& axis,
+                                                      double ignore_below_mm) const {
+  const std::optional<Query> prepared = prepare(solid, tip, axis, ignore_below_mm);
+  if (!prepared) return std::nullopt;
+  const Query& q = *prepared;
+  // Blocks, then their occupied cells, then the cells' occupied subcells.
+  std::optional<Vector3d> found;
+  for_each_occupied_block(block_of(q.from), block_of(q.to),
+                          [&](std::uint32_t entry, const CellIndex& block) {
+                            found = touching_block(q, entry, block);
+                            return found.has_value();
+                          });
+  return found;
+}
+
+HeadSweep::HeadSweep(const HeadSolid& head) : head_(head) {}
+
+bool HeadSweep::touches(const PrintedVolume& volume, const Vector3d& tip, const Vector3d& axis,
+                        double ignore_below_mm) {
+  using Query = PrintedVolume::Query;
+  using CellIndex = PrintedVolume::CellIndex;
+  const std::optional<Query> prepared = volume.prepare(head_, tip, axis, ignore_below_mm);
+  if (!prepared) return false;
+  const Query& q = *prepared;
+  const CellIndex block_from = PrintedVolume::block_of(q.from);
+  const CellIndex block_to = PrintedVolume::block_of(q.to);
+  bool listed = volume.stamp() == stamp_;
+  for (std::size_t k = 0; k < 3; ++k) {
+    listed = listed && list_from_[k] <= block_from[k] && block_to[k] <= list_to_[k];
+  }
+  if (!listed) {
+    stamp_ = volume.stamp();
+    list_from_ = block_from;
+    list_to_ = block_to;
+    listed_.clear();
+    volume.for_each_occupied_block(block_from, block_to,
+                                   [this](std::uint32_t entry, const CellIndex& block) {
+                                     listed_.push_back({block, entry});
+                                     return false;
+                                   });
+  }
+  // The plain query's tests, on the listed blocks inside this query's box.
+  if (block_from == list_from_ && block_to == list_to_) {
+    for (const ListedBlock& block : listed_) {
+      if (volume.touching_block(q, block.entry, block.block)) return true;
+    }
+    return false;
+  }
+  // (Unsigned: one compare a coordinate, and no branch until all three are known.)
+  std::array<std::uint64_t, 3> from{}, span{};
+  for (std::size_t k = 0; k < 3; ++k) {
+    from[k] = static_cast<std::uint64_t>(block_from[k]);
+    span[k] = static_cast<std::uint64_t>(block_to[k] - block_from[k]);
+  }
+  for (const ListedBlock& block : listed_) {
+    const bool inside = (static_cast<std::uint64_t>(block.block[0]) - from[0] <= span[0]) &
+                        (static_cast<std::uint64_t>(block.block[1]) - from[1] <= span[1]) &
+                        (static_cast<std::uint64_t>(block.block[2]) - from[2] <= span[2]);
+    if (inside && volume.touching_block(q, block.entry, block.block)) return true;
+  }
+  return false;
+}
+
+std::size_t HeadSweep::held_bytes() const {
+  return listed_.capacity() * sizeof(ListedBlock);
 }
 
 }  // namespace trunnion::planner

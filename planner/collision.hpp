@@ -102,8 +102,24 @@ class PrintedVolume {
                                                 const Eigen::Vector3d& axis,
                                                 double ignore_below_mm) const;
 
+  // Changes whenever a point is added, to a value no volume has had before: what a HeadSweep
+  // keeps about a volume is current while the volume's stamp is the one it saw.
+  std::uint64_t stamp() const { return stamp_; }
+
  private:
+  friend class HeadSweep;
   using CellIndex = std::array<std::int64_t, 3>;
+  struct Query;  // what one query needs, prepared once (collision.cpp)
+  std::optional<Query> prepare(const HeadSolid& head, const Eigen::Vector3d& tip,
+                               const Eigen::Vector3d& axis, double ignore_below_mm) const;
+  // Calls visit(entry, block) for each occupied block from block_from to block_to, in order of
+  // x, y, z, until it returns true; true when one did.
+  template <class Visit>
+  bool for_each_occupied_block(const CellIndex& block_from, const CellIndex& block_to,
+                               Visit&& visit) const;
+  // The first subcell of a block (blocks_[entry - 1], at `block`) that touches.
+  std::optional<Eigen::Vector3d> touching_block(const Query& query, std::uint32_t entry,
+                                                const CellIndex& block) const;
   CellIndex cell_of(const Eigen::Vector3d& p) const;
   Eigen::Vector3d origin_of(const CellIndex& c) const;  // the cell's lowest corner
   static CellIndex block_of(const CellIndex& c);        // the block holding a cell
@@ -164,9 +180,38 @@ class PrintedVolume {
   CellIndex last_block_{0, 0, 0};
   std::uint32_t last_entry_ = 0;
   std::size_t size_ = 0;
+  std::uint64_t stamp_;
   // The occupied cells' bounds: a query never visits a cell outside them.
   CellIndex lo_{0, 0, 0};
   CellIndex hi_{-1, -1, -1};
+};
+
+// Head queries along a toolpath: PrintedVolume::head_touches's answers, for a sequence of
+// queries each near the last on a volume that changes seldom (the planner adds a layer's
+// points after planning it). It keeps the occupied blocks of the last box it walked the index
+// for, and a query whose box lies inside that one tests those (the ones in its own box, in the
+// same order) without walking the index again: on bunnyHead four queries in five.
+// Holds state between queries: one sweep a sequence of queries, not shared between threads.
+class HeadSweep {
+ public:
+  explicit HeadSweep(const HeadSolid& head);
+  bool touches(const PrintedVolume& volume, const Eigen::Vector3d& tip, const Eigen::Vector3d& axis,
+               double ignore_below_mm);
+  std::size_t held_bytes() const;  // on the heap, capacities
+
+ private:
+  using CellIndex = std::array<std::int64_t, 3>;
+  struct ListedBlock {
+    CellIndex block;
+    std::uint32_t entry;  // its place in the volume's blocks, from 1
+  };
+  HeadSolid head_;
+  // The stamp of the volume the list was made for (a copy of that volume has the same stamp
+  // and the same blocks), the box of blocks it covers and the occupied blocks in it, in the
+  // order the index walk gives them.
+  std::uint64_t stamp_ = 0;
+  CellIndex list_from_{0, 0, 0}, list_to_{-1, -1, -1};
+  std::vector<ListedBlock> listed_;
 };
 
 }  // namespace trunnion::planner

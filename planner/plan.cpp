@@ -553,7 +553,7 @@ void Planner::remember_printed(const Layer& layer) {
 bool Planner::clear_head(const Layer& layer, const Waypoint& w, double bead, RotaryChoice& choice) {
   const auto& g = profile_.geometry;
   const auto touches = [&](const Vector3d& realised_axis) {
-    return printed_.head_touches(head_, w.position_mm, realised_axis, 1.5 * bead);
+    return head_sweep_.touches(printed_, w.position_mm, realised_axis, 1.5 * bead);
   };
   if (!touches(choice.realised_axis)) return true;
   ++stats_.head_collisions;
@@ -744,7 +744,7 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
 
 std::size_t Planner::held_bytes() const {
   const Grid& grid = previous_layer_;
-  return printed_.held_bytes() + grid.path.capacity() * sizeof(grid.path[0]) +
+  return printed_.held_bytes() + head_sweep_.held_bytes() + grid.path.capacity() * sizeof(grid.path[0]) +
          grid.points.capacity() * sizeof(grid.points[0]) +
          grid.source_of.capacity() * sizeof(grid.source_of[0]) +
          grid.columns.capacity() * sizeof(grid.columns[0]) +

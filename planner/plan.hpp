@@ -174,6 +174,7 @@ class Planner {
   } previous_layer_;
   PrintedVolume printed_;  // every printed waypoint, part frame, for the head collision check
   HeadSolid head_{profile_.head};  // the profile's head, prepared once for clear_head
+  HeadSweep head_sweep_{head_};    // clear_head's queries, waypoint after waypoint
 };
 
 }  // namespace trunnion::planner

@@ -11,6 +11,7 @@
 #include <numbers>
 #include <optional>
 #include <random>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -463,6 +464,92 @@ TEST(Collision, TheQueryAgreesWithThePlainComputation) {
   // Both answers occur often, so the comparison means something.
   EXPECT_GT(touching, 1000);
   EXPECT_GT(clear, 1000);
+  RecordProperty("touching", touching);
+  RecordProperty("clear", clear);
+}
+
+// A sweep (the planner's queries, each near the last) against the plain query, query by query:
+// tips walking over a printed sheet in steps of 0.05..3 mm with the axis turning a little
+// each step, now and then a jump or an axis far off; points added to the volume between
+// queries (its list must then be made anew), a second volume and a copy of the first queried
+// by the same sweep in between. Heads of both shapes, bands from none to beyond the head.
+TEST(Collision, ASweepAnswersAsTheQueryAlongAPath) {
+  std::mt19937_64 rng(77);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  std::uniform_real_distribution<double> fraction(0.0, 1.0);
+  const HeadModel heads[] = {cone(9.0, 1.5, 35.0), cone(14.0, 2.0, 45.0), cylinder(2.5, 10.0)};
+  int touching = 0, clear = 0;
+  for (int run = 0; run < 6; ++run) {
+    const double cell = std::array<double, 3>{0.5, 1.0, 2.0}[run % 3];
+    const HeadModel& head = heads[run % 3];
+    const Vector3d normal = Vector3d(unit(rng), unit(rng), 2.0 + unit(rng)).normalized();
+    const Vector3d u = normal.unitOrthogonal(), v = normal.cross(u);
+    const Vector3d offset(20.0 * unit(rng), 20.0 * unit(rng), 20.0 * unit(rng));
+    const auto sheet = [&](double s, double t, double lift) {
+      return Vector3d(offset + s * u + t * v + (0.6 * std::sin(0.4 * s) + lift) * normal);
+    };
+    std::vector<Vector3d> points;
+    for (int layer = 0; layer < 4; ++layer) {
+      for (int n = 0; n < 700; ++n) {
+        points.push_back(sheet(14.0 * unit(rng), 14.0 * unit(rng), 0.4 * layer));
+      }
+    }
+    PrintedVolume volume(cell), other(cell);
+    for (std::size_t i = 0; i < points.size() / 2; ++i) ASSERT_TRUE(volume.add(points[i]));
+    for (std::size_t i = points.size() / 2; i < points.size(); ++i)
+      ASSERT_TRUE(other.add(points[i]));
+    HeadSweep sweep{HeadSolid(head)};
+    std::size_t added = points.size() / 2;
+    double s = -12.0, t = -12.0;
+    Vector3d axis = normal;
+    for (int q = 0; q < 1500; ++q) {
+      // A step along the sheet, the axis turned a little; every 97th query a jump, every 61st
+      // an axis far off.
+      const double step = q % 97 == 0 ? 10.0 : 0.05 + 3.0 * fraction(rng) * fraction(rng);
+      const double heading = 0.3 * q;
+      s = std::clamp(s + step * std::cos(heading), -14.0, 14.0);
+      t = std::clamp(t + step * std::sin(heading), -14.0, 14.0);
+      axis = (axis + 0.02 * Vector3d(unit(rng), unit(rng), unit(rng))).normalized();
+      if ((axis - normal).norm() > 0.6) axis = normal;
+      const Vector3d query_axis = q % 61 == 0 ? Vector3d(unit(rng), unit(rng), unit(rng)) : axis;
+      // On the top layer mostly, under it (material above the band) now and then.
+      const Vector3d tip = sheet(s, t, 0.4 * (q % 3 == 0 ? q % 4 : 4) + 0.3 * unit(rng));
+      const double ignore = q % 11 == 0   ? 0.0
+                            : q % 11 == 1 ? head.height_mm * 1.5
+                                          : 0.2 + 1.5 * fraction(rng);
+      // Now and then the volume grows: a layer's worth of the sheet at once, or a point just
+      // ahead in the head's way (often in a block the volume did not have, which the sweep must
+      // then see).
+      if (q % 150 == 149 && added < points.size()) {
+        std::vector<std::size_t> refused;
+        const std::size_t more = std::min<std::size_t>(200, points.size() - added);
+        volume.add(std::span<const Vector3d>(points.data() + added, more), refused);
+        ASSERT_TRUE(refused.empty());
+        added += more;
+      } else if (q % 50 == 25) {
+        ASSERT_TRUE(volume.add(tip + (2.0 + 4.0 * fraction(rng)) * axis +
+                               0.5 * Vector3d(unit(rng), unit(rng), unit(rng))));
+      }
+      // Between the path's queries, now and then another volume, or a copy of this one.
+      if (q % 40 == 20) {
+        ASSERT_EQ(sweep.touches(other, tip, query_axis, ignore),
+                  other.head_touches(head, tip, query_axis, ignore));
+      }
+      if (q % 200 == 100) {
+        const PrintedVolume copy = volume;
+        ASSERT_EQ(sweep.touches(copy, tip, query_axis, ignore),
+                  copy.head_touches(head, tip, query_axis, ignore));
+      }
+      const bool expected = volume.head_touches(head, tip, query_axis, ignore);
+      ASSERT_EQ(sweep.touches(volume, tip, query_axis, ignore), expected)
+          << "run " << run << " query " << q << " tip " << tip.transpose() << " axis "
+          << query_axis.transpose() << " ignore " << ignore;
+      (expected ? touching : clear) += 1;
+    }
+  }
+  // Both answers occur often, so the comparison means something.
+  EXPECT_GT(touching, 300);
+  EXPECT_GT(clear, 300);
   RecordProperty("touching", touching);
   RecordProperty("clear", clear);
 }
