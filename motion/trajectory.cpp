@@ -4,6 +4,8 @@
 #include <cmath>
 #include <limits>
 
+#include "motion/square_root.hpp"
+
 namespace trunnion::motion {
 namespace {
 
@@ -18,9 +20,10 @@ TimedSegment time_segment(double length, double entry, double exit, double ceili
   t.entry_speed = entry;
   t.exit_speed = exit;
   t.acceleration = acceleration;
-  const double reachable =
-      std::sqrt(std::max(0.0, (2.0 * acceleration * length + entry * entry + exit * exit) / 2.0));
-  const double peak = std::max({std::min(ceiling, reachable), entry, exit});
+  // min(ceiling, sqrt(reachable²)): the ceiling nearly always (square_root.hpp).
+  const double reachable2 =
+      std::max(0.0, (2.0 * acceleration * length + entry * entry + exit * exit) / 2.0);
+  const double peak = std::max({min_with_square_root(ceiling, reachable2), entry, exit});
   t.peak_speed = peak;
   const double up = (peak * peak - entry * entry) / (2.0 * acceleration);
   const double down = (peak * peak - exit * exit) / (2.0 * acceleration);
@@ -42,8 +45,9 @@ double least_time(double length, double entry, double exit, double ceiling, doub
       length >= 0.0) {
     return length / ceiling;
   }
-  entry = std::min({entry, ceiling, std::sqrt(exit * exit + 2.0 * acceleration * length)});
-  exit = std::min({exit, ceiling, std::sqrt(entry * entry + 2.0 * acceleration * length)});
+  // min({v, ceiling, sqrt(w)}) is min(min(v, ceiling), sqrt(w)) (the first least either way).
+  entry = min_with_square_root(std::min(entry, ceiling), exit * exit + 2.0 * acceleration * length);
+  exit = min_with_square_root(std::min(exit, ceiling), entry * entry + 2.0 * acceleration * length);
   return time_segment(length, entry, exit, ceiling, acceleration).duration_s;
 }
 
@@ -222,8 +226,9 @@ void TrajectoryPlanner::plan() {
       break;
     }
     const double exit_limit = s.stop_after ? 0.0 : next_entry;
-    const double braking = std::sqrt(exit_limit * exit_limit + 2.0 * s.acceleration * s.length);
-    double entry = std::min({s.junction, s.ceiling, braking});
+    // min({junction, ceiling, braking}), the braking's square root only where it may be less.
+    double entry = min_with_square_root(std::min(s.junction, s.ceiling),
+                                        exit_limit * exit_limit + 2.0 * s.acceleration * s.length);
     if (k > 0) entry = std::min(entry, first[k - 1].ceiling);
     if (k + 1 < n && entry == s.entry) break;
     s.entry = entry;
@@ -238,9 +243,11 @@ void TrajectoryPlanner::release_front(double exit_speed) {
     timed.duration_s = s.fixed_duration_s;
     exit_speed = 0.0;
   } else {
-    const double reach =
-        std::sqrt(entry_of_front_ * entry_of_front_ + 2.0 * s.acceleration * s.length);
-    exit_speed = s.stop_after ? 0.0 : std::min(exit_speed, reach);
+    // min(exit, what the front can reach from its entry), the root only where it may be less.
+    exit_speed = s.stop_after
+                     ? 0.0
+                     : min_with_square_root(exit_speed, entry_of_front_ * entry_of_front_ +
+                                                            2.0 * s.acceleration * s.length);
     timed = time_segment(s.length, entry_of_front_, exit_speed, s.ceiling, s.acceleration);
   }
   // The lower bounds, from this segment's own limits and what it touches: rest at an exact

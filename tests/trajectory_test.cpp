@@ -15,6 +15,7 @@
 
 #include "machine_profiles/line_numbers.hpp"
 #include "motion/kinematics.hpp"
+#include "motion/square_root.hpp"
 #include "planner/plan.hpp"
 #include "planner/timing.hpp"
 #include "shipped_profile.hpp"
@@ -368,6 +369,71 @@ TEST(Trajectory, LeastTimeMatchesTheFullTrapezoidBitForBit) {
         << length << " " << entry << " " << exit << " " << ceiling << " " << a;
   }
   EXPECT_GT(shortcut, 50000);  // the shortcut was exercised
+}
+
+// min_with_square_root against std::min(m, std::sqrt(y)), bit for bit: caps across the whole
+// range (zeros, subnormals, the ends of the range where the root is skipped, infinities, NaN)
+// and y at, one ulp around and far from m * m, and 0, negative, infinite and NaN.
+TEST(SquareRoot, MinWithSquareRootIsTheMinOfTheRoot) {
+  std::mt19937_64 random(29);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const double infinity = std::numeric_limits<double>::infinity();
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const auto cap = [&]() {
+    switch (random() % 10) {
+      case 0:
+        return random() % 2 == 0 ? 0.0 : -0.0;
+      case 1:
+        return std::ldexp(1.0 + unit(random), -1074 + static_cast<int>(random() % 40));
+      case 2:
+        return std::nextafter(0x1p-500, random() % 2 == 0 ? 0.0 : infinity);
+      case 3:
+        return std::nextafter(0x1p500, random() % 2 == 0 ? 0.0 : infinity);
+      case 4:
+        return random() % 2 == 0 ? infinity : nan;
+      case 5:
+        return -unit(random);
+      default:
+        return std::ldexp(1.0 + unit(random), static_cast<int>(random() % 1200) - 600);
+    }
+  };
+  int skipped = 0;
+  for (int i = 0; i < 400000; ++i) {
+    const double m = cap();
+    const double square = m * m;
+    double y = 0.0;
+    switch (random() % 8) {
+      case 0:
+        y = square;
+        break;
+      case 1:
+        y = std::nextafter(square, infinity);
+        break;
+      case 2:
+        y = std::nextafter(square, -infinity);
+        break;
+      case 3:
+        y = square * (1.0 + unit(random));
+        break;
+      case 4:
+        y = square * unit(random);
+        break;
+      case 5:
+        y = random() % 2 == 0 ? 0.0 : -unit(random);
+        break;
+      case 6:
+        y = random() % 2 == 0 ? infinity : nan;
+        break;
+      default:
+        y = std::ldexp(unit(random), static_cast<int>(random() % 2100) - 1050);
+    }
+    skipped += m >= 0x1p-500 && m <= 0x1p500 && y >= square;
+    const double fast = motion::min_with_square_root(m, y);
+    const double plain = std::min(m, std::sqrt(y));
+    ASSERT_EQ(std::bit_cast<std::uint64_t>(fast), std::bit_cast<std::uint64_t>(plain))
+        << std::hexfloat << m << " " << y;
+  }
+  EXPECT_GT(skipped, 50000);  // the shortcut was exercised
 }
 
 // The plain computation of the trajectory (every quotient divided out, every trapezoid's
