@@ -8,10 +8,11 @@
 namespace trunnion::motion {
 
 // Items are taken from the front by moving an index; the taken prefix is erased in bulk once
-// it is as long as what is left. So the items in the queue are contiguous (a pass over the
-// window is a loop over an array), and once the vector has grown to the window's size,
-// pushing allocates nothing: a deque allocates a block every few items and cannot be
-// walked as an array.
+// it is three times as long as what is left, so an item is moved a third of a time on average
+// (the vector grows to about four windows: a held move is 160 bytes). So the items in the
+// queue are contiguous (a pass over the window is a loop over an array), and once the vector
+// has grown, pushing allocates nothing: a deque allocates a block every few items and cannot
+// be walked as an array.
 template <class T>
 class FrontQueue {
  public:
@@ -35,7 +36,7 @@ class FrontQueue {
     if (front_ == items_.size()) {
       items_.clear();
       front_ = 0;
-    } else if (front_ >= items_.size() - front_) {
+    } else if (front_ >= 3 * (items_.size() - front_)) {
       items_.erase(items_.begin(), items_.begin() + static_cast<std::ptrdiff_t>(front_));
       front_ = 0;
     }
