@@ -366,9 +366,12 @@ RotaryAngles HeldCTilt::with_tilt(double tilt) const {
 }
 
 HeldCTilt held_c_tilt(const MachineGeometry& g, const Vector3d& axis, double c_rad) {
+  return held_c_tilt(g, axis, HeldCTilt{0.0, c_rad, std::sin(c_rad), std::cos(c_rad), 1.0});
+}
+
+HeldCTilt held_c_tilt(const MachineGeometry& g, const Vector3d& axis, const HeldCTilt& same_c) {
   // std::sin is odd and std::cos even (bit for bit), so C's sines give its physical angle's.
-  const double sin_c = std::sin(c_rad);
-  const double cos_c = std::cos(c_rad);
+  const double c_rad = same_c.c_rad, sin_c = same_c.sin_c, cos_c = same_c.cos_c;
   // A cartesian machine's tilt is 0 and its realised axis +Z: the dot is axis.z exactly.
   if (g.type == KinematicsType::cartesian) return {0.0, c_rad, sin_c, cos_c, axis.z()};
   // Why the estimate holds: the realised axis is the unit vector at the tilt's angle in the

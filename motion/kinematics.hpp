@@ -184,6 +184,10 @@ struct HeldCTilt {
   RotaryAngles with_tilt(double tilt) const;
 };
 HeldCTilt held_c_tilt(const MachineGeometry& geometry, const Eigen::Vector3d& axis, double c_rad);
+// The same for another axis at `same_c`'s C, whose sines it reuses: held_c_tilt(geometry, axis,
+// same_c.c_rad) bit for bit, without C's sine and cosine (the rotary path's C is often flat).
+HeldCTilt held_c_tilt(const MachineGeometry& geometry, const Eigen::Vector3d& axis,
+                      const HeldCTilt& same_c);
 
 InverseSolution inverse(const MachineGeometry& geometry, const ToolPose& pose,
                         const InverseOptions& options = {});

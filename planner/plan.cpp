@@ -668,7 +668,8 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
     while (end < points.size() && !points[end].travel_before) ++end;
     const std::span<const Waypoint> section(points.data() + start, end - start);
 
-    std::vector<RotaryChoice> choices(section.size());
+    // A cartesian machine's choices are the defaults; the rotary path makes its own.
+    std::vector<RotaryChoice> choices(rotary ? 0 : section.size());
     std::size_t usable = section.size();
     if (rotary) {
       RotaryPath path = choose_rotaries(g, section, at_ ? at_->c_rad : 0.0, options);

@@ -1,7 +1,9 @@
 #include "planner/rotary_path.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <numbers>
 
@@ -383,8 +385,14 @@ RotaryPath choose_rotaries(const motion::MachineGeometry& geometry,
   //    (TiltGates); the string computes exactly the few it touches or cannot pass by bounds.
   std::vector<motion::HeldCTilt> best(m);  // C's sines are kept for step 4
   for (std::size_t i = 0; i < m; ++i) {
-    // Holding C, the inverse gives the tilt that realises the axis best.
-    best[i] = motion::held_c_tilt(geometry, section[i].normal, c_path[i]);
+    // Holding C, the inverse gives the tilt that realises the axis best. Where the C string
+    // runs flat (over half of the waypoints) C has the previous waypoint's bits, and so its
+    // sines: they are reused (the plain computation, exact_tilt_gates, takes them afresh).
+    const bool same_c =
+        i > 0 && !options.exact_tilt_gates &&
+        std::bit_cast<std::uint64_t>(c_path[i]) == std::bit_cast<std::uint64_t>(c_path[i - 1]);
+    best[i] = same_c ? motion::held_c_tilt(geometry, section[i].normal, best[i - 1])
+                     : motion::held_c_tilt(geometry, section[i].normal, c_path[i]);
   }
   TiltGates tilt_gates(geometry, section.first(m), best, options);
   const std::vector<double> tilt_path = taut_string(at_feed, tilt_gates, best[0].tilt_rad);

@@ -35,8 +35,9 @@ struct RotaryPathOptions {
   // Whether each choice carries deviation_rad. Without, the cosine alone (a histogram bins it
   // from the cosine, DeviationHistogram::add_cosine) and one acos a waypoint fewer.
   bool deviation_angles = true;
-  // Every tilt gate computed exactly before the tilt's string runs: the plain computation,
-  // which the bounded gates must reproduce bit for bit (tests compare the two).
+  // Every tilt gate computed exactly before the tilt's string runs, and C's sines taken at
+  // every waypoint: the plain computation, which the bounded gates and the sines reused along
+  // a flat C must reproduce bit for bit (tests compare the two).
   bool exact_tilt_gates = false;
 };
 

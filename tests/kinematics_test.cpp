@@ -340,6 +340,10 @@ TEST(Kinematics, HeldCTiltEstimatesTheRealisedDotWithinItsBound) {
       const RotaryAngles expected = best_tilt_for_c(g, axis, c);
       const RotaryAngles got = held.angles();
       ASSERT_EQ(std::memcmp(&got, &expected, sizeof got), 0) << name << " at C " << c;
+      // At the same C another axis' result lends its sines: the same bits, every field.
+      const Vector3d other_axis(unit(rng), unit(rng), unit(rng));
+      const HeldCTilt lent = held_c_tilt(g, axis, held_c_tilt(g, other_axis, c));
+      ASSERT_EQ(std::memcmp(&lent, &held, sizeof lent), 0) << name << " at C " << c;
       const double dot = realised_axis(g, expected).dot(axis);
       const double error = std::abs(held.dot_estimate - dot);
       ASSERT_LE(error, HeldCTilt::kDotEstimateError) << name << " at C " << c;

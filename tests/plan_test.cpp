@@ -850,9 +850,10 @@ namespace {
 
 // The rotary path's tilt gates, bounded first and computed exactly only where the string
 // touches them or cannot pass them by their bounds, give the plain computation's choices bit
-// for bit: over random sections (smooth and jumping normals, vertical stretches, repeated
-// waypoints, normals a hair off unit and far off it), deviation bounds from 0 to past the
-// series' reach, tilt limits that clip the gates or empty them, continuous or bounded joints.
+// for bit, and so do C's sines reused where C runs flat: over random sections (smooth and jumping
+// normals, vertical stretches, repeated waypoints, normals a hair off unit and far off it),
+// deviation bounds from 0 to past the series' reach, tilt limits that clip the gates or empty them,
+// continuous or bounded joints.
 TEST(RotaryPath, BoundedTiltGatesGiveThePlainChoicesBitForBit) {
   using Eigen::Vector3d;
   constexpr double kDegree = std::numbers::pi / 180.0;
@@ -862,7 +863,7 @@ TEST(RotaryPath, BoundedTiltGatesGiveThePlainChoicesBitForBit) {
   const auto same_bits = [](double a, double b) {
     return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
   };
-  std::size_t compared = 0;
+  std::size_t compared = 0, flat_c = 0;
   for (const char* name : {"bc-table-reference", "ac-table-trt", "head-table"}) {
     const profile::MachineProfile profile = testing::shipped_profile(name);
     const motion::MachineGeometry& g = profile.geometry;
@@ -943,10 +944,13 @@ TEST(RotaryPath, BoundedTiltGatesGiveThePlainChoicesBitForBit) {
         }
         ASSERT_EQ(a.singular, b.singular);
         ++compared;
+        flat_c += i > 0 && same_bits(b.rotary.c_rad, plain.choices[i - 1].rotary.c_rad);
       }
     }
   }
   EXPECT_GT(compared, 100000u);
+  // C's sines are reused along flat stretches of C: the cases must hold many.
+  EXPECT_GT(flat_c, compared / 10);
 }
 
 }  // namespace
