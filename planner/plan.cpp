@@ -447,15 +447,15 @@ double Planner::bead_height(const Vector3d& point) {
       if (gap_x * gap_x + gap_y * gap_y > nearest2 + kGapMargin) continue;
       const auto [begin, end] = find_run(grid_field(x), grid_field(y));
       for (std::uint32_t i = begin; i < end; ++i) {
-        const double d2 = (grid.points[i] - point).squaredNorm();
-        if (d2 < nearest2) {
-          nearest2 = d2;
-          nearest = i;
-        }
+        // Selects, not a branch: which points come nearer is no pattern.
+        const double d2 = (grid.points[i].position - point).squaredNorm();
+        const bool nearer = d2 < nearest2;
+        nearest2 = nearer ? d2 : nearest2;
+        nearest = nearer ? i : nearest;
       }
     }
   }
-  if (nearest != Grid::kNoPoint) grid.nearest = grid.source_of[nearest];
+  if (nearest != Grid::kNoPoint) grid.nearest = grid.points[nearest].source;
   return std::clamp(std::sqrt(nearest2), lo, hi);
 }
 
@@ -488,7 +488,6 @@ void Planner::remember_printed(const Layer& layer) {
   }
   const std::size_t n = grid.path.size();
   grid.points.resize(n);
-  grid.source_of.resize(n);
   grid.box.clear();
   grid.runs.clear();
   if (n == 0) return;
@@ -515,21 +514,21 @@ void Planner::remember_printed(const Layer& layer) {
     }
     for (std::uint32_t i = 0; i < n; ++i) {
       auto& run = run_of(grid.columns[i]);
-      grid.points[run.second] = grid.path[i];
-      grid.source_of[run.second] = i;
+      grid.points[run.second] = {grid.path[i], i};
       ++run.second;
     }
     return;
   }
   // Sparse: the points' indices sorted by column, and the columns' runs hashed in a table at
   // most half full (sized by the columns, not the points, so it stays small).
+  grid.source_of.resize(n);
   for (std::uint32_t i = 0; i < n; ++i) grid.source_of[i] = i;
   std::sort(
       grid.source_of.begin(), grid.source_of.end(),
       [&grid](std::uint32_t a, std::uint32_t b) { return grid.columns[a] < grid.columns[b]; });
   std::size_t columns = 0;
   for (std::size_t i = 0; i < n; ++i) {
-    grid.points[i] = grid.path[grid.source_of[i]];
+    grid.points[i] = {grid.path[grid.source_of[i]], grid.source_of[i]};
     columns += i == 0 || grid.columns[grid.source_of[i]] != grid.columns[grid.source_of[i - 1]];
   }
   std::size_t slots = 16;
@@ -682,6 +681,16 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
       usable = path.choices.size();
       choices = std::move(path.choices);
     }
+    // The bead under each waypoint: for the head's ignore band and for extrusion. All of the
+    // section's first, in its order (the searches' walk carries from one to the next), while
+    // the previous layer's grid is in cache: between waypoints the head check evicts it.
+    beads_.resize(usable);
+    for (std::size_t i = 0; i < usable; ++i) {
+      const Waypoint& w = section[i];
+      beads_[i] = w.height_mm > 0.0 ? w.height_mm
+                  : rotary || i > 0 ? bead_height(w.position_mm)
+                                    : 0.0;
+    }
     const double width = extruder.line_width_mm;
     Pose previous;  // the last waypoint's: where the next print move starts (at_)
     for (std::size_t i = 0; i < usable; ++i) {
@@ -696,10 +705,7 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
             rotary ? choices[i].deviation_rad : std::acos(std::clamp(w.normal.z(), -1.0, 1.0));
         stats_.deviation.add(current_deviation_rad_);
       }
-      // The bead under this waypoint: for the head's ignore band and for extrusion.
-      const double bead = w.height_mm > 0.0 ? w.height_mm
-                          : rotary || i > 0 ? bead_height(w.position_mm)
-                                            : 0.0;
+      const double bead = beads_[i];
       if (rotary && !clear_head(layer, w, bead, choices[i]) &&
           profile_.planning.on_head_collision ==
               profile::PlanningTolerances::OnHeadCollision::fail) {
@@ -749,7 +755,8 @@ std::size_t Planner::held_bytes() const {
          grid.points.capacity() * sizeof(grid.points[0]) +
          grid.source_of.capacity() * sizeof(grid.source_of[0]) +
          grid.columns.capacity() * sizeof(grid.columns[0]) +
-         grid.runs.capacity() * sizeof(Grid::Run) + grid.box.capacity() * sizeof(grid.box[0]);
+         grid.runs.capacity() * sizeof(Grid::Run) + grid.box.capacity() * sizeof(grid.box[0]) +
+         beads_.capacity() * sizeof(beads_[0]);
 }
 
 void Planner::finish() {

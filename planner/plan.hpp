@@ -150,9 +150,15 @@ class Planner {
   struct Grid {
     double cell = 1.0;
     double inverse_cell = 1.0;
-    std::vector<Eigen::Vector3d> path;     // the layer's points in source order
-    std::vector<Eigen::Vector3d> points;   // the same, grouped by column (any order within one)
-    std::vector<std::uint32_t> source_of;  // each of `points`' index in `path`
+    std::vector<Eigen::Vector3d> path;  // the layer's points in source order
+    // The same, grouped by column (any order within one), each with its index in `path` beside
+    // it: the search's last load is in the nearest point's own cache line.
+    struct Point {
+      Eigen::Vector3d position;
+      std::uint32_t source;
+    };
+    std::vector<Point> points;
+    std::vector<std::uint32_t> source_of;  // remember_printed's scratch: a sparse layer's sort
     std::vector<std::uint64_t> columns;    // remember_printed's scratch: each path point's column
     // Where in `path` the last bead_height's nearest point lies (kNoPoint when unknown): the
     // next waypoint's search starts from it.
@@ -172,7 +178,8 @@ class Planner {
     std::vector<std::pair<std::uint32_t, std::uint32_t>> box;
     std::uint64_t box_x0 = 0, box_y0 = 0, box_nx = 0, box_ny = 0;
   } previous_layer_;
-  PrintedVolume printed_;  // every printed waypoint, part frame, for the head collision check
+  std::vector<double> beads_;  // plan_layer's scratch: a section's bead heights
+  PrintedVolume printed_;      // every printed waypoint, part frame, for the head collision check
   HeadSolid head_{profile_.head};  // the profile's head, prepared once for clear_head
 };
 
