@@ -751,7 +751,8 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
 
 std::size_t Planner::held_bytes() const {
   const Grid& grid = previous_layer_;
-  return printed_.held_bytes() + head_sweep_.held_bytes() + grid.path.capacity() * sizeof(grid.path[0]) +
+  return printed_.held_bytes() + head_sweep_.held_bytes() +
+         grid.path.capacity() * sizeof(grid.path[0]) +
          grid.points.capacity() * sizeof(grid.points[0]) +
          grid.source_of.capacity() * sizeof(grid.source_of[0]) +
          grid.columns.capacity() * sizeof(grid.columns[0]) +
