@@ -73,16 +73,17 @@ profile::HeadModel head_of(int which) {
   return h;
 }
 
-// Args: head (0 reference cone, 1 default cone, 2 wide cylinder), cell size in 0.1 mm.
-void BM_HeadTouches(benchmark::State& state) {
+// Layer 17's queries in the layer's order against layers 1..16 in a volume of
+// state.range(1) / 10 mm cells, each asked by ask(volume, query).
+template <class Ask>
+void run_queries(benchmark::State& state, Ask&& ask) {
   const Model1& m = model_1();
-  const profile::HeadModel head = head_of(static_cast<int>(state.range(0)));
   planner::PrintedVolume volume(static_cast<double>(state.range(1)) / 10.0);
   for (const Vector3d& p : m.printed) volume.add(p);
   std::size_t i = 0, touching = 0;
   for (auto _ : state) {
     const Query& q = m.queries[i++ % m.queries.size()];
-    const bool touches = volume.head_touches(head, q.tip, q.axis, q.ignore_below_mm);
+    const bool touches = ask(volume, q);
     touching += touches ? 1 : 0;
     benchmark::DoNotOptimize(touches);
   }
@@ -92,23 +93,20 @@ void BM_HeadTouches(benchmark::State& state) {
       static_cast<double>(touching) / static_cast<double>(std::max<std::size_t>(i, 1));
 }
 
-// The same queries in the layer's order through a HeadSweep, as the planner asks them.
+// Args: head (0 reference cone, 1 default cone, 2 wide cylinder), cell size in 0.1 mm.
+void BM_HeadTouches(benchmark::State& state) {
+  const profile::HeadModel head = head_of(static_cast<int>(state.range(0)));
+  run_queries(state, [&](const planner::PrintedVolume& volume, const Query& q) {
+    return volume.head_touches(head, q.tip, q.axis, q.ignore_below_mm);
+  });
+}
+
+// The same queries through a HeadSweep, as the planner asks them.
 void BM_HeadSweep(benchmark::State& state) {
-  const Model1& m = model_1();
-  const planner::HeadSolid head(head_of(static_cast<int>(state.range(0))));
-  planner::PrintedVolume volume(static_cast<double>(state.range(1)) / 10.0);
-  for (const Vector3d& p : m.printed) volume.add(p);
-  planner::HeadSweep sweep(head);
-  std::size_t i = 0, touching = 0;
-  for (auto _ : state) {
-    const Query& q = m.queries[i++ % m.queries.size()];
-    const bool touches = sweep.touches(volume, q.tip, q.axis, q.ignore_below_mm);
-    touching += touches ? 1 : 0;
-    benchmark::DoNotOptimize(touches);
-  }
-  state.SetItemsProcessed(static_cast<int64_t>(state.iterations()));
-  state.counters["touching"] =
-      static_cast<double>(touching) / static_cast<double>(std::max<std::size_t>(i, 1));
+  planner::HeadSweep sweep{planner::HeadSolid(head_of(static_cast<int>(state.range(0))))};
+  run_queries(state, [&](const planner::PrintedVolume& volume, const Query& q) {
+    return sweep.touches(volume, q.tip, q.axis, q.ignore_below_mm);
+  });
 }
 
 // Adding model_1's 31,704 printed points to an empty volume (2 mm cells).
