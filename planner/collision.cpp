@@ -291,7 +291,7 @@ struct PrintedVolume::Query {
   double h_lo, h_hi;
   CellIndex from, to;  // the cells a touching subcell may lie in
   double radius, slope, cone_scale, nozzle_length, nozzle_radius;
-  double sub_mm, cell_mm;
+  double sub_mm;
   // Reaches of a subcell and a cell about their centres: along the axis (exactly, half the
   // edge times |a|₁) and in any direction (half the diagonal), with a relative slack far
   // above the rounding of the figures they are compared with.
@@ -414,7 +414,6 @@ struct PrintedVolume::Query {
   q.nozzle_length = head.nozzle_length_mm;
   q.nozzle_radius = head.nozzle_radius_mm;
   q.sub_mm = cell_ / kSub;
-  q.cell_mm = cell_;
   q.sub_across = 0.5 * std::sqrt(3.0) * q.sub_mm * Query::kSlack;
   q.sub_along = 0.5 * q.sub_mm * a.lpNorm<1>() * Query::kSlack;
   q.cell_across = kSub * q.sub_across;
