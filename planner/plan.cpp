@@ -199,16 +199,19 @@ void Planner::emit(Move move) {
 }
 
 // Every move's end inside the soft limits; joints interpolate linearly, so the whole move is.
-void Planner::check_soft_limits(const JointPosition& j) {
+bool Planner::inside_soft_limits(const JointPosition& j) const {
   const auto& l = profile_.limits;
-  // Nearly every move is inside: five comparisons decide it, without building the list below
-  // (contains() is the same test).
   const bool rotary_inside = profile_.geometry.type == motion::KinematicsType::cartesian ||
                              (l[Joint::tilt].contains(j.tilt_rad) && l[Joint::c].contains(j.c_rad));
-  if (rotary_inside && l[Joint::x].contains(j.linear_mm.x()) &&
-      l[Joint::y].contains(j.linear_mm.y()) && l[Joint::z].contains(j.linear_mm.z())) {
-    return;
-  }
+  return rotary_inside && l[Joint::x].contains(j.linear_mm.x()) &&
+         l[Joint::y].contains(j.linear_mm.y()) && l[Joint::z].contains(j.linear_mm.z());
+}
+
+void Planner::check_soft_limits(const JointPosition& j) {
+  // Nearly every move is inside: five comparisons decide it, without building the list below
+  // (contains() is the same test).
+  if (inside_soft_limits(j)) return;
+  const auto& l = profile_.limits;
   const std::array<std::pair<Joint, double>, 5> values = {{{Joint::x, j.linear_mm.x()},
                                                            {Joint::y, j.linear_mm.y()},
                                                            {Joint::z, j.linear_mm.z()},
@@ -220,7 +223,14 @@ void Planner::check_soft_limits(const JointPosition& j) {
     const motion::JointLimits& limit = l[joint];
     if (limit.contains(value)) continue;
     ++stats_.limit_violations;
-    if (limit_errors_.size() < 20) {
+    if (current_line_ != limit_reported_line_ || current_file_ != limit_reported_file_) {
+      limit_reported_file_ = current_file_;
+      limit_reported_line_ = current_line_;
+      limit_reported_joints_ = 0;
+    }
+    const unsigned joint_bit = 1u << static_cast<unsigned>(joint);
+    if ((limit_reported_joints_ & joint_bit) == 0 && limit_errors_.size() < 20) {
+      limit_reported_joints_ |= joint_bit;
       const bool angle = joint == Joint::tilt || joint == Joint::c;
       const double shown = angle ? value / kDegree : value;
       const char* names[] = {"X", "Y", "Z", "tilt", "C"};
@@ -341,7 +351,12 @@ void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_p
     worst2 = std::max(worst2, squared_distance_to_segment(tip, from.tip_mm, to.tip_mm));
   }
   const double worst = std::sqrt(worst2);
-  if (worst > 0.8 * tolerance && depth < kMaxSubdivisionDepth) {
+  // A segment that leaves the soft limits fails the plan whatever its steps: past a depth no
+  // real move needs, it is not split further (a waypoint at 1e30 mm would be 2^24 steps).
+  constexpr int kDeepSubdivision = 12;
+  const bool hopeless =
+      depth >= kDeepSubdivision && !(inside_soft_limits(a) && inside_soft_limits(b));
+  if (worst > 0.8 * tolerance && depth < kMaxSubdivisionDepth && !hopeless) {
     Pose middle;
     middle.tip_mm = 0.5 * (from.tip_mm + to.tip_mm);
     const JointPosition halfway = lerp(from.joints, to.joints, 0.5);
@@ -608,7 +623,18 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
   const std::size_t error_count = errors.size();
   // Validate the whole layer first: nothing of it is planned if any waypoint is unprintable.
   const double table_plane = g.c_axis_point_mm.z();
+  // Far beyond any build volume, and beyond where the planner's grids count cells in integers:
+  // an error before any arithmetic on it (NaN fails the test too).
+  constexpr double kFarMm = 1e9;
   for (const Waypoint& w : layer.waypoints) {
+    const Vector3d& p = w.position_mm;
+    if (!(std::abs(p.x()) < kFarMm && std::abs(p.y()) < kFarMm && std::abs(p.z()) < kFarMm)) {
+      errors.push_back({layer.file.string(), w.source_line, 0,
+                        fmt::format("waypoint at ({}, {}, {}) mm lies beyond 1e9 mm of the part "
+                                    "origin; expected coordinates in mm within the build volume",
+                                    p.x(), p.y(), p.z())});
+      continue;
+    }
     if (w.position_mm.z() + g.part_origin_mm.z() < table_plane - 1e-9) {
       errors.push_back(
           {layer.file.string(), w.source_line, 0,

@@ -109,6 +109,7 @@ class Planner {
   Eigen::Vector3d tool_tip(const Eigen::Vector3d& linear_mm,
                            const motion::RotaryAngles& rotary) const;
   void emit(Move move);
+  bool inside_soft_limits(const motion::JointPosition& joints) const;
   void check_soft_limits(const motion::JointPosition& joints);
   void retract();
   void lift_clear();
@@ -142,6 +143,11 @@ class Planner {
   bool move_tip_errors_ = true;
   bool move_deviations_ = true;
   std::vector<Diagnostic> limit_errors_;
+  // The waypoint (file, line) the last limit error was for and which joints (bit per Joint)
+  // it has errors for: a move subdivided into steps would report each joint once a step.
+  std::string limit_reported_file_;
+  int limit_reported_line_ = -1;
+  unsigned limit_reported_joints_ = 0;
   std::vector<Diagnostic> head_errors_;
   double printed_radius_mm_ = 0.0;  // farthest printed point from the C axis point
   double printed_top_mm_ = -1e9;    // highest printed table-frame z (head-table, cartesian)

@@ -144,6 +144,50 @@ TEST(Planner, SoftLimitsAreCheckedOnEveryMove) {
       << format_diagnostic(errors[0]);
 }
 
+// A waypoint a job puts far outside the machine (5e8 mm, over a printed layer so the bead
+// height and the head check meet it first): clear soft-limit errors with its line, each joint
+// once a waypoint although the moves to it and on from it are subdivided into many steps.
+// Beyond 1e9 mm (or not finite) it is an error of its own before any arithmetic on it.
+TEST(Planner, AWaypointFarOutsideGivesEachJointsErrorOnceAWaypoint) {
+  const auto profile = reference_profile();
+  // Tilted, so that the rotaries turn along the ring and its moves are subdivided.
+  const auto plan_with = [&](double x, std::vector<std::string>& messages) {
+    Recorder sink;
+    Planner planner(profile, sink);
+    std::vector<Diagnostic> errors;
+    EXPECT_TRUE(planner.plan_layer(ring(0.4, 20.0 * kDeg, 1), errors))
+        << format_diagnostics(errors);
+    Layer layer = ring(0.8, 20.0 * kDeg, 1);
+    layer.waypoints[60].position_mm.x() = x;
+    EXPECT_FALSE(planner.plan_layer(layer, errors));
+    for (const Diagnostic& e : errors) messages.push_back(format_diagnostic(e));
+    return planner.statistics().limit_violations;
+  };
+  std::vector<std::string> messages;
+  const std::uint64_t violations = plan_with(5e8, messages);
+  ASSERT_FALSE(messages.empty());
+  EXPECT_EQ(messages[0].rfind("ring.txt:61: the move to this waypoint takes X to ", 0), 0u)
+      << messages[0];
+  // Each message's waypoint and joint ("ring.txt:61: ... takes X"), once each.
+  std::vector<std::string> keys;
+  for (const std::string& m : messages)
+    keys.push_back(m.substr(0, m.find(" to ", m.find(" takes "))));
+  std::sort(keys.begin(), keys.end());
+  EXPECT_EQ(std::adjacent_find(keys.begin(), keys.end()), keys.end())
+      << "a joint reported twice for one waypoint:\n"
+      << ::testing::PrintToString(messages);
+  // More violations than messages: the steps of each move were all checked.
+  EXPECT_GT(violations, messages.size());
+  for (const double x :
+       {1e30, std::numeric_limits<double>::infinity(), std::numeric_limits<double>::quiet_NaN()}) {
+    std::vector<std::string> far;
+    EXPECT_EQ(plan_with(x, far), 0u);
+    ASSERT_EQ(far.size(), 1u) << ::testing::PrintToString(far);
+    EXPECT_EQ(far[0].rfind("ring.txt:61: waypoint at (", 0), 0u) << far[0];
+    EXPECT_NE(far[0].find("lies beyond 1e9 mm"), std::string::npos) << far[0];
+  }
+}
+
 TEST(Planner, ToolChangeRetractsLiftsSwitchesThenTravelsAndPrimes) {
   const auto profile = reference_profile();
   Recorder sink;
