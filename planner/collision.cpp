@@ -568,10 +568,12 @@ bool HeadSweep::touches(const PrintedVolume& volume, const Vector3d& tip, const 
     span[k] = static_cast<std::uint64_t>(block_to[k] - block_from[k]);
   }
   for (const ListedBlock& block : listed_) {
-    const bool inside = (static_cast<std::uint64_t>(block.block[0]) - from[0] <= span[0]) &
-                        (static_cast<std::uint64_t>(block.block[1]) - from[1] <= span[1]) &
-                        (static_cast<std::uint64_t>(block.block[2]) - from[2] <= span[2]);
-    if (inside && volume.touching_block(q, block.entry, block.block)) return true;
+    unsigned inside = 1;
+    for (std::size_t k = 0; k < 3; ++k) {
+      inside &=
+          static_cast<unsigned>(static_cast<std::uint64_t>(block.block[k]) - from[k] <= span[k]);
+    }
+    if (inside != 0 && volume.touching_block(q, block.entry, block.block)) return true;
   }
   return false;
 }
