@@ -312,7 +312,7 @@ struct PrintedVolume::Query {
     const double r = std::sqrt(q);
     const double upper_bound = std::max((r - upper_radius(h)) * cone_scale, nozzle_length - h);
     const double nozzle_bound = std::max(r - nozzle_radius, h - nozzle_length);
-    return std::max(slab, std::min(upper_bound, nozzle_bound) - across);
+    return std::min(upper_bound, nozzle_bound) - across;
   }
   double upper_radius(double h) const { return radius + (h - nozzle_length) * slope; }
   // A block's occupied box (its subcell centres' box, and a subcell's reach about them).
