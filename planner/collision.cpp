@@ -299,32 +299,38 @@ struct PrintedVolume::Query {
   double sub_along, sub_across, cell_along, cell_across;
   Vector3d abs_a, half_sub, half_cell, sub_step;
 
-  // For a box about `centre` reaching `along` along the axis and `across` in any direction,
-  // a lower bound on its distance from the solid: it is clear when this is positive. The slab
-  // alone decides where it clears the box.
-  [[gnu::always_inline]] double clearance(const Vector3d& centre, double along,
-                                          double across) const {
-    const Vector3d d = centre - tip;
-    const double h = d.dot(a);
+  // For a box about (cx, cy, cz) reaching `along` along the axis and `across` in any
+  // direction, a lower bound on its distance from the solid: it is clear when this is
+  // positive. The greater of the slab's bound and the radius rule's (positive when either
+  // is, for finite inputs), term by term without a branch: whether the slab clears a box is
+  // a coin toss, and in a loop over many boxes (HeadSweep) this vectorises.
+  [[gnu::always_inline]] double margin(double cx, double cy, double cz, double along,
+                                       double across) const {
+    const double dx = cx - tip.x(), dy = cy - tip.y(), dz = cz - tip.z();
+    const double h = dx * a.x() + dy * a.y() + dz * a.z();
     const double slab = std::max(h_lo - (h + along), (h - along) - h_hi);
-    if (slab > 0.0) return slab;
-    const double q = std::max(0.0, d.squaredNorm() - h * h);
+    const double q = std::max(0.0, (dx * dx + dy * dy + dz * dz) - h * h);
     const double r = std::sqrt(q);
     const double upper_bound = std::max((r - upper_radius(h)) * cone_scale, nozzle_length - h);
     const double nozzle_bound = std::max(r - nozzle_radius, h - nozzle_length);
-    return std::min(upper_bound, nozzle_bound) - across;
+    return std::max(slab, std::min(upper_bound, nozzle_bound) - across);
+  }
+  [[gnu::always_inline]] double clearance(const Vector3d& centre, double along,
+                                          double across) const {
+    return margin(centre.x(), centre.y(), centre.z(), along, across);
   }
   double upper_radius(double h) const { return radius + (h - nozzle_length) * slope; }
-  // A block's occupied box (its subcell centres' box, and a subcell's reach about them).
-  double block_along(const BlockSummary& block) const {
-    return Vector3d(block.extent[0], block.extent[1], block.extent[2]).dot(abs_a) * kSlack +
-           sub_along;
+  // A block's occupied box: its subcell centres' box (centre, half extent) and a subcell's
+  // reach about them; `across` is |extent| · kSlack + sub_across.
+  [[gnu::always_inline]] double block_margin(double cx, double cy, double cz, double ex, double ey,
+                                             double ez, double across) const {
+    return margin(cx, cy, cz,
+                  (ex * abs_a.x() + ey * abs_a.y() + ez * abs_a.z()) * kSlack + sub_along, across);
   }
-  double block_across(const BlockSummary& block) const {
-    return block.extent_norm * kSlack + sub_across;
-  }
-  static Vector3d centre_of(const BlockSummary& block) {
-    return {block.centre[0], block.centre[1], block.centre[2]};
+  bool block_clear(const BlockSummary& block) const {
+    return block_margin(block.centre[0], block.centre[1], block.centre[2], block.extent[0],
+                        block.extent[1], block.extent[2],
+                        block.extent_norm * kSlack + sub_across) > 0.0;
   }
 };
 
@@ -462,11 +468,15 @@ template <class Visit>
 // slack.) Then its occupied cells, then their occupied subcells.
 [[gnu::always_inline]] inline std::optional<Vector3d> PrintedVolume::touching_block(
     const Query& q, std::uint32_t entry, const CellIndex& block) const {
+  if (q.block_clear(summaries_[entry - 1])) return std::nullopt;
+  return touching_cells(q, entry, block);
+}
+
+// A block's occupied cells inside the query's cells (none for a block outside them), then
+// their occupied subcells.
+[[gnu::always_inline]] inline std::optional<Vector3d> PrintedVolume::touching_cells(
+    const Query& q, std::uint32_t entry, const CellIndex& block) const {
   const BlockSummary& summary = summaries_[entry - 1];
-  if (q.clearance(Query::centre_of(summary), q.block_along(summary), q.block_across(summary)) >
-      0.0) {
-    return std::nullopt;
-  }
   const CellIndex first{block[0] * kBlock, block[1] * kBlock, block[2] * kBlock};
   // Its occupied cells within the bounding box, by a mask per coordinate rather than a test
   // per cell (a block at the box's edge often holds many cells outside it).
@@ -553,33 +563,55 @@ bool HeadSweep::touches(const PrintedVolume& volume, const Vector3d& tip, const 
                                      listed_.push_back({block, entry});
                                      return false;
                                    });
-  }
-  // The plain query's tests, on the listed blocks inside this query's box.
-  if (block_from == list_from_ && block_to == list_to_) {
-    for (const ListedBlock& block : listed_) {
-      if (volume.touching_block(q, block.entry, block.block)) return true;
+    const std::size_t n = listed_.size();
+    for (auto* column :
+         {&centre_x_, &centre_y_, &centre_z_, &extent_x_, &extent_y_, &extent_z_, &across_}) {
+      column->resize(n);
     }
-    return false;
-  }
-  // (Unsigned: one compare a coordinate, and no branch until all three are known.)
-  std::array<std::uint64_t, 3> from{}, span{};
-  for (std::size_t k = 0; k < 3; ++k) {
-    from[k] = static_cast<std::uint64_t>(block_from[k]);
-    span[k] = static_cast<std::uint64_t>(block_to[k] - block_from[k]);
-  }
-  for (const ListedBlock& block : listed_) {
-    unsigned inside = 1;
-    for (std::size_t k = 0; k < 3; ++k) {
-      inside &=
-          static_cast<unsigned>(static_cast<std::uint64_t>(block.block[k]) - from[k] <= span[k]);
+    for (std::size_t i = 0; i < n; ++i) {
+      const PrintedVolume::BlockSummary& summary = volume.summaries_[listed_[i].entry - 1];
+      centre_x_[i] = summary.centre[0];
+      centre_y_[i] = summary.centre[1];
+      centre_z_[i] = summary.centre[2];
+      extent_x_[i] = summary.extent[0];
+      extent_y_[i] = summary.extent[1];
+      extent_z_[i] = summary.extent[2];
+      across_[i] = summary.extent_norm * Query::kSlack + q.sub_across;
     }
-    if (inside != 0 && volume.touching_block(q, block.entry, block.block)) return true;
+  }
+  // The plain query's block test on every listed block at once (one loop without branches,
+  // vectorised), then the cells of those that did not clear. A listed block outside this
+  // query's box has no cells inside the query's cells, so it can never touch: the answer is
+  // the plain query's, which tests only the blocks inside.
+  const std::size_t n = listed_.size();
+  margins_.resize(n);
+  const double* __restrict cx = centre_x_.data();
+  const double* __restrict cy = centre_y_.data();
+  const double* __restrict cz = centre_z_.data();
+  const double* __restrict ex = extent_x_.data();
+  const double* __restrict ey = extent_y_.data();
+  const double* __restrict ez = extent_z_.data();
+  const double* __restrict across = across_.data();
+  double* __restrict margins = margins_.data();
+  for (std::size_t i = 0; i < n; ++i) {
+    margins[i] = q.block_margin(cx[i], cy[i], cz[i], ex[i], ey[i], ez[i], across[i]);
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!(margins[i] > 0.0) && volume.touching_cells(q, listed_[i].entry, listed_[i].block)) {
+      return true;
+    }
   }
   return false;
 }
 
 std::size_t HeadSweep::held_bytes() const {
-  return listed_.capacity() * sizeof(ListedBlock);
+  std::size_t bytes =
+      listed_.capacity() * sizeof(ListedBlock) + margins_.capacity() * sizeof(double);
+  for (const auto* column :
+       {&centre_x_, &centre_y_, &centre_z_, &extent_x_, &extent_y_, &extent_z_, &across_}) {
+    bytes += column->capacity() * sizeof(double);
+  }
+  return bytes;
 }
 
 }  // namespace trunnion::planner

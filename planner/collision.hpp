@@ -117,8 +117,13 @@ class PrintedVolume {
   template <class Visit>
   bool for_each_occupied_block(const CellIndex& block_from, const CellIndex& block_to,
                                Visit&& visit) const;
-  // The first subcell of a block (blocks_[entry - 1], at `block`) that touches.
+  // The first subcell of a block (blocks_[entry - 1], at `block`) that touches: its box
+  // test, then touching_cells.
   std::optional<Eigen::Vector3d> touching_block(const Query& query, std::uint32_t entry,
+                                                const CellIndex& block) const;
+  // The same without the block's box test (nothing when the block lies outside the query's
+  // cells).
+  std::optional<Eigen::Vector3d> touching_cells(const Query& query, std::uint32_t entry,
                                                 const CellIndex& block) const;
   CellIndex cell_of(const Eigen::Vector3d& p) const;
   Eigen::Vector3d origin_of(const CellIndex& c) const;  // the cell's lowest corner
@@ -212,6 +217,10 @@ class HeadSweep {
   std::uint64_t stamp_ = 0;
   CellIndex list_from_{0, 0, 0}, list_to_{-1, -1, -1};
   std::vector<ListedBlock> listed_;
+  // Their summaries' box figures, a column each (the block test's inputs), and per block the
+  // last query's block test figure (Query::block_margin: clear when positive).
+  std::vector<double> centre_x_, centre_y_, centre_z_, extent_x_, extent_y_, extent_z_, across_;
+  std::vector<double> margins_;
 };
 
 }  // namespace trunnion::planner
