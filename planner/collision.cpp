@@ -496,10 +496,29 @@ template <class Visit>
   // to skip subcells clear of the slab by far more than the two sums can differ (1e-13 mm
   // here), the exact test decides everything else, so the result is that test's.
   constexpr double kSlabMargin = 1e-9;
-  for (std::uint64_t cells = in_box; cells != 0; cells &= cells - 1) {
+  // The cells' tests in one loop without branches (it vectorises; which cells clear is hard
+  // to predict), on their centres gathered first; then the subcells of the cells not clear
+  // (about one in twenty), in the same order as the cells.
+  std::array<double, 64> centre_x, centre_y, centre_z, margins;
+  std::array<std::uint8_t, 64> bits;
+  std::size_t count = 0;
+  for (std::uint64_t cells = in_box; cells != 0; cells &= cells - 1, ++count) {
     const unsigned bit = static_cast<unsigned>(std::countr_zero(cells));
+    centre_x[count] = corner[0][bit >> 4] + q.half_cell.x();
+    centre_y[count] = corner[1][(bit >> 2) & 3] + q.half_cell.y();
+    centre_z[count] = corner[2][bit & 3] + q.half_cell.z();
+    bits[count] = static_cast<std::uint8_t>(bit);
+  }
+  for (std::size_t i = 0; i < count; ++i) {
+    margins[i] = q.margin(centre_x[i], centre_y[i], centre_z[i], q.cell_along, q.cell_across);
+  }
+  std::uint64_t not_clear = 0;
+  for (std::size_t i = 0; i < count; ++i) {
+    not_clear |= static_cast<std::uint64_t>(!(margins[i] > 0.0)) << i;
+  }
+  for (; not_clear != 0; not_clear &= not_clear - 1) {
+    const unsigned bit = bits[static_cast<std::size_t>(std::countr_zero(not_clear))];
     const Vector3d origin(corner[0][bit >> 4], corner[1][(bit >> 2) & 3], corner[2][bit & 3]);
-    if (q.clearance(origin + q.half_cell, q.cell_along, q.cell_across) > 0.0) continue;
     const double h_first = (origin + q.half_sub - q.tip).dot(q.a);
     for (std::size_t x = 0; x < static_cast<std::size_t>(kSub); ++x) {
       const double h_x = h_first + static_cast<double>(x) * q.sub_step.x();
