@@ -520,9 +520,17 @@ template <class Visit>
     const unsigned bit = bits[static_cast<std::size_t>(std::countr_zero(not_clear))];
     const Vector3d origin(corner[0][bit >> 4], corner[1][(bit >> 2) & 3], corner[2][bit & 3]);
     const double h_first = (origin + q.half_sub - q.tip).dot(q.a);
-    for (std::size_t x = 0; x < static_cast<std::size_t>(kSub); ++x) {
+    // Its rows (subcell x) that hold anything, as bits: a cell holds a few subcells, and a
+    // branch on each of its eight rows was hard to predict.
+    const std::array<std::uint64_t, 8>& rows = blocks_[entry - 1].sub[bit];
+    unsigned filled = 0;
+    for (unsigned x = 0; x < static_cast<unsigned>(kSub); ++x) {
+      filled |= static_cast<unsigned>(rows[x] != 0) << x;
+    }
+    for (; filled != 0; filled &= filled - 1) {
+      const auto x = static_cast<std::size_t>(std::countr_zero(filled));
       const double h_x = h_first + static_cast<double>(x) * q.sub_step.x();
-      for (std::uint64_t subs = blocks_[entry - 1].sub[bit][x]; subs != 0; subs &= subs - 1) {
+      for (std::uint64_t subs = rows[x]; subs != 0; subs &= subs - 1) {
         const unsigned s = static_cast<unsigned>(std::countr_zero(subs));
         const double h = h_x + static_cast<double>(s / kSub) * q.sub_step.y() +
                          static_cast<double>(s % kSub) * q.sub_step.z();
