@@ -86,10 +86,10 @@ Vector3d PrintedVolume::origin_of(const CellIndex& c) const {
 }
 
 PrintedVolume::CellIndex PrintedVolume::block_of(const CellIndex& c) {
-  const auto down = [](std::int64_t v) {
-    return v >= 0 ? v / kBlock : -((-v + kBlock - 1) / kBlock);
-  };
-  return {down(c[0]), down(c[1]), down(c[2])};
+  // floor(v / 4): C++20's >> on a negative value is the arithmetic shift, which rounds down
+  // (a division rounds toward zero and needed a branch on the sign).
+  static_assert(kBlock == 4);
+  return {c[0] >> 2, c[1] >> 2, c[2] >> 2};
 }
 
 std::size_t PrintedVolume::slot_of(const CellIndex& b) const {
