@@ -194,8 +194,9 @@ class PrintedVolume {
 // Head queries along a toolpath: PrintedVolume::head_touches's answers, for a sequence of
 // queries each near the last on a volume that changes seldom (the planner adds a layer's
 // points after planning it). It keeps the occupied blocks of the last box it walked the index
-// for, and a query whose box lies inside that one tests those (the ones in its own box, in the
-// same order) without walking the index again: on bunnyHead four queries in five.
+// for, and a query whose box lies inside that one tests those without walking the index again
+// (on bunnyHead four queries in five): the block test over the whole list in one vectorised
+// loop, then the cells of the few blocks not clear.
 // Holds state between queries: one sweep a sequence of queries, not shared between threads.
 class HeadSweep {
  public:
