@@ -567,6 +567,28 @@ std::optional<Vector3d> PrintedVolume::touching_point(const HeadSolid& solid, co
 
 HeadSweep::HeadSweep(const HeadSolid& head) : head_(head) {}
 
+// Compiled twice, for AVX2 (four doubles a vector) and for any x86-64 (SSE2, two), the first
+// taken where the processor has it: the same operations in the same order on each element,
+// and neither may contract a product and a sum into one rounding (no FMA in either target;
+// ISO C++ mode keeps -ffp-contract off), so both give the same bits.
+#if defined(__x86_64__) && defined(__GNUC__)
+[[gnu::target_clones("avx2", "default")]]
+#endif
+void HeadSweep::block_margins(const PrintedVolume::Query& q) {
+  const std::size_t n = listed_.size();
+  const double* __restrict cx = centre_x_.data();
+  const double* __restrict cy = centre_y_.data();
+  const double* __restrict cz = centre_z_.data();
+  const double* __restrict ex = extent_x_.data();
+  const double* __restrict ey = extent_y_.data();
+  const double* __restrict ez = extent_z_.data();
+  const double* __restrict across = across_.data();
+  double* __restrict margins = margins_.data();
+  for (std::size_t i = 0; i < n; ++i) {
+    margins[i] = q.block_margin(cx[i], cy[i], cz[i], ex[i], ey[i], ez[i], across[i]);
+  }
+}
+
 bool HeadSweep::touches(const PrintedVolume& volume, const Vector3d& tip, const Vector3d& axis,
                         double ignore_below_mm) {
   using Query = PrintedVolume::Query;
@@ -612,17 +634,8 @@ bool HeadSweep::touches(const PrintedVolume& volume, const Vector3d& tip, const 
   // the plain query's, which tests only the blocks inside.
   const std::size_t n = listed_.size();
   margins_.resize(n);
-  const double* __restrict cx = centre_x_.data();
-  const double* __restrict cy = centre_y_.data();
-  const double* __restrict cz = centre_z_.data();
-  const double* __restrict ex = extent_x_.data();
-  const double* __restrict ey = extent_y_.data();
-  const double* __restrict ez = extent_z_.data();
-  const double* __restrict across = across_.data();
-  double* __restrict margins = margins_.data();
-  for (std::size_t i = 0; i < n; ++i) {
-    margins[i] = q.block_margin(cx[i], cy[i], cz[i], ex[i], ey[i], ez[i], across[i]);
-  }
+  block_margins(q);
+  const double* margins = margins_.data();
   for (std::size_t i = 0; i < n; ++i) {
     if (!(margins[i] > 0.0) && volume.touching_cells(q, listed_[i].entry, listed_[i].block)) {
       return true;

@@ -211,6 +211,8 @@ class HeadSweep {
     CellIndex block;
     std::uint32_t entry;  // its place in the volume's blocks, from 1
   };
+  // margins_ for the listed blocks: Query::block_margin of each.
+  void block_margins(const PrintedVolume::Query& query);
   HeadSolid head_;
   // The stamp of the volume the list was made for (a copy of that volume has the same stamp
   // and the same blocks), the box of blocks it covers and the occupied blocks in it, in the
