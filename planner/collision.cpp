@@ -462,6 +462,19 @@ template <class Visit>
   return false;
 }
 
+// Compiled for AVX2 too, as HeadSweep::block_margins is (the same bits either way).
+#if defined(__x86_64__) && defined(__GNUC__)
+[[gnu::target_clones("avx2", "default")]]
+#endif
+void PrintedVolume::cell_margins(const Query& q, std::size_t count,
+                                 const double* __restrict centre_x,
+                                 const double* __restrict centre_y,
+                                 const double* __restrict centre_z, double* __restrict margins) {
+  for (std::size_t i = 0; i < count; ++i) {
+    margins[i] = q.margin(centre_x[i], centre_y[i], centre_z[i], q.cell_along, q.cell_across);
+  }
+}
+
 // A block is tested by the box of its occupied subcell centres: a subcell in it reaches at most
 // extent·|a| + sub_along along the axis and |extent| + sub_across from its centre, so when
 // that box is clear each of them is. (Rounding in that box's figures is far inside the
@@ -509,9 +522,7 @@ template <class Visit>
     centre_z[count] = corner[2][bit & 3] + q.half_cell.z();
     bits[count] = static_cast<std::uint8_t>(bit);
   }
-  for (std::size_t i = 0; i < count; ++i) {
-    margins[i] = q.margin(centre_x[i], centre_y[i], centre_z[i], q.cell_along, q.cell_across);
-  }
+  cell_margins(q, count, centre_x.data(), centre_y.data(), centre_z.data(), margins.data());
   std::uint64_t not_clear = 0;
   for (std::size_t i = 0; i < count; ++i) {
     not_clear |= static_cast<std::uint64_t>(!(margins[i] > 0.0)) << i;

@@ -125,6 +125,10 @@ class PrintedVolume {
   // cells).
   std::optional<Eigen::Vector3d> touching_cells(const Query& query, std::uint32_t entry,
                                                 const CellIndex& block) const;
+  // Query::margin of `count` cells about these centres into `margins` (a cell's reach).
+  static void cell_margins(const Query& query, std::size_t count, const double* __restrict centre_x,
+                           const double* __restrict centre_y, const double* __restrict centre_z,
+                           double* __restrict margins);
   CellIndex cell_of(const Eigen::Vector3d& p) const;
   Eigen::Vector3d origin_of(const CellIndex& c) const;  // the cell's lowest corner
   static CellIndex block_of(const CellIndex& c);        // the block holding a cell
