@@ -118,6 +118,33 @@ constexpr std::size_t kBlockReadable = 24;
   return chars;
 }
 
+// The value of a plain decimal field at `first` (24 bytes readable from it) whose sign (0 or
+// 1 for '-'), point (at `at`, or its end when it has none) and digit counts (at most 8 each
+// side, 1 at least in all) are known: the integer w of all its digits (below 10^16, exact)
+// over 10^fraction_digits, one correctly rounded division (scan_plain_decimal's double).
+[[gnu::always_inline]] inline double plain_value(const char* first, unsigned sign, unsigned at,
+                                                 unsigned whole_digits, unsigned fraction_digits) {
+  const std::uint64_t whole_chars = load_8(first + sign);
+  const std::uint64_t fraction_chars = load_8(first + at + 1);
+  std::uint64_t w = 0;
+  if (fraction_digits != 0 && whole_digits + fraction_digits <= 8) {
+    // All the digits fit one conversion (most fields: "15.1587", "-0.577596"): the
+    // fraction's moved up against the whole part's, over the point. The same integer.
+    const std::uint64_t whole_part = whole_chars & ((std::uint64_t{1} << (8 * whole_digits)) - 1);
+    w = digits_value(whole_part | (fraction_chars << (8 * whole_digits)),
+                     whole_digits + fraction_digits);
+  } else {
+    w = digits_value(whole_chars, whole_digits) * kWholePowersOfTen[fraction_digits] +
+        digits_value(fraction_chars, fraction_digits);
+  }
+  // w < 10^16 converts as a signed integer (no branch for the unsigned range); the sign is
+  // set as a bit (-magnitude, -0 for 0), not a branch: it is a coin toss.
+  const double magnitude =
+      static_cast<double>(static_cast<std::int64_t>(w)) / kPowers[fraction_digits];
+  return std::bit_cast<double>(std::bit_cast<std::uint64_t>(magnitude) |
+                               (static_cast<std::uint64_t>(sign) << 63));
+}
+
 [[gnu::always_inline]] inline const char* scan_plain_decimal_block(const char* first,
                                                                    const char* last,
                                                                    double& value) {
@@ -143,26 +170,87 @@ constexpr std::size_t kBlockReadable = 24;
   if (whole_digits + fraction_digits == 0 || whole_digits > 8 || fraction_digits > 8) {
     return nullptr;
   }
-  const std::uint64_t whole_chars = load_8(first + sign);
-  const std::uint64_t fraction_chars = load_8(first + at + 1);
-  std::uint64_t w = 0;
-  if (fraction_digits != 0 && whole_digits + fraction_digits <= 8) {
-    // All the digits fit one conversion (most fields: "15.1587", "-0.577596"): the
-    // fraction's moved up against the whole part's, over the point. The same integer.
-    const std::uint64_t whole_part = whole_chars & ((std::uint64_t{1} << (8 * whole_digits)) - 1);
-    w = digits_value(whole_part | (fraction_chars << (8 * whole_digits)),
-                     whole_digits + fraction_digits);
-  } else {
-    w = digits_value(whole_chars, whole_digits) * kWholePowersOfTen[fraction_digits] +
-        digits_value(fraction_chars, fraction_digits);
-  }
-  // w < 10^16 converts as a signed integer (no branch for the unsigned range); the sign is
-  // set as a bit (-magnitude, -0 for 0), not a branch: it is a coin toss.
-  const double magnitude =
-      static_cast<double>(static_cast<std::int64_t>(w)) / kPowers[fraction_digits];
-  value = std::bit_cast<double>(std::bit_cast<std::uint64_t>(magnitude) |
-                                (static_cast<std::uint64_t>(sign) << 63));
+  value = plain_value(first, sign, at, whole_digits, fraction_digits);
   return first + end;
+}
+
+// A whole line of plain decimals at once, for a line of at most 64 bytes with 80 readable
+// from its start: each number paid its own white space loop, readable check and block scan;
+// here one pass of four 16-byte blocks gives masks of white space, digits, points and '-'
+// over the line, the fields' starts and ends come from the white space mask by bit
+// operations, and each field's value is scan_plain_decimal_block's (plain_value, the same
+// checks on the same sign, point and digit counts, so the same double, and the field must
+// be shorter than 16 bytes, as there). True with `out` filled when the line is exactly
+// out.size() such fields, nothing but white space around them; false for anything else (a
+// field of another form, another count, another character), which the field-by-field loop
+// then reads, with its values and messages.
+constexpr std::size_t kLineBlock = 64;
+constexpr std::size_t kLineReadable = kLineBlock + 16;  // a field near the end loads 8 bytes
+
+struct LineMasks {
+  std::uint64_t space = 0;
+  std::uint64_t digit = 0;
+  std::uint64_t point = 0;
+  std::uint64_t minus = 0;
+};
+
+[[gnu::always_inline]] inline std::uint64_t mask_bits(__m128i lanes, unsigned block) {
+  return static_cast<std::uint64_t>(static_cast<std::uint32_t>(_mm_movemask_epi8(lanes)))
+         << (16 * block);
+}
+
+[[gnu::always_inline]] inline LineMasks line_masks(const char* first) {
+  LineMasks masks;
+  for (unsigned block = 0; block < 4; ++block) {
+    const __m128i bytes = _mm_loadu_si128(reinterpret_cast<const __m128i*>(first + 16 * block));
+    // is_space: ' ', or 9 to 13 ('\t' to '\r'): c - 9 at most 4, unsigned.
+    const __m128i control = _mm_sub_epi8(bytes, _mm_set1_epi8('\t'));
+    const __m128i space =
+        _mm_or_si128(_mm_cmpeq_epi8(bytes, _mm_set1_epi8(' ')),
+                     _mm_cmpeq_epi8(_mm_min_epu8(control, _mm_set1_epi8(4)), control));
+    const __m128i offsets = _mm_sub_epi8(bytes, _mm_set1_epi8('0'));
+    const __m128i digit = _mm_cmpeq_epi8(_mm_min_epu8(offsets, _mm_set1_epi8(9)), offsets);
+    masks.space |= mask_bits(space, block);
+    masks.digit |= mask_bits(digit, block);
+    masks.point |= mask_bits(_mm_cmpeq_epi8(bytes, _mm_set1_epi8('.')), block);
+    masks.minus |= mask_bits(_mm_cmpeq_epi8(bytes, _mm_set1_epi8('-')), block);
+  }
+  return masks;
+}
+
+bool parse_plain_line(std::string_view line, std::span<double> out) {
+  const char* const first = line.data();
+  const std::uint64_t in_line =
+      line.size() >= kLineBlock ? ~std::uint64_t{0} : (std::uint64_t{1} << line.size()) - 1;
+  const LineMasks masks = line_masks(first);
+  // Every byte of the line white space, a digit, a point or a '-', and a '-' only where a
+  // field starts.
+  if ((in_line & ~(masks.space | masks.digit | masks.point | masks.minus)) != 0) return false;
+  const std::uint64_t field = in_line & ~masks.space;
+  std::uint64_t starts = field & ~(field << 1);
+  std::uint64_t ends = field & ~(field >> 1);  // each field's last byte
+  if ((masks.minus & field & ~starts) != 0) return false;
+  for (double& value : out) {
+    if (starts == 0) return false;  // fewer fields than out.size()
+    const auto start = static_cast<unsigned>(std::countr_zero(starts));
+    const auto end = static_cast<unsigned>(std::countr_zero(ends)) + 1;
+    starts &= starts - 1;
+    ends &= ends - 1;
+    const unsigned length = end - start;
+    if (length >= 16) return false;
+    const auto sign = static_cast<unsigned>(masks.minus >> start) & 1;
+    const auto points =
+        static_cast<std::uint32_t>(masks.point >> start) & ((std::uint32_t{1} << length) - 1);
+    if ((points & (points - 1)) != 0) return false;  // two points: not plain
+    const unsigned at = points != 0 ? static_cast<unsigned>(std::countr_zero(points)) : length;
+    const unsigned whole_digits = at - sign;
+    const unsigned fraction_digits = points != 0 ? length - at - 1 : 0;
+    if (whole_digits + fraction_digits == 0 || whole_digits > 8 || fraction_digits > 8) {
+      return false;
+    }
+    value = plain_value(first + start, sign, at, whole_digits, fraction_digits);
+  }
+  return starts == 0;  // no more fields than out.size()
 }
 #endif
 
@@ -198,6 +286,12 @@ std::string parse_numbers(std::string_view line, std::span<double> out, NonFinit
   const char* const begin = line.data();
   const char* const last = begin + line.size();
   const char* const readable = readable_end != nullptr && readable_end > last ? readable_end : last;
+#if defined(__SSE2__)
+  if (line.size() <= kLineBlock && static_cast<std::size_t>(readable - begin) >= kLineReadable &&
+      parse_plain_line(line, out)) {
+    return {};
+  }
+#endif
   for (;;) {
     while (position < line.size() && is_space(line[position])) ++position;
     if (position == line.size()) break;

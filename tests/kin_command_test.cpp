@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <array>
 #include <charconv>
 #include <cstring>
@@ -140,7 +141,7 @@ TEST(LineNumbers, PlainDecimalsParseToTheDoubleFromCharsGives) {
 
 // What parse_numbers must give for a line of `count` numbers, from its fields one by one
 // through next_field and parse_number: the values, where each parsed field starts in the
-// line, and the message for the first bad field or for more fields than `count`.
+// line, and the message for the first bad field or for more or fewer fields than `count`.
 struct FieldByField {
   std::vector<double> values;
   std::vector<std::size_t> starts;
@@ -150,18 +151,23 @@ FieldByField parse_field_by_field(std::string_view line, std::size_t count, NonF
   FieldByField expected;
   std::size_t position = 0;
   while (const auto field = next_field(line, position)) {
+    // One field too many is that, whatever it is.
+    if (expected.values.size() == count) {
+      expected.problem = "expected " + std::to_string(count) + " numbers, found more";
+      break;
+    }
     const auto value = parse_number(*field, mode);
     if (!value) {
       expected.problem = "'" + std::string(*field) + "' is not a " +
                          (mode == NonFinite::reject ? "finite " : "") + "number";
       break;
     }
-    if (expected.values.size() == count) {
-      expected.problem = "expected " + std::to_string(count) + " numbers, found more";
-      break;
-    }
     expected.values.push_back(*value);
     expected.starts.push_back(static_cast<std::size_t>(field->data() - line.data()));
+  }
+  if (expected.problem.empty() && expected.values.size() != count) {
+    expected.problem = "expected " + std::to_string(count) + " numbers, found " +
+                       std::to_string(expected.values.size());
   }
   return expected;
 }
@@ -274,6 +280,65 @@ TEST(LineNumbers, ALineReadInBlocksParsesAsItsFieldsDoOneByOne) {
     }
   }
   EXPECT_GT(block_fields, 500000u);
+}
+
+// With 80 bytes readable from a line's start, a line of at most 64 bytes is read whole (its
+// fields' bounds from masks of one pass over four 16-byte blocks): whatever the line and
+// what follows it, it must parse as its fields do one by one, bit for bit and message for
+// message. Lines of 1 to 8 fields read for 1 to 7 numbers (so too few and too many), plain
+// decimals of 0 to 9 digits each side, fields of other forms, every separator, and some lines
+// longer than 64 bytes.
+TEST(LineNumbers, AWholeLineReadAtOnceParsesAsItsFieldsDoOneByOne) {
+  std::mt19937_64 random(13);
+  const std::vector<std::string> others = {"+2.5",  "1e3", "nan", "inf", "1.2.3", "1-",
+                                           "--1",   "-",   ".",   "-.",  "12a",   "-0",
+                                           "1e400", "0x1", "#",   "1,5", "-5-",   "..5"};
+  const std::string digits = "0123456789";
+  const auto plain = [&] {
+    std::string field = random() % 2 ? "-" : "";
+    for (std::size_t n = random() % 10; n > 0; --n) field += digits[random() % 10];
+    if (random() % 5 != 0) {
+      field += '.';
+      for (std::size_t n = random() % 10; n > 0; --n) field += digits[random() % 10];
+    }
+    return field.empty() || field == "-" ? std::string("3") : field;
+  };
+  const std::vector<std::string> separators = {" ", " ", " ", "  ", "\t", " \r", "\r", "\v"};
+  const std::string tail_characters = "0123456789.- \n\r";
+  std::size_t whole_line_candidates = 0;  // at most 64 bytes, all plain, count as asked
+  for (int i = 0; i < 200000; ++i) {
+    const std::size_t fields = 1 + random() % 8;
+    const std::size_t count =
+        random() % 4 == 0 ? 1 + random() % 7 : std::min<std::size_t>(fields, 6);
+    std::string line = random() % 4 == 0 ? separators[random() % separators.size()] : "";
+    bool all_plain = true;
+    for (std::size_t k = 0; k < fields; ++k) {
+      if (k > 0) line += separators[random() % separators.size()];
+      const bool other = random() % 16 == 0;
+      all_plain = all_plain && !other;
+      line += other ? others[random() % others.size()] : plain();
+    }
+    if (random() % 4 == 0) line += separators[random() % separators.size()];
+    std::string text = line;
+    for (std::size_t n = 80 + random() % 8; n > 0; --n) {
+      text += tail_characters[random() % tail_characters.size()];
+    }
+    if (all_plain && line.size() <= 64 && count == fields) ++whole_line_candidates;
+    const std::string_view in_text(text.data(), line.size());
+    for (const NonFinite mode : {NonFinite::reject, NonFinite::accept}) {
+      std::array<double, 7> by_line{};
+      const std::string problem =
+          parse_numbers(in_text, std::span(by_line.data(), count), mode, text.data() + text.size());
+      const FieldByField expected = parse_field_by_field(line, count, mode);
+      ASSERT_EQ(problem, expected.problem) << line;
+      if (!problem.empty()) continue;
+      ASSERT_EQ(expected.values.size(), count) << line;
+      for (std::size_t k = 0; k < count; ++k) {
+        ASSERT_EQ(std::memcmp(&by_line[k], &expected.values[k], sizeof(double)), 0) << line;
+      }
+    }
+  }
+  EXPECT_GT(whole_line_candidates, 50000u);
 }
 
 }  // namespace
