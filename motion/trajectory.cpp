@@ -264,8 +264,13 @@ void TrajectoryPlanner::release_front(double exit_speed) {
     const double entry_cap = s.after_stop ? 0.0 : std::min(s.junction, ceiling_of_last_);
     const double exit_cap = stop_at_end ? 0.0 : std::min(next->junction, next->ceiling);
     timed.velocity_limited_s = s.length / s.ceiling;
+    // Within a smooth path both ends are allowed the ceiling: least_time's first case, whose
+    // answer, length / ceiling, is the one just divided.
     timed.least_at_stops_s =
-        least_time(s.length, entry_at_stops, exit_at_stops, s.ceiling, s.acceleration);
+        entry_at_stops >= s.ceiling && exit_at_stops >= s.ceiling && s.ceiling > kTiny &&
+                s.acceleration > 0.0 && s.length >= 0.0
+            ? timed.velocity_limited_s
+            : least_time(s.length, entry_at_stops, exit_at_stops, s.ceiling, s.acceleration);
     // Often the caps are the ceilings (a smooth path at one feed): the same bound again.
     timed.least_s = entry_cap == entry_at_stops && exit_cap == exit_at_stops
                         ? timed.least_at_stops_s
