@@ -101,7 +101,9 @@ void TrajectoryTiming::timed(const motion::TimedSegment& segment) {
     }
     Move& m = h.move;
     m.duration_s = segment.duration_s;
-    sample(h.start, m, segment);
+    // Only with a CSV: without one the call did nothing but add up the filament.
+    if (csv_ != nullptr) sample(h.start, m, segment);
+    e_mm_ += m.extrusion_mm;  // the filament fed before the next move, for the samples
     time_by_kind_[static_cast<std::size_t>(m.kind)] += m.duration_s;
     for (Bounds* b : {&bounds_, &bounds_by_kind_[static_cast<std::size_t>(m.kind)]}) {
       b->velocity_limited_s += segment.velocity_limited_s;
@@ -117,25 +119,21 @@ void TrajectoryTiming::timed(const motion::TimedSegment& segment) {
 
 void TrajectoryTiming::sample(const motion::JointPosition& start, const Move& m,
                               const motion::TimedSegment& segment) {
-  if (csv_) {
-    const double begin = clock_s_;
-    const double end = clock_s_ + segment.duration_s;
-    const motion::JointVector a = joints_of(start), b = joints_of(m.end);
-    // Tip speed = w times the tip length per unit of λ.
-    const double tip_per_length =
-        m.kind == MoveKind::print && segment.length > 0.0 ? m.tip_length_mm / segment.length : 0.0;
-    for (; next_sample_s_ < end; next_sample_s_ += step_s_) {
-      const double t = next_sample_s_ - begin;
-      const double f = motion::fraction_at(segment, t);
-      motion::JointVector q{};
-      for (std::size_t j = 0; j < motion::kJointCount; ++j) q[j] = a[j] + f * (b[j] - a[j]);
-      *csv_ << fmt::format("{:.4f},{:.4f},{:.4f},{:.4f},{:.5f},{:.5f},{:.5f},{:.4f}\n",
-                           next_sample_s_, q[0], q[1], q[2], q[3] / kDegree, q[4] / kDegree,
-                           e_mm_ + f * m.extrusion_mm,
-                           motion::speed_at(segment, t) * tip_per_length);
-    }
+  const double begin = clock_s_;
+  const double end = clock_s_ + segment.duration_s;
+  const motion::JointVector a = joints_of(start), b = joints_of(m.end);
+  // Tip speed = w times the tip length per unit of λ.
+  const double tip_per_length =
+      m.kind == MoveKind::print && segment.length > 0.0 ? m.tip_length_mm / segment.length : 0.0;
+  for (; next_sample_s_ < end; next_sample_s_ += step_s_) {
+    const double t = next_sample_s_ - begin;
+    const double f = motion::fraction_at(segment, t);
+    motion::JointVector q{};
+    for (std::size_t j = 0; j < motion::kJointCount; ++j) q[j] = a[j] + f * (b[j] - a[j]);
+    *csv_ << fmt::format("{:.4f},{:.4f},{:.4f},{:.4f},{:.5f},{:.5f},{:.5f},{:.4f}\n",
+                         next_sample_s_, q[0], q[1], q[2], q[3] / kDegree, q[4] / kDegree,
+                         e_mm_ + f * m.extrusion_mm, motion::speed_at(segment, t) * tip_per_length);
   }
-  e_mm_ += m.extrusion_mm;
 }
 
 void TrajectoryTiming::finish() {
