@@ -192,6 +192,7 @@ struct LineMasks {
   std::uint64_t digit = 0;
   std::uint64_t point = 0;
   std::uint64_t minus = 0;
+  std::uint64_t newline = 0;  // (white space too) for a line whose end is not known yet
 };
 
 [[gnu::always_inline]] inline std::uint64_t mask_bits(__m128i lanes, unsigned block) {
@@ -214,15 +215,15 @@ struct LineMasks {
     masks.digit |= mask_bits(digit, block);
     masks.point |= mask_bits(_mm_cmpeq_epi8(bytes, _mm_set1_epi8('.')), block);
     masks.minus |= mask_bits(_mm_cmpeq_epi8(bytes, _mm_set1_epi8('-')), block);
+    masks.newline |= mask_bits(_mm_cmpeq_epi8(bytes, _mm_set1_epi8('\n')), block);
   }
   return masks;
 }
 
-bool parse_plain_line(std::string_view line, std::span<double> out) {
-  const char* const first = line.data();
-  const std::uint64_t in_line =
-      line.size() >= kLineBlock ? ~std::uint64_t{0} : (std::uint64_t{1} << line.size()) - 1;
-  const LineMasks masks = line_masks(first);
+// The fields of the line of `in_line`'s bytes from `first`, given its masks.
+[[gnu::always_inline]] inline bool parse_plain_fields(const char* first, std::uint64_t in_line,
+                                                      const LineMasks& masks,
+                                                      std::span<double> out) {
   // Every byte of the line white space, a digit, a point or a '-', and a '-' only where a
   // field starts.
   if ((in_line & ~(masks.space | masks.digit | masks.point | masks.minus)) != 0) return false;
@@ -251,6 +252,12 @@ bool parse_plain_line(std::string_view line, std::span<double> out) {
     value = plain_value(first + start, sign, at, whole_digits, fraction_digits);
   }
   return starts == 0;  // no more fields than out.size()
+}
+
+bool parse_plain_line(std::string_view line, std::span<double> out) {
+  const std::uint64_t in_line =
+      line.size() >= kLineBlock ? ~std::uint64_t{0} : (std::uint64_t{1} << line.size()) - 1;
+  return parse_plain_fields(line.data(), in_line, line_masks(line.data()), out);
 }
 #endif
 
@@ -358,6 +365,23 @@ bool read_text_file(const std::filesystem::path& path, std::string& text) {
   ::close(fd);
   text.resize(filled);
   return ok;
+}
+
+std::size_t parse_plain_line_at(std::string_view text, std::size_t start, std::span<double> out) {
+#if defined(__SSE2__)
+  if (start > text.size() || text.size() - start < kLineReadable) return std::string_view::npos;
+  const char* const first = text.data() + start;
+  const LineMasks masks = line_masks(first);
+  if (masks.newline == 0) return std::string_view::npos;  // no end within 64 bytes
+  const auto length = static_cast<unsigned>(std::countr_zero(masks.newline));
+  const std::uint64_t in_line = (std::uint64_t{1} << length) - 1;
+  return parse_plain_fields(first, in_line, masks, out) ? start + length : std::string_view::npos;
+#else
+  (void)text;
+  (void)start;
+  (void)out;
+  return std::string_view::npos;
+#endif
 }
 
 bool is_blank_or_comment(std::string_view line) {

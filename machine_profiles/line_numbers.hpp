@@ -24,6 +24,13 @@ std::string parse_numbers(std::string_view line, std::span<double> out,
                           NonFinite non_finite = NonFinite::reject,
                           const char* readable_end = nullptr);
 
+// The line of `text` from `start` to its '\n' read whole when it is nothing but out.size()
+// plain decimals ([-]digits[.digits], at most 8 digits a side, shorter than 16 bytes) and
+// white space, at most 64 bytes, with 80 bytes of `text` from `start`: `out` filled, and
+// where its '\n' is. npos for any other line, which for_each_line and parse_numbers then
+// read: they give such a line the same values, bit for bit.
+std::size_t parse_plain_line_at(std::string_view text, std::size_t start, std::span<double> out);
+
 // True for lines with nothing but white space, or a comment starting with '#'.
 bool is_blank_or_comment(std::string_view line);
 

@@ -61,16 +61,7 @@ bool parse_waypoint_layer(std::string_view text, const WaypointJobOptions& optio
   const std::string file = layer.file.string();
   const std::size_t errors_before = errors.size();
 
-  for_each_line(text, [&](std::string_view line, int number) {
-    if (is_blank_or_comment(line)) return;
-    std::array<double, 6> v{};
-    // Normals may be nan or inf here: that is a bad normal, repaired below when it can be.
-    const std::string problem =
-        parse_numbers(line, v, NonFinite::accept, text.data() + text.size());
-    if (!problem.empty()) {
-      errors.push_back(Diagnostic{file, number, 0, fmt::format("{}; {}", problem, kColumns)});
-      return;
-    }
+  const auto add = [&](const std::array<double, 6>& v, int number) {
     Waypoint w;
     w.position_mm = {v[0], v[1], v[2]};
     w.normal = {v[3], v[4], v[5]};
@@ -88,7 +79,33 @@ bool parse_waypoint_layer(std::string_view text, const WaypointJobOptions& optio
     }
     w.position_mm += options.translation_mm;
     layer.waypoints.push_back(w);
-  });
+  };
+  // for_each_line, with a line of six plain decimals (nearly every one) read whole, its end
+  // found with its fields (parse_plain_line_at); any other line as for_each_line gives it.
+  int number = 0;
+  std::size_t start = 0;
+  while (start < text.size()) {
+    ++number;
+    std::array<double, 6> v{};
+    std::size_t end = parse_plain_line_at(text, start, v);
+    if (end != std::string_view::npos) {
+      add(v, number);
+      start = end + 1;
+      continue;
+    }
+    end = std::min(text.find('\n', start), text.size());
+    const std::string_view line = text.substr(start, end - start);
+    start = end + 1;
+    if (is_blank_or_comment(line)) continue;
+    // Normals may be nan or inf here: that is a bad normal, repaired below when it can be.
+    const std::string problem =
+        parse_numbers(line, v, NonFinite::accept, text.data() + text.size());
+    if (!problem.empty()) {
+      errors.push_back(Diagnostic{file, number, 0, fmt::format("{}; {}", problem, kColumns)});
+      continue;
+    }
+    add(v, number);
+  }
   if (errors.size() != errors_before) return false;
   if (layer.waypoints.empty()) {
     errors.push_back(

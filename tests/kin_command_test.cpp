@@ -341,5 +341,65 @@ TEST(LineNumbers, AWholeLineReadAtOnceParsesAsItsFieldsDoOneByOne) {
   EXPECT_GT(whole_line_candidates, 50000u);
 }
 
+// parse_plain_line_at reads a line of a text with its end unknown: where it takes a line, the
+// line must end where for_each_line says, and parse_numbers must accept it with the same
+// values, bit for bit; where it does not, nothing is claimed (the caller reads the line the
+// usual way). Texts of random lines: six plain decimals, other forms, blank lines, comments,
+// CRLF ends, lines over 64 bytes, and a text's last lines within 80 bytes of its end.
+TEST(LineNumbers, APlainLineReadAtItsStartIsTheLineForEachLineGives) {
+  std::mt19937_64 random(14);
+  const std::string digits = "0123456789";
+  const auto plain = [&] {
+    std::string field = random() % 2 ? "-" : "";
+    for (std::size_t n = random() % 7; n > 0; --n) field += digits[random() % 10];
+    if (random() % 5 != 0) {
+      field += '.';
+      for (std::size_t n = random() % 7; n > 0; --n) field += digits[random() % 10];
+    }
+    return field.empty() || field == "-" ? std::string("4") : field;
+  };
+  const std::vector<std::string> others = {"nan", "1e3", "+1", "1.2.3", "-", "#", "x"};
+  std::size_t taken = 0;
+  std::size_t lines = 0;
+  for (int t = 0; t < 2000; ++t) {
+    std::string text;
+    for (std::size_t n = 1 + random() % 40; n > 0; --n) {
+      const auto kind = random() % 16;
+      if (kind == 0) {
+        text += "# a comment 1 2 3";
+      } else if (kind == 1) {
+        text += random() % 2 ? "" : " \t";
+      } else {
+        const std::size_t fields = kind == 2 ? 1 + random() % 8 : 6;
+        for (std::size_t k = 0; k < fields; ++k) {
+          if (k > 0) text += random() % 8 == 0 ? "  " : " ";
+          text += random() % 32 == 0 ? others[random() % others.size()] : plain();
+        }
+      }
+      if (random() % 8 == 0) text += '\r';
+      text += '\n';
+    }
+    if (random() % 2) text += "1 2 3 4 5 6";  // a last line without '\n'
+    std::size_t start = 0;
+    for_each_line(text, [&](std::string_view line, int) {
+      ++lines;
+      std::array<double, 6> at_start{};
+      const std::size_t end = parse_plain_line_at(text, start, at_start);
+      const std::size_t line_start = start;
+      start += line.size() + 1;
+      if (end == std::string_view::npos) return;
+      ++taken;
+      ASSERT_EQ(end, line_start + line.size()) << line;
+      ASSERT_EQ(text[end], '\n');
+      std::array<double, 6> by_line{};
+      ASSERT_EQ(parse_numbers(line, by_line, NonFinite::reject), "") << line;
+      for (std::size_t k = 0; k < 6; ++k) {
+        ASSERT_EQ(std::memcmp(&by_line[k], &at_start[k], sizeof(double)), 0) << line;
+      }
+    });
+  }
+  EXPECT_GT(taken, lines / 2);
+}
+
 }  // namespace
 }  // namespace trunnion::host
