@@ -717,6 +717,14 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
                   : rotary || i > 0 ? bead_height(w.position_mm)
                                     : 0.0;
     }
+    // The section's deviations binned at once, while the histogram's bins and their edges'
+    // cosines stay in cache (between waypoints the head check evicts them). add_cosine gives
+    // add(acos)'s bins and maximum whatever was added before, and counts and a maximum do not
+    // depend on the order: the same histogram. clear_head changes no cos_deviation.
+    if (rotary && !move_deviations_) {
+      for (std::size_t i = 0; i < usable; ++i)
+        stats_.deviation.add_cosine(choices[i].cos_deviation);
+    }
     const double width = extruder.line_width_mm;
     Pose previous;  // the last waypoint's: where the next print move starts (at_)
     for (std::size_t i = 0; i < usable; ++i) {
@@ -724,8 +732,7 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
       current_line_ = w.source_line;
       // A cartesian nozzle is always vertical: its deviation is the requested tilt.
       if (rotary && !move_deviations_) {
-        current_deviation_rad_ = std::numeric_limits<double>::quiet_NaN();
-        stats_.deviation.add_cosine(choices[i].cos_deviation);
+        current_deviation_rad_ = std::numeric_limits<double>::quiet_NaN();  // binned above
       } else {
         current_deviation_rad_ =
             rotary ? choices[i].deviation_rad : std::acos(std::clamp(w.normal.z(), -1.0, 1.0));
