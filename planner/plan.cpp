@@ -395,12 +395,57 @@ double Planner::bead_height(const Vector3d& point) {
   // The answer is the least squared distance from the point to the layer's points, hi² at
   // most: a minimum, so exact whatever order the points are measured in and whichever are
   // skipped, provided none is skipped that could be nearer than the least found so far.
-  // So the search starts from an upper bound, a real point of the layer: the last waypoint's
-  // nearest, walked along the layer's path while its neighbours come nearer (consecutive
-  // layers run alongside, so this lands within a step of the nearest). Only the columns
-  // within that bound of the point are then measured (one to four, not nine), every point in
-  // them, so every point nearer than the bound is measured: the plain minimum over all points.
+  // A point's column is floor(coordinate / cell) to within a few ulps of the quotient, far
+  // inside these margins, so the columns and gaps below never exclude a point they hold.
+  constexpr double kCellMargin = 1e-6;  // cells
+  constexpr double kGapMargin = 1e-6;   // mm²
+  const double cell = grid.cell, inverse_cell = grid.inverse_cell;
+  const auto first_cell = [inverse_cell](double v, double reach) {
+    return motion::floor_to_int((v - reach) * inverse_cell - kCellMargin);
+  };
+  const auto last_cell = [inverse_cell](double v, double reach) {
+    return motion::floor_to_int((v + reach) * inverse_cell + kCellMargin);
+  };
   double nearest2 = hi * hi;
+  // A point whose x or y is hi or more (as rounded, which is monotone) beyond the layer's
+  // extent is that far from every point of it along that axis, so its squared distance is at
+  // least hi² (as rounded): the answer is hi² (the previous layer is elsewhere, as under a
+  // support layer's waypoints after a model layer, and the other way).
+  if (point.x() - grid.x_most >= hi || grid.x_least - point.x() >= hi ||
+      point.y() - grid.y_most >= hi || grid.y_least - point.y() >= hi) {
+    return std::clamp(std::sqrt(nearest2), lo, hi);
+  }
+  if (!grid.box.empty()) {
+    // Every point nearer than hi lies in the columns within hi of the point, at most two each
+    // way (hi is half a column's width): the 2 × 2 cells from the first. Each row's two are
+    // adjacent in `points` (counting-sorted in the box's x-major order), one range a row, and
+    // every point of them is measured. So no search waits for the one before (the walk below
+    // starts from the last one's nearest point), nor on a square root for its columns, and
+    // no branch depends on the distances (the walk's and the gap tests' mispredicted). The
+    // first cells' fields are not the last (where the next one's field wraps to 0).
+    const std::int64_t x_first = first_cell(point.x(), hi), y_first = first_cell(point.y(), hi);
+    const std::uint64_t x_field = grid_field(x_first), y_field = grid_field(y_first);
+    const std::uint64_t i = x_field - grid.box_x0;  // below the box wraps
+    const std::uint64_t j = y_field - grid.box_y0;
+    if (last_cell(point.x(), hi) - x_first <= 1 && last_cell(point.y(), hi) - y_first <= 1 &&
+        i < grid.box_nx - 1 && j < grid.box_ny - 1 && x_field < kGridField &&
+        y_field < kGridField) {
+      const auto* row = &grid.box[i * grid.box_ny + j];
+      const std::array<std::pair<std::uint32_t, std::uint32_t>, 2> ranges{
+          {{row[0].first, row[1].second}, {row[grid.box_ny].first, row[grid.box_ny + 1].second}}};
+      for (const auto& [begin, end] : ranges) {
+        for (std::uint32_t k = begin; k < end; ++k) {
+          nearest2 = std::min(nearest2, (grid.points[k].position - point).squaredNorm());
+        }
+      }
+      return std::clamp(std::sqrt(nearest2), lo, hi);
+    }
+  }
+  // Elsewhere (sparse layers, the box's edges) the search starts from an upper bound, a real
+  // point of the layer: the last such search's nearest, walked along the layer's path while
+  // its neighbours come nearer (consecutive layers run alongside, so this lands within a step
+  // of the nearest). Only the columns within that bound of the point are then measured, every
+  // point in them, so every point nearer than the bound is: the plain minimum over all points.
   const auto& path = grid.path;
   if (grid.nearest != Grid::kNoPoint) {
     constexpr int kMaxWalk = 8;  // the bound needs no more: the columns decide
@@ -421,20 +466,9 @@ double Planner::bead_height(const Vector3d& point) {
     grid.nearest = at;
     nearest2 = std::min(nearest2, at2);
   }
-  const double cell = grid.cell, inverse_cell = grid.inverse_cell;
   const double reach = std::sqrt(nearest2);
-  // A point's column is floor(coordinate / cell) to within a few ulps of the quotient, far
-  // inside these margins, so the columns and gaps below never exclude a point they hold.
-  constexpr double kCellMargin = 1e-6;  // cells
-  constexpr double kGapMargin = 1e-6;   // mm²
-  const auto first_cell = [&](double v) {
-    return motion::floor_to_int((v - reach) * inverse_cell - kCellMargin);
-  };
-  const auto last_cell = [&](double v) {
-    return motion::floor_to_int((v + reach) * inverse_cell + kCellMargin);
-  };
-  const std::int64_t x_first = first_cell(point.x()), x_last = last_cell(point.x());
-  const std::int64_t y_first = first_cell(point.y()), y_last = last_cell(point.y());
+  const std::int64_t x_first = first_cell(point.x(), reach), x_last = last_cell(point.x(), reach);
+  const std::int64_t y_first = first_cell(point.y(), reach), y_last = last_cell(point.y(), reach);
   // How far a column's points lie at the least from the point, along one axis.
   const auto gap = [cell](std::int64_t column, double v) {
     const double from = static_cast<double>(column) * cell;
@@ -481,7 +515,14 @@ void Planner::remember_printed(const Layer& layer) {
   grid.columns.clear();
   grid.nearest = Grid::kNoPoint;
   std::uint64_t x_min = kGridField, x_max = 0, y_min = kGridField, y_max = 0;
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  grid.x_least = grid.y_least = kInf;
+  grid.x_most = grid.y_most = -kInf;
   for (const Waypoint& w : layer.waypoints) {
+    grid.x_least = std::min(grid.x_least, w.position_mm.x());
+    grid.x_most = std::max(grid.x_most, w.position_mm.x());
+    grid.y_least = std::min(grid.y_least, w.position_mm.y());
+    grid.y_most = std::max(grid.y_most, w.position_mm.y());
     const Vector3d table = w.position_mm + g.part_origin_mm;
     printed_radius_mm_ = std::max(printed_radius_mm_, (table - g.c_axis_point_mm).norm());
     printed_top_mm_ = std::max(printed_top_mm_, table.z());
@@ -511,11 +552,11 @@ void Planner::remember_printed(const Layer& layer) {
     // The runs laid out over the box, filled by a counting sort: each column's count, then
     // its begin, then its points placed in source order from there. bead_height takes a
     // minimum over a column's points, so their order within it does not matter.
-    grid.box_x0 = x_min;
-    grid.box_y0 = y_min;
-    grid.box_nx = x_max - x_min + 1;
-    grid.box_ny = y_max - y_min + 1;
-    grid.box.assign(box_cells, {0, 0});
+    grid.box_x0 = x_min - 1;  // modulo 2^64, as the lookups subtract it
+    grid.box_y0 = y_min - 1;
+    grid.box_nx = x_max - x_min + 3;
+    grid.box_ny = y_max - y_min + 3;
+    grid.box.assign(grid.box_nx * grid.box_ny, {0, 0});
     const auto run_of = [&grid](std::uint64_t column) -> auto& {
       return grid.box[((column >> 21) - grid.box_x0) * grid.box_ny +
                       ((column & kGridField) - grid.box_y0)];

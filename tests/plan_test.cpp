@@ -412,6 +412,107 @@ TEST(Planner, BeadHeightSearchMatchesThePlainMinimumOnEdgeCases) {
   EXPECT_GT(table, 1000u);
 }
 
+// bead_height's short cuts at the previous layer's edges: a waypoint hi or more beyond the
+// layer's extent takes hi without a search, and one next to it searches the box's empty border
+// cells. Waypoints at hi and a hair either side of it beyond each side, beside the corners, and
+// inside, against the plain minimum.
+TEST(Planner, BeadHeightNearTheLayersEdgeIsThePlainMinimum) {
+  const auto profile = reference_profile();
+  const double lo = profile.layers.min_mm, hi = profile.layers.max_mm;
+  const double area = std::numbers::pi * 0.25 * 1.75 * 1.75;
+  std::mt19937_64 rng(53);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  const auto waypoint = [](const Eigen::Vector3d& p, int i) {
+    Waypoint w;
+    w.position_mm = p;
+    w.normal = Eigen::Vector3d::UnitZ();
+    w.width_mm = 0.5;
+    w.travel_before = i == 0;
+    w.source_line = i + 1;
+    return w;
+  };
+  for (int trial = 0; trial < 4; ++trial) {
+    Layer below;
+    below.name = below.file = "below.txt";
+    below.index = 0;
+    const Eigen::Vector3d centre(30.0 * unit(rng), 30.0 * unit(rng), 5.0);
+    const double half = trial % 2 == 0 ? 0.2 : 4.0;  // within a cell, or over many
+    for (int i = 0; i < 400; ++i) {
+      below.waypoints.push_back(
+          waypoint(centre + Eigen::Vector3d(half * unit(rng), half * unit(rng), 0.0), i));
+    }
+    double x_least = 1e9, x_most = -1e9, y_least = 1e9, y_most = -1e9;
+    for (const Waypoint& w : below.waypoints) {
+      x_least = std::min(x_least, w.position_mm.x());
+      x_most = std::max(x_most, w.position_mm.x());
+      y_least = std::min(y_least, w.position_mm.y());
+      y_most = std::max(y_most, w.position_mm.y());
+    }
+    Layer layer;
+    layer.name = layer.file = "above.txt";
+    layer.index = 1;
+    const auto add = [&](double x, double y) {
+      layer.waypoints.push_back(waypoint({x, y, centre.z() + 0.5 * hi * unit(rng)},
+                                         static_cast<int>(layer.waypoints.size())));
+    };
+    add(centre.x(), centre.y());
+    // In line with the extreme points, at their height: nearer than hi up to hi beyond.
+    const auto extreme = [&](int axis, bool most) {
+      return std::max_element(below.waypoints.begin(), below.waypoints.end(),
+                              [&](const Waypoint& a, const Waypoint& b) {
+                                return most ? a.position_mm[axis] < b.position_mm[axis]
+                                            : a.position_mm[axis] > b.position_mm[axis];
+                              })
+          ->position_mm;
+    };
+    for (const double beyond : {0.3 * hi, 0.9 * hi, 0.99 * hi, hi * (1.0 - 1e-12)}) {
+      for (int axis = 0; axis < 2; ++axis) {
+        for (const bool most : {false, true}) {
+          Eigen::Vector3d p = extreme(axis, most);
+          p[axis] += most ? beyond : -beyond;
+          layer.waypoints.push_back(waypoint(p, static_cast<int>(layer.waypoints.size())));
+        }
+      }
+    }
+    for (const double beyond :
+         {0.0, 0.5 * hi, hi * (1.0 - 1e-15), hi, hi * (1.0 + 1e-15), 1.5 * hi, 2.5 * hi}) {
+      for (int k = 0; k < 12; ++k) {
+        const double along = unit(rng);
+        const double x = centre.x() + along * (half + hi), y = centre.y() + along * (half + hi);
+        add(x_most + beyond, y);
+        add(x_least - beyond, y);
+        add(x, y_most + beyond);
+        add(x, y_least - beyond);
+        add(x_most + beyond * along, y_most + beyond);  // beside the corners
+        add(x_least - beyond, y_least - beyond * along);
+      }
+    }
+    Recorder sink;
+    Planner planner(profile, sink);
+    std::vector<Diagnostic> errors;
+    ASSERT_TRUE(planner.plan_layer(below, errors));
+    sink.moves.clear();
+    ASSERT_TRUE(planner.plan_layer(layer, errors));
+    std::size_t checked = 0, inside = 0;
+    for (const Move& m : sink.moves) {
+      if (m.kind != MoveKind::print || m.tip_length_mm < 1e-6) continue;
+      const Eigen::Vector3d& at =
+          layer.waypoints[static_cast<std::size_t>(m.source_line - 1)].position_mm;
+      double nearest2 = std::numeric_limits<double>::infinity();
+      for (const Waypoint& q : below.waypoints) {
+        nearest2 = std::min(nearest2, (q.position_mm - at).squaredNorm());
+      }
+      const double expected = std::clamp(std::sqrt(nearest2), lo, hi);
+      ASSERT_NEAR(m.extrusion_mm / m.tip_length_mm * area / 0.5, expected, 1e-9)
+          << "trial " << trial << ", waypoint " << m.source_line;
+      ++checked;
+      inside += expected < hi;
+    }
+    EXPECT_GT(checked, 400u);
+    EXPECT_GT(inside, 50u) << "trial " << trial;  // not only the far ones
+  }
+}
+
 // The support nozzle sits at an offset: the subdivision must check its tip, not the model
 // nozzle's, or every support move would look 18 mm off and split without end.
 TEST(Planner, SupportMovesAreCheckedAtTheSupportNozzle) {
