@@ -74,7 +74,7 @@ RotaryAngles rotary_angles(const MachineGeometry& g, double tilt_rad, double c_r
 // With C turned so that the nozzle axis lies in the plane the tilt sweeps, the axis is
 // cos(tilt) * Z + sin(tilt) * w. The table tilting the part one way is the head tilting
 // the other way, hence the opposite w.
-Vector3d tilt_sweep_direction(const MachineGeometry& g) {
+[[gnu::always_inline]] inline Vector3d tilt_sweep_direction(const MachineGeometry& g) {
   const Vector3d u = g.tilt_axis == TiltAxis::a_about_x ? Vector3d::UnitX() : Vector3d::UnitY();
   const Vector3d head_direction = u.cross(Vector3d::UnitZ());
   return g.type == KinematicsType::head_table ? head_direction : Vector3d(-head_direction);

@@ -27,8 +27,9 @@ Interval intersect(const Interval& a, const Interval& b) {
 // Where the axis is within `bound` of vertical every C works; otherwise C may miss the
 // azimuth by asin(sin(bound) / sin(polar)) and keep the deviation within the bound.
 double c_half_width(const Eigen::Vector3d& n, double sin_bound, double cos_bound) {
+  if (n.z() >= cos_bound) return kInf;  // first: it needs no root
   const double sin_polar = std::hypot(n.x(), n.y());
-  if (sin_polar <= sin_bound || n.z() >= cos_bound) return kInf;
+  if (sin_polar <= sin_bound) return kInf;
   return std::asin(sin_bound / sin_polar);
 }
 
