@@ -23,15 +23,23 @@ using motion::JointPosition;
 constexpr double kDegree = std::numbers::pi / 180.0;
 constexpr int kMaxSubdivisionDepth = 24;
 
-// The squared distance: norm() is the square root of squaredNorm(), and a correctly rounded
-// square root never decreases, so the largest distance of several is the root of the largest
-// square, bit for bit (one root instead of one each).
-double squared_distance_to_segment(const Vector3d& p, const Vector3d& a, const Vector3d& b) {
-  const Vector3d ab = b - a;
-  const double length2 = ab.squaredNorm();
-  const double t = length2 > 0.0 ? std::clamp((p - a).dot(ab) / length2, 0.0, 1.0) : 0.0;
-  return (p - (a + t * ab)).squaredNorm();
-}
+// Squared distances from points to the segment a-b, its direction and squared length computed
+// once for them all. Squared: norm() is the square root of squaredNorm(), and a correctly
+// rounded square root never decreases, so the largest distance of several is the root of the
+// largest square, bit for bit (one root instead of one each).
+class SegmentDistance {
+ public:
+  SegmentDistance(const Vector3d& a, const Vector3d& b)
+      : a_(a), ab_(b - a), length2_(ab_.squaredNorm()) {}
+  double squared_to(const Vector3d& p) const {
+    const double t = length2_ > 0.0 ? std::clamp((p - a_).dot(ab_) / length2_, 0.0, 1.0) : 0.0;
+    return (p - (a_ + t * ab_)).squaredNorm();
+  }
+
+ private:
+  Vector3d a_, ab_;
+  double length2_;
+};
 
 JointPosition lerp(const JointPosition& a, const JointPosition& b, double s) {
   return {a.linear_mm + s * (b.linear_mm - a.linear_mm), a.tilt_rad + s * (b.tilt_rad - a.tilt_rad),
@@ -344,11 +352,12 @@ void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_p
   const motion::RotaryAngles quarter =
       motion::RotaryAngles::of(0.25 * (b.tilt_rad - a.tilt_rad), 0.25 * (b.c_rad - a.c_rad));
   motion::RotaryAngles sample = from.rotary;
+  const SegmentDistance chord(from.tip_mm, to.tip_mm);
   double worst2 = 0.0;
   for (double s : {0.25, 0.5, 0.75}) {
     sample = motion::add_angles(sample, quarter);
     const Vector3d tip = tool_tip(a.linear_mm + s * (b.linear_mm - a.linear_mm), sample);
-    worst2 = std::max(worst2, squared_distance_to_segment(tip, from.tip_mm, to.tip_mm));
+    worst2 = std::max(worst2, chord.squared_to(tip));
   }
   const double worst = std::sqrt(worst2);
   // A segment that leaves the soft limits fails the plan whatever its steps: past a depth no
