@@ -275,7 +275,8 @@ double Planner::safe_height_mm() const {
   double height = 0.0;
   if (g.type == motion::KinematicsType::table_table) {
     const double arm = (g.c_axis_point_mm - g.tilt_axis_point_mm).norm();
-    height = g.tilt_axis_point_mm.z() + printed_radius_mm_ + arm + clearance;
+    // The largest norm is the root of the largest square (the root never decreases).
+    height = g.tilt_axis_point_mm.z() + std::sqrt(printed_radius2_mm2_) + arm + clearance;
   } else {
     height = printed_top_mm_ + clearance;
   }
@@ -533,7 +534,8 @@ void Planner::remember_printed(const Layer& layer) {
     grid.y_least = std::min(grid.y_least, w.position_mm.y());
     grid.y_most = std::max(grid.y_most, w.position_mm.y());
     const Vector3d table = w.position_mm + g.part_origin_mm;
-    printed_radius_mm_ = std::max(printed_radius_mm_, (table - g.c_axis_point_mm).norm());
+    printed_radius2_mm2_ =
+        std::max(printed_radius2_mm2_, (table - g.c_axis_point_mm).squaredNorm());
     printed_top_mm_ = std::max(printed_top_mm_, table.z());
     grid.path.push_back(w.position_mm);
     const std::uint64_t x = grid_field(grid_cell(w.position_mm.x(), grid.inverse_cell));

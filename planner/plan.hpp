@@ -149,8 +149,8 @@ class Planner {
   int limit_reported_line_ = -1;
   unsigned limit_reported_joints_ = 0;
   std::vector<Diagnostic> head_errors_;
-  double printed_radius_mm_ = 0.0;  // farthest printed point from the C axis point
-  double printed_top_mm_ = -1e9;    // highest printed table-frame z (head-table, cartesian)
+  double printed_radius2_mm2_ = 0.0;  // farthest printed point from the C axis point, squared
+  double printed_top_mm_ = -1e9;      // highest printed table-frame z (head-table, cartesian)
   // The previous layer, on a grid of columns (cells in x and y, all z), for bead heights from
   // the layer spacing.
   struct Grid {
