@@ -157,7 +157,7 @@ double DeviationHistogram::percentile(double fraction) const {
 
 Planner::Planner(const profile::MachineProfile& profile, MoveSink& sink)
     : profile_(profile), sink_(sink) {
-  previous_layer_.cell = std::max(2.0 * profile.layers.max_mm, 0.1);
+  previous_layer_.cell = std::max(profile.layers.max_mm, 0.1);
   previous_layer_.inverse_cell = 1.0 / previous_layer_.cell;
 }
 
@@ -426,23 +426,27 @@ double Planner::bead_height(const Vector3d& point) {
     return std::clamp(std::sqrt(nearest2), lo, hi);
   }
   if (!grid.box.empty()) {
-    // Every point nearer than hi lies in the columns within hi of the point, at most two each
-    // way (hi is half a column's width): the 2 × 2 cells from the first. Each row's two are
-    // adjacent in `points` (counting-sorted in the box's x-major order), one range a row, and
-    // every point of them is measured. So no search waits for the one before (the walk below
-    // starts from the last one's nearest point), nor on a square root for its columns, and
-    // no branch depends on the distances (the walk's and the gap tests' mispredicted). The
-    // first cells' fields are not the last (where the next one's field wraps to 0).
+    // Every point nearer than hi lies in the columns within hi of the point, at most three
+    // each way (a column is at least hi wide, the constructor's; at 2 hi, 2 × 2 cells measured
+    // 16 hi² for 9): the 3 × 3 cells from the first. Each row's three are adjacent in `points`
+    // (counting-sorted in the box's x-major order), one range a row, and every point of them is
+    // measured. So no search waits for the one before (the walk below starts from the last
+    // one's nearest point), nor on a square root for its columns, and no branch depends on the
+    // distances (the walk's and the gap tests' mispredicted). The first cells' fields are not
+    // the last two (where a later one's field wraps to 0).
     const std::int64_t x_first = first_cell(point.x(), hi), y_first = first_cell(point.y(), hi);
     const std::uint64_t x_field = grid_field(x_first), y_field = grid_field(y_first);
     const std::uint64_t i = x_field - grid.box_x0;  // below the box wraps
     const std::uint64_t j = y_field - grid.box_y0;
-    if (last_cell(point.x(), hi) - x_first <= 1 && last_cell(point.y(), hi) - y_first <= 1 &&
-        i < grid.box_nx - 1 && j < grid.box_ny - 1 && x_field < kGridField &&
-        y_field < kGridField) {
+    if (last_cell(point.x(), hi) - x_first <= 2 && last_cell(point.y(), hi) - y_first <= 2 &&
+        i < grid.box_nx - 2 && j < grid.box_ny - 2 && x_field < kGridField - 1 &&
+        y_field < kGridField - 1) {
       const auto* row = &grid.box[i * grid.box_ny + j];
-      const std::array<std::pair<std::uint32_t, std::uint32_t>, 2> ranges{
-          {{row[0].first, row[1].second}, {row[grid.box_ny].first, row[grid.box_ny + 1].second}}};
+      const std::size_t ny = grid.box_ny;
+      const std::array<std::pair<std::uint32_t, std::uint32_t>, 3> ranges{
+          {{row[0].first, row[2].second},
+           {row[ny].first, row[ny + 2].second},
+           {row[2 * ny].first, row[2 * ny + 2].second}}};
       for (const auto& [begin, end] : ranges) {
         for (std::uint32_t k = begin; k < end; ++k) {
           nearest2 = std::min(nearest2, (grid.points[k].position - point).squaredNorm());
