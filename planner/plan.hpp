@@ -180,12 +180,12 @@ class Planner {
     std::vector<Run> runs;
     // Where the columns fill their xy box densely (at most 8 cells a point, plus a few
     // thousand), the runs laid out over the box instead, x-major, indexed by the key's fields
-    // less the box's least: a lookup is an index, no probes. `runs` is empty then.
-    // A column of empty cells either side, so that a cell next to the layer's is in the box.
+    // less the box's least: a lookup is an index, no probes. `runs` is empty then. The box has
+    // a border of empty cells, so that a cell next to the layer's is in it.
     std::vector<std::pair<std::uint32_t, std::uint32_t>> box;
     std::uint64_t box_x0 = 0, box_y0 = 0, box_nx = 0, box_ny = 0;
-    // The least and greatest x and y of the layer's points (mm): a point farther than a bead
-    // height outside them is beyond every one of them.
+    // The least and greatest x and y of the layer's points (mm): a point the largest bead
+    // height or more outside them is at least that far from every one of them.
     double x_least = 0.0, x_most = 0.0, y_least = 0.0, y_most = 0.0;
   } previous_layer_;
   std::vector<double> beads_;  // plan_layer's scratch: a section's bead heights
