@@ -23,15 +23,23 @@ using motion::JointPosition;
 constexpr double kDegree = std::numbers::pi / 180.0;
 constexpr int kMaxSubdivisionDepth = 24;
 
-// The squared distance: norm() is the square root of squaredNorm(), and a correctly rounded
-// square root never decreases, so the largest distance of several is the root of the largest
-// square, bit for bit (one root instead of one each).
-double squared_distance_to_segment(const Vector3d& p, const Vector3d& a, const Vector3d& b) {
-  const Vector3d ab = b - a;
-  const double length2 = ab.squaredNorm();
-  const double t = length2 > 0.0 ? std::clamp((p - a).dot(ab) / length2, 0.0, 1.0) : 0.0;
-  return (p - (a + t * ab)).squaredNorm();
-}
+// Squared distances from points to the segment a-b, its direction and squared length computed
+// once for them all. Squared: norm() is the square root of squaredNorm(), and a correctly
+// rounded square root never decreases, so the largest distance of several is the root of the
+// largest square, bit for bit (one root instead of one each).
+class SegmentDistance {
+ public:
+  SegmentDistance(const Vector3d& a, const Vector3d& b)
+      : a_(a), ab_(b - a), length2_(ab_.squaredNorm()) {}
+  double squared_to(const Vector3d& p) const {
+    const double t = length2_ > 0.0 ? std::clamp((p - a_).dot(ab_) / length2_, 0.0, 1.0) : 0.0;
+    return (p - (a_ + t * ab_)).squaredNorm();
+  }
+
+ private:
+  Vector3d a_, ab_;
+  double length2_;
+};
 
 JointPosition lerp(const JointPosition& a, const JointPosition& b, double s) {
   return {a.linear_mm + s * (b.linear_mm - a.linear_mm), a.tilt_rad + s * (b.tilt_rad - a.tilt_rad),
@@ -149,7 +157,7 @@ double DeviationHistogram::percentile(double fraction) const {
 
 Planner::Planner(const profile::MachineProfile& profile, MoveSink& sink)
     : profile_(profile), sink_(sink) {
-  previous_layer_.cell = std::max(2.0 * profile.layers.max_mm, 0.1);
+  previous_layer_.cell = std::max(profile.layers.max_mm, 0.1);
   previous_layer_.inverse_cell = 1.0 / previous_layer_.cell;
 }
 
@@ -267,7 +275,8 @@ double Planner::safe_height_mm() const {
   double height = 0.0;
   if (g.type == motion::KinematicsType::table_table) {
     const double arm = (g.c_axis_point_mm - g.tilt_axis_point_mm).norm();
-    height = g.tilt_axis_point_mm.z() + printed_radius_mm_ + arm + clearance;
+    // The largest norm is the root of the largest square (the root never decreases).
+    height = g.tilt_axis_point_mm.z() + std::sqrt(printed_radius2_mm2_) + arm + clearance;
   } else {
     height = printed_top_mm_ + clearance;
   }
@@ -344,11 +353,12 @@ void Planner::print_segment(const Pose& from, const Pose& to, double extrusion_p
   const motion::RotaryAngles quarter =
       motion::RotaryAngles::of(0.25 * (b.tilt_rad - a.tilt_rad), 0.25 * (b.c_rad - a.c_rad));
   motion::RotaryAngles sample = from.rotary;
+  const SegmentDistance chord(from.tip_mm, to.tip_mm);
   double worst2 = 0.0;
   for (double s : {0.25, 0.5, 0.75}) {
     sample = motion::add_angles(sample, quarter);
     const Vector3d tip = tool_tip(a.linear_mm + s * (b.linear_mm - a.linear_mm), sample);
-    worst2 = std::max(worst2, squared_distance_to_segment(tip, from.tip_mm, to.tip_mm));
+    worst2 = std::max(worst2, chord.squared_to(tip));
   }
   const double worst = std::sqrt(worst2);
   // A segment that leaves the soft limits fails the plan whatever its steps: past a depth no
@@ -395,12 +405,61 @@ double Planner::bead_height(const Vector3d& point) {
   // The answer is the least squared distance from the point to the layer's points, hi² at
   // most: a minimum, so exact whatever order the points are measured in and whichever are
   // skipped, provided none is skipped that could be nearer than the least found so far.
-  // So the search starts from an upper bound, a real point of the layer: the last waypoint's
-  // nearest, walked along the layer's path while its neighbours come nearer (consecutive
-  // layers run alongside, so this lands within a step of the nearest). Only the columns
-  // within that bound of the point are then measured (one to four, not nine), every point in
-  // them, so every point nearer than the bound is measured: the plain minimum over all points.
+  // A point's column is floor(coordinate / cell) to within a few ulps of the quotient, far
+  // inside these margins, so the columns and gaps below never exclude a point they hold.
+  constexpr double kCellMargin = 1e-6;  // cells
+  constexpr double kGapMargin = 1e-6;   // mm²
+  const double cell = grid.cell, inverse_cell = grid.inverse_cell;
+  const auto first_cell = [inverse_cell](double v, double reach) {
+    return motion::floor_to_int((v - reach) * inverse_cell - kCellMargin);
+  };
+  const auto last_cell = [inverse_cell](double v, double reach) {
+    return motion::floor_to_int((v + reach) * inverse_cell + kCellMargin);
+  };
   double nearest2 = hi * hi;
+  // A point whose x or y is hi or more (as rounded, which is monotone) beyond the layer's
+  // extent is that far from every point of it along that axis, so its squared distance is at
+  // least hi² (as rounded): the answer is hi² (the previous layer is elsewhere, as under a
+  // support layer's waypoints after a model layer, and the other way).
+  if (point.x() - grid.x_most >= hi || grid.x_least - point.x() >= hi ||
+      point.y() - grid.y_most >= hi || grid.y_least - point.y() >= hi) {
+    return std::clamp(std::sqrt(nearest2), lo, hi);
+  }
+  if (!grid.box.empty()) {
+    // Every point nearer than hi lies in the columns within hi of the point, at most three
+    // each way (a column is at least hi wide, the constructor's; at 2 hi, 2 × 2 cells measured
+    // 16 hi² for 9): the 3 × 3 cells from the first. Each row's three are adjacent in `points`
+    // (counting-sorted in the box's x-major order), one range a row, and every point of them is
+    // measured. So no search waits for the one before (the walk below starts from the last
+    // one's nearest point), nor on a square root for its columns, and no branch depends on the
+    // distances (the walk's and the gap tests' mispredicted). The first cells' fields are not
+    // the last two (where a later one's field wraps to 0).
+    const std::int64_t x_first = first_cell(point.x(), hi), y_first = first_cell(point.y(), hi);
+    const std::uint64_t x_field = grid_field(x_first), y_field = grid_field(y_first);
+    const std::uint64_t i = x_field - grid.box_x0;  // below the box wraps
+    const std::uint64_t j = y_field - grid.box_y0;
+    if (last_cell(point.x(), hi) - x_first <= 2 && last_cell(point.y(), hi) - y_first <= 2 &&
+        i < grid.box_nx - 2 && j < grid.box_ny - 2 && x_field < kGridField - 1 &&
+        y_field < kGridField - 1) {
+      const auto* row = &grid.box[i * grid.box_ny + j];
+      const std::size_t ny = grid.box_ny;
+      const std::array<std::pair<std::uint32_t, std::uint32_t>, 3> ranges{
+          {{row[0].first, row[2].second},
+           {row[ny].first, row[ny + 2].second},
+           {row[2 * ny].first, row[2 * ny + 2].second}}};
+      for (const auto& [begin, end] : ranges) {
+        for (std::uint32_t k = begin; k < end; ++k) {
+          nearest2 = std::min(nearest2, (grid.points[k].position - point).squaredNorm());
+        }
+      }
+      return std::clamp(std::sqrt(nearest2), lo, hi);
+    }
+  }
+  // Elsewhere (sparse layers, the box's edges) the search starts from an upper bound, a real
+  // point of the layer: the last such search's nearest, walked along the layer's path while
+  // its neighbours come nearer (consecutive layers run alongside, so this lands within a step
+  // of the nearest). Only the columns within that bound of the point are then measured, every
+  // point in them, so every point nearer than the bound is: the plain minimum over all points.
   const auto& path = grid.path;
   if (grid.nearest != Grid::kNoPoint) {
     constexpr int kMaxWalk = 8;  // the bound needs no more: the columns decide
@@ -421,20 +480,9 @@ double Planner::bead_height(const Vector3d& point) {
     grid.nearest = at;
     nearest2 = std::min(nearest2, at2);
   }
-  const double cell = grid.cell, inverse_cell = grid.inverse_cell;
   const double reach = std::sqrt(nearest2);
-  // A point's column is floor(coordinate / cell) to within a few ulps of the quotient, far
-  // inside these margins, so the columns and gaps below never exclude a point they hold.
-  constexpr double kCellMargin = 1e-6;  // cells
-  constexpr double kGapMargin = 1e-6;   // mm²
-  const auto first_cell = [&](double v) {
-    return motion::floor_to_int((v - reach) * inverse_cell - kCellMargin);
-  };
-  const auto last_cell = [&](double v) {
-    return motion::floor_to_int((v + reach) * inverse_cell + kCellMargin);
-  };
-  const std::int64_t x_first = first_cell(point.x()), x_last = last_cell(point.x());
-  const std::int64_t y_first = first_cell(point.y()), y_last = last_cell(point.y());
+  const std::int64_t x_first = first_cell(point.x(), reach), x_last = last_cell(point.x(), reach);
+  const std::int64_t y_first = first_cell(point.y(), reach), y_last = last_cell(point.y(), reach);
   // How far a column's points lie at the least from the point, along one axis.
   const auto gap = [cell](std::int64_t column, double v) {
     const double from = static_cast<double>(column) * cell;
@@ -481,9 +529,17 @@ void Planner::remember_printed(const Layer& layer) {
   grid.columns.clear();
   grid.nearest = Grid::kNoPoint;
   std::uint64_t x_min = kGridField, x_max = 0, y_min = kGridField, y_max = 0;
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  grid.x_least = grid.y_least = kInf;
+  grid.x_most = grid.y_most = -kInf;
   for (const Waypoint& w : layer.waypoints) {
+    grid.x_least = std::min(grid.x_least, w.position_mm.x());
+    grid.x_most = std::max(grid.x_most, w.position_mm.x());
+    grid.y_least = std::min(grid.y_least, w.position_mm.y());
+    grid.y_most = std::max(grid.y_most, w.position_mm.y());
     const Vector3d table = w.position_mm + g.part_origin_mm;
-    printed_radius_mm_ = std::max(printed_radius_mm_, (table - g.c_axis_point_mm).norm());
+    printed_radius2_mm2_ =
+        std::max(printed_radius2_mm2_, (table - g.c_axis_point_mm).squaredNorm());
     printed_top_mm_ = std::max(printed_top_mm_, table.z());
     grid.path.push_back(w.position_mm);
     const std::uint64_t x = grid_field(grid_cell(w.position_mm.x(), grid.inverse_cell));
@@ -511,11 +567,11 @@ void Planner::remember_printed(const Layer& layer) {
     // The runs laid out over the box, filled by a counting sort: each column's count, then
     // its begin, then its points placed in source order from there. bead_height takes a
     // minimum over a column's points, so their order within it does not matter.
-    grid.box_x0 = x_min;
-    grid.box_y0 = y_min;
-    grid.box_nx = x_max - x_min + 1;
-    grid.box_ny = y_max - y_min + 1;
-    grid.box.assign(box_cells, {0, 0});
+    grid.box_x0 = x_min - 1;  // modulo 2^64, as the lookups subtract it
+    grid.box_y0 = y_min - 1;
+    grid.box_nx = x_max - x_min + 3;
+    grid.box_ny = y_max - y_min + 3;
+    grid.box.assign(grid.box_nx * grid.box_ny, {0, 0});
     const auto run_of = [&grid](std::uint64_t column) -> auto& {
       return grid.box[((column >> 21) - grid.box_x0) * grid.box_ny +
                       ((column & kGridField) - grid.box_y0)];
@@ -717,6 +773,14 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
                   : rotary || i > 0 ? bead_height(w.position_mm)
                                     : 0.0;
     }
+    // The section's deviations binned at once, while the histogram's bins and their edges'
+    // cosines stay in cache (between waypoints the head check evicts them). add_cosine gives
+    // add(acos)'s bins and maximum whatever was added before, and counts and a maximum do not
+    // depend on the order: the same histogram. clear_head changes no cos_deviation.
+    if (rotary && !move_deviations_) {
+      for (std::size_t i = 0; i < usable; ++i)
+        stats_.deviation.add_cosine(choices[i].cos_deviation);
+    }
     const double width = extruder.line_width_mm;
     Pose previous;  // the last waypoint's: where the next print move starts (at_)
     for (std::size_t i = 0; i < usable; ++i) {
@@ -724,8 +788,7 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
       current_line_ = w.source_line;
       // A cartesian nozzle is always vertical: its deviation is the requested tilt.
       if (rotary && !move_deviations_) {
-        current_deviation_rad_ = std::numeric_limits<double>::quiet_NaN();
-        stats_.deviation.add_cosine(choices[i].cos_deviation);
+        current_deviation_rad_ = std::numeric_limits<double>::quiet_NaN();  // binned above
       } else {
         current_deviation_rad_ =
             rotary ? choices[i].deviation_rad : std::acos(std::clamp(w.normal.z(), -1.0, 1.0));

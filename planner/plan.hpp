@@ -149,8 +149,8 @@ class Planner {
   int limit_reported_line_ = -1;
   unsigned limit_reported_joints_ = 0;
   std::vector<Diagnostic> head_errors_;
-  double printed_radius_mm_ = 0.0;  // farthest printed point from the C axis point
-  double printed_top_mm_ = -1e9;    // highest printed table-frame z (head-table, cartesian)
+  double printed_radius2_mm2_ = 0.0;  // farthest printed point from the C axis point, squared
+  double printed_top_mm_ = -1e9;      // highest printed table-frame z (head-table, cartesian)
   // The previous layer, on a grid of columns (cells in x and y, all z), for bead heights from
   // the layer spacing.
   struct Grid {
@@ -180,9 +180,13 @@ class Planner {
     std::vector<Run> runs;
     // Where the columns fill their xy box densely (at most 8 cells a point, plus a few
     // thousand), the runs laid out over the box instead, x-major, indexed by the key's fields
-    // less the box's least: a lookup is an index, no probes. `runs` is empty then.
+    // less the box's least: a lookup is an index, no probes. `runs` is empty then. The box has
+    // a border of empty cells, so that a cell next to the layer's is in it.
     std::vector<std::pair<std::uint32_t, std::uint32_t>> box;
     std::uint64_t box_x0 = 0, box_y0 = 0, box_nx = 0, box_ny = 0;
+    // The least and greatest x and y of the layer's points (mm): a point the largest bead
+    // height or more outside them is at least that far from every one of them.
+    double x_least = 0.0, x_most = 0.0, y_least = 0.0, y_most = 0.0;
   } previous_layer_;
   std::vector<double> beads_;  // plan_layer's scratch: a section's bead heights
   PrintedVolume printed_;      // every printed waypoint, part frame, for the head collision check
