@@ -172,6 +172,25 @@ FieldByField parse_field_by_field(std::string_view line, std::size_t count, NonF
   return expected;
 }
 
+// parse_numbers on the first `line_size` bytes of `text` (the rest readable after them) gives,
+// in both modes, what the field-by-field parse gives: bit for bit and message for message.
+void expect_parses_as_field_by_field(const std::string& text, std::size_t line_size,
+                                     std::size_t count) {
+  const std::string_view line(text.data(), line_size);
+  for (const NonFinite mode : {NonFinite::reject, NonFinite::accept}) {
+    std::array<double, 8> by_line{};
+    const std::string problem =
+        parse_numbers(line, std::span(by_line.data(), count), mode, text.data() + text.size());
+    const FieldByField expected = parse_field_by_field(line, count, mode);
+    ASSERT_EQ(problem, expected.problem) << line;
+    if (!problem.empty()) continue;
+    ASSERT_EQ(expected.values.size(), count) << line;
+    for (std::size_t k = 0; k < count; ++k) {
+      ASSERT_EQ(std::memcmp(&by_line[k], &expected.values[k], sizeof(double)), 0) << line;
+    }
+  }
+}
+
 // parse_numbers reads plain decimals as it scans them; a line must give, bit for bit, what
 // its fields give one by one through next_field and parse_number, and the same message for
 // a bad field, whatever separates them and whatever follows a plain prefix ("1.2.3", "5e1").
@@ -262,22 +281,13 @@ TEST(LineNumbers, ALineReadInBlocksParsesAsItsFieldsDoOneByOne) {
     for (std::size_t n = random() % 41; n > 0; --n) {
       text += tail_characters[random() % tail_characters.size()];
     }
-    const std::string_view in_text(text.data(), line.size());
     for (const NonFinite mode : {NonFinite::reject, NonFinite::accept}) {
-      std::array<double, 6> by_line{};
-      const std::string problem =
-          parse_numbers(in_text, std::span(by_line.data(), count), mode, text.data() + text.size());
-      const FieldByField expected = parse_field_by_field(line, count, mode);
-      for (const std::size_t start : expected.starts) {
+      for (const std::size_t start : parse_field_by_field(line, count, mode).starts) {
         if (text.size() - start >= 24) ++block_fields;
       }
-      ASSERT_EQ(problem, expected.problem) << line;
-      if (!problem.empty()) continue;
-      ASSERT_EQ(expected.values.size(), count) << line;
-      for (std::size_t k = 0; k < count; ++k) {
-        ASSERT_EQ(std::memcmp(&by_line[k], &expected.values[k], sizeof(double)), 0) << line;
-      }
     }
+    expect_parses_as_field_by_field(text, line.size(), count);
+    if (HasFatalFailure()) return;
   }
   EXPECT_GT(block_fields, 500000u);
 }
@@ -324,19 +334,8 @@ TEST(LineNumbers, AWholeLineReadAtOnceParsesAsItsFieldsDoOneByOne) {
       text += tail_characters[random() % tail_characters.size()];
     }
     if (all_plain && line.size() <= 64 && count == fields) ++whole_line_candidates;
-    const std::string_view in_text(text.data(), line.size());
-    for (const NonFinite mode : {NonFinite::reject, NonFinite::accept}) {
-      std::array<double, 7> by_line{};
-      const std::string problem =
-          parse_numbers(in_text, std::span(by_line.data(), count), mode, text.data() + text.size());
-      const FieldByField expected = parse_field_by_field(line, count, mode);
-      ASSERT_EQ(problem, expected.problem) << line;
-      if (!problem.empty()) continue;
-      ASSERT_EQ(expected.values.size(), count) << line;
-      for (std::size_t k = 0; k < count; ++k) {
-        ASSERT_EQ(std::memcmp(&by_line[k], &expected.values[k], sizeof(double)), 0) << line;
-      }
-    }
+    expect_parses_as_field_by_field(text, line.size(), count);
+    if (HasFatalFailure()) return;
   }
   EXPECT_GT(whole_line_candidates, 50000u);
 }

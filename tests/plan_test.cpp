@@ -37,6 +37,16 @@ struct Recorder final : MoveSink {
   void move(const Move& m) override { moves.push_back(m); }
 };
 
+// The bead height the planner should find at `at`: the distance to the nearest waypoint of
+// the layer below, clamped to [lo, hi], by brute force.
+double plain_bead_height(const Layer& below, const Eigen::Vector3d& at, double lo, double hi) {
+  double nearest2 = std::numeric_limits<double>::infinity();
+  for (const Waypoint& q : below.waypoints) {
+    nearest2 = std::min(nearest2, (q.position_mm - at).squaredNorm());
+  }
+  return std::clamp(std::sqrt(nearest2), lo, hi);
+}
+
 // `loops` turns around a circle of radius 20 mm at height z, the nozzle tilted `tilt`
 // outwards, one section (no travel inside).
 Layer ring(double z, double tilt, int loops, std::size_t index = 0, Tool tool = Tool::model) {
@@ -291,11 +301,7 @@ TEST(Planner, BeadHeightIsTheNearestPointOfThePreviousLayer) {
       if (m.kind != MoveKind::print || m.tip_length_mm < 1e-6) continue;
       const Eigen::Vector3d& at =
           layer.waypoints[static_cast<std::size_t>(m.source_line - 1)].position_mm;
-      double nearest2 = std::numeric_limits<double>::infinity();
-      for (const Waypoint& q : below.waypoints) {
-        nearest2 = std::min(nearest2, (q.position_mm - at).squaredNorm());
-      }
-      const double expected = std::clamp(std::sqrt(nearest2), lo, hi);
+      const double expected = plain_bead_height(below, at, lo, hi);
       ASSERT_NEAR(m.extrusion_mm / m.tip_length_mm * area / 0.5, expected, 1e-9)
           << "trial " << trial << ", waypoint " << m.source_line;
       ++checked;
@@ -394,11 +400,7 @@ TEST(Planner, BeadHeightSearchMatchesThePlainMinimumOnEdgeCases) {
           expected = std::clamp(at.z() + g.part_origin_mm.z() - g.c_axis_point_mm.z(), lo, hi);
           ++table;
         } else {
-          double nearest2 = std::numeric_limits<double>::infinity();
-          for (const Waypoint& q : below.waypoints) {
-            nearest2 = std::min(nearest2, (q.position_mm - at).squaredNorm());
-          }
-          expected = std::clamp(std::sqrt(nearest2), lo, hi);
+          expected = plain_bead_height(below, at, lo, hi);
           inside += expected > lo && expected < hi;
         }
         ASSERT_NEAR(m.extrusion_mm / m.tip_length_mm * area / 0.5, expected, 1e-9)
@@ -498,11 +500,7 @@ TEST(Planner, BeadHeightNearTheLayersEdgeIsThePlainMinimum) {
       if (m.kind != MoveKind::print || m.tip_length_mm < 1e-6) continue;
       const Eigen::Vector3d& at =
           layer.waypoints[static_cast<std::size_t>(m.source_line - 1)].position_mm;
-      double nearest2 = std::numeric_limits<double>::infinity();
-      for (const Waypoint& q : below.waypoints) {
-        nearest2 = std::min(nearest2, (q.position_mm - at).squaredNorm());
-      }
-      const double expected = std::clamp(std::sqrt(nearest2), lo, hi);
+      const double expected = plain_bead_height(below, at, lo, hi);
       ASSERT_NEAR(m.extrusion_mm / m.tip_length_mm * area / 0.5, expected, 1e-9)
           << "trial " << trial << ", waypoint " << m.source_line;
       ++checked;
