@@ -37,6 +37,18 @@ struct Recorder final : MoveSink {
   void move(const Move& m) override { moves.push_back(m); }
 };
 
+// The i-th waypoint of a section: at p, a vertical nozzle, a 0.5 mm bead, the first after a
+// travel.
+Waypoint upright_waypoint(const Eigen::Vector3d& p, int i) {
+  Waypoint w;
+  w.position_mm = p;
+  w.normal = Eigen::Vector3d::UnitZ();
+  w.width_mm = 0.5;
+  w.travel_before = i == 0;
+  w.source_line = i + 1;
+  return w;
+}
+
 // The bead height the planner should find at `at`: the distance to the nearest waypoint of
 // the layer below, clamped to [lo, hi], by brute force.
 double plain_bead_height(const Layer& below, const Eigen::Vector3d& at, double lo, double hi) {
@@ -45,6 +57,29 @@ double plain_bead_height(const Layer& below, const Eigen::Vector3d& at, double l
     nearest2 = std::min(nearest2, (q.position_mm - at).squaredNorm());
   }
   return std::clamp(std::sqrt(nearest2), lo, hi);
+}
+
+// Plans `below` then `layer` (0.5 mm wide beads of 1.75 mm filament): the bead height each of
+// `layer`'s print moves extrudes for must be plain_bead_height's. Those heights, in order.
+void expect_plain_bead_heights(const profile::MachineProfile& profile, const Layer& below,
+                               const Layer& layer, int trial, std::vector<double>& heights) {
+  const double lo = profile.layers.min_mm, hi = profile.layers.max_mm;
+  const double area = std::numbers::pi * 0.25 * 1.75 * 1.75;
+  Recorder sink;
+  Planner planner(profile, sink);
+  std::vector<Diagnostic> errors;
+  ASSERT_TRUE(planner.plan_layer(below, errors));
+  sink.moves.clear();
+  ASSERT_TRUE(planner.plan_layer(layer, errors));
+  for (const Move& m : sink.moves) {
+    if (m.kind != MoveKind::print || m.tip_length_mm < 1e-6) continue;
+    const Eigen::Vector3d& at =
+        layer.waypoints[static_cast<std::size_t>(m.source_line - 1)].position_mm;
+    const double expected = plain_bead_height(below, at, lo, hi);
+    ASSERT_NEAR(m.extrusion_mm / m.tip_length_mm * area / 0.5, expected, 1e-9)
+        << "trial " << trial << ", waypoint " << m.source_line;
+    heights.push_back(expected);
+  }
 }
 
 // `loops` turns around a circle of radius 20 mm at height z, the nozzle tilted `tilt`
@@ -249,19 +284,9 @@ TEST(Planner, ExtrusionIsVolumetricAlongThePartFramePath) {
 TEST(Planner, BeadHeightIsTheNearestPointOfThePreviousLayer) {
   const auto profile = reference_profile();
   const double lo = profile.layers.min_mm, hi = profile.layers.max_mm;
-  const double area = std::numbers::pi * 0.25 * 1.75 * 1.75;
   std::mt19937_64 rng(31);
   std::uniform_real_distribution<double> unit(-1.0, 1.0);
   std::uniform_real_distribution<double> step(0.0, 3.0);
-  const auto waypoint = [](const Eigen::Vector3d& p, int i) {
-    Waypoint w;
-    w.position_mm = p;
-    w.normal = Eigen::Vector3d::UnitZ();
-    w.width_mm = 0.5;
-    w.travel_before = i == 0;
-    w.source_line = i + 1;
-    return w;
-  };
   for (int trial = 0; trial < 6; ++trial) {
     const double jump = trial % 2 == 0 ? 15.0 : 110.0;  // compact, or sparse over the table
     Layer below;
@@ -278,7 +303,7 @@ TEST(Planner, BeadHeightIsTheNearestPointOfThePreviousLayer) {
         p.y() = std::clamp(p.y() + d * std::sin(a), -120.0, 120.0);
       }
       p.z() = 5.0 + 0.2 * unit(rng) + 0.01 * p.x();
-      below.waypoints.push_back(waypoint(p, i));
+      below.waypoints.push_back(upright_waypoint(p, i));
     }
     // The layer above follows the one below, a random distance over and up.
     Layer layer;
@@ -288,26 +313,16 @@ TEST(Planner, BeadHeightIsTheNearestPointOfThePreviousLayer) {
     for (std::size_t i = 0; i < below.waypoints.size(); ++i) {
       const Eigen::Vector3d q = below.waypoints[i].position_mm +
                                 Eigen::Vector3d(unit(rng), unit(rng), rise + 0.5 * unit(rng));
-      layer.waypoints.push_back(waypoint(q, static_cast<int>(i)));
+      layer.waypoints.push_back(upright_waypoint(q, static_cast<int>(i)));
     }
-    Recorder sink;
-    Planner planner(profile, sink);
-    std::vector<Diagnostic> errors;
-    ASSERT_TRUE(planner.plan_layer(below, errors));
-    sink.moves.clear();
-    ASSERT_TRUE(planner.plan_layer(layer, errors));
-    std::size_t checked = 0, clamped_lo = 0, clamped_hi = 0;
-    for (const Move& m : sink.moves) {
-      if (m.kind != MoveKind::print || m.tip_length_mm < 1e-6) continue;
-      const Eigen::Vector3d& at =
-          layer.waypoints[static_cast<std::size_t>(m.source_line - 1)].position_mm;
-      const double expected = plain_bead_height(below, at, lo, hi);
-      ASSERT_NEAR(m.extrusion_mm / m.tip_length_mm * area / 0.5, expected, 1e-9)
-          << "trial " << trial << ", waypoint " << m.source_line;
-      ++checked;
-      clamped_lo += expected == lo;
-      clamped_hi += expected == hi;
-    }
+    std::vector<double> heights;
+    expect_plain_bead_heights(profile, below, layer, trial, heights);
+    if (HasFatalFailure()) return;
+    const std::size_t checked = heights.size();
+    const auto clamped_lo =
+        static_cast<std::size_t>(std::count(heights.begin(), heights.end(), lo));
+    const auto clamped_hi =
+        static_cast<std::size_t>(std::count(heights.begin(), heights.end(), hi));
     EXPECT_GT(checked, 1000u);
     EXPECT_GT(checked - clamped_lo - clamped_hi, 300u) << "trial " << trial;  // not only clamps
   }
@@ -420,19 +435,9 @@ TEST(Planner, BeadHeightSearchMatchesThePlainMinimumOnEdgeCases) {
 // inside, against the plain minimum.
 TEST(Planner, BeadHeightNearTheLayersEdgeIsThePlainMinimum) {
   const auto profile = reference_profile();
-  const double lo = profile.layers.min_mm, hi = profile.layers.max_mm;
-  const double area = std::numbers::pi * 0.25 * 1.75 * 1.75;
+  const double hi = profile.layers.max_mm;
   std::mt19937_64 rng(53);
   std::uniform_real_distribution<double> unit(-1.0, 1.0);
-  const auto waypoint = [](const Eigen::Vector3d& p, int i) {
-    Waypoint w;
-    w.position_mm = p;
-    w.normal = Eigen::Vector3d::UnitZ();
-    w.width_mm = 0.5;
-    w.travel_before = i == 0;
-    w.source_line = i + 1;
-    return w;
-  };
   for (int trial = 0; trial < 4; ++trial) {
     Layer below;
     below.name = below.file = "below.txt";
@@ -441,7 +446,7 @@ TEST(Planner, BeadHeightNearTheLayersEdgeIsThePlainMinimum) {
     const double half = trial % 2 == 0 ? 0.2 : 4.0;  // within a cell, or over many
     for (int i = 0; i < 400; ++i) {
       below.waypoints.push_back(
-          waypoint(centre + Eigen::Vector3d(half * unit(rng), half * unit(rng), 0.0), i));
+          upright_waypoint(centre + Eigen::Vector3d(half * unit(rng), half * unit(rng), 0.0), i));
     }
     double x_least = 1e9, x_most = -1e9, y_least = 1e9, y_most = -1e9;
     for (const Waypoint& w : below.waypoints) {
@@ -454,8 +459,8 @@ TEST(Planner, BeadHeightNearTheLayersEdgeIsThePlainMinimum) {
     layer.name = layer.file = "above.txt";
     layer.index = 1;
     const auto add = [&](double x, double y) {
-      layer.waypoints.push_back(waypoint({x, y, centre.z() + 0.5 * hi * unit(rng)},
-                                         static_cast<int>(layer.waypoints.size())));
+      layer.waypoints.push_back(upright_waypoint({x, y, centre.z() + 0.5 * hi * unit(rng)},
+                                                 static_cast<int>(layer.waypoints.size())));
     };
     add(centre.x(), centre.y());
     // In line with the extreme points, at their height: nearer than hi up to hi beyond.
@@ -472,7 +477,7 @@ TEST(Planner, BeadHeightNearTheLayersEdgeIsThePlainMinimum) {
         for (const bool most : {false, true}) {
           Eigen::Vector3d p = extreme(axis, most);
           p[axis] += most ? beyond : -beyond;
-          layer.waypoints.push_back(waypoint(p, static_cast<int>(layer.waypoints.size())));
+          layer.waypoints.push_back(upright_waypoint(p, static_cast<int>(layer.waypoints.size())));
         }
       }
     }
@@ -489,23 +494,12 @@ TEST(Planner, BeadHeightNearTheLayersEdgeIsThePlainMinimum) {
         add(x_least - beyond, y_least - beyond * along);
       }
     }
-    Recorder sink;
-    Planner planner(profile, sink);
-    std::vector<Diagnostic> errors;
-    ASSERT_TRUE(planner.plan_layer(below, errors));
-    sink.moves.clear();
-    ASSERT_TRUE(planner.plan_layer(layer, errors));
-    std::size_t checked = 0, inside = 0;
-    for (const Move& m : sink.moves) {
-      if (m.kind != MoveKind::print || m.tip_length_mm < 1e-6) continue;
-      const Eigen::Vector3d& at =
-          layer.waypoints[static_cast<std::size_t>(m.source_line - 1)].position_mm;
-      const double expected = plain_bead_height(below, at, lo, hi);
-      ASSERT_NEAR(m.extrusion_mm / m.tip_length_mm * area / 0.5, expected, 1e-9)
-          << "trial " << trial << ", waypoint " << m.source_line;
-      ++checked;
-      inside += expected < hi;
-    }
+    std::vector<double> heights;
+    expect_plain_bead_heights(profile, below, layer, trial, heights);
+    if (HasFatalFailure()) return;
+    const std::size_t checked = heights.size();
+    const auto inside = static_cast<std::size_t>(
+        std::count_if(heights.begin(), heights.end(), [hi](double h) { return h < hi; }));
     EXPECT_GT(checked, 400u);
     EXPECT_GT(inside, 50u) << "trial " << trial;  // not only the far ones
   }
