@@ -661,7 +661,8 @@ bool Planner::clear_head(const Layer& layer, const Waypoint& w, double bead, Rot
         best_cost = cost;
         best.rotary = candidate;
         best.realised_axis = realised;
-        best.deviation_rad = std::acos(std::clamp(realised.dot(n), -1.0, 1.0));
+        best.cos_deviation = std::clamp(realised.dot(n), -1.0, 1.0);
+        best.deviation_rad = std::acos(best.cos_deviation);
       }
     }
   }
@@ -773,27 +774,11 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
                   : rotary || i > 0 ? bead_height(w.position_mm)
                                     : 0.0;
     }
-    // The section's deviations binned at once, while the histogram's bins and their edges'
-    // cosines stay in cache (between waypoints the head check evicts them). add_cosine gives
-    // add(acos)'s bins and maximum whatever was added before, and counts and a maximum do not
-    // depend on the order: the same histogram. clear_head changes no cos_deviation.
-    if (rotary && !move_deviations_) {
-      for (std::size_t i = 0; i < usable; ++i)
-        stats_.deviation.add_cosine(choices[i].cos_deviation);
-    }
     const double width = extruder.line_width_mm;
     Pose previous;  // the last waypoint's: where the next print move starts (at_)
     for (std::size_t i = 0; i < usable; ++i) {
       const Waypoint& w = section[i];
       current_line_ = w.source_line;
-      // A cartesian nozzle is always vertical: its deviation is the requested tilt.
-      if (rotary && !move_deviations_) {
-        current_deviation_rad_ = std::numeric_limits<double>::quiet_NaN();  // binned above
-      } else {
-        current_deviation_rad_ =
-            rotary ? choices[i].deviation_rad : std::acos(std::clamp(w.normal.z(), -1.0, 1.0));
-        stats_.deviation.add(current_deviation_rad_);
-      }
       const double bead = beads_[i];
       if (rotary && !clear_head(layer, w, bead, choices[i]) &&
           profile_.planning.on_head_collision ==
@@ -802,6 +787,15 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
                                 "the print head would touch printed material here, and no nozzle "
                                 "axis within the deviation bound clears it; expected a job whose "
                                 "layers leave the head room (docs/collision.md)"});
+      }
+      // The deviation of the axis printed: clear_head's, where it chose another. A cartesian
+      // nozzle is always vertical: its deviation is the requested tilt.
+      if (rotary && !move_deviations_) {
+        current_deviation_rad_ = std::numeric_limits<double>::quiet_NaN();  // binned below
+      } else {
+        current_deviation_rad_ =
+            rotary ? choices[i].deviation_rad : std::acos(std::clamp(w.normal.z(), -1.0, 1.0));
+        stats_.deviation.add(current_deviation_rad_);
       }
       if (choices[i].singular) ++stats_.singular_waypoints;
       current_singular_ = choices[i].singular;
@@ -816,6 +810,16 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
         print_segment(previous, pose, bead_width * bead / filament_area, feed, index, 0);
       }
       previous = pose;
+    }
+    // The section's deviations binned at once, after its head checks (which may choose
+    // another axis), while the histogram's bins and their edges' cosines stay in cache
+    // (between waypoints the head check evicts them). add_cosine gives add(acos)'s bins and
+    // maximum whatever was added before, and counts and a maximum do not depend on the
+    // order: the same histogram.
+    if (rotary && !move_deviations_) {
+      for (std::size_t i = 0; i < usable; ++i) {
+        stats_.deviation.add_cosine(choices[i].cos_deviation);
+      }
     }
     if (usable < section.size()) {
       ++stats_.breaks;  // the rest of the section starts again after a travel

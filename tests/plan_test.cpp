@@ -699,20 +699,36 @@ Layer overhang(double radius) {
   return layer;
 }
 
+// The ring's nozzle is vertical (no deviation asked); the axes that clear the head lie on the
+// rings of candidates, a third of the bound out at least. The statistics and the moves count
+// the deviation of the axis printed, with and without per-move deviations.
 TEST(Planner, AnotherAxisWithinTheBoundClearsTheHead) {
   auto profile = reference_profile();
-  Recorder sink;
-  Planner planner(profile, sink);
-  std::vector<Diagnostic> errors;
-  // 23 mm: 0.5 mm farther out than the exact point test needed, for the grid's 0.43 mm.
-  ASSERT_TRUE(planner.plan_layer(overhang(23.0), errors)) << format_diagnostics(errors);
-  Layer below = ring(0.4, 0.0, 1, 1);
-  ASSERT_TRUE(planner.plan_layer(below, errors)) << format_diagnostics(errors);
-  const PlanStatistics& s = planner.statistics();
-  EXPECT_GT(s.head_collisions, 0u);
-  EXPECT_EQ(s.head_collisions_avoided, s.head_collisions);
-  EXPECT_EQ(s.head_collisions_unavoidable, 0u);
-  EXPECT_LE(s.deviation.max(), profile.planning.max_normal_deviation_rad);
+  const double bound = profile.planning.max_normal_deviation_rad;
+  for (const bool move_deviations : {true, false}) {
+    Recorder sink;
+    Planner planner(profile, sink);
+    planner.set_move_deviations(move_deviations);
+    std::vector<Diagnostic> errors;
+    // 23 mm: 0.5 mm farther out than the exact point test needed, for the grid's 0.43 mm.
+    ASSERT_TRUE(planner.plan_layer(overhang(23.0), errors)) << format_diagnostics(errors);
+    sink.moves.clear();
+    Layer below = ring(0.4, 0.0, 1, 1);
+    ASSERT_TRUE(planner.plan_layer(below, errors)) << format_diagnostics(errors);
+    const PlanStatistics& s = planner.statistics();
+    EXPECT_GT(s.head_collisions, 0u);
+    EXPECT_EQ(s.head_collisions_avoided, s.head_collisions);
+    EXPECT_EQ(s.head_collisions_unavoidable, 0u);
+    EXPECT_LE(s.deviation.max(), bound);
+    EXPECT_GT(s.deviation.max(), 0.9 * bound / 3.0) << "per-move deviations " << move_deviations;
+    EXPECT_GE(s.deviation.count_between(0.9 * bound / 3.0 * 180.0 / std::numbers::pi, 90.0),
+              s.head_collisions_avoided);
+    if (move_deviations) {
+      double most = 0.0;
+      for (const Move& m : sink.moves) most = std::max(most, m.deviation_rad);
+      EXPECT_GT(most, 0.9 * bound / 3.0);
+    }
+  }
 }
 
 TEST(Planner, AHeadCollisionNoAxisClearsFailsWithItsLine) {
