@@ -7,6 +7,17 @@
 
 #include "motion/rounding.hpp"
 
+// The box tests' loops, compiled twice: for AVX2 (four doubles a vector) and for any x86-64
+// (SSE2, two), the first taken where the processor has it. The same operations in the same
+// order on each element, and neither may contract a product and a sum into one rounding (no
+// FMA in either target; ISO C++ mode keeps -ffp-contract off), so both give the same bits.
+// (Clang wants it on a function's definition before any use.)
+#if defined(__x86_64__) && defined(__GNUC__)
+#define TRUNNION_AVX2_CLONES [[gnu::target_clones("avx2", "default")]]
+#else
+#define TRUNNION_AVX2_CLONES
+#endif
+
 namespace trunnion::planner {
 namespace {
 
@@ -327,10 +338,13 @@ struct PrintedVolume::Query {
     return margin(cx, cy, cz,
                   (ex * abs_a.x() + ey * abs_a.y() + ez * abs_a.z()) * kSlack + sub_along, across);
   }
+  // A block's occupied box's reach in any direction about its centre.
+  double block_across(const BlockSummary& block) const {
+    return block.extent_norm * kSlack + sub_across;
+  }
   bool block_clear(const BlockSummary& block) const {
     return block_margin(block.centre[0], block.centre[1], block.centre[2], block.extent[0],
-                        block.extent[1], block.extent[2],
-                        block.extent_norm * kSlack + sub_across) > 0.0;
+                        block.extent[1], block.extent[2], block_across(block)) > 0.0;
   }
 };
 
@@ -462,10 +476,7 @@ template <class Visit>
   return false;
 }
 
-// Compiled for AVX2 too, as HeadSweep::block_margins is (the same bits either way).
-#if defined(__x86_64__) && defined(__GNUC__)
-[[gnu::target_clones("avx2", "default")]]
-#endif
+TRUNNION_AVX2_CLONES
 void PrintedVolume::cell_margins(const Query& q, std::size_t count,
                                  const double* __restrict centre_x,
                                  const double* __restrict centre_y,
@@ -578,13 +589,7 @@ std::optional<Vector3d> PrintedVolume::touching_point(const HeadSolid& solid, co
 
 HeadSweep::HeadSweep(const HeadSolid& head) : head_(head) {}
 
-// Compiled twice, for AVX2 (four doubles a vector) and for any x86-64 (SSE2, two), the first
-// taken where the processor has it: the same operations in the same order on each element,
-// and neither may contract a product and a sum into one rounding (no FMA in either target;
-// ISO C++ mode keeps -ffp-contract off), so both give the same bits.
-#if defined(__x86_64__) && defined(__GNUC__)
-[[gnu::target_clones("avx2", "default")]]
-#endif
+TRUNNION_AVX2_CLONES
 void HeadSweep::block_margins(const PrintedVolume::Query& q) {
   const std::size_t n = listed_.size();
   const double* __restrict cx = centre_x_.data();
@@ -624,10 +629,7 @@ bool HeadSweep::touches(const PrintedVolume& volume, const Vector3d& tip, const 
                                      return false;
                                    });
     const std::size_t n = listed_.size();
-    for (auto* column :
-         {&centre_x_, &centre_y_, &centre_z_, &extent_x_, &extent_y_, &extent_z_, &across_}) {
-      column->resize(n);
-    }
+    for (std::vector<double>* column : columns_of(*this)) column->resize(n);
     for (std::size_t i = 0; i < n; ++i) {
       const PrintedVolume::BlockSummary& summary = volume.summaries_[listed_[i].entry - 1];
       centre_x_[i] = summary.centre[0];
@@ -636,7 +638,7 @@ bool HeadSweep::touches(const PrintedVolume& volume, const Vector3d& tip, const 
       extent_x_[i] = summary.extent[0];
       extent_y_[i] = summary.extent[1];
       extent_z_[i] = summary.extent[2];
-      across_[i] = summary.extent_norm * Query::kSlack + q.sub_across;
+      across_[i] = q.block_across(summary);
     }
   }
   // The plain query's block test on every listed block at once (one loop without branches,
@@ -658,8 +660,7 @@ bool HeadSweep::touches(const PrintedVolume& volume, const Vector3d& tip, const 
 std::size_t HeadSweep::held_bytes() const {
   std::size_t bytes =
       listed_.capacity() * sizeof(ListedBlock) + margins_.capacity() * sizeof(double);
-  for (const auto* column :
-       {&centre_x_, &centre_y_, &centre_z_, &extent_x_, &extent_y_, &extent_z_, &across_}) {
+  for (const std::vector<double>* column : columns_of(*this)) {
     bytes += column->capacity() * sizeof(double);
   }
   return bytes;

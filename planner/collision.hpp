@@ -227,6 +227,12 @@ class HeadSweep {
   // Their summaries' box figures, a column each (the block test's inputs), and per block the
   // last query's block test figure (Query::block_margin: clear when positive).
   std::vector<double> centre_x_, centre_y_, centre_z_, extent_x_, extent_y_, extent_z_, across_;
+  // Those columns, of a sweep or a const one.
+  template <class Sweep>
+  static auto columns_of(Sweep& sweep) {
+    return std::array{&sweep.centre_x_, &sweep.centre_y_, &sweep.centre_z_, &sweep.extent_x_,
+                      &sweep.extent_y_, &sweep.extent_z_, &sweep.across_};
+  }
   std::vector<double> margins_;
 };
 
