@@ -17,7 +17,7 @@
 
 namespace trunnion::profile {
 
-enum class Dialect { marlin, reprapfirmware, grblhal };
+enum class Dialect { marlin, reprapfirmware, grblhal, klipper };
 
 struct Extruder {
   double nozzle_diameter_mm = 0.4;

@@ -279,7 +279,8 @@ void read_profile(Section& root, MachineProfile& p) {
                         .choice<Dialect>("dialect",
                                          {{"marlin", Dialect::marlin},
                                           {"reprapfirmware", Dialect::reprapfirmware},
-                                          {"grblhal", Dialect::grblhal}},
+                                          {"grblhal", Dialect::grblhal},
+                                          {"klipper", Dialect::klipper}},
                                          true)
                         .value_or(Dialect::marlin);
   p.board.port = board.text("port", p.board.port);
@@ -392,6 +393,8 @@ std::string_view dialect_name(Dialect dialect) {
       return "reprapfirmware";
     case Dialect::grblhal:
       return "grblhal";
+    case Dialect::klipper:
+      return "klipper";
   }
   return "marlin";
 }
