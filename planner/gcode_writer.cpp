@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <array>
 #include <bit>
 #include <charconv>
@@ -368,12 +369,30 @@ std::string format_number(double value, int decimals) {
   return text;
 }
 
+// Klipper plans its own trapezoid with F as the cruise speed: F is the planned cruise speed
+// (the mean times peak_over_mean), within every joint's velocity limit for the words as
+// written (each joint moves |delta| / length_moved of F, in mm or degrees per minute).
+double GcodeWriter::klipper_cruise_feed(double mean_feed, double length_moved,
+                                        double peak_over_mean,
+                                        const std::array<double, 5>& deltas) const {
+  double feed = mean_feed * std::max(1.0, peak_over_mean);
+  for (std::size_t k = 0; k < joint_words_; ++k) {
+    const double step = k < 3 ? std::abs(deltas[k]) : std::abs(deltas[k]) * kDegree;
+    if (step <= 0.0) continue;
+    const double unit = k < 3 ? 1.0 : kDegree;  // the word's unit in the joint's
+    feed = std::min(feed, joint_velocity_[k] * 60.0 / unit * length_moved / (step / unit));
+  }
+  return std::max(feed, mean_feed);
+}
+
 GcodeWriter::GcodeWriter(const profile::MachineProfile& profile, std::ostream& out)
     : profile_(profile),
       out_(out),
-      inverse_time_(profile.board.dialect != profile::Dialect::marlin),
+      inverse_time_(profile.board.dialect == profile::Dialect::reprapfirmware ||
+                    profile.board.dialect == profile::Dialect::grblhal),
       tilt_letter_(profile::tilt_letter(profile)),
-      grbl_(profile.board.dialect == profile::Dialect::grblhal) {
+      grbl_(profile.board.dialect == profile::Dialect::grblhal),
+      klipper_(profile.board.dialect == profile::Dialect::klipper) {
   joint_words_ = profile.geometry.type != motion::KinematicsType::cartesian ? 5 : 3;
   const std::array<motion::Joint, 5> joints = {motion::Joint::x, motion::Joint::y, motion::Joint::z,
                                                motion::Joint::tilt, motion::Joint::c};
@@ -410,9 +429,32 @@ void GcodeWriter::begin(const std::string& job_name) {
   line("G90");
   // grbl has one distance mode for every axis, E included: no relative extrusion.
   if (!grbl_) line("M83");
-  line(inverse_time_ ? "G93" : "G94");
+  // Klipper knows neither G93 nor G94: its F is always a speed.
+  if (!klipper_) line(inverse_time_ ? "G93" : "G94");
   line("G28");
   line("G92 E0");
+  if (klipper_ && joint_words_ == 5) {
+    // The rotaries are [manual_stepper] sections named after their letters (a or b, and c),
+    // registered as G-code axes with the joint's limits; unregistered first, since Klipper
+    // refuses to register an axis twice. Klipper scales every axis by one XYZ speed that is
+    // continuous at a junction, so a change of degrees per mm is a velocity jump there that
+    // the plan (continuous in its normalised speed) does not have: with the plan's jerk as
+    // INSTANTANEOUS_CORNER_VELOCITY model_1 takes 1.18x the plan, with a quarter of the
+    // joint's velocity 1.01x (docs/links.md, "Klipper").
+    const auto register_axis = [&](char letter, const motion::JointLimits& joint) {
+      constexpr double kDeg = 180.0 / std::numbers::pi;
+      const double jerk = std::max(joint.max_jerk, 0.25 * joint.max_velocity);
+      const char name = static_cast<char>(letter - 'A' + 'a');
+      line(fmt::format("MANUAL_STEPPER STEPPER={} GCODE_AXIS=", name));
+      line(fmt::format(
+          "MANUAL_STEPPER STEPPER={} GCODE_AXIS={} LIMIT_VELOCITY={} LIMIT_ACCEL={} "
+          "INSTANTANEOUS_CORNER_VELOCITY={}",
+          name, letter, format_number(joint.max_velocity * kDeg, 4),
+          format_number(joint.max_acceleration * kDeg, 4), format_number(jerk * kDeg, 4)));
+    };
+    register_axis(tilt_letter_, profile_.limits[motion::Joint::tilt]);
+    register_axis('C', profile_.limits[motion::Joint::c]);
+  }
 }
 
 void GcodeWriter::heater(const std::string& command) {
@@ -521,11 +563,17 @@ void GcodeWriter::move(const Move& m) {
     if (inverse_time_) {
       feed_whole = whole_floor(1.0 / minutes, 4);
     } else {
+      // Klipper without XYZ: the largest of the extra axes' steps, E among them
+      // (toolhead.py, Move: move_d = max(abs(axes_d[3:]))).
+      const double e_step = std::abs(value_of(e_whole, kExtrusionDecimals));
       const double length_moved = linear2 > 0.0 ? std::sqrt(linear2)
-                                  : angular2 > 0.0
-                                      ? std::sqrt(angular2)
-                                      : std::abs(value_of(e_whole, kExtrusionDecimals));
-      feed_whole = whole_floor(length_moved / minutes, 2);
+                                  : klipper_
+                                      ? std::max({std::abs(deltas[3]), std::abs(deltas[4]), e_step})
+                                  : angular2 > 0.0 ? std::sqrt(angular2)
+                                                   : e_step;
+      double feed = length_moved / minutes;
+      if (klipper_) feed = klipper_cruise_feed(feed, length_moved, m.peak_over_mean_speed, deltas);
+      feed_whole = whole_floor(feed, 2);
     }
   }
 

@@ -1,7 +1,8 @@
 // Absolute G-code (G90, relative E with M83) for the profile's board dialect. Each move takes
 // its planned duration on the board: G93 inverse time where the firmware has it
 // (RepRapFirmware, grblHAL), otherwise G94 with F from the firmware's feed rule (Marlin: XYZ
-// length, or degrees when only rotary axes move). docs/gcode.md has the rules and sources.
+// length, or degrees when only rotary axes move; Klipper: XYZ length, or the largest extra-axis
+// step). docs/gcode.md has the rules and sources.
 #pragma once
 
 #include <array>
@@ -31,6 +32,8 @@ class GcodeWriter final : public MoveSink {
   void write_line(const char* text, std::size_t size);
   void tool_change(Tool tool);
   void heater(const std::string& command);
+  double klipper_cruise_feed(double mean_feed, double length_moved, double peak_over_mean,
+                             const std::array<double, 5>& deltas) const;
 
   const profile::MachineProfile& profile_;
   std::ostream& out_;
@@ -54,6 +57,8 @@ class GcodeWriter final : public MoveSink {
   // absolute axis like the others, its running total written; heater lines are comments.
   bool grbl_ = false;
   double e_total_ = 0.0;
+  // Klipper: G94 only; without XYZ its F spans the largest extra-axis or E step.
+  bool klipper_ = false;
 };
 
 // Number formatting of the output: fixed decimals, trailing zeros and point trimmed.

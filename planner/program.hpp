@@ -33,6 +33,9 @@ struct Move {
   bool after_break = false;    // the first travel move after a section broke
   double tip_error_mm = 0.0;   // print: worst distance at the samples (or NaN: plan.hpp)
   double deviation_rad = 0.0;  // realised vs requested nozzle axis of that waypoint
+  // The planned cruise speed over the mean (≥ 1): a firmware that plans its own acceleration
+  // from F (Klipper) is given the cruise speed, the others the mean.
+  double peak_over_mean_speed = 1.0;
 };
 
 }  // namespace trunnion::planner

@@ -101,6 +101,9 @@ void TrajectoryTiming::timed(const motion::TimedSegment& segment) {
     }
     Move& m = h.move;
     m.duration_s = segment.duration_s;
+    m.peak_over_mean_speed = segment.length > 0.0 && segment.duration_s > 0.0
+                                 ? segment.peak_speed * segment.duration_s / segment.length
+                                 : 1.0;
     // Only with a CSV: without one the call did nothing but add up the filament.
     if (csv_ != nullptr) sample(h.start, m, segment);
     e_mm_ += m.extrusion_mm;  // the filament fed before the next move, for the samples
