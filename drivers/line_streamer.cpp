@@ -53,6 +53,11 @@ StreamerConfig reprapfirmware_streamer(StreamerConfig base) {
   return base;
 }
 
+StreamerConfig klipper_streamer(StreamerConfig base) {
+  base.protocol = LineProtocol::klipper;
+  return base;
+}
+
 std::string_view gcode_command(std::string_view line) {
   return trim_whitespace(line.substr(0, line.find(';')));
 }
@@ -94,6 +99,7 @@ LineStreamer::LineStreamer(std::vector<std::string> commands, StreamerConfig con
 }
 
 std::string LineStreamer::format_line(long number, std::string_view command) const {
+  if (klipper()) return std::string(command);
   return rrf() ? numbered_line_crc(number, command) : numbered_line(number, command);
 }
 
@@ -323,7 +329,10 @@ void LineStreamer::on_reply(std::string_view line, Seconds now) {
       ++error_oks_expected_;
       break;
     case ReplyKind::error:
-      if (reply.halted) {
+      // Klipper's `!!` is a refused command (its ok follows) unless Klipper shut down
+      // (`!! Shutdown ...`, then `!! Printer is not ready` for every command).
+      if (reply.halted && (!klipper() || reply.text.find("hutdown") != std::string::npos ||
+                           reply.text.find("not ready") != std::string::npos)) {
         fail(fmt::format("the board halted: \"{}\"", reply.text));
         break;
       }
@@ -371,7 +380,8 @@ std::optional<Seconds> LineStreamer::deadline() const {
   if (state_ != StreamState::streaming || holding_) return std::nullopt;
   const bool awaiting = !in_flight_.empty() || confirmed_ + 1 < next_;
   if (!awaiting) return std::nullopt;
-  if (rrf() && !in_flight_.empty() && in_flight_.front().number >= 0 &&
+  // Klipper too is silent while it homes, dwells or waits for the moves.
+  if ((rrf() || klipper()) && !in_flight_.empty() && in_flight_.front().number >= 0 &&
       command_waits(commands_[static_cast<std::size_t>(in_flight_.front().number)])) {
     return last_activity_ + std::max(config_.reply_timeout_s, config_.waiting_reply_timeout_s);
   }

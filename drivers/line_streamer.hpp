@@ -32,6 +32,8 @@ struct PreparedGcode {
 // and checksum not counted: 255 for the whole numbered line is stricter than it needs.
 inline constexpr std::size_t kMarlinMaxLine = 95;
 inline constexpr std::size_t kReprapfirmwareMaxLine = 255;
+// Klippy reads its pseudo-terminal in blocks and has no line limit; this only bounds nonsense.
+inline constexpr std::size_t kKlipperMaxLine = 1024;
 PreparedGcode prepare_gcode(std::string_view text, std::size_t max_line_length = kMarlinMaxLine);
 
 // `N<number> <command>*<checksum>`: the checksum is the XOR of every byte before '*'.
@@ -42,8 +44,10 @@ int line_checksum(std::string_view bytes);
 std::string numbered_line_crc(long number, std::string_view command);
 
 // The line protocol of the board: Marlin's (resend requests, duplicates dropped, XOR
-// checksums) or RepRapFirmware's (bad lines dropped silently, no line-number check, CRC-16).
-enum class LineProtocol { marlin, reprapfirmware };
+// checksums), RepRapFirmware's (bad lines dropped silently, no line-number check, CRC-16) or
+// Klippy's G-code pseudo-terminal (plain lines, one `ok` each, `!! <error>` before the `ok` of
+// a refused command; it skips N words and ignores checksums, so none are sent).
+enum class LineProtocol { marlin, reprapfirmware, klipper };
 
 struct StreamerConfig {
   LineProtocol protocol = LineProtocol::marlin;
@@ -62,6 +66,8 @@ struct StreamerConfig {
 
 // The streamer for a RepRapFirmware board: one line in flight, CRC-16, the rest of `base`.
 StreamerConfig reprapfirmware_streamer(StreamerConfig base = {});
+// The streamer for Klippy's pseudo-terminal: plain lines, the rest of `base`.
+StreamerConfig klipper_streamer(StreamerConfig base = {});
 
 struct StreamerStatistics {
   std::uint64_t lines_sent = 0;    // transmissions of numbered lines, resends included
@@ -139,6 +145,7 @@ class LineStreamer {
   void confirm(long number);
   std::string format_line(long number, std::string_view command) const;
   bool rrf() const { return config_.protocol == LineProtocol::reprapfirmware; }
+  bool klipper() const { return config_.protocol == LineProtocol::klipper; }
 
   std::vector<std::string> commands_;  // [0] is the M110 that sets the line number
   StreamerConfig config_;

@@ -14,6 +14,13 @@
 namespace trunnion::host {
 int simulate_job(const profile::MachineProfile& profile, SimRequest request, std::ostream& out,
                  std::ostream& err) {
+  if (profile.board.dialect == profile::Dialect::klipper) {
+    // Klipper plans its own acceleration and junctions (docs/links.md, "Klipper"): the
+    // Marlin board would time its G-code wrongly, so there is no simulated Klipper board.
+    err << "sim: no simulated board for the klipper dialect; run Klipper's own batch mode "
+           "(scripts/peer-klipper.sh)\n";
+    return 1;
+  }
   std::optional<std::filesystem::path> temporary;
   if (request.plan.gcode_out.empty()) {
     temporary = std::filesystem::temp_directory_path() /

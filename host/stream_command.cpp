@@ -152,6 +152,8 @@ int stream_gcode(const profile::MachineProfile& profile, const StreamRequest& re
   drivers::StreamerConfig streamer_config = request.streamer;
   if (rrf) {
     streamer_config = drivers::reprapfirmware_streamer(streamer_config);
+  } else if (dialect == profile::Dialect::klipper) {
+    streamer_config = drivers::klipper_streamer(streamer_config);
   } else if (streamer_config.protocol == drivers::LineProtocol::reprapfirmware) {
     // A RepRapFirmware profile streamed as Marlin (--dialect marlin).
     streamer_config.protocol = drivers::LineProtocol::marlin;
@@ -165,7 +167,9 @@ int stream_gcode(const profile::MachineProfile& profile, const StreamRequest& re
   std::stringstream text;
   text << file.rdbuf();
   drivers::PreparedGcode prepared = drivers::prepare_gcode(
-      text.str(), rrf ? drivers::kReprapfirmwareMaxLine : drivers::kMarlinMaxLine);
+      text.str(), rrf                                    ? drivers::kReprapfirmwareMaxLine
+                  : dialect == profile::Dialect::klipper ? drivers::kKlipperMaxLine
+                                                         : drivers::kMarlinMaxLine);
   if (!prepared.errors.empty()) {
     for (const std::string& e : prepared.errors) err << request.gcode.string() << ":" << e << '\n';
     return 1;

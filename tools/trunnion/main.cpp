@@ -271,7 +271,7 @@ int main(int argc, char** argv) {
       ->required()
       ->check(CLI::ExistingFile);
   stream->add_option("--dialect", stream_dialect, "Board dialect (the profile's unless given)")
-      ->check(CLI::IsMember({"marlin", "reprapfirmware", "grblhal"}));
+      ->check(CLI::IsMember({"marlin", "reprapfirmware", "grblhal", "klipper"}));
   stream->add_option("--port", stream_port, "Serial port (the profile's unless given)");
   stream->add_option("--baud", stream_baud, "Baud rate (the profile's unless given)");
   double stream_timeout = 5.0;
@@ -298,6 +298,7 @@ int main(int argc, char** argv) {
     if (stream_dialect == "reprapfirmware")
       stream_request.dialect = trunnion::profile::Dialect::reprapfirmware;
     if (stream_dialect == "grblhal") stream_request.dialect = trunnion::profile::Dialect::grblhal;
+    if (stream_dialect == "klipper") stream_request.dialect = trunnion::profile::Dialect::klipper;
     status = trunnion::host::stream_gcode(*p, stream_request, std::cerr);
   });
 
