@@ -27,7 +27,8 @@ if(TRUNNION_TESTS)
     links_grbl_faults_test.cpp
     links_rrf_test.cpp
     dry_run_report_test.cpp
-    slice_test.cpp)
+    slice_test.cpp
+    klipper_test.cpp)
   target_link_libraries(trunnion_unit_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main
                                             nlohmann_json::nlohmann_json)
   target_compile_definitions(trunnion_unit_tests PRIVATE
