@@ -36,6 +36,7 @@
 #include "hal/sim/marlin_board.hpp"
 #include "hal/sim_link.hpp"
 #include "host/api.hpp"
+#include "host/api_server.hpp"
 #include "host/api_token.hpp"
 #include "host/board_port.hpp"
 #include "host/job_validation.hpp"
@@ -211,48 +212,6 @@ double wall_seconds() {
 
 }  // namespace
 
-// One API client, on the unix socket or over TCP.
-struct Connection : std::enable_shared_from_this<Connection> {
-  Connection(generic::socket s, bool authenticated_)
-      : socket(std::move(s)), authenticated(authenticated_) {}
-  generic::socket socket;
-  asio::streambuf input{1 << 16};
-  std::deque<std::string> output;
-  bool writing = false;
-  bool subscribed = false;
-  // A TCP client is not until its first message is `auth` with the token.
-  bool authenticated = false;
-  bool closing = false;  // refused: closed once the refusal has been written
-  json last_status;
-
-  void send(const json& message) {
-    output.push_back(message.dump() + "\n");
-    flush();
-  }
-  void flush() {
-    if (writing || output.empty() || !socket.is_open()) return;
-    writing = true;
-    auto self = shared_from_this();
-    asio::async_write(socket, asio::buffer(output.front()),
-                      [self](const boost::system::error_code& ec, std::size_t) {
-                        self->writing = false;
-                        self->output.pop_front();
-                        if (ec) {
-                          self->output.clear();
-                          return;
-                        }
-                        if (self->output.empty() && self->closing) {
-                          // The pending read then fails and drops the connection.
-                          boost::system::error_code ignored;
-                          self->socket.shutdown(generic::socket::shutdown_both, ignored);
-                          self->socket.close(ignored);
-                          return;
-                        }
-                        self->flush();
-                      });
-  }
-};
-
 struct Daemon::Impl {
   Impl(asio::io_context& io_, profile::MachineProfile profile_, DaemonOptions options_,
        std::ostream& log_)
@@ -261,9 +220,18 @@ struct Daemon::Impl {
         options(std::move(options_)),
         log(log_),
         tracker(profile::tilt_letter(profile)),
-        acceptor(io_),
-        tcp_acceptor(io_),
+        api(std::make_unique<ApiServer>(
+            io_, log_, api_limits(options),
+            [this](ApiConnection& c, const ApiRequest& r, ApiServer::Reply reply) {
+              dispatch(r, c, std::move(reply));
+            })),
         tick(io_) {}
+
+  static ApiServerLimits api_limits(const DaemonOptions& options) {
+    ApiServerLimits limits;
+    limits.greeting_timeout_s = options.tcp_auth_timeout_s;
+    return limits;
+  }
 
   // ---- what runs on the board -------------------------------------------------------------
   struct Op {
@@ -368,10 +336,8 @@ struct Daemon::Impl {
   std::deque<std::string> vwrites;
   bool vwriting = false;
 
-  local::acceptor acceptor;
-  tcp::acceptor tcp_acceptor;  // open only with options.tcp
-  std::string tcp_token;
-  std::list<std::shared_ptr<Connection>> connections;
+  // The unix socket, and TCP with options.tcp: listeners, connections, their limits.
+  std::unique_ptr<ApiServer> api;
   asio::steady_timer tick;
   double last_journal_wall = 0.0;
   double last_scan_wall = -1e9;
@@ -1142,7 +1108,7 @@ struct Daemon::Impl {
         });
   }
 
-  void dispatch(const ApiRequest& r, Connection& connection, Reply reply) {
+  void dispatch(const ApiRequest& r, ApiConnection& connection, Reply reply) {
     const std::string& m = r.method;
     if (m == "info") {
       reply(api_result(r.id, {{"name", "trunnion"},
@@ -1668,48 +1634,7 @@ struct Daemon::Impl {
   }
 
   // ---- the socket ---------------------------------------------------------------------------
-  bool listen(std::string& error) {
-    namespace fs = std::filesystem;
-    std::error_code ec;
-    fs::create_directories(options.socket_path.parent_path(), ec);
-    if (ec) {
-      error = options.socket_path.parent_path().string() + ": " + ec.message();
-      return false;
-    }
-    // A socket left by a daemon that died: remove it if nobody answers on it.
-    if (fs::exists(fs::symlink_status(options.socket_path))) {
-      local::socket probe(io);
-      boost::system::error_code connect_error;
-      probe.connect(local::endpoint(options.socket_path.string()), connect_error);
-      if (!connect_error) {
-        error = options.socket_path.string() + ": another daemon is listening there";
-        return false;
-      }
-      fs::remove(options.socket_path, ec);
-    }
-    boost::system::error_code bind_error;
-    acceptor.open(local(), bind_error);
-    if (!bind_error) acceptor.bind(local::endpoint(options.socket_path.string()), bind_error);
-    if (!bind_error) acceptor.listen(asio::socket_base::max_listen_connections, bind_error);
-    if (bind_error) {
-      error = options.socket_path.string() + ": " + bind_error.message();
-      return false;
-    }
-    ::chmod(options.socket_path.c_str(), 0660);
-    accept();
-    return true;
-  }
-
-  void accept() {
-    acceptor.async_accept([this](const boost::system::error_code& ec, local::socket s) {
-      if (ec) return;
-      // The socket's mode (0660) is the unix side's authentication.
-      auto c = std::make_shared<Connection>(generic::socket(std::move(s)), true);
-      connections.push_back(c);
-      read_request(c);
-      accept();
-    });
-  }
+  bool listen(std::string& error) { return api->listen_unix(options.socket_path, error); }
 
   // The TCP listener (off unless options.tcp): loopback unless an address is given, and every
   // connection's first message must be `auth` with the token.
@@ -1723,133 +1648,31 @@ struct Daemon::Impl {
     const std::optional<std::string> token =
         daemon_token(options.tcp_token_file, default_token_file(options.state_dir), source, error);
     if (!token) return false;
-    tcp_token = *token;
-    boost::system::error_code ec;
-    const asio::ip::address address = asio::ip::make_address(where->address, ec);
-    if (ec) {
-      error = "the TCP listener '" + *options.tcp + "': '" + where->address +
-              "' is not an IP address; expected e.g. 127.0.0.1, 0.0.0.0 or [::1]";
+    if (!api->listen_tcp(*where, *token, error)) {
+      error = "the TCP listener '" + *options.tcp + "': " + error;
       return false;
     }
-    const tcp::endpoint endpoint(address, where->port);
-    tcp_acceptor.open(endpoint.protocol(), ec);
-    if (!ec) tcp_acceptor.set_option(tcp::acceptor::reuse_address(true), ec);
-    if (!ec) tcp_acceptor.bind(endpoint, ec);
-    if (!ec) tcp_acceptor.listen(asio::socket_base::max_listen_connections, ec);
-    if (ec) {
-      error = "the TCP listener " + *options.tcp + ": " + ec.message();
-      return false;
-    }
-    const tcp::endpoint bound = tcp_acceptor.local_endpoint(ec);
-    log << "serve: API also on tcp " << bound << (address.is_loopback() ? "" : " (not loopback)")
-        << ", token from " << source << std::endl;
-    accept_tcp();
+    const tcp::endpoint bound = *api->tcp_endpoint();
+    log << "serve: API also on tcp " << bound
+        << (bound.address().is_loopback() ? "" : " (not loopback)") << ", token from " << source
+        << std::endl;
     return true;
-  }
-
-  void accept_tcp() {
-    tcp_acceptor.async_accept([this](const boost::system::error_code& ec, tcp::socket s) {
-      if (ec) return;
-      boost::system::error_code ignored;
-      s.set_option(tcp::no_delay(true), ignored);
-      auto c = std::make_shared<Connection>(generic::socket(std::move(s)), false);
-      connections.push_back(c);
-      expect_auth_within(c, options.tcp_auth_timeout_s);
-      read_request(c);
-      accept_tcp();
-    });
-  }
-
-  void expect_auth_within(const std::shared_ptr<Connection>& c, double seconds) {
-    auto deadline = std::make_shared<asio::steady_timer>(
-        io, std::chrono::duration_cast<asio::steady_timer::duration>(
-                std::chrono::duration<double>(seconds)));
-    deadline->async_wait(
-        [this, deadline, weak = std::weak_ptr<Connection>(c)](const boost::system::error_code& ec) {
-          const std::shared_ptr<Connection> c = weak.lock();
-          if (ec || !c || c->authenticated || !c->socket.is_open()) return;
-          log << "serve: a TCP client sent no token within " << options.tcp_auth_timeout_s
-              << " s; connection closed" << std::endl;
-          close_connection(c);
-        });
-  }
-
-  // The first message of a TCP connection: the token, or a refusal and the connection closes.
-  void authenticate(const std::shared_ptr<Connection>& c, const ApiParse& parsed) {
-    if (parsed.request && parsed.request->method == "auth" &&
-        tokens_equal(parsed.request->params["token"].get<std::string>(), tcp_token)) {
-      c->authenticated = true;
-      c->send(api_result(parsed.request->id, {{"authenticated", true}}));
-      return;
-    }
-    const json id = parsed.request ? parsed.request->id : json(nullptr);
-    const bool tried = parsed.request && parsed.request->method == "auth";
-    log << "serve: a TCP client " << (tried ? "gave a wrong token" : "did not authenticate")
-        << "; connection closed" << std::endl;
-    c->closing = true;
-    c->send(api_error(id, ApiError::refused,
-                      tried ? "auth: wrong token; connection closed"
-                            : "authenticate first: the first message over TCP must be "
-                              "{\"method\": \"auth\", \"params\": {\"token\": ...}}; "
-                              "connection closed"));
-  }
-
-  void read_request(const std::shared_ptr<Connection>& c) {
-    asio::async_read_until(
-        c->socket, c->input, '\n', [this, c](const boost::system::error_code& ec, std::size_t n) {
-          if (ec) {
-            if (ec == asio::error::not_found) {
-              c->send(api_error(nullptr, ApiError::invalid_request,
-                                "a request line longer than 64 KiB"));
-            }
-            close_connection(c);
-            return;
-          }
-          std::string line(
-              asio::buffers_begin(c->input.data()),
-              asio::buffers_begin(c->input.data()) + static_cast<std::ptrdiff_t>(n - 1));
-          c->input.consume(n);
-          if (!line.empty() && line.back() == '\r') line.pop_back();
-          if (!line.empty()) handle_line(c, line);
-          read_request(c);
-        });
-  }
-
-  void handle_line(const std::shared_ptr<Connection>& c, const std::string& line) {
-    if (c->closing) return;
-    ApiParse parsed = parse_api_request(line);
-    if (!c->authenticated) {
-      authenticate(c, parsed);
-      return;
-    }
-    if (!parsed.request) {
-      c->send(parsed.error_response);
-      return;
-    }
-    std::weak_ptr<Connection> weak = c;
-    dispatch(*parsed.request, *c, [weak](json response) {
-      if (auto strong = weak.lock()) strong->send(response);
-    });
-  }
-
-  void close_connection(const std::shared_ptr<Connection>& c) {
-    boost::system::error_code ignored;
-    c->socket.close(ignored);
-    connections.remove(c);
   }
 
   // Sends each subscriber what changed since it last heard.
   void push_status() {
     bool any = false;
-    for (const auto& c : connections) any = any || c->subscribed;
+    for (const auto& c : api->connections()) any = any || c->subscribed;
     if (!any) return;
     const json now = status();
-    for (const auto& c : connections) {
+    // A copy: a client dropped by send() leaves the list.
+    const std::list<std::shared_ptr<ApiConnection>> clients = api->connections();
+    for (const auto& c : clients) {
       if (!c->subscribed) continue;
       json diff = status_diff(c->last_status, now);
       if (diff.empty()) continue;
       c->last_status = now;
-      c->send(api_notification("status.update", std::move(diff)));
+      api->send(c, api_notification("status.update", std::move(diff)));
     }
   }
 
@@ -1887,7 +1710,7 @@ Daemon::~Daemon() {
   impl_->drop_job();
   if (impl_->sent_fd >= 0) ::close(impl_->sent_fd);
   std::error_code ec;
-  if (impl_->acceptor.is_open()) std::filesystem::remove(impl_->options.socket_path, ec);
+  if (impl_->api->unix_open()) std::filesystem::remove(impl_->options.socket_path, ec);
 }
 
 bool Daemon::start() {
@@ -1916,12 +1739,8 @@ bool Daemon::start() {
 }
 
 void Daemon::stop() {
-  boost::system::error_code ignored;
-  impl_->acceptor.close(ignored);
-  impl_->tcp_acceptor.close(ignored);
+  impl_->api->close();
   impl_->tick.cancel();
-  for (const auto& c : impl_->connections) c->socket.close(ignored);
-  impl_->connections.clear();
   impl_->abandon_session();
   impl_->drop_job();
   impl_->validator.reset();  // waits at most for the layer being validated
@@ -1951,11 +1770,7 @@ nlohmann::json Daemon::status() const {
   return impl_->status();
 }
 std::optional<boost::asio::ip::tcp::endpoint> Daemon::tcp_endpoint() const {
-  boost::system::error_code ec;
-  if (!impl_->tcp_acceptor.is_open()) return std::nullopt;
-  const tcp::endpoint bound = impl_->tcp_acceptor.local_endpoint(ec);
-  if (ec) return std::nullopt;
-  return bound;
+  return impl_->api->tcp_endpoint();
 }
 
 int serve(const profile::MachineProfile& profile, const DaemonOptions& options, std::ostream& log) {

@@ -39,8 +39,8 @@ struct DaemonOptions {
   // else STATE_DIR/api_token (generated, 0600, when missing). docs/api.md.
   std::optional<std::string> tcp;
   std::optional<std::filesystem::path> tcp_token_file;
-  // A TCP client that has not authenticated by then is closed, so silent connections cannot
-  // pile up on the loop.
+  // A client that has not sent its first request by then (over TCP: authenticated) is
+  // closed, so silent connections cannot pile up (the other limits: host/api_server.hpp).
   double tcp_auth_timeout_s = 10.0;
   // The jobs directory is looked at this often; a job added or changed there is validated in
   // the background (docs/operator.md, "Validated jobs"). 0: only job.list and job.validate.

@@ -13,6 +13,7 @@
 
 #include "host/journal.hpp"
 #include "host/plan_command.hpp"
+#include "host/text_escape.hpp"
 #include "machine_profiles/line_numbers.hpp"
 #include "planner/timing.hpp"
 
@@ -214,7 +215,7 @@ std::string encode_validation_records(const std::deque<ValidationRecord>& record
                     {"validation_s", r.validation_s}});
   }
   const nlohmann::ordered_json out = {{"trunnion_validated", 1}, {"records", list}};
-  return out.dump(1) + "\n";
+  return dump_json(out, 1) + "\n";
 }
 
 std::optional<std::deque<ValidationRecord>> decode_validation_records(std::string_view text,

@@ -7,6 +7,8 @@
 #include <cstring>
 #include <nlohmann/json.hpp>
 
+#include "host/text_escape.hpp"
+
 namespace trunnion::host {
 
 std::uint64_t fnv1a(std::string_view bytes, std::uint64_t seed) {
@@ -38,7 +40,7 @@ std::string encode_journal(const JobJournal& j) {
       {"state", j.state},
       {"layer", j.layer},
   };
-  return out.dump() + "\n";
+  return dump_json(out) + "\n";
 }
 
 std::optional<nlohmann::json> parse_state_file(std::string_view text, std::string_view version_key,

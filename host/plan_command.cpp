@@ -9,6 +9,7 @@
 #include <numbers>
 
 #include "host/dry_run_report.hpp"
+#include "host/text_escape.hpp"
 #include "planner/gcode_job.hpp"
 #include "planner/gcode_writer.hpp"
 #include "planner/native_job.hpp"
@@ -129,7 +130,7 @@ std::string plan_report_json(const profile::MachineProfile& profile, const PlanR
   report["warnings"] = {{"head_collisions_unavoidable", s.head_collisions_unavoidable},
                         {"repaired_normals", s.repaired_normals},
                         {"flipped_normals", s.flipped_normals}};
-  return report.dump(2) + "\n";
+  return dump_json(report, 2) + "\n";
 }
 
 int write_reports(const profile::MachineProfile& profile, const PlanRequest& request,
