@@ -189,6 +189,44 @@ std::optional<std::filesystem::path> job_path_inside(const std::filesystem::path
   return resolved;
 }
 
+std::optional<std::string> job_leaves_jobs_dir(const std::filesystem::path& jobs_dir,
+                                               const std::filesystem::path& job) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  const fs::path root = fs::weakly_canonical(jobs_dir, ec);
+  if (ec) return "the jobs directory " + jobs_dir.string() + " cannot be resolved: " + ec.message();
+  const auto inside = [&root](const fs::path& p) {
+    std::error_code resolve_error;
+    const fs::path resolved = fs::weakly_canonical(p, resolve_error);
+    if (resolve_error) return false;
+    const fs::path relative = resolved.lexically_relative(root);
+    return !relative.empty() && relative != "." && *relative.begin() != "..";
+  };
+  const auto name = [&root](const fs::path& p) {
+    const fs::path relative = p.lexically_relative(root);
+    return relative.empty() ? p.string() : relative.string();
+  };
+  const fs::path start = fs::absolute(job, ec);
+  if (ec || !inside(start)) {
+    return name(job) + ": leads outside the jobs directory; refused, not read";
+  }
+  if (!fs::is_directory(start, ec)) return std::nullopt;
+  // Through directory symlinks, as the job's reader would; a link loop stops at the depth.
+  constexpr int kDeepest = 16;
+  auto it =
+      fs::recursive_directory_iterator(start, fs::directory_options::follow_directory_symlink, ec);
+  for (; !ec && it != fs::end(it); it.increment(ec)) {
+    if (it.depth() >= kDeepest) it.disable_recursion_pending();
+    std::error_code link_error;
+    if (it->is_symlink(link_error) && !inside(it->path())) {
+      return name(job) + ": " + name(it->path()) +
+             " leads outside the jobs directory; refused, not read";
+    }
+  }
+  if (ec) return name(job) + ": cannot be listed: " + ec.message();
+  return std::nullopt;
+}
+
 bool tokens_equal(std::string_view given, std::string_view expected) {
   // Every byte of the longer string is looked at whatever the others are, so the time taken
   // says nothing of where the first difference is.

@@ -53,6 +53,12 @@ std::optional<std::filesystem::path> job_path_inside(const std::filesystem::path
                                                      const std::string& requested,
                                                      std::string& error);
 
+// Whether reading the job at `job` (a file, or a directory and everything under it, through
+// directory symlinks) would read anything outside `jobs_dir`: the reason when it would (no
+// file is opened, so nothing of an outside file can reach a diagnostic), nullopt when not.
+std::optional<std::string> job_leaves_jobs_dir(const std::filesystem::path& jobs_dir,
+                                               const std::filesystem::path& job);
+
 // What changed from `before` to `after` (both objects): keys whose values differ, recursing
 // into objects; keys gone are null. Empty object when nothing changed.
 nlohmann::json status_diff(const nlohmann::json& before, const nlohmann::json& after);

@@ -1062,6 +1062,7 @@ struct Daemon::Impl {
     for (const auto& entry : std::filesystem::directory_iterator(options.jobs_dir, ec)) {
       const std::string name = entry.path().filename().string();
       if (name.empty() || name[0] == '.') continue;
+      if (job_leaves_jobs_dir(options.jobs_dir, entry.path())) continue;
       if (validator->state_of(name, entry.path()).state == "unvalidated") {
         validator->request(name, entry.path());
       }
@@ -1108,6 +1109,18 @@ struct Daemon::Impl {
         });
   }
 
+  // A job named by a client: inside the jobs directory, and nothing it would read outside.
+  std::optional<std::filesystem::path> requested_job(const std::string& requested,
+                                                     std::string& error) const {
+    std::optional<std::filesystem::path> path = job_path_inside(options.jobs_dir, requested, error);
+    if (!path) return std::nullopt;
+    if (const auto outside = job_leaves_jobs_dir(options.jobs_dir, *path)) {
+      error = *outside;
+      return std::nullopt;
+    }
+    return path;
+  }
+
   void dispatch(const ApiRequest& r, ApiConnection& connection, Reply reply) {
     const std::string& m = r.method;
     if (m == "info") {
@@ -1149,6 +1162,11 @@ struct Daemon::Impl {
       for (const auto& entry : std::filesystem::directory_iterator(options.jobs_dir, ec)) {
         const std::string name = entry.path().filename().string();
         json listed = {{"name", name}, {"directory", entry.is_directory()}};
+        if (const auto outside = job_leaves_jobs_dir(options.jobs_dir, entry.path())) {
+          listed.update({{"validation", "refused"}, {"error", *outside}});
+          jobs.push_back(std::move(listed));
+          continue;
+        }
         // Listed is asked for: a job without a record for what it holds now is queued.
         JobValidator::JobState v = validator->state_of(name, entry.path());
         if (v.state == "unvalidated") {
@@ -1167,7 +1185,7 @@ struct Daemon::Impl {
       // Answers once the job's record for what it holds now is known: at once when it is.
       std::string error;
       const std::optional<std::filesystem::path> path =
-          job_path_inside(options.jobs_dir, r.params["job"].get<std::string>(), error);
+          requested_job(r.params["job"].get<std::string>(), error);
       if (!path) {
         reply(api_error(r.id, ApiError::refused, "job.validate: " + error));
         return;
@@ -1348,7 +1366,7 @@ struct Daemon::Impl {
     }
     std::string error;
     const std::optional<std::filesystem::path> path =
-        job_path_inside(options.jobs_dir, r.params["job"].get<std::string>(), error);
+        requested_job(r.params["job"].get<std::string>(), error);
     if (!path) {
       reply(api_error(r.id, ApiError::refused, "print.start: " + error));
       return;

@@ -1,6 +1,6 @@
 // The daemon's service against what it does not control: bytes that are not UTF-8 in job
 // files, job names and board replies; clients that never speak or never read; running out of
-// descriptors. In each the daemon keeps answering.
+// descriptors; symlinks out of the jobs directory. In each the daemon keeps answering.
 #include <fcntl.h>
 #include <gtest/gtest.h>
 #include <poll.h>
@@ -296,6 +296,50 @@ TEST_F(ServeRobust, SilentClientsAreClosedAndOthersServed) {
   }
   EXPECT_EQ(closed, silent.size());
   EXPECT_TRUE(answering()) << "a client that has spoken is not closed for being idle";
+}
+
+// Symlinks leading out of the jobs directory, as a job or inside a job folder, are listed as
+// refused and never read: nothing of the outside file reaches an answer, the store or the log.
+TEST_F(ServeRobust, NothingOutsideTheJobsDirectoryIsRead) {
+  namespace fs = std::filesystem;
+  const fs::path outside = scratch.path() / "outside";
+  fs::create_directories(outside);
+  std::ofstream(outside / "secret.gcode") << "G28\nSECRET-shadow-line root:$6$salt\n";
+  std::ofstream(outside / "3.txt") << "SECRET-shadow-line root:$6$salt\n";
+  const fs::path jobs = scratch.path() / "jobs";
+  write_small_job(jobs / "mixed", 2, 20);
+  fs::create_symlink(outside / "secret.gcode", jobs / "evil.gcode");
+  fs::create_symlink(outside / "3.txt", jobs / "mixed" / "3.txt");
+  fs::create_symlink(outside, jobs / "linked");
+  write_small_job(jobs / "fine", 1, 20);
+  DaemonOptions options;
+  options.job_scan_s = 0.05;
+  start_daemon(options);
+  // Once the fine job validated, the scan has had its chance to read the others.
+  EXPECT_TRUE(wait_for_listed("fine", [](const json& j) { return j["validation"] == "valid"; }))
+      << call("job.list");
+  const json listed = call("job.list");
+  ASSERT_TRUE(listed.contains("result")) << listed;
+  EXPECT_EQ(listed.dump().find("SECRET"), std::string::npos) << listed;
+  for (const json& job : listed["result"]["jobs"]) {
+    if (job["name"] == "fine") continue;
+    EXPECT_EQ(job["validation"], "refused") << job;
+    EXPECT_NE(job.value("error", "").find("outside the jobs directory"), std::string::npos) << job;
+  }
+  for (const char* name : {"evil.gcode", "mixed", "linked", "linked/secret.gcode", "../outside"}) {
+    for (const char* method : {"job.validate", "print.start"}) {
+      const json refused = call(method, {{"job", name}});
+      ASSERT_TRUE(refused.contains("error")) << method << " " << name << ": " << refused;
+      EXPECT_EQ(refused["error"]["code"], -32000) << refused;
+      EXPECT_EQ(refused.dump().find("SECRET"), std::string::npos) << refused;
+    }
+  }
+  EXPECT_EQ(call("status.query")["result"]["state"], "idle");
+  std::ifstream store(scratch.path() / "state" / "validated.json");
+  const std::string stored((std::istreambuf_iterator<char>(store)),
+                           std::istreambuf_iterator<char>());
+  EXPECT_EQ(stored.find("SECRET"), std::string::npos) << stored;
+  EXPECT_EQ(log_text().find("SECRET"), std::string::npos) << log_text();
 }
 
 // Out of descriptors (a child daemon under `prlimit --nofile`): 80 TCP connections that never
