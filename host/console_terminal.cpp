@@ -85,6 +85,7 @@ void print_above(const std::string& text) {
 
 int run_terminal_console(const ApiEndpoint& where, std::ostream& err) {
   ApiClient client;
+  client.set_timeout(where.timeout_s > 0 ? where.timeout_s : 10.0);
   std::string error;
   if (!connect_client(client, where, error)) {
     err << error << '\n';
@@ -96,6 +97,27 @@ int run_terminal_console(const ApiEndpoint& where, std::ostream& err) {
     return 2;
   }
   json status = (*subscribed)["result"];
+  // The daemon went away (restarted): connect and subscribe again, or give up.
+  const auto reconnect = [&]() -> bool {
+    std::ostringstream said, problems;
+    const bool back = reconnect_client(client, where, said, problems);
+    if (back) {
+      client.set_timeout(where.timeout_s > 0 ? where.timeout_s : 10.0);
+      subscribed = client.call("status.subscribe", json::object(), error);
+      if (subscribed && subscribed->contains("result")) {
+        const json after = (*subscribed)["result"];
+        const std::string changed = live_status_line(status, after);
+        status = after;
+        if (!changed.empty()) said << changed << '\n';
+      } else {
+        problems << "status.subscribe: " << error << '\n';
+      }
+    }
+    std::string text = said.str() + problems.str();
+    while (!text.empty() && text.back() == '\n') text.pop_back();
+    if (!text.empty()) print_above(text);
+    return back && subscribed && subscribed->contains("result");
+  };
 
   const std::filesystem::path history = console_history_path();
   std::error_code ec;
@@ -131,6 +153,7 @@ int run_terminal_console(const ApiEndpoint& where, std::ostream& err) {
       std::optional<json> message = client.next_message(error);
       if (!message) {
         print_above(error);
+        if (reconnect()) continue;
         exit_status = 2;
         break;
       }
@@ -158,12 +181,28 @@ int run_terminal_console(const ApiEndpoint& where, std::ostream& err) {
       if (!c.message.empty()) std::cout << c.message << '\n';
       if (!c.error.empty()) std::cerr << c.error << '\n';
       if (c.method.empty()) continue;
-      const std::optional<json> answer = client.call(c.method, c.params, error);
+      client.set_timeout(where.timeout_s > 0 ? where.timeout_s : call_timeout_s(c.method));
+      std::optional<json> answer = client.call(c.method, c.params, error);
       if (!answer) {
+        // A request the daemon never saw goes again; one it may have run is not repeated.
+        const bool unseen = !client.last_request_written();
         std::cerr << error << '\n';
-        exit_status = 2;
-        quit = true;
-        break;
+        if (!reconnect()) {
+          exit_status = 2;
+          quit = true;
+          break;
+        }
+        if (!unseen) {
+          std::cerr << "`" << line << "` may or may not have run: `status` tells\n";
+          continue;
+        }
+        answer = client.call(c.method, c.params, error);
+        if (!answer) {
+          std::cerr << error << '\n';
+          exit_status = 2;
+          quit = true;
+          break;
+        }
       }
       std::ostringstream out, problems;
       print_console_answer(c.method, *answer, out, problems);

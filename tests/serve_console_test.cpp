@@ -27,6 +27,29 @@ TEST(Console, LinesBecomeRequestsOrGcode) {
   EXPECT_TRUE(parse_console_line("   ").method.empty());
 }
 
+// Only G, M and T lines (or `raw LINE`, `!LINE`) reach the board; other words are the
+// console's own commands, and a word it does not know is an error, not G-code.
+TEST(Console, OnlyGcodeLinesGoToTheBoard) {
+  EXPECT_EQ(parse_console_line("jobs").method, "job.list");
+  const ConsoleCommand validate = parse_console_line("validate part");
+  EXPECT_EQ(validate.method, "job.validate");
+  EXPECT_EQ(validate.params["job"], "part");
+  EXPECT_FALSE(parse_console_line("validate").error.empty());
+  EXPECT_FALSE(parse_console_line("help").message.empty());
+  for (const char* line : {"G28", "g1 x5 f600", "M105", "T1", "  G90"}) {
+    const ConsoleCommand c = parse_console_line(line);
+    EXPECT_EQ(c.method, "gcode.script") << line;
+  }
+  EXPECT_EQ(parse_console_line("raw $X").params["script"], "$X");
+  EXPECT_EQ(parse_console_line("!$H").params["script"], "$H");
+  for (const char* line : {"frobnicate", "list", "Gx", "X10", "status2"}) {
+    const ConsoleCommand c = parse_console_line(line);
+    EXPECT_TRUE(c.method.empty()) << line << " went to " << c.method;
+    EXPECT_NE(c.error.find("unknown command"), std::string::npos) << line << ": " << c.error;
+  }
+  EXPECT_FALSE(parse_console_line("raw").error.empty());
+}
+
 TEST(Console, LiveStatusTellsStateLayerAndErrorsNotTemperatures) {
   const json idle = {
       {"state", "idle"}, {"board_errors", 0}, {"temperatures", {{"T0", {{"actual", 20.0}}}}}};

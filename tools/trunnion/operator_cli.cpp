@@ -30,6 +30,8 @@ struct OperatorOptions {
   double sim_speed = 1.0, distance = 0.0, speed = 0.0, celsius = 0.0;
   bool wait = false;
   bool resume = false;
+  bool json_output = false;
+  double timeout = 0.0;
 };
 
 // Ctrl-C presses during a standalone print (the handler only counts).
@@ -48,15 +50,23 @@ void add_operator_commands(CLI::App& app, int& status) {
     command->add_option("--token-file", o->token_file,
                         "The TCP token ($TRUNNION_API_TOKEN, else the daemon's "
                         "STATE_DIR/api_token)");
+    command
+        ->add_option("--timeout", o->timeout,
+                     "Seconds to wait for the daemon's answer (30; 900 for commands that wait "
+                     "for the board or a validation)")
+        ->check(CLI::PositiveNumber);
+    if (command->get_name() == "console") return;
+    command->add_flag("--json", o->json_output, "Print the daemon's answer as JSON, for scripts");
   };
   const auto endpoint = [o] {
-    return trunnion::host::ApiEndpoint{o->socket, o->tcp, o->token_file};
+    return trunnion::host::ApiEndpoint{o->socket, o->tcp, o->token_file, o->timeout};
   };
   const auto client = [o, &status, endpoint](CLI::App* command, std::string method,
                                              std::function<nlohmann::json()> params) {
     command->callback([o, &status, method, params, endpoint] {
-      status = trunnion::host::run_client(
-          endpoint(), method, params ? params() : nlohmann::json::object(), std::cout, std::cerr);
+      status = trunnion::host::run_client(endpoint(), method,
+                                          params ? params() : nlohmann::json::object(), std::cout,
+                                          std::cerr, o->json_output);
     });
   };
 
@@ -118,9 +128,10 @@ void add_operator_commands(CLI::App& app, int& status) {
   socket_option(status_command);
   status_command->add_flag("--watch,-w", o->watch, "Keep printing the status as it changes");
   status_command->callback([o, &status, endpoint] {
-    status = o->watch ? trunnion::host::watch_status(endpoint(), std::cout, std::cerr)
-                      : trunnion::host::run_client(endpoint(), "status.query",
-                                                   nlohmann::json::object(), std::cout, std::cerr);
+    status = o->watch
+                 ? trunnion::host::watch_status(endpoint(), std::cout, std::cerr, o->json_output)
+                 : trunnion::host::run_client(endpoint(), "status.query", nlohmann::json::object(),
+                                              std::cout, std::cerr, o->json_output);
   });
 
   CLI::App* print = app.add_subcommand(
@@ -140,7 +151,7 @@ void add_operator_commands(CLI::App& app, int& status) {
   print->callback([o, &status, endpoint] {
     if (o->profile.empty()) {
       status = trunnion::host::run_client(endpoint(), "print.start", {{"job", o->job}}, std::cout,
-                                          std::cerr);
+                                          std::cerr, o->json_output);
       return;
     }
     trunnion::profile::LoadResult loaded = trunnion::profile::load_profile(o->profile);
