@@ -355,11 +355,14 @@ TEST(ServeRobustLimits, AcceptErrorsDoNotStopService) {
   const std::string token = "robust-test-token";
   ::setenv(api_token_env, token.c_str(), 1);
   const std::filesystem::path socket = scratch.path() / "run" / "trunnion.sock";
-  test::ChildProcess daemon(
-      {"/usr/bin/prlimit", "--nofile=40:40", "--", TRUNNION_CLI, "serve", "--simulate", "--profile",
-       std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/bc-table-reference.yaml", "--socket",
-       socket.string(), "--state-dir", (scratch.path() / "state").string(), "--tcp",
-       "127.0.0.1:" + std::to_string(port)});
+  const std::filesystem::path log = scratch.path() / "serve.log";
+  const std::string command = std::string("exec /usr/bin/prlimit --nofile=40:40 -- ") +
+                              TRUNNION_CLI + " serve --simulate --profile " + TRUNNION_SOURCE_DIR +
+                              "/machine_profiles/bc-table-reference.yaml --socket " +
+                              socket.string() + " --state-dir " +
+                              (scratch.path() / "state").string() +
+                              " --tcp 127.0.0.1:" + std::to_string(port) + " 2> " + log.string();
+  test::ChildProcess daemon({"/bin/sh", "-c", command});
   ::unsetenv(api_token_env);
   const auto give_up = Clock::now() + std::chrono::seconds(20);
   int ready = -1;
@@ -391,6 +394,11 @@ TEST(ServeRobustLimits, AcceptErrorsDoNotStopService) {
   EXPECT_TRUE(in_time) << "no answer within 20 s";
   EXPECT_EQ(answered.get(), "answered");
   EXPECT_TRUE(daemon.running() || !in_time);
+  daemon.stop();
+  // The descriptors did run out: the case is the one it means to be.
+  std::ifstream in(log);
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_NE(text.find("cannot accept a client: Too many open files"), std::string::npos) << text;
 }
 
 }  // namespace
