@@ -57,7 +57,7 @@ struct ApiServer::Listener {
 namespace {
 
 std::string left_out_note(std::size_t n) {
-  return n == 0 ? std::string() : fmt::format(" ({} more like it in the last 10 s)", n);
+  return n == 0 ? std::string() : fmt::format(" ({} more like it since the last one logged)", n);
 }
 
 }  // namespace
