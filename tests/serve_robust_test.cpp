@@ -16,6 +16,7 @@
 #include <chrono>
 #include <fstream>
 #include <future>
+#include <iostream>
 #include <sstream>
 #include <thread>
 
@@ -270,7 +271,10 @@ TEST_F(ServeRobust, AClientThatNeverReadsIsDropped) {
   EXPECT_NE(log_text().find("does not read its answers"), std::string::npos) << log_text();
   // The bound: 1 MiB of answers and 64 KiB of requests per client; 32 MiB is far above
   // that and far below what the answers to the requests written would take.
-  EXPECT_LT(resident_kib() - before_kib, 32 * 1024);
+  const long growth_kib = resident_kib() - before_kib;
+  std::cout << "dropped after " << written << " bytes of requests; RSS grew " << growth_kib
+            << " KiB\n";
+  EXPECT_LT(growth_kib, 32 * 1024);
 }
 
 // 200 connections that never send a byte, half on the unix socket and half over TCP: each
