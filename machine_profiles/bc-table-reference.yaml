@@ -30,6 +30,7 @@ extruders:
     retract_length: 6
     retract_speed: 80
     prime_length: 9
+    max_volumetric_flow: 20
   support:
     nozzle_diameter: 0.4
     filament_diameter: 1.75
@@ -39,6 +40,7 @@ extruders:
     retract_length: 6
     retract_speed: 80
     prime_length: 9
+    max_volumetric_flow: 20
 
 feeds:
   model: 25

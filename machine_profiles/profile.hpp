@@ -30,6 +30,8 @@ struct Extruder {
   double retract_length_mm = 1.0;
   double retract_speed_mm_s = 35.0;
   double prime_length_mm = 1.0;
+  // The most filament the hotend melts (mm³/s): no planned bead and no command extrudes faster.
+  double max_volumetric_flow_mm3_s = 40.0;
 };
 
 struct Feeds {

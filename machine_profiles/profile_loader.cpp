@@ -139,6 +139,8 @@ Extruder read_extruder(Section& s, bool is_support) {
   e.retract_length_mm = s.number("retract_length", e.retract_length_mm, Range{0.0, 50.0});
   e.retract_speed_mm_s = s.number("retract_speed", e.retract_speed_mm_s, Range{0.0, 500.0, true});
   e.prime_length_mm = s.number("prime_length", e.retract_length_mm, Range{0.0, 100.0});
+  e.max_volumetric_flow_mm3_s =
+      s.number("max_volumetric_flow", e.max_volumetric_flow_mm3_s, Range{0.0, 1000.0, true});
   if (is_support) {
     e.offset_mm = s.vector3("offset", Vector3d::Zero());
   } else {

@@ -807,6 +807,15 @@ bool Planner::plan_layer(const Layer& layer, std::vector<Diagnostic>& errors) {
         travel_to(pose);
       } else {
         const double bead_width = w.width_mm > 0.0 ? w.width_mm : width;
+        const double flow = bead_width * bead * feed;  // mm³/s at the planned feed
+        if (flow > extruder.max_volumetric_flow_mm3_s && limit_errors_.size() < 20) {
+          limit_errors_.push_back(
+              {layer.file.string(), w.source_line, 0,
+               fmt::format("the bead here ({:.3f} mm wide, {:.3f} mm high at {:g} mm/s) "
+                           "extrudes {:.1f} mm³/s, above the extruder's max_volumetric_flow "
+                           "{:g} mm³/s; expected less extrusion (E) over this length",
+                           bead_width, bead, feed, flow, extruder.max_volumetric_flow_mm3_s)});
+        }
         print_segment(previous, pose, bead_width * bead / filament_area, feed, index, 0);
       }
       previous = pose;

@@ -176,7 +176,7 @@ TEST(Profile, EveryErrorIsReportedAtOnce) {
           ":13:34: unknown key 'filament_diamter' in 'extruders.model', expected one of: "
           "nozzle_diameter, line_width, filament_diameter, temperature, standby_temperature, "
           "retract_length, "
-          "retract_speed, prime_length, offset",
+          "retract_speed, prime_length, max_volumetric_flow, offset",
       file + ":15:18: 'planning.singular_cone' is '60', expected a number from 0 to 45",
   };
   EXPECT_EQ(errors, expected);
