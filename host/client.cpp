@@ -182,7 +182,12 @@ std::string format_status(const json& s) {
       const auto value = s["position"].find(axis);
       if (value != s["position"].end() && value->is_number()) {
         out << fmt::format(" {}:{:.3f}", axis, value->get<double>());
+      } else if (value != s["position"].end() && value->is_string()) {
+        out << " " << axis << ":" << value->get<std::string>();  // "unknown"
       }
+    }
+    if (s.contains("homed") && s["homed"].is_boolean() && !s["homed"].get<bool>()) {
+      out << "  (not homed: `trunnion home` before moving)";
     }
     out << '\n';
   }

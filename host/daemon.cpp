@@ -38,6 +38,7 @@
 #include "host/api.hpp"
 #include "host/api_token.hpp"
 #include "host/board_port.hpp"
+#include "host/command_checks.hpp"
 #include "host/job_validation.hpp"
 #include "host/journal.hpp"
 #include "host/line_queue.hpp"
@@ -261,6 +262,7 @@ struct Daemon::Impl {
         options(std::move(options_)),
         log(log_),
         tracker(profile::tilt_letter(profile)),
+        vexpected(profile::tilt_letter(profile)),
         acceptor(io_),
         tcp_acceptor(io_),
         tick(io_) {}
@@ -340,7 +342,15 @@ struct Daemon::Impl {
   PrinterStateMachine machine;
   GcodePositionTracker tracker;
   std::optional<GcodePositionTracker> parked_at;    // where the job was when it paused
-  std::array<std::optional<double>, 3> measured{};  // T0, T1, bed (°C) from M105 answers
+  std::array<std::optional<double>, 3> measured{};  // T0, T1, bed (°C) the board reported
+  std::array<double, 3> measured_wall{};            // when it did (wall seconds)
+  double last_temperature_poll = -1e9;
+  // What every command passes before the wire (command_checks.hpp): the operator's exactly,
+  // a job's with room for its rounded words (the planner checked its beads exactly).
+  CommandChecker checks{profile};
+  CommandChecker job_checks{profile, 0.25};
+  // Indices into current_commands of the lines the board refused (an error before its ok).
+  std::vector<std::size_t> refused_lines;
 
   std::deque<Op> ops;
   std::unique_ptr<drivers::LineStreamer> streamer;
@@ -363,6 +373,7 @@ struct Daemon::Impl {
   // The virtual serial port.
   std::unique_ptr<hal::PtyMaster> vpty;
   VirtualMarlin vmarlin;
+  GcodePositionTracker vexpected;  // the board once it took the host's lines forwarded
   std::array<std::uint8_t, 1024> vbuffer{};
   std::string vpartial;
   std::deque<std::string> vwrites;
@@ -422,18 +433,30 @@ struct Daemon::Impl {
   json status() const {
     const AxesPosition& p = tracker.position();
     const char tilt = tracker.tilt_letter();
-    json position = {{"X", p.joints[0]}, {"Y", p.joints[1]},
-                     {"Z", p.joints[2]}, {std::string(1, tilt), p.joints[3]},
-                     {"C", p.joints[4]}, {"E", p.e}};
+    // What the board reported, or "unknown" until it has (after a reset, an e-stop, a
+    // refused move, a G28): never a position nobody measured.
+    const auto joint = [&](std::size_t k) {
+      return tracker.joint_known(k) ? json(p.joints[k]) : json("unknown");
+    };
+    json position = {{"X", joint(0)}, {"Y", joint(1)},
+                     {"Z", joint(2)}, {std::string(1, tilt), joint(3)},
+                     {"C", joint(4)}, {"E", tracker.e_known() ? json(p.e) : json("unknown")}};
+    json homed_axes = json::array();
+    const char letters[5] = {'X', 'Y', 'Z', tilt, 'C'};
+    for (std::size_t k = 0; k < 5; ++k) {
+      if (tracker.axis_homed(k)) homed_axes.push_back(std::string(1, letters[k]));
+    }
     json temps = json::object();
     const char* names[3] = {"T0", "T1", "bed"};
     const std::array<double, 3> targets = {tracker.hotend_targets()[0], tracker.hotend_targets()[1],
                                            tracker.bed_target()};
     for (int i = 0; i < 3; ++i) {
-      temps[names[i]] = {{"target", targets[static_cast<std::size_t>(i)]},
-                         {"actual", measured[static_cast<std::size_t>(i)]
-                                        ? json(*measured[static_cast<std::size_t>(i)])
-                                        : json(nullptr)}};
+      const std::size_t k = static_cast<std::size_t>(i);
+      temps[names[i]] = {
+          {"target", targets[k]},
+          {"actual", measured[k] ? json(*measured[k]) : json(nullptr)},
+          {"age_s",
+           measured[k] ? json(std::max(0.0, wall_seconds() - measured_wall[k])) : json(nullptr)}};
     }
     json transitions = json::array();
     const auto& h = machine.history();
@@ -444,9 +467,11 @@ struct Daemon::Impl {
                 {"reason", machine.reason()},
                 {"transitions", transitions},
                 {"position", position},
+                {"position_known", tracker.position_known()},
                 {"tool", tracker.tool()},
                 {"temperatures", temps},
                 {"homed", tracker.homed()},
+                {"homed_axes", homed_axes},
                 {"board_errors", board_errors.size()},
                 {"board_halted", board_halted ? json(*board_halted) : json(nullptr)}};
     if (job) {
@@ -600,15 +625,20 @@ struct Daemon::Impl {
   void on_board_line(std::string_view line) {
     if (current) current_output.emplace_back(line);
     tracker.take_m114(line);
+    const drivers::MarlinReply reply = drivers::parse_marlin_reply(line);
+    // An error about a command comes before its ok: it is the oldest line not confirmed.
+    if (reply.kind == drivers::ReplyKind::error && current && streamer) {
+      refused_lines.push_back(streamer->confirmed_lines());
+    }
+    if (reply.temperatures || reply.kind == drivers::ReplyKind::temperature) {
+      parse_temperatures(line);
+    }
     if (line == "start") {
       board_booted = true;
       if (recovered && !position_lost) note_position_lost("its boot banner (`start`)");
     }
     if (line.rfind("Error:", 0) == 0 && drivers::parse_marlin_reply(line).halted) {
       board_halted = std::string(line);
-    }
-    if (line.find("T:") != std::string_view::npos && line.rfind("ok", 0) == 0) {
-      parse_temperatures(line);
     }
   }
 
@@ -626,22 +656,67 @@ struct Daemon::Impl {
       }
       return std::nullopt;
     };
+    const double at = wall_seconds();
+    const auto take = [&](std::size_t k, std::optional<double> v) {
+      if (!v) return;
+      measured[k] = v;
+      measured_wall[k] = at;
+    };
     if (auto t0 = value("T0:"))
-      measured[0] = t0;
-    else if (auto t = value("T:"))
-      measured[0] = t;
-    if (auto t1 = value("T1:")) measured[1] = t1;
-    if (auto b = value("B:")) measured[2] = b;
+      take(0, t0);
+    else
+      take(0, value("T:"));
+    take(1, value("T1:"));
+    take(2, value("B:"));
+  }
+
+  // The temperatures are at most a second old: a board that reports them unasked (M109's
+  // progress, M155) is not asked; one that does not gets an M105 between operations.
+  void poll_temperatures() {
+    const PrinterState s = machine.state();
+    if (!port || !port->is_open() || s == PrinterState::disconnected ||
+        s == PrinterState::connecting || s == PrinterState::error || s == PrinterState::e_stopped) {
+      return;
+    }
+    const double wall = wall_seconds();
+    const double newest = *std::max_element(measured_wall.begin(), measured_wall.end());
+    if (wall - newest < 1.0 || wall - last_temperature_poll < 1.0) return;
+    if (std::any_of(ops.begin(), ops.end(), [](const Op& o) { return o.label == "temperatures"; }))
+      return;
+    last_temperature_poll = wall;
+    Op poll;
+    poll.label = "temperatures";
+    poll.make = [] { return std::vector<std::string>{"M105"}; };
+    ops.push_back(std::move(poll));
+    run_next();
+  }
+
+  // The board's position, asked again: after it refused a move or homed (M114).
+  void queue_position_read() {
+    if (std::any_of(ops.begin(), ops.end(), [](const Op& o) { return o.label == "position"; }))
+      return;
+    Op read;
+    read.label = "position";
+    read.make = [] { return std::vector<std::string>{"M114"}; };
+    ops.push_front(std::move(read));
+  }
+
+  // Nothing the board knew before holds (a reset, an e-stop, a lost link, a new connection).
+  void forget_board_state() {
+    tracker.forget_position();
+    tracker.forget_homing();
   }
 
   void on_link_lost() {
     abandon_session();
     ops.clear();
+    forget_board_state();
     event(PrinterEvent::link_lost, "the link to the board was lost");
   }
 
   void connect() {
     event(PrinterEvent::connect, options.simulate ? "the simulated board" : "the serial port");
+    forget_board_state();
     std::string error;
     if (!open_board(error)) {
       event(PrinterEvent::fault, error);
@@ -649,7 +724,7 @@ struct Daemon::Impl {
     }
     Op hello;
     hello.label = "connect";
-    hello.make = [] { return std::vector<std::string>{"M114"}; };
+    hello.make = [] { return std::vector<std::string>{"M105", "M114"}; };
     hello.done = [this](const drivers::LineStreamer& s, std::vector<std::string>) {
       if (s.state() == drivers::StreamState::done) {
         connected_at = tracker.position();
@@ -707,6 +782,7 @@ struct Daemon::Impl {
   void start_op(Op op) {
     current_commands = op.make();
     current_output.clear();
+    refused_lines.clear();
     drivers::StreamerConfig config = drivers::streamer_config(profile);
     config.reply_timeout_s = 5.0 * (options.simulate ? options.sim_speed : 1.0);
     streamer = std::make_unique<drivers::LineStreamer>(current_commands, config);
@@ -732,9 +808,12 @@ struct Daemon::Impl {
     const std::vector<std::string> output = std::move(current_output);
     std::unique_ptr<drivers::LineStreamer> done_streamer = std::move(streamer);
     session.reset();
-    // What the board took moved the axes, whether or not the rest failed.
-    const std::size_t taken = std::min(done_streamer->confirmed_lines(), current_commands.size());
-    for (std::size_t i = 0; i < taken; ++i) tracker.feed(current_commands[i]);
+    // What the board took (its ok without an error before it) moved the axes, whether or not
+    // the rest failed; after a refusal or a G28 only its M114 answer says where they are.
+    if (follow_board(tracker, current_commands, done_streamer->confirmed_lines(), refused_lines)) {
+      queue_position_read();
+    }
+    refused_lines.clear();
     for (const std::string& e : done_streamer->board_errors()) {
       board_errors.push_back(e);
       if (board_errors.size() > 100) board_errors.erase(board_errors.begin());
@@ -794,6 +873,7 @@ struct Daemon::Impl {
       return;
     }
     std::vector<std::string> commands;
+    std::optional<GcodePositionTracker> expected;
     for (std::string& line : raw) {
       if (line.rfind(";TIME:", 0) == 0) {
         job->planned_time_s = std::strtod(line.c_str() + 6, nullptr);
@@ -863,6 +943,15 @@ struct Daemon::Impl {
         job->carry.assign(std::make_move_iterator(raw.begin() + (&line - raw.data())),
                           std::make_move_iterator(raw.end()));
         recovery_approach();
+        return;
+      }
+      // Checked from where the board is once it took the lines before (command_checks.hpp).
+      if (!expected) expected = tracker;
+      if (const std::string why = job_checks.check_and_follow(command, *expected); !why.empty()) {
+        event(PrinterEvent::fault,
+              fmt::format("{}: planned line {} ({}): {}; the job stops before the board hears it",
+                          job->path.string(), job->lines_sent + commands.size() + 1, command, why));
+        drop_job();
         return;
       }
       commands.push_back(std::move(command));
@@ -1107,8 +1196,6 @@ struct Daemon::Impl {
 
   bool ready() const { return accepts_commands(machine.state()); }
 
-  bool may_move() const { return ready() || machine.state() == PrinterState::paused; }
-
   json refuse(const ApiRequest& r, const std::string& why) const {
     return api_error(r.id, ApiError::refused,
                      fmt::format("{}: refused while {}{}", r.method, state_name(machine.state()),
@@ -1233,10 +1320,15 @@ struct Daemon::Impl {
       validate_waiters[name].push_back(answer);
       validator->request(name, *path);
     } else if (m == "gcode.script") {
-      if (!may_move()) {
-        reply(refuse(r, "wait for the job to end or pause it"));
+      if (const std::string why =
+              check_printer_state(machine.state(), CommandSource::operator_command);
+          !why.empty()) {
+        reply(refuse(r, why));
         return;
       }
+      // Each line is checked where the lines before it leave the board.
+      GcodePositionTracker expected = tracker;
+      std::size_t line_number = 0;
       std::vector<std::string> commands;
       std::string text = r.params["script"].get<std::string>();
       std::size_t start = 0;
@@ -1245,6 +1337,7 @@ struct Daemon::Impl {
         std::string command(
             drivers::gcode_command(std::string_view(text).substr(start, end - start)));
         start = end + 1;
+        ++line_number;
         if (command.empty()) continue;
         if (command == "M112") {
           emergency_stop("M112 in a script");
@@ -1254,6 +1347,12 @@ struct Daemon::Impl {
         if (command.size() > 80) {
           reply(api_error(r.id, ApiError::invalid_params,
                           "gcode.script: a line is longer than 80 characters"));
+          return;
+        }
+        if (const std::string why = checks.check_and_follow(command, expected); !why.empty()) {
+          reply(
+              api_error(r.id, ApiError::refused,
+                        fmt::format("gcode.script: line {}: {}; nothing sent", line_number, why)));
           return;
         }
         commands.push_back(std::move(command));
@@ -1278,8 +1377,10 @@ struct Daemon::Impl {
       script_op(r, "home", {command, "M114"}, reply,
                 [this](bool) { event(PrinterEvent::command_done, "homed"); });
     } else if (m == "jog") {
-      if (!may_move()) {
-        reply(refuse(r, "jogs wait until the job ends or is paused"));
+      if (const std::string why =
+              check_printer_state(machine.state(), CommandSource::operator_command);
+          !why.empty()) {
+        reply(refuse(r, why));
         return;
       }
       JogRequest jog;
@@ -1297,7 +1398,21 @@ struct Daemon::Impl {
         return;
       }
       jog.frame = frame == "part" ? JogFrame::part : JogFrame::machine;
+      if (!tracker.position_known()) {
+        reply(api_error(r.id, ApiError::refused,
+                        "jog: where the axes are is not known (the board has not reported it "
+                        "since it connected, homed, reset or refused a move); home it or wait "
+                        "for its M114 answer"));
+        return;
+      }
       JogPlan plan = plan_jog(profile, tracker.position(), jog);
+      GcodePositionTracker expected = tracker;
+      for (const std::string& c : plan.commands) {
+        if (!plan.error.empty()) break;
+        if (std::string why = checks.check_and_follow(c, expected); !why.empty()) {
+          plan.error = "jog: " + why;
+        }
+      }
       if (!plan.error.empty()) {
         reply(api_error(r.id, ApiError::refused, plan.error));
         return;
@@ -1568,6 +1683,7 @@ struct Daemon::Impl {
     ops.clear();
     if (job) write_journal();
     drop_job();
+    forget_board_state();
     event(PrinterEvent::emergency_stop, reason);
   }
 
@@ -1621,6 +1737,8 @@ struct Daemon::Impl {
     v.hotend_target[0] = tracker.hotend_targets()[0];
     v.hotend_target[1] = tracker.hotend_targets()[1];
     v.bed_target = tracker.bed_target();
+    v.position_known = tracker.position_known() && tracker.e_known();
+    v.temperatures_known = measured[0].has_value();
     return v;
   }
 
@@ -1629,20 +1747,41 @@ struct Daemon::Impl {
     if (reply.emergency_stop) emergency_stop("M112 on the virtual port");
     for (const std::string& l : reply.lines) vwrite(l);
     if (!reply.forward) return;
-    if (!may_move()) {
-      vwrite(fmt::format("Error:trunnion is {}; {} not sent", state_name(machine.state()),
-                         *reply.forward));
+    // The host's lines are checked in order: from where the board is once it took those
+    // still queued.
+    const auto forwarding = [](const Op& o) { return o.label == "virtual port"; };
+    if (std::none_of(ops.begin(), ops.end(), forwarding) && !(current && forwarding(*current))) {
+      vexpected = tracker;
+    }
+    std::string why = check_printer_state(machine.state(), CommandSource::operator_command);
+    if (why.empty()) why = checks.check_and_follow(*reply.forward, vexpected);
+    if (!why.empty()) {
+      vwrite(fmt::format("Error:trunnion refused {}: {}", *reply.forward, why));
       vwrite("ok");
       return;
     }
-    queue_op("virtual port", {*reply.forward},
-             [this](const drivers::LineStreamer& s, std::vector<std::string> output) {
-               for (const std::string& l : output) {
-                 if (l.rfind("ok", 0) != 0) vwrite(l);
-               }
-               if (s.state() != drivers::StreamState::done) vwrite("Error:" + s.failure());
-               vwrite("ok");
-             });
+    const bool from_model = reply.answer_from_model;
+    const bool m114 = *reply.forward == "M114";
+    queue_op(
+        "virtual port", {*reply.forward},
+        [this, from_model, m114](const drivers::LineStreamer& s, std::vector<std::string> output) {
+          if (from_model && s.state() == drivers::StreamState::done) {
+            // Its answer is in the model now: in the format the host parses.
+            const VirtualBoardState v = virtual_state();
+            if (m114) {
+              vwrite(virtual_m114(v));
+              vwrite("ok");
+            } else {
+              vwrite(virtual_m105(v));
+            }
+            return;
+          }
+          for (const std::string& l : output) {
+            if (l.rfind("ok", 0) != 0) vwrite(l);
+          }
+          if (s.state() != drivers::StreamState::done) vwrite("Error:" + s.failure());
+          vwrite("ok");
+        });
   }
 
   void vwrite(std::string line) {
@@ -1858,6 +1997,7 @@ struct Daemon::Impl {
     tick.async_wait([this](const boost::system::error_code& ec) {
       if (ec) return;
       push_status();
+      poll_temperatures();
       scan_jobs();
       if (job && wall_seconds() - last_journal_wall >= options.journal_interval_s) {
         write_journal();

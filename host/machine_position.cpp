@@ -37,8 +37,9 @@ std::optional<double> number_at(std::string_view text, std::size_t at) {
   return value;
 }
 
-// The command's code: "G1", "M104"...; empty when it has none.
-std::string code_of(std::string_view command) {
+}  // namespace
+
+std::string gcode_code(std::string_view command) {
   std::size_t i = 0;
   while (i < command.size() && command[i] == ' ') ++i;
   if (i >= command.size()) return {};
@@ -49,7 +50,7 @@ std::string code_of(std::string_view command) {
   return fmt::format("{}{}", letter, static_cast<long>(*n));
 }
 
-std::size_t joint_index(char axis, char tilt) {
+std::size_t gcode_joint_index(char axis, char tilt) {
   switch (upper(axis)) {
     case 'X':
       return 0;
@@ -62,6 +63,19 @@ std::size_t joint_index(char axis, char tilt) {
     default:
       return upper(axis) == tilt ? 3 : 5;
   }
+}
+
+namespace {
+
+// Whether word `letter` appears after the code, with or without a number ("G28 X").
+bool has_word(std::string_view command, char letter) {
+  std::size_t i = 0;
+  while (i < command.size() && command[i] == ' ') ++i;
+  while (i < command.size() && command[i] != ' ') ++i;
+  for (; i < command.size(); ++i) {
+    if (upper(command[i]) == letter && command[i - 1] == ' ') return true;
+  }
+  return false;
 }
 
 std::string move_line(const std::array<double, 5>& j, char tilt, double feed_mm_min) {
@@ -88,35 +102,64 @@ std::optional<double> gcode_word(std::string_view command, char letter) {
 }
 
 void GcodePositionTracker::feed(std::string_view command) {
-  const std::string code = code_of(command);
+  const std::string code = gcode_code(command);
+  const char letters[5] = {'X', 'Y', 'Z', tilt_, 'C'};
   if (code == "G0" || code == "G1") {
-    const char letters[5] = {'X', 'Y', 'Z', tilt_, 'C'};
     for (std::size_t k = 0; k < 5; ++k) {
       if (const auto v = gcode_word(command, letters[k])) {
         position_.joints[k] = relative_ ? position_.joints[k] + *v : *v;
+        if (!relative_) known_[k] = true;
       }
     }
     if (const auto e = gcode_word(command, 'E')) {
-      position_.e = (relative_ || relative_e_) ? position_.e + *e : *e;
+      const bool relative_e = relative_ || relative_e_;
+      position_.e = relative_e ? position_.e + *e : *e;
+      if (!relative_e) e_known_ = true;
     }
     if (const auto f = gcode_word(command, 'F')) feed_ = *f;
+  } else if (code == "M114") {
+    if (report_) {
+      position_.joints = report_->joints;
+      known_.fill(true);
+      report_.reset();
+    }
   } else if (code == "G90") {
     relative_ = false;
     relative_e_ = false;
   } else if (code == "G91") {
     relative_ = true;
+  } else if (code == "G93") {
+    inverse_time_ = true;
+  } else if (code == "G94") {
+    inverse_time_ = false;
   } else if (code == "M82") {
     relative_e_ = false;
   } else if (code == "M83") {
     relative_e_ = true;
   } else if (code == "G92") {
-    if (const auto e = gcode_word(command, 'E')) position_.e = *e;
-    const char letters[5] = {'X', 'Y', 'Z', tilt_, 'C'};
+    if (const auto e = gcode_word(command, 'E')) {
+      position_.e = *e;
+      e_known_ = true;
+    }
     for (std::size_t k = 0; k < 5; ++k) {
-      if (const auto v = gcode_word(command, letters[k])) position_.joints[k] = *v;
+      if (const auto v = gcode_word(command, letters[k])) {
+        position_.joints[k] = *v;
+        known_[k] = true;
+      }
     }
   } else if (code == "G28") {
-    homed_ = true;  // where exactly: the daemon asks with M114
+    // The axes named, or all of them; where they ended up only the board's M114 says.
+    std::array<bool, 5> named{};
+    bool any = false;
+    for (std::size_t k = 0; k < 5; ++k) {
+      named[k] = has_word(command, letters[k]);
+      any = any || named[k];
+    }
+    for (std::size_t k = 0; k < 5; ++k) {
+      if (any && !named[k]) continue;
+      homed_[k] = true;
+      known_[k] = false;
+    }
   } else if (!code.empty() && code[0] == 'T') {
     tool_ = std::clamp(std::stoi(code.substr(1)), 0, 1);
   } else if (code == "M104" || code == "M109") {
@@ -132,25 +175,62 @@ bool GcodePositionTracker::take_m114(std::string_view reply) {
   const char letters[5] = {'X', 'Y', 'Z', tilt_, 'C'};
   AxesPosition p = position_;
   for (std::size_t k = 0; k < 5; ++k) {
-    const std::string key = std::string(1, letters[k]) + ":";
-    const std::size_t at = reply.find(key);
+    const std::string key = " " + std::string(1, letters[k]) + ":";
+    const std::size_t at = k == 0 ? 0 : reply.find(key);
     if (at == std::string_view::npos) return false;
-    const auto v = number_at(reply, at + 2);
+    const auto v = number_at(reply, at + (k == 0 ? 2 : 3));
     if (!v) return false;
     p.joints[k] = *v;
   }
-  if (const std::size_t at = reply.find("E:"); at != std::string_view::npos) {
-    if (const auto v = number_at(reply, at + 2)) p.e = *v;
+  bool e = false;
+  if (const std::size_t at = reply.find(" E:"); at != std::string_view::npos) {
+    if (const auto v = number_at(reply, at + 3)) {
+      p.e = *v;
+      e = true;
+    }
   }
   position_ = p;
+  report_ = p;
+  known_.fill(true);
+  e_known_ = e_known_ || e;
   return true;
+}
+
+void GcodePositionTracker::forget_position() {
+  known_.fill(false);
+  e_known_ = false;
+}
+
+void GcodePositionTracker::forget_homing() {
+  homed_.fill(false);
+}
+
+bool GcodePositionTracker::homed() const {
+  return std::all_of(homed_.begin(), homed_.end(), [](bool h) { return h; });
+}
+
+bool GcodePositionTracker::position_known() const {
+  return std::all_of(known_.begin(), known_.end(), [](bool k) { return k; });
+}
+
+bool follow_board(GcodePositionTracker& tracker, const std::vector<std::string>& commands,
+                  std::size_t confirmed, const std::vector<std::size_t>& refused) {
+  bool read_position = !refused.empty();
+  const std::size_t taken = std::min(confirmed, commands.size());
+  for (std::size_t i = 0; i < taken; ++i) {
+    if (std::find(refused.begin(), refused.end(), i) != refused.end()) continue;
+    tracker.feed(commands[i]);
+    read_position = read_position || gcode_code(commands[i]) == "G28";
+  }
+  if (!refused.empty()) tracker.forget_position();
+  return read_position && !tracker.position_known();
 }
 
 JogPlan plan_jog(const profile::MachineProfile& profile, const AxesPosition& at,
                  const JogRequest& jog) {
   JogPlan plan;
   const char tilt = profile::tilt_letter(profile);
-  const std::size_t k = joint_index(jog.axis, tilt);
+  const std::size_t k = gcode_joint_index(jog.axis, tilt);
   if (k > 4) {
     plan.error = fmt::format("jog: unknown axis '{}'; expected X, Y, Z, {} or C", jog.axis, tilt);
     return plan;

@@ -1,6 +1,7 @@
-// Where the board's axes are, followed from the G-code the daemon sends (G90/G91, M82/M83,
-// G92, G0/G1, T, heater targets) and corrected by M114 replies; and jog requests checked
-// against the profile's soft limits. Pure: no I/O. G-code units (mm, degrees) as on the wire.
+// Where the board's axes are, followed from the G-code the board acknowledged (G90/G91,
+// M82/M83, G92, G0/G1, G93/G94, T, heater targets) and set by its M114 replies; which axes a
+// G28 the board acknowledged homed; and jog requests checked against the profile's soft
+// limits. Pure: no I/O. G-code units (mm, degrees) as on the wire.
 #pragma once
 
 #include <array>
@@ -21,10 +22,17 @@ struct AxesPosition {
 class GcodePositionTracker {
  public:
   explicit GcodePositionTracker(char tilt_letter = 'B') : tilt_(tilt_letter) {}
-  // A command as sent (no N, no checksum, no comment).
+  // A command the board took (no N, no checksum, no comment). An M114 applies the answer
+  // that came before its ok again (a G28 fed before it in the same batch forgot it).
   void feed(std::string_view command);
-  // An `X:1 Y:2 Z:3 B:4 C:5 E:6` reply; false when it is not one.
+  // An `X:1 Y:2 Z:3 B:4 C:5 E:6` reply (any order, E anywhere); false when it is not one.
+  // Every joint is known after it.
   bool take_m114(std::string_view reply);
+  // The board's position is not known (a refused move, a reset, an e-stop, a reconnect)
+  // until the next M114 answer.
+  void forget_position();
+  // Nothing is homed (start, e-stop, reset, reconnect) until a G28 the board acknowledged.
+  void forget_homing();
 
   const AxesPosition& position() const { return position_; }
   double feed_rate() const { return feed_; }  // the last F (mm/min)
@@ -32,7 +40,16 @@ class GcodePositionTracker {
   bool relative_extrusion() const { return relative_e_; }
   std::array<double, 2> hotend_targets() const { return hotend_target_; }
   double bed_target() const { return bed_target_; }
-  bool homed() const { return homed_; }
+  // Every axis homed by a G28 the board acknowledged since the last forget_homing().
+  bool homed() const;
+  bool axis_homed(std::size_t joint) const { return homed_[joint]; }
+  // Joint k's position (X Y Z tilt C) is the board's: set by M114, an absolute move or G92
+  // since the last forget_position() or G28.
+  bool joint_known(std::size_t joint) const { return known_[joint]; }
+  bool e_known() const { return e_known_; }
+  bool position_known() const;
+  bool relative() const { return relative_; }
+  bool inverse_time() const { return inverse_time_; }
   char tilt_letter() const { return tilt_; }
 
  private:
@@ -44,11 +61,26 @@ class GcodePositionTracker {
   int tool_ = 0;
   std::array<double, 2> hotend_target_{};
   double bed_target_ = 0.0;
-  bool homed_ = false;
+  std::optional<AxesPosition> report_;  // the last M114 answer, until its M114 is fed
+  std::array<bool, 5> homed_{};
+  std::array<bool, 5> known_{};
+  bool e_known_ = false;
+  bool inverse_time_ = false;
 };
+
+// A batch the board finished: its first `confirmed` commands were acknowledged, those at the
+// indices `refused` with an error before their ok (the board skipped them: they change
+// nothing, and the position is unknown after them). True when the position must be asked
+// again (M114): after a refusal or a G28.
+bool follow_board(GcodePositionTracker& tracker, const std::vector<std::string>& commands,
+                  std::size_t confirmed, const std::vector<std::size_t>& refused);
 
 // The value of word `letter` in a G-code command, if present and numeric.
 std::optional<double> gcode_word(std::string_view command, char letter);
+// The command's code: "G1", "M104", "T1"...; empty when it has none.
+std::string gcode_code(std::string_view command);
+// X Y Z tilt C: 0..4; 5 for any other letter.
+std::size_t gcode_joint_index(char axis, char tilt_letter);
 
 enum class JogFrame { machine, part };
 

@@ -15,6 +15,7 @@
 #include "drivers/stream_session.hpp"
 #include "hal/clock.hpp"
 #include "hal/serial_port.hpp"
+#include "host/command_checks.hpp"
 
 namespace trunnion::host {
 
@@ -145,6 +146,22 @@ int stream_lines(std::vector<std::string> commands, const drivers::StreamerConfi
 
 }  // namespace
 
+std::vector<std::string> check_stream_commands(const profile::MachineProfile& profile,
+                                               const std::filesystem::path& file,
+                                               const drivers::PreparedGcode& prepared, bool homed) {
+  // A job's tolerance: a planned file's words are rounded (the planner checked its beads).
+  const CommandChecker checks(profile, 0.25);
+  GcodePositionTracker at(profile::tilt_letter(profile));
+  if (homed) at.feed("G28");  // homed, and where the axes are still unknown
+  std::vector<std::string> errors;
+  for (std::size_t i = 0; i < prepared.commands.size() && errors.size() < 20; ++i) {
+    const std::string why = checks.check_and_follow(prepared.commands[i], at);
+    if (why.empty()) continue;
+    errors.push_back(fmt::format("{}:{}: {}", file.string(), prepared.source_lines[i], why));
+  }
+  return errors;
+}
+
 int stream_gcode(const profile::MachineProfile& profile, const StreamRequest& request,
                  std::ostream& err) {
   const profile::Dialect dialect = request.dialect.value_or(profile.board.dialect);
@@ -168,6 +185,14 @@ int stream_gcode(const profile::MachineProfile& profile, const StreamRequest& re
       text.str(), rrf ? drivers::kReprapfirmwareMaxLine : drivers::kMarlinMaxLine);
   if (!prepared.errors.empty()) {
     for (const std::string& e : prepared.errors) err << request.gcode.string() << ":" << e << '\n';
+    return 1;
+  }
+  const std::vector<std::string> refused =
+      check_stream_commands(profile, request.gcode, prepared, request.homed);
+  if (!refused.empty()) {
+    for (const std::string& e : refused) err << e << '\n';
+    err << "stream: refused before the board heard a line"
+        << (request.homed ? "" : " (a board homed before: --homed)") << '\n';
     return 1;
   }
   boost::asio::io_context io;

@@ -5,6 +5,7 @@
 #include <optional>
 #include <ostream>
 #include <string>
+#include <vector>
 
 #include "drivers/grbl_streamer.hpp"
 #include "drivers/line_streamer.hpp"
@@ -20,10 +21,20 @@ struct StreamRequest {
   drivers::StreamerConfig streamer;
   drivers::GrblStreamerConfig grbl;  // for the grblhal dialect
   double progress_interval_s = 1.0;
+  // The board was homed before the stream: moves need no G28 in the file first.
+  bool homed = false;
 };
 
-// Streams the file to the board; progress and the outcome go to `err`. Returns 0 only when
-// every line was acknowledged and the board reported no error; SIGINT sends M112.
+// The file's commands checked as a job's (command_checks.hpp) from a board whose position is
+// not known and which is homed only when `homed`: one `FILE:LINE: what` per refused line (at
+// most 20); empty when every line may go.
+std::vector<std::string> check_stream_commands(const profile::MachineProfile& profile,
+                                               const std::filesystem::path& file,
+                                               const drivers::PreparedGcode& prepared, bool homed);
+
+// Streams the file to the board once every line passed the checks (none is sent otherwise);
+// progress and the outcome go to `err`. Returns 0 only when every line was acknowledged and
+// the board reported no error; SIGINT sends M112.
 int stream_gcode(const profile::MachineProfile& profile, const StreamRequest& request,
                  std::ostream& err);
 

@@ -29,6 +29,18 @@ std::string upper_code(std::string_view command) {
 
 }  // namespace
 
+std::string virtual_m105(const VirtualBoardState& s) {
+  return fmt::format(
+      "ok T:{:.2f} /{:.2f} B:{:.2f} /{:.2f} T0:{:.2f} /{:.2f} T1:{:.2f} /{:.2f} @:0 B@:0",
+      s.hotend[0], s.hotend_target[0], s.bed, s.bed_target, s.hotend[0], s.hotend_target[0],
+      s.hotend[1], s.hotend_target[1]);
+}
+
+std::string virtual_m114(const VirtualBoardState& s) {
+  return fmt::format("X:{:.3f} Y:{:.3f} Z:{:.3f} E:{:.5f} {}:{:.4f} C:{:.4f}", s.joints[0],
+                     s.joints[1], s.joints[2], s.e, s.tilt_letter, s.joints[3], s.joints[4]);
+}
+
 HostLine parse_host_line(std::string_view line) {
   HostLine out;
   std::string_view text = trim_whitespace(line);
@@ -108,20 +120,27 @@ VirtualReply VirtualMarlin::receive(std::string_view raw, const VirtualBoardStat
     }
     reply.lines.push_back("ok");
   } else if (code == "M105") {
-    reply.lines.push_back(fmt::format(
-        "ok T:{:.2f} /{:.2f} B:{:.2f} /{:.2f} T0:{:.2f} /{:.2f} T1:{:.2f} /{:.2f} @:0 B@:0",
-        s.hotend[0], s.hotend_target[0], s.bed, s.bed_target, s.hotend[0], s.hotend_target[0],
-        s.hotend[1], s.hotend_target[1]));
+    if (s.temperatures_known) {
+      reply.lines.push_back(virtual_m105(s));
+    } else {
+      reply.forward = "M105";
+      reply.answer_from_model = true;
+    }
   } else if (code == "M114") {
-    reply.lines.push_back(fmt::format("X:{:.3f} Y:{:.3f} Z:{:.3f} {}:{:.4f} C:{:.4f} E:{:.5f}",
-                                      s.joints[0], s.joints[1], s.joints[2], s.tilt_letter,
-                                      s.joints[3], s.joints[4], s.e));
-    reply.lines.push_back("ok");
+    if (s.position_known) {
+      reply.lines.push_back(virtual_m114(s));
+      reply.lines.push_back("ok");
+    } else {
+      reply.forward = "M114";
+      reply.answer_from_model = true;
+    }
   } else if (code == "M115") {
+    // Only what this port does: M112 is acted on as it arrives, but M108 and M410 are not
+    // handled here, so no EMERGENCY_PARSER; temperatures are polled with M105.
     reply.lines.push_back(
         "FIRMWARE_NAME:trunnion virtual port (Marlin protocol) SOURCE_CODE_URL:local "
         "PROTOCOL_VERSION:1.0 MACHINE_TYPE:5-axis EXTRUDER_COUNT:2");
-    reply.lines.push_back("Cap:EMERGENCY_PARSER:1");
+    reply.lines.push_back("Cap:EMERGENCY_PARSER:0");
     reply.lines.push_back("Cap:AUTOREPORT_TEMP:0");
     reply.lines.push_back("ok");
   } else {

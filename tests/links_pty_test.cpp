@@ -27,10 +27,11 @@ namespace {
 std::vector<std::string> short_fast_moves() {
   std::vector<std::string> commands = {"G28", "G90", "M83", "G92 E0"};
   // Short fast moves (about 30 ms each): the board's real-time execution stays well
-  // inside the tests' bounds.
+  // inside the tests' bounds. Each lays a bead of 10 mm³/s (`trunnion stream` checks it
+  // against the profile's max_volumetric_flow).
   for (int i = 0; i < 120; ++i) {
     commands.push_back(std::string("G1 X") + (i % 2 ? "0.3" : "0") + " C" + std::to_string(i * 3) +
-                       " E0.01 F30000");
+                       " E0.0025 F30000");
   }
   return commands;
 }
@@ -127,7 +128,7 @@ TEST(LinksCli, TrunnionStreamExitStatusSaysWhetherEveryLineWasAcknowledged) {
                         stall ? "stall-after=20" : "corrupt=0.002,drop=0.01"});
     ASSERT_TRUE(wait_for_link(link, board));
     ChildProcess stream({TRUNNION_CLI, "stream", "--profile", profile, "--port", link.string(),
-                         "--reply-timeout", "0.5", gcode.string()});
+                         "--reply-timeout", "0.5", "--homed", gcode.string()});
     EXPECT_EQ(stream.wait_for_exit(std::chrono::seconds(8)), stall ? 1 : 0)
         << (stall ? "stalled board" : "healthy board");
   }

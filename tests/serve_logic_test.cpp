@@ -468,7 +468,7 @@ TEST(VirtualPort, SpeaksEnoughMarlinForAHost) {
   EXPECT_EQ(temps.lines[0].rfind("ok T:204.50 /205.00 B:", 0), 0u) << temps.lines[0];
   const VirtualReply where = v.receive(numbered(2, "M114"), s);
   ASSERT_EQ(where.lines.size(), 2u);
-  EXPECT_EQ(where.lines[0], "X:0.000 Y:0.000 Z:0.000 B:12.5000 C:0.0000 E:0.00000");
+  EXPECT_EQ(where.lines[0], "X:0.000 Y:0.000 Z:0.000 E:0.00000 B:12.5000 C:0.0000");
   EXPECT_NE(v.receive("M115", s).lines[0].find("FIRMWARE_NAME:trunnion"), std::string::npos);
   EXPECT_TRUE(v.receive("M112", s).emergency_stop);
 }

@@ -1,6 +1,11 @@
 // The daemon over its real unix socket, on the in-process simulated board run faster than
 // real time: start, subscribe, pause, resume, cancel a print; e-stop during a move; jogs.
+#include <fcntl.h>
+#include <fmt/format.h>
 #include <gtest/gtest.h>
+#include <poll.h>
+#include <termios.h>
+#include <unistd.h>
 
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/post.hpp>
@@ -316,6 +321,7 @@ TEST_F(ServeSocket, AnInvalidJobIsRefusedBeforeTheBoardHearsIt) {
 }
 
 TEST_F(ServeSocket, EmergencyStopDuringAMove) {
+  ASSERT_TRUE(call("home").contains("result"));
   // A slow jog: 50 mm at 0.5 mm/s, 100 s of board time. The board acknowledges it once it is
   // in its planner; M400 then waits for the move to end.
   const json jog = call("jog", {{"axis", "Y"}, {"distance", 50.0}, {"speed", 0.5}});
@@ -342,16 +348,22 @@ TEST_F(ServeSocket, EmergencyStopDuringAMove) {
 }
 
 TEST_F(ServeSocket, JogsStayWithinSoftLimitsAndMove) {
+  ASSERT_TRUE(call("home").contains("result"));
+  ASSERT_TRUE(wait_until([](const json& s) { return s["position_known"].get<bool>(); }));
+  const double home_x = status()["position"]["X"].get<double>();
   const json far = call("jog", {{"axis", "X"}, {"distance", 10000.0}});
   ASSERT_TRUE(far.contains("error"));
   EXPECT_NE(far["error"]["message"].get<std::string>().find("soft limits"), std::string::npos);
   const json near = call("jog", {{"axis", "X"}, {"distance", 5.0}, {"speed", 50.0}});
   ASSERT_TRUE(near.contains("result")) << near.dump();
-  EXPECT_DOUBLE_EQ(status()["position"]["X"].get<double>(), 5.0);
+  EXPECT_DOUBLE_EQ(status()["position"]["X"].get<double>(), home_x + 5.0);
   const json m114 = call("gcode.script", {{"script", "M114"}});
   ASSERT_TRUE(m114.contains("result")) << m114.dump();
   ASSERT_FALSE(m114["result"]["output"].empty());
-  EXPECT_EQ(m114["result"]["output"][0].get<std::string>().rfind("X:5.000", 0), 0u) << m114.dump();
+  EXPECT_EQ(m114["result"]["output"][0].get<std::string>().rfind(
+                fmt::format("X:{:.3f}", home_x + 5.0), 0),
+            0u)
+      << m114.dump();
 }
 
 // Debian's printrun `printcore` (what Pronterface prints with) on the virtual port: connects,
@@ -399,6 +411,147 @@ sys.exit(0 if done else "did not finish")
   EXPECT_DOUBLE_EQ(s["position"]["B"].get<double>(), 10.0);
   EXPECT_DOUBLE_EQ(s["position"]["C"].get<double>(), 180.0);
   EXPECT_NEAR(s["position"]["E"].get<double>(), 2.0, 1e-9);
+}
+
+// A host on the virtual port: lines out, each answer up to its `ok` back.
+class VirtualHost {
+ public:
+  explicit VirtualHost(const std::filesystem::path& port) {
+    fd_ = ::open(port.c_str(), O_RDWR | O_NOCTTY | O_CLOEXEC);
+    if (fd_ < 0) return;
+    termios t{};
+    ::tcgetattr(fd_, &t);
+    ::cfmakeraw(&t);
+    ::tcsetattr(fd_, TCSANOW, &t);
+  }
+  ~VirtualHost() {
+    if (fd_ >= 0) ::close(fd_);
+  }
+  bool open() const { return fd_ >= 0; }
+  // The lines the port answered `command` with, its `ok` (or `ok T:...`) last; empty when
+  // nothing came for 30 s.
+  std::vector<std::string> ask(const std::string& command) {
+    const std::string line = command + "\n";
+    if (::write(fd_, line.data(), line.size()) != static_cast<ssize_t>(line.size())) return {};
+    std::vector<std::string> lines;
+    while (true) {
+      const std::size_t end = pending_.find('\n');
+      if (end != std::string::npos) {
+        std::string got = pending_.substr(0, end);
+        pending_.erase(0, end + 1);
+        if (!got.empty() && got.back() == '\r') got.pop_back();
+        if (got.empty() || got == "start") continue;
+        lines.push_back(got);
+        if (got.rfind("ok", 0) == 0) return lines;
+        continue;
+      }
+      pollfd p{fd_, POLLIN, 0};
+      if (::poll(&p, 1, 30000) <= 0) return {};
+      char buffer[512];
+      const ssize_t n = ::read(fd_, buffer, sizeof buffer);
+      if (n <= 0) return {};
+      pending_.append(buffer, static_cast<std::size_t>(n));
+    }
+  }
+
+ private:
+  int fd_ = -1;
+  std::string pending_;
+};
+
+std::string message_of(const json& answer) {
+  return answer.contains("error") ? answer["error"]["message"].get<std::string>() : "";
+}
+
+// Issue 20 (2): no motion before a G28 the board acknowledged, and none again after an
+// e-stop and a reset, whose position the board reports again instead of a made-up 0.
+TEST_F(ServeSocket, MotionWaitsForAHomeTheBoardAcknowledged) {
+  const json fresh = status();
+  EXPECT_FALSE(fresh["homed"].get<bool>());
+  const std::string jog = message_of(call("jog", {{"axis", "X"}, {"distance", 10.0}}));
+  EXPECT_NE(jog.find("X is not homed"), std::string::npos) << jog;
+  const std::string gcode = message_of(call("gcode.script", {{"script", "G1 X10 F600"}}));
+  EXPECT_NE(gcode.find("X is not homed"), std::string::npos) << gcode;
+  ASSERT_TRUE(call("home").contains("result"));
+  ASSERT_TRUE(wait_until([](const json& s) { return s["position_known"].get<bool>(); }));
+  EXPECT_TRUE(status()["homed"].get<bool>());
+  EXPECT_EQ(status()["position"]["X"], -200.0);  // the simulated endstop
+  ASSERT_TRUE(call("jog", {{"axis", "X"}, {"distance", 10.0}}).contains("result"));
+  ASSERT_TRUE(call("emergency_stop").contains("result"));
+  const json stopped = status();
+  EXPECT_FALSE(stopped["homed"].get<bool>());
+  EXPECT_EQ(stopped["position"]["X"], "unknown") << stopped.dump();
+  ASSERT_TRUE(call("reset").contains("result"));
+  ASSERT_TRUE(wait_for_state("idle")) << log.str();
+  ASSERT_TRUE(wait_until([](const json& s) { return s["position_known"].get<bool>(); }));
+  const json after = status();
+  EXPECT_FALSE(after["homed"].get<bool>());
+  EXPECT_EQ(after["position"]["X"], 0.0) << "the reset board's own M114";
+  const std::string again = message_of(call("jog", {{"axis", "X"}, {"distance", 10.0}}));
+  EXPECT_NE(again.find("not homed"), std::string::npos) << again;
+}
+
+// Issue 20 (3): the gcode method, the console and the virtual port refuse what would leave
+// the soft limits, from the board-confirmed position, relative moves too.
+TEST_F(ServeSocket, EveryPathRefusesAMoveOutsideTheSoftLimits) {
+  ASSERT_TRUE(call("home").contains("result"));
+  ASSERT_TRUE(wait_until([](const json& s) { return s["position_known"].get<bool>(); }));
+  const std::string far = message_of(call("gcode.script", {{"script", "G1 X1000 F600"}}));
+  EXPECT_NE(far.find("X would go to 1000.000 mm, outside its soft limits [-200, 200]"),
+            std::string::npos)
+      << far;
+  // From the endstop at X -200, a relative +450 reaches 250.
+  const std::string relative =
+      message_of(call("gcode.script", {{"script", "G91\nG1 X100\nG1 X350\nG90"}}));
+  EXPECT_NE(relative.find("line 3: G1: X would go to 250.000 mm"), std::string::npos) << relative;
+  EXPECT_EQ(status()["position"]["X"], -200.0) << "nothing of the refused script was sent";
+  std::istringstream in("G1 Z400 F600\nquit\n");
+  std::ostringstream out, err;
+  run_console(ApiEndpoint{socket, {}, {}}, in, out, err);
+  EXPECT_NE(err.str().find("Z would go to 400.000 mm"), std::string::npos) << err.str();
+  VirtualHost host(scratch.path() / "ttyTrunnion");
+  ASSERT_TRUE(host.open());
+  const std::vector<std::string> answer = host.ask("G1 B150 F600");
+  ASSERT_EQ(answer.size(), 2u);
+  EXPECT_NE(answer[0].find("B would go to 150.000 deg"), std::string::npos) << answer[0];
+  EXPECT_EQ(status()["position"]["B"], 0.0);
+}
+
+// Issue 20 (1): a G28 sent through the virtual port is read back: M114 there and the status
+// show where the board's endstops put the head, not the position before it.
+TEST_F(ServeSocket, AG28ThroughTheVirtualPortIsReadBack) {
+  ASSERT_TRUE(call("home").contains("result"));
+  ASSERT_TRUE(wait_until([](const json& s) { return s["position_known"].get<bool>(); }));
+  ASSERT_TRUE(
+      call("jog", {{"axis", "X"}, {"distance", 150.0}, {"speed", 100.0}}).contains("result"));
+  EXPECT_EQ(status()["position"]["X"], -50.0);
+  VirtualHost host(scratch.path() / "ttyTrunnion");
+  ASSERT_TRUE(host.open());
+  const std::vector<std::string> homed = host.ask("G28");
+  ASSERT_FALSE(homed.empty());
+  EXPECT_EQ(homed.back(), "ok");
+  const std::vector<std::string> where = host.ask("M114");
+  ASSERT_EQ(where.size(), 2u);
+  EXPECT_EQ(where[0].rfind("X:-200.000 Y:-200.000 Z:230.000 E:", 0), 0u) << where[0];
+  EXPECT_EQ(status()["position"]["X"], -200.0);
+}
+
+// Issue 20 (8): the temperatures are polled (at least once a second) with their age; the
+// virtual port answers M105 from them, not from a reading taken before the heating.
+TEST_F(ServeSocket, TemperaturesAreFreshInTheStatusAndOnTheVirtualPort) {
+  ASSERT_TRUE(call("temperature.set", {{"heater", "T0"}, {"target", 200.0}, {"wait", true}})
+                  .contains("result"));
+  ASSERT_TRUE(wait_until([](const json& s) {
+    const json& t0 = s["temperatures"]["T0"];
+    return t0["actual"].is_number() && t0["actual"].get<double>() > 195.0;
+  })) << status().dump();
+  EXPECT_TRUE(status()["temperatures"]["T0"]["age_s"].is_number());
+  VirtualHost host(scratch.path() / "ttyTrunnion");
+  ASSERT_TRUE(host.open());
+  const std::vector<std::string> temps = host.ask("M105");
+  ASSERT_EQ(temps.size(), 1u);
+  const double reported = std::strtod(temps[0].c_str() + 5, nullptr);  // after "ok T:"
+  EXPECT_GT(reported, 195.0) << temps[0];
 }
 
 }  // namespace

@@ -279,6 +279,9 @@ int main(int argc, char** argv) {
       ->add_option("--reply-timeout", stream_timeout,
                    "Seconds of silence before poking the board with M105 (3 pokes, then give up)")
       ->check(CLI::PositiveNumber);
+  bool stream_homed = false;
+  stream->add_flag("--homed", stream_homed,
+                   "The board was homed before: moves need no G28 in the file first");
   stream->add_option("file", stream_file, "G-code file")->required()->check(CLI::ExistingFile);
   stream->callback([&] {
     auto p = load_or_report(stream_profile);
@@ -288,6 +291,7 @@ int main(int argc, char** argv) {
     }
     trunnion::host::StreamRequest stream_request;
     stream_request.gcode = stream_file;
+    stream_request.homed = stream_homed;
     stream_request.streamer = trunnion::drivers::streamer_config(*p);
     stream_request.grbl = trunnion::drivers::grbl_streamer_config(*p);
     stream_request.streamer.reply_timeout_s = stream_timeout;
