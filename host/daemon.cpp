@@ -221,12 +221,12 @@ struct Daemon::Impl {
         options(std::move(options_)),
         log(log_),
         tracker(profile::tilt_letter(profile)),
+        vexpected(profile::tilt_letter(profile)),
         api(std::make_unique<ApiServer>(
             io_, log_, api_limits(options),
             [this](ApiConnection& c, const ApiRequest& r, ApiServer::Reply reply) {
               dispatch(r, c, std::move(reply));
             })),
-        vexpected(profile::tilt_letter(profile)),
         tick(io_) {}
 
   static ApiServerLimits api_limits(const DaemonOptions& options) {
