@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <iterator>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <numbers>
@@ -14,6 +15,7 @@
 
 #include "drivers/line_streamer.hpp"
 #include "host/plan_command.hpp"
+#include "host/sim_command.hpp"
 #include "planner/gcode_writer.hpp"
 #include "tests/job_test_support.hpp"
 #include "tests/shipped_profile.hpp"
@@ -54,6 +56,29 @@ planner::Move move_to(double x, double y, double z, double b_deg, double c_deg, 
   m.extrusion_mm = e;
   m.duration_s = seconds;
   return m;
+}
+
+TEST(KlipperProfile, TheDialectIsReadAndNamed) {
+  std::ifstream file(kSource + "/machine_profiles/bc-table-reference.yaml");
+  std::string text((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
+  const std::size_t at = text.find("dialect: marlin");
+  ASSERT_NE(at, std::string::npos);
+  text.replace(at, 15, "dialect: klipper");
+  const profile::LoadResult loaded = profile::parse_profile(text, "klipper.yaml");
+  ASSERT_TRUE(loaded.profile) << format_diagnostics(loaded.errors);
+  EXPECT_EQ(loaded.profile->board.dialect, profile::Dialect::klipper);
+  EXPECT_EQ(profile::dialect_name(profile::Dialect::klipper), "klipper");
+}
+
+// There is no simulated Klipper board: trunnion sim says so instead of timing Klipper's G-code
+// on the Marlin board.
+TEST(KlipperProfile, SimRefusesTheDialectClearly) {
+  host::SimRequest request;
+  request.plan.job = kSource + "/examples/native_demo";
+  std::ostringstream out, err;
+  EXPECT_EQ(host::simulate_job(klipper_profile(), request, out, err), 1);
+  EXPECT_NE(err.str().find("no simulated board for the klipper dialect"), std::string::npos)
+      << err.str();
 }
 
 TEST(KlipperGcode, RegistersTheRotariesAndWritesNoFeedMode) {
