@@ -162,6 +162,44 @@ TEST(KlipperStream, PlainLinesAndARefusedCommandIsABoardError) {
   EXPECT_NE(streamer.board_errors()[0].find("Move out of range"), std::string::npos);
 }
 
+// Real Klippy's answers (tests/data/klipper/pty_transcript.txt) to a short job, replayed to the
+// streamer in order as it sends: every line confirmed, the three refusals listed as board
+// errors, the `//` information and M105's `ok T0:...` taken as Klipper means them.
+TEST(KlipperStream, ReplaysKlippysRecordedAnswers) {
+  std::ifstream file(kSource + "/tests/data/klipper/pty_transcript.txt");
+  std::vector<std::string> commands;
+  std::vector<std::vector<std::string>> replies;  // per command, M110 first
+  for (std::string line; std::getline(file, line);) {
+    if (line.rfind("> ", 0) == 0) {
+      commands.push_back(line.substr(2));
+      replies.emplace_back();
+    } else if (line.rfind("< ", 0) == 0 && !replies.empty()) {
+      replies.back().push_back(line.substr(2));
+    }
+  }
+  ASSERT_GE(commands.size(), 20u);
+  ASSERT_EQ(commands.front(), "M110");  // the streamer's own handshake
+  drivers::LineStreamer streamer(std::vector<std::string>(commands.begin() + 1, commands.end()),
+                                 drivers::klipper_streamer());
+  std::size_t sent = 0, answered = 0;
+  double now = 0.0;
+  while (streamer.state() == drivers::StreamState::streaming && answered < replies.size()) {
+    const std::string bytes = streamer.next_bytes(now);
+    for (std::size_t at = 0; (at = bytes.find('\n', at)) != std::string::npos; ++at) ++sent;
+    ASSERT_LT(answered, sent) << "the streamer waits for nothing";
+    for (const std::string& reply : replies[answered]) streamer.on_reply(reply, now);
+    ++answered;
+    now += 0.01;
+  }
+  EXPECT_EQ(sent, commands.size());  // each line once, plain
+  EXPECT_EQ(streamer.state(), drivers::StreamState::done) << streamer.failure();
+  EXPECT_EQ(streamer.confirmed_lines(), commands.size() - 1);
+  ASSERT_EQ(streamer.board_errors().size(), 3u);
+  EXPECT_NE(streamer.board_errors()[0].find("!! Must unregister axis first"), std::string::npos);
+  EXPECT_NE(streamer.board_errors()[1].find("!! Move out of range: 500.000"), std::string::npos);
+  EXPECT_NE(streamer.board_errors()[2].find("!! Move out of range: -24.916"), std::string::npos);
+}
+
 TEST(KlipperStream, AShutdownStopsTheStream) {
   drivers::LineStreamer streamer({"G28", "G1 X1 F600"}, drivers::klipper_streamer());
   streamer.next_bytes(0.0);
