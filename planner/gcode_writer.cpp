@@ -377,10 +377,10 @@ double GcodeWriter::klipper_cruise_feed(double mean_feed, double length_moved,
                                         const std::array<double, 5>& deltas) const {
   double feed = mean_feed * std::max(1.0, peak_over_mean);
   for (std::size_t k = 0; k < joint_words_; ++k) {
-    const double step = k < 3 ? std::abs(deltas[k]) : std::abs(deltas[k]) * kDegree;
+    const double step = std::abs(deltas[k]);  // mm or degrees, as written
     if (step <= 0.0) continue;
-    const double unit = k < 3 ? 1.0 : kDegree;  // the word's unit in the joint's
-    feed = std::min(feed, joint_velocity_[k] * 60.0 / unit * length_moved / (step / unit));
+    const double limit = k < 3 ? joint_velocity_[k] : joint_velocity_[k] / kDegree;  // per s
+    feed = std::min(feed, limit * 60.0 * length_moved / step);
   }
   return std::max(feed, mean_feed);
 }
