@@ -225,7 +225,10 @@ int print_standalone(const profile::MachineProfile& profile, const PrintRequest&
   const std::string state = status.value("state", "");
   // A cancel is answered before its park moves and hotends-off ran: an M400 queued behind
   // them is answered once the board has taken them, and only then does the daemon stop.
-  if (state == "cancelled") client.call("gcode.script", {{"script", "M400"}}, error);
+  if (state == "cancelled") {
+    client.set_timeout(call_timeout_s("gcode.script"));  // M400 waits for the board's moves
+    client.call("gcode.script", {{"script", "M400"}}, error);
+  }
   const double wall =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - began).count();
   const json job_status = status.contains("job") ? status["job"] : json();
