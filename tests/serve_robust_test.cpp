@@ -368,15 +368,16 @@ TEST(ServeRobustLimits, AcceptErrorsDoNotStopService) {
                               " --tcp 127.0.0.1:" + std::to_string(port) + " 2> " + log.string();
   test::ChildProcess daemon({"/bin/sh", "-c", command});
   ::unsetenv(api_token_env);
+  const boost::asio::ip::tcp::endpoint to(boost::asio::ip::make_address("127.0.0.1"), port);
+  // Up once the TCP listener is (it opens after the unix socket).
   const auto give_up = Clock::now() + std::chrono::seconds(20);
   int ready = -1;
   while (ready < 0 && Clock::now() < give_up && daemon.running()) {
-    ready = connect_unix(socket);
+    ready = connect_tcp(to);
     if (ready < 0) std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
   ASSERT_GE(ready, 0) << "the daemon did not start";
   ::close(ready);
-  const boost::asio::ip::tcp::endpoint to(boost::asio::ip::make_address("127.0.0.1"), port);
   std::vector<int> silent;
   for (int i = 0; i < 80; ++i) {
     const int fd = connect_tcp(to);
