@@ -1,5 +1,6 @@
 #include "host/api_server.hpp"
 
+#include <fcntl.h>
 #include <fmt/format.h>
 #include <sys/stat.h>
 
@@ -22,6 +23,12 @@ namespace {
 
 asio::steady_timer::duration seconds(double s) {
   return std::chrono::duration_cast<asio::steady_timer::duration>(std::chrono::duration<double>(s));
+}
+
+// A process the daemon's process starts (a test's child, a helper) must not inherit a
+// listener: while it held one, connects to the socket's path would queue where nobody accepts.
+void close_on_exec(int fd) {
+  ::fcntl(fd, F_SETFD, ::fcntl(fd, F_GETFD) | FD_CLOEXEC);
 }
 
 // After a failed accept: wait this long first, doubling up to the last.
@@ -102,6 +109,7 @@ bool ApiServer::listen_unix(const std::filesystem::path& path, std::string& erro
     error = path.string() + ": " + bind_error.message();
     return false;
   }
+  close_on_exec(unix_acceptor_.native_handle());
   socket_path_ = path;
   ::chmod(path.c_str(), 0660);
   unix_listener_ = std::make_unique<Listener>(io_, "unix socket");
@@ -135,6 +143,7 @@ bool ApiServer::listen_tcp(const TcpListen& where, std::string token, std::strin
     error = ec.message();
     return false;
   }
+  close_on_exec(tcp_acceptor_.native_handle());
   tcp_token_ = std::move(token);
   tcp_listener_ = std::make_unique<Listener>(io_, "TCP listener");
   tcp_listener_->arm = [this] {
@@ -205,6 +214,7 @@ void ApiServer::add(generic::socket socket, bool tcp) {
   std::size_t waiting = 0;
   for (const auto& c : connections_) waiting += c->greeted ? 0 : 1;
   if (waiting >= limits_.max_waiting_connections) close_oldest_waiting();
+  close_on_exec(socket.native_handle());
   auto c = std::make_shared<ApiConnection>(std::move(socket), tcp, next_number_++,
                                            limits_.max_request_bytes);
   connections_.push_back(c);

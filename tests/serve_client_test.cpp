@@ -1,8 +1,11 @@
 // The clients' side of a daemon that misbehaves or goes away: a call times out with a message
 // that says so, and the console reconnects after a restart instead of exiting.
 #include <gtest/gtest.h>
+#include <poll.h>
+#include <signal.h>
 #include <sys/socket.h>
 #include <sys/un.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <boost/asio/io_context.hpp>
@@ -200,6 +203,94 @@ TEST_F(ConsoleReconnect, TheConsoleCarriesOnAfterTheDaemonRestarts) {
   feed.push("quit");
   console.join();
   EXPECT_EQ(exit_status, 0) << err_text.str();
+}
+
+// `trunnion console` on a terminal (a pty made by util-linux `script`), typed at through a pipe.
+class TerminalConsole {
+ public:
+  explicit TerminalConsole(const std::string& command) {
+    int to_child[2], from_child[2];
+    if (::pipe(to_child) != 0 || ::pipe(from_child) != 0) return;
+    pid_ = ::fork();
+    if (pid_ == 0) {
+      ::dup2(to_child[0], STDIN_FILENO);
+      ::dup2(from_child[1], STDOUT_FILENO);
+      ::dup2(from_child[1], STDERR_FILENO);
+      ::close(to_child[1]);
+      ::close(from_child[0]);
+      ::execl("/usr/bin/script", "script", "-qfec", command.c_str(), "/dev/null", nullptr);
+      ::_exit(127);
+    }
+    ::close(to_child[0]);
+    ::close(from_child[1]);
+    in_ = to_child[1];
+    out_ = from_child[0];
+  }
+  ~TerminalConsole() {
+    if (in_ >= 0) ::close(in_);
+    if (out_ >= 0) ::close(out_);
+    if (pid_ > 0) {
+      ::kill(pid_, SIGKILL);
+      ::waitpid(pid_, nullptr, 0);
+    }
+  }
+  void type(const std::string& line) {
+    const std::string text = line + "\r";
+    EXPECT_EQ(::write(in_, text.data(), text.size()), static_cast<ssize_t>(text.size()));
+  }
+  // Reads what the console prints until `text` has appeared; false after 30 s.
+  bool wait_for(const std::string& text) {
+    const auto give_up = Clock::now() + std::chrono::seconds(30);
+    while (output_.find(text, seen_) == std::string::npos) {
+      if (Clock::now() > give_up) return false;
+      pollfd p{out_, POLLIN, 0};
+      if (::poll(&p, 1, 100) <= 0) continue;
+      char buffer[4096];
+      const ssize_t n = ::read(out_, buffer, sizeof buffer);
+      if (n <= 0) return false;
+      output_.append(buffer, static_cast<std::size_t>(n));
+    }
+    seen_ = output_.find(text, seen_) + text.size();
+    return true;
+  }
+  // The console's exit status; -1 when it did not exit within 30 s.
+  int wait_for_exit() {
+    const auto give_up = Clock::now() + std::chrono::seconds(30);
+    int status = 0;
+    while (Clock::now() < give_up) {
+      char buffer[4096];
+      pollfd p{out_, POLLIN, 0};
+      if (::poll(&p, 1, 10) > 0 && ::read(out_, buffer, sizeof buffer) > 0) continue;
+      if (::waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+      }
+    }
+    return -1;
+  }
+  const std::string& output() const { return output_; }
+
+ private:
+  pid_t pid_ = -1;
+  int in_ = -1, out_ = -1;
+  std::string output_;
+  std::size_t seen_ = 0;
+};
+
+TEST_F(ConsoleReconnect, TheTerminalConsoleSubscribesAgainAfterARestart) {
+  start_daemon();
+  ::setenv("XDG_STATE_HOME", scratch.path().c_str(), 1);  // its history file
+  TerminalConsole console(std::string("TERM=dumb ") + TRUNNION_CLI + " console --socket " +
+                          socket.string());
+  ::unsetenv("XDG_STATE_HOME");
+  ASSERT_TRUE(console.wait_for("state: ")) << console.output();
+  stop_daemon();
+  start_daemon();
+  EXPECT_TRUE(console.wait_for("reconnected to the daemon")) << console.output();
+  console.type("jobs");
+  EXPECT_TRUE(console.wait_for("jobs in ")) << console.output();
+  console.type("quit");
+  EXPECT_EQ(console.wait_for_exit(), 0) << console.output();
 }
 
 }  // namespace
