@@ -539,8 +539,22 @@ TEST_F(ServeSocket, AG28ThroughTheVirtualPortIsReadBack) {
 // Issue 20 (8): the temperatures are polled (at least once a second) with their age; the
 // virtual port answers M105 from them, not from a reading taken before the heating.
 TEST_F(ServeSocket, TemperaturesAreFreshInTheStatusAndOnTheVirtualPort) {
-  ASSERT_TRUE(call("temperature.set", {{"heater", "T0"}, {"target", 200.0}, {"wait", true}})
-                  .contains("result"));
+  // While the M109 waits (one line in flight for the whole heat-up) the status follows the
+  // board's reports.
+  ApiClient heater;
+  ASSERT_TRUE(heater.connect(socket, error)) << error;
+  json heated;
+  std::thread heat([&] {
+    heated = call(heater, "temperature.set", {{"heater", "T0"}, {"target", 200.0}, {"wait", true}});
+  });
+  const bool rising = wait_until([](const json& s) {
+    const json& t0 = s["temperatures"]["T0"];
+    return s["state"] == "heating" && t0["actual"].is_number() &&
+           t0["actual"].get<double>() > 100.0;
+  });
+  heat.join();
+  EXPECT_TRUE(rising) << "the status kept the temperature from before the M109";
+  ASSERT_TRUE(heated.contains("result")) << heated.dump();
   ASSERT_TRUE(wait_until([](const json& s) {
     const json& t0 = s["temperatures"]["T0"];
     return t0["actual"].is_number() && t0["actual"].get<double>() > 195.0;

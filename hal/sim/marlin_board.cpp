@@ -100,6 +100,7 @@ void MarlinBoard::boot(Seconds now) {
   bed_ = Heater{config_.ambient_c, now, 0.0};
   execute_stage_ = 0;
   next_keepalive_.reset();
+  next_heating_report_.reset();
   job_started_ = false;
   starving_ = false;
   checksum_required_ = false;
@@ -382,6 +383,7 @@ std::optional<Seconds> MarlinBoard::next_event() const {
   };
   if (const auto block_event = planner_.next_event()) consider(*block_event);
   if (next_keepalive_) consider(*next_keepalive_);
+  if (next_heating_report_) consider(*next_heating_report_);
   if (!queue_.empty() && execute_stage_ == 1) {
     const Words words = parse_words(queue_.front().text);
     if (words.letter == 'M' && words.code == 109) {
@@ -495,6 +497,7 @@ void MarlinBoard::process(Seconds now) {
     if (step == Step::wait) return;
     execute_stage_ = 0;
     next_keepalive_.reset();
+    next_heating_report_.reset();
     record(command, now);
     if (step == Step::done) send_ok(command);
     queue_.pop_front();
@@ -606,7 +609,17 @@ MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
           execute_stage_ = 1;
           stage_started_ = now;
         }
-        if (words.code == 109 && now < heated_time(static_cast<int>(extruder))) return keep_alive();
+        if (words.code == 109 && now < heated_time(static_cast<int>(extruder))) {
+          // Marlin's wait_for_hotend(): the temperatures once a second while it heats.
+          if (!reprapfirmware()) {
+            if (!next_heating_report_) next_heating_report_ = now + 1.0;
+            while (*next_heating_report_ <= now) {
+              send(temperatures(now));
+              *next_heating_report_ += 1.0;
+            }
+          }
+          return keep_alive();
+        }
         if (words.code == 109) stats_.heater_wait_s += now - stage_started_;
         return Step::done;
       }

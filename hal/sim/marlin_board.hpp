@@ -189,6 +189,7 @@ class MarlinBoard final : public SimulatedBoard {
   int execute_stage_ = 0;  // progress of a command that waits (G28, M109)
   Seconds stage_started_ = 0.0;
   std::optional<Seconds> next_keepalive_;
+  std::optional<Seconds> next_heating_report_;  // M109 waiting: Marlin reports each second
   bool job_started_ = false;
   bool starving_ = false;
   Seconds now_ = 0.0;
