@@ -568,5 +568,50 @@ TEST_F(ServeSocket, TemperaturesAreFreshInTheStatusAndOnTheVirtualPort) {
   EXPECT_GT(reported, 195.0) << temps[0];
 }
 
+// Issue 20 (1): a move the board refused does not move the model. On RepRapFirmware a G1
+// without F under G93 is refused ("move skipped"); the command checks let it pass (nothing
+// in it leaves the limits), so only the board's answer can tell.
+TEST(ServeBoardRefusal, ARefusedMoveIsReadBackNotBelieved) {
+  testing::ScratchDirectory scratch;
+  DaemonOptions options = testing::simulated_daemon_options(scratch.path());
+  options.profile_path = std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/head-table.yaml";
+  options.job_scan_s = 0;
+  boost::asio::io_context io;
+  std::ostringstream log;
+  Daemon daemon(io, testing::shipped_profile("head-table"), options, log);
+  ASSERT_TRUE(daemon.start()) << log.str();
+  std::thread loop([&] { io.run(); });
+  ApiClient client;
+  std::string error;
+  ASSERT_TRUE(client.connect(options.socket_path, error)) << error;
+  const auto call = [&](const std::string& method, json params) {
+    return client.call(method, params, error).value_or(json::object());
+  };
+  const auto wait_until = [&](const std::function<bool(const json&)>& pred) {
+    const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (std::chrono::steady_clock::now() < give_up) {
+      if (pred(call("status.query", json::object())["result"])) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    return false;
+  };
+  const auto known = [](const json& s) { return s.value("position_known", false); };
+  EXPECT_TRUE(wait_until([&](const json& s) { return s["state"] == "idle" && known(s); }))
+      << log.str();
+  EXPECT_TRUE(call("home", json::object()).contains("result")) << log.str();
+  EXPECT_TRUE(wait_until(known));
+  const json before = call("status.query", json::object())["result"]["position"];
+  const json refused = call("gcode.script", {{"script", "G93\nG1 X100\nG94"}});
+  ASSERT_TRUE(refused.contains("error")) << refused.dump();
+  EXPECT_NE(refused["error"]["message"].get<std::string>().find("move skipped"), std::string::npos)
+      << refused.dump();
+  EXPECT_TRUE(wait_until(known)) << "the position was not asked again";
+  const json after = call("status.query", json::object())["result"]["position"];
+  EXPECT_EQ(after["X"], before["X"]) << "the model believed the refused move";
+  EXPECT_NE(after["X"], 100.0);
+  boost::asio::post(io, [&] { daemon.stop(); });
+  loop.join();
+}
+
 }  // namespace
 }  // namespace trunnion::host
