@@ -82,9 +82,10 @@ std::string CommandChecker::check_move(std::string_view command,
     if (at.relative()) {
       if (!at.joint_known(k)) {
         return fmt::format(
-            "{}: where {} is is not known (the board has not reported it since it homed, reset "
-            "or refused a move); a relative move waits for its M114 answer",
-            code, letters[k]);
+            "{}: where {} is is not known (not reported by the board since it connected, "
+            "homed, reset or refused a move); a relative move needs it: the board's M114 "
+            "answer, or an absolute (G90) move of {} first",
+            code, letters[k], letters[k]);
       }
       target[k] = p.joints[k] + *v;
       delta[k] = *v;

@@ -191,8 +191,11 @@ int stream_gcode(const profile::MachineProfile& profile, const StreamRequest& re
       check_stream_commands(profile, request.gcode, prepared, request.homed);
   if (!refused.empty()) {
     for (const std::string& e : refused) err << e << '\n';
-    err << "stream: refused before the board heard a line"
-        << (request.homed ? "" : " (a board homed before: --homed)") << '\n';
+    err << "stream: nothing sent"
+        << (request.homed
+                ? ""
+                : "; a file moves only after its own G28 (--homed: the board was homed before)")
+        << '\n';
     return 1;
   }
   boost::asio::io_context io;
