@@ -637,7 +637,7 @@ struct Daemon::Impl {
       board_booted = true;
       if (recovered && !position_lost) note_position_lost("its boot banner (`start`)");
     }
-    if (line.rfind("Error:", 0) == 0 && drivers::parse_marlin_reply(line).halted) {
+    if (line.rfind("Error:", 0) == 0 && reply.halted) {
       board_halted = std::string(line);
     }
   }
