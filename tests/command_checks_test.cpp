@@ -11,6 +11,7 @@
 #include <regex>
 
 #include "drivers/line_streamer.hpp"
+#include "host/client.hpp"
 #include "host/job_validation.hpp"
 #include "host/machine_position.hpp"
 #include "host/stream_command.hpp"
@@ -246,6 +247,18 @@ TEST(CommandChecks, APlanarJobThatExtrudesTooFastDoesNotValidate) {
   EXPECT_FALSE(record->valid);
   EXPECT_TRUE(contains(record->diagnostics, "flood.gcode:6:")) << record->diagnostics;
   EXPECT_TRUE(contains(record->diagnostics, "max_volumetric_flow")) << record->diagnostics;
+}
+
+// `trunnion status` prints what the daemon does not know as unknown, never as 0.
+TEST(MachineModel, TheStatusCommandShowsAnUnknownPosition) {
+  const nlohmann::json status = {
+      {"state", "idle"},
+      {"homed", false},
+      {"position",
+       {{"X", "unknown"}, {"Y", -200.0}, {"Z", "unknown"}, {"B", 0.0}, {"C", 0.0}, {"E", 0.0}}}};
+  const std::string text = format_status(status);
+  EXPECT_TRUE(contains(text, "X:unknown Y:-200.000 Z:unknown")) << text;
+  EXPECT_TRUE(contains(text, "not homed")) << text;
 }
 
 }  // namespace
