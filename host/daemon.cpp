@@ -1753,7 +1753,16 @@ struct Daemon::Impl {
     if (std::none_of(ops.begin(), ops.end(), forwarding) && !(current && forwarding(*current))) {
       vexpected = tracker;
     }
-    std::string why = check_printer_state(machine.state(), CommandSource::operator_command);
+    // M105 and M114 asked of the board only to answer them move nothing: they wait for the
+    // end of a batch while a job prints, and need only a board that answers.
+    const PrinterState state = machine.state();
+    std::string why;
+    if (!reply.answer_from_model) {
+      why = check_printer_state(state, CommandSource::operator_command);
+    } else if (state == PrinterState::disconnected || state == PrinterState::connecting ||
+               state == PrinterState::error || state == PrinterState::e_stopped) {
+      why = fmt::format("the printer is {}; the board cannot be asked", state_name(state));
+    }
     if (why.empty()) why = checks.check_and_follow(*reply.forward, vexpected);
     if (!why.empty()) {
       vwrite(fmt::format("Error:trunnion refused {}: {}", *reply.forward, why));
