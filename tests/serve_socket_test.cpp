@@ -539,8 +539,22 @@ TEST_F(ServeSocket, AG28ThroughTheVirtualPortIsReadBack) {
 // Issue 20 (8): the temperatures are polled (at least once a second) with their age; the
 // virtual port answers M105 from them, not from a reading taken before the heating.
 TEST_F(ServeSocket, TemperaturesAreFreshInTheStatusAndOnTheVirtualPort) {
-  ASSERT_TRUE(call("temperature.set", {{"heater", "T0"}, {"target", 200.0}, {"wait", true}})
-                  .contains("result"));
+  // While the M109 waits (one line in flight for the whole heat-up) the status follows the
+  // board's reports.
+  ApiClient heater;
+  ASSERT_TRUE(heater.connect(socket, error)) << error;
+  json heated;
+  std::thread heat([&] {
+    heated = call(heater, "temperature.set", {{"heater", "T0"}, {"target", 200.0}, {"wait", true}});
+  });
+  const bool rising = wait_until([](const json& s) {
+    const json& t0 = s["temperatures"]["T0"];
+    return s["state"] == "heating" && t0["actual"].is_number() &&
+           t0["actual"].get<double>() > 100.0;
+  });
+  heat.join();
+  EXPECT_TRUE(rising) << "the status kept the temperature from before the M109";
+  ASSERT_TRUE(heated.contains("result")) << heated.dump();
   ASSERT_TRUE(wait_until([](const json& s) {
     const json& t0 = s["temperatures"]["T0"];
     return t0["actual"].is_number() && t0["actual"].get<double>() > 195.0;
@@ -552,6 +566,51 @@ TEST_F(ServeSocket, TemperaturesAreFreshInTheStatusAndOnTheVirtualPort) {
   ASSERT_EQ(temps.size(), 1u);
   const double reported = std::strtod(temps[0].c_str() + 5, nullptr);  // after "ok T:"
   EXPECT_GT(reported, 195.0) << temps[0];
+}
+
+// Issue 20 (1): a move the board refused does not move the model. On RepRapFirmware a G1
+// without F under G93 is refused ("move skipped"); the command checks let it pass (nothing
+// in it leaves the limits), so only the board's answer can tell.
+TEST(ServeBoardRefusal, ARefusedMoveIsReadBackNotBelieved) {
+  testing::ScratchDirectory scratch;
+  DaemonOptions options = testing::simulated_daemon_options(scratch.path());
+  options.profile_path = std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/head-table.yaml";
+  options.job_scan_s = 0;
+  boost::asio::io_context io;
+  std::ostringstream log;
+  Daemon daemon(io, testing::shipped_profile("head-table"), options, log);
+  ASSERT_TRUE(daemon.start()) << log.str();
+  std::thread loop([&] { io.run(); });
+  ApiClient client;
+  std::string error;
+  ASSERT_TRUE(client.connect(options.socket_path, error)) << error;
+  const auto call = [&](const std::string& method, json params) {
+    return client.call(method, params, error).value_or(json::object());
+  };
+  const auto wait_until = [&](const std::function<bool(const json&)>& pred) {
+    const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (std::chrono::steady_clock::now() < give_up) {
+      if (pred(call("status.query", json::object())["result"])) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    return false;
+  };
+  const auto known = [](const json& s) { return s.value("position_known", false); };
+  EXPECT_TRUE(wait_until([&](const json& s) { return s["state"] == "idle" && known(s); }))
+      << log.str();
+  EXPECT_TRUE(call("home", json::object()).contains("result")) << log.str();
+  EXPECT_TRUE(wait_until(known));
+  const json before = call("status.query", json::object())["result"]["position"];
+  const json refused = call("gcode.script", {{"script", "G93\nG1 X100\nG94"}});
+  ASSERT_TRUE(refused.contains("error")) << refused.dump();
+  EXPECT_NE(refused["error"]["message"].get<std::string>().find("move skipped"), std::string::npos)
+      << refused.dump();
+  EXPECT_TRUE(wait_until(known)) << "the position was not asked again";
+  const json after = call("status.query", json::object())["result"]["position"];
+  EXPECT_EQ(after["X"], before["X"]) << "the model believed the refused move";
+  EXPECT_NE(after["X"], 100.0);
+  boost::asio::post(io, [&] { daemon.stop(); });
+  loop.join();
 }
 
 }  // namespace
