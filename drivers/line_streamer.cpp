@@ -25,6 +25,38 @@ bool command_waits(std::string_view command) {
 
 }  // namespace
 
+bool repeat_is_harmless(const std::vector<std::string>& commands, std::size_t index) {
+  if (index >= commands.size()) return false;
+  bool relative = false;    // G91
+  bool e_relative = false;  // M83 (or G91)
+  for (std::size_t i = 0; i < index; ++i) {
+    const hal::sim::Words w = hal::sim::parse_words(gcode_command(commands[i]));
+    if (w.letter == 'G' && w.code == 90) relative = false;
+    if (w.letter == 'G' && w.code == 91) relative = true;
+    if (w.letter == 'M' && w.code == 82) e_relative = false;
+    if (w.letter == 'M' && w.code == 83) e_relative = true;
+  }
+  const hal::sim::Words w = hal::sim::parse_words(gcode_command(commands[index]));
+  if (w.malformed) return false;
+  if (w.letter == 'T') return true;  // selecting the active tool again does nothing
+  if (w.letter == 'G') {
+    if (w.code == 0 || w.code == 1) {
+      if (relative) return false;
+      return !w.has('E') || !e_relative;
+    }
+    // Modes, dwell, home, unit and feed modes.
+    return w.code == 4 || w.code == 20 || w.code == 21 || w.code == 28 || w.code == 90 ||
+           w.code == 91 || w.code == 93 || w.code == 94;
+  }
+  if (w.letter == 'M') {
+    // Extrusion modes, temperatures (set and wait), fans, queries, waits for the moves.
+    for (long code : {82L, 83L, 104L, 105L, 106L, 107L, 109L, 114L, 116L, 140L, 190L, 400L}) {
+      if (w.code == code) return true;
+    }
+  }
+  return false;
+}
+
 int line_checksum(std::string_view bytes) {
   int sum = 0;
   for (char c : bytes) sum ^= static_cast<unsigned char>(c);
@@ -110,6 +142,25 @@ void LineStreamer::link_lost(std::string_view reason) {
 
 void LineStreamer::hold_for_reconnect() {
   if (state_ != StreamState::streaming) return;
+  if (rrf()) {
+    // RepRapFirmware runs a line it is sent twice (it checks no line numbers), and a line
+    // sent and not answered may have run before the link went: nothing tells which.
+    for (const Transmission& t : in_flight_) {
+      if (t.number <= confirmed_ || t.number <= 0) continue;
+      const auto index = static_cast<std::size_t>(t.number);
+      if (repeat_is_harmless(commands_, index)) {
+        ++stats_.lines_repeated_after_reconnect;
+        continue;
+      }
+      fail(fmt::format(
+          "the link to the board was lost with line {} (`{}`) sent and not answered; "
+          "RepRapFirmware runs a line sent twice, so whether it ran is unknown and it was not "
+          "sent again: check the board, then continue after line {} or {}; {} of {} lines "
+          "confirmed",
+          t.number, commands_[index], t.number - 1, t.number, confirmed_lines(), total_lines()));
+      return;
+    }
+  }
   holding_ = true;
   // Whatever was on the wire is gone with the link; what the board took is known from its
   // oks, the rest is sent again.
@@ -119,6 +170,7 @@ void LineStreamer::hold_for_reconnect() {
   pokes_unanswered_ = 0;
   error_oks_expected_ = 0;
   stale_resends_expected_ = 0;
+  unknown_command_.reset();
   next_ = confirmed_ + 1;
 }
 
@@ -229,6 +281,12 @@ void LineStreamer::poke_answered() {
 
 void LineStreamer::on_ok(const MarlinReply& reply) {
   ++stats_.oks;
+  if (unknown_command_) {
+    const std::string text = std::move(*unknown_command_);
+    unknown_command_.reset();
+    if (reply.line) on_board_error(text, *reply.line);
+    if (state_ != StreamState::streaming) return;
+  }
   if (rrf() && reply.temperatures && !poke_in_flight()) {
     // Counting oks, an `ok T:` is a poke's answer: a board busy through two timeouts reads
     // both pokes, and the first answer settled them all. Taken for the line in flight it
@@ -283,10 +341,11 @@ void LineStreamer::on_ok(const MarlinReply& reply) {
 }
 
 void LineStreamer::on_resend(long number) {
-  if (number < 1 || number > high_water_) {
-    // A board asking for a line never sent is not in our numbering (e.g. it rebooted).
-    fail(fmt::format("the board asked for line {}, but only lines 1..{} were sent", number,
-                     high_water_ - 1));
+  if (number < 1 || number <= confirmed_ || number > high_water_) {
+    // The M110, a line the board already acknowledged, or one never sent (a corrupted or
+    // spurious request): the board has it or never asked for it in earnest. A real loss still shows
+    // as a missing ok, and the poke after the timeout finds it.
+    ++stats_.stale_resends_ignored;
     return;
   }
   if (number == rewind_target_ && stale_resends_expected_ > 0) {
@@ -327,10 +386,23 @@ void LineStreamer::on_reply(std::string_view line, Seconds now) {
         fail(fmt::format("the board halted: \"{}\"", reply.text));
         break;
       }
-      ++stats_.board_errors;
-      // Marlin answers the command with its ok as usual after such an error.
-      board_error_messages_.push_back(
-          fmt::format("after line {}: {}", std::max(0L, confirmed_), reply.text));
+      on_board_error(reply.text);
+      break;
+    case ReplyKind::echo:
+      // Marlin's answer to a command it does not know (a byte changed so that the checksum
+      // still passed, `G13X...`): the line did not run, like a refused one.
+      // A fragment of a line cut by a corrupted newline is run unnumbered and answered the
+      // same way: with ADVANCED_OK the ok after it tells them apart (only a numbered line's
+      // names it), so the error waits for that ok.
+      // (The simulated board's `echo:Malformed number in "G13X10"` says the same.)
+      if (reply.text.rfind("echo:Unknown command", 0) == 0 ||
+          reply.text.rfind("echo:Malformed number", 0) == 0) {
+        if (advanced_ok_) {
+          unknown_command_ = reply.text;
+        } else {
+          on_board_error(reply.text);
+        }
+      }
       break;
     case ReplyKind::busy:
       ++stats_.busy_replies;  // the board is working on a long command: the timeout restarts
@@ -355,6 +427,26 @@ void LineStreamer::on_reply(std::string_view line, Seconds now) {
       break;
     default:
       break;
+  }
+}
+
+void LineStreamer::on_board_error(std::string_view text, std::optional<long> line) {
+  ++stats_.board_errors;
+  // The board answers the command it refused with its ok as usual after the error: the line
+  // it is about is the oldest one in flight (or the one that ok names).
+  if (!line && !in_flight_.empty() && in_flight_.front().number > 0) {
+    line = in_flight_.front().number;
+  }
+  const bool known = line && *line > 0 && *line < static_cast<long>(commands_.size());
+  const std::string where =
+      known ? fmt::format("line {} (`{}`)", *line, commands_[static_cast<std::size_t>(*line)])
+            : fmt::format("after line {}", std::max(0L, confirmed_));
+  board_error_messages_.push_back(fmt::format("{}: {}", where, text));
+  if (config_.stop_on_board_error) {
+    fail(
+        fmt::format("the board did not run {} as written: {}; nothing more was sent ({} of {} "
+                    "lines confirmed)",
+                    where, text, confirmed_lines(), total_lines()));
   }
 }
 

@@ -58,6 +58,10 @@ struct StreamerConfig {
   // it is done: the silence allowed while the line in flight is one that waits (M109, M190,
   // M116, G28, G4, M400, T).
   Seconds waiting_reply_timeout_s = 600.0;
+  // A board error about a command (a refused move, `echo:Unknown command`) fails the stream:
+  // nothing more is sent after a line the board did not run as written. Off, the errors are
+  // only collected (a script of commands typed by the operator runs to its end).
+  bool stop_on_board_error = true;
 };
 
 // The streamer for a RepRapFirmware board: one line in flight, CRC-16, the rest of `base`.
@@ -74,9 +78,16 @@ struct StreamerStatistics {
   std::uint64_t pokes = 0;
   std::uint64_t busy_replies = 0;
   std::uint64_t oks = 0;
-  std::uint64_t board_errors = 0;  // errors that are not about the line
+  std::uint64_t board_errors = 0;  // errors that are not about the line, unknown commands
   std::uint64_t reconnects = 0;
+  std::uint64_t lines_repeated_after_reconnect = 0;  // RepRapFirmware: harmless to run twice
 };
+
+// Whether running commands[index] a second time leaves the machine as running it once, given
+// the modes set by the commands before it: an absolute G0/G1 (no relative E), a temperature,
+// fan or mode setting, a wait, a home, a tool select. A relative move, an arc, an extrusion
+// in M83 or anything unknown is not.
+bool repeat_is_harmless(const std::vector<std::string>& commands, std::size_t index);
 
 enum class StreamState { streaming, done, failed, stopped };
 
@@ -104,7 +115,9 @@ class LineStreamer {
   void link_lost(std::string_view reason);
   // The link went away but may come back: hold (nothing to send, no timeouts) and, on
   // resume(), resend from the first line not confirmed; lines the board already has are
-  // duplicates it drops with an ok, so nothing is lost or doubled.
+  // duplicates it drops with an ok, so nothing is lost or doubled. RepRapFirmware drops no
+  // duplicate: a line sent and not answered when the link went may have run, and is sent
+  // again only when running it twice is harmless; otherwise the stream fails here, naming it.
   void hold_for_reconnect();
   void resume(Seconds now);
   bool holding() const { return holding_; }
@@ -132,6 +145,7 @@ class LineStreamer {
   void fail(std::string message);
   void on_ok(const struct MarlinReply& reply);
   void on_resend(long number);
+  void on_board_error(std::string_view text, std::optional<long> line = std::nullopt);
   bool window_open(std::size_t line_bytes) const;
   void pop_front_transmission();
   bool poke_in_flight() const;
@@ -162,6 +176,7 @@ class LineStreamer {
   std::string stop_reason_;
   bool holding_ = false;
   bool paused_ = false;
+  std::optional<std::string> unknown_command_;  // waits for the ok that says whose it was
 };
 
 }  // namespace trunnion::drivers

@@ -31,6 +31,7 @@ void LinkSession::link_failed(const boost::system::error_code& ec) {
   hold_for_reconnect();
   stream_->close();
   write_busy_ = false;
+  if (!streaming()) return;  // the protocol cannot continue safely on a new link
   held_since_ = clock_.now();
   retry_timer_ = clock_.call_at(clock_.now() + retry_s_, [this] {
     retry_timer_.reset();

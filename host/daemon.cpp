@@ -709,6 +709,9 @@ struct Daemon::Impl {
     current_output.clear();
     drivers::StreamerConfig config = drivers::streamer_config(profile);
     config.reply_timeout_s = 5.0 * (options.simulate ? options.sim_speed : 1.0);
+    // A job stops at a line the board refused or did not know; a script runs to its end
+    // and its reply lists the errors.
+    config.stop_on_board_error = op.job_chunk;
     streamer = std::make_unique<drivers::LineStreamer>(current_commands, config);
     session = std::make_unique<drivers::StreamSession>(*port, *clock, *streamer);
     current = std::move(op);

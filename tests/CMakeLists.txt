@@ -26,6 +26,7 @@ if(TRUNNION_TESTS)
     links_grbl_wire_test.cpp
     links_grbl_faults_test.cpp
     links_rrf_test.cpp
+    links_exactly_once_test.cpp
     dry_run_report_test.cpp
     slice_test.cpp)
   target_link_libraries(trunnion_unit_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main

@@ -52,6 +52,19 @@ void expect_log_holds_every_line_once_in_order(const hal::sim::MarlinBoard& boar
   EXPECT_EQ(next - 1, commands.size());
 }
 
+// Every board error the streamer reports names a line the board ran corrupted.
+void expect_errors_name_corrupted_lines(const SimulatedRig& rig) {
+  for (const std::string& error : rig.streamer.board_errors()) {
+    ASSERT_EQ(error.rfind("line ", 0), 0u) << error;
+    const long number = std::stol(error.substr(5));
+    bool corrupted = false;
+    for (const hal::sim::LogEntry& entry : rig.board.log()) {
+      corrupted = corrupted || (entry.line_number == number && entry.corrupted);
+    }
+    EXPECT_TRUE(corrupted) << error;
+  }
+}
+
 std::string figures(const SimulatedRig& rig) {
   const auto& s = rig.streamer.statistics();
   const auto& b = rig.board.statistics();
@@ -72,7 +85,11 @@ TEST(LinksEndToEnd, Model1PlanSurvivesCorruptionDropsAndSpuriousResends) {
   hal::sim::BoardConfig config = drivers::simulated_board_config(reference_profile());
   config.faults = *hal::sim::parse_fault_spec("corrupt=0.01,drop=0.005,resend=0.005").spec;
   config.seed = 5;
-  SimulatedRig rig(config, commands);
+  // A line the XOR checksum let through corrupted may not run as written; the stream would
+  // stop at it (LinksExactlyOnce). Here the link is what is tested: such lines are counted.
+  drivers::StreamerConfig streamer;
+  streamer.stop_on_board_error = false;
+  SimulatedRig rig(config, commands, streamer);
   ASSERT_TRUE(rig.run(20000.0)) << rig.streamer.describe() << " / " << rig.board.describe();
   ASSERT_EQ(rig.streamer.state(), drivers::StreamState::done) << rig.streamer.failure();
   std::cout << "model_1 with faults: " << figures(rig) << '\n';
@@ -86,7 +103,9 @@ TEST(LinksEndToEnd, Model1PlanSurvivesCorruptionDropsAndSpuriousResends) {
   // The XOR checksum's blind spot: two corrupted bytes flipped alike. Rare (about 1 in 255
   // lines with two corruptions), not zero; the board counts each.
   EXPECT_LT(rig.board.statistics().corrupted_lines_accepted, 100u);
-  EXPECT_TRUE(rig.streamer.board_errors().empty());
+  // Each board error is one of those lines, named by its number.
+  EXPECT_LE(rig.streamer.board_errors().size(), rig.board.statistics().corrupted_lines_accepted);
+  expect_errors_name_corrupted_lines(rig);
 }
 
 TEST(LinksEndToEnd, EveryRateFaultAtOnceOnAPlanLikeJob) {
@@ -98,12 +117,15 @@ TEST(LinksEndToEnd, EveryRateFaultAtOnceOnAPlanLikeJob) {
   config.faults =
       *hal::sim::parse_fault_spec("corrupt=0.01,drop=0.005,resend=0.005,lose-ok=0.01").spec;
   config.seed = 11;
-  SimulatedRig rig(config, commands);
+  drivers::StreamerConfig streamer;
+  streamer.stop_on_board_error = false;  // as above
+  SimulatedRig rig(config, commands, streamer);
   ASSERT_TRUE(rig.run(20000.0)) << rig.streamer.describe() << " / " << rig.board.describe();
   ASSERT_EQ(rig.streamer.state(), drivers::StreamState::done) << rig.streamer.failure();
   EXPECT_GT(rig.board.statistics().lost_oks, 50u);
   std::cout << "6000 lines, every rate fault: " << figures(rig) << '\n';
   expect_log_holds_every_line_once_in_order(rig.board, commands);
+  expect_errors_name_corrupted_lines(rig);
 }
 
 TEST(LinksEndToEnd, Model1PlanStreamsWithoutUnderrunsAt115200) {
