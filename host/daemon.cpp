@@ -38,6 +38,7 @@
 #include "host/api.hpp"
 #include "host/api_token.hpp"
 #include "host/board_port.hpp"
+#include "host/daemon_gpio.hpp"
 #include "host/job_validation.hpp"
 #include "host/journal.hpp"
 #include "host/line_queue.hpp"
@@ -301,6 +302,9 @@ struct Daemon::Impl {
     // A recovered job whose board reset: once the skipped lines check out, the full approach
     // (modes, tool, heat, lift, over, descend, prime) from wherever homing left the head.
     bool approach_after_skip = false;
+    // The board kept its modes, tool and heaters (the host died, the board did not): the
+    // approach only reheats, lifts, comes over and primes.
+    bool approach_board_kept_state = false;
     std::uint64_t layer = 0;
     bool layer_seen = false;
     std::string feature;
@@ -334,6 +338,7 @@ struct Daemon::Impl {
   std::unique_ptr<hal::sim::BoardRunner> sim_runner;
   std::unique_ptr<hal::ByteStream> serial;
   std::unique_ptr<BoardPort> port;
+  DaemonGpio gpio;  // the profile's e-stop input, runout sensor and PSU relay
   // Links replaced by a reset stay alive for handlers still pending on them.
   std::vector<std::shared_ptr<void>> retired;
 
@@ -352,7 +357,8 @@ struct Daemon::Impl {
   std::unique_ptr<Job> job;
   std::optional<JobJournal> recovered;  // a journal found at start
   AxesPosition connected_at;            // the board's M114 answer when it connected
-  std::vector<std::string> board_errors;
+  std::vector<std::string> board_errors;    // the latest 100 messages
+  std::uint64_t board_error_count = 0;      // every one since the daemon started
   std::optional<std::string> board_halted;  // the board's own word that it halted (M112, kill)
   bool board_booted = false;                // Marlin's `start` banner seen since the port opened
   // A journal was found and the board has no memory of the job: it reset (the banner, or it
@@ -447,8 +453,11 @@ struct Daemon::Impl {
                 {"tool", tracker.tool()},
                 {"temperatures", temps},
                 {"homed", tracker.homed()},
-                {"board_errors", board_errors.size()},
+                {"board_errors", board_error_count},
                 {"board_halted", board_halted ? json(*board_halted) : json(nullptr)}};
+    if (!gpio.lines().empty()) {
+      out["gpio"] = {{"lines", gpio.lines()}, {"estop_latched", gpio.estop_latched()}};
+    }
     if (job) {
       const std::size_t layers = job->layers.load();
       const bool planned = job->queue->closed() && !job->queue->error();
@@ -738,9 +747,10 @@ struct Daemon::Impl {
     // What the board took moved the axes, whether or not the rest failed.
     const std::size_t taken = std::min(done_streamer->confirmed_lines(), current_commands.size());
     for (std::size_t i = 0; i < taken; ++i) tracker.feed(current_commands[i]);
+    board_error_count += done_streamer->statistics().board_errors;
     for (const std::string& e : done_streamer->board_errors()) {
       board_errors.push_back(e);
-      if (board_errors.size() > 100) board_errors.erase(board_errors.begin());
+      if (board_errors.size() > 100) board_errors.erase(board_errors.begin());  // the latest
     }
     if (op.done) op.done(*done_streamer, output);
     if (done_streamer->state() == drivers::StreamState::failed &&
@@ -828,14 +838,17 @@ struct Daemon::Impl {
             }
             if (job->approach_after_skip) {
               job->approach_after_skip = false;
+              const bool kept = job->approach_board_kept_state;
               log << fmt::format(
-                         "serve: the board ran the first {} lines before it reset; approaching "
-                         "from home and continuing with line {}",
-                         job->lines_acknowledged, job->lines_acknowledged + 1)
+                         "serve: the board ran the first {} lines before {}; approaching and "
+                         "continuing with line {}",
+                         job->lines_acknowledged,
+                         kept ? "the daemon stopped while the job was paused" : "it reset",
+                         job->lines_acknowledged + 1)
                   << std::endl;
               job->carry.assign(std::make_move_iterator(raw.begin() + (&line - raw.data()) + 1),
                                 std::make_move_iterator(raw.end()));
-              recovery_approach(/*board_reset=*/true);
+              recovery_approach(/*board_reset=*/!kept);
               return;
             }
             continue;
@@ -928,12 +941,14 @@ struct Daemon::Impl {
       std::vector<std::string> c;
       if (board_reset) {
         c.push_back("G21");
-        c.push_back("G94");  // the approach's feeds are per minute; G93 again below
         // A board boots with T0 active.
         if (tracker.tool() != 0) c.push_back(fmt::format("T{}", tracker.tool()));
-        if (tracker.bed_target() > 0) {
-          c.push_back(fmt::format("M190 S{}", planner::format_number(tracker.bed_target(), 1)));
-        }
+      }
+      // The approach's feeds are per minute; G93 again below where the dialect prints in it.
+      if (board_reset || profile.board.dialect != profile::Dialect::marlin) c.push_back("G94");
+      // Heaters the board may have turned off since (a shutdown, a reset): heated again.
+      if (tracker.bed_target() > 0) {
+        c.push_back(fmt::format("M190 S{}", planner::format_number(tracker.bed_target(), 1)));
       }
       const auto targets = tracker.hotend_targets();
       for (int t = 0; t < 2; ++t) {
@@ -957,7 +972,7 @@ struct Daemon::Impl {
            unpark_commands(profile, tracker, options.park_retract_mm, options.park_lift_mm)) {
         c.push_back(std::move(u));
       }
-      if (board_reset && profile.board.dialect != profile::Dialect::marlin) c.push_back("G93");
+      if (profile.board.dialect != profile::Dialect::marlin) c.push_back("G93");
       return c;
     };
     ops.push_front(std::move(approach));
@@ -1168,9 +1183,38 @@ struct Daemon::Impl {
       connection.subscribed = false;
       reply(api_result(r.id, {{"subscribed", false}}));
     } else if (m == "emergency_stop") {
+      const bool board_there =
+          port && port->is_open() && machine.state() != PrinterState::disconnected;
       emergency_stop(r.params.value("reason", std::string("requested over the API")));
+      if (!board_there) {
+        reply(api_error(r.id, ApiError::failed,
+                        "emergency_stop: no board is connected, so no M112 reached one; the "
+                        "printer is e-stopped here. If the machine moves, cut its power"));
+        return;
+      }
       reply(api_result(r.id, {{"sent", "M112"}, {"state", state_name(machine.state())}}));
+    } else if (m == "connect") {
+      if (machine.state() != PrinterState::disconnected) {
+        reply(refuse(r, "only a disconnected printer connects (reset leaves an error)"));
+        return;
+      }
+      abandon_session();
+      ops.clear();
+      connect();
+      reply(api_result(r.id, {{"state", state_name(machine.state())}}));
+    } else if (m == "gpio.trip") {
+      std::string error;
+      if (!gpio.trip(r.params["input"].get<std::string>(), r.params.value("active", true), error)) {
+        reply(api_error(r.id, ApiError::refused, "gpio.trip: " + error));
+        return;
+      }
+      reply(api_result(r.id,
+                       {{"input", r.params["input"]}, {"active", r.params.value("active", true)}}));
     } else if (m == "reset") {
+      if (machine.state() == PrinterState::e_stopped && !gpio.rearm()) {
+        reply(refuse(r, "the e-stop input is still active: release it first"));
+        return;
+      }
       if (!event(PrinterEvent::reset, "the operator reset the printer")) {
         reply(refuse(r, "only an error or an emergency stop is reset"));
         return;
@@ -1178,6 +1222,7 @@ struct Daemon::Impl {
       abandon_session();
       ops.clear();
       drop_job();
+      gpio.power(true);
       machine_reconnect();
       reply(api_result(r.id, {{"state", state_name(machine.state())}}));
     } else if (m == "job.list") {
@@ -1511,6 +1556,26 @@ struct Daemon::Impl {
                                 {"board_reset", true}}));
         return;
       }
+      if (j.state == "paused" && j.lines_sent == j.lines_acknowledged) {
+        // Paused with nothing in flight: the board ran exactly the acknowledged lines and
+        // stands parked, not on the job's path, so its position says nothing about them.
+        log << fmt::format(
+                   "serve: resuming {} after line {} (layer {}), paused when the daemon "
+                   "stopped",
+                   j.job, j.lines_acknowledged, j.layer + 1)
+            << std::endl;
+        tracker = GcodePositionTracker(profile::tilt_letter(profile));
+        begin_job(j.job, j.lines_acknowledged, std::nullopt,
+                  j.lines_acknowledged > 0 ? std::optional(j.lines_hash) : std::nullopt);
+        if (job && j.lines_acknowledged > 0) {
+          job->approach_after_skip = true;
+          job->approach_board_kept_state = true;
+        }
+        reply(api_result(r.id, {{"state", state_name(machine.state())},
+                                {"resumes_after_line", j.lines_acknowledged},
+                                {"was_paused", true}}));
+        return;
+      }
       log << fmt::format("serve: resuming {} after line {} (layer {})", j.job, j.lines_acknowledged,
                          j.layer + 1)
           << std::endl;
@@ -1565,13 +1630,86 @@ struct Daemon::Impl {
     run_next();
   }
 
+  // SIGTERM: pause and park a job, apply board.shutdown_heaters, sync the journal, `stop`.
+  void shut_down(std::function<void()> stop) {
+    const PrinterState s = machine.state();
+    if (!job || (s != PrinterState::printing && s != PrinterState::paused)) {
+      stop();
+      return;
+    }
+    log << "serve: stopping: the job is paused and parked first" << std::endl;
+    if (s == PrinterState::printing) pause("the daemon is stopping (SIGTERM)");
+    await_parked(std::move(stop), wall_seconds() + options.shutdown_timeout_s);
+  }
+
+  void await_parked(std::function<void()> stop, double give_up) {
+    const bool paused = job && machine.state() == PrinterState::paused;
+    if (paused && !job->parked && wall_seconds() < give_up) {
+      auto timer = std::make_shared<asio::steady_timer>(io, std::chrono::milliseconds(20));
+      timer->async_wait([this, timer, stop = std::move(stop), give_up](
+                            const boost::system::error_code&) { await_parked(stop, give_up); });
+      return;
+    }
+    if (!paused || !job->parked) {
+      log << "serve: stopping without parking: the job is " << state_name(machine.state())
+          << (paused ? " and the park did not finish in time" : "") << std::endl;
+      stop();
+      return;
+    }
+    write_journal();  // paused, nothing in flight: resume continues after exactly these lines
+    if (!profile.board.shutdown_heaters_off) {
+      log << "serve: stopping with the job parked; heaters kept (board.shutdown_heaters: keep)"
+          << std::endl;
+      stop();
+      return;
+    }
+    // Word order unlike the planner's, so the board log tells them apart.
+    std::vector<std::string> off = {"M104 T0 S0"};
+    if (profile.support_extruder) off.push_back("M104 T1 S0");
+    off.push_back("M140 S0");
+    queue_op("shutdown", std::move(off),
+             [this, stop](const drivers::LineStreamer& s, std::vector<std::string>) {
+               log << "serve: stopping with the job parked; heaters "
+                   << (s.state() == drivers::StreamState::done ? "off" : "NOT confirmed off")
+                   << std::endl;
+               asio::post(io, stop);
+             });
+  }
+
   void emergency_stop(const std::string& reason) {
-    if (port) port->emergency_stop();
+    if (port && port->is_open()) port->emergency_stop();
     abandon_session();
     ops.clear();
     if (job) write_journal();
     drop_job();
+    gpio.power(false);  // the PSU relay, when there is one, cuts the machine's power
     event(PrinterEvent::emergency_stop, reason);
+  }
+
+  // The profile's GPIO lines: the e-stop input stops the board, the runout sensor pauses
+  // the job, the PSU relay is switched on.
+  bool open_gpio(std::string& error) {
+    if (!clock) {
+      if (options.simulate) {
+        clock = std::make_unique<ScaledClock>(io, options.sim_speed);
+      } else {
+        clock = std::make_unique<hal::SteadyClock>(io);
+      }
+    }
+    DaemonGpio::Callbacks callbacks;
+    callbacks.on_emergency_stop = [this](const std::string& reason) { emergency_stop(reason); };
+    callbacks.on_filament_runout = [this](const std::string& reason) {
+      if (machine.state() == PrinterState::printing) pause(reason);
+    };
+    if (!gpio.open(profile.gpio, options.simulate, io, *clock, std::move(callbacks), error,
+                   options.gpio_opener)) {
+      return false;
+    }
+    for (const auto& [device, line] : gpio.lines()) {
+      log << "serve: gpio." << device << " on " << line << std::endl;
+    }
+    gpio.power(true);
+    return true;
   }
 
   // ---- the virtual serial port -------------------------------------------------------------
@@ -1913,6 +2051,10 @@ bool Daemon::start() {
   }
   impl_->start_validator();
   impl_->load_journal();
+  if (!impl_->open_gpio(error)) {
+    impl_->log << "serve: " << error << std::endl;
+    return false;
+  }
   impl_->connect();
   impl_->on_tick();
   return true;
@@ -1938,6 +2080,9 @@ void Daemon::stop() {
   impl_->io.stop();
 }
 
+void Daemon::shut_down() {
+  impl_->shut_down([this] { stop(); });
+}
 void Daemon::emergency_stop(const std::string& reason) {
   impl_->emergency_stop(reason);
 }
@@ -1966,9 +2111,15 @@ int serve(const profile::MachineProfile& profile, const DaemonOptions& options, 
   Daemon daemon(io, profile, options, log);
   if (!daemon.start()) return 1;
   asio::signal_set signals(io, SIGINT, SIGTERM);
-  signals.async_wait([&](const boost::system::error_code& ec, int) {
-    if (!ec) daemon.stop();
-  });
+  std::function<void(const boost::system::error_code&, int)> on_signal =
+      [&](const boost::system::error_code& ec, int) {
+        if (ec) return;
+        signals.async_wait([&](const boost::system::error_code& again, int) {
+          if (!again) daemon.stop();  // a second signal: at once
+        });
+        daemon.shut_down();
+      };
+  signals.async_wait(on_signal);
   io.run();
   return 0;
 }

@@ -7,12 +7,14 @@
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <ostream>
 #include <string>
 
+#include "hal/gpio.hpp"
 #include "machine_profiles/profile.hpp"
 
 namespace trunnion::host {
@@ -31,6 +33,12 @@ struct DaemonOptions {
   double journal_interval_s = 0.5;
   double park_retract_mm = 1.0;
   double park_lift_mm = 5.0;
+  // SIGTERM during a job waits this long (wall seconds) for the pause and park before it
+  // stops anyway (a heat-up in flight finishes first).
+  double shutdown_timeout_s = 60.0;
+  // Opens the GPIO chips the profile names instead of libgpiod (or, under --simulate, the
+  // daemon's own simulated chips): a bench or test hands in its SimulatedGpioChip handles.
+  std::function<std::unique_ptr<hal::GpioChip>(const std::string& chip)> gpio_opener;
   // A pty linked here speaks Marlin to OctoPrint or Printrun and forwards their G-code.
   std::optional<std::filesystem::path> virtual_port;
   bool trace = false;  // log every line to and from the board
@@ -64,6 +72,9 @@ class Daemon {
   bool start();
   // Closes the socket and the link; the loop then runs out.
   void stop();
+  // SIGTERM: a job printing is paused and parked, the heaters set as the profile's
+  // board.shutdown_heaters says, the journal synced; then stop(). Without a job, stop() now.
+  void shut_down();
 
   // Entry points for devices (GPIO e-stop, filament runout): call from the loop's thread,
   // or from any thread through post_emergency_stop/post_pause.
@@ -82,7 +93,8 @@ class Daemon {
   std::unique_ptr<Impl> impl_;
 };
 
-// Runs the daemon until SIGINT/SIGTERM. Returns the exit status.
+// Runs the daemon until SIGINT/SIGTERM (shut_down(); a second signal stops at once).
+// Returns the exit status.
 int serve(const profile::MachineProfile& profile, const DaemonOptions& options, std::ostream& log);
 
 }  // namespace trunnion::host

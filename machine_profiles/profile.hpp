@@ -76,6 +76,9 @@ struct Board {
   // The firmware's serial receive buffer (Marlin RX_BUFFER_SIZE: 128 on AVR boards, often 256
   // or more on 32-bit ones; grbl 128): the host keeps at most one byte less in flight.
   unsigned rx_buffer_bytes = 128;
+  // What `trunnion serve` does to the heaters when it is told to stop (SIGTERM) during a
+  // job, after pausing and parking it: off (hotends and bed to 0) or keep (as they are).
+  bool shutdown_heaters_off = true;
 };
 
 struct GpioLine {

@@ -309,6 +309,9 @@ void read_profile(Section& root, MachineProfile& p) {
                                                    {"2048", 2048u}},
                                                   false)
                                 .value_or(p.board.rx_buffer_bytes);
+  p.board.shutdown_heaters_off =
+      board.choice<bool>("shutdown_heaters", {{"off", true}, {"keep", false}}, false)
+          .value_or(p.board.shutdown_heaters_off);
   board.finish();
 
   Section api = root.child("api", false);

@@ -1,8 +1,9 @@
-// `kill -9` of `trunnion serve` mid-print while it drives trunnion-simboard on a pty (a
+// `kill -9` and SIGTERM of `trunnion serve` while it drives trunnion-simboard on a pty (a
 // separate process that survives it); a new daemon finds the journal, `resume` continues,
 // and the board's log shows every planned line exactly once, in order.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <chrono>
 #include <fstream>
 #include <map>
@@ -12,6 +13,7 @@
 #include "child_process.hpp"
 #include "drivers/line_streamer.hpp"
 #include "host/client.hpp"
+#include "host/journal.hpp"
 #include "host/plan_command.hpp"
 #include "job_test_support.hpp"
 #include "machine_profiles/line_numbers.hpp"
@@ -34,7 +36,8 @@ std::vector<std::string> lines_of(const std::string& text) {
 // position queries): not counted.
 bool modal(const std::string& c) {
   return c == "G90" || c == "G91" || c == "M82" || c == "M83" || c == "G21" || c == "G94" ||
-         c.rfind("G92", 0) == 0 || c.rfind("M110", 0) == 0 || c == "M114" || c == "M105";
+         c == "G93" || c.rfind("G92", 0) == 0 || c.rfind("M110", 0) == 0 || c == "M114" ||
+         c == "M105";
 }
 
 struct Daemon {
@@ -57,6 +60,7 @@ class ServeRecovery : public ::testing::Test {
       ASSERT_NE(at, std::string::npos) << from;
       profile_text.replace(at, from.size(), from.substr(0, from.find(':') + 1) + " 25.5");
     }
+    base_profile_text = profile_text;
     profile_path = scratch.write("profile.yaml", profile_text);
     std::filesystem::create_directories(jobs);
     for (int layer = 1; layer <= 2; ++layer) {
@@ -68,9 +72,20 @@ class ServeRecovery : public ::testing::Test {
     }
   }
 
+  // The profile's board speaks `name` (marlin, reprapfirmware), and so does the board.
+  void use_dialect(const std::string& name, const std::string& extra_board_keys = "") {
+    dialect = name;
+    std::string text = base_profile_text;
+    const std::string from = "dialect: marlin";
+    const auto at = text.find(from);
+    ASSERT_NE(at, std::string::npos);
+    text.replace(at, from.size(), "dialect: " + name + extra_board_keys);
+    profile_path = scratch.write("profile.yaml", text);
+  }
+
   std::unique_ptr<ChildProcess> start_board(const std::filesystem::path& log) {
     auto board = std::make_unique<ChildProcess>(
-        std::vector<std::string>{TRUNNION_SIMBOARD, "--pty", link.string(), "--dialect", "marlin",
+        std::vector<std::string>{TRUNNION_SIMBOARD, "--pty", link.string(), "--dialect", dialect,
                                  "--profile", profile_path.string(), "--log", log.string()});
     EXPECT_TRUE(test::wait_for_link(link, *board));
     return board;
@@ -133,6 +148,51 @@ class ServeRecovery : public ::testing::Test {
     return killed_after;
   }
 
+  // Starts the job on `d` and waits until the board acknowledged at least 40 lines.
+  void print_until_40_lines(Daemon& d) {
+    ASSERT_TRUE(wait_until(d, [](const json& s) { return s["state"] == "idle"; })) << error;
+    const std::optional<json> started = d.client.call("print.start", {{"job", "small"}}, error);
+    ASSERT_TRUE(started && started->contains("result")) << error;
+    ASSERT_TRUE(wait_until(d, [&](const json& s) {
+      return !s["job"].is_null() && s["job"]["lines_acknowledged"].get<std::uint64_t>() >= 40;
+    })) << error;
+  }
+
+  // A restarted daemon resumes the journal's job and runs it to the end.
+  void resume_to_done(Daemon& d, std::uint64_t expected_after) {
+    const json recovered = recovery_once_idle(d);
+    ASSERT_TRUE(recovered.is_object()) << error;
+    EXPECT_FALSE(recovered["position_lost"].get<bool>());
+    EXPECT_EQ(recovered["resumes_after_line"].get<std::uint64_t>(), expected_after);
+    const std::optional<json> resumed = d.client.call("print.resume", json::object(), error);
+    ASSERT_TRUE(resumed && resumed->contains("result"))
+        << error << (resumed ? resumed->dump() : "");
+    EXPECT_TRUE((*resumed)["result"].value("was_paused", false)) << resumed->dump();
+    json last;
+    ASSERT_TRUE(wait_until(d, [&](const json& s) {
+      last = s;
+      return s["state"] == "done" || s["state"] == "error";
+    })) << error;
+    EXPECT_EQ(last["state"], "done") << last.dump();
+    EXPECT_FALSE(std::filesystem::exists(scratch.path() / "state" / "journal.json"));
+  }
+
+  // Every command the board's log shows it ran, in order.
+  static std::vector<std::string> logged_commands(const std::filesystem::path& log) {
+    std::vector<std::string> out;
+    std::string text;
+    if (!read_text_file(log, text)) return out;
+    for (const std::string& entry : lines_of(text)) {
+      std::istringstream fields(entry);
+      std::string time, number, command;
+      std::getline(fields, time, '\t');
+      std::getline(fields, number, '\t');
+      std::getline(fields, command, '\t');
+      out.push_back(command);
+    }
+    return out;
+  }
+
   // Every planned command in the boards' logs exactly once, in order (the recovery's own
   // commands are told apart by word order or are modal).
   void expect_every_line_once(const std::vector<std::filesystem::path>& logs) {
@@ -179,38 +239,14 @@ class ServeRecovery : public ::testing::Test {
   }
 
   testing::ScratchDirectory scratch;
+  std::string base_profile_text;
+  std::string dialect = "marlin";
   std::filesystem::path profile_path;
   const std::filesystem::path jobs = scratch.path() / "jobs" / "small";
   const std::filesystem::path link = scratch.path() / "board";
   const std::filesystem::path socket = scratch.path() / "trunnion.sock";
   std::string error;
 };
-
-TEST_F(ServeRecovery, KillNineMidPrintThenResumePrintsEveryLineOnce) {
-  const auto board_log = scratch.path() / "board.log";
-  std::unique_ptr<ChildProcess> board = start_board(board_log);
-  // The journal is synced only when the job starts (its write-ahead copy, not synced, follows
-  // each line sent): the board may have lines past the journal's acknowledged count, and the
-  // restarted daemon finds them from the board's position.
-  const std::uint64_t killed_after = print_and_kill({"--journal-interval", "600"});
-  {
-    Daemon second;
-    start_daemon(second, {"--journal-interval", "600"});
-    const json recovered = recovery_once_idle(second);
-    ASSERT_TRUE(recovered.is_object()) << error;
-    EXPECT_FALSE(recovered["position_lost"].get<bool>());
-    // At most what the board had acknowledged: the rest it is found from the board's M114.
-    EXPECT_LE(recovered["resumes_after_line"].get<std::uint64_t>(), killed_after);
-    const std::optional<json> resumed = second.client.call("print.resume", json::object(), error);
-    ASSERT_TRUE(resumed && resumed->contains("result"))
-        << error << (resumed ? resumed->dump() : "");
-    ASSERT_TRUE(wait_until(second, [](const json& s) { return s["state"] == "done"; })) << error;
-    EXPECT_FALSE(std::filesystem::exists(scratch.path() / "state" / "journal.json"));
-    second.process->stop();
-  }
-  board->stop();
-  expect_every_line_once({board_log});
-}
 
 // The board resets too (as a Marlin board does when the new daemon opens its port): it ran
 // what it had received, then forgot position, modes and heaters. The daemon sees it, makes
@@ -260,6 +296,153 @@ TEST_F(ServeRecovery, BoardResetTooHomeThenResume) {
   EXPECT_NE(second_text.find("M109 T0 S25.5"), std::string::npos);
   EXPECT_NE(second_text.find("G28 X Y Z B C"), std::string::npos);
   expect_every_line_once({first_log, second_log});
+}
+
+}  // namespace
+}  // namespace trunnion::host
+
+namespace trunnion::host {
+namespace {
+
+// The kill -9 / SIGTERM matrix over the line-protocol dialects the daemon drives: every
+// planned line ran once on the board, in order (grblHAL: `serve` has no grbl link yet).
+// Slow: each runs the job on a board in wall time, 10 to 15 s (names short: the socket's path
+// holds them and a unix socket's path has at most 107 bytes).
+class ServeRecoveryMatrix : public ServeRecovery,
+                            public ::testing::WithParamInterface<std::string> {
+ protected:
+  void SetUp() override {
+    ServeRecovery::SetUp();
+    use_dialect(GetParam());
+  }
+};
+
+// kill -9 mid-print. The journal is synced only when the job starts (its write-ahead copy,
+// not synced, follows each line sent): the board may have lines past the journal's
+// acknowledged count, and the restarted daemon finds them from the board's M114.
+TEST_P(ServeRecoveryMatrix, KillNinePrintingResume) {
+  const auto board_log = scratch.path() / "board.log";
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  const std::uint64_t killed_after = print_and_kill({"--journal-interval", "600"});
+  {
+    Daemon second;
+    start_daemon(second, {"--journal-interval", "600"});
+    const json recovered = recovery_once_idle(second);
+    ASSERT_TRUE(recovered.is_object()) << error;
+    EXPECT_FALSE(recovered["position_lost"].get<bool>());
+    // At most what the board had acknowledged: the rest is found from the board's M114.
+    EXPECT_LE(recovered["resumes_after_line"].get<std::uint64_t>(), killed_after);
+    const std::optional<json> resumed = second.client.call("print.resume", json::object(), error);
+    ASSERT_TRUE(resumed && resumed->contains("result")) << error;
+    json last;
+    ASSERT_TRUE(wait_until(second, [&](const json& s) {
+      last = s;
+      return s["state"] == "done" || s["state"] == "error";
+    })) << error;
+    EXPECT_EQ(last["state"], "done") << last.dump();
+    second.process->stop();
+  }
+  board->stop();
+  expect_every_line_once({board_log});
+}
+
+// Paused and parked, then kill -9: the board ran exactly the acknowledged lines and stands
+// parked, off the job's path. The restarted daemon continues after them, the approach
+// (reheat, lift, over, descend, prime) bringing the head back.
+TEST_P(ServeRecoveryMatrix, KillNineParkedResume) {
+  const auto board_log = scratch.path() / "board.log";
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  std::uint64_t paused_after = 0;
+  {
+    Daemon first;
+    start_daemon(first);
+    print_until_40_lines(first);
+    const std::optional<json> paused =
+        first.client.call("print.pause", {{"reason", "test"}}, error);
+    ASSERT_TRUE(paused && paused->contains("result")) << error;
+    ASSERT_TRUE(wait_until(first, [&](const json& s) {
+      if (s["job"].is_null() || !s["job"]["parked"].get<bool>()) return false;
+      paused_after = s["job"]["lines_acknowledged"].get<std::uint64_t>();
+      return true;
+    })) << error;
+    first.process->kill_hard();
+  }
+  {
+    Daemon second;
+    start_daemon(second);
+    resume_to_done(second, paused_after);
+    second.process->stop();
+  }
+  board->stop();
+  expect_every_line_once({board_log});
+  const std::vector<std::string> logged = logged_commands(board_log);
+  EXPECT_NE(std::find(logged.begin(), logged.end(), "M109 T0 S25.5"), logged.end());
+}
+
+// SIGTERM mid-print: the daemon pauses, parks, turns the heaters off
+// (board.shutdown_heaters: off), syncs the journal and exits; a new daemon resumes it.
+TEST_P(ServeRecoveryMatrix, SigtermParksCoolsResumes) {
+  const auto board_log = scratch.path() / "board.log";
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  {
+    Daemon first;
+    start_daemon(first);
+    print_until_40_lines(first);
+    EXPECT_EQ(first.process->stop(), 0);
+  }
+  std::string journal_text;
+  ASSERT_TRUE(read_text_file(scratch.path() / "state" / "journal.json", journal_text));
+  std::string journal_error;
+  const std::optional<JobJournal> journal = decode_journal(journal_text, journal_error);
+  ASSERT_TRUE(journal) << journal_error;
+  EXPECT_EQ(journal->state, "paused");
+  EXPECT_EQ(journal->lines_sent, journal->lines_acknowledged);
+  EXPECT_EQ(journal->targets[0], 25.5);  // kept for the resume's reheat
+  // After the job's last line before the stop: the park (retract, lift), then heaters off.
+  const std::vector<std::string> logged = logged_commands(board_log);
+  const auto off = std::find(logged.begin(), logged.end(), "M104 T0 S0");
+  ASSERT_NE(off, logged.end());
+  EXPECT_NE(std::find(off, logged.end(), "M140 S0"), logged.end());
+  EXPECT_NE(std::find(logged.begin(), off, "G1 E-1 F2400"), off);
+  {
+    Daemon second;
+    start_daemon(second);
+    resume_to_done(second, journal->lines_acknowledged);
+    second.process->stop();
+  }
+  board->stop();
+  expect_every_line_once({board_log});
+}
+
+INSTANTIATE_TEST_SUITE_P(Dialect, ServeRecoveryMatrix,
+                         ::testing::Values("marlin", "reprapfirmware"),
+                         [](const ::testing::TestParamInfo<std::string>& info) {
+                           return info.param;
+                         });
+
+// The board's port goes away (the board process ends): disconnected. `estop` then says no
+// board got the M112; once the board is back, `connect` leaves disconnected.
+TEST_F(ServeRecovery, DisconnectedIsLeftByConnectAndEstopSaysNothingWasSent) {
+  const auto board_log = scratch.path() / "board.log";
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  Daemon d;
+  start_daemon(d);
+  ASSERT_TRUE(wait_until(d, [](const json& s) { return s["state"] == "idle"; })) << error;
+  board->stop();
+  ASSERT_TRUE(wait_until(d, [](const json& s) { return s["state"] == "disconnected"; })) << error;
+  board = start_board(board_log);
+  const std::optional<json> connected = d.client.call("connect", json::object(), error);
+  ASSERT_TRUE(connected && connected->contains("result")) << error << connected->dump();
+  ASSERT_TRUE(wait_until(d, [](const json& s) { return s["state"] == "idle"; })) << error;
+  board->stop();
+  ASSERT_TRUE(wait_until(d, [](const json& s) { return s["state"] == "disconnected"; })) << error;
+  const std::optional<json> stopped = d.client.call("emergency_stop", json::object(), error);
+  ASSERT_TRUE(stopped) << error;
+  ASSERT_TRUE(stopped->contains("error")) << stopped->dump();
+  EXPECT_NE((*stopped)["error"]["message"].get<std::string>().find("no M112 reached"),
+            std::string::npos)
+      << stopped->dump();
+  d.process->stop();
 }
 
 }  // namespace

@@ -182,7 +182,8 @@ void add_operator_commands(CLI::App& app, int& status) {
                    "Resume a paused job, or a job recovered from the journal after a crash"},
         std::tuple{"cancel", "print.cancel", "Cancel the job"},
         std::tuple{"estop", "emergency_stop", "Emergency stop: M112 ahead of everything"},
-        std::tuple{"reset", "reset", "Reconnect after an error or an emergency stop"}}) {
+        std::tuple{"reset", "reset", "Reconnect after an error or an emergency stop"},
+        std::tuple{"connect", "connect", "Open the board's port again after it was lost"}}) {
     CLI::App* command = app.add_subcommand(name, help);
     socket_option(command);
     client(command, method, {});
