@@ -15,7 +15,8 @@ target_link_libraries(links_bench PRIVATE trunnion_drivers benchmark::benchmark
 
 # A distribution, not a Google Benchmark figure: each trial is one edge.
 add_executable(estop_latency_bench estop_latency_bench.cpp)
-target_link_libraries(estop_latency_bench PRIVATE trunnion_drivers)
+target_link_libraries(estop_latency_bench PRIVATE trunnion_host)
+target_compile_definitions(estop_latency_bench PRIVATE TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_executable(slice_bench slice_bench.cpp)
 target_link_libraries(slice_bench PRIVATE trunnion_host benchmark::benchmark benchmark::benchmark_main)
 target_compile_definitions(slice_bench PRIVATE TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
