@@ -136,6 +136,24 @@ TEST(Profile, TheBoardsReceiveBufferIsAPowerOfTwoThatTheStreamerStaysWithin) {
       << errors[0];
 }
 
+// What SIGTERM during a job does to the heaters: off unless the profile says keep.
+TEST(Profile, ShutdownHeatersAreOffUnlessKept) {
+  const LoadResult plain = parse_profile(kMinimal, "plain.yaml");
+  ASSERT_TRUE(plain.profile) << format_diagnostics(plain.errors);
+  EXPECT_TRUE(plain.profile->board.shutdown_heaters_off);
+  std::string text = kMinimal;
+  text.replace(text.find("  dialect: marlin"), 17, "  dialect: marlin\n  shutdown_heaters: keep");
+  const LoadResult kept = parse_profile(text, "keep.yaml");
+  ASSERT_TRUE(kept.profile) << format_diagnostics(kept.errors);
+  EXPECT_FALSE(kept.profile->board.shutdown_heaters_off);
+  std::string bad = kMinimal;
+  bad.replace(bad.find("  dialect: marlin"), 17, "  dialect: marlin\n  shutdown_heaters: cool");
+  const auto errors = messages(parse_profile(bad, "bad.yaml"));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_NE(errors[0].find("'board.shutdown_heaters' is 'cool'"), std::string::npos) << errors[0];
+  EXPECT_NE(errors[0].find("off, keep"), std::string::npos) << errors[0];
+}
+
 TEST(Profile, UnknownKeyIsReportedAtItsLineAndColumnWithTheExpectedKeys) {
   std::string text = kMinimal;
   text.replace(text.find("  dialect: marlin"), 17, "  dialect: marlin\n  baudrate: 9600");
@@ -143,7 +161,7 @@ TEST(Profile, UnknownKeyIsReportedAtItsLineAndColumnWithTheExpectedKeys) {
   ASSERT_EQ(errors.size(), 1u);
   EXPECT_EQ(errors[0],
             "p.yaml:15:3: unknown key 'baudrate' in 'board', expected one of: dialect, port, baud, "
-            "rx_buffer_bytes");
+            "rx_buffer_bytes, shutdown_heaters");
 }
 
 TEST(Profile, WrongTypeIsReportedAtTheValue) {
