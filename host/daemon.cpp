@@ -315,6 +315,10 @@ struct Daemon::Impl {
     // after the journal's count are skipped while they lead up to it (the journal is synced
     // at an interval, so the board may have taken more than it records).
     std::optional<AxesPosition> board_at;
+    // The journal's write-ahead bound: lines after it never reached the board, so matching
+    // the board's position stops there.
+    std::optional<std::uint64_t> reconcile_bound;
+    std::uint64_t skip_reconciled_from = 0;      // the journal's acknowledged lines
     std::optional<std::uint64_t> expected_hash;  // the journal's hash of the skipped lines
     std::vector<std::string> carry;              // job lines taken from the queue, not sent yet
     std::uint64_t reconciled = 0;
@@ -646,6 +650,18 @@ struct Daemon::Impl {
   void on_link_lost() {
     abandon_session();
     ops.clear();
+    if (job) {
+      // The job becomes a recovered one, as after a crash: once the board is back
+      // (`connect`), resume continues from what it ran.
+      write_journal();
+      drop_job();
+      parked_at.reset();
+      position_lost = false;
+      load_journal();
+    }
+    // Whatever the board comes back as (the same, or one that reset), the host knows nothing
+    // of it until it answers again: not homed, position from its next M114.
+    tracker = GcodePositionTracker(profile::tilt_letter(profile));
     event(PrinterEvent::link_lost, "the link to the board was lost");
   }
 
@@ -854,12 +870,26 @@ struct Daemon::Impl {
             continue;
           }
         } else if (!same_position(tracker.position(), *job->board_at)) {
-          skip = true;
-          if (++job->reconciled > 100000) {
+          if (job->reconcile_bound && job->lines_acknowledged >= *job->reconcile_bound) {
+            // Past the write-ahead bound no line reached the board, and its position matched
+            // none before it: which line it stopped at is unknown. Not guessed.
             event(PrinterEvent::fault,
-                  "the board's position (M114) matches no line of the job after the journal's");
+                  fmt::format("not resumed: the board's position (M114 X{} Y{} Z{}) matches no "
+                              "line of the job between the journal's {} and the {} that may "
+                              "have reached it; check the part, then home and start again",
+                              job->board_at->joints[0], job->board_at->joints[1],
+                              job->board_at->joints[2], job->skip_reconciled_from,
+                              *job->reconcile_bound));
             drop_job();
             return;
+          } else {
+            skip = true;
+            if (++job->reconciled > 100000) {
+              event(PrinterEvent::fault,
+                    "the board's position (M114) matches no line of the job after the journal's");
+              drop_job();
+              return;
+            }
           }
         }
         if (skip) {
@@ -1582,6 +1612,10 @@ struct Daemon::Impl {
       tracker = GcodePositionTracker(profile::tilt_letter(profile));
       begin_job(j.job, j.lines_acknowledged, connected_at,
                 j.lines_acknowledged > 0 ? std::optional(j.lines_hash) : std::nullopt);
+      if (job) {
+        job->reconcile_bound = j.lines_sent;
+        job->skip_reconciled_from = j.lines_acknowledged;
+      }
       reply(api_result(r.id, {{"state", state_name(machine.state())},
                               {"resumes_after_line", j.lines_acknowledged}}));
       return;

@@ -72,15 +72,40 @@ class ServeRecovery : public ::testing::Test {
     }
   }
 
-  // The profile's board speaks `name` (marlin, reprapfirmware), and so does the board.
-  void use_dialect(const std::string& name, const std::string& extra_board_keys = "") {
+  // The profile's board speaks `name` (marlin, reprapfirmware), and so does the board; the
+  // heaters' targets are `temperature` (°C) instead of 25.5.
+  void use_dialect(const std::string& name, const std::string& temperature = "25.5") {
     dialect = name;
     std::string text = base_profile_text;
     const std::string from = "dialect: marlin";
     const auto at = text.find(from);
     ASSERT_NE(at, std::string::npos);
-    text.replace(at, from.size(), "dialect: " + name + extra_board_keys);
+    text.replace(at, from.size(), "dialect: " + name);
+    for (std::size_t t = text.find("temperature: 25.5"); t != std::string::npos;
+         t = text.find("temperature: 25.5", t + 1)) {
+      text.replace(t + 13, 4, temperature);
+    }
     profile_path = scratch.write("profile.yaml", text);
+  }
+
+  // The job's commands as the daemon counts them (comments and blank lines left out).
+  std::vector<std::string> planned_job_commands() {
+    const profile::LoadResult loaded = profile::load_profile(profile_path);
+    EXPECT_TRUE(loaded.profile);
+    if (!loaded.profile) return {};
+    PlanRequest request;
+    request.job = jobs;
+    request.gcode_out = scratch.path() / "counted.gcode";
+    std::ostringstream out, err;
+    EXPECT_EQ(plan_job(*loaded.profile, request, out, err), 0) << err.str();
+    std::string text;
+    EXPECT_TRUE(read_text_file(request.gcode_out, text));
+    std::vector<std::string> commands;
+    for (const std::string& line : lines_of(text)) {
+      const std::string command(drivers::gcode_command(line));
+      if (!command.empty()) commands.push_back(command);
+    }
+    return commands;
   }
 
   std::unique_ptr<ChildProcess> start_board(const std::filesystem::path& log) {
@@ -414,6 +439,58 @@ TEST_P(ServeRecoveryMatrix, SigtermParksCoolsResumes) {
   expect_every_line_once({board_log});
 }
 
+// kill -9 in the job's first batch, which holds its homing and its first M109 (2.7 s from
+// ambient to 26.2 °C): none of it acknowledged. The board finishes what it received; the
+// restarted daemon finds it from its M114, or, when that position matches no line up to the
+// journal's write-ahead bound, stops and says so (never skips to the end).
+TEST_P(ServeRecoveryMatrix, KillNineHeatingResume) {
+  use_dialect(GetParam(), "26.2");
+  const std::vector<std::string> commands = planned_job_commands();
+  const auto m109 = std::find_if(commands.begin(), commands.end(),
+                                 [](const std::string& c) { return c.rfind("M109", 0) == 0; });
+  ASSERT_NE(m109, commands.end());
+  const auto heat_line = static_cast<std::uint64_t>(m109 - commands.begin()) + 1;
+  const auto board_log = scratch.path() / "board.log";
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  {
+    Daemon first;
+    start_daemon(first, {"--journal-interval", "600"});
+    ASSERT_TRUE(wait_until(first, [](const json& s) { return s["state"] == "idle"; })) << error;
+    const std::optional<json> started = first.client.call("print.start", {{"job", "small"}}, error);
+    ASSERT_TRUE(started && started->contains("result")) << error;
+    ASSERT_TRUE(wait_until(first, [&](const json& s) {
+      return !s["job"].is_null() && s["job"]["lines_sent"].get<std::uint64_t>() >= heat_line &&
+             s["job"]["lines_acknowledged"].get<std::uint64_t>() < heat_line;
+    })) << error;
+    first.process->kill_hard();
+  }
+  {
+    Daemon second;
+    start_daemon(second, {"--journal-interval", "600"});
+    const json recovered = recovery_once_idle(second);
+    ASSERT_TRUE(recovered.is_object()) << error;
+    EXPECT_FALSE(recovered["position_lost"].get<bool>());
+    const std::optional<json> resumed = second.client.call("print.resume", json::object(), error);
+    ASSERT_TRUE(resumed && resumed->contains("result")) << error;
+    json last;
+    ASSERT_TRUE(wait_until(second, [&](const json& s) {
+      last = s;
+      return s["state"] == "done" || s["state"] == "error";
+    })) << error;
+    second.process->stop();
+    if (last["state"] == "error") {
+      // The board's position matched no line up to the write-ahead bound: stopped, saying so.
+      EXPECT_NE(last["reason"].get<std::string>().find("matches no line of the job between"),
+                std::string::npos)
+          << last.dump();
+      return;
+    }
+    EXPECT_EQ(last["state"], "done") << last.dump();
+  }
+  board->stop();
+  expect_every_line_once({board_log});
+}
+
 INSTANTIATE_TEST_SUITE_P(Dialect, ServeRecoveryMatrix,
                          ::testing::Values("marlin", "reprapfirmware"),
                          [](const ::testing::TestParamInfo<std::string>& info) {
@@ -442,6 +519,35 @@ TEST_F(ServeRecovery, DisconnectedIsLeftByConnectAndEstopSaysNothingWasSent) {
   EXPECT_NE((*stopped)["error"]["message"].get<std::string>().find("no M112 reached"),
             std::string::npos)
       << stopped->dump();
+  d.process->stop();
+}
+
+// The link goes away mid-print: the job becomes a recovered one, resumable once the board is
+// back (here a new board: it must be homed first).
+TEST_F(ServeRecovery, ALinkLostMidPrintLeavesAResumableJob) {
+  std::unique_ptr<ChildProcess> board = start_board(scratch.path() / "board1.log");
+  Daemon d;
+  start_daemon(d);
+  print_until_40_lines(d);
+  board->stop();
+  ASSERT_TRUE(wait_until(d, [](const json& s) { return s["state"] == "disconnected"; })) << error;
+  const json lost = d.client.call("status.query", json::object(), error).value_or(json());
+  ASSERT_TRUE(lost["result"]["recovered"].is_object()) << lost.dump();
+  EXPECT_TRUE(lost["result"]["job"].is_null());
+  board = start_board(scratch.path() / "board2.log");
+  ASSERT_TRUE(d.client.call("connect", json::object(), error)) << error;
+  json recovered;
+  ASSERT_TRUE(wait_until(d, [&](const json& s) {
+    recovered = s["recovered"];
+    return s["state"] == "idle";
+  })) << error;
+  ASSERT_TRUE(recovered.is_object());
+  EXPECT_TRUE(recovered["needs_homing"].get<bool>()) << recovered.dump();
+  const std::optional<json> refused = d.client.call("print.resume", json::object(), error);
+  ASSERT_TRUE(refused && refused->contains("error")) << error;
+  EXPECT_NE((*refused)["error"]["message"].get<std::string>().find("home it first"),
+            std::string::npos)
+      << refused->dump();
   d.process->stop();
 }
 
