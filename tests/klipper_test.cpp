@@ -145,26 +145,32 @@ TEST(KlipperGcode, TheFeedIsTheCruiseSpeedWithinEveryJointsLimit) {
 }
 
 // Klippy's pseudo-terminal: plain lines (it skips N words and ignores checksums), one ok
-// each; `!! <error>` comes before the ok of a refused command, which does not stop the job.
+// each; `!! <error>` comes before the ok of a refused command. A job stops there (the default);
+// a script (stop_on_board_error off) runs to its end and lists the error.
 TEST(KlipperStream, PlainLinesAndARefusedCommandIsABoardError) {
-  drivers::LineStreamer streamer({"G28", "G1 X1 F600", "G1 X2"}, drivers::klipper_streamer());
-  EXPECT_EQ(streamer.next_bytes(0.0), "M110\n");  // until Klippy answers
-  streamer.on_reply("ok", 0.1);
-  EXPECT_EQ(streamer.next_bytes(0.1), "G28\nG1 X1 F600\nG1 X2\n");
-  streamer.on_reply("ok", 0.2);
-  streamer.on_reply("// Klipper state: Ready", 0.2);
-  streamer.on_reply("!! Move out of range: 1.000 0.000 0.000 [0.000]", 0.3);
-  streamer.on_reply("ok", 0.3);
-  streamer.on_reply("ok", 0.4);
-  EXPECT_EQ(streamer.state(), drivers::StreamState::done);
-  EXPECT_EQ(streamer.confirmed_lines(), 3u);
-  ASSERT_EQ(streamer.board_errors().size(), 1u);
-  EXPECT_NE(streamer.board_errors()[0].find("Move out of range"), std::string::npos);
+  for (const bool stop : {true, false}) {
+    drivers::StreamerConfig config = drivers::klipper_streamer();
+    config.stop_on_board_error = stop;
+    drivers::LineStreamer streamer({"G28", "G1 X1 F600", "G1 X2"}, config);
+    EXPECT_EQ(streamer.next_bytes(0.0), "M110\n");  // until Klippy answers
+    streamer.on_reply("ok", 0.1);
+    EXPECT_EQ(streamer.next_bytes(0.1), "G28\nG1 X1 F600\nG1 X2\n");
+    streamer.on_reply("ok", 0.2);
+    streamer.on_reply("// Klipper state: Ready", 0.2);
+    streamer.on_reply("!! Move out of range: 1.000 0.000 0.000 [0.000]", 0.3);
+    streamer.on_reply("ok", 0.3);
+    streamer.on_reply("ok", 0.4);
+    EXPECT_EQ(streamer.state(), stop ? drivers::StreamState::failed : drivers::StreamState::done);
+    EXPECT_EQ(streamer.confirmed_lines(), stop ? 1u : 3u);
+    ASSERT_EQ(streamer.board_errors().size(), 1u);
+    EXPECT_NE(streamer.board_errors()[0].find("Move out of range"), std::string::npos);
+  }
 }
 
 // Real Klippy's answers (tests/data/klipper/pty_transcript.txt) to a short job, replayed to the
-// streamer in order as it sends: every line confirmed, the three refusals listed as board
-// errors, the `//` information and M105's `ok T0:...` taken as Klipper means them.
+// streamer in order as it sends, as a script (it runs on past a refusal): every line confirmed,
+// the three refusals listed as board errors, the `//` information and M105's `ok T0:...` taken
+// as Klipper means them.
 TEST(KlipperStream, ReplaysKlippysRecordedAnswers) {
   std::ifstream file(kSource + "/tests/data/klipper/pty_transcript.txt");
   std::vector<std::string> commands;
@@ -179,8 +185,10 @@ TEST(KlipperStream, ReplaysKlippysRecordedAnswers) {
   }
   ASSERT_GE(commands.size(), 20u);
   ASSERT_EQ(commands.front(), "M110");  // the streamer's own handshake
+  drivers::StreamerConfig config = drivers::klipper_streamer();
+  config.stop_on_board_error = false;
   drivers::LineStreamer streamer(std::vector<std::string>(commands.begin() + 1, commands.end()),
-                                 drivers::klipper_streamer());
+                                 config);
   std::size_t sent = 0, answered = 0;
   double now = 0.0;
   while (streamer.state() == drivers::StreamState::streaming && answered < replies.size()) {
