@@ -1,6 +1,7 @@
 #include "drivers/grbl_streamer.hpp"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
 #include <algorithm>
 #include <charconv>
@@ -30,6 +31,37 @@ std::vector<std::string_view> split(std::string_view text, char separator) {
 }
 
 }  // namespace
+
+std::string_view grbl_error_meaning(long code) {
+  switch (code) {
+    case 1:
+      return "a word without its letter";
+    case 2:
+      return "a bad number";
+    case 9:
+      return "G-code locked out in alarm or jog state";
+    case 11:
+      return "line too long";
+    case 15:
+      return "travel exceeded";
+    case 20:
+      return "unsupported command";
+    case 22:
+      return "undefined feed rate";
+    case 24:
+      return "axis command conflict";
+    case 25:
+      return "a word repeated";
+    case 26:
+      return "no axis words: an axis this build lacks";
+    case 33:
+      return "invalid target";
+    case 36:
+      return "unused words: a letter this build has no axis or use for";
+    default:
+      return {};
+  }
+}
 
 GrblReply parse_grbl_reply(std::string_view line) {
   GrblReply reply;
@@ -74,7 +106,10 @@ GrblReply parse_grbl_reply(std::string_view line) {
 }
 
 GrblStreamer::GrblStreamer(std::vector<std::string> commands, GrblStreamerConfig config)
-    : commands_(std::move(commands)), config_(config), handshake_done_(!config.handshake) {
+    : commands_(std::move(commands)),
+      config_(config),
+      handshake_done_(!config.handshake),
+      settings_checked_(config_.settings_needed.empty()) {
   track_positions(std::vector<double>(config_.mpos_axes.size(), 0.0));
 }
 
@@ -104,9 +139,10 @@ void GrblStreamer::track_positions(const std::vector<double>& start) {
 }
 
 bool GrblStreamer::at(std::size_t count, const std::vector<double>& mpos) const {
+  // A build with fewer axes than mpos_axes (no extruder axes) reports fewer: those compare.
   const std::vector<double>& expected = positions_[count];
-  if (mpos.size() < expected.size()) return false;
-  for (std::size_t k = 0; k < expected.size(); ++k) {
+  if (mpos.empty()) return false;
+  for (std::size_t k = 0; k < std::min(expected.size(), mpos.size()); ++k) {
     if (std::abs(mpos[k] - expected[k]) > config_.position_tolerance) return false;
   }
   return true;
@@ -153,12 +189,11 @@ void GrblStreamer::settle(std::size_t executed) {
     ++acknowledged_;
     ++answers_lost_;
   }
-  if (!in_flight_.empty()) {  // after a reconnect: never received
+  if (recovering_ && !in_flight_.empty()) {  // after a reconnect: never received
     lines_resent_ += next_ - executed;
     in_flight_.clear();
     in_flight_bytes_ = 0;
     next_ = executed;
-    poll_covers_ = std::min(poll_covers_, next_);
   }
   if (acknowledged_ == commands_.size()) state_ = GrblState::done;
 }
@@ -220,24 +255,94 @@ void GrblStreamer::on_status(const GrblReply& reply) {
           candidates.front() + 1, candidates.back(), candidates.front(), commands_.size()));
       return;
     }
-    recovering_ = false;
     settle(candidates.front());
+    recovering_ = false;
     return;
   }
-  if (!in_flight_.empty() && in_flight_.front() < poll_covers_ && drained(status)) {
-    // The lines sent before this `?` have all run, yet some were never answered: their
-    // `ok` was lost (grbl answers before it reports). Unless a line never arrived (dropped or
-    // changed on the way, which no checksum tells on grbl): MPos would differ.
-    if (!at(poll_covers_, status.machine_position)) {
-      fail(
-          fmt::format("grbl is idle at '{}', not where line {} leaves the axes, with lines {} "
-                      "to {} unanswered: a line was lost or changed on the way; streaming "
-                      "stopped",
-                      reply.text, poll_covers_, acknowledged_ + 1, poll_covers_));
-      return;
+}
+
+void GrblStreamer::answered(bool refused, const GrblReply& reply, Seconds now) {
+  const std::size_t index = in_flight_.front();
+  last_answer_ = now;
+  if (refused) {
+    if (!error_line_) {
+      error_line_ = index;
+      error_text_ = reply.text;
+      line_errors_.push_back(fmt::format("line {}: {}", index + 1, reply.text));
+    } else {
+      ++refused_by_lock_;
+      line_errors_.push_back(
+          fmt::format("line {}: {} (refused by the error lock)", index + 1, reply.text));
     }
-    settle(poll_covers_);
   }
+  in_flight_bytes_ -= line_text(index).size() + 1;
+  in_flight_.pop_front();
+  ++acknowledged_;
+  if (error_line_ && in_flight_.empty()) {
+    const std::size_t line = *error_line_;
+    const std::string_view meaning = grbl_error_meaning(reply.code.value_or(-1));
+    fail(fmt::format(
+        "grbl refused line {} ('{}'): {}{}{}{}; it refuses every later G-code line the same way "
+        "until '$X' (its error lock), so nothing more was sent{}; {} of {} lines answered; fix "
+        "the line, unlock with '$X' and resume from line {}",
+        line + 1, commands_[line], error_text_, meaning.empty() ? "" : " (", meaning,
+        meaning.empty() ? "" : ")",
+        refused_by_lock_
+            ? fmt::format(" and the {} line(s) it already had were refused", refused_by_lock_)
+            : std::string(),
+        acknowledged_, commands_.size(), line + 1));
+    return;
+  }
+  if (acknowledged_ == commands_.size() && !error_line_) state_ = GrblState::done;
+}
+
+void GrblStreamer::on_settings_reply(const GrblReply& reply) {
+  if (reply.kind == GrblReplyKind::error) {
+    fail(fmt::format("grbl answered '$$' (its settings) with {}", reply.text));
+    return;
+  }
+  if (reply.kind != GrblReplyKind::ok) {
+    // `$110=6000.000`
+    const std::size_t equals = reply.text.find('=');
+    if (reply.text.rfind('$', 0) != 0 || equals == std::string::npos) return;
+    const std::optional<long> number =
+        whole_number(std::string_view(reply.text).substr(1, equals - 1));
+    double value = 0.0;
+    const std::string_view digits = std::string_view(reply.text).substr(equals + 1);
+    const auto [end, ec] = std::from_chars(digits.data(), digits.data() + digits.size(), value);
+    if (number && ec == std::errc{}) settings_.emplace_back(static_cast<int>(*number), value);
+    return;
+  }
+  std::vector<std::string> problems;
+  for (const GrblSettingNeed& need : config_.settings_needed) {
+    const auto found = std::find_if(settings_.begin(), settings_.end(),
+                                    [&](const auto& s) { return s.first == need.number; });
+    if (found == settings_.end()) {
+      problems.push_back(fmt::format("${} ({}) is missing: does the build have this axis?",
+                                     need.number, need.what));
+    } else if (found->second < need.minimum * (1.0 - 1e-9)) {
+      problems.push_back(fmt::format("${}={:.3f} is below {:.3f}: {}; set ${}={:.3f}", need.number,
+                                     found->second, need.minimum, need.what, need.number,
+                                     need.minimum));
+    }
+  }
+  if (!problems.empty()) {
+    std::string message =
+        fmt::format("grbl's settings are too low for this profile ({}):", problems.size());
+    for (const std::string& problem : problems) message += "\n  " + problem;
+    fail(message);
+    return;
+  }
+  settings_checked_ = true;
+}
+
+Seconds GrblStreamer::dwell_in_flight() const {
+  Seconds total = 0.0;
+  for (std::size_t index : in_flight_) {
+    const hal::sim::Words words = hal::sim::parse_words(commands_[index]);
+    if (words.letter == 'G' && words.code == 4) total += std::max(0.0, words.get('P', 0.0));
+  }
+  return total;
 }
 
 void GrblStreamer::fail(std::string message) {
@@ -284,6 +389,12 @@ void GrblStreamer::on_reply(std::string_view line, Seconds now) {
     }
     return;
   }
+  if (!settings_checked_ && settings_requested_ &&
+      (reply.kind != GrblReplyKind::status && reply.kind != GrblReplyKind::welcome &&
+       reply.kind != GrblReplyKind::alarm)) {
+    on_settings_reply(reply);
+    return;
+  }
   if (recovering_ && (reply.kind == GrblReplyKind::ok || reply.kind == GrblReplyKind::error)) {
     // An answer to a line grbl still had in its buffer at the reconnect; which line is not
     // known yet (earlier answers were lost), so it waits for the Idle report.
@@ -300,13 +411,7 @@ void GrblStreamer::on_reply(std::string_view line, Seconds now) {
         fail(fmt::format("grbl answered '{}' with no line in flight", reply.text));
         return;
       }
-      if (reply.kind == GrblReplyKind::error) {
-        line_errors_.push_back(fmt::format("line {}: {}", in_flight_.front() + 1, reply.text));
-      }
-      in_flight_bytes_ -= line_text(in_flight_.front()).size() + 1;
-      in_flight_.pop_front();
-      ++acknowledged_;
-      if (acknowledged_ == commands_.size()) state_ = GrblState::done;
+      answered(reply.kind == GrblReplyKind::error, reply, now);
       break;
     case GrblReplyKind::alarm:
       fail(fmt::format("grbl raised {} after {} of {} lines; it is locked until unlocked ($X)",
@@ -346,9 +451,17 @@ std::string GrblStreamer::next_bytes(Seconds now) {
     bytes += '?';  // realtime: answered between lines, needs no buffer room
     status_requested_ = true;
     next_status_ = now + config_.status_interval_s;
-    poll_covers_ = next_;  // the lines written before it; those after it follow it
   }
-  if (recovering_) return bytes;  // no line until it is known what grbl ran
+  // No line until it is known what grbl ran, nor after an error (grblHAL's error lock).
+  if (recovering_ || error_line_) return bytes;
+  if (!settings_checked_) {
+    if (!settings_requested_) {
+      bytes += "$$\n";
+      settings_requested_ = true;
+      last_reply_ = now;
+    }
+    return bytes;
+  }
   while (next_ < commands_.size()) {
     const std::string line = line_text(next_);
     const std::size_t length = line.size() + 1;
@@ -359,7 +472,10 @@ std::string GrblStreamer::next_bytes(Seconds now) {
       }
       break;
     }
-    if (in_flight_.empty()) last_reply_ = now;  // the timeout counts from the first line out
+    if (in_flight_.empty()) {  // the timeouts count from the first line out
+      last_reply_ = now;
+      last_answer_ = now;
+    }
     bytes += line;
     bytes += '\n';
     in_flight_.push_back(next_);
@@ -375,7 +491,13 @@ std::optional<Seconds> GrblStreamer::deadline() const {
   if (reset_sent_ || !handshake_done_) return last_reply_ + config_.reply_timeout_s;
   const Seconds poll = status_requested_ ? last_reply_ + config_.reply_timeout_s : next_status_;
   if (in_flight_.empty()) return poll;
-  return std::min(poll, last_reply_ + config_.reply_timeout_s);
+  const Seconds reply = last_reply_ + config_.reply_timeout_s;
+  if (recovering_ || !status_ || status_->state != "Idle") return std::min(poll, reply);
+  return std::min({poll, reply, idle_answer_deadline()});
+}
+
+Seconds GrblStreamer::idle_answer_deadline() const {
+  return last_answer_ + config_.reply_timeout_s + dwell_in_flight();
 }
 
 void GrblStreamer::on_time(Seconds now) {
@@ -386,7 +508,45 @@ void GrblStreamer::on_time(Seconds now) {
         fmt::format("no reply from grbl for {:.1f} s (status polls unanswered); {} of {} lines "
                     "acknowledged",
                     config_.reply_timeout_s, acknowledged_, commands_.size()));
+    return;
   }
+  // Idle, yet lines unanswered past their dwell and the timeout. A report alone says only
+  // that grbl took a line (it may report before it answers); this long after, with its buffer
+  // empty, every line sent taken (Ln:) and the axes where the last leaves them, the answers
+  // were lost. Anything else: a line never arrived, or grbl stopped answering.
+  if (in_flight_.empty() || recovering_ || !status_ || status_->state != "Idle" ||
+      now < idle_answer_deadline()) {
+    return;
+  }
+  const bool took_all =
+      !config_.number_lines ||
+      (status_->line_number && static_cast<std::size_t>(*status_->line_number) == next_);
+  if (drained(*status_) && took_all) {
+    if (!at(next_, status_->machine_position)) {
+      fail(fmt::format(
+          "grbl is idle at MPos {}, not where line {} leaves the axes, with lines {} "
+          "to {} unanswered: a line was lost or changed on the way; streaming "
+          "stopped",
+          fmt::join(status_->machine_position, ","), next_, in_flight_.front() + 1, next_));
+      return;
+    }
+    last_answer_ = now;
+    settle(next_);
+    return;
+  }
+  if (drained(*status_) && config_.number_lines && status_->line_number &&
+      static_cast<std::size_t>(*status_->line_number) < next_) {
+    fail(
+        fmt::format("grbl is idle with its buffer empty, having taken lines up to {} of the {} "
+                    "sent, with lines {} to {} unanswered: a line was lost or changed on the "
+                    "way; streaming stopped",
+                    *status_->line_number, next_, in_flight_.front() + 1, next_));
+    return;
+  }
+  fail(fmt::format(
+      "line {} unanswered for {:.1f} s while grbl reports '{}': its answer was "
+      "lost or the line never arrived; {} of {} lines acknowledged",
+      in_flight_.front() + 1, now - last_answer_, status_->state, acknowledged_, commands_.size()));
 }
 
 }  // namespace trunnion::drivers

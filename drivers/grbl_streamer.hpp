@@ -1,8 +1,11 @@
 // The grbl/grblHAL streaming protocol, pure: character counting against the board's
 // receive buffer (every line is answered `ok` or `error:N`, in order), realtime commands
 // that bypass the buffer (`?` status, `!` feed hold, `~` resume, Ctrl-X reset) and status
-// polling. Fed reply lines and the time like LineStreamer; GrblSession (grbl_session.hpp)
-// drives it over a ByteStream (docs/links.md).
+// polling. A status report may come before the answer of a line grblHAL already took (its
+// `Ln:` then names that line); after an `error:N` grblHAL refuses every later G-code line
+// until `$X`, so the stream stops there (tests/data/grblhal/, docs/links.md). Fed reply lines and
+// the time like LineStreamer; GrblSession (grbl_session.hpp) drives it over a ByteStream
+// (docs/links.md).
 #pragma once
 
 #include <array>
@@ -38,6 +41,14 @@ struct GrblReply {
 // Any bytes give a result; fuzzed (tests/fuzz/grbl_reply_fuzz.cpp).
 GrblReply parse_grbl_reply(std::string_view line);
 
+// A `$$` setting the job needs at least: grblHAL's $110.. max rates (units/min), $120..
+// accelerations (units/s²), $130.. travel (units), with what it is for in the message.
+struct GrblSettingNeed {
+  int number = 0;
+  double minimum = 0.0;
+  std::string what;  // "X max rate (mm/min) for joints.x.max_velocity 150 mm/s"
+};
+
 struct GrblStreamerConfig {
   std::size_t receive_buffer_bytes = 127;  // grbl's RX_BUFFER_SIZE 128, one kept free
   Seconds status_interval_s = 0.25;        // `?` this often while streaming
@@ -57,7 +68,13 @@ struct GrblStreamerConfig {
   std::string mpos_axes = "XYZBC";
   // How far MPos may be from where a line leaves the axes (it reports 3 decimals).
   double position_tolerance = 0.002;
+  // Asked with `$$` after the handshake, before any line: the stream fails, one message per
+  // setting too low, when grblHAL would run the job slower or shorter than planned.
+  std::vector<GrblSettingNeed> settings_needed;
 };
+
+// What grblHAL's error code means (errors.h names), for messages; empty when unknown.
+std::string_view grbl_error_meaning(long code);
 
 enum class GrblState { streaming, done, failed };
 
@@ -93,7 +110,9 @@ class GrblStreamer {
 
   GrblState state() const { return state_; }
   const std::string& failure() const { return failure_; }
-  // `line k: error:N` for each line grbl refused; streaming goes on, as grbl's stream.py.
+  // `line k: error:N` for each line grbl refused. After the first, grblHAL refuses every
+  // later G-code line with the same code until `$X` (its error lock): nothing more is sent,
+  // the lines already in its buffer come back refused, then the stream fails saying why.
   const std::vector<std::string>& line_errors() const { return line_errors_; }
   std::size_t acknowledged_lines() const { return acknowledged_; }
   std::size_t total_lines() const { return commands_.size(); }
@@ -101,7 +120,7 @@ class GrblStreamer {
   std::size_t bytes_in_flight_limit() const { return config_.receive_buffer_bytes; }
   const std::optional<GrblStatus>& last_status() const { return status_; }
   // Lines grbl ran whose `ok` never came (lost, or sent while the link was down), found out
-  // from an Idle status report.
+  // from a status report whose `Ln:` names a later line, or after a reconnect.
   std::size_t answers_lost() const { return answers_lost_; }
   // Lines sent again after a reconnect because grbl had not received them.
   std::size_t lines_resent() const { return lines_resent_; }
@@ -117,6 +136,13 @@ class GrblStreamer {
   // grbl is Idle and has nothing in its receive buffer: all it received has run.
   bool drained(const GrblStatus& status) const;
   void settle(std::size_t executed);
+  void answered(bool refused, const GrblReply& reply, Seconds now);
+  // A line of the `$$` answer; its `ok` checks the settings.
+  void on_settings_reply(const GrblReply& reply);
+  // Seconds the unanswered lines dwell (their G4 P): grbl answers a dwell when it ends.
+  Seconds dwell_in_flight() const;
+  // When an unanswered line at an Idle report counts as lost (on_time()).
+  Seconds idle_answer_deadline() const;
 
   std::vector<std::string> commands_;
   GrblStreamerConfig config_;
@@ -130,15 +156,22 @@ class GrblStreamer {
   std::string realtime_;
   std::optional<GrblStatus> status_;
   Seconds last_reply_ = 0.0;
+  Seconds last_answer_ = 0.0;  // the last ok/error, or the first line out after none in flight
+  // The first error:N, its line and the lines refused after it by grblHAL's error lock.
+  std::optional<std::size_t> error_line_;
+  std::string error_text_;
+  std::size_t refused_by_lock_ = 0;
   Seconds next_status_ = 0.0;
   bool status_requested_ = false;
   bool reset_sent_ = false;
   bool handshake_done_ = false;
+  bool settings_requested_ = false;
+  bool settings_checked_ = false;
+  std::vector<std::pair<int, double>> settings_;  // what `$$` answered
   bool holding_ = false;
   bool recovering_ = false;
   std::size_t recovery_floor_ = 0;              // lines known run after the reconnect (from Ln)
   int recovery_fragment_reports_ = 0;           // Idle reports with bytes left in the buffer
-  std::size_t poll_covers_ = 0;                 // lines sent before the `?` last sent
   std::optional<long> empty_buffer_free_;       // Bf bytes when grbl's buffer is empty
   std::vector<std::vector<double>> positions_;  // [k]: MPos after the first k lines
   bool positions_from_status_ = false;

@@ -53,9 +53,10 @@ speed_t termios_speed(unsigned baud) {
 }
 
 // What libserialport would set, for a pty: raw, 8N1, no hardware or software flow control.
+// A pty carries bytes at any rate: a baud termios has no constant for (250000) leaves the
+// speed as it is.
 int open_pty_like_serial(const std::string& path, unsigned baud) {
   const speed_t speed = termios_speed(baud);
-  if (speed == B0) throw std::runtime_error("serial port " + path + ": unsupported baud rate");
   const int fd = ::open(path.c_str(), O_RDWR | O_NOCTTY);
   if (fd < 0) {
     throw std::runtime_error("serial port " + path + ": cannot open: " + std::strerror(errno));
@@ -68,8 +69,10 @@ int open_pty_like_serial(const std::string& path, unsigned baud) {
     settings.c_iflag &= ~static_cast<tcflag_t>(IXON | IXOFF | IXANY);
     settings.c_cc[VMIN] = 1;
     settings.c_cc[VTIME] = 0;
-    cfsetispeed(&settings, speed);
-    cfsetospeed(&settings, speed);
+    if (speed != B0) {
+      cfsetispeed(&settings, speed);
+      cfsetospeed(&settings, speed);
+    }
     // Bytes from before we opened (a stale boot banner) belong to no one: discard them.
     if (tcsetattr(fd, TCSANOW, &settings) == 0 && tcflush(fd, TCIOFLUSH) == 0) return fd;
   }

@@ -29,13 +29,18 @@ std::string stream_summary(const drivers::LineStreamer& streamer, double seconds
 }
 
 std::string grbl_stream_summary(const drivers::GrblStreamer& streamer, double seconds) {
+  const std::optional<drivers::GrblStatus>& status = streamer.last_status();
+  std::string mpos;
+  for (const double value : status ? status->machine_position : std::vector<double>{}) {
+    mpos += fmt::format("{}{:.3f}", mpos.empty() ? "" : ",", value);
+  }
   return fmt::format(
       "{} of {} lines acknowledged in {:.1f} s; {} refused by grbl (error:N); "
       "character counting against {} bytes; {} answers lost (found from status reports), {} "
-      "reconnects, {} lines sent again",
+      "reconnects, {} lines sent again; last status {} at MPos {}",
       streamer.acknowledged_lines(), streamer.total_lines(), seconds, streamer.line_errors().size(),
       streamer.bytes_in_flight_limit(), streamer.answers_lost(), streamer.reconnects(),
-      streamer.lines_resent());
+      streamer.lines_resent(), status ? status->state : "none", mpos.empty() ? "-" : mpos);
 }
 
 namespace {

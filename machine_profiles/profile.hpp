@@ -76,6 +76,12 @@ struct Board {
   // The firmware's serial receive buffer (Marlin RX_BUFFER_SIZE: 128 on AVR boards, often 256
   // or more on 32-bit ones; grbl 128): the host keeps at most one byte less in flight.
   unsigned rx_buffer_bytes = 128;
+  // grblHAL has no E axis: the axis letter of each extruder, model first (the build's extra
+  // axes, e.g. U and V), moved in absolute mm of filament and zeroed with G92 on that letter.
+  std::string extruder_axes = "UV";
+  // Where the heaters live: on this board (Marlin, RepRapFirmware), or nowhere trunnion
+  // drives (grblHAL has none: the heater lines stay comments and nothing heats them).
+  enum class Heaters { board, none } heaters = Heaters::board;
 };
 
 struct GpioLine {

@@ -212,6 +212,51 @@ GpioEntry read_gpio_line(Section& parent, std::string_view key) {
   return entry;
 }
 
+// grblHAL's extruder axes and heaters (board.extruder_axes, board.heaters): letters the
+// build can have after X Y Z and the rotary joints, one per extruder.
+void read_grbl_axes(Section& board, MachineProfile& p) {
+  const bool grbl = p.board.dialect == Dialect::grblhal;
+  using Heaters = Board::Heaters;
+  const std::optional<Heaters> heaters =
+      board.choice<Heaters>("heaters", {{"board", Heaters::board}, {"none", Heaters::none}}, false);
+  p.board.heaters = heaters.value_or(grbl ? Heaters::none : Heaters::board);
+  if (grbl && p.board.heaters != Heaters::none) {
+    board.reporter().error(board.value_mark("heaters"),
+                           "'board.heaters' is board, but grblHAL has no heaters; expected none "
+                           "(heat elsewhere: the heater lines stay comments in the G-code)");
+  }
+  const std::size_t extruders = p.support_extruder ? 2 : 1;
+  if (!grbl) {
+    board.forbid("extruder_axes", "is for board.dialect grblhal (its extruders are axes)");
+    return;
+  }
+  const std::optional<YAML::Node> node = board.take("extruder_axes", false);
+  if (!node) {
+    p.board.extruder_axes = std::string("UV").substr(0, extruders);
+    return;
+  }
+  const char tilt = tilt_letter(p);
+  std::string letters;
+  bool good = node->IsSequence() && node->size() == extruders;
+  for (std::size_t i = 0; good && i < node->size(); ++i) {
+    const YAML::Node element = (*node)[i];
+    const std::string letter = element.IsScalar() ? element.Scalar() : std::string();
+    good = letter.size() == 1 && std::string_view("ABCUVW").find(letter[0]) != std::string::npos &&
+           letter[0] != tilt && letter[0] != 'C' && letters.find(letter[0]) == std::string::npos;
+    letters += letter;
+  }
+  if (!good) {
+    board.reporter().error(
+        board.value_mark("extruder_axes"),
+        fmt::format("'board.extruder_axes' must list {} axis letter{} of the grblHAL build, one "
+                    "per extruder (model first), each one of A B C U V W, not {} nor C (the "
+                    "rotary joints) and not repeated, e.g. [{}]",
+                    extruders, extruders == 1 ? "" : "s", tilt, extruders == 1 ? "U" : "U, V"));
+    return;
+  }
+  p.board.extruder_axes = letters;
+}
+
 void read_profile(Section& root, MachineProfile& p) {
   p.name = root.text("name", "", true);
   p.description = root.text("description", "");
@@ -309,6 +354,7 @@ void read_profile(Section& root, MachineProfile& p) {
                                                    {"2048", 2048u}},
                                                   false)
                                 .value_or(p.board.rx_buffer_bytes);
+  read_grbl_axes(board, p);
   board.finish();
 
   Section api = root.child("api", false);

@@ -412,13 +412,20 @@ void GcodeWriter::begin(const std::string& job_name) {
   if (!grbl_) line("M83");
   line(inverse_time_ ? "G93" : "G94");
   line("G28");
-  line("G92 E0");
+  if (grbl_) {
+    std::string zero = "G92";
+    for (const char letter : profile_.board.extruder_axes) zero += fmt::format(" {}0", letter);
+    line(zero);
+  } else {
+    line("G92 E0");
+  }
 }
 
 void GcodeWriter::heater(const std::string& command) {
   // grblHAL has no heater: the host heats before the job and the operator watches; the line
   // stays as a comment so the file says what the tool needs.
-  line(grbl_ ? "; heater (not grbl's): " + command : command);
+  const bool elsewhere = grbl_ || profile_.board.heaters == profile::Board::Heaters::none;
+  line(elsewhere ? "; heater (not the board's): " + command : command);
 }
 
 void GcodeWriter::layer_started(const Layer& layer) {
@@ -536,8 +543,12 @@ void GcodeWriter::move(const Move& m) {
   for_each_joint(joint_words_, joint_word);
   if (extrudes) {
     if (grbl_) {
-      e_total_ = rounded(e_total_ + value_of(e_whole, kExtrusionDecimals), kExtrusionDecimals);
-      append_word<kExtrusionDecimals>(text, length, 'E', whole_round(e_total_, kExtrusionDecimals));
+      const std::string& axes = profile_.board.extruder_axes;
+      const std::size_t k = tool_ == Tool::support && axes.size() > 1 ? 1 : 0;
+      double& total = e_totals_[k];
+      total = rounded(total + value_of(e_whole, kExtrusionDecimals), kExtrusionDecimals);
+      append_word<kExtrusionDecimals>(text, length, axes.empty() ? 'E' : axes[k],
+                                      whole_round(total, kExtrusionDecimals));
     } else {
       append_word<kExtrusionDecimals>(text, length, 'E', e_whole);
     }

@@ -50,10 +50,11 @@ class GcodeWriter final : public MoveSink {
   std::optional<Tool> tool_;
   std::uint64_t lines_ = 0;
   std::string text_;  // one move's line is built here: kept at its size, never reallocated per move
-  // grblHAL: no M83, no heaters (see docs/links.md, "Planned G-code for grblHAL"): E is an
-  // absolute axis like the others, its running total written; heater lines are comments.
+  // grblHAL: no M83, no heaters (see docs/links.md, "Planned G-code for grblHAL"): each
+  // extruder is an absolute axis of its own letter (board.extruder_axes), its running total
+  // written; heater lines are comments.
   bool grbl_ = false;
-  double e_total_ = 0.0;
+  std::array<double, 2> e_totals_{};  // model, support
 };
 
 // Number formatting of the output: fixed decimals, trailing zeros and point trimmed.

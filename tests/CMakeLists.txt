@@ -25,6 +25,7 @@ if(TRUNNION_TESTS)
     links_grbl_board_test.cpp
     links_grbl_wire_test.cpp
     links_grbl_faults_test.cpp
+    links_grbl_replay_test.cpp
     links_rrf_test.cpp
     dry_run_report_test.cpp
     slice_test.cpp)

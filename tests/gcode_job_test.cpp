@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <fstream>
+#include <map>
 #include <numbers>
 #include <sstream>
 #include <string>
@@ -391,28 +392,32 @@ TEST(GcodeJob, OpenStreamsTheSameLayersAsTheTextParser) {
 
 // Print-move filament of a G-code text: positive E on lines with X or Y motion. `relative_e`
 // for M83 files; absolute E files are differenced.
-double print_filament(const std::string& text) {
+// The filament of moves along X or Y: E words, or on grblHAL each extruder's own axis
+// (`letters`, absolute).
+double print_filament(const std::string& text, std::string_view letters = "E") {
   std::istringstream in(text);
   std::string line;
   double total = 0.0;
-  double e = 0.0;
+  std::map<char, double> e;
   bool relative = false;
   while (std::getline(in, line)) {
     line = line.substr(0, line.find(';'));
     if (line.starts_with("M83")) relative = true;
     if (line.starts_with("M82")) relative = false;
     if (line.starts_with("G92")) {
-      e = 0.0;
+      e.clear();
       continue;
     }
     if (!line.starts_with("G1") && !line.starts_with("G0")) continue;
     const bool xy = line.find(" X") != std::string::npos || line.find(" Y") != std::string::npos;
-    const auto at = line.find(" E");
-    if (at == std::string::npos) continue;
-    const double value = std::stod(line.substr(at + 2));
-    const double delta = relative ? value : value - e;
-    e = relative ? e + value : value;
-    if (xy && delta > 0.0) total += delta;
+    for (const char letter : letters) {
+      const auto at = line.find(std::string(" ") + letter);
+      if (at == std::string::npos) continue;
+      const double value = std::stod(line.substr(at + 2));
+      const double delta = relative ? value : value - e[letter];
+      e[letter] = relative ? e[letter] + value : value;
+      if (xy && delta > 0.0) total += delta;
+    }
   }
   return total;
 }
@@ -450,7 +455,7 @@ TEST(GcodeJob, PlansOnTheCartesianProfileWithTheSlicersFilament) {
   ASSERT_TRUE(read_text_file(request.gcode_out, gcode));
 
   const double input = print_filament(text);
-  const double output = print_filament(gcode);
+  const double output = print_filament(gcode, loaded.profile->board.extruder_axes);  // grblHAL
   EXPECT_NEAR(input, 5 * (4 * 0.6651 + 8 * (0.5321 + 0.0665)) + 0.36, 1e-9);
   EXPECT_NEAR(output, input, 1e-3 * input);
   RecordProperty("input_print_e_mm", std::to_string(input));

@@ -38,11 +38,65 @@ TEST(GrblStreamer, CountsCharactersAgainstTheReceiveBuffer) {
   streamer.on_reply("ok", 0.1);  // the oldest line leaves grbl's buffer
   EXPECT_EQ(streamer.next_bytes(0.1), "G1 X333\n");
   streamer.on_reply("ok", 0.2);
-  streamer.on_reply("error:20", 0.2);
+  streamer.on_reply("ok", 0.2);
   EXPECT_EQ(streamer.next_bytes(0.2), "G1 X4444\n");
   streamer.on_reply("ok", 0.3);
   EXPECT_EQ(streamer.state(), GrblState::done);
-  EXPECT_EQ(streamer.line_errors(), (std::vector<std::string>{"line 3: error:20"}));
+}
+
+// Short of a later line's Ln:, an unanswered line while grbl reports Idle is lost once the
+// reply timeout (and its dwell) has passed without an answer.
+TEST(GrblStreamer, ALineUnansweredWhileIdlePastItsDwellFailsTheStream) {
+  GrblStreamerConfig config;
+  config.reply_timeout_s = 1.0;
+  GrblStreamer streamer({"G4 P2"}, config);
+  EXPECT_EQ(streamer.next_bytes(0.0), "?G4 P2\n");
+  streamer.on_reply("<Idle|MPos:0.000,0.000,0.000,0.000,0.000|Bf:15,122|FS:0,0>", 0.1);
+  for (double t = 0.25; t < 2.9; t += 0.25) {
+    EXPECT_EQ(streamer.next_bytes(t), "?");
+    streamer.on_reply("<Idle|MPos:0.000,0.000,0.000,0.000,0.000|Bf:15,127|FS:0,0>", t);
+    streamer.on_time(t);
+    ASSERT_EQ(streamer.state(), GrblState::streaming) << "within the dwell and the timeout";
+  }
+  ASSERT_TRUE(streamer.deadline());
+  EXPECT_DOUBLE_EQ(*streamer.deadline(), 3.0);
+  streamer.on_time(3.0);
+  EXPECT_EQ(streamer.state(), GrblState::failed);
+  EXPECT_NE(streamer.failure().find("line 1 unanswered for 3.0 s while grbl reports 'Idle'"),
+            std::string::npos)
+      << streamer.failure();
+}
+
+// `$$` after the handshake, before any line: each setting below what the profile needs is
+// named, with the value to set.
+TEST(GrblStreamer, SettingsTooLowForTheProfileFailBeforeAnyLine) {
+  GrblStreamerConfig config;
+  config.handshake = true;
+  config.settings_needed = {{110, 9000.0, "X max rate (mm/min) for joints.x.max_velocity 150 mm/s"},
+                            {120, 2000.0, "X acceleration"},
+                            {113, 7200.0, "B max rate"}};
+  GrblStreamer streamer({"G1 X1 F100"}, config);
+  EXPECT_EQ(streamer.next_bytes(0.0), "?");
+  streamer.on_reply("<Idle|MPos:0.000,0.000,0.000,0.000,0.000|Bf:100,1023|FS:0,0>", 0.1);
+  EXPECT_EQ(streamer.next_bytes(0.1), "$$\n");
+  for (const char* line : {"$0=5.0", "$110=500.000", "$113=36000.000", "$120=2000.000", "ok"}) {
+    streamer.on_reply(line, 0.2);
+  }
+  EXPECT_EQ(streamer.state(), GrblState::failed);
+  EXPECT_EQ(streamer.failure(),
+            "grbl's settings are too low for this profile (1):\n  $110=500.000 is below "
+            "9000.000: X max rate (mm/min) for joints.x.max_velocity 150 mm/s; set $110=9000.000");
+  EXPECT_EQ(streamer.next_bytes(0.3), "");
+
+  GrblStreamer enough({"G1 X1 F100"}, config);
+  enough.next_bytes(0.0);
+  enough.on_reply("<Idle|MPos:0.000,0.000,0.000,0.000,0.000|Bf:100,1023|FS:0,0>", 0.1);
+  EXPECT_EQ(enough.next_bytes(0.1), "$$\n");
+  for (const char* line : {"$110=9000", "$113=36000", "$120=2000", "ok"})
+    enough.on_reply(line, 0.2);
+  EXPECT_EQ(enough.next_bytes(0.2), "G1 X1 F100\n");
+  enough.on_reply("ok", 0.3);
+  EXPECT_EQ(enough.state(), GrblState::done) << enough.failure();
 }
 
 TEST(GrblStreamer, RealtimeCommandsGoAheadOfAFullBuffer) {
@@ -158,24 +212,34 @@ TEST(GrblStreamer, AfterAReconnectHalfALineInGrblsBufferFailsTheStream) {
       << streamer.failure();
 }
 
-TEST(GrblStreamer, AnUnansweredLineBeforeADrainedIdleReportLostItsOk) {
+// grblHAL reports Idle, its buffer empty, between taking a line and answering it
+// (tests/data/grblhal/xyzac5-dwell.wire): no lost answer, and not done. Answers are lost
+// only once grbl has been idle with every line taken (Ln: the last), its buffer empty and
+// the axes where the last line leaves them for the reply timeout past the dwells unanswered.
+TEST(GrblStreamer, AnIdleReportBeforeAnOkIsNoLostAnswer) {
   GrblStreamerConfig config;
   config.handshake = true;
-  GrblStreamer streamer({"G90", "G1 X1 F100", "G1 X2"}, config);
+  config.number_lines = true;
+  config.reply_timeout_s = 1.0;
+  GrblStreamer streamer({"G90", "G1 X1 F100", "G1 X2", "G4 P1"}, config);
   EXPECT_EQ(streamer.next_bytes(0.0), "?");
-  streamer.on_reply("<Idle|MPos:0.000,0.000,0.000,0.000,0.000|Bf:15,128|FS:0,0>", 0.1);
-  // The poll is due with the lines: it goes first, so its report says nothing about them.
-  EXPECT_EQ(streamer.next_bytes(0.3), "?G90\nG1 X1 F100\nG1 X2\n");
+  streamer.on_reply("<Idle|MPos:0.000,0.000,0.000,0.000,0.000|Bf:15,127|FS:0,0>", 0.1);
+  EXPECT_EQ(streamer.next_bytes(0.3), "?N1 G90\nN2 G1 X1 F100\nN3 G1 X2\nN4 G4 P1\n");
   streamer.on_reply("ok", 0.4);
-  streamer.on_reply("ok", 0.4);  // the third ok is lost
-  streamer.on_reply("<Idle|MPos:2.000,0.000,0.000,0.000,0.000|Bf:15,128|FS:0,0>", 0.45);
-  EXPECT_EQ(streamer.acknowledged_lines(), 2u);
-  // The next poll went after every line: Idle and drained, so the third ran.
-  EXPECT_EQ(streamer.next_bytes(0.6), "?");
-  streamer.on_reply("<Idle|MPos:2.000,0.000,0.000,0.000,0.000|Bf:15,128|FS:0,0>", 0.65);
-  EXPECT_EQ(streamer.acknowledged_lines(), 3u);
+  streamer.on_reply("<Idle|MPos:0.000,0.000,0.000,0.000,0.000|Bf:15,127|Ln:2|FS:0,0>", 0.45);
+  EXPECT_EQ(streamer.acknowledged_lines(), 1u) << "line 2 is taken, not yet answered";
+  streamer.on_reply("ok", 0.5);
+  streamer.on_reply("ok", 0.6);  // line 3's; line 4's (the dwell) is lost
+  for (double t = 0.75; t < 2.6; t += 0.25) {
+    EXPECT_EQ(streamer.next_bytes(t), "?");
+    streamer.on_reply("<Idle|MPos:2.000,0.000,0.000,0.000,0.000|Bf:15,127|Ln:4|FS:0,0>", t);
+    streamer.on_time(t);
+    ASSERT_EQ(streamer.state(), GrblState::streaming) << "within the dwell and the timeout";
+  }
+  EXPECT_EQ(streamer.answers_lost(), 0u);
+  streamer.on_time(2.6);
+  EXPECT_EQ(streamer.state(), GrblState::done) << streamer.failure();
   EXPECT_EQ(streamer.answers_lost(), 1u);
-  EXPECT_EQ(streamer.state(), GrblState::done);
 }
 
 }  // namespace

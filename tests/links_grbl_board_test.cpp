@@ -40,13 +40,23 @@ TEST(LinksGrblBoard, BootsWithTheBannerAndResetsOnCtrlX) {
   EXPECT_EQ(reply_lines(board), (std::vector<std::string>{"ok", "ok"}));
   EXPECT_EQ(board.state(), "Run");
   EXPECT_GT(board.rx_used(), 0u);
+  // In motion, as grblHAL's Simulator (tests/data/grblhal/xyzac5-reset.wire): ALARM:3, the
+  // banner, the lock message; G-code refused until $X.
   board.receive("\x18", 0.5);
   EXPECT_EQ(reply_lines(board),
-            (std::vector<std::string>{"GrblHAL 1.1f ['$' or '$HELP' for help]"}));
-  EXPECT_EQ(board.state(), "Idle");
+            (std::vector<std::string>{"ALARM:3", "GrblHAL 1.1f ['$' or '$HELP' for help]",
+                                      "[MSG:'$H'|'$X' to unlock]"}));
+  EXPECT_EQ(board.state(), "Alarm");
   EXPECT_EQ(board.rx_used(), 0u);
   EXPECT_EQ(board.planner_used(), 0u);
   EXPECT_NEAR(board.position()[0], 5.0, 0.5);  // stopped half way through the first move
+  board.receive("G1 X1 F600\n$X\n", 0.6);
+  EXPECT_EQ(reply_lines(board),
+            (std::vector<std::string>{"error:9", "[MSG:Caution: Unlocked]", "ok"}));
+  board.receive("\x18", 0.7);  // at rest: the banner alone
+  EXPECT_EQ(reply_lines(board),
+            (std::vector<std::string>{"GrblHAL 1.1f ['$' or '$HELP' for help]"}));
+  EXPECT_EQ(board.state(), "Idle");
 }
 
 // grblHAL keeps a line's N with its planner block and reports the running block's as Ln.
@@ -56,7 +66,7 @@ TEST(LinksGrblBoard, ReportsTheLineNumberOfTheRunningBlock) {
   board.receive("N7 G1 X10 F600\nN9 G1 X20\nG1 X30\n", 0.0);
   EXPECT_EQ(reply_lines(board), (std::vector<std::string>{"ok", "ok", "ok"}));
   EXPECT_EQ(board.log()[0].command, "G1 X10 F600") << "the N is not part of the command";
-  EXPECT_NE(board.status_report().find("|Bf:12,128|Ln:7|FS:"), std::string::npos)
+  EXPECT_NE(board.status_report().find("|Bf:12,127|Ln:7|FS:"), std::string::npos)
       << board.status_report();
   board.advance(1.1);  // into the second move
   EXPECT_NE(board.status_report().find("|Ln:9|"), std::string::npos) << board.status_report();
@@ -77,7 +87,8 @@ TEST(LinksGrblBoard, AResetFaultInMotionRaisesAnAlarmUntilUnlocked) {
                                                           "[MSG:'$H'|'$X' to unlock]"}));
   EXPECT_EQ(board.state(), "Alarm");
   board.receive("G1 X5 F600\n$X\nG1 X5 F600\n", 0.1);  // the reset forgot F
-  EXPECT_EQ(reply_lines(board), (std::vector<std::string>{"error:9", "ok", "ok"}));
+  EXPECT_EQ(reply_lines(board),
+            (std::vector<std::string>{"error:9", "[MSG:Caution: Unlocked]", "ok", "ok"}));
   EXPECT_EQ(board.state(), "Run");
 }
 
@@ -85,21 +96,36 @@ TEST(LinksGrblBoard, BytesBeyondTheReceiveBufferAreLost) {
   GrblBoard board;
   board.take_output();
   board.receive(std::string(200, 'G'), 0.0);
-  EXPECT_EQ(board.rx_used(), 128u);
-  EXPECT_EQ(board.statistics().rx_overflow_bytes, 72u);
-  // The status report shows what is free: 15 blocks, no bytes.
+  EXPECT_EQ(board.rx_used(), 127u) << "the ring keeps one byte free";
+  EXPECT_EQ(board.statistics().rx_overflow_bytes, 73u);
+  // The status report shows what is free: 15 blocks, no bytes; MPos has the extruder axes
+  // U and V after C.
   board.receive("?", 0.0);
   EXPECT_EQ(reply_lines(board),
-            (std::vector<std::string>{"<Idle|MPos:0.000,0.000,0.000,0.000,0.000|Bf:15,0|FS:0,0>"}));
+            (std::vector<std::string>{
+                "<Idle|MPos:0.000,0.000,0.000,0.000,0.000,0.000,0.000|Bf:15,0|FS:0,0>"}));
 }
 
-TEST(LinksGrblBoard, AnswersErrorsWithGrblCodes) {
+// grblHAL's codes (tests/data/grblhal/xyzac5-errors.wire): after an error every G-code line
+// gets the same error until a `$` line or an empty line.
+TEST(LinksGrblBoard, AnswersErrorsWithGrblCodesAndLocksAfterOne) {
   GrblBoard board;
   board.take_output();
-  board.receive("G1 X10\nM104 S200\nG1 X1.2.3 F100\nQ5\nG1 X1 Q2 F100\n$X\nG4 P0\n", 0.0);
-  EXPECT_EQ(reply_lines(board), (std::vector<std::string>{"error:22", "error:20", "error:2",
-                                                          "error:1", "error:20", "ok", "ok"}));
-  EXPECT_EQ(board.statistics().errors, 5u);
+  board.receive("G1 X10\nG0 X1\n\nM104 S200\n$X\nG1 X1.2.3 F100\n\nQ5\n\nG1 X1 Q2 F100\n\n", 0.0);
+  EXPECT_EQ(reply_lines(board),
+            (std::vector<std::string>{"error:22", "error:22", "ok", "error:20", "ok", "error:2",
+                                      "ok", "error:1", "ok", "error:36", "ok"}));
+  EXPECT_EQ(board.statistics().errors, 6u);
+  board.receive("G1 X1 E2 F100\nG1 X2 F100\n$X\nG92 E0\n$X\nG1 X1 U2 V3 F100\nG4 P0\n", 0.0);
+  EXPECT_EQ(reply_lines(board),
+            (std::vector<std::string>{"error:36", "error:36", "ok", "error:26", "ok", "ok"}));
+  // The dwell is answered once the move before it has run: U and V are the extruder axes.
+  while (const std::optional<double> next = board.next_event()) board.advance(*next);
+  EXPECT_EQ(reply_lines(board), (std::vector<std::string>{"ok"}));
+  EXPECT_DOUBLE_EQ(board.position()[5], 2.0);
+  EXPECT_NE(board.status_report().find("MPos:1.000,0.000,0.000,0.000,0.000,2.000,3.000|"),
+            std::string::npos)
+      << board.status_report();
   board.receive(std::string(90, ' ') + "G0 X1\n", 0.0);
   EXPECT_EQ(reply_lines(board), (std::vector<std::string>{"error:11"}));
 }

@@ -150,10 +150,10 @@ void expect_runs_whole_on_grbl_board(const std::vector<std::string>& commands) {
   for (std::size_t k = 0; k < 5; ++k) {
     EXPECT_NEAR(board.position()[k], joints[k], 1e-6) << "joint " << k;
   }
-  // E is an absolute axis on grbl: the board ends where the last E word says.
+  // The model extruder is grblHAL's absolute U axis: the board ends where the last U says.
   double last_e = 0.0;
   for (const std::string& command : commands) {
-    const std::size_t e = command.find(" E");
+    const std::size_t e = command.find(" U");
     if (command.rfind("G1 ", 0) == 0 && e != std::string::npos) {
       last_e = std::stod(command.substr(e + 2));
     }

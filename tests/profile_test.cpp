@@ -143,7 +143,64 @@ TEST(Profile, UnknownKeyIsReportedAtItsLineAndColumnWithTheExpectedKeys) {
   ASSERT_EQ(errors.size(), 1u);
   EXPECT_EQ(errors[0],
             "p.yaml:15:3: unknown key 'baudrate' in 'board', expected one of: dialect, port, baud, "
-            "rx_buffer_bytes");
+            "rx_buffer_bytes, heaters, extruder_axes");
+}
+
+// grblHAL has no E axis nor heaters: each extruder is an axis letter of the build, and the
+// heaters are elsewhere (board.heaters: none, the grblhal default).
+TEST(Profile, GrblhalExtrudersAreAxisLettersAndItsHeatersAreElsewhere) {
+  std::string text = kMinimal;
+  text.replace(text.find("  dialect: marlin"), 17, "  dialect: grblhal\n  extruder_axes: [W]");
+  const LoadResult result = parse_profile(text, "g.yaml");
+  ASSERT_TRUE(result.profile) << format_diagnostics(result.errors);
+  EXPECT_EQ(result.profile->board.extruder_axes, "W");
+  EXPECT_EQ(result.profile->board.heaters, Board::Heaters::none);
+  EXPECT_EQ(drivers::grbl_streamer_config(*result.profile).mpos_axes, "XYZBCW");
+  EXPECT_EQ(load_shipped("cartesian").board.extruder_axes, "UV") << "two extruders, the default";
+
+  for (const auto& [board, error] : std::vector<std::pair<std::string, std::string>>{
+           {"  dialect: grblhal\n  extruder_axes: [B]",
+            "g.yaml:15:18: 'board.extruder_axes' must list 1 axis letter of the grblHAL build, "
+            "one per extruder (model first), each one of A B C U V W, not B nor C (the rotary "
+            "joints) and not repeated, e.g. [U]"},
+           {"  dialect: grblhal\n  extruder_axes: [U, V]",
+            "g.yaml:15:18: 'board.extruder_axes' must list 1 axis letter of the grblHAL build, "
+            "one per extruder (model first), each one of A B C U V W, not B nor C (the rotary "
+            "joints) and not repeated, e.g. [U]"},
+           {"  dialect: grblhal\n  heaters: board",
+            "g.yaml:15:12: 'board.heaters' is board, but grblHAL has no heaters; expected none "
+            "(heat elsewhere: the heater lines stay comments in the G-code)"},
+           {"  dialect: marlin\n  extruder_axes: [U]",
+            "g.yaml:15:3: key 'extruder_axes' in 'board' is for board.dialect grblhal (its "
+            "extruders are axes)"}}) {
+    std::string bad = kMinimal;
+    bad.replace(bad.find("  dialect: marlin"), 17, board);
+    EXPECT_EQ(messages(parse_profile(bad, "g.yaml")), std::vector<std::string>{error}) << board;
+  }
+}
+
+// What grblHAL's `$$` must allow for the profile's joints, in grblHAL's units (degrees for the
+// rotary axes, per minute for rates).
+TEST(Profile, GrblhalSettingsNeededFollowTheJointLimits) {
+  std::string text = kMinimal;
+  text.replace(text.find("  dialect: marlin"), 17, "  dialect: grblhal");
+  const LoadResult result = parse_profile(text, "g.yaml");
+  ASSERT_TRUE(result.profile) << format_diagnostics(result.errors);
+  const std::vector<drivers::GrblSettingNeed> needs =
+      drivers::grbl_settings_needed(*result.profile);
+  const auto need = [&](int number) {
+    for (const drivers::GrblSettingNeed& n : needs)
+      if (n.number == number) return n.minimum;
+    return -1.0;
+  };
+  EXPECT_DOUBLE_EQ(need(110), 6000.0);  // 100 mm/s
+  EXPECT_DOUBLE_EQ(need(120), 1000.0);
+  EXPECT_DOUBLE_EQ(need(132), 200.0);
+  EXPECT_NEAR(need(113), 5400.0, 1e-9);  // b: 90 °/s
+  EXPECT_NEAR(need(123), 900.0, 1e-9);
+  EXPECT_NEAR(need(133), 180.0, 1e-9);
+  EXPECT_EQ(need(134), -1.0) << "a continuous C has no travel";
+  EXPECT_NEAR(need(115), 35.0 * 60.0, 1e-9) << "U: the retract speed";
 }
 
 TEST(Profile, WrongTypeIsReportedAtTheValue) {

@@ -20,9 +20,13 @@ constexpr int kUndefinedFeedRate = 22;
 constexpr int kAlarmLock = 9;        // G-code locked out during alarm or jog state
 constexpr int kAlarmAbortCycle = 3;  // reset while in motion
 
-// The joint a word moves: X Y Z, the tilt (A or B), C, and E (a sixth axis, as a grblHAL
-// build whose extra axis drives the extruder would name it).
-int joint_of(char letter, char tilt_letter) {
+constexpr int kNoAxisWords = 26;    // G92 with no axis word (G92 E0 on a build without E)
+constexpr int kUnusedWords = 36;    // a word no command takes, such as a letter that is no axis
+constexpr int kSecondExtruder = 6;  // axis_of(): the second extruder's own axis
+
+}  // namespace
+
+int GrblBoard::axis_of(char letter) const {
   switch (letter) {
     case 'X':
       return 0;
@@ -32,14 +36,15 @@ int joint_of(char letter, char tilt_letter) {
       return 2;
     case 'C':
       return 4;
-    case 'E':
-      return 5;
     default:
-      return letter == tilt_letter ? 3 : -1;
+      break;
   }
+  if (letter == config_.tilt_letter) return 3;
+  const std::size_t extruder = config_.extruder_letters.find(letter);
+  if (extruder == 0) return 5;
+  if (extruder == 1) return kSecondExtruder;
+  return -1;
 }
-
-}  // namespace
 
 GrblBoard::GrblBoard(GrblBoardConfig config) : config_(std::move(config)), random_(config_.seed) {
   send("");
@@ -102,8 +107,10 @@ std::string GrblBoard::take_output() {
 }
 
 void GrblBoard::reset() {
-  // Ctrl-X: buffers and planner gone, the axes where they stopped (grbl would also alarm
-  // when reset mid-motion; not modelled), the banner again.
+  // Ctrl-X: buffers and planner gone, the axes where they stopped, the banner again; the
+  // error lock and a dwell end with it.
+  second_extruder_current_ = second_extruder_interpolated();
+  second_extruder_planned_ = second_extruder_current_;
   current_ = interpolated();
   planned_ = current_;
   planner_.clear();
@@ -113,6 +120,9 @@ void GrblBoard::reset() {
   absolute_ = true;
   inverse_time_ = false;
   feed_per_min_.reset();
+  last_error_ = 0;
+  line_number_ = 0;
+  dwell_end_.reset();
   ++stats_.resets;
   send("");
   send(config_.banner);
@@ -146,13 +156,20 @@ void GrblBoard::receive(std::string_view bytes, Seconds now) {
         if (held_) block_start_ = now;
         held_ = false;
         continue;
-      case 0x18:
+      case 0x18: {
+        // As grblHAL's Simulator: in motion `ALARM:3` (the position may be lost), the banner,
+        // then locked until $X; at rest the banner alone.
+        const bool moving = !planner_.empty() && !held_;
+        if (moving) send(fmt::format("ALARM:{}", kAlarmAbortCycle));
         reset();
+        if (moving) alarm_ = true;
+        if (alarm_) send("[MSG:'$H'|'$X' to unlock]");
         continue;
+      }
       default:
         break;
     }
-    if (rx_.size() >= config_.rx_buffer_bytes) {
+    if (rx_.size() + 1 >= config_.rx_buffer_bytes) {  // the ring keeps one byte free
       ++stats_.rx_overflow_bytes;
       continue;
     }
@@ -170,6 +187,7 @@ void GrblBoard::advance(Seconds now) {
       const Seconds end = block_start_ + (block.duration - block_elapsed_);
       if (end > now) break;
       current_ = block.target;
+      second_extruder_current_ = block.second_extruder;
       block_start_ = end;
       block_elapsed_ = 0.0;
       planner_.pop_front();
@@ -179,7 +197,10 @@ void GrblBoard::advance(Seconds now) {
 }
 
 std::optional<Seconds> GrblBoard::next_event() const {
-  if (stalled_ || held_ || planner_.empty()) return std::nullopt;
+  if (stalled_ || held_) return std::nullopt;
+  // A dwell under way; one waiting for the moves before it starts when they end (below).
+  if (dwell_end_ && planner_.empty()) return std::max(*dwell_end_, now_);
+  if (planner_.empty()) return std::nullopt;
   return block_start_ + planner_.front().duration - block_elapsed_;
 }
 
@@ -206,6 +227,7 @@ bool GrblBoard::execute(std::string_view text, Seconds now) {
   const auto error = [this](int code) {
     ++stats_.errors;
     ++stats_.lines;
+    last_error_ = code;
     send(fmt::format("error:{}", code));
     return true;
   };
@@ -213,13 +235,16 @@ bool GrblBoard::execute(std::string_view text, Seconds now) {
   // grbl strips comments and ignores N words; the Marlin board's splitter does the same.
   const ReceivedLine received = split_received_line(text);
   const std::string& command = received.command;
-  if (command.empty()) {  // an empty line syncs
+  if (command.empty()) {  // an empty line syncs, and ends the error lock
     ++stats_.lines;
+    last_error_ = 0;
     send_ok();
     return true;
   }
-  if (command.starts_with('$')) {  // settings and $X are accepted
+  if (command.starts_with('$')) {  // settings and $X are accepted; they end the error lock
+    if (command == "$X" && alarm_) send("[MSG:Caution: Unlocked]");
     if (command == "$X") alarm_ = false;
+    last_error_ = 0;
     ++stats_.lines;
     log_.push_back({now, std::nullopt, command, planned_});
     if (log_sink_) log_sink_(log_.back());
@@ -227,34 +252,46 @@ bool GrblBoard::execute(std::string_view text, Seconds now) {
     return true;
   }
   if (alarm_) return error(kAlarmLock);
+  if (last_error_ != 0) return error(last_error_);  // the error lock
   const Words words = parse_words(command);
   if (words.malformed) return error(kBadNumberFormat);
   if (words.letter != 'G' && words.letter != 'M' && words.letter != 'T') {
     return error(kExpectedCommandLetter);
   }
+  bool axis_words = false;
+  bool unused_words = false;
   for (const auto& [letter, value] : words.values) {
-    // F feed, P dwell or parameter, S spindle speed; anything else but an axis is refused.
-    if (letter != 'F' && letter != 'P' && letter != 'S' &&
-        joint_of(letter, config_.tilt_letter) < 0) {
-      return error(kUnsupportedCommand);
+    // F feed, P dwell or parameter, S spindle speed, T tool; a letter that is no axis of
+    // this build is an unused word.
+    if (axis_of(letter) >= 0) {
+      axis_words = true;
+    } else if (letter != 'F' && letter != 'P' && letter != 'S' && letter != 'T') {
+      unused_words = true;
     }
   }
+  if (words.letter == 'G' && words.code == 92 && !axis_words) return error(kNoAxisWords);
+  if (unused_words) return error(kUnusedWords);
 
   std::optional<Block> move;
   if (words.letter == 'G' && (words.code == 0 || words.code == 1 || words.code == 28)) {
     JointPosition target = planned_;
+    double second_extruder = second_extruder_planned_;
     if (words.code == 28) {
       target = JointPosition{};  // the stored G28 position, 0 unless set (G28.1)
+      second_extruder = 0.0;
     } else {
       for (const auto& [letter, value] : words.values) {
-        const int j = joint_of(letter, config_.tilt_letter);
-        if (j < 0) continue;
-        target[static_cast<std::size_t>(j)] =
-            absolute_ ? value : planned_[static_cast<std::size_t>(j)] + value;
+        const int j = axis_of(letter);
+        if (j == kSecondExtruder) {
+          second_extruder = absolute_ ? value : second_extruder_planned_ + value;
+        } else if (j >= 0) {
+          target[static_cast<std::size_t>(j)] =
+              absolute_ ? value : planned_[static_cast<std::size_t>(j)] + value;
+        }
       }
     }
     // grbl's feed rule: the length in all axes together, mm and degrees alike.
-    double length2 = 0.0;
+    double length2 = std::pow(second_extruder - second_extruder_planned_, 2);
     for (std::size_t j = 0; j < kJoints; ++j) length2 += std::pow(target[j] - planned_[j], 2);
     const double length = std::sqrt(length2);
     double feed = config_.rapid_per_min;
@@ -275,9 +312,10 @@ bool GrblBoard::execute(std::string_view text, Seconds now) {
     }
     if (length > 0.0) {
       if (planner_.size() >= config_.planner_blocks) return false;  // waits in the buffer
-      move = Block{target, duration, feed, received.line_number.value_or(0)};
+      move = Block{target, second_extruder, duration, feed, received.line_number.value_or(0)};
     }
     planned_ = target;
+    second_extruder_planned_ = second_extruder;
   } else if (words.letter == 'G') {
     switch (words.code) {
       case 90:
@@ -294,12 +332,28 @@ bool GrblBoard::execute(std::string_view text, Seconds now) {
         break;
       case 92:  // offsets: the simulation keeps one coordinate system
         for (const auto& [letter, value] : words.values) {
-          const int j = joint_of(letter, config_.tilt_letter);
-          if (j >= 0) planned_[static_cast<std::size_t>(j)] = value;
+          const int j = axis_of(letter);
+          if (j == kSecondExtruder) {
+            second_extruder_planned_ = value;
+          } else if (j >= 0) {
+            planned_[static_cast<std::size_t>(j)] = value;
+          }
         }
-        if (planner_.empty()) current_ = planned_;
+        if (planner_.empty()) {
+          current_ = planned_;
+          second_extruder_current_ = second_extruder_planned_;
+        }
         break;
-      case 4:
+      case 4: {
+        // The line is taken (its N is Ln:) and answered when the moves before it have run
+        // and the dwell has ended; the reports meanwhile come before its ok.
+        line_number_ = received.line_number.value_or(0);
+        if (!planner_.empty()) return false;
+        if (!dwell_end_) dwell_end_ = now + std::max(0.0, words.get('P', 0.0));
+        if (now < *dwell_end_) return false;
+        dwell_end_.reset();
+        break;
+      }
       case 17:
       case 21:
       case 54:
@@ -335,6 +389,7 @@ bool GrblBoard::execute(std::string_view text, Seconds now) {
     planner_.push_back(*move);
     moved_ = true;
   }
+  line_number_ = received.line_number.value_or(0);
   ++stats_.lines;
   log_.push_back({now, std::nullopt, command, planned_});
   if (log_sink_) log_sink_(log_.back());
@@ -353,6 +408,14 @@ JointPosition GrblBoard::interpolated() const {
   return p;
 }
 
+double GrblBoard::second_extruder_interpolated() const {
+  if (planner_.empty()) return second_extruder_current_;
+  const Block& block = planner_.front();
+  const Seconds elapsed = block_elapsed_ + (held_ ? 0.0 : now_ - block_start_);
+  const double f = block.duration > 0.0 ? std::clamp(elapsed / block.duration, 0.0, 1.0) : 1.0;
+  return second_extruder_current_ + f * (block.second_extruder - second_extruder_current_);
+}
+
 std::string GrblBoard::state() const {
   if (alarm_) return "Alarm";
   if (held_) return "Hold:0";
@@ -362,14 +425,21 @@ std::string GrblBoard::state() const {
 std::string GrblBoard::status_report() const {
   const JointPosition p = interpolated();
   const double feed = planner_.empty() || held_ ? 0.0 : planner_.front().feed_per_min;
-  // grblHAL's report_realtime_status(): Ln after Bf, only while a block with an N runs.
-  const std::string line =
-      config_.report_line_numbers && !planner_.empty() && planner_.front().line_number > 0
-          ? fmt::format("|Ln:{}", planner_.front().line_number)
-          : std::string();
-  return fmt::format("<{}|MPos:{:.3f},{:.3f},{:.3f},{:.3f},{:.3f}|Bf:{},{}{}|FS:{:.0f},0>", state(),
-                     p[0], p[1], p[2], p[3], p[4], config_.planner_blocks - planner_.size(),
-                     config_.rx_buffer_bytes - rx_.size(), line, feed);
+  // grblHAL's report_realtime_status(): Ln after Bf, the running block's N, or with the
+  // planner empty the last line's; none when that is 0.
+  const long line_number = planner_.empty() ? line_number_ : planner_.front().line_number;
+  const std::string line = config_.report_line_numbers && line_number > 0
+                               ? fmt::format("|Ln:{}", line_number)
+                               : std::string();
+  std::string mpos =
+      fmt::format("{:.3f},{:.3f},{:.3f},{:.3f},{:.3f}", p[0], p[1], p[2], p[3], p[4]);
+  if (!config_.extruder_letters.empty()) mpos += fmt::format(",{:.3f}", p[5]);
+  if (config_.extruder_letters.size() > 1) {
+    mpos += fmt::format(",{:.3f}", second_extruder_interpolated());
+  }
+  return fmt::format("<{}|MPos:{}|Bf:{},{}{}|FS:{:.0f},0>", state(), mpos,
+                     config_.planner_blocks - planner_.size(),
+                     config_.rx_buffer_bytes - 1 - rx_.size(), line, feed);
 }
 
 }  // namespace trunnion::hal::sim

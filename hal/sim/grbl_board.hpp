@@ -1,11 +1,16 @@
-// The simulated grblHAL board: a pure state machine like MarlinBoard (marlin_board.hpp).
+// The simulated grblHAL board: a pure state machine like MarlinBoard (marlin_board.hpp),
+// answering as grblHAL's Simulator does in the recordings of tests/data/grblhal/.
 // Character counting is real: received bytes wait in a receive buffer of a fixed size (128
-// on grbl, configurable on grblHAL) until the line can be executed, and what overflows it is
-// lost; each line is answered `ok` or `error:N` once it is in the planner. Realtime bytes
-// act as they arrive: `?` status, `!` feed hold, `~` resume, Ctrl-X (0x18) reset with the
-// banner. Moves run in simulated time with grbl's feed rule (F is the length of the move in
-// all axes together, in their units, per minute; G93: F is 1/minutes), from rest to rest at
-// the board's acceleration. docs/links.md lists what is modelled and what is not.
+// on grbl, configurable on grblHAL; one byte of it kept free) until the line can be
+// executed, and what overflows it is lost; each line is answered `ok` or `error:N` once it
+// is in the planner, a dwell once it has ended. After an `error:N` every later G-code line
+// is answered with the same error until a `$` line, an empty line or Ctrl-X (grblHAL's
+// error lock). Realtime bytes act as they arrive: `?` status (with `Ln:`, the N of the
+// running block or of the last line taken), `!` feed hold, `~` resume, Ctrl-X (0x18) reset
+// with the banner (`ALARM:3` first when the axes were moving, then locked until `$X`). Moves run in
+// simulated time with grbl's feed rule (F is the length of the move in all axes together, in their
+// units, per minute; G93: F is 1/minutes), from rest to rest at the board's acceleration.
+// docs/links.md lists what is modelled and what is not.
 #pragma once
 
 #include <cstdint>
@@ -24,6 +29,9 @@ namespace trunnion::hal::sim {
 
 struct GrblBoardConfig {
   char tilt_letter = 'B';
+  // The build's axes after C, one per extruder (grblHAL has no E): the first moves joint 5,
+  // the second its own axis; both reported in MPos after C. Other letters are error:36.
+  std::string extruder_letters = "UV";
   std::size_t rx_buffer_bytes = 128;  // grbl's RX_BUFFER_SIZE; grblHAL's default is 1024
   std::size_t planner_blocks = 15;    // grbl's BLOCK_BUFFER_SIZE 16, one kept free
   std::size_t max_line = 80;          // grbl's LINE_BUFFER_SIZE; longer: error:11
@@ -78,10 +86,13 @@ class GrblBoard final : public SimulatedBoard {
  private:
   struct Block {
     JointPosition target;
+    double second_extruder;  // where the second extruder axis ends
     Seconds duration;
     double feed_per_min;
     long line_number;  // its N, 0 without one
   };
+  // The joint of an axis letter (0-5), 6 for the second extruder axis, -1 for none.
+  int axis_of(char letter) const;
   void send(std::string_view line);
   void send_ok();
   bool chance(double probability);
@@ -93,6 +104,7 @@ class GrblBoard final : public SimulatedBoard {
   // Runs one line; false when it must wait for a planner block (the line stays buffered).
   bool execute(std::string_view line, Seconds now);
   JointPosition interpolated() const;
+  double second_extruder_interpolated() const;
 
   GrblBoardConfig config_;
   GrblBoardStatistics stats_;
@@ -110,6 +122,11 @@ class GrblBoard final : public SimulatedBoard {
   std::optional<double> feed_per_min_;
   bool moved_ = false;
   bool alarm_ = false;  // after a reset in motion: G-code refused (error:9) until $X
+  int last_error_ = 0;  // the error lock: repeated for every G-code line until $ or empty
+  long line_number_ = 0;              // the N of the last G-code line taken (0: it had none)
+  std::optional<Seconds> dwell_end_;  // a G4 under way: its ok when it ends
+  double second_extruder_planned_ = 0.0;
+  double second_extruder_current_ = 0.0;
   std::vector<LogEntry> log_;
   std::function<void(const LogEntry&)> log_sink_;
   std::mt19937_64 random_;

@@ -290,6 +290,7 @@ int main(int argc, char** argv) {
     stream_request.gcode = stream_file;
     stream_request.streamer = trunnion::drivers::streamer_config(*p);
     stream_request.grbl = trunnion::drivers::grbl_streamer_config(*p);
+    stream_request.grbl.settings_needed = trunnion::drivers::grbl_settings_needed(*p);
     stream_request.streamer.reply_timeout_s = stream_timeout;
     stream_request.grbl.reply_timeout_s = stream_timeout;
     if (!stream_port.empty()) stream_request.port = stream_port;
