@@ -334,6 +334,7 @@ void GrblStreamer::on_settings_reply(const GrblReply& reply) {
     return;
   }
   settings_checked_ = true;
+  if (commands_.empty()) state_ = GrblState::done;  // only the check was asked for
 }
 
 Seconds GrblStreamer::dwell_in_flight() const {

@@ -6,6 +6,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <array>
 #include <boost/asio/io_context.hpp>
 #include <chrono>
 #include <filesystem>
@@ -18,6 +19,7 @@
 #include "drivers/line_streamer.hpp"
 #include "drivers/stream_session.hpp"
 #include "hal/clock.hpp"
+#include "hal/pty.hpp"
 #include "hal/serial_port.hpp"
 #include "simboard_pty.hpp"
 
@@ -87,6 +89,26 @@ void stream_to_simboard(const std::string& name, const std::string& faults, bool
             << streamer.statistics().lines_resent << " resent, " << streamer.statistics().reconnects
             << " reconnects\n";
   std::filesystem::remove_all(dir);
+}
+
+// A pty carries bytes at any rate: 250000 baud (ac-table-trt's), which termios has no
+// constant for, opens and passes bytes both ways.
+TEST(LinksPty, AnyBaudOpensOnAPseudoTerminal) {
+  boost::asio::io_context io;
+  std::unique_ptr<hal::PtyMaster> board = hal::PtyMaster::open(io, true);
+  std::unique_ptr<hal::SerialPort> port;
+  ASSERT_NO_THROW(port = hal::SerialPort::open(io, board->slave_path(), 250000));
+  const std::string hello = "?";
+  std::array<std::uint8_t, 16> buffer{};
+  std::size_t received = 0;
+  port->async_write(std::span(reinterpret_cast<const std::uint8_t*>(hello.data()), hello.size()),
+                    [](const boost::system::error_code&, std::size_t) {});
+  board->async_read_some(buffer, [&](const boost::system::error_code& ec, std::size_t n) {
+    if (!ec) received = n;
+  });
+  io.run_for(std::chrono::seconds(5));  // the bound: a byte that never comes fails below
+  ASSERT_EQ(received, 1u);
+  EXPECT_EQ(buffer[0], '?');
 }
 
 TEST(LinksPty, StreamsToTrunnionSimboardOnAPseudoTerminal) {
