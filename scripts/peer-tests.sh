@@ -11,6 +11,7 @@
 #   TRUNNION        the trunnion binary (default: build/release/tools/trunnion)
 #   PEER_LAYERS     how many layers of model_1 to stream (default: 2; 0: all)
 #   PEER_SPEEDUP    the Simulator's time factor, its -t (default: 10)
+#   PEER_STEPS      steps per unit for every axis ($100..; default: the firmware's)
 #
 # A new peer is a function `peer_NAME` printing its one line, listed in PEERS below.
 set -u
@@ -21,14 +22,18 @@ layers=${PEER_LAYERS:-2}
 speedup=${PEER_SPEEDUP:-10}
 work=$(mktemp -d "${TMPDIR:-/tmp}/trunnion-peers.XXXXXX")
 started_pids=()
+# Ends what this script started: each socat, and the Simulator it runs (which ignores
+# SIGTERM), by the pids noted when they started.
+stop_started() {
+  for pid in "${started_pids[@]}"; do kill -9 "$pid" 2>/dev/null; done
+  started_pids=()
+}
 cleanup() {
-  for pid in "${started_pids[@]}"; do
-    for child in $(pgrep -P "$pid" 2>/dev/null); do kill -9 "$child" 2>/dev/null; done
-    kill "$pid" 2>/dev/null
-  done
+  stop_started
   rm -rf "$work"
 }
 trap cleanup EXIT
+trap 'exit 130' INT TERM
 
 # The shipped profile NAME with the board speaking grblHAL (1024-byte receive buffer).
 grblhal_profile() {
@@ -99,14 +104,18 @@ run_grblhal() {
   fi
   socat "PTY,raw,echo=0,link=$pty" \
     "EXEC:'$sim -n -s /dev/null -b /dev/null -e $dir/eeprom -t $speedup',pty,raw,echo=0" &
-  started_pids+=($!)
+  local socat_pid=$!
+  started_pids+=("$socat_pid")
   for _ in $(seq 50); do [ -e "$pty" ] && break; sleep 0.1; done
+  started_pids+=($(pgrep -P "$socat_pid"))
   exec 3<>"$pty"
   stty -F "$pty" raw -echo 2>/dev/null
-  # The settings trunnion's connect check asks for, and fast extruder axes.
-  local setting
+  # The settings trunnion's connect check asks for, fast extruder axes, and the steps per
+  # unit when PEER_STEPS is given (grblHAL's default 250 rounds MPos to 0.004).
+  local setting steps=()
+  [ -n "${PEER_STEPS:-}" ] && for k in 0 1 2 3 4 5 6; do steps+=("\$10$k=$PEER_STEPS"); done
   for setting in $("$trunnion" stream -p "$dir/profile.yaml" --port "$pty" /dev/null 2>&1 |
-    sed -n 's/.*; set \(\$[0-9]*=[0-9.]*\)$/\1/p') '$125=10000' '$126=10000'; do
+    sed -n 's/.*; set \(\$[0-9]*=[0-9.]*\)$/\1/p') '$125=10000' '$126=10000' "${steps[@]}"; do
     grbl_command "$setting" >/dev/null || { echo "$name: no answer to $setting"; return; }
   done
   "$trunnion" stream -p "$dir/profile.yaml" --port "$pty" "$dir/job.gcode" >"$dir/stream.log" 2>&1
@@ -127,6 +136,7 @@ run_grblhal() {
   echo "$name: ${sent:-?} lines acknowledged, ${refused:-?} refused, ${lost:-?} lost, final" \
     "position error ${error} (MPos ${status#*MPos:}; plan $expected)"
   grep '^stream: failed' "$dir/stream.log" | head -3 | sed "s/^/$name: /"
+  stop_started
 }
 
 peer_grblhal_ac() {
