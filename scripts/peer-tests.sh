@@ -12,6 +12,8 @@
 #   PEER_LAYERS     how many layers of model_1 to stream (default: 2; 0: all)
 #   PEER_SPEEDUP    the Simulator's time factor, its -t (default: 10)
 #   PEER_STEPS      steps per unit for every axis ($100..; default: the firmware's)
+#   PEER_REPLY_TIMEOUT  trunnion stream's --reply-timeout (default: 30 s: the Simulator
+#                   falls behind real time on a loaded machine and then answers late)
 #
 # A new peer is a function `peer_NAME` printing its one line, listed in PEERS below.
 set -u
@@ -118,7 +120,8 @@ run_grblhal() {
     sed -n 's/.*; set \(\$[0-9]*=[0-9.]*\)$/\1/p') '$125=10000' '$126=10000' "${steps[@]}"; do
     grbl_command "$setting" >/dev/null || { echo "$name: no answer to $setting"; return; }
   done
-  "$trunnion" stream -p "$dir/profile.yaml" --port "$pty" "$dir/job.gcode" >"$dir/stream.log" 2>&1
+  "$trunnion" stream -p "$dir/profile.yaml" --port "$pty" \
+    --reply-timeout "${PEER_REPLY_TIMEOUT:-30}" "$dir/job.gcode" >"$dir/stream.log" 2>&1
   local summary status expected error
   summary=$(grep '^stream: [0-9]* of [0-9]* lines acknowledged' "$dir/stream.log" | tail -1)
   status=$(grbl_idle_status)
