@@ -107,6 +107,7 @@ run_grblhal() {
   socat "PTY,raw,echo=0,link=$pty" \
     "EXEC:'$sim -n -s /dev/null -b /dev/null -e $dir/eeprom -t $speedup',pty,raw,echo=0" &
   local socat_pid=$!
+  disown "$socat_pid"  # stopped by its pid below, without the shell's job report
   started_pids+=("$socat_pid")
   for _ in $(seq 50); do [ -e "$pty" ] && break; sleep 0.1; done
   started_pids+=($(pgrep -P "$socat_pid"))
