@@ -81,6 +81,12 @@ struct Board {
   // What `trunnion serve` does to the heaters when it is told to stop (SIGTERM) during a
   // job, after pausing and parking it: off (hotends and bed to 0) or keep (as they are).
   bool shutdown_heaters_off = true;
+  // grblHAL has no E axis: the axis letter of each extruder, model first (the build's extra
+  // axes, e.g. U and V), moved in absolute mm of filament and zeroed with G92 on that letter.
+  std::string extruder_axes = "UV";
+  // Where the heaters live: on this board (Marlin, RepRapFirmware), or nowhere trunnion
+  // drives (grblHAL has none: the heater lines stay comments and nothing heats them).
+  enum class Heaters { board, none } heaters = Heaters::board;
 };
 
 struct GpioLine {
