@@ -1027,7 +1027,12 @@ struct Daemon::Impl {
         if (tracker.tool() != 0) c.push_back(fmt::format("T{}", tracker.tool()));
       }
       // The approach's feeds are per minute; G93 again below where the dialect prints in it.
-      if (board_reset || profile.board.dialect != profile::Dialect::marlin) c.push_back("G94");
+      // Klipper knows neither word: its F is always a speed.
+      const profile::Dialect dialect = profile.board.dialect;
+      const bool inverse_time = profile::has_inverse_time(dialect);
+      if (dialect != profile::Dialect::klipper && (board_reset || inverse_time)) {
+        c.push_back("G94");
+      }
       // Heaters the board may have turned off since (a shutdown, a reset): heated again.
       if (tracker.bed_target() > 0) {
         c.push_back(fmt::format("M190 S{}", planner::format_number(tracker.bed_target(), 1)));
@@ -1054,7 +1059,7 @@ struct Daemon::Impl {
            unpark_commands(profile, tracker, options.park_retract_mm, options.park_lift_mm)) {
         c.push_back(std::move(u));
       }
-      if (profile.board.dialect != profile::Dialect::marlin) c.push_back("G93");
+      if (inverse_time) c.push_back("G93");
       return c;
     };
     ops.push_front(std::move(approach));

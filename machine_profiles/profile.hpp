@@ -137,6 +137,10 @@ std::optional<TcpListen> parse_tcp_listen(std::string_view text, std::string& er
 
 std::string_view dialect_name(Dialect dialect);
 
+// Whether the firmware takes G93 inverse-time feeds (RepRapFirmware, grblHAL); Marlin and
+// Klipper get a feed rate the planner fits to each move's duration instead.
+bool has_inverse_time(Dialect dialect);
+
 struct LoadResult {
   std::optional<MachineProfile> profile;  // set only when `errors` is empty
   std::vector<Diagnostic> errors;

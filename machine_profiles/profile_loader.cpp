@@ -436,6 +436,10 @@ char tilt_letter(const MachineProfile& profile) {
   return profile.geometry.tilt_axis == TiltAxis::a_about_x ? 'A' : 'B';
 }
 
+bool has_inverse_time(Dialect dialect) {
+  return dialect == Dialect::reprapfirmware || dialect == Dialect::grblhal;
+}
+
 std::string_view dialect_name(Dialect dialect) {
   switch (dialect) {
     case Dialect::marlin:

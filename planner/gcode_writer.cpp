@@ -388,8 +388,7 @@ double GcodeWriter::klipper_cruise_feed(double mean_feed, double length_moved,
 GcodeWriter::GcodeWriter(const profile::MachineProfile& profile, std::ostream& out)
     : profile_(profile),
       out_(out),
-      inverse_time_(profile.board.dialect == profile::Dialect::reprapfirmware ||
-                    profile.board.dialect == profile::Dialect::grblhal),
+      inverse_time_(profile::has_inverse_time(profile.board.dialect)),
       tilt_letter_(profile::tilt_letter(profile)),
       grbl_(profile.board.dialect == profile::Dialect::grblhal),
       klipper_(profile.board.dialect == profile::Dialect::klipper) {

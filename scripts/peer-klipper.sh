@@ -26,7 +26,7 @@ missing() {
 [[ -n "${KLIPPER_DIR:-}" ]] || missing "KLIPPER_DIR is not set: point it at a Klipper checkout"
 [[ -f "$KLIPPER_DIR/klippy/klippy.py" ]] || missing "no klippy/klippy.py in KLIPPER_DIR=$KLIPPER_DIR"
 [[ -f "$KLIPPER_DIR/out/klipper.dict" ]] ||
-  missing "no out/klipper.dict in $KLIPPER_DIR: build it there for the Linux-process MCU (make menuconfig, make)"
+  missing "no out/klipper.dict in $KLIPPER_DIR: the data dictionary of a Linux-process MCU build (see Klipper's own documentation)"
 "$python" -c "import cffi, greenlet, jinja2, markupsafe, serial" 2>/dev/null ||
   missing "$python lacks one of cffi, greenlet, jinja2, markupsafe, serial (Debian: python3-cffi python3-greenlet python3-jinja2 python3-markupsafe python3-serial)"
 [[ -x "$trunnion" ]] || missing "no trunnion at $trunnion (set TRUNNION or build it)"
