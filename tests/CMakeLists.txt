@@ -52,6 +52,12 @@ if(TRUNNION_TESTS)
     TRUNNION_SIMBOARD="$<TARGET_FILE:trunnion-simboard>"
     TRUNNION_CLI="$<TARGET_FILE:trunnion>")
   add_dependencies(trunnion_serve_tests trunnion-simboard trunnion)
+  # GCC 12 warns falsely inside <regex> (the std::function in its NFA states) at the sanitizer
+  # build's -O1; this test uses std::regex for OctoPrint's own M114 pattern.
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+    set_source_files_properties(command_checks_test.cpp PROPERTIES COMPILE_OPTIONS
+                                -Wno-maybe-uninitialized)
+  endif()
   gtest_discover_tests(trunnion_serve_tests DISCOVERY_TIMEOUT 60)
 
   # The executable itself: exit codes and messages as a user sees them.
