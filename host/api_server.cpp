@@ -204,7 +204,7 @@ void ApiServer::accept_failed(Listener& listener, const boost::system::error_cod
   listener.failing = true;
   listener.retry.expires_after(seconds(freed ? 0.0 : listener.backoff_s));
   listener.backoff_s = std::min(kLongestBackoffS, listener.backoff_s * 2);
-  listener.retry.async_wait([this, &listener](const boost::system::error_code& wait_error) {
+  listener.retry.async_wait([&listener](const boost::system::error_code& wait_error) {
     if (wait_error) return;
     listener.arm();
   });
