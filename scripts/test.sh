@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # Sets everything up and passes every test: the release build under ctest, the same tests
 # under AddressSanitizer + UndefinedBehaviorSanitizer, then each fuzz target for a while.
+# The ASan preset leaves out a few tests (CMakePresets.json), each run in the release build:
+# the two slowest replays, and the accept-errors test, which takes every descriptor from a
+# child daemon and so from the sanitizer runtime too (UBSan's vptr check opens a pipe).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh

@@ -274,7 +274,10 @@ TEST_F(ServeRobust, AClientThatNeverReadsIsDropped) {
   const long growth_kib = resident_kib() - before_kib;
   std::cout << "dropped after " << written << " bytes of requests; RSS grew " << growth_kib
             << " KiB\n";
+#if !defined(__SANITIZE_ADDRESS__)
+  // AddressSanitizer keeps freed memory in quarantine, so RSS says nothing of what is held.
   EXPECT_LT(growth_kib, 32 * 1024);
+#endif
 }
 
 // 200 connections that never send a byte, half on the unix socket and half over TCP: each
