@@ -10,8 +10,12 @@
 # Options, from the environment:
 #   TRUNNION        the trunnion binary (default: build/release/tools/trunnion)
 #   PEER_LAYERS     how many layers of model_1 to stream (default: 2; 0: all)
-#   PEER_SPEEDUP    the Simulator's time factor, its -t (default: 10)
-#   PEER_STEPS      steps per unit for every axis ($100..; default: the firmware's)
+#   PEER_SPEEDUP    the Simulator's time factor, its -t (default: 0, as fast as it can)
+#   PEER_STEPS      steps per unit for every axis, $100.. (default: 1000; grblHAL's own 250
+#                   rounds MPos to 0.004)
+#   PEER_SIM_ARGS   more options for the Simulator (default: `-r 1000`, which makes it step
+#                   tick by tick: with its event skipping it stopped answering mid-job)
+#   PEER_KEEP       a folder to keep each peer's job, profile and stream log in
 #   PEER_REPLY_TIMEOUT  trunnion stream's --reply-timeout (default: 30 s: the Simulator
 #                   falls behind real time on a loaded machine and then answers late)
 #
@@ -21,8 +25,11 @@ set -u
 here=$(cd "$(dirname "$0")/.." && pwd)
 trunnion=${TRUNNION:-$here/build/release/tools/trunnion}
 layers=${PEER_LAYERS:-2}
-speedup=${PEER_SPEEDUP:-10}
+speedup=${PEER_SPEEDUP:-0}
+sim_args=${PEER_SIM_ARGS--r 1000}
+steps_per_unit=${PEER_STEPS:-1000}
 work=$(mktemp -d "${TMPDIR:-/tmp}/trunnion-peers.XXXXXX")
+[ -n "${PEER_KEEP:-}" ] && mkdir -p "$PEER_KEEP" && work=$(cd "$PEER_KEEP" && pwd)
 started_pids=()
 # Ends what this script started: each socat, and the Simulator it runs (which ignores
 # SIGTERM), by the pids noted when they started.
@@ -32,7 +39,7 @@ stop_started() {
 }
 cleanup() {
   stop_started
-  rm -rf "$work"
+  [ -n "${PEER_KEEP:-}" ] || rm -rf "$work"
 }
 trap cleanup EXIT
 trap 'exit 130' INT TERM
@@ -62,7 +69,7 @@ final_position() {
     $1 == "G0" || $1 == "G1" || $1 == "G92" {
       for (w = 2; w <= NF; w++) { l = substr($w, 1, 1); if (l in at) at[l] = substr($w, 2) + 0 }
     }
-    END { s = ""; for (i = 1; i <= n; i++) s = s (i > 1 ? "," : "") at[axis[i]]; print s }' "$1"
+    END { s = ""; for (i = 1; i <= n; i++) s = s (i > 1 ? "," : "") sprintf("%.5f", at[axis[i]]); print s }' "$1"
 }
 
 # Sends LINE to the pty on fd 3 and reads its answer lines up to ok/error (max 10 s).
@@ -105,7 +112,7 @@ run_grblhal() {
     return
   fi
   socat "PTY,raw,echo=0,link=$pty" \
-    "EXEC:'$sim -n -s /dev/null -b /dev/null -e $dir/eeprom -t $speedup',pty,raw,echo=0" &
+    "EXEC:'$sim -n -s /dev/null -b /dev/null -e $dir/eeprom -t $speedup $sim_args',pty,raw,echo=0" &
   local socat_pid=$!
   disown "$socat_pid"  # stopped by its pid below, without the shell's job report
   started_pids+=("$socat_pid")
@@ -114,9 +121,9 @@ run_grblhal() {
   exec 3<>"$pty"
   stty -F "$pty" raw -echo 2>/dev/null
   # The settings trunnion's connect check asks for, fast extruder axes, and the steps per
-  # unit when PEER_STEPS is given (grblHAL's default 250 rounds MPos to 0.004).
+  # unit.
   local setting steps=()
-  [ -n "${PEER_STEPS:-}" ] && for k in 0 1 2 3 4 5 6; do steps+=("\$10$k=$PEER_STEPS"); done
+  for k in 0 1 2 3 4 5 6; do steps+=("\$10$k=$steps_per_unit"); done
   for setting in $("$trunnion" stream -p "$dir/profile.yaml" --port "$pty" /dev/null 2>&1 |
     sed -n 's/.*; set \(\$[0-9]*=[0-9.]*\)$/\1/p') '$125=10000' '$126=10000' "${steps[@]}"; do
     grbl_command "$setting" >/dev/null || { echo "$name: no answer to $setting"; return; }
@@ -157,4 +164,6 @@ if [ ! -x "$trunnion" ]; then
   exit 1
 fi
 command -v socat >/dev/null || echo "peer-tests: socat is missing: grblHAL peers cannot run" >&2
+# Arguments name the peers to run (grblhal_ac, grblhal_bc); none: all of them.
+[ $# -gt 0 ] && PEERS=("${@/#/peer_}")
 for peer in "${PEERS[@]}"; do "$peer"; done
