@@ -2,55 +2,12 @@
 
 #include <algorithm>
 
+#include "host/api_methods.hpp"
+
 namespace trunnion::host {
 namespace {
 
 using nlohmann::json;
-
-// Each method's params: name, JSON type, required.
-struct Param {
-  const char* name;
-  json::value_t type;  // number_float stands for any number
-  bool required;
-};
-
-struct Method {
-  const char* name;
-  std::vector<Param> params;
-};
-
-const std::vector<Method>& methods() {
-  static const std::vector<Method> table = {
-      {"info", {}},
-      {"status.query", {}},
-      {"status.subscribe", {}},
-      {"status.unsubscribe", {}},
-      {"gcode.script", {{"script", json::value_t::string, true}}},
-      {"print.start", {{"job", json::value_t::string, true}}},
-      {"print.pause", {{"reason", json::value_t::string, false}}},
-      {"print.resume", {}},
-      {"print.cancel", {}},
-      {"jog",
-       {{"axis", json::value_t::string, true},
-        {"distance", json::value_t::number_float, true},
-        {"speed", json::value_t::number_float, false},
-        {"frame", json::value_t::string, false}}},
-      {"home", {{"axes", json::value_t::string, false}}},
-      {"temperature.set",
-       {{"heater", json::value_t::string, true},
-        {"target", json::value_t::number_float, true},
-        {"wait", json::value_t::boolean, false}}},
-      {"emergency_stop", {{"reason", json::value_t::string, false}}},
-      {"reset", {}},
-      {"connect", {}},
-      {"gpio.trip",
-       {{"input", json::value_t::string, true}, {"active", json::value_t::boolean, false}}},
-      {"job.list", {}},
-      {"job.validate", {{"job", json::value_t::string, true}}},
-      {"auth", {{"token", json::value_t::string, true}}},
-  };
-  return table;
-}
 
 bool has_type(const json& value, json::value_t type) {
   if (type == json::value_t::number_float) return value.is_number();
@@ -73,7 +30,7 @@ const char* type_name(json::value_t type) {
 const std::vector<std::string>& api_methods() {
   static const std::vector<std::string> names = [] {
     std::vector<std::string> out;
-    for (const Method& m : methods()) out.emplace_back(m.name);
+    for (const ApiMethod& m : api_method_list()) out.emplace_back(m.name);
     return out;
   }();
   return names;
@@ -121,9 +78,8 @@ ApiParse parse_api_request(std::string_view line) {
     return out;
   }
   request.method = method->get<std::string>();
-  const auto known = std::find_if(methods().begin(), methods().end(),
-                                  [&](const Method& m) { return request.method == m.name; });
-  if (known == methods().end()) {
+  const ApiMethod* known = find_api_method(request.method);
+  if (!known) {
     out.error_response = api_error(request.id, ApiError::method_not_found,
                                    "unknown method \"" + request.method + "\" (see `info`)");
     return out;
@@ -139,7 +95,7 @@ ApiParse parse_api_request(std::string_view line) {
   for (const auto& [key, value] : request.params.items()) {
     const std::string& name = key;  // a structured binding cannot be captured (clang 14)
     const auto param = std::find_if(known->params.begin(), known->params.end(),
-                                    [&](const Param& p) { return name == p.name; });
+                                    [&](const ApiParam& p) { return name == p.name; });
     if (param == known->params.end()) {
       out.error_response = api_error(request.id, ApiError::invalid_params,
                                      request.method + ": unknown parameter \"" + key + "\"");
@@ -152,7 +108,7 @@ ApiParse parse_api_request(std::string_view line) {
       return out;
     }
   }
-  for (const Param& p : known->params) {
+  for (const ApiParam& p : known->params) {
     if (p.required && !request.params.contains(p.name)) {
       out.error_response = api_error(request.id, ApiError::invalid_params,
                                      request.method + ": \"" + p.name + "\" is required");

@@ -22,6 +22,7 @@
 #include <deque>
 #include <fstream>
 #include <list>
+#include <stdexcept>
 #include <streambuf>
 #include <thread>
 
@@ -36,6 +37,7 @@
 #include "hal/sim/marlin_board.hpp"
 #include "hal/sim_link.hpp"
 #include "host/api.hpp"
+#include "host/api_methods.hpp"
 #include "host/api_server.hpp"
 #include "host/api_token.hpp"
 #include "host/board_port.hpp"
@@ -228,7 +230,12 @@ struct Daemon::Impl {
             [this](ApiConnection& c, const ApiRequest& r, ApiServer::Reply reply) {
               dispatch(r, c, std::move(reply));
             })),
-        tick(io_) {}
+        tick(io_) {
+    bind_methods();
+    if (const std::vector<std::string> missing = methods.unbound(); !missing.empty()) {
+      throw std::logic_error("serve: API methods without a handler: " + missing.front());
+    }
+  }
 
   static ApiServerLimits api_limits(const DaemonOptions& options) {
     ApiServerLimits limits;
@@ -359,6 +366,7 @@ struct Daemon::Impl {
 
   // The unix socket, and TCP with options.tcp: listeners, connections, their limits.
   std::unique_ptr<ApiServer> api;
+  ApiMethodTable methods;  // what each API method runs (bind_methods)
   asio::steady_timer tick;
   double last_journal_wall = 0.0;
   double last_scan_wall = -1e9;
@@ -1259,297 +1267,356 @@ struct Daemon::Impl {
   }
 
   void dispatch(const ApiRequest& r, ApiConnection& connection, Reply reply) {
-    const std::string& m = r.method;
-    if (m == "info") {
-      reply(api_result(r.id, {{"name", "trunnion"},
-                              {"profile", profile.name},
-                              {"tilt_letter", std::string(1, profile::tilt_letter(profile))},
-                              {"simulated", options.simulate},
-                              {"socket", options.socket_path.string()},
-                              {"jobs_dir", options.jobs_dir.string()},
-                              {"methods", api_methods()}}));
-    } else if (m == "auth") {
-      // Already authenticated: over TCP by an earlier auth, on the unix socket by its mode.
-      reply(api_result(r.id, {{"authenticated", true}}));
-    } else if (m == "status.query") {
-      reply(api_result(r.id, status()));
-    } else if (m == "status.subscribe") {
-      connection.subscribed = true;
-      connection.last_status = status();
-      reply(api_result(r.id, connection.last_status));
-    } else if (m == "status.unsubscribe") {
-      connection.subscribed = false;
-      reply(api_result(r.id, {{"subscribed", false}}));
-    } else if (m == "emergency_stop") {
-      const bool board_there =
-          port && port->is_open() && machine.state() != PrinterState::disconnected;
-      emergency_stop(r.params.value("reason", std::string("requested over the API")));
-      if (!board_there) {
-        reply(api_error(r.id, ApiError::failed,
-                        "emergency_stop: no board is connected, so no M112 reached one; the "
-                        "printer is e-stopped here. If the machine moves, cut its power"));
-        return;
-      }
-      reply(api_result(r.id, {{"sent", "M112"}, {"state", state_name(machine.state())}}));
-    } else if (m == "connect") {
-      if (machine.state() != PrinterState::disconnected) {
-        reply(refuse(r, "only a disconnected printer connects (reset leaves an error)"));
-        return;
-      }
-      abandon_session();
-      ops.clear();
-      connect();
-      reply(api_result(r.id, {{"state", state_name(machine.state())}}));
-    } else if (m == "gpio.trip") {
-      std::string error;
-      if (!gpio.trip(r.params["input"].get<std::string>(), r.params.value("active", true), error)) {
-        reply(api_error(r.id, ApiError::refused, "gpio.trip: " + error));
-        return;
-      }
-      reply(api_result(r.id,
-                       {{"input", r.params["input"]}, {"active", r.params.value("active", true)}}));
-    } else if (m == "reset") {
-      if (machine.state() == PrinterState::e_stopped && !gpio.rearm()) {
-        reply(refuse(r, "the e-stop input is still active: release it first"));
-        return;
-      }
-      if (!event(PrinterEvent::reset, "the operator reset the printer")) {
-        reply(refuse(r, "only an error or an emergency stop is reset"));
-        return;
-      }
-      abandon_session();
-      ops.clear();
-      drop_job();
-      gpio.power(true);
-      machine_reconnect();
-      reply(api_result(r.id, {{"state", state_name(machine.state())}}));
-    } else if (m == "job.list") {
-      json jobs = json::array();
-      std::error_code ec;
-      for (const auto& entry : std::filesystem::directory_iterator(options.jobs_dir, ec)) {
-        const std::string name = entry.path().filename().string();
-        json listed = {{"name", name}, {"directory", entry.is_directory()}};
-        if (const auto outside = job_leaves_jobs_dir(options.jobs_dir, entry.path())) {
-          listed.update({{"validation", "refused"}, {"error", *outside}});
-          jobs.push_back(std::move(listed));
-          continue;
-        }
-        // Listed is asked for: a job without a record for what it holds now is queued.
-        JobValidator::JobState v = validator->state_of(name, entry.path());
-        if (v.state == "unvalidated") {
-          validator->request(name, entry.path());
-          v = validator->state_of(name, entry.path());
-        }
-        listed.update(validation_json(v));
-        jobs.push_back(std::move(listed));
-      }
-      if (ec) {
-        reply(api_error(r.id, ApiError::failed, options.jobs_dir.string() + ": " + ec.message()));
-        return;
-      }
-      reply(api_result(r.id, {{"jobs_dir", options.jobs_dir.string()}, {"jobs", jobs}}));
-    } else if (m == "job.validate") {
-      // Answers once the job's record for what it holds now is known: at once when it is.
-      std::string error;
-      const std::optional<std::filesystem::path> path =
-          requested_job(r.params["job"].get<std::string>(), error);
-      if (!path) {
-        reply(api_error(r.id, ApiError::refused, "job.validate: " + error));
-        return;
-      }
-      if (!std::filesystem::exists(*path)) {
-        reply(api_error(r.id, ApiError::invalid_params,
-                        "job.validate: " + path->string() + ": no such job"));
-        return;
-      }
-      const std::string name = path->lexically_relative(options.jobs_dir).generic_string();
-      const auto answer = [this, id = r.id, reply, name, p = *path](const ValidationRecord*) {
-        JobValidator::JobState v = validator->state_of(name, p);
-        if (!v.record) {
-          // Not readable, or changed again while it was validated: say what is known.
-          reply(api_error(id, ApiError::failed,
-                          "job.validate: " + p.string() + ": " + v.state +
-                              " (the job changed while it was validated, or cannot be read)"));
-          return;
-        }
-        json result = {{"job", name}};
-        result.update(validation_json(v));
-        reply(api_result(id, result));
-      };
-      const JobValidator::JobState now = validator->state_of(name, *path);
-      if (now.record) {
-        answer(&*now.record);
-        return;
-      }
-      validate_waiters[name].push_back(answer);
-      validator->request(name, *path);
-    } else if (m == "gcode.script") {
-      if (const std::string why =
-              check_printer_state(machine.state(), CommandSource::operator_command);
-          !why.empty()) {
-        reply(refuse(r, why));
-        return;
-      }
-      // Each line is checked where the lines before it leave the board.
-      GcodePositionTracker expected = tracker;
-      std::size_t line_number = 0;
-      std::vector<std::string> commands;
-      std::string text = r.params["script"].get<std::string>();
-      std::size_t start = 0;
-      while (start <= text.size()) {
-        const std::size_t end = std::min(text.find('\n', start), text.size());
-        std::string command(
-            drivers::gcode_command(std::string_view(text).substr(start, end - start)));
-        start = end + 1;
-        ++line_number;
-        if (command.empty()) continue;
-        if (command == "M112") {
-          emergency_stop("M112 in a script");
-          reply(api_result(r.id, {{"sent", "M112"}}));
-          return;
-        }
-        if (command.size() > 80) {
-          reply(api_error(r.id, ApiError::invalid_params,
-                          "gcode.script: a line is longer than 80 characters"));
-          return;
-        }
-        if (const std::string why = checks.check_and_follow(command, expected); !why.empty()) {
-          reply(
-              api_error(r.id, ApiError::refused,
-                        fmt::format("gcode.script: line {}: {}; nothing sent", line_number, why)));
-          return;
-        }
-        commands.push_back(std::move(command));
-      }
-      script_op(r, "gcode", std::move(commands), reply);
-    } else if (m == "home") {
-      if (!ready() || !event(PrinterEvent::home, "G28")) {
-        reply(refuse(r, ""));
-        return;
-      }
-      std::string axes = r.params.value("axes", std::string());
-      std::string command = "G28";
-      for (const char c : axes) {
-        const char u = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
-        if (std::string("XYZABC").find(u) == std::string::npos) {
-          event(PrinterEvent::command_done, "bad axes");
-          reply(api_error(r.id, ApiError::invalid_params, "home: axes are letters of XYZABC"));
-          return;
-        }
-        command += std::string(" ") + u;
-      }
-      script_op(r, "home", {command, "M114"}, reply,
-                [this](bool) { event(PrinterEvent::command_done, "homed"); });
-    } else if (m == "jog") {
-      if (const std::string why =
-              check_printer_state(machine.state(), CommandSource::operator_command);
-          !why.empty()) {
-        reply(refuse(r, why));
-        return;
-      }
-      JogRequest jog;
-      const std::string axis = r.params["axis"].get<std::string>();
-      if (axis.size() != 1) {
-        reply(api_error(r.id, ApiError::invalid_params, "jog: axis is one letter"));
-        return;
-      }
-      jog.axis = static_cast<char>(std::toupper(static_cast<unsigned char>(axis[0])));
-      jog.distance = r.params["distance"].get<double>();
-      jog.speed = r.params.value("speed", 0.0);
-      const std::string frame = r.params.value("frame", std::string("machine"));
-      if (frame != "machine" && frame != "part") {
-        reply(api_error(r.id, ApiError::invalid_params, "jog: frame is machine or part"));
-        return;
-      }
-      jog.frame = frame == "part" ? JogFrame::part : JogFrame::machine;
-      if (!tracker.position_known()) {
-        reply(api_error(r.id, ApiError::refused,
-                        "jog: where the axes are is not known (the board has not reported it "
-                        "since it connected, homed, reset or refused a move); home it or wait "
-                        "for its M114 answer"));
-        return;
-      }
-      JogPlan plan = plan_jog(profile, tracker.position(), jog);
-      GcodePositionTracker expected = tracker;
-      for (const std::string& c : plan.commands) {
-        if (!plan.error.empty()) break;
-        if (std::string why = checks.check_and_follow(c, expected); !why.empty()) {
-          plan.error = "jog: " + why;
-        }
-      }
-      if (!plan.error.empty()) {
-        reply(api_error(r.id, ApiError::refused, plan.error));
-        return;
-      }
-      script_op(r, "jog", std::move(plan.commands), reply);
-    } else if (m == "temperature.set") {
-      const std::string heater = r.params["heater"].get<std::string>();
-      const double target = r.params["target"].get<double>();
-      const bool wait = r.params.value("wait", false);
-      const PrinterState s = machine.state();
-      if (s == PrinterState::disconnected || s == PrinterState::connecting ||
-          s == PrinterState::error || s == PrinterState::e_stopped || (wait && !ready())) {
-        reply(refuse(r, ""));
-        return;
-      }
-      if (!(target >= 0.0 && target <= 450.0)) {
-        reply(api_error(r.id, ApiError::invalid_params, "temperature.set: target in [0, 450] °C"));
-        return;
-      }
-      std::string command;
-      const std::string value = planner::format_number(target, 1);
-      if (heater == "T0" || heater == "T1") {
-        command = fmt::format("{} S{} {}", wait ? "M109" : "M104", value, heater);
-      } else if (heater == "bed") {
-        command = fmt::format("{} S{}", wait ? "M190" : "M140", value);
-      } else {
-        reply(
-            api_error(r.id, ApiError::invalid_params, "temperature.set: heater is T0, T1 or bed"));
-        return;
-      }
-      if (wait) event(PrinterEvent::heat, command);
-      script_op(r, "temperature", {command}, reply, [this, wait](bool) {
-        if (wait) event(PrinterEvent::command_done, "at temperature");
+    methods.dispatch(r, connection, std::move(reply));
+  }
+
+  // Each method of api_method_list() and its handler; docs/api.md describes them.
+  using Handler = void (Impl::*)(const ApiRequest&, ApiConnection&, Reply);
+  void bind_methods() {
+    static const std::pair<const char*, Handler> handlers[] = {
+        {"info", &Impl::api_info},
+        {"status.query", &Impl::api_status_query},
+        {"status.subscribe", &Impl::api_status_subscribe},
+        {"status.unsubscribe", &Impl::api_status_unsubscribe},
+        {"gcode.script", &Impl::api_gcode_script},
+        {"print.start", &Impl::api_print_start},
+        {"print.pause", &Impl::api_print_pause},
+        {"print.resume", &Impl::api_print_resume},
+        {"print.cancel", &Impl::api_print_cancel},
+        {"jog", &Impl::api_jog},
+        {"home", &Impl::api_home},
+        {"temperature.set", &Impl::api_temperature_set},
+        {"emergency_stop", &Impl::api_emergency_stop},
+        {"reset", &Impl::api_reset},
+        {"connect", &Impl::api_connect},
+        {"gpio.trip", &Impl::api_gpio_trip},
+        {"job.list", &Impl::api_job_list},
+        {"job.validate", &Impl::api_job_validate},
+        {"auth", &Impl::api_auth},
+    };
+    for (const auto& [name, handler] : handlers) {
+      methods.on(name, [this, h = handler](const ApiRequest& r, ApiConnection& c, Reply reply) {
+        (this->*h)(r, c, std::move(reply));
       });
-    } else if (m == "print.start") {
-      start_print(r, reply);
-    } else if (m == "print.pause") {
-      if (machine.state() != PrinterState::printing) {
-        reply(refuse(r, "only a printing job pauses"));
-        return;
-      }
-      pause(r.params.value("reason", std::string("the operator paused")));
-      reply(api_result(r.id, {{"state", state_name(machine.state())}}));
-    } else if (m == "print.resume") {
-      resume(r, reply);
-    } else if (m == "print.cancel") {
-      const PrinterState s = machine.state();
-      if (s != PrinterState::printing && s != PrinterState::paused) {
-        reply(refuse(r, "no job"));
-        return;
-      }
-      const bool was_parked = s == PrinterState::paused;
-      event(PrinterEvent::cancel, "the operator cancelled");
-      if (job) job->queue->cancel();
-      remove_journal();
-      Op park;
-      park.label = "cancel";
-      park.make = [this, was_parked] {
-        drop_job();
-        parked_at.reset();
-        if (was_parked) return std::vector<std::string>{"M104 S0 T0", "M104 S0 T1"};
-        std::vector<std::string> c =
-            park_commands(profile, tracker, options.park_retract_mm, options.park_lift_mm);
-        c.push_back("M104 S0 T0");
-        c.push_back("M104 S0 T1");
-        return c;
-      };
-      ops.push_back(std::move(park));
-      run_next();
-      reply(api_result(r.id, {{"state", state_name(machine.state())}}));
-    } else {
-      reply(api_error(r.id, ApiError::method_not_found, m));
     }
+  }
+
+  void api_print_start(const ApiRequest& r, ApiConnection&, Reply reply) { start_print(r, reply); }
+  void api_print_resume(const ApiRequest& r, ApiConnection&, Reply reply) { resume(r, reply); }
+
+  void api_info(const ApiRequest& r, ApiConnection&, Reply reply) {
+    reply(api_result(r.id, {{"name", "trunnion"},
+                            {"profile", profile.name},
+                            {"tilt_letter", std::string(1, profile::tilt_letter(profile))},
+                            {"simulated", options.simulate},
+                            {"socket", options.socket_path.string()},
+                            {"jobs_dir", options.jobs_dir.string()},
+                            {"methods", api_methods()}}));
+  }
+
+  void api_auth(const ApiRequest& r, ApiConnection&, Reply reply) {
+    // Already authenticated: over TCP by an earlier auth, on the unix socket by its mode.
+    reply(api_result(r.id, {{"authenticated", true}}));
+  }
+
+  void api_status_query(const ApiRequest& r, ApiConnection&, Reply reply) {
+    reply(api_result(r.id, status()));
+  }
+
+  void api_status_subscribe(const ApiRequest& r, ApiConnection& connection, Reply reply) {
+    connection.subscribed = true;
+    connection.last_status = status();
+    reply(api_result(r.id, connection.last_status));
+  }
+
+  void api_status_unsubscribe(const ApiRequest& r, ApiConnection& connection, Reply reply) {
+    connection.subscribed = false;
+    reply(api_result(r.id, {{"subscribed", false}}));
+  }
+
+  void api_emergency_stop(const ApiRequest& r, ApiConnection&, Reply reply) {
+    const bool board_there =
+        port && port->is_open() && machine.state() != PrinterState::disconnected;
+    emergency_stop(r.params.value("reason", std::string("requested over the API")));
+    if (!board_there) {
+      reply(api_error(r.id, ApiError::failed,
+                      "emergency_stop: no board is connected, so no M112 reached one; the "
+                      "printer is e-stopped here. If the machine moves, cut its power"));
+      return;
+    }
+    reply(api_result(r.id, {{"sent", "M112"}, {"state", state_name(machine.state())}}));
+  }
+
+  void api_connect(const ApiRequest& r, ApiConnection&, Reply reply) {
+    if (machine.state() != PrinterState::disconnected) {
+      reply(refuse(r, "only a disconnected printer connects (reset leaves an error)"));
+      return;
+    }
+    abandon_session();
+    ops.clear();
+    connect();
+    reply(api_result(r.id, {{"state", state_name(machine.state())}}));
+  }
+
+  void api_gpio_trip(const ApiRequest& r, ApiConnection&, Reply reply) {
+    std::string error;
+    if (!gpio.trip(r.params["input"].get<std::string>(), r.params.value("active", true), error)) {
+      reply(api_error(r.id, ApiError::refused, "gpio.trip: " + error));
+      return;
+    }
+    reply(api_result(r.id,
+                     {{"input", r.params["input"]}, {"active", r.params.value("active", true)}}));
+  }
+
+  void api_reset(const ApiRequest& r, ApiConnection&, Reply reply) {
+    if (machine.state() == PrinterState::e_stopped && !gpio.rearm()) {
+      reply(refuse(r, "the e-stop input is still active: release it first"));
+      return;
+    }
+    if (!event(PrinterEvent::reset, "the operator reset the printer")) {
+      reply(refuse(r, "only an error or an emergency stop is reset"));
+      return;
+    }
+    abandon_session();
+    ops.clear();
+    drop_job();
+    gpio.power(true);
+    machine_reconnect();
+    reply(api_result(r.id, {{"state", state_name(machine.state())}}));
+  }
+
+  void api_job_list(const ApiRequest& r, ApiConnection&, Reply reply) {
+    json jobs = json::array();
+    std::error_code ec;
+    for (const auto& entry : std::filesystem::directory_iterator(options.jobs_dir, ec)) {
+      const std::string name = entry.path().filename().string();
+      json listed = {{"name", name}, {"directory", entry.is_directory()}};
+      if (const auto outside = job_leaves_jobs_dir(options.jobs_dir, entry.path())) {
+        listed.update({{"validation", "refused"}, {"error", *outside}});
+        jobs.push_back(std::move(listed));
+        continue;
+      }
+      // Listed is asked for: a job without a record for what it holds now is queued.
+      JobValidator::JobState v = validator->state_of(name, entry.path());
+      if (v.state == "unvalidated") {
+        validator->request(name, entry.path());
+        v = validator->state_of(name, entry.path());
+      }
+      listed.update(validation_json(v));
+      jobs.push_back(std::move(listed));
+    }
+    if (ec) {
+      reply(api_error(r.id, ApiError::failed, options.jobs_dir.string() + ": " + ec.message()));
+      return;
+    }
+    reply(api_result(r.id, {{"jobs_dir", options.jobs_dir.string()}, {"jobs", jobs}}));
+  }
+
+  void api_job_validate(const ApiRequest& r, ApiConnection&, Reply reply) {
+    // Answers once the job's record for what it holds now is known: at once when it is.
+    std::string error;
+    const std::optional<std::filesystem::path> path =
+        requested_job(r.params["job"].get<std::string>(), error);
+    if (!path) {
+      reply(api_error(r.id, ApiError::refused, "job.validate: " + error));
+      return;
+    }
+    if (!std::filesystem::exists(*path)) {
+      reply(api_error(r.id, ApiError::invalid_params,
+                      "job.validate: " + path->string() + ": no such job"));
+      return;
+    }
+    const std::string name = path->lexically_relative(options.jobs_dir).generic_string();
+    const auto answer = [this, id = r.id, reply, name, p = *path](const ValidationRecord*) {
+      JobValidator::JobState v = validator->state_of(name, p);
+      if (!v.record) {
+        // Not readable, or changed again while it was validated: say what is known.
+        reply(api_error(id, ApiError::failed,
+                        "job.validate: " + p.string() + ": " + v.state +
+                            " (the job changed while it was validated, or cannot be read)"));
+        return;
+      }
+      json result = {{"job", name}};
+      result.update(validation_json(v));
+      reply(api_result(id, result));
+    };
+    const JobValidator::JobState now = validator->state_of(name, *path);
+    if (now.record) {
+      answer(&*now.record);
+      return;
+    }
+    validate_waiters[name].push_back(answer);
+    validator->request(name, *path);
+  }
+
+  void api_gcode_script(const ApiRequest& r, ApiConnection&, Reply reply) {
+    if (const std::string why =
+            check_printer_state(machine.state(), CommandSource::operator_command);
+        !why.empty()) {
+      reply(refuse(r, why));
+      return;
+    }
+    // Each line is checked where the lines before it leave the board.
+    GcodePositionTracker expected = tracker;
+    std::size_t line_number = 0;
+    std::vector<std::string> commands;
+    std::string text = r.params["script"].get<std::string>();
+    std::size_t start = 0;
+    while (start <= text.size()) {
+      const std::size_t end = std::min(text.find('\n', start), text.size());
+      std::string command(
+          drivers::gcode_command(std::string_view(text).substr(start, end - start)));
+      start = end + 1;
+      ++line_number;
+      if (command.empty()) continue;
+      if (command == "M112") {
+        emergency_stop("M112 in a script");
+        reply(api_result(r.id, {{"sent", "M112"}}));
+        return;
+      }
+      if (command.size() > 80) {
+        reply(api_error(r.id, ApiError::invalid_params,
+                        "gcode.script: a line is longer than 80 characters"));
+        return;
+      }
+      if (const std::string why = checks.check_and_follow(command, expected); !why.empty()) {
+        reply(api_error(r.id, ApiError::refused,
+                        fmt::format("gcode.script: line {}: {}; nothing sent", line_number, why)));
+        return;
+      }
+      commands.push_back(std::move(command));
+    }
+    script_op(r, "gcode", std::move(commands), reply);
+  }
+
+  void api_home(const ApiRequest& r, ApiConnection&, Reply reply) {
+    if (!ready() || !event(PrinterEvent::home, "G28")) {
+      reply(refuse(r, ""));
+      return;
+    }
+    std::string axes = r.params.value("axes", std::string());
+    std::string command = "G28";
+    for (const char c : axes) {
+      const char u = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+      if (std::string("XYZABC").find(u) == std::string::npos) {
+        event(PrinterEvent::command_done, "bad axes");
+        reply(api_error(r.id, ApiError::invalid_params, "home: axes are letters of XYZABC"));
+        return;
+      }
+      command += std::string(" ") + u;
+    }
+    script_op(r, "home", {command, "M114"}, reply,
+              [this](bool) { event(PrinterEvent::command_done, "homed"); });
+  }
+
+  void api_jog(const ApiRequest& r, ApiConnection&, Reply reply) {
+    if (const std::string why =
+            check_printer_state(machine.state(), CommandSource::operator_command);
+        !why.empty()) {
+      reply(refuse(r, why));
+      return;
+    }
+    JogRequest jog;
+    const std::string axis = r.params["axis"].get<std::string>();
+    if (axis.size() != 1) {
+      reply(api_error(r.id, ApiError::invalid_params, "jog: axis is one letter"));
+      return;
+    }
+    jog.axis = static_cast<char>(std::toupper(static_cast<unsigned char>(axis[0])));
+    jog.distance = r.params["distance"].get<double>();
+    jog.speed = r.params.value("speed", 0.0);
+    const std::string frame = r.params.value("frame", std::string("machine"));
+    if (frame != "machine" && frame != "part") {
+      reply(api_error(r.id, ApiError::invalid_params, "jog: frame is machine or part"));
+      return;
+    }
+    jog.frame = frame == "part" ? JogFrame::part : JogFrame::machine;
+    if (!tracker.position_known()) {
+      reply(api_error(r.id, ApiError::refused,
+                      "jog: where the axes are is not known (the board has not reported it "
+                      "since it connected, homed, reset or refused a move); home it or wait "
+                      "for its M114 answer"));
+      return;
+    }
+    JogPlan plan = plan_jog(profile, tracker.position(), jog);
+    GcodePositionTracker expected = tracker;
+    for (const std::string& c : plan.commands) {
+      if (!plan.error.empty()) break;
+      if (std::string why = checks.check_and_follow(c, expected); !why.empty()) {
+        plan.error = "jog: " + why;
+      }
+    }
+    if (!plan.error.empty()) {
+      reply(api_error(r.id, ApiError::refused, plan.error));
+      return;
+    }
+    script_op(r, "jog", std::move(plan.commands), reply);
+  }
+
+  void api_temperature_set(const ApiRequest& r, ApiConnection&, Reply reply) {
+    const std::string heater = r.params["heater"].get<std::string>();
+    const double target = r.params["target"].get<double>();
+    const bool wait = r.params.value("wait", false);
+    const PrinterState s = machine.state();
+    if (s == PrinterState::disconnected || s == PrinterState::connecting ||
+        s == PrinterState::error || s == PrinterState::e_stopped || (wait && !ready())) {
+      reply(refuse(r, ""));
+      return;
+    }
+    if (!(target >= 0.0 && target <= 450.0)) {
+      reply(api_error(r.id, ApiError::invalid_params, "temperature.set: target in [0, 450] °C"));
+      return;
+    }
+    std::string command;
+    const std::string value = planner::format_number(target, 1);
+    if (heater == "T0" || heater == "T1") {
+      command = fmt::format("{} S{} {}", wait ? "M109" : "M104", value, heater);
+    } else if (heater == "bed") {
+      command = fmt::format("{} S{}", wait ? "M190" : "M140", value);
+    } else {
+      reply(api_error(r.id, ApiError::invalid_params, "temperature.set: heater is T0, T1 or bed"));
+      return;
+    }
+    if (wait) event(PrinterEvent::heat, command);
+    script_op(r, "temperature", {command}, reply, [this, wait](bool) {
+      if (wait) event(PrinterEvent::command_done, "at temperature");
+    });
+  }
+
+  void api_print_pause(const ApiRequest& r, ApiConnection&, Reply reply) {
+    if (machine.state() != PrinterState::printing) {
+      reply(refuse(r, "only a printing job pauses"));
+      return;
+    }
+    pause(r.params.value("reason", std::string("the operator paused")));
+    reply(api_result(r.id, {{"state", state_name(machine.state())}}));
+  }
+
+  void api_print_cancel(const ApiRequest& r, ApiConnection&, Reply reply) {
+    const PrinterState s = machine.state();
+    if (s != PrinterState::printing && s != PrinterState::paused) {
+      reply(refuse(r, "no job"));
+      return;
+    }
+    const bool was_parked = s == PrinterState::paused;
+    event(PrinterEvent::cancel, "the operator cancelled");
+    if (job) job->queue->cancel();
+    remove_journal();
+    Op park;
+    park.label = "cancel";
+    park.make = [this, was_parked] {
+      drop_job();
+      parked_at.reset();
+      if (was_parked) return std::vector<std::string>{"M104 S0 T0", "M104 S0 T1"};
+      std::vector<std::string> c =
+          park_commands(profile, tracker, options.park_retract_mm, options.park_lift_mm);
+      c.push_back("M104 S0 T0");
+      c.push_back("M104 S0 T1");
+      return c;
+    };
+    ops.push_back(std::move(park));
+    run_next();
+    reply(api_result(r.id, {{"state", state_name(machine.state())}}));
   }
 
   void machine_reconnect() { connect(); }

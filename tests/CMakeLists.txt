@@ -41,7 +41,8 @@ if(TRUNNION_TESTS)
   gtest_discover_tests(trunnion_unit_tests DISCOVERY_TIMEOUT 60)
 
   # The daemon (trunnion serve): its pure parts, over its socket, and after a kill -9.
-  add_executable(trunnion_serve_tests serve_logic_test.cpp command_checks_test.cpp serve_socket_test.cpp
+  add_executable(trunnion_serve_tests serve_logic_test.cpp command_checks_test.cpp api_methods_test.cpp
+                                      serve_socket_test.cpp
                                       serve_recovery_test.cpp serve_tcp_test.cpp
                                       serve_console_test.cpp serve_robust_test.cpp serve_client_test.cpp
                                       print_standalone_test.cpp serve_gpio_test.cpp)
