@@ -31,7 +31,6 @@
 #include "drivers/marlin_reply.hpp"
 #include "drivers/stream_session.hpp"
 #include "hal/clock.hpp"
-#include "hal/pty.hpp"
 #include "hal/serial_port.hpp"
 #include "hal/sim/board_runner.hpp"
 #include "hal/sim/marlin_board.hpp"
@@ -50,6 +49,7 @@
 #include "host/plan_command.hpp"
 #include "host/printer_state.hpp"
 #include "host/virtual_port.hpp"
+#include "host/virtual_port_session.hpp"
 #include "machine_profiles/line_numbers.hpp"
 #include "planner/gcode_writer.hpp"
 #include "planner/plan.hpp"
@@ -225,6 +225,7 @@ struct Daemon::Impl {
         log(log_),
         tracker(profile::tilt_letter(profile)),
         vexpected(profile::tilt_letter(profile)),
+        vport(io_, log_, virtual_port_daemon()),
         api(std::make_unique<ApiServer>(
             io_, log_, api_limits(options),
             [this](ApiConnection& c, const ApiRequest& r, ApiServer::Reply reply) {
@@ -356,13 +357,8 @@ struct Daemon::Impl {
   bool feeding_scheduled = false;
 
   // The virtual serial port.
-  std::unique_ptr<hal::PtyMaster> vpty;
-  VirtualMarlin vmarlin;
   GcodePositionTracker vexpected;  // the board once it took the host's lines forwarded
-  std::array<std::uint8_t, 1024> vbuffer{};
-  std::string vpartial;
-  std::deque<std::string> vwrites;
-  bool vwriting = false;
+  VirtualPortSession vport;
 
   // The unix socket, and TCP with options.tcp: listeners, connections, their limits.
   std::unique_ptr<ApiServer> api;
@@ -1916,41 +1912,15 @@ struct Daemon::Impl {
   }
 
   // ---- the virtual serial port -------------------------------------------------------------
-  bool open_virtual_port(std::string& error) {
-    try {
-      vpty = hal::PtyMaster::open(io, /*hold_slave_open=*/true);
-    } catch (const std::system_error& e) {
-      error = std::string("cannot create the virtual port's pty: ") + e.what();
-      return false;
-    }
-    std::error_code ec;
-    const std::filesystem::path& link = *options.virtual_port;
-    if (std::filesystem::is_symlink(link, ec)) std::filesystem::remove(link, ec);
-    std::filesystem::create_symlink(vpty->slave_path(), link, ec);
-    if (ec) {
-      error = link.string() + ": " + ec.message();
-      return false;
-    }
-    log << "serve: virtual port " << link.string() << " -> " << vpty->slave_path() << std::endl;
-    vwrite("start");
-    read_virtual();
-    return true;
-  }
-
-  void read_virtual() {
-    vpty->async_read_some(vbuffer, [this](const boost::system::error_code& ec, std::size_t n) {
-      if (ec) return;  // closed at stop()
-      for (std::size_t i = 0; i < n; ++i) {
-        const char c = static_cast<char>(vbuffer[i]);
-        if (c == '\n' || c == '\r') {
-          if (!vpartial.empty()) on_virtual_line(vpartial);
-          vpartial.clear();
-        } else if (vpartial.size() < 256) {
-          vpartial.push_back(c);
-        }
-      }
-      read_virtual();
-    });
+  VirtualPortSession::Daemon virtual_port_daemon() {
+    VirtualPortSession::Daemon d;
+    d.model = [this] { return virtual_state(); };
+    d.submit = [this](const std::string& command, bool query,
+                      VirtualPortSession::Answered answered) {
+      return submit_virtual(command, query, std::move(answered));
+    };
+    d.emergency_stop = [this](const std::string& reason) { emergency_stop(reason); };
+    return d;
   }
 
   VirtualBoardState virtual_state() const {
@@ -1970,11 +1940,10 @@ struct Daemon::Impl {
     return v;
   }
 
-  void on_virtual_line(const std::string& line) {
-    VirtualReply reply = vmarlin.receive(line, virtual_state());
-    if (reply.emergency_stop) emergency_stop("M112 on the virtual port");
-    for (const std::string& l : reply.lines) vwrite(l);
-    if (!reply.forward) return;
+  // A command from the virtual port's host, checked as the operator's: the reason it is
+  // refused, or empty once it is queued for the board.
+  std::string submit_virtual(const std::string& command, bool answer_from_model,
+                             VirtualPortSession::Answered answered) {
     // The host's lines are checked in order: from where the board is once it took those
     // still queued.
     const auto forwarding = [](const Op& o) { return o.label == "virtual port"; };
@@ -1985,62 +1954,24 @@ struct Daemon::Impl {
     // end of a batch while a job prints, and need only a board that answers.
     const PrinterState state = machine.state();
     std::string why;
-    if (!reply.answer_from_model) {
+    if (!answer_from_model) {
       why = check_printer_state(state, CommandSource::operator_command);
     } else if (state == PrinterState::disconnected || state == PrinterState::connecting ||
                state == PrinterState::error || state == PrinterState::e_stopped) {
       why = fmt::format("the printer is {}; the board cannot be asked", state_name(state));
     }
-    if (why.empty()) why = checks.check_and_follow(*reply.forward, vexpected);
-    if (!why.empty()) {
-      vwrite(fmt::format("Error:trunnion refused {}: {}", *reply.forward, why));
-      vwrite("ok");
-      return;
-    }
-    const bool from_model = reply.answer_from_model;
-    const bool m114 = *reply.forward == "M114";
-    queue_op(
-        "virtual port", {*reply.forward},
-        [this, from_model, m114](const drivers::LineStreamer& s, std::vector<std::string> output) {
-          if (from_model && s.state() == drivers::StreamState::done) {
-            // Its answer is in the model now: in the format the host parses.
-            const VirtualBoardState v = virtual_state();
-            if (m114) {
-              vwrite(virtual_m114(v));
-              vwrite("ok");
-            } else {
-              vwrite(virtual_m105(v));
-            }
-            return;
-          }
-          for (const std::string& l : output) {
-            if (l.rfind("ok", 0) != 0) vwrite(l);
-          }
-          if (s.state() != drivers::StreamState::done) vwrite("Error:" + s.failure());
-          vwrite("ok");
-        });
-  }
-
-  void vwrite(std::string line) {
-    if (!vpty) return;
-    vwrites.push_back(std::move(line) + "\n");
-    vflush();
-  }
-
-  void vflush() {
-    if (vwriting || vwrites.empty() || !vpty) return;
-    vwriting = true;
-    const std::string& front = vwrites.front();
-    vpty->async_write(std::span(reinterpret_cast<const std::uint8_t*>(front.data()), front.size()),
-                      [this](const boost::system::error_code& ec, std::size_t) {
-                        vwriting = false;
-                        vwrites.pop_front();
-                        if (ec) {
-                          vwrites.clear();
-                          return;
-                        }
-                        vflush();
-                      });
+    if (why.empty()) why = checks.check_and_follow(command, vexpected);
+    if (!why.empty()) return why;
+    queue_op("virtual port", {command},
+             [answered = std::move(answered)](const drivers::LineStreamer& s,
+                                              std::vector<std::string> output) {
+               VirtualPortSession::BoardAnswer answer;
+               answer.done = s.state() == drivers::StreamState::done;
+               answer.failure = s.failure();
+               answer.output = std::move(output);
+               answered(answer);
+             });
+    return {};
   }
 
   // ---- the socket ---------------------------------------------------------------------------
@@ -2138,7 +2069,7 @@ bool Daemon::start() {
     impl_->log << "serve: " << error << std::endl;
     return false;
   }
-  if (impl_->options.virtual_port && !impl_->open_virtual_port(error)) {
+  if (impl_->options.virtual_port && !impl_->vport.open(*impl_->options.virtual_port, error)) {
     impl_->log << "serve: " << error << std::endl;
     return false;
   }
@@ -2160,11 +2091,8 @@ void Daemon::stop() {
   impl_->drop_job();
   impl_->validator.reset();  // waits at most for the layer being validated
   if (impl_->port) impl_->port->close();
+  impl_->vport.close();
   std::error_code ec;
-  if (impl_->vpty) {
-    impl_->vpty->hang_up();
-    std::filesystem::remove(*impl_->options.virtual_port, ec);
-  }
   std::filesystem::remove(impl_->options.socket_path, ec);
   impl_->io.stop();
 }
