@@ -1,9 +1,6 @@
 #include "host/daemon.hpp"
 
-#include <fcntl.h>
 #include <fmt/format.h>
-#include <sys/stat.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
@@ -42,6 +39,7 @@
 #include "host/board_port.hpp"
 #include "host/command_checks.hpp"
 #include "host/daemon_gpio.hpp"
+#include "host/job_records.hpp"
 #include "host/job_validation.hpp"
 #include "host/journal.hpp"
 #include "host/line_queue.hpp"
@@ -364,15 +362,11 @@ struct Daemon::Impl {
   std::unique_ptr<ApiServer> api;
   ApiMethodTable methods;  // what each API method runs (bind_methods)
   asio::steady_timer tick;
-  double last_journal_wall = 0.0;
-  double last_scan_wall = -1e9;
 
-  // Jobs validated before print.start (job_validation.hpp), in STATE_DIR/validated.json.
-  // Both made at start(), once the state directory is known.
-  std::unique_ptr<ValidationStore> store;
-  std::unique_ptr<JobValidator> validator;
-  // job.validate requests waiting for their job's validation, by job name.
-  std::map<std::string, std::vector<std::function<void(const ValidationRecord*)>>> validate_waiters;
+  // The journal and the jobs validated before print.start, in the state directory. Made
+  // once the options are complete (Daemon's constructor); the validator runs from start().
+  std::unique_ptr<JobRecords> records;
+  using Lookup = JobRecords::Lookup;
 
   // ---- state --------------------------------------------------------------------------------
   double now() const { return clock ? clock->now() : 0.0; }
@@ -575,34 +569,7 @@ struct Daemon::Impl {
       job->sent_hash = fnv1a(current_commands[i] + "\n", job->sent_hash);
     }
     job->sent_bound = bound;
-    write_sent_bound();
-  }
-
-  // The write-ahead bound in a file of its own, one fixed-size record rewritten in place by a
-  // single pwrite (a process crash cannot tear it; a checksum catches anything else): a
-  // syscall per line, where rewriting journal.json per line cost the loop 80 % of its lines.
-  std::filesystem::path sent_path() const { return options.state_dir / "journal.sent"; }
-  int sent_fd = -1;
-  void write_sent_bound() {
-    if (sent_fd < 0) {
-      sent_fd = ::open(sent_path().c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0640);
-      if (sent_fd < 0) return;
-    }
-    const std::string fields = fmt::format("{:020} {:020}", job->sent_bound, job->sent_hash);
-    const std::string record = fmt::format("{} {:016x}\n", fields, fnv1a(fields));
-    if (::pwrite(sent_fd, record.data(), record.size(), 0) != static_cast<ssize_t>(record.size())) {
-      ::close(sent_fd);
-      sent_fd = -1;
-    }
-  }
-  // The record, when it is whole: (lines sent, their hash).
-  std::optional<std::pair<std::uint64_t, std::uint64_t>> read_sent_bound() const {
-    std::string text;
-    if (!read_text_file(sent_path(), text) || text.size() < 59) return std::nullopt;
-    const std::string fields = text.substr(0, 41);
-    if (fmt::format("{:016x}", fnv1a(fields)) != text.substr(42, 16)) return std::nullopt;
-    return std::pair{std::strtoull(fields.c_str(), nullptr, 10),
-                     std::strtoull(fields.c_str() + 21, nullptr, 10)};
+    records->write_sent_bound(job->sent_bound, job->sent_hash);
   }
 
   void on_board_line(std::string_view line) {
@@ -1078,15 +1045,12 @@ struct Daemon::Impl {
   }
 
   // ---- the journal --------------------------------------------------------------------------
-  std::filesystem::path journal_path() const { return options.state_dir / "journal.json"; }
-
   void maybe_write_journal() {
-    if (wall_seconds() - last_journal_wall >= options.journal_interval_s) write_journal();
+    if (records->journal_due()) write_journal();
   }
 
   void write_journal(bool sync = true) {
     if (!job) return;
-    if (sync) last_journal_wall = wall_seconds();
     JobJournal j;
     j.job = job->path.string();
     j.profile_hash = profile_hash;
@@ -1105,111 +1069,13 @@ struct Daemon::Impl {
     j.targets = {at.hotend_targets()[0], at.hotend_targets()[1], at.bed_target()};
     j.state = std::string(state_name(machine.state()));
     j.layer = job->layer;
-    std::string error;
-    if (!write_file_atomically(journal_path(), encode_journal(j), error, sync)) {
-      log << "serve: journal: " << error << std::endl;
-    }
+    records->write_journal(j, sync);
   }
 
-  void remove_journal() {
-    std::error_code ec;
-    std::filesystem::remove(journal_path(), ec);
-    if (sent_fd >= 0) ::close(sent_fd);
-    sent_fd = -1;
-    std::filesystem::remove(sent_path(), ec);
-  }
+  void remove_journal() { records->remove_journal(); }
 
   void load_journal() {
-    std::string text;
-    if (!read_text_file(journal_path(), text)) return;
-    std::string error;
-    std::optional<JobJournal> j = decode_journal(text, error);
-    if (!j) {
-      log << "serve: " << journal_path().string() << ": not used: " << error << std::endl;
-      return;
-    }
-    if (j->profile_hash != profile_hash) {
-      log << "serve: " << journal_path().string() << ": written for another profile; not resumed"
-          << std::endl;
-      return;
-    }
-    // The write-ahead record is newer than the journal's own copy when the job got further.
-    if (const auto sent = read_sent_bound(); sent && sent->first > j->lines_sent) {
-      j->lines_sent = sent->first;
-      j->sent_hash = sent->second;
-    }
-    recovered = j;
-    log << fmt::format(
-               "serve: found the journal of {}: {} lines acknowledged (layer {}); `trunnion "
-               "resume` continues after line {}",
-               j->job, j->lines_acknowledged, j->layer + 1, j->lines_acknowledged)
-        << std::endl;
-  }
-
-  // ---- validated jobs -----------------------------------------------------------------------
-  static json validation_json(const JobValidator::JobState& v) {
-    json out = {{"validation", v.state}};
-    if (v.content_hash) out["content_hash"] = fmt::format("{:016x}", *v.content_hash);
-    if (v.record) {
-      out["valid"] = v.record->valid;
-      if (v.record->valid) {
-        out["planned_total_s"] = v.record->planned_total_s;
-        out["layers"] = v.record->layers;
-        out["moves"] = v.record->moves;
-        out["tool_changes"] = v.record->tool_changes;
-      } else {
-        out["diagnostics"] = v.record->diagnostics;
-      }
-      out["validation_s"] = v.record->validation_s;
-    }
-    return out;
-  }
-
-  void start_validator() {
-    store = std::make_unique<ValidationStore>(options.state_dir / "validated.json");
-    std::string error;
-    if (!store->load(error)) log << "serve: " << error << "; starting a new one" << std::endl;
-    validator = std::make_unique<JobValidator>(
-        profile, profile_hash, *store,
-        [this](const std::string& name) { asio::post(io, [this, name] { on_validated(name); }); });
-  }
-
-  void on_validated(const std::string& name) {
-    if (!validator) return;
-    const std::filesystem::path path = options.jobs_dir / name;
-    const JobValidator::JobState v = validator->state_of(name, path);
-    if (v.record && v.record->valid) {
-      log << fmt::format(
-                 "serve: validated {}: plans, {:.1f} s planned, {} layers ({:.2f} s to check)",
-                 name, v.record->planned_total_s, v.record->layers, v.record->validation_s)
-          << std::endl;
-    } else if (v.record) {
-      log << "serve: validated " << name << ": does not plan: " << v.record->diagnostics
-          << std::endl;
-    }
-    const auto waiting = validate_waiters.find(name);
-    if (waiting == validate_waiters.end() || v.state == "queued" || v.state == "validating") {
-      return;  // asked again meanwhile: the waiters hear after that one
-    }
-    auto waiters = std::move(waiting->second);
-    validate_waiters.erase(waiting);
-    for (const auto& w : waiters) w(v.record ? &*v.record : nullptr);
-  }
-
-  // The jobs directory, every options.job_scan_s: a job added or changed is validated.
-  void scan_jobs() {
-    if (!validator || options.job_scan_s <= 0) return;
-    if (wall_seconds() - last_scan_wall < options.job_scan_s) return;
-    last_scan_wall = wall_seconds();
-    std::error_code ec;
-    for (const auto& entry : std::filesystem::directory_iterator(options.jobs_dir, ec)) {
-      const std::string name = entry.path().filename().string();
-      if (name.empty() || name[0] == '.') continue;
-      if (job_leaves_jobs_dir(options.jobs_dir, entry.path())) continue;
-      if (validator->state_of(name, entry.path()).state == "unvalidated") {
-        validator->request(name, entry.path());
-      }
-    }
+    if (std::optional<JobJournal> j = records->load_journal()) recovered = j;
   }
 
   // ---- API dispatch -------------------------------------------------------------------------
@@ -1393,12 +1259,12 @@ struct Daemon::Impl {
         continue;
       }
       // Listed is asked for: a job without a record for what it holds now is queued.
-      JobValidator::JobState v = validator->state_of(name, entry.path());
+      JobValidator::JobState v = records->state_of(name, entry.path());
       if (v.state == "unvalidated") {
-        validator->request(name, entry.path());
-        v = validator->state_of(name, entry.path());
+        records->request(name, entry.path());
+        v = records->state_of(name, entry.path());
       }
-      listed.update(validation_json(v));
+      listed.update(JobRecords::validation_json(v));
       jobs.push_back(std::move(listed));
     }
     if (ec) {
@@ -1424,7 +1290,7 @@ struct Daemon::Impl {
     }
     const std::string name = path->lexically_relative(options.jobs_dir).generic_string();
     const auto answer = [this, id = r.id, reply, name, p = *path](const ValidationRecord*) {
-      JobValidator::JobState v = validator->state_of(name, p);
+      JobValidator::JobState v = records->state_of(name, p);
       if (!v.record) {
         // Not readable, or changed again while it was validated: say what is known.
         reply(api_error(id, ApiError::failed,
@@ -1433,16 +1299,10 @@ struct Daemon::Impl {
         return;
       }
       json result = {{"job", name}};
-      result.update(validation_json(v));
+      result.update(JobRecords::validation_json(v));
       reply(api_result(id, result));
     };
-    const JobValidator::JobState now = validator->state_of(name, *path);
-    if (now.record) {
-      answer(&*now.record);
-      return;
-    }
-    validate_waiters[name].push_back(answer);
-    validator->request(name, *path);
+    records->when_validated(name, *path, answer);
   }
 
   void api_gcode_script(const ApiRequest& r, ApiConnection&, Reply reply) {
@@ -1636,7 +1496,7 @@ struct Daemon::Impl {
     }
     // A job whose record says it does not plan is refused as it is, before the board hears
     // anything; one without a record is validated first (status: planning "validating").
-    const Lookup lookup = validation_of(*path);
+    const Lookup lookup = records->validation_of(*path);
     if (lookup.record && !lookup.record->valid) {
       reply(api_error(
           r.id, ApiError::refused,
@@ -1648,20 +1508,6 @@ struct Daemon::Impl {
                      {{"job", path->string()},
                       {"state", state_name(machine.state())},
                       {"validation", job && job->prevalidated ? "pre-validated" : "validating"}}));
-  }
-
-  // The job's record, by the hash of what the job holds now.
-  struct Lookup {
-    std::optional<std::uint64_t> content_hash;
-    std::optional<ValidationRecord> record;
-    std::string error;
-  };
-  Lookup validation_of(const std::filesystem::path& path) {
-    Lookup l;
-    if (!validator) return l;
-    l.content_hash = validator->content_hash(path, l.error);
-    if (l.content_hash) l.record = store->find(*l.content_hash, profile_hash);
-    return l;
   }
 
   void begin_job(const std::filesystem::path& path, std::uint64_t skip,
@@ -1679,7 +1525,7 @@ struct Daemon::Impl {
     job->started_wall = wall_seconds();
     job->queue = std::make_unique<LineQueue>(options.queue_lines);
     Job* j = job.get();
-    const Lookup lookup = validation_of(path);
+    const Lookup lookup = records->validation_of(path);
     std::optional<ValidationRecord> record = lookup.record;
     if (record && !record->valid) record.reset();  // start_print refuses those; resume retries
     j->prevalidated = record.has_value();
@@ -1707,7 +1553,7 @@ struct Daemon::Impl {
             r.content_hash = *hash;
             r.profile_hash = profile_hash;
             std::string error;
-            if (!store->put(r, error)) {
+            if (!records->keep(r, error)) {
               asio::post(io, [this, error] { log << "serve: " << error << std::endl; });
             }
           },
@@ -1715,10 +1561,7 @@ struct Daemon::Impl {
     });
     event(PrinterEvent::start_print, path.string());
     // A write-ahead record left by another job's crash is not this job's.
-    if (sent_fd >= 0) ::close(sent_fd);
-    sent_fd = -1;
-    std::error_code ignored;
-    std::filesystem::remove(sent_path(), ignored);
+    records->forget_sent_bound();
     write_journal();
     run_next();
   }
@@ -2023,8 +1866,8 @@ struct Daemon::Impl {
       if (ec) return;
       push_status();
       poll_temperatures();
-      scan_jobs();
-      if (job && wall_seconds() - last_journal_wall >= options.journal_interval_s) {
+      records->scan_jobs();
+      if (job && records->journal_due()) {
         write_journal();
       }
       on_tick();
@@ -2046,11 +1889,18 @@ Daemon::Daemon(asio::io_context& io, profile::MachineProfile profile, DaemonOpti
   }
   std::string text;
   if (read_text_file(impl_->options.profile_path, text)) impl_->profile_hash = fnv1a(text);
+  JobRecordsSettings records;
+  records.state_dir = impl_->options.state_dir;
+  records.jobs_dir = impl_->options.jobs_dir;
+  records.journal_interval_s = impl_->options.journal_interval_s;
+  records.job_scan_s = impl_->options.job_scan_s;
+  records.wall_seconds = wall_seconds;
+  impl_->records = std::make_unique<JobRecords>(impl_->io, impl_->profile, impl_->profile_hash,
+                                                std::move(records), impl_->log);
 }
 
 Daemon::~Daemon() {
   impl_->drop_job();
-  if (impl_->sent_fd >= 0) ::close(impl_->sent_fd);
   std::error_code ec;
   if (impl_->api->unix_open()) std::filesystem::remove(impl_->options.socket_path, ec);
 }
@@ -2073,7 +1923,7 @@ bool Daemon::start() {
     impl_->log << "serve: " << error << std::endl;
     return false;
   }
-  impl_->start_validator();
+  impl_->records->start_validator();
   impl_->load_journal();
   if (!impl_->open_gpio(error)) {
     impl_->log << "serve: " << error << std::endl;
@@ -2089,7 +1939,7 @@ void Daemon::stop() {
   impl_->tick.cancel();
   impl_->abandon_session();
   impl_->drop_job();
-  impl_->validator.reset();  // waits at most for the layer being validated
+  impl_->records->stop_validator();  // waits at most for the layer being validated
   if (impl_->port) impl_->port->close();
   impl_->vport.close();
   std::error_code ec;

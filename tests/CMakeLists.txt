@@ -42,7 +42,7 @@ if(TRUNNION_TESTS)
 
   # The daemon (trunnion serve): its pure parts, over its socket, and after a kill -9.
   add_executable(trunnion_serve_tests serve_logic_test.cpp command_checks_test.cpp api_methods_test.cpp
-                                      virtual_port_session_test.cpp
+                                      virtual_port_session_test.cpp job_records_test.cpp
                                       serve_socket_test.cpp
                                       serve_recovery_test.cpp serve_tcp_test.cpp
                                       serve_console_test.cpp serve_robust_test.cpp serve_client_test.cpp
