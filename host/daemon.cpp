@@ -1,9 +1,6 @@
 #include "host/daemon.hpp"
 
-#include <fcntl.h>
 #include <fmt/format.h>
-#include <sys/stat.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
@@ -22,6 +19,7 @@
 #include <deque>
 #include <fstream>
 #include <list>
+#include <stdexcept>
 #include <streambuf>
 #include <thread>
 
@@ -30,17 +28,18 @@
 #include "drivers/marlin_reply.hpp"
 #include "drivers/stream_session.hpp"
 #include "hal/clock.hpp"
-#include "hal/pty.hpp"
 #include "hal/serial_port.hpp"
 #include "hal/sim/board_runner.hpp"
 #include "hal/sim/marlin_board.hpp"
 #include "hal/sim_link.hpp"
 #include "host/api.hpp"
+#include "host/api_methods.hpp"
 #include "host/api_server.hpp"
 #include "host/api_token.hpp"
 #include "host/board_port.hpp"
 #include "host/command_checks.hpp"
 #include "host/daemon_gpio.hpp"
+#include "host/job_records.hpp"
 #include "host/job_validation.hpp"
 #include "host/journal.hpp"
 #include "host/line_queue.hpp"
@@ -48,6 +47,7 @@
 #include "host/plan_command.hpp"
 #include "host/printer_state.hpp"
 #include "host/virtual_port.hpp"
+#include "host/virtual_port_session.hpp"
 #include "machine_profiles/line_numbers.hpp"
 #include "planner/gcode_writer.hpp"
 #include "planner/plan.hpp"
@@ -223,12 +223,18 @@ struct Daemon::Impl {
         log(log_),
         tracker(profile::tilt_letter(profile)),
         vexpected(profile::tilt_letter(profile)),
+        vport(io_, log_, virtual_port_daemon()),
         api(std::make_unique<ApiServer>(
             io_, log_, api_limits(options),
             [this](ApiConnection& c, const ApiRequest& r, ApiServer::Reply reply) {
               dispatch(r, c, std::move(reply));
             })),
-        tick(io_) {}
+        tick(io_) {
+    bind_methods();
+    if (const std::vector<std::string> missing = methods.unbound(); !missing.empty()) {
+      throw std::logic_error("serve: API methods without a handler: " + missing.front());
+    }
+  }
 
   static ApiServerLimits api_limits(const DaemonOptions& options) {
     ApiServerLimits limits;
@@ -349,26 +355,18 @@ struct Daemon::Impl {
   bool feeding_scheduled = false;
 
   // The virtual serial port.
-  std::unique_ptr<hal::PtyMaster> vpty;
-  VirtualMarlin vmarlin;
   GcodePositionTracker vexpected;  // the board once it took the host's lines forwarded
-  std::array<std::uint8_t, 1024> vbuffer{};
-  std::string vpartial;
-  std::deque<std::string> vwrites;
-  bool vwriting = false;
+  VirtualPortSession vport;
 
   // The unix socket, and TCP with options.tcp: listeners, connections, their limits.
   std::unique_ptr<ApiServer> api;
+  ApiMethodTable methods;  // what each API method runs (bind_methods)
   asio::steady_timer tick;
-  double last_journal_wall = 0.0;
-  double last_scan_wall = -1e9;
 
-  // Jobs validated before print.start (job_validation.hpp), in STATE_DIR/validated.json.
-  // Both made at start(), once the state directory is known.
-  std::unique_ptr<ValidationStore> store;
-  std::unique_ptr<JobValidator> validator;
-  // job.validate requests waiting for their job's validation, by job name.
-  std::map<std::string, std::vector<std::function<void(const ValidationRecord*)>>> validate_waiters;
+  // The journal and the jobs validated before print.start, in the state directory. Made
+  // once the options are complete (Daemon's constructor); the validator runs from start().
+  std::unique_ptr<JobRecords> records;
+  using Lookup = JobRecords::Lookup;
 
   // ---- state --------------------------------------------------------------------------------
   double now() const { return clock ? clock->now() : 0.0; }
@@ -571,34 +569,7 @@ struct Daemon::Impl {
       job->sent_hash = fnv1a(current_commands[i] + "\n", job->sent_hash);
     }
     job->sent_bound = bound;
-    write_sent_bound();
-  }
-
-  // The write-ahead bound in a file of its own, one fixed-size record rewritten in place by a
-  // single pwrite (a process crash cannot tear it; a checksum catches anything else): a
-  // syscall per line, where rewriting journal.json per line cost the loop 80 % of its lines.
-  std::filesystem::path sent_path() const { return options.state_dir / "journal.sent"; }
-  int sent_fd = -1;
-  void write_sent_bound() {
-    if (sent_fd < 0) {
-      sent_fd = ::open(sent_path().c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0640);
-      if (sent_fd < 0) return;
-    }
-    const std::string fields = fmt::format("{:020} {:020}", job->sent_bound, job->sent_hash);
-    const std::string record = fmt::format("{} {:016x}\n", fields, fnv1a(fields));
-    if (::pwrite(sent_fd, record.data(), record.size(), 0) != static_cast<ssize_t>(record.size())) {
-      ::close(sent_fd);
-      sent_fd = -1;
-    }
-  }
-  // The record, when it is whole: (lines sent, their hash).
-  std::optional<std::pair<std::uint64_t, std::uint64_t>> read_sent_bound() const {
-    std::string text;
-    if (!read_text_file(sent_path(), text) || text.size() < 59) return std::nullopt;
-    const std::string fields = text.substr(0, 41);
-    if (fmt::format("{:016x}", fnv1a(fields)) != text.substr(42, 16)) return std::nullopt;
-    return std::pair{std::strtoull(fields.c_str(), nullptr, 10),
-                     std::strtoull(fields.c_str() + 21, nullptr, 10)};
+    records->write_sent_bound(job->sent_bound, job->sent_hash);
   }
 
   void on_board_line(std::string_view line) {
@@ -1074,15 +1045,12 @@ struct Daemon::Impl {
   }
 
   // ---- the journal --------------------------------------------------------------------------
-  std::filesystem::path journal_path() const { return options.state_dir / "journal.json"; }
-
   void maybe_write_journal() {
-    if (wall_seconds() - last_journal_wall >= options.journal_interval_s) write_journal();
+    if (records->journal_due()) write_journal();
   }
 
   void write_journal(bool sync = true) {
     if (!job) return;
-    if (sync) last_journal_wall = wall_seconds();
     JobJournal j;
     j.job = job->path.string();
     j.profile_hash = profile_hash;
@@ -1101,111 +1069,13 @@ struct Daemon::Impl {
     j.targets = {at.hotend_targets()[0], at.hotend_targets()[1], at.bed_target()};
     j.state = std::string(state_name(machine.state()));
     j.layer = job->layer;
-    std::string error;
-    if (!write_file_atomically(journal_path(), encode_journal(j), error, sync)) {
-      log << "serve: journal: " << error << std::endl;
-    }
+    records->write_journal(j, sync);
   }
 
-  void remove_journal() {
-    std::error_code ec;
-    std::filesystem::remove(journal_path(), ec);
-    if (sent_fd >= 0) ::close(sent_fd);
-    sent_fd = -1;
-    std::filesystem::remove(sent_path(), ec);
-  }
+  void remove_journal() { records->remove_journal(); }
 
   void load_journal() {
-    std::string text;
-    if (!read_text_file(journal_path(), text)) return;
-    std::string error;
-    std::optional<JobJournal> j = decode_journal(text, error);
-    if (!j) {
-      log << "serve: " << journal_path().string() << ": not used: " << error << std::endl;
-      return;
-    }
-    if (j->profile_hash != profile_hash) {
-      log << "serve: " << journal_path().string() << ": written for another profile; not resumed"
-          << std::endl;
-      return;
-    }
-    // The write-ahead record is newer than the journal's own copy when the job got further.
-    if (const auto sent = read_sent_bound(); sent && sent->first > j->lines_sent) {
-      j->lines_sent = sent->first;
-      j->sent_hash = sent->second;
-    }
-    recovered = j;
-    log << fmt::format(
-               "serve: found the journal of {}: {} lines acknowledged (layer {}); `trunnion "
-               "resume` continues after line {}",
-               j->job, j->lines_acknowledged, j->layer + 1, j->lines_acknowledged)
-        << std::endl;
-  }
-
-  // ---- validated jobs -----------------------------------------------------------------------
-  static json validation_json(const JobValidator::JobState& v) {
-    json out = {{"validation", v.state}};
-    if (v.content_hash) out["content_hash"] = fmt::format("{:016x}", *v.content_hash);
-    if (v.record) {
-      out["valid"] = v.record->valid;
-      if (v.record->valid) {
-        out["planned_total_s"] = v.record->planned_total_s;
-        out["layers"] = v.record->layers;
-        out["moves"] = v.record->moves;
-        out["tool_changes"] = v.record->tool_changes;
-      } else {
-        out["diagnostics"] = v.record->diagnostics;
-      }
-      out["validation_s"] = v.record->validation_s;
-    }
-    return out;
-  }
-
-  void start_validator() {
-    store = std::make_unique<ValidationStore>(options.state_dir / "validated.json");
-    std::string error;
-    if (!store->load(error)) log << "serve: " << error << "; starting a new one" << std::endl;
-    validator = std::make_unique<JobValidator>(
-        profile, profile_hash, *store,
-        [this](const std::string& name) { asio::post(io, [this, name] { on_validated(name); }); });
-  }
-
-  void on_validated(const std::string& name) {
-    if (!validator) return;
-    const std::filesystem::path path = options.jobs_dir / name;
-    const JobValidator::JobState v = validator->state_of(name, path);
-    if (v.record && v.record->valid) {
-      log << fmt::format(
-                 "serve: validated {}: plans, {:.1f} s planned, {} layers ({:.2f} s to check)",
-                 name, v.record->planned_total_s, v.record->layers, v.record->validation_s)
-          << std::endl;
-    } else if (v.record) {
-      log << "serve: validated " << name << ": does not plan: " << v.record->diagnostics
-          << std::endl;
-    }
-    const auto waiting = validate_waiters.find(name);
-    if (waiting == validate_waiters.end() || v.state == "queued" || v.state == "validating") {
-      return;  // asked again meanwhile: the waiters hear after that one
-    }
-    auto waiters = std::move(waiting->second);
-    validate_waiters.erase(waiting);
-    for (const auto& w : waiters) w(v.record ? &*v.record : nullptr);
-  }
-
-  // The jobs directory, every options.job_scan_s: a job added or changed is validated.
-  void scan_jobs() {
-    if (!validator || options.job_scan_s <= 0) return;
-    if (wall_seconds() - last_scan_wall < options.job_scan_s) return;
-    last_scan_wall = wall_seconds();
-    std::error_code ec;
-    for (const auto& entry : std::filesystem::directory_iterator(options.jobs_dir, ec)) {
-      const std::string name = entry.path().filename().string();
-      if (name.empty() || name[0] == '.') continue;
-      if (job_leaves_jobs_dir(options.jobs_dir, entry.path())) continue;
-      if (validator->state_of(name, entry.path()).state == "unvalidated") {
-        validator->request(name, entry.path());
-      }
-    }
+    if (std::optional<JobJournal> j = records->load_journal()) recovered = j;
   }
 
   // ---- API dispatch -------------------------------------------------------------------------
@@ -1259,297 +1129,350 @@ struct Daemon::Impl {
   }
 
   void dispatch(const ApiRequest& r, ApiConnection& connection, Reply reply) {
-    const std::string& m = r.method;
-    if (m == "info") {
-      reply(api_result(r.id, {{"name", "trunnion"},
-                              {"profile", profile.name},
-                              {"tilt_letter", std::string(1, profile::tilt_letter(profile))},
-                              {"simulated", options.simulate},
-                              {"socket", options.socket_path.string()},
-                              {"jobs_dir", options.jobs_dir.string()},
-                              {"methods", api_methods()}}));
-    } else if (m == "auth") {
-      // Already authenticated: over TCP by an earlier auth, on the unix socket by its mode.
-      reply(api_result(r.id, {{"authenticated", true}}));
-    } else if (m == "status.query") {
-      reply(api_result(r.id, status()));
-    } else if (m == "status.subscribe") {
-      connection.subscribed = true;
-      connection.last_status = status();
-      reply(api_result(r.id, connection.last_status));
-    } else if (m == "status.unsubscribe") {
-      connection.subscribed = false;
-      reply(api_result(r.id, {{"subscribed", false}}));
-    } else if (m == "emergency_stop") {
-      const bool board_there =
-          port && port->is_open() && machine.state() != PrinterState::disconnected;
-      emergency_stop(r.params.value("reason", std::string("requested over the API")));
-      if (!board_there) {
-        reply(api_error(r.id, ApiError::failed,
-                        "emergency_stop: no board is connected, so no M112 reached one; the "
-                        "printer is e-stopped here. If the machine moves, cut its power"));
-        return;
-      }
-      reply(api_result(r.id, {{"sent", "M112"}, {"state", state_name(machine.state())}}));
-    } else if (m == "connect") {
-      if (machine.state() != PrinterState::disconnected) {
-        reply(refuse(r, "only a disconnected printer connects (reset leaves an error)"));
-        return;
-      }
-      abandon_session();
-      ops.clear();
-      connect();
-      reply(api_result(r.id, {{"state", state_name(machine.state())}}));
-    } else if (m == "gpio.trip") {
-      std::string error;
-      if (!gpio.trip(r.params["input"].get<std::string>(), r.params.value("active", true), error)) {
-        reply(api_error(r.id, ApiError::refused, "gpio.trip: " + error));
-        return;
-      }
-      reply(api_result(r.id,
-                       {{"input", r.params["input"]}, {"active", r.params.value("active", true)}}));
-    } else if (m == "reset") {
-      if (machine.state() == PrinterState::e_stopped && !gpio.rearm()) {
-        reply(refuse(r, "the e-stop input is still active: release it first"));
-        return;
-      }
-      if (!event(PrinterEvent::reset, "the operator reset the printer")) {
-        reply(refuse(r, "only an error or an emergency stop is reset"));
-        return;
-      }
-      abandon_session();
-      ops.clear();
-      drop_job();
-      gpio.power(true);
-      machine_reconnect();
-      reply(api_result(r.id, {{"state", state_name(machine.state())}}));
-    } else if (m == "job.list") {
-      json jobs = json::array();
-      std::error_code ec;
-      for (const auto& entry : std::filesystem::directory_iterator(options.jobs_dir, ec)) {
-        const std::string name = entry.path().filename().string();
-        json listed = {{"name", name}, {"directory", entry.is_directory()}};
-        if (const auto outside = job_leaves_jobs_dir(options.jobs_dir, entry.path())) {
-          listed.update({{"validation", "refused"}, {"error", *outside}});
-          jobs.push_back(std::move(listed));
-          continue;
-        }
-        // Listed is asked for: a job without a record for what it holds now is queued.
-        JobValidator::JobState v = validator->state_of(name, entry.path());
-        if (v.state == "unvalidated") {
-          validator->request(name, entry.path());
-          v = validator->state_of(name, entry.path());
-        }
-        listed.update(validation_json(v));
-        jobs.push_back(std::move(listed));
-      }
-      if (ec) {
-        reply(api_error(r.id, ApiError::failed, options.jobs_dir.string() + ": " + ec.message()));
-        return;
-      }
-      reply(api_result(r.id, {{"jobs_dir", options.jobs_dir.string()}, {"jobs", jobs}}));
-    } else if (m == "job.validate") {
-      // Answers once the job's record for what it holds now is known: at once when it is.
-      std::string error;
-      const std::optional<std::filesystem::path> path =
-          requested_job(r.params["job"].get<std::string>(), error);
-      if (!path) {
-        reply(api_error(r.id, ApiError::refused, "job.validate: " + error));
-        return;
-      }
-      if (!std::filesystem::exists(*path)) {
-        reply(api_error(r.id, ApiError::invalid_params,
-                        "job.validate: " + path->string() + ": no such job"));
-        return;
-      }
-      const std::string name = path->lexically_relative(options.jobs_dir).generic_string();
-      const auto answer = [this, id = r.id, reply, name, p = *path](const ValidationRecord*) {
-        JobValidator::JobState v = validator->state_of(name, p);
-        if (!v.record) {
-          // Not readable, or changed again while it was validated: say what is known.
-          reply(api_error(id, ApiError::failed,
-                          "job.validate: " + p.string() + ": " + v.state +
-                              " (the job changed while it was validated, or cannot be read)"));
-          return;
-        }
-        json result = {{"job", name}};
-        result.update(validation_json(v));
-        reply(api_result(id, result));
-      };
-      const JobValidator::JobState now = validator->state_of(name, *path);
-      if (now.record) {
-        answer(&*now.record);
-        return;
-      }
-      validate_waiters[name].push_back(answer);
-      validator->request(name, *path);
-    } else if (m == "gcode.script") {
-      if (const std::string why =
-              check_printer_state(machine.state(), CommandSource::operator_command);
-          !why.empty()) {
-        reply(refuse(r, why));
-        return;
-      }
-      // Each line is checked where the lines before it leave the board.
-      GcodePositionTracker expected = tracker;
-      std::size_t line_number = 0;
-      std::vector<std::string> commands;
-      std::string text = r.params["script"].get<std::string>();
-      std::size_t start = 0;
-      while (start <= text.size()) {
-        const std::size_t end = std::min(text.find('\n', start), text.size());
-        std::string command(
-            drivers::gcode_command(std::string_view(text).substr(start, end - start)));
-        start = end + 1;
-        ++line_number;
-        if (command.empty()) continue;
-        if (command == "M112") {
-          emergency_stop("M112 in a script");
-          reply(api_result(r.id, {{"sent", "M112"}}));
-          return;
-        }
-        if (command.size() > 80) {
-          reply(api_error(r.id, ApiError::invalid_params,
-                          "gcode.script: a line is longer than 80 characters"));
-          return;
-        }
-        if (const std::string why = checks.check_and_follow(command, expected); !why.empty()) {
-          reply(
-              api_error(r.id, ApiError::refused,
-                        fmt::format("gcode.script: line {}: {}; nothing sent", line_number, why)));
-          return;
-        }
-        commands.push_back(std::move(command));
-      }
-      script_op(r, "gcode", std::move(commands), reply);
-    } else if (m == "home") {
-      if (!ready() || !event(PrinterEvent::home, "G28")) {
-        reply(refuse(r, ""));
-        return;
-      }
-      std::string axes = r.params.value("axes", std::string());
-      std::string command = "G28";
-      for (const char c : axes) {
-        const char u = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
-        if (std::string("XYZABC").find(u) == std::string::npos) {
-          event(PrinterEvent::command_done, "bad axes");
-          reply(api_error(r.id, ApiError::invalid_params, "home: axes are letters of XYZABC"));
-          return;
-        }
-        command += std::string(" ") + u;
-      }
-      script_op(r, "home", {command, "M114"}, reply,
-                [this](bool) { event(PrinterEvent::command_done, "homed"); });
-    } else if (m == "jog") {
-      if (const std::string why =
-              check_printer_state(machine.state(), CommandSource::operator_command);
-          !why.empty()) {
-        reply(refuse(r, why));
-        return;
-      }
-      JogRequest jog;
-      const std::string axis = r.params["axis"].get<std::string>();
-      if (axis.size() != 1) {
-        reply(api_error(r.id, ApiError::invalid_params, "jog: axis is one letter"));
-        return;
-      }
-      jog.axis = static_cast<char>(std::toupper(static_cast<unsigned char>(axis[0])));
-      jog.distance = r.params["distance"].get<double>();
-      jog.speed = r.params.value("speed", 0.0);
-      const std::string frame = r.params.value("frame", std::string("machine"));
-      if (frame != "machine" && frame != "part") {
-        reply(api_error(r.id, ApiError::invalid_params, "jog: frame is machine or part"));
-        return;
-      }
-      jog.frame = frame == "part" ? JogFrame::part : JogFrame::machine;
-      if (!tracker.position_known()) {
-        reply(api_error(r.id, ApiError::refused,
-                        "jog: where the axes are is not known (the board has not reported it "
-                        "since it connected, homed, reset or refused a move); home it or wait "
-                        "for its M114 answer"));
-        return;
-      }
-      JogPlan plan = plan_jog(profile, tracker.position(), jog);
-      GcodePositionTracker expected = tracker;
-      for (const std::string& c : plan.commands) {
-        if (!plan.error.empty()) break;
-        if (std::string why = checks.check_and_follow(c, expected); !why.empty()) {
-          plan.error = "jog: " + why;
-        }
-      }
-      if (!plan.error.empty()) {
-        reply(api_error(r.id, ApiError::refused, plan.error));
-        return;
-      }
-      script_op(r, "jog", std::move(plan.commands), reply);
-    } else if (m == "temperature.set") {
-      const std::string heater = r.params["heater"].get<std::string>();
-      const double target = r.params["target"].get<double>();
-      const bool wait = r.params.value("wait", false);
-      const PrinterState s = machine.state();
-      if (s == PrinterState::disconnected || s == PrinterState::connecting ||
-          s == PrinterState::error || s == PrinterState::e_stopped || (wait && !ready())) {
-        reply(refuse(r, ""));
-        return;
-      }
-      if (!(target >= 0.0 && target <= 450.0)) {
-        reply(api_error(r.id, ApiError::invalid_params, "temperature.set: target in [0, 450] °C"));
-        return;
-      }
-      std::string command;
-      const std::string value = planner::format_number(target, 1);
-      if (heater == "T0" || heater == "T1") {
-        command = fmt::format("{} S{} {}", wait ? "M109" : "M104", value, heater);
-      } else if (heater == "bed") {
-        command = fmt::format("{} S{}", wait ? "M190" : "M140", value);
-      } else {
-        reply(
-            api_error(r.id, ApiError::invalid_params, "temperature.set: heater is T0, T1 or bed"));
-        return;
-      }
-      if (wait) event(PrinterEvent::heat, command);
-      script_op(r, "temperature", {command}, reply, [this, wait](bool) {
-        if (wait) event(PrinterEvent::command_done, "at temperature");
+    methods.dispatch(r, connection, std::move(reply));
+  }
+
+  // Each method of api_method_list() and its handler; docs/api.md describes them.
+  using Handler = void (Impl::*)(const ApiRequest&, ApiConnection&, Reply);
+  void bind_methods() {
+    static const std::pair<const char*, Handler> handlers[] = {
+        {"info", &Impl::api_info},
+        {"status.query", &Impl::api_status_query},
+        {"status.subscribe", &Impl::api_status_subscribe},
+        {"status.unsubscribe", &Impl::api_status_unsubscribe},
+        {"gcode.script", &Impl::api_gcode_script},
+        {"print.start", &Impl::api_print_start},
+        {"print.pause", &Impl::api_print_pause},
+        {"print.resume", &Impl::api_print_resume},
+        {"print.cancel", &Impl::api_print_cancel},
+        {"jog", &Impl::api_jog},
+        {"home", &Impl::api_home},
+        {"temperature.set", &Impl::api_temperature_set},
+        {"emergency_stop", &Impl::api_emergency_stop},
+        {"reset", &Impl::api_reset},
+        {"connect", &Impl::api_connect},
+        {"gpio.trip", &Impl::api_gpio_trip},
+        {"job.list", &Impl::api_job_list},
+        {"job.validate", &Impl::api_job_validate},
+        {"auth", &Impl::api_auth},
+    };
+    for (const auto& [name, handler] : handlers) {
+      methods.on(name, [this, h = handler](const ApiRequest& r, ApiConnection& c, Reply reply) {
+        (this->*h)(r, c, std::move(reply));
       });
-    } else if (m == "print.start") {
-      start_print(r, reply);
-    } else if (m == "print.pause") {
-      if (machine.state() != PrinterState::printing) {
-        reply(refuse(r, "only a printing job pauses"));
-        return;
-      }
-      pause(r.params.value("reason", std::string("the operator paused")));
-      reply(api_result(r.id, {{"state", state_name(machine.state())}}));
-    } else if (m == "print.resume") {
-      resume(r, reply);
-    } else if (m == "print.cancel") {
-      const PrinterState s = machine.state();
-      if (s != PrinterState::printing && s != PrinterState::paused) {
-        reply(refuse(r, "no job"));
-        return;
-      }
-      const bool was_parked = s == PrinterState::paused;
-      event(PrinterEvent::cancel, "the operator cancelled");
-      if (job) job->queue->cancel();
-      remove_journal();
-      Op park;
-      park.label = "cancel";
-      park.make = [this, was_parked] {
-        drop_job();
-        parked_at.reset();
-        if (was_parked) return std::vector<std::string>{"M104 S0 T0", "M104 S0 T1"};
-        std::vector<std::string> c =
-            park_commands(profile, tracker, options.park_retract_mm, options.park_lift_mm);
-        c.push_back("M104 S0 T0");
-        c.push_back("M104 S0 T1");
-        return c;
-      };
-      ops.push_back(std::move(park));
-      run_next();
-      reply(api_result(r.id, {{"state", state_name(machine.state())}}));
-    } else {
-      reply(api_error(r.id, ApiError::method_not_found, m));
     }
+  }
+
+  void api_print_start(const ApiRequest& r, ApiConnection&, Reply reply) { start_print(r, reply); }
+  void api_print_resume(const ApiRequest& r, ApiConnection&, Reply reply) { resume(r, reply); }
+
+  void api_info(const ApiRequest& r, ApiConnection&, Reply reply) {
+    reply(api_result(r.id, {{"name", "trunnion"},
+                            {"profile", profile.name},
+                            {"tilt_letter", std::string(1, profile::tilt_letter(profile))},
+                            {"simulated", options.simulate},
+                            {"socket", options.socket_path.string()},
+                            {"jobs_dir", options.jobs_dir.string()},
+                            {"methods", api_methods()}}));
+  }
+
+  void api_auth(const ApiRequest& r, ApiConnection&, Reply reply) {
+    // Already authenticated: over TCP by an earlier auth, on the unix socket by its mode.
+    reply(api_result(r.id, {{"authenticated", true}}));
+  }
+
+  void api_status_query(const ApiRequest& r, ApiConnection&, Reply reply) {
+    reply(api_result(r.id, status()));
+  }
+
+  void api_status_subscribe(const ApiRequest& r, ApiConnection& connection, Reply reply) {
+    connection.subscribed = true;
+    connection.last_status = status();
+    reply(api_result(r.id, connection.last_status));
+  }
+
+  void api_status_unsubscribe(const ApiRequest& r, ApiConnection& connection, Reply reply) {
+    connection.subscribed = false;
+    reply(api_result(r.id, {{"subscribed", false}}));
+  }
+
+  void api_emergency_stop(const ApiRequest& r, ApiConnection&, Reply reply) {
+    const bool board_there =
+        port && port->is_open() && machine.state() != PrinterState::disconnected;
+    emergency_stop(r.params.value("reason", std::string("requested over the API")));
+    if (!board_there) {
+      reply(api_error(r.id, ApiError::failed,
+                      "emergency_stop: no board is connected, so no M112 reached one; the "
+                      "printer is e-stopped here. If the machine moves, cut its power"));
+      return;
+    }
+    reply(api_result(r.id, {{"sent", "M112"}, {"state", state_name(machine.state())}}));
+  }
+
+  void api_connect(const ApiRequest& r, ApiConnection&, Reply reply) {
+    if (machine.state() != PrinterState::disconnected) {
+      reply(refuse(r, "only a disconnected printer connects (reset leaves an error)"));
+      return;
+    }
+    abandon_session();
+    ops.clear();
+    connect();
+    reply(api_result(r.id, {{"state", state_name(machine.state())}}));
+  }
+
+  void api_gpio_trip(const ApiRequest& r, ApiConnection&, Reply reply) {
+    std::string error;
+    if (!gpio.trip(r.params["input"].get<std::string>(), r.params.value("active", true), error)) {
+      reply(api_error(r.id, ApiError::refused, "gpio.trip: " + error));
+      return;
+    }
+    reply(api_result(r.id,
+                     {{"input", r.params["input"]}, {"active", r.params.value("active", true)}}));
+  }
+
+  void api_reset(const ApiRequest& r, ApiConnection&, Reply reply) {
+    if (machine.state() == PrinterState::e_stopped && !gpio.rearm()) {
+      reply(refuse(r, "the e-stop input is still active: release it first"));
+      return;
+    }
+    if (!event(PrinterEvent::reset, "the operator reset the printer")) {
+      reply(refuse(r, "only an error or an emergency stop is reset"));
+      return;
+    }
+    abandon_session();
+    ops.clear();
+    drop_job();
+    gpio.power(true);
+    machine_reconnect();
+    reply(api_result(r.id, {{"state", state_name(machine.state())}}));
+  }
+
+  void api_job_list(const ApiRequest& r, ApiConnection&, Reply reply) {
+    json jobs = json::array();
+    std::error_code ec;
+    for (const auto& entry : std::filesystem::directory_iterator(options.jobs_dir, ec)) {
+      const std::string name = entry.path().filename().string();
+      json listed = {{"name", name}, {"directory", entry.is_directory()}};
+      if (const auto outside = job_leaves_jobs_dir(options.jobs_dir, entry.path())) {
+        listed.update({{"validation", "refused"}, {"error", *outside}});
+        jobs.push_back(std::move(listed));
+        continue;
+      }
+      // Listed is asked for: a job without a record for what it holds now is queued.
+      JobValidator::JobState v = records->state_of(name, entry.path());
+      if (v.state == "unvalidated") {
+        records->request(name, entry.path());
+        v = records->state_of(name, entry.path());
+      }
+      listed.update(JobRecords::validation_json(v));
+      jobs.push_back(std::move(listed));
+    }
+    if (ec) {
+      reply(api_error(r.id, ApiError::failed, options.jobs_dir.string() + ": " + ec.message()));
+      return;
+    }
+    reply(api_result(r.id, {{"jobs_dir", options.jobs_dir.string()}, {"jobs", jobs}}));
+  }
+
+  void api_job_validate(const ApiRequest& r, ApiConnection&, Reply reply) {
+    // Answers once the job's record for what it holds now is known: at once when it is.
+    std::string error;
+    const std::optional<std::filesystem::path> path =
+        requested_job(r.params["job"].get<std::string>(), error);
+    if (!path) {
+      reply(api_error(r.id, ApiError::refused, "job.validate: " + error));
+      return;
+    }
+    if (!std::filesystem::exists(*path)) {
+      reply(api_error(r.id, ApiError::invalid_params,
+                      "job.validate: " + path->string() + ": no such job"));
+      return;
+    }
+    const std::string name = path->lexically_relative(options.jobs_dir).generic_string();
+    const auto answer = [this, id = r.id, reply, name, p = *path](const ValidationRecord*) {
+      JobValidator::JobState v = records->state_of(name, p);
+      if (!v.record) {
+        // Not readable, or changed again while it was validated: say what is known.
+        reply(api_error(id, ApiError::failed,
+                        "job.validate: " + p.string() + ": " + v.state +
+                            " (the job changed while it was validated, or cannot be read)"));
+        return;
+      }
+      json result = {{"job", name}};
+      result.update(JobRecords::validation_json(v));
+      reply(api_result(id, result));
+    };
+    records->when_validated(name, *path, answer);
+  }
+
+  void api_gcode_script(const ApiRequest& r, ApiConnection&, Reply reply) {
+    if (const std::string why =
+            check_printer_state(machine.state(), CommandSource::operator_command);
+        !why.empty()) {
+      reply(refuse(r, why));
+      return;
+    }
+    // Each line is checked where the lines before it leave the board.
+    GcodePositionTracker expected = tracker;
+    std::size_t line_number = 0;
+    std::vector<std::string> commands;
+    std::string text = r.params["script"].get<std::string>();
+    std::size_t start = 0;
+    while (start <= text.size()) {
+      const std::size_t end = std::min(text.find('\n', start), text.size());
+      std::string command(
+          drivers::gcode_command(std::string_view(text).substr(start, end - start)));
+      start = end + 1;
+      ++line_number;
+      if (command.empty()) continue;
+      if (command == "M112") {
+        emergency_stop("M112 in a script");
+        reply(api_result(r.id, {{"sent", "M112"}}));
+        return;
+      }
+      if (command.size() > 80) {
+        reply(api_error(r.id, ApiError::invalid_params,
+                        "gcode.script: a line is longer than 80 characters"));
+        return;
+      }
+      if (const std::string why = checks.check_and_follow(command, expected); !why.empty()) {
+        reply(api_error(r.id, ApiError::refused,
+                        fmt::format("gcode.script: line {}: {}; nothing sent", line_number, why)));
+        return;
+      }
+      commands.push_back(std::move(command));
+    }
+    script_op(r, "gcode", std::move(commands), reply);
+  }
+
+  void api_home(const ApiRequest& r, ApiConnection&, Reply reply) {
+    if (!ready() || !event(PrinterEvent::home, "G28")) {
+      reply(refuse(r, ""));
+      return;
+    }
+    std::string axes = r.params.value("axes", std::string());
+    std::string command = "G28";
+    for (const char c : axes) {
+      const char u = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+      if (std::string("XYZABC").find(u) == std::string::npos) {
+        event(PrinterEvent::command_done, "bad axes");
+        reply(api_error(r.id, ApiError::invalid_params, "home: axes are letters of XYZABC"));
+        return;
+      }
+      command += std::string(" ") + u;
+    }
+    script_op(r, "home", {command, "M114"}, reply,
+              [this](bool) { event(PrinterEvent::command_done, "homed"); });
+  }
+
+  void api_jog(const ApiRequest& r, ApiConnection&, Reply reply) {
+    if (const std::string why =
+            check_printer_state(machine.state(), CommandSource::operator_command);
+        !why.empty()) {
+      reply(refuse(r, why));
+      return;
+    }
+    JogRequest jog;
+    const std::string axis = r.params["axis"].get<std::string>();
+    if (axis.size() != 1) {
+      reply(api_error(r.id, ApiError::invalid_params, "jog: axis is one letter"));
+      return;
+    }
+    jog.axis = static_cast<char>(std::toupper(static_cast<unsigned char>(axis[0])));
+    jog.distance = r.params["distance"].get<double>();
+    jog.speed = r.params.value("speed", 0.0);
+    const std::string frame = r.params.value("frame", std::string("machine"));
+    if (frame != "machine" && frame != "part") {
+      reply(api_error(r.id, ApiError::invalid_params, "jog: frame is machine or part"));
+      return;
+    }
+    jog.frame = frame == "part" ? JogFrame::part : JogFrame::machine;
+    if (!tracker.position_known()) {
+      reply(api_error(r.id, ApiError::refused,
+                      "jog: where the axes are is not known (the board has not reported it "
+                      "since it connected, homed, reset or refused a move); home it or wait "
+                      "for its M114 answer"));
+      return;
+    }
+    JogPlan plan = plan_jog(profile, tracker.position(), jog);
+    GcodePositionTracker expected = tracker;
+    for (const std::string& c : plan.commands) {
+      if (!plan.error.empty()) break;
+      if (std::string why = checks.check_and_follow(c, expected); !why.empty()) {
+        plan.error = "jog: " + why;
+      }
+    }
+    if (!plan.error.empty()) {
+      reply(api_error(r.id, ApiError::refused, plan.error));
+      return;
+    }
+    script_op(r, "jog", std::move(plan.commands), reply);
+  }
+
+  void api_temperature_set(const ApiRequest& r, ApiConnection&, Reply reply) {
+    const std::string heater = r.params["heater"].get<std::string>();
+    const double target = r.params["target"].get<double>();
+    const bool wait = r.params.value("wait", false);
+    const PrinterState s = machine.state();
+    if (s == PrinterState::disconnected || s == PrinterState::connecting ||
+        s == PrinterState::error || s == PrinterState::e_stopped || (wait && !ready())) {
+      reply(refuse(r, ""));
+      return;
+    }
+    if (!(target >= 0.0 && target <= 450.0)) {
+      reply(api_error(r.id, ApiError::invalid_params, "temperature.set: target in [0, 450] °C"));
+      return;
+    }
+    std::string command;
+    const std::string value = planner::format_number(target, 1);
+    if (heater == "T0" || heater == "T1") {
+      command = fmt::format("{} S{} {}", wait ? "M109" : "M104", value, heater);
+    } else if (heater == "bed") {
+      command = fmt::format("{} S{}", wait ? "M190" : "M140", value);
+    } else {
+      reply(api_error(r.id, ApiError::invalid_params, "temperature.set: heater is T0, T1 or bed"));
+      return;
+    }
+    if (wait) event(PrinterEvent::heat, command);
+    script_op(r, "temperature", {command}, reply, [this, wait](bool) {
+      if (wait) event(PrinterEvent::command_done, "at temperature");
+    });
+  }
+
+  void api_print_pause(const ApiRequest& r, ApiConnection&, Reply reply) {
+    if (machine.state() != PrinterState::printing) {
+      reply(refuse(r, "only a printing job pauses"));
+      return;
+    }
+    pause(r.params.value("reason", std::string("the operator paused")));
+    reply(api_result(r.id, {{"state", state_name(machine.state())}}));
+  }
+
+  void api_print_cancel(const ApiRequest& r, ApiConnection&, Reply reply) {
+    const PrinterState s = machine.state();
+    if (s != PrinterState::printing && s != PrinterState::paused) {
+      reply(refuse(r, "no job"));
+      return;
+    }
+    const bool was_parked = s == PrinterState::paused;
+    event(PrinterEvent::cancel, "the operator cancelled");
+    if (job) job->queue->cancel();
+    remove_journal();
+    Op park;
+    park.label = "cancel";
+    park.make = [this, was_parked] {
+      drop_job();
+      parked_at.reset();
+      if (was_parked) return std::vector<std::string>{"M104 S0 T0", "M104 S0 T1"};
+      std::vector<std::string> c =
+          park_commands(profile, tracker, options.park_retract_mm, options.park_lift_mm);
+      c.push_back("M104 S0 T0");
+      c.push_back("M104 S0 T1");
+      return c;
+    };
+    ops.push_back(std::move(park));
+    run_next();
+    reply(api_result(r.id, {{"state", state_name(machine.state())}}));
   }
 
   void machine_reconnect() { connect(); }
@@ -1573,7 +1496,7 @@ struct Daemon::Impl {
     }
     // A job whose record says it does not plan is refused as it is, before the board hears
     // anything; one without a record is validated first (status: planning "validating").
-    const Lookup lookup = validation_of(*path);
+    const Lookup lookup = records->validation_of(*path);
     if (lookup.record && !lookup.record->valid) {
       reply(api_error(
           r.id, ApiError::refused,
@@ -1585,20 +1508,6 @@ struct Daemon::Impl {
                      {{"job", path->string()},
                       {"state", state_name(machine.state())},
                       {"validation", job && job->prevalidated ? "pre-validated" : "validating"}}));
-  }
-
-  // The job's record, by the hash of what the job holds now.
-  struct Lookup {
-    std::optional<std::uint64_t> content_hash;
-    std::optional<ValidationRecord> record;
-    std::string error;
-  };
-  Lookup validation_of(const std::filesystem::path& path) {
-    Lookup l;
-    if (!validator) return l;
-    l.content_hash = validator->content_hash(path, l.error);
-    if (l.content_hash) l.record = store->find(*l.content_hash, profile_hash);
-    return l;
   }
 
   void begin_job(const std::filesystem::path& path, std::uint64_t skip,
@@ -1616,7 +1525,7 @@ struct Daemon::Impl {
     job->started_wall = wall_seconds();
     job->queue = std::make_unique<LineQueue>(options.queue_lines);
     Job* j = job.get();
-    const Lookup lookup = validation_of(path);
+    const Lookup lookup = records->validation_of(path);
     std::optional<ValidationRecord> record = lookup.record;
     if (record && !record->valid) record.reset();  // start_print refuses those; resume retries
     j->prevalidated = record.has_value();
@@ -1644,7 +1553,7 @@ struct Daemon::Impl {
             r.content_hash = *hash;
             r.profile_hash = profile_hash;
             std::string error;
-            if (!store->put(r, error)) {
+            if (!records->keep(r, error)) {
               asio::post(io, [this, error] { log << "serve: " << error << std::endl; });
             }
           },
@@ -1652,10 +1561,7 @@ struct Daemon::Impl {
     });
     event(PrinterEvent::start_print, path.string());
     // A write-ahead record left by another job's crash is not this job's.
-    if (sent_fd >= 0) ::close(sent_fd);
-    sent_fd = -1;
-    std::error_code ignored;
-    std::filesystem::remove(sent_path(), ignored);
+    records->forget_sent_bound();
     write_journal();
     run_next();
   }
@@ -1849,41 +1755,15 @@ struct Daemon::Impl {
   }
 
   // ---- the virtual serial port -------------------------------------------------------------
-  bool open_virtual_port(std::string& error) {
-    try {
-      vpty = hal::PtyMaster::open(io, /*hold_slave_open=*/true);
-    } catch (const std::system_error& e) {
-      error = std::string("cannot create the virtual port's pty: ") + e.what();
-      return false;
-    }
-    std::error_code ec;
-    const std::filesystem::path& link = *options.virtual_port;
-    if (std::filesystem::is_symlink(link, ec)) std::filesystem::remove(link, ec);
-    std::filesystem::create_symlink(vpty->slave_path(), link, ec);
-    if (ec) {
-      error = link.string() + ": " + ec.message();
-      return false;
-    }
-    log << "serve: virtual port " << link.string() << " -> " << vpty->slave_path() << std::endl;
-    vwrite("start");
-    read_virtual();
-    return true;
-  }
-
-  void read_virtual() {
-    vpty->async_read_some(vbuffer, [this](const boost::system::error_code& ec, std::size_t n) {
-      if (ec) return;  // closed at stop()
-      for (std::size_t i = 0; i < n; ++i) {
-        const char c = static_cast<char>(vbuffer[i]);
-        if (c == '\n' || c == '\r') {
-          if (!vpartial.empty()) on_virtual_line(vpartial);
-          vpartial.clear();
-        } else if (vpartial.size() < 256) {
-          vpartial.push_back(c);
-        }
-      }
-      read_virtual();
-    });
+  VirtualPortSession::Daemon virtual_port_daemon() {
+    VirtualPortSession::Daemon d;
+    d.model = [this] { return virtual_state(); };
+    d.submit = [this](const std::string& command, bool query,
+                      VirtualPortSession::Answered answered) {
+      return submit_virtual(command, query, std::move(answered));
+    };
+    d.emergency_stop = [this](const std::string& reason) { emergency_stop(reason); };
+    return d;
   }
 
   VirtualBoardState virtual_state() const {
@@ -1903,11 +1783,10 @@ struct Daemon::Impl {
     return v;
   }
 
-  void on_virtual_line(const std::string& line) {
-    VirtualReply reply = vmarlin.receive(line, virtual_state());
-    if (reply.emergency_stop) emergency_stop("M112 on the virtual port");
-    for (const std::string& l : reply.lines) vwrite(l);
-    if (!reply.forward) return;
+  // A command from the virtual port's host, checked as the operator's: the reason it is
+  // refused, or empty once it is queued for the board.
+  std::string submit_virtual(const std::string& command, bool answer_from_model,
+                             VirtualPortSession::Answered answered) {
     // The host's lines are checked in order: from where the board is once it took those
     // still queued.
     const auto forwarding = [](const Op& o) { return o.label == "virtual port"; };
@@ -1918,62 +1797,24 @@ struct Daemon::Impl {
     // end of a batch while a job prints, and need only a board that answers.
     const PrinterState state = machine.state();
     std::string why;
-    if (!reply.answer_from_model) {
+    if (!answer_from_model) {
       why = check_printer_state(state, CommandSource::operator_command);
     } else if (state == PrinterState::disconnected || state == PrinterState::connecting ||
                state == PrinterState::error || state == PrinterState::e_stopped) {
       why = fmt::format("the printer is {}; the board cannot be asked", state_name(state));
     }
-    if (why.empty()) why = checks.check_and_follow(*reply.forward, vexpected);
-    if (!why.empty()) {
-      vwrite(fmt::format("Error:trunnion refused {}: {}", *reply.forward, why));
-      vwrite("ok");
-      return;
-    }
-    const bool from_model = reply.answer_from_model;
-    const bool m114 = *reply.forward == "M114";
-    queue_op(
-        "virtual port", {*reply.forward},
-        [this, from_model, m114](const drivers::LineStreamer& s, std::vector<std::string> output) {
-          if (from_model && s.state() == drivers::StreamState::done) {
-            // Its answer is in the model now: in the format the host parses.
-            const VirtualBoardState v = virtual_state();
-            if (m114) {
-              vwrite(virtual_m114(v));
-              vwrite("ok");
-            } else {
-              vwrite(virtual_m105(v));
-            }
-            return;
-          }
-          for (const std::string& l : output) {
-            if (l.rfind("ok", 0) != 0) vwrite(l);
-          }
-          if (s.state() != drivers::StreamState::done) vwrite("Error:" + s.failure());
-          vwrite("ok");
-        });
-  }
-
-  void vwrite(std::string line) {
-    if (!vpty) return;
-    vwrites.push_back(std::move(line) + "\n");
-    vflush();
-  }
-
-  void vflush() {
-    if (vwriting || vwrites.empty() || !vpty) return;
-    vwriting = true;
-    const std::string& front = vwrites.front();
-    vpty->async_write(std::span(reinterpret_cast<const std::uint8_t*>(front.data()), front.size()),
-                      [this](const boost::system::error_code& ec, std::size_t) {
-                        vwriting = false;
-                        vwrites.pop_front();
-                        if (ec) {
-                          vwrites.clear();
-                          return;
-                        }
-                        vflush();
-                      });
+    if (why.empty()) why = checks.check_and_follow(command, vexpected);
+    if (!why.empty()) return why;
+    queue_op("virtual port", {command},
+             [answered = std::move(answered)](const drivers::LineStreamer& s,
+                                              std::vector<std::string> output) {
+               VirtualPortSession::BoardAnswer answer;
+               answer.done = s.state() == drivers::StreamState::done;
+               answer.failure = s.failure();
+               answer.output = std::move(output);
+               answered(answer);
+             });
+    return {};
   }
 
   // ---- the socket ---------------------------------------------------------------------------
@@ -2025,8 +1866,8 @@ struct Daemon::Impl {
       if (ec) return;
       push_status();
       poll_temperatures();
-      scan_jobs();
-      if (job && wall_seconds() - last_journal_wall >= options.journal_interval_s) {
+      records->scan_jobs();
+      if (job && records->journal_due()) {
         write_journal();
       }
       on_tick();
@@ -2048,11 +1889,18 @@ Daemon::Daemon(asio::io_context& io, profile::MachineProfile profile, DaemonOpti
   }
   std::string text;
   if (read_text_file(impl_->options.profile_path, text)) impl_->profile_hash = fnv1a(text);
+  JobRecordsSettings records;
+  records.state_dir = impl_->options.state_dir;
+  records.jobs_dir = impl_->options.jobs_dir;
+  records.journal_interval_s = impl_->options.journal_interval_s;
+  records.job_scan_s = impl_->options.job_scan_s;
+  records.wall_seconds = wall_seconds;
+  impl_->records = std::make_unique<JobRecords>(impl_->io, impl_->profile, impl_->profile_hash,
+                                                std::move(records), impl_->log);
 }
 
 Daemon::~Daemon() {
   impl_->drop_job();
-  if (impl_->sent_fd >= 0) ::close(impl_->sent_fd);
   std::error_code ec;
   if (impl_->api->unix_open()) std::filesystem::remove(impl_->options.socket_path, ec);
 }
@@ -2071,11 +1919,11 @@ bool Daemon::start() {
     impl_->log << "serve: " << error << std::endl;
     return false;
   }
-  if (impl_->options.virtual_port && !impl_->open_virtual_port(error)) {
+  if (impl_->options.virtual_port && !impl_->vport.open(*impl_->options.virtual_port, error)) {
     impl_->log << "serve: " << error << std::endl;
     return false;
   }
-  impl_->start_validator();
+  impl_->records->start_validator();
   impl_->load_journal();
   if (!impl_->open_gpio(error)) {
     impl_->log << "serve: " << error << std::endl;
@@ -2091,13 +1939,10 @@ void Daemon::stop() {
   impl_->tick.cancel();
   impl_->abandon_session();
   impl_->drop_job();
-  impl_->validator.reset();  // waits at most for the layer being validated
+  impl_->records->stop_validator();  // waits at most for the layer being validated
   if (impl_->port) impl_->port->close();
+  impl_->vport.close();
   std::error_code ec;
-  if (impl_->vpty) {
-    impl_->vpty->hang_up();
-    std::filesystem::remove(*impl_->options.virtual_port, ec);
-  }
   std::filesystem::remove(impl_->options.socket_path, ec);
   impl_->io.stop();
 }
