@@ -17,29 +17,15 @@
 #include "host/print_command.hpp"
 #include "job_test_support.hpp"
 #include "machine_profiles/line_numbers.hpp"
+#include "serve_test_support.hpp"
 
 namespace trunnion::host {
 namespace {
 
 using test::ChildProcess;
 
-// The commands the board executed (its log: time, line number, command).
-std::vector<std::string> executed(const std::filesystem::path& log) {
-  std::string text;
-  read_text_file(log, text);
-  std::vector<std::string> out;
-  std::istringstream in(text);
-  std::string entry;
-  while (std::getline(in, entry)) {
-    std::istringstream fields(entry);
-    std::string time, number, command;
-    std::getline(fields, time, '\t');
-    std::getline(fields, number, '\t');
-    std::getline(fields, command, '\t');
-    out.push_back(command);
-  }
-  return out;
-}
+// The commands the board executed (its log).
+using testing::board_log_commands;
 
 std::size_t count_prefix(const std::vector<std::string>& commands, const std::string& prefix) {
   std::size_t n = 0;
@@ -51,27 +37,14 @@ class PrintStandalone : public ::testing::Test {
  protected:
   void SetUp() override {
     // The reference machine with heaters at temperature at once (the board runs on wall time).
-    std::string text;
-    ASSERT_TRUE(read_text_file(
-        std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/bc-table-reference.yaml", text));
-    for (const std::string from : {"temperature: 205", "temperature: 215", "temperature: 150"}) {
-      const auto at = text.find(from);
-      ASSERT_NE(at, std::string::npos) << from;
-      text.replace(at, from.size(), from.substr(0, from.find(':') + 1) + " 25.5");
-    }
+    const std::string text = testing::reference_profile_heated_to();
+    ASSERT_FALSE(text.empty());
     profile_path = scratch.write("profile.yaml", text);
     const profile::LoadResult loaded = profile::load_profile(profile_path);
     ASSERT_TRUE(loaded.profile);
     profile = *loaded.profile;
     job = scratch.path() / "jobs" / "small";
-    std::filesystem::create_directories(job);
-    for (int layer = 1; layer <= 2; ++layer) {
-      std::ifstream in(std::string(TRUNNION_SOURCE_DIR) + "/examples/model_1/waypoint/" +
-                       std::to_string(layer) + ".txt");
-      std::ofstream out(job / (std::to_string(layer) + ".txt"));
-      std::string line;
-      for (int i = 0; i < 25 && std::getline(in, line); ++i) out << line << '\n';
-    }
+    testing::write_waypoint_layers(job, 25);
     board = std::make_unique<ChildProcess>(
         std::vector<std::string>{TRUNNION_SIMBOARD, "--pty", link.string(), "--dialect", "marlin",
                                  "--profile", profile_path.string(), "--log", board_log.string()});
@@ -104,7 +77,7 @@ TEST_F(PrintStandalone, PrintsTheJobToTheEndWithProgressAndASummary) {
   EXPECT_NE(out.str().find("layer 2 of 2"), std::string::npos) << out.str();
   EXPECT_NE(out.str().find("printed small on the marlin board"), std::string::npos) << out.str();
   EXPECT_FALSE(std::filesystem::exists(scratch.path() / "state" / "journal.json"));
-  EXPECT_GT(count_prefix(executed(board_log), "G1 "), 40u);
+  EXPECT_GT(count_prefix(board_log_commands(board_log), "G1 "), 40u);
 }
 
 TEST_F(PrintStandalone, AJobThatDoesNotPlanSendsNothingToTheBoard) {
@@ -113,7 +86,7 @@ TEST_F(PrintStandalone, AJobThatDoesNotPlanSendsNothingToTheBoard) {
   EXPECT_EQ(print_standalone(profile, request(), out, err), 1);
   EXPECT_NE(err.str().find("nothing was sent to the board"), std::string::npos) << err.str();
   EXPECT_NE(err.str().find("2.txt:26"), std::string::npos) << err.str();
-  EXPECT_TRUE(executed(board_log).empty());
+  EXPECT_TRUE(board_log_commands(board_log).empty());
 }
 
 TEST_F(PrintStandalone, CtrlCPausesAndParksThenASecondCancels) {
@@ -126,7 +99,7 @@ TEST_F(PrintStandalone, CtrlCPausesAndParksThenASecondCancels) {
   const auto wait_for = [&](const std::function<bool(const std::vector<std::string>&)>& pred) {
     const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
     while (std::chrono::steady_clock::now() < give_up) {
-      if (pred(executed(board_log))) return true;
+      if (pred(board_log_commands(board_log))) return true;
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
     }
     return false;
@@ -140,14 +113,14 @@ TEST_F(PrintStandalone, CtrlCPausesAndParksThenASecondCancels) {
     });
   }));
   std::this_thread::sleep_for(std::chrono::milliseconds(300));
-  const std::size_t paused_at = executed(board_log).size();
+  const std::size_t paused_at = board_log_commands(board_log).size();
   std::this_thread::sleep_for(std::chrono::milliseconds(300));
-  EXPECT_EQ(executed(board_log).size(), paused_at) << "nothing moves while paused";
+  EXPECT_EQ(board_log_commands(board_log).size(), paused_at) << "nothing moves while paused";
   EXPECT_TRUE(std::filesystem::exists(scratch.path() / "state" / "journal.json"));
   interrupts = 2;
   printing.join();
   EXPECT_EQ(status, 130) << err.str() << out.str();
-  const std::vector<std::string> after = executed(board_log);
+  const std::vector<std::string> after = board_log_commands(board_log);
   EXPECT_EQ(count_prefix(after, "M104 S0"), 2u);
   EXPECT_FALSE(std::filesystem::exists(scratch.path() / "state" / "journal.json"));
   EXPECT_NE(out.str().find("Ctrl-C: pausing"), std::string::npos) << out.str();
@@ -161,11 +134,11 @@ TEST_F(PrintStandalone, KillNineThenResumeContinuesFromTheJournal) {
     ChildProcess cli({TRUNNION_CLI, "print", "--profile", profile_path.string(), "--port",
                       link.string(), "--state-dir", state.string(), job.string()});
     const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
-    while (count_prefix(executed(board_log), "G1 ") < 15 &&
+    while (count_prefix(board_log_commands(board_log), "G1 ") < 15 &&
            std::chrono::steady_clock::now() < give_up) {
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
     }
-    ASSERT_GE(count_prefix(executed(board_log), "G1 "), 15u);
+    ASSERT_GE(count_prefix(board_log_commands(board_log), "G1 "), 15u);
     cli.kill_hard();
   }
   ASSERT_TRUE(std::filesystem::exists(state / "journal.json"));
@@ -189,7 +162,7 @@ TEST_F(PrintStandalone, KillNineThenResumeContinuesFromTheJournal) {
   std::string planned_text;
   ASSERT_TRUE(read_text_file(plan.gcode_out, planned_text));
   std::istringstream planned(planned_text);
-  const std::vector<std::string> ran = executed(board_log);
+  const std::vector<std::string> ran = board_log_commands(board_log);
   std::map<std::string, long> planned_count, ran_count;
   for (const std::string& c : ran) ++ran_count[c];
   std::string line;

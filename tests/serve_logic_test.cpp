@@ -14,6 +14,7 @@
 #include "host/printer_state.hpp"
 #include "host/virtual_port.hpp"
 #include "job_test_support.hpp"
+#include "serve_test_support.hpp"
 #include "shipped_profile.hpp"
 
 namespace trunnion::host {
@@ -378,14 +379,7 @@ TEST(JobValidation, StoreKeepsRecordsByContentAndProfile) {
 TEST(JobValidation, ValidatesAJobAndFindsWhatBreaksIt) {
   testing::ScratchDirectory scratch;
   const auto dir = scratch.path() / "job";
-  std::filesystem::create_directories(dir);
-  for (int layer = 1; layer <= 2; ++layer) {
-    std::ifstream in(std::string(TRUNNION_SOURCE_DIR) + "/examples/model_1/waypoint/" +
-                     std::to_string(layer) + ".txt");
-    std::ofstream out(dir / (std::to_string(layer) + ".txt"));
-    std::string line;
-    for (int i = 0; i < 60 && std::getline(in, line); ++i) out << line << '\n';
-  }
+  testing::write_waypoint_layers(dir, 60);
   const profile::MachineProfile profile = testing::shipped_profile("bc-table-reference");
   const std::optional<ValidationRecord> ok = validate_job(profile, dir, [] { return false; });
   ASSERT_TRUE(ok);
