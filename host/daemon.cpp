@@ -289,6 +289,9 @@ struct Daemon::Impl {
     // the board's position stops there.
     std::optional<std::uint64_t> reconcile_bound;
     std::uint64_t skip_reconciled_from = 0;      // the journal's acknowledged lines
+    // The journal is a lost link's: lines up to its bound may never have reached the board
+    // (their writes failed), so one that moves nothing is sent again, not assumed run.
+    bool reconcile_keeps_unmoved = false;
     std::optional<std::uint64_t> expected_hash;  // the journal's hash of the skipped lines
     std::vector<std::string> carry;              // job lines taken from the queue, not sent yet
     std::uint64_t reconciled = 0;
@@ -615,6 +618,8 @@ struct Daemon::Impl {
     if (line == "start") {
       board_booted = true;
       if (recovered && !position_lost) note_position_lost("its boot banner (`start`)");
+      // Not from inside the session's callback: the streamer sends nothing more meanwhile.
+      if (job) asio::post(io, [this] { on_board_reset_under_job(); });
     }
     if (line.rfind("Error:", 0) == 0 && reply.halted) {
       board_halted = std::string(line);
@@ -691,8 +696,8 @@ struct Daemon::Impl {
     ops.clear();
     if (job) {
       // The job becomes a recovered one, as after a crash: once the board is back
-      // (`connect`), resume continues from what it ran.
-      write_journal();
+      // (`connect`), resume continues from what it ran. Its journal says the link went.
+      write_journal(true, /*link_lost=*/true);
       drop_job();
       parked_at.reset();
       position_lost = false;
@@ -700,6 +705,31 @@ struct Daemon::Impl {
     }
     forget_board_state();
     event(PrinterEvent::link_lost, "the link to the board was lost");
+  }
+
+  // The board rebooted under a job: it lost its position, modes, tool, heaters and every line
+  // it had not confirmed (a line's ok comes once it ran). The job stops and becomes a
+  // recovered one that continues after the confirmed lines once the board is homed.
+  void on_board_reset_under_job() {
+    if (!job) return;
+    abandon_session();  // the batch in flight counts what the board confirmed
+    ops.clear();
+    const std::uint64_t confirmed = job->lines_acknowledged;
+    job->sent_bound = confirmed;
+    job->sent_hash = job->lines_hash;
+    write_sent_bound();
+    write_journal();
+    drop_job();
+    parked_at.reset();
+    position_lost = false;
+    load_journal();
+    forget_board_state();
+    if (recovered) note_position_lost("its boot banner (`start`) during the job");
+    event(PrinterEvent::fault,
+          fmt::format("the board reset during the job (it printed `start`) after it confirmed {} "
+                      "lines: `trunnion reset`, `trunnion home`, then `trunnion resume` "
+                      "continues with line {}",
+                      confirmed, confirmed + 1));
   }
 
   void connect() {
@@ -723,8 +753,9 @@ struct Daemon::Impl {
           if (board_booted) {
             note_position_lost("its boot banner (`start`)");
           } else if (at_origin(connected_at.joints, connected_at.e) &&
-                     !at_origin(recovered->position, recovered->e)) {
-            note_position_lost("M114 at the power-on origin, not where the journal left it");
+                     (!at_origin(recovered->position, recovered->e) || recovered->lines_sent > 0)) {
+            note_position_lost(
+                "M114 at the power-on origin, not where the journal's lines left it");
           }
         }
         event(PrinterEvent::connected, "the board answered");
@@ -934,6 +965,13 @@ struct Daemon::Impl {
               return;
             }
           }
+        } else if (job->reconcile_bound && job->lines_acknowledged < *job->reconcile_bound &&
+                   !job->reconcile_keeps_unmoved) {
+          // At the board's position: a line that moves nothing (a tool change, a heater) and
+          // was written before the daemon died ran there too (the board drained its buffer).
+          GcodePositionTracker after = tracker;
+          after.feed(command);
+          skip = same_position(after.position(), *job->board_at);
         }
         if (skip) {
           tracker.feed(command);
@@ -1080,7 +1118,7 @@ struct Daemon::Impl {
     if (wall_seconds() - last_journal_wall >= options.journal_interval_s) write_journal();
   }
 
-  void write_journal(bool sync = true) {
+  void write_journal(bool sync = true, bool link_lost = false) {
     if (!job) return;
     if (sync) last_journal_wall = wall_seconds();
     JobJournal j;
@@ -1100,6 +1138,7 @@ struct Daemon::Impl {
     j.relative_e = at.relative_extrusion();
     j.targets = {at.hotend_targets()[0], at.hotend_targets()[1], at.bed_target()};
     j.state = std::string(state_name(machine.state()));
+    if (link_lost && machine.state() == PrinterState::printing) j.state = "disconnected";
     j.layer = job->layer;
     std::string error;
     if (!write_file_atomically(journal_path(), encode_journal(j), error, sync)) {
@@ -1674,6 +1713,16 @@ struct Daemon::Impl {
                        "home`), then resume"));
           return;
         }
+        if (j.state == "disconnected" && j.lines_sent > j.lines_acknowledged) {
+          // The link went with lines in flight, and the board that came back had reset: it
+          // ran some of them or none before it did (its buffer is gone). Not guessed.
+          reply(refuse(r, fmt::format("the link went with lines {} to {} sent but not "
+                                      "confirmed, and the board came back reset: whether it "
+                                      "ran them is unknown; check the part, then start the job "
+                                      "again",
+                                      j.lines_acknowledged + 1, j.lines_sent)));
+          return;
+        }
         log << fmt::format("serve: resuming {} after line {} (layer {}) on a board that reset",
                            j.job, j.lines_sent, j.layer + 1)
             << std::endl;
@@ -1716,6 +1765,7 @@ struct Daemon::Impl {
       if (job) {
         job->reconcile_bound = j.lines_sent;
         job->skip_reconciled_from = j.lines_acknowledged;
+        job->reconcile_keeps_unmoved = j.state == "disconnected";
       }
       reply(api_result(r.id, {{"state", state_name(machine.state())},
                               {"resumes_after_line", j.lines_acknowledged}}));
