@@ -58,7 +58,12 @@ if(TRUNNION_TESTS)
     set_source_files_properties(command_checks_test.cpp PROPERTIES COMPILE_OPTIONS
                                 -Wno-maybe-uninitialized)
   endif()
-  gtest_discover_tests(trunnion_serve_tests DISCOVERY_TIMEOUT 60)
+  # The recovery matrix (tests/serve_recovery_test.cpp) runs a job on a board in wall time per
+  # case: label `slow` (`ctest -LE slow` leaves it out), still in the default run.
+  gtest_discover_tests(trunnion_serve_tests DISCOVERY_TIMEOUT 60
+                       TEST_FILTER "-M/ServeRecoveryMatrix.*")
+  gtest_discover_tests(trunnion_serve_tests DISCOVERY_TIMEOUT 60
+                       TEST_FILTER "M/ServeRecoveryMatrix.*" PROPERTIES LABELS slow)
 
   # The executable itself: exit codes and messages as a user sees them.
   add_test(NAME cli.profile_check_shipped

@@ -1,6 +1,7 @@
 // `kill -9` and SIGTERM of `trunnion serve` while it drives trunnion-simboard on a pty (a
-// separate process that survives it); a new daemon finds the journal, `resume` continues,
-// and the board's log shows every planned line exactly once, in order.
+// separate process that survives it), and the board's own faults (a reset, a lost link)
+// under a running daemon: `resume` continues, and the board's log shows every planned line
+// exactly once, in order, or the job stopped saying why.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -9,6 +10,7 @@
 #include <map>
 #include <sstream>
 #include <thread>
+#include <tuple>
 
 #include "child_process.hpp"
 #include "drivers/line_streamer.hpp"
@@ -17,20 +19,14 @@
 #include "host/plan_command.hpp"
 #include "job_test_support.hpp"
 #include "machine_profiles/line_numbers.hpp"
+#include "serve_test_support.hpp"
 
 namespace trunnion::host {
 namespace {
 
 using nlohmann::json;
 using test::ChildProcess;
-
-std::vector<std::string> lines_of(const std::string& text) {
-  std::vector<std::string> out;
-  std::istringstream in(text);
-  std::string line;
-  while (std::getline(in, line)) out.push_back(line);
-  return out;
-}
+using testing::board_log_commands;
 
 // Commands a host repeats on purpose (mode settings) or the daemon adds (line numbering,
 // position queries): not counted.
@@ -40,78 +36,71 @@ bool modal(const std::string& c) {
          c == "M105";
 }
 
+bool starts_with(const std::string& text, const std::string& prefix) {
+  return text.rfind(prefix, 0) == 0;
+}
+
 struct Daemon {
   std::unique_ptr<ChildProcess> process;
   ApiClient client;
 };
 
 // The reference machine with heaters that are at temperature at once (the board runs on wall
-// time here), a job of 2 x 60 waypoints, trunnion-simboard on a pty, and the daemon as a
-// separate process that can be killed.
+// time here), a job of 2 x 60 waypoints whose second layer is printed by the support
+// extruder (one tool change: retract, lift, T0 off, T1, its M109, travel, descend, prime),
+// trunnion-simboard on a pty, and the daemon as a separate process that can be killed.
 class ServeRecovery : public ::testing::Test {
  protected:
   void SetUp() override {
-    std::string profile_text;
-    ASSERT_TRUE(read_text_file(
-        std::string(TRUNNION_SOURCE_DIR) + "/machine_profiles/bc-table-reference.yaml",
-        profile_text));
-    for (const std::string from : {"temperature: 205", "temperature: 215", "temperature: 150"}) {
-      const auto at = profile_text.find(from);
-      ASSERT_NE(at, std::string::npos) << from;
-      profile_text.replace(at, from.size(), from.substr(0, from.find(':') + 1) + " 25.5");
-    }
-    base_profile_text = profile_text;
-    profile_path = scratch.write("profile.yaml", profile_text);
-    std::filesystem::create_directories(jobs);
-    for (int layer = 1; layer <= 2; ++layer) {
-      std::ifstream in(std::string(TRUNNION_SOURCE_DIR) + "/examples/model_1/waypoint/" +
-                       std::to_string(layer) + ".txt");
-      std::ofstream out(jobs / (std::to_string(layer) + ".txt"));
-      std::string line;
-      for (int i = 0; i < 60 && std::getline(in, line); ++i) out << line << '\n';
-    }
+    use_dialect("marlin");
+    testing::write_waypoint_layers(jobs, 60);
+    std::ofstream(jobs / "job.yaml") << "format: trunnion-job\nversion: 1\nname: small\n"
+                                        "layers:\n  - file: 1.txt\n"
+                                        "  - { file: 2.txt, tool: support }\n";
   }
 
   // The profile's board speaks `name` (marlin, reprapfirmware), and so does the board; the
-  // heaters' targets are `temperature` (°C) instead of 25.5.
-  void use_dialect(const std::string& name, const std::string& temperature = "25.5") {
+  // model and support hotends heat to `model_c` and `support_c` (°C; the simulated board
+  // takes 15 s · ln(ΔT / 1 °C) above ambient's 25 °C, none below 26 °C).
+  void use_dialect(const std::string& name, const std::string& model_c = "25.5",
+                   const std::string& support_c = "25.8") {
     dialect = name;
-    std::string text = base_profile_text;
+    std::string text = testing::reference_profile_heated_to(model_c, support_c, "25.2");
     const std::string from = "dialect: marlin";
     const auto at = text.find(from);
     ASSERT_NE(at, std::string::npos);
     text.replace(at, from.size(), "dialect: " + name);
-    for (std::size_t t = text.find("temperature: 25.5"); t != std::string::npos;
-         t = text.find("temperature: 25.5", t + 1)) {
-      text.replace(t + 13, 4, temperature);
-    }
     profile_path = scratch.write("profile.yaml", text);
   }
 
   // The job's commands as the daemon counts them (comments and blank lines left out).
-  std::vector<std::string> planned_job_commands() {
+  std::vector<std::string> planned_commands() {
     const profile::LoadResult loaded = profile::load_profile(profile_path);
     EXPECT_TRUE(loaded.profile);
     if (!loaded.profile) return {};
     PlanRequest request;
     request.job = jobs;
-    request.gcode_out = scratch.path() / "counted.gcode";
+    request.gcode_out = scratch.path() / "planned.gcode";
     std::ostringstream out, err;
     EXPECT_EQ(plan_job(*loaded.profile, request, out, err), 0) << err.str();
     std::string text;
     EXPECT_TRUE(read_text_file(request.gcode_out, text));
     std::vector<std::string> commands;
-    for (const std::string& line : lines_of(text)) {
+    std::istringstream in(text);
+    for (std::string line; std::getline(in, line);) {
       const std::string command(drivers::gcode_command(line));
       if (!command.empty()) commands.push_back(command);
     }
     return commands;
   }
 
-  std::unique_ptr<ChildProcess> start_board(const std::filesystem::path& log) {
-    auto board = std::make_unique<ChildProcess>(
-        std::vector<std::string>{TRUNNION_SIMBOARD, "--pty", link.string(), "--dialect", dialect,
-                                 "--profile", profile_path.string(), "--log", log.string()});
+  std::unique_ptr<ChildProcess> start_board(const std::filesystem::path& log,
+                                            const std::string& faults = "") {
+    std::vector<std::string> args = {TRUNNION_SIMBOARD,     "--pty", link.string(),
+                                     "--dialect",           dialect, "--profile",
+                                     profile_path.string(), "--log", log.string()};
+    if (!faults.empty()) args.insert(args.end(), {"--faults", faults});
+    auto board = std::make_unique<ChildProcess>(args);
     EXPECT_TRUE(test::wait_for_link(link, *board));
     return board;
   }
@@ -142,6 +131,40 @@ class ServeRecovery : public ::testing::Test {
     return false;
   }
 
+  // The daemon's status once the job ended (done or error); null when it never does.
+  json status_at_end(Daemon& d) {
+    json last;
+    if (!wait_until(d, [&](const json& s) {
+          last = s;
+          return s["state"] == "done" || s["state"] == "error";
+        })) {
+      return json();
+    }
+    return last;
+  }
+
+  // Waits until the board's log (the commands it executed) satisfies `pred`.
+  bool wait_for_board(const std::filesystem::path& log,
+                      const std::function<bool(const std::vector<std::string>&)>& pred) {
+    const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+    while (std::chrono::steady_clock::now() < give_up) {
+      if (pred(board_log_commands(log))) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    return false;
+  }
+
+  // Waits until the board's log has stopped growing: a board the host left ran what it had.
+  static void wait_for_board_drained(const std::filesystem::path& log) {
+    std::uintmax_t size = 0;
+    for (int stable = 0; stable < 10;) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+      const std::uintmax_t now = std::filesystem::file_size(log);
+      stable = now == size ? stable + 1 : 0;
+      size = now;
+    }
+  }
+
   // The restarted daemon's `recovered` status once it is idle (null when it never gets there).
   json recovery_once_idle(Daemon& d) {
     json recovered;
@@ -154,37 +177,53 @@ class ServeRecovery : public ::testing::Test {
     return recovered;
   }
 
-  // Starts the job and kills the daemon (-9) once the board acknowledged at least 40 lines;
-  // the number it had acknowledged then.
-  std::uint64_t print_and_kill(std::vector<std::string> extra) {
-    std::uint64_t killed_after = 0;
-    Daemon first;
-    start_daemon(first, std::move(extra));
-    EXPECT_TRUE(wait_until(first, [](const json& s) { return s["state"] == "idle"; })) << error;
-    const std::optional<json> started = first.client.call("print.start", {{"job", "small"}}, error);
-    EXPECT_TRUE(started && started->contains("result")) << error;
-    EXPECT_TRUE(wait_until(first, [&](const json& s) {
-      if (s["job"].is_null()) return false;
-      killed_after = s["job"]["lines_acknowledged"].get<std::uint64_t>();
-      return killed_after >= 40;
-    })) << error;
-    first.process->kill_hard();
-    EXPECT_TRUE(std::filesystem::exists(scratch.path() / "state" / "journal.json"));
-    return killed_after;
-  }
-
   // Starts the job on `d` and waits until the board acknowledged at least 40 lines.
   void print_until_40_lines(Daemon& d) {
-    ASSERT_TRUE(wait_until(d, [](const json& s) { return s["state"] == "idle"; })) << error;
-    const std::optional<json> started = d.client.call("print.start", {{"job", "small"}}, error);
-    ASSERT_TRUE(started && started->contains("result")) << error;
+    start_job(d);
     ASSERT_TRUE(wait_until(d, [&](const json& s) {
       return !s["job"].is_null() && s["job"]["lines_acknowledged"].get<std::uint64_t>() >= 40;
     })) << error;
   }
 
-  // A restarted daemon resumes the journal's job and runs it to the end.
-  void resume_to_done(Daemon& d, std::uint64_t expected_after) {
+  void start_job(Daemon& d) {
+    ASSERT_TRUE(wait_until(d, [](const json& s) { return s["state"] == "idle"; })) << error;
+    const std::optional<json> started = d.client.call("print.start", {{"job", "small"}}, error);
+    ASSERT_TRUE(started && started->contains("result")) << error;
+  }
+
+  // A job started on a daemon that is killed (-9) once the board's log satisfies `pred`.
+  void print_and_kill_when(const std::filesystem::path& board_log,
+                           const std::function<bool(const std::vector<std::string>&)>& pred) {
+    Daemon first;
+    start_daemon(first, {"--journal-interval", "600"});
+    start_job(first);
+    ASSERT_TRUE(wait_for_board(board_log, pred));
+    first.process->kill_hard();
+    EXPECT_TRUE(std::filesystem::exists(scratch.path() / "state" / "journal.json"));
+  }
+
+  // A restarted daemon resumes the job it found, which ends done (true) or stops saying
+  // that the board's position matches no line it could have run (false).
+  bool resume_after_kill(Daemon& d) {
+    const json recovered = recovery_once_idle(d);
+    EXPECT_TRUE(recovered.is_object()) << error;
+    if (!recovered.is_object()) return false;
+    EXPECT_FALSE(recovered["position_lost"].get<bool>());
+    const std::optional<json> resumed = d.client.call("print.resume", json::object(), error);
+    EXPECT_TRUE(resumed && resumed->contains("result")) << error;
+    const json last = status_at_end(d);
+    if (last["state"] == "error") {
+      EXPECT_NE(last["reason"].get<std::string>().find("matches no line of the job between"),
+                std::string::npos)
+          << last.dump();
+      return false;
+    }
+    EXPECT_EQ(last["state"], "done") << last.dump();
+    return true;
+  }
+
+  // A restarted daemon resumes the journal's paused job and runs it to the end.
+  void resume_paused_to_done(Daemon& d, std::uint64_t expected_after) {
     const json recovered = recovery_once_idle(d);
     ASSERT_TRUE(recovered.is_object()) << error;
     EXPECT_FALSE(recovered["position_lost"].get<bool>());
@@ -193,59 +232,50 @@ class ServeRecovery : public ::testing::Test {
     ASSERT_TRUE(resumed && resumed->contains("result"))
         << error << (resumed ? resumed->dump() : "");
     EXPECT_TRUE((*resumed)["result"].value("was_paused", false)) << resumed->dump();
-    json last;
-    ASSERT_TRUE(wait_until(d, [&](const json& s) {
-      last = s;
-      return s["state"] == "done" || s["state"] == "error";
-    })) << error;
-    EXPECT_EQ(last["state"], "done") << last.dump();
+    EXPECT_EQ(status_at_end(d)["state"], "done");
     EXPECT_FALSE(std::filesystem::exists(scratch.path() / "state" / "journal.json"));
   }
 
-  // Every command the board's log shows it ran, in order.
-  static std::vector<std::string> logged_commands(const std::filesystem::path& log) {
-    std::vector<std::string> out;
-    std::string text;
-    if (!read_text_file(log, text)) return out;
-    for (const std::string& entry : lines_of(text)) {
-      std::istringstream fields(entry);
-      std::string time, number, command;
-      std::getline(fields, time, '\t');
-      std::getline(fields, number, '\t');
-      std::getline(fields, command, '\t');
-      out.push_back(command);
-    }
-    return out;
+  // A board that reset: the recovered job needs homing, resume is refused until then, and
+  // after `home` it runs to the end with the full approach.
+  void home_then_resume(Daemon& d) {
+    json recovered;
+    ASSERT_TRUE(wait_until(d, [&](const json& s) {
+      recovered = s["recovered"];
+      return s["state"] == "idle";
+    })) << error;
+    ASSERT_TRUE(recovered.is_object()) << error;
+    EXPECT_TRUE(recovered["position_lost"].get<bool>()) << recovered.dump();
+    EXPECT_TRUE(recovered["needs_homing"].get<bool>()) << recovered.dump();
+    const std::optional<json> refused = d.client.call("print.resume", json::object(), error);
+    ASSERT_TRUE(refused && refused->contains("error")) << error;
+    EXPECT_NE((*refused)["error"]["message"].get<std::string>().find("home it first"),
+              std::string::npos)
+        << refused->dump();
+    const std::optional<json> homed = d.client.call("home", {{"axes", "XYZBC"}}, error);
+    ASSERT_TRUE(homed && homed->contains("result")) << error << (homed ? homed->dump() : "");
+    const std::optional<json> resumed = d.client.call("print.resume", json::object(), error);
+    ASSERT_TRUE(resumed && resumed->contains("result"))
+        << error << (resumed ? resumed->dump() : "");
+    EXPECT_TRUE((*resumed)["result"]["board_reset"].get<bool>());
+    EXPECT_EQ(status_at_end(d)["state"], "done");
   }
 
   // Every planned command in the boards' logs exactly once, in order (the recovery's own
-  // commands are told apart by word order or are modal).
+  // commands are told apart by word order or are modal; its tool select after a board reset
+  // follows its G21, which no planned one does).
   void expect_every_line_once(const std::vector<std::filesystem::path>& logs) {
-    const profile::LoadResult loaded = profile::load_profile(profile_path);
-    ASSERT_TRUE(loaded.profile);
-    PlanRequest request;
-    request.job = jobs;
-    request.gcode_out = scratch.path() / "planned.gcode";
-    std::ostringstream out, err;
-    ASSERT_EQ(plan_job(*loaded.profile, request, out, err), 0) << err.str();
-    std::string planned_text;
-    ASSERT_TRUE(read_text_file(request.gcode_out, planned_text));
     std::vector<std::string> planned;
-    for (std::string line : lines_of(planned_text)) {
-      line = drivers::gcode_command(line);
-      if (!line.empty() && !modal(line)) planned.push_back(line);
+    for (const std::string& c : planned_commands()) {
+      if (!modal(c)) planned.push_back(c);
     }
     std::vector<std::string> executed;
     for (const std::filesystem::path& log : logs) {
-      std::string log_text;
-      ASSERT_TRUE(read_text_file(log, log_text));
-      for (const std::string& entry : lines_of(log_text)) {
-        std::istringstream fields(entry);
-        std::string time, number, command;
-        std::getline(fields, time, '\t');
-        std::getline(fields, number, '\t');
-        std::getline(fields, command, '\t');
-        if (!modal(command)) executed.push_back(command);
+      std::string before;
+      for (const std::string& c : board_log_commands(log)) {
+        const bool approach_tool = before == "G21" && starts_with(c, "T");
+        if (!modal(c) && !approach_tool) executed.push_back(c);
+        before = c;
       }
     }
     ASSERT_GT(planned.size(), 100u);
@@ -263,244 +293,51 @@ class ServeRecovery : public ::testing::Test {
     EXPECT_EQ(next, planned.size());
   }
 
+  // The journal the daemon left in its state directory.
+  JobJournal journal_on_disk() {
+    std::string text, journal_error;
+    EXPECT_TRUE(read_text_file(scratch.path() / "state" / "journal.json", text));
+    const std::optional<JobJournal> journal = decode_journal(text, journal_error);
+    EXPECT_TRUE(journal) << journal_error;
+    return journal.value_or(JobJournal{});
+  }
+
+  // Each hotend the journal has a target for was heated again by the resume's approach (its
+  // M109 in the approach's word order), and only those.
+  void expect_reheated_to(const JobJournal& journal) {
+    const std::vector<std::string> logged = board_log_commands(board_log);
+    EXPECT_GT(std::max(journal.targets[0], journal.targets[1]), 0.0);
+    for (int t = 0; t < 2; ++t) {
+      const double target = journal.targets[static_cast<std::size_t>(t)];
+      const bool reheated = std::any_of(logged.begin(), logged.end(), [&](const std::string& c) {
+        return starts_with(c, "M109 T" + std::to_string(t) + " S");
+      });
+      EXPECT_EQ(reheated, target > 0) << "T" << t << " at " << target;
+      if (target > 0) {
+        std::ostringstream expected;
+        expected << "M109 T" << t << " S" << target;
+        EXPECT_TRUE(has(logged, expected.str())) << expected.str();
+      }
+    }
+  }
+
+  static bool has(const std::vector<std::string>& commands, const std::string& c) {
+    return std::find(commands.begin(), commands.end(), c) != commands.end();
+  }
+
   testing::ScratchDirectory scratch;
-  std::string base_profile_text;
   std::string dialect = "marlin";
   std::filesystem::path profile_path;
   const std::filesystem::path jobs = scratch.path() / "jobs" / "small";
   const std::filesystem::path link = scratch.path() / "board";
   const std::filesystem::path socket = scratch.path() / "trunnion.sock";
+  const std::filesystem::path board_log = scratch.path() / "board.log";
   std::string error;
 };
-
-// The board resets too (as a Marlin board does when the new daemon opens its port): it ran
-// what it had received, then forgot position, modes and heaters. The daemon sees it, makes
-// the operator home, and resumes after the journal's write-ahead bound with the full
-// approach; across both boards' logs every planned line ran once. Batches of the default 32
-// lines: the bound follows each line number as it is written, not the batch.
-TEST_F(ServeRecovery, BoardResetTooHomeThenResume) {
-  const auto first_log = scratch.path() / "board1.log";
-  const auto second_log = scratch.path() / "board2.log";
-  std::unique_ptr<ChildProcess> board = start_board(first_log);
-  print_and_kill({});
-  // The board drains what it received, then reboots: a new board on the same link.
-  std::uintmax_t size = 0;
-  for (int stable = 0; stable < 10;) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    const std::uintmax_t now = std::filesystem::file_size(first_log);
-    stable = now == size ? stable + 1 : 0;
-    size = now;
-  }
-  board->stop();
-  board = start_board(second_log);
-  {
-    Daemon second;
-    start_daemon(second);
-    const json recovered = recovery_once_idle(second);
-    ASSERT_TRUE(recovered.is_object()) << error;
-    EXPECT_TRUE(recovered["position_lost"].get<bool>()) << recovered.dump();
-    EXPECT_TRUE(recovered["needs_homing"].get<bool>()) << recovered.dump();
-    const std::optional<json> refused = second.client.call("print.resume", json::object(), error);
-    ASSERT_TRUE(refused && refused->contains("error")) << error;
-    EXPECT_NE((*refused)["error"]["message"].get<std::string>().find("home it first"),
-              std::string::npos)
-        << refused->dump();
-    const std::optional<json> homed = second.client.call("home", {{"axes", "XYZBC"}}, error);
-    ASSERT_TRUE(homed && homed->contains("result")) << error << (homed ? homed->dump() : "");
-    const std::optional<json> resumed = second.client.call("print.resume", json::object(), error);
-    ASSERT_TRUE(resumed && resumed->contains("result"))
-        << error << (resumed ? resumed->dump() : "");
-    EXPECT_TRUE((*resumed)["result"]["board_reset"].get<bool>());
-    ASSERT_TRUE(wait_until(second, [](const json& s) { return s["state"] == "done"; })) << error;
-    second.process->stop();
-  }
-  board->stop();
-  // The reheat and the approach reached the new board.
-  std::string second_text;
-  ASSERT_TRUE(read_text_file(second_log, second_text));
-  EXPECT_NE(second_text.find("M109 T0 S25.5"), std::string::npos);
-  EXPECT_NE(second_text.find("G28 X Y Z B C"), std::string::npos);
-  expect_every_line_once({first_log, second_log});
-}
-
-}  // namespace
-}  // namespace trunnion::host
-
-namespace trunnion::host {
-namespace {
-
-// The kill -9 / SIGTERM matrix over the line-protocol dialects the daemon drives: every
-// planned line ran once on the board, in order (grblHAL: `serve` has no grbl link yet).
-// Slow: each runs the job on a board in wall time, 10 to 15 s (names short: the socket's path
-// holds them and a unix socket's path has at most 107 bytes).
-class ServeRecoveryMatrix : public ServeRecovery,
-                            public ::testing::WithParamInterface<std::string> {
- protected:
-  void SetUp() override {
-    ServeRecovery::SetUp();
-    use_dialect(GetParam());
-  }
-};
-
-// kill -9 mid-print. The journal is synced only when the job starts (its write-ahead copy,
-// not synced, follows each line sent): the board may have lines past the journal's
-// acknowledged count, and the restarted daemon finds them from the board's M114.
-TEST_P(ServeRecoveryMatrix, KillNinePrintingResume) {
-  const auto board_log = scratch.path() / "board.log";
-  std::unique_ptr<ChildProcess> board = start_board(board_log);
-  const std::uint64_t killed_after = print_and_kill({"--journal-interval", "600"});
-  {
-    Daemon second;
-    start_daemon(second, {"--journal-interval", "600"});
-    const json recovered = recovery_once_idle(second);
-    ASSERT_TRUE(recovered.is_object()) << error;
-    EXPECT_FALSE(recovered["position_lost"].get<bool>());
-    // At most what the board had acknowledged: the rest is found from the board's M114.
-    EXPECT_LE(recovered["resumes_after_line"].get<std::uint64_t>(), killed_after);
-    const std::optional<json> resumed = second.client.call("print.resume", json::object(), error);
-    ASSERT_TRUE(resumed && resumed->contains("result")) << error;
-    json last;
-    ASSERT_TRUE(wait_until(second, [&](const json& s) {
-      last = s;
-      return s["state"] == "done" || s["state"] == "error";
-    })) << error;
-    EXPECT_EQ(last["state"], "done") << last.dump();
-    second.process->stop();
-  }
-  board->stop();
-  expect_every_line_once({board_log});
-}
-
-// Paused and parked, then kill -9: the board ran exactly the acknowledged lines and stands
-// parked, off the job's path. The restarted daemon continues after them, the approach
-// (reheat, lift, over, descend, prime) bringing the head back.
-TEST_P(ServeRecoveryMatrix, KillNineParkedResume) {
-  const auto board_log = scratch.path() / "board.log";
-  std::unique_ptr<ChildProcess> board = start_board(board_log);
-  std::uint64_t paused_after = 0;
-  {
-    Daemon first;
-    start_daemon(first);
-    print_until_40_lines(first);
-    const std::optional<json> paused =
-        first.client.call("print.pause", {{"reason", "test"}}, error);
-    ASSERT_TRUE(paused && paused->contains("result")) << error;
-    ASSERT_TRUE(wait_until(first, [&](const json& s) {
-      if (s["job"].is_null() || !s["job"]["parked"].get<bool>()) return false;
-      paused_after = s["job"]["lines_acknowledged"].get<std::uint64_t>();
-      return true;
-    })) << error;
-    first.process->kill_hard();
-  }
-  {
-    Daemon second;
-    start_daemon(second);
-    resume_to_done(second, paused_after);
-    second.process->stop();
-  }
-  board->stop();
-  expect_every_line_once({board_log});
-  const std::vector<std::string> logged = logged_commands(board_log);
-  EXPECT_NE(std::find(logged.begin(), logged.end(), "M109 T0 S25.5"), logged.end());
-}
-
-// SIGTERM mid-print: the daemon pauses, parks, turns the heaters off
-// (board.shutdown_heaters: off), syncs the journal and exits; a new daemon resumes it.
-TEST_P(ServeRecoveryMatrix, SigtermParksCoolsResumes) {
-  const auto board_log = scratch.path() / "board.log";
-  std::unique_ptr<ChildProcess> board = start_board(board_log);
-  {
-    Daemon first;
-    start_daemon(first);
-    print_until_40_lines(first);
-    EXPECT_EQ(first.process->stop(), 0);
-  }
-  std::string journal_text;
-  ASSERT_TRUE(read_text_file(scratch.path() / "state" / "journal.json", journal_text));
-  std::string journal_error;
-  const std::optional<JobJournal> journal = decode_journal(journal_text, journal_error);
-  ASSERT_TRUE(journal) << journal_error;
-  EXPECT_EQ(journal->state, "paused");
-  EXPECT_EQ(journal->lines_sent, journal->lines_acknowledged);
-  EXPECT_EQ(journal->targets[0], 25.5);  // kept for the resume's reheat
-  // After the job's last line before the stop: the park (retract, lift), then heaters off.
-  const std::vector<std::string> logged = logged_commands(board_log);
-  const auto off = std::find(logged.begin(), logged.end(), "M104 T0 S0");
-  ASSERT_NE(off, logged.end());
-  EXPECT_NE(std::find(off, logged.end(), "M140 S0"), logged.end());
-  EXPECT_NE(std::find(logged.begin(), off, "G1 E-1 F2400"), off);
-  {
-    Daemon second;
-    start_daemon(second);
-    resume_to_done(second, journal->lines_acknowledged);
-    second.process->stop();
-  }
-  board->stop();
-  expect_every_line_once({board_log});
-}
-
-// kill -9 in the job's first batch, which holds its homing and its first M109 (2.7 s from
-// ambient to 26.2 °C): none of it acknowledged. The board finishes what it received; the
-// restarted daemon finds it from its M114, or, when that position matches no line up to the
-// journal's write-ahead bound, stops and says so (never skips to the end).
-TEST_P(ServeRecoveryMatrix, KillNineHeatingResume) {
-  use_dialect(GetParam(), "26.2");
-  const std::vector<std::string> commands = planned_job_commands();
-  const auto m109 = std::find_if(commands.begin(), commands.end(),
-                                 [](const std::string& c) { return c.rfind("M109", 0) == 0; });
-  ASSERT_NE(m109, commands.end());
-  const auto heat_line = static_cast<std::uint64_t>(m109 - commands.begin()) + 1;
-  const auto board_log = scratch.path() / "board.log";
-  std::unique_ptr<ChildProcess> board = start_board(board_log);
-  {
-    Daemon first;
-    start_daemon(first, {"--journal-interval", "600"});
-    ASSERT_TRUE(wait_until(first, [](const json& s) { return s["state"] == "idle"; })) << error;
-    const std::optional<json> started = first.client.call("print.start", {{"job", "small"}}, error);
-    ASSERT_TRUE(started && started->contains("result")) << error;
-    ASSERT_TRUE(wait_until(first, [&](const json& s) {
-      return !s["job"].is_null() && s["job"]["lines_sent"].get<std::uint64_t>() >= heat_line &&
-             s["job"]["lines_acknowledged"].get<std::uint64_t>() < heat_line;
-    })) << error;
-    first.process->kill_hard();
-  }
-  {
-    Daemon second;
-    start_daemon(second, {"--journal-interval", "600"});
-    const json recovered = recovery_once_idle(second);
-    ASSERT_TRUE(recovered.is_object()) << error;
-    EXPECT_FALSE(recovered["position_lost"].get<bool>());
-    const std::optional<json> resumed = second.client.call("print.resume", json::object(), error);
-    ASSERT_TRUE(resumed && resumed->contains("result")) << error;
-    json last;
-    ASSERT_TRUE(wait_until(second, [&](const json& s) {
-      last = s;
-      return s["state"] == "done" || s["state"] == "error";
-    })) << error;
-    second.process->stop();
-    if (last["state"] == "error") {
-      // The board's position matched no line up to the write-ahead bound: stopped, saying so.
-      EXPECT_NE(last["reason"].get<std::string>().find("matches no line of the job between"),
-                std::string::npos)
-          << last.dump();
-      return;
-    }
-    EXPECT_EQ(last["state"], "done") << last.dump();
-  }
-  board->stop();
-  expect_every_line_once({board_log});
-}
-
-INSTANTIATE_TEST_SUITE_P(Dialect, ServeRecoveryMatrix,
-                         ::testing::Values("marlin", "reprapfirmware"),
-                         [](const ::testing::TestParamInfo<std::string>& info) {
-                           return info.param;
-                         });
 
 // The board's port goes away (the board process ends): disconnected. `estop` then says no
 // board got the M112; once the board is back, `connect` leaves disconnected.
 TEST_F(ServeRecovery, DisconnectedIsLeftByConnectAndEstopSaysNothingWasSent) {
-  const auto board_log = scratch.path() / "board.log";
   std::unique_ptr<ChildProcess> board = start_board(board_log);
   Daemon d;
   start_daemon(d);
@@ -522,34 +359,398 @@ TEST_F(ServeRecovery, DisconnectedIsLeftByConnectAndEstopSaysNothingWasSent) {
   d.process->stop();
 }
 
-// The link goes away mid-print: the job becomes a recovered one, resumable once the board is
-// back (here a new board: it must be homed first).
-TEST_F(ServeRecovery, ALinkLostMidPrintLeavesAResumableJob) {
-  std::unique_ptr<ChildProcess> board = start_board(scratch.path() / "board1.log");
+// The kill -9 / SIGTERM matrix: every state the daemon can be stopped in, or the board can
+// fail in, on every dialect the daemon drives; each ends with every planned line run once on
+// the board, in order, or with the job stopped and a reason. One row of kDialects is one
+// more dialect. Slow (ctest label `slow`): each runs the job on a board in wall time.
+enum class Moment {
+  printing,          // kill -9 mid-print
+  heating,           // kill -9 in the first batch: homing and the first M109
+  heating_later,     // kill -9 while the board waits in the tool change's M109
+  parked,            // paused and parked, then kill -9
+  sigterm,           // SIGTERM mid-print: pause, park, heaters off, exit
+  tool_change,       // kill -9 just after the board took T1
+  travel,            // kill -9 in the retract and lift of a travel
+  board_reset,       // the board reboots mid-job under a running daemon
+  killed_and_reset,  // kill -9 after the tool change, and the board resets before the restart
+  link_lost,         // the link drops mid-job and the same board comes back
+};
+
+struct MomentRow {
+  Moment moment;
+  const char* name;  // short: the socket's path holds it, at most 107 bytes
+};
+
+constexpr MomentRow kMoments[] = {
+    {Moment::printing, "printing"},
+    {Moment::heating, "heating"},
+    {Moment::heating_later, "heating2"},
+    {Moment::parked, "parked"},
+    {Moment::sigterm, "sigterm"},
+    {Moment::tool_change, "tool"},
+    {Moment::travel, "travel"},
+    {Moment::board_reset, "reset"},
+    {Moment::killed_and_reset, "killreset"},
+    {Moment::link_lost, "linklost"},
+};
+
+void PrintTo(const MomentRow& row, std::ostream* out) {
+  *out << row.name;
+}
+
+const std::string kDialects[] = {"marlin", "reprapfirmware"};
+
+class ServeRecoveryMatrix
+    : public ServeRecovery,
+      public ::testing::WithParamInterface<std::tuple<MomentRow, std::string>> {
+ protected:
+  void SetUp() override {
+    ServeRecovery::SetUp();
+    use_dialect(std::get<1>(GetParam()));
+  }
+
+  void kill_while_printing();
+  void kill_in_first_heating();
+  void kill_in_later_heating();
+  void kill_while_parked();
+  void sigterm_while_printing();
+  void kill_after_tool_change();
+  void kill_in_travel();
+  void board_resets_mid_job();
+  void killed_then_board_reset();
+  void link_lost_mid_job();
+};
+
+// The journal is synced only when the job starts (its write-ahead copy, not synced, follows
+// each line sent): the board may have lines past the journal's acknowledged count, and the
+// restarted daemon finds them from the board's M114.
+void ServeRecoveryMatrix::kill_while_printing() {
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  std::uint64_t killed_after = 0;
+  {
+    Daemon first;
+    start_daemon(first, {"--journal-interval", "600"});
+    start_job(first);
+    ASSERT_TRUE(wait_until(first, [&](const json& s) {
+      if (s["job"].is_null()) return false;
+      killed_after = s["job"]["lines_acknowledged"].get<std::uint64_t>();
+      return killed_after >= 40;
+    })) << error;
+    first.process->kill_hard();
+  }
+  Daemon second;
+  start_daemon(second, {"--journal-interval", "600"});
+  const json recovered = recovery_once_idle(second);
+  ASSERT_TRUE(recovered.is_object()) << error;
+  // At most what the board had acknowledged: the rest is found from the board's M114.
+  EXPECT_LE(recovered["resumes_after_line"].get<std::uint64_t>(), killed_after);
+  ASSERT_TRUE(resume_after_kill(second));
+  second.process->stop();
+  board->stop();
+  expect_every_line_once({board_log});
+}
+
+// The job's first batch holds its homing and its first M109 (2.7 s from ambient to
+// 26.2 °C): none of it acknowledged at the kill. The board finishes what it received; the
+// restarted daemon finds it from its M114, or, when that position matches no line up to the
+// journal's write-ahead bound, stops and says so (never skips to the end).
+void ServeRecoveryMatrix::kill_in_first_heating() {
+  use_dialect(std::get<1>(GetParam()), "26.2");
+  const std::vector<std::string> commands = planned_commands();
+  const auto m109 = std::find_if(commands.begin(), commands.end(),
+                                 [](const std::string& c) { return starts_with(c, "M109"); });
+  ASSERT_NE(m109, commands.end());
+  const auto heat_line = static_cast<std::uint64_t>(m109 - commands.begin()) + 1;
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  {
+    Daemon first;
+    start_daemon(first, {"--journal-interval", "600"});
+    start_job(first);
+    ASSERT_TRUE(wait_until(first, [&](const json& s) {
+      return !s["job"].is_null() && s["job"]["lines_sent"].get<std::uint64_t>() >= heat_line &&
+             s["job"]["lines_acknowledged"].get<std::uint64_t>() < heat_line;
+    })) << error;
+    first.process->kill_hard();
+  }
+  Daemon second;
+  start_daemon(second, {"--journal-interval", "600"});
+  const bool done = resume_after_kill(second);
+  second.process->stop();
+  board->stop();
+  if (done) expect_every_line_once({board_log});
+}
+
+// The support hotend takes 2.7 s to its 26.2 °C: the board took T1 and waits in its M109
+// when the daemon is killed, the job's later lines in its buffer. It finishes them; the
+// restarted daemon continues after them, T1 still the tool.
+void ServeRecoveryMatrix::kill_in_later_heating() {
+  use_dialect(std::get<1>(GetParam()), "25.5", "26.2");
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  print_and_kill_when(
+      board_log, [](const std::vector<std::string>& c) { return !c.empty() && c.back() == "T1"; });
+  {
+    Daemon second;
+    start_daemon(second, {"--journal-interval", "600"});
+    EXPECT_TRUE(resume_after_kill(second));
+    second.process->stop();
+  }
+  board->stop();
+  expect_every_line_once({board_log});
+}
+
+// Paused and parked, then kill -9: the board ran exactly the acknowledged lines and stands
+// parked, off the job's path. The restarted daemon continues after them, the approach
+// (reheat, lift, over, descend, prime) bringing the head back.
+void ServeRecoveryMatrix::kill_while_parked() {
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  std::uint64_t paused_after = 0;
+  {
+    Daemon first;
+    start_daemon(first);
+    print_until_40_lines(first);
+    const std::optional<json> paused =
+        first.client.call("print.pause", {{"reason", "test"}}, error);
+    ASSERT_TRUE(paused && paused->contains("result")) << error;
+    ASSERT_TRUE(wait_until(first, [&](const json& s) {
+      if (s["job"].is_null() || !s["job"]["parked"].get<bool>()) return false;
+      paused_after = s["job"]["lines_acknowledged"].get<std::uint64_t>();
+      return true;
+    })) << error;
+    first.process->kill_hard();
+  }
+  const JobJournal journal = journal_on_disk();
+  {
+    Daemon second;
+    start_daemon(second);
+    resume_paused_to_done(second, paused_after);
+    second.process->stop();
+  }
+  board->stop();
+  expect_every_line_once({board_log});
+  expect_reheated_to(journal);
+}
+
+// SIGTERM mid-print: the daemon pauses, parks, turns the heaters off
+// (board.shutdown_heaters: off), syncs the journal and exits; a new daemon resumes it.
+void ServeRecoveryMatrix::sigterm_while_printing() {
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  {
+    Daemon first;
+    start_daemon(first);
+    print_until_40_lines(first);
+    EXPECT_EQ(first.process->stop(), 0);
+  }
+  const JobJournal journal = journal_on_disk();
+  EXPECT_EQ(journal.state, "paused");
+  EXPECT_EQ(journal.lines_sent, journal.lines_acknowledged);
+  // After the job's last line before the stop: the park (retract, lift), then heaters off.
+  const std::vector<std::string> logged = board_log_commands(board_log);
+  const auto off = std::find(logged.begin(), logged.end(), "M104 T0 S0");
+  ASSERT_NE(off, logged.end());
+  EXPECT_NE(std::find(off, logged.end(), "M140 S0"), logged.end());
+  EXPECT_NE(std::find(logged.begin(), off, "G1 E-1 F2400"), off);
+  {
+    Daemon second;
+    start_daemon(second);
+    resume_paused_to_done(second, journal.lines_acknowledged);
+    second.process->stop();
+  }
+  board->stop();
+  expect_every_line_once({board_log});
+  expect_reheated_to(journal);  // the targets kept through the shutdown's heaters off
+}
+
+// Killed just after the board took T1 (its heat-up is at once): the restarted daemon's
+// approach reheats T1, not T0 (turned off at the change), and T0 is never selected again.
+void ServeRecoveryMatrix::kill_after_tool_change() {
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  print_and_kill_when(board_log, [](const std::vector<std::string>& c) { return has(c, "T1"); });
+  const std::size_t at_kill = board_log_commands(board_log).size();
+  {
+    Daemon second;
+    start_daemon(second, {"--journal-interval", "600"});
+    EXPECT_TRUE(resume_after_kill(second));
+    second.process->stop();
+  }
+  board->stop();
+  expect_every_line_once({board_log});
+  const std::vector<std::string> logged = board_log_commands(board_log);
+  const std::vector<std::string> after(logged.begin() + static_cast<long>(at_kill), logged.end());
+  EXPECT_FALSE(has(after, "T0"));
+  EXPECT_FALSE(std::any_of(after.begin(), after.end(),
+                           [](const std::string& c) { return starts_with(c, "M109 T0"); }));
+}
+
+// Killed as the board begins the travel to the second layer (its retraction): the travel's
+// moves are each run once, the retraction included, and the prime after it.
+void ServeRecoveryMatrix::kill_in_travel() {
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  print_and_kill_when(board_log, [](const std::vector<std::string>& c) {
+    return !c.empty() && starts_with(c.back(), "G1 E-6");
+  });
+  {
+    Daemon second;
+    start_daemon(second, {"--journal-interval", "600"});
+    EXPECT_TRUE(resume_after_kill(second));
+    second.process->stop();
+  }
+  board->stop();
+  expect_every_line_once({board_log});
+}
+
+// The board reboots under the running daemon (Marlin: its `start`; a Duet drops its USB link
+// as it resets, so there a new board appears on the link). It lost its position, modes,
+// tool and heaters and what it had not confirmed. The job stops saying so; once homed,
+// resume continues after the lines the board confirmed, restoring modes, tool and heat.
+void ServeRecoveryMatrix::board_resets_mid_job() {
+  const bool marlin = dialect == "marlin";
+  const auto second_log = scratch.path() / "board2.log";
+  std::unique_ptr<ChildProcess> board = start_board(board_log, marlin ? "reset-after=90" : "");
   Daemon d;
   start_daemon(d);
-  print_until_40_lines(d);
+  start_job(d);
+  if (marlin) {
+    json last;
+    ASSERT_TRUE(wait_until(d, [&](const json& s) {
+      last = s;
+      return s["state"] == "error" || s["state"] == "done";
+    })) << error;
+    ASSERT_EQ(last["state"], "error") << last.dump();
+    EXPECT_NE(last["reason"].get<std::string>().find("the board reset"), std::string::npos)
+        << last.dump();
+    const std::optional<json> reset = d.client.call("reset", json::object(), error);
+    ASSERT_TRUE(reset && reset->contains("result")) << error;
+  } else {
+    ASSERT_TRUE(wait_until(d, [&](const json& s) {
+      return !s["job"].is_null() && s["job"]["lines_acknowledged"].get<std::uint64_t>() >= 40;
+    })) << error;
+    board->stop();
+    ASSERT_TRUE(wait_until(d, [](const json& s) { return s["state"] == "disconnected"; })) << error;
+    board = start_board(second_log);
+    ASSERT_TRUE(d.client.call("connect", json::object(), error)) << error;
+  }
+  const JobJournal journal = journal_on_disk();
+  if (!marlin && journal.lines_sent > journal.lines_acknowledged) {
+    // Lines were in flight when the link went: whether the board ran them before it reset
+    // is unknown, so resume refuses, saying which, and nothing runs twice.
+    ASSERT_TRUE(wait_until(d, [](const json& s) { return s["state"] == "idle"; })) << error;
+    ASSERT_TRUE(d.client.call("home", {{"axes", "XYZBC"}}, error)) << error;
+    const std::optional<json> refused = d.client.call("print.resume", json::object(), error);
+    ASSERT_TRUE(refused && refused->contains("error")) << error;
+    EXPECT_NE((*refused)["error"]["message"].get<std::string>().find("whether it ran them is "
+                                                                     "unknown"),
+              std::string::npos)
+        << refused->dump();
+    d.process->stop();
+    board->stop();
+    std::map<std::string, int> planned_count, executed_count;
+    for (const std::string& c : planned_commands()) ++planned_count[c];
+    for (const auto& log : {board_log, second_log}) {
+      for (const std::string& c : board_log_commands(log)) ++executed_count[c];
+    }
+    for (const auto& [command, n] : executed_count) {
+      if (!modal(command) && planned_count.count(command)) {
+        EXPECT_LE(n, planned_count[command]) << command;
+      }
+    }
+    return;
+  }
+  home_then_resume(d);
+  d.process->stop();
   board->stop();
+  expect_every_line_once(marlin ? std::vector{board_log} : std::vector{board_log, second_log});
+  // Reheated after the reset: the tool the journal had, its target.
+  const std::vector<std::string> logged = board_log_commands(marlin ? board_log : second_log);
+  const auto homed = std::find(logged.begin(), logged.end(), "G28 X Y Z B C");
+  ASSERT_NE(homed, logged.end());
+  if (journal.tool == 1) {
+    EXPECT_NE(std::find(homed, logged.end(), "T1"), logged.end());
+  }
+  EXPECT_TRUE(std::any_of(homed, logged.end(),
+                          [](const std::string& c) { return starts_with(c, "M109 T"); }));
+}
+
+// kill -9 just after the tool change; the board drains what it received, then reboots (as a
+// Marlin board does when the new daemon opens its port): position, modes, tool and heaters
+// forgotten. The daemon sees it, makes the operator home, and resumes after the journal's
+// write-ahead bound with the full approach: T1 selected again and reheated. Across both
+// boards' logs every planned line ran once. Batches of the default 32 lines: the bound
+// follows each line number as it is written, not the batch.
+void ServeRecoveryMatrix::killed_then_board_reset() {
+  const auto second_log = scratch.path() / "board2.log";
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  print_and_kill_when(board_log, [](const std::vector<std::string>& c) { return has(c, "T1"); });
+  wait_for_board_drained(board_log);
+  board->stop();
+  board = start_board(second_log);
+  {
+    Daemon second;
+    start_daemon(second);
+    home_then_resume(second);
+    second.process->stop();
+  }
+  board->stop();
+  const std::vector<std::string> logged = board_log_commands(second_log);
+  const auto homed = std::find(logged.begin(), logged.end(), "G28 X Y Z B C");
+  ASSERT_NE(homed, logged.end());
+  const auto tool = std::find(homed, logged.end(), "T1");
+  ASSERT_NE(tool, logged.end());
+  EXPECT_NE(std::find(tool, logged.end(), "M109 T1 S25.8"), logged.end());
+  expect_every_line_once({board_log, second_log});
+}
+
+// The link drops mid-job (the board's USB goes) and the same board comes back a second
+// later, having run what it had: the job is a recovered one, `connect` finds the board where
+// it stopped, and resume continues from there.
+void ServeRecoveryMatrix::link_lost_mid_job() {
+  std::unique_ptr<ChildProcess> board = start_board(board_log, "disconnect-after=90");
+  Daemon d;
+  start_daemon(d);
+  start_job(d);
   ASSERT_TRUE(wait_until(d, [](const json& s) { return s["state"] == "disconnected"; })) << error;
   const json lost = d.client.call("status.query", json::object(), error).value_or(json());
   ASSERT_TRUE(lost["result"]["recovered"].is_object()) << lost.dump();
-  EXPECT_TRUE(lost["result"]["job"].is_null());
-  board = start_board(scratch.path() / "board2.log");
-  ASSERT_TRUE(d.client.call("connect", json::object(), error)) << error;
-  json recovered;
-  ASSERT_TRUE(wait_until(d, [&](const json& s) {
-    recovered = s["recovered"];
-    return s["state"] == "idle";
-  })) << error;
-  ASSERT_TRUE(recovered.is_object());
-  EXPECT_TRUE(recovered["needs_homing"].get<bool>()) << recovered.dump();
-  const std::optional<json> refused = d.client.call("print.resume", json::object(), error);
-  ASSERT_TRUE(refused && refused->contains("error")) << error;
-  EXPECT_NE((*refused)["error"]["message"].get<std::string>().find("home it first"),
-            std::string::npos)
-      << refused->dump();
+  ASSERT_TRUE(test::wait_for_link(link, *board));
+  // The link is back once its pty exists again; the daemon opens it on `connect`.
+  const std::optional<json> connected = d.client.call("connect", json::object(), error);
+  ASSERT_TRUE(connected && connected->contains("result")) << error;
+  EXPECT_TRUE(resume_after_kill(d));
   d.process->stop();
+  board->stop();
+  expect_every_line_once({board_log});
 }
+
+TEST_P(ServeRecoveryMatrix, Run) {
+  switch (std::get<0>(GetParam()).moment) {
+    case Moment::printing:
+      return kill_while_printing();
+    case Moment::heating:
+      return kill_in_first_heating();
+    case Moment::heating_later:
+      return kill_in_later_heating();
+    case Moment::parked:
+      return kill_while_parked();
+    case Moment::sigterm:
+      return sigterm_while_printing();
+    case Moment::tool_change:
+      return kill_after_tool_change();
+    case Moment::travel:
+      return kill_in_travel();
+    case Moment::board_reset:
+      return board_resets_mid_job();
+    case Moment::killed_and_reset:
+      return killed_then_board_reset();
+    case Moment::link_lost:
+      return link_lost_mid_job();
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(M, ServeRecoveryMatrix,
+                         ::testing::Combine(::testing::ValuesIn(kMoments),
+                                            ::testing::ValuesIn(kDialects)),
+                         [](const ::testing::TestParamInfo<ServeRecoveryMatrix::ParamType>& info) {
+                           return std::get<0>(info.param).name + ("_" + std::get<1>(info.param));
+                         });
 
 }  // namespace
 }  // namespace trunnion::host
