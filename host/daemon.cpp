@@ -753,6 +753,8 @@ struct Daemon::Impl {
           if (board_booted) {
             note_position_lost("its boot banner (`start`)");
           } else if (at_origin(connected_at.joints, connected_at.e) &&
+                     // At the origin after job lines went to it: taken as reset, even if
+                     // none had moved it yet (then homing is merely one too many).
                      (!at_origin(recovered->position, recovered->e) || recovered->lines_sent > 0)) {
             note_position_lost(
                 "M114 at the power-on origin, not where the journal's lines left it");
