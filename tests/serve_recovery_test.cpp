@@ -203,15 +203,22 @@ class ServeRecovery : public ::testing::Test {
   }
 
   // A restarted daemon resumes the job it found, which ends done (true) or stops saying
-  // that the board's position matches no line it could have run (false).
-  bool resume_after_kill(Daemon& d) {
+  // that the board's position matches no line it could have run (false). With
+  // `origin_is_reset`, a board still at its power-on origin after lines went to it (none had
+  // moved it yet) is taken as one that reset: homed first.
+  bool resume_after_kill(Daemon& d, bool origin_is_reset = false) {
     const json recovered = recovery_once_idle(d);
     EXPECT_TRUE(recovered.is_object()) << error;
     if (!recovered.is_object()) return false;
+    if (origin_is_reset && recovered["position_lost"].get<bool>()) {
+      home_then_resume(d);
+      return !::testing::Test::HasFailure();
+    }
     EXPECT_FALSE(recovered["position_lost"].get<bool>());
     const std::optional<json> resumed = d.client.call("print.resume", json::object(), error);
     EXPECT_TRUE(resumed && resumed->contains("result")) << error;
     const json last = status_at_end(d);
+    if (!last.is_object()) return false;
     if (last["state"] == "error") {
       EXPECT_NE(last["reason"].get<std::string>().find("matches no line of the job between"),
                 std::string::npos)
@@ -361,37 +368,15 @@ TEST_F(ServeRecovery, DisconnectedIsLeftByConnectAndEstopSaysNothingWasSent) {
 
 // The kill -9 / SIGTERM matrix: every state the daemon can be stopped in, or the board can
 // fail in, on every dialect the daemon drives; each ends with every planned line run once on
-// the board, in order, or with the job stopped and a reason. One row of kDialects is one
-// more dialect. Slow (ctest label `slow`): each runs the job on a board in wall time.
-enum class Moment {
-  printing,          // kill -9 mid-print
-  heating,           // kill -9 in the first batch: homing and the first M109
-  heating_later,     // kill -9 while the board waits in the tool change's M109
-  parked,            // paused and parked, then kill -9
-  sigterm,           // SIGTERM mid-print: pause, park, heaters off, exit
-  tool_change,       // kill -9 just after the board took T1
-  travel,            // kill -9 in the retract and lift of a travel
-  board_reset,       // the board reboots mid-job under a running daemon
-  killed_and_reset,  // kill -9 after the tool change, and the board resets before the restart
-  link_lost,         // the link drops mid-job and the same board comes back
-};
+// the board, in order, or with the job stopped and a reason. One entry of kDialects is one
+// more dialect, one row of kMoments one more state. Slow (ctest label `slow`): each runs the job on
+// a board in wall time.
+class ServeRecoveryMatrix;
 
+// A state the daemon is stopped in or the board fails in, and the case that runs it.
 struct MomentRow {
-  Moment moment;
   const char* name;  // short: the socket's path holds it, at most 107 bytes
-};
-
-constexpr MomentRow kMoments[] = {
-    {Moment::printing, "printing"},
-    {Moment::heating, "heating"},
-    {Moment::heating_later, "heating2"},
-    {Moment::parked, "parked"},
-    {Moment::sigterm, "sigterm"},
-    {Moment::tool_change, "tool"},
-    {Moment::travel, "travel"},
-    {Moment::board_reset, "reset"},
-    {Moment::killed_and_reset, "killreset"},
-    {Moment::link_lost, "linklost"},
+  void (ServeRecoveryMatrix::*run)();
 };
 
 void PrintTo(const MomentRow& row, std::ostream* out) {
@@ -409,6 +394,8 @@ class ServeRecoveryMatrix
     use_dialect(std::get<1>(GetParam()));
   }
 
+ public:
+  // Each case, one per row of kMoments.
   void kill_while_printing();
   void kill_in_first_heating();
   void kill_in_later_heating();
@@ -474,7 +461,7 @@ void ServeRecoveryMatrix::kill_in_first_heating() {
   }
   Daemon second;
   start_daemon(second, {"--journal-interval", "600"});
-  const bool done = resume_after_kill(second);
+  const bool done = resume_after_kill(second, /*origin_is_reset=*/true);
   second.process->stop();
   board->stop();
   if (done) expect_every_line_once({board_log});
@@ -720,29 +707,21 @@ void ServeRecoveryMatrix::link_lost_mid_job() {
   expect_every_line_once({board_log});
 }
 
+const MomentRow kMoments[] = {
+    {"printing", &ServeRecoveryMatrix::kill_while_printing},
+    {"heating", &ServeRecoveryMatrix::kill_in_first_heating},
+    {"heating2", &ServeRecoveryMatrix::kill_in_later_heating},
+    {"parked", &ServeRecoveryMatrix::kill_while_parked},
+    {"sigterm", &ServeRecoveryMatrix::sigterm_while_printing},
+    {"tool", &ServeRecoveryMatrix::kill_after_tool_change},
+    {"travel", &ServeRecoveryMatrix::kill_in_travel},
+    {"reset", &ServeRecoveryMatrix::board_resets_mid_job},
+    {"killreset", &ServeRecoveryMatrix::killed_then_board_reset},
+    {"linklost", &ServeRecoveryMatrix::link_lost_mid_job},
+};
+
 TEST_P(ServeRecoveryMatrix, Run) {
-  switch (std::get<0>(GetParam()).moment) {
-    case Moment::printing:
-      return kill_while_printing();
-    case Moment::heating:
-      return kill_in_first_heating();
-    case Moment::heating_later:
-      return kill_in_later_heating();
-    case Moment::parked:
-      return kill_while_parked();
-    case Moment::sigterm:
-      return sigterm_while_printing();
-    case Moment::tool_change:
-      return kill_after_tool_change();
-    case Moment::travel:
-      return kill_in_travel();
-    case Moment::board_reset:
-      return board_resets_mid_job();
-    case Moment::killed_and_reset:
-      return killed_then_board_reset();
-    case Moment::link_lost:
-      return link_lost_mid_job();
-  }
+  (this->*std::get<0>(GetParam()).run)();
 }
 
 INSTANTIATE_TEST_SUITE_P(M, ServeRecoveryMatrix,
