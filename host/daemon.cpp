@@ -688,7 +688,7 @@ struct Daemon::Impl {
     const std::uint64_t confirmed = job->lines_acknowledged;
     job->sent_bound = confirmed;
     job->sent_hash = job->lines_hash;
-    write_sent_bound();
+    records->write_sent_bound(job->sent_bound, job->sent_hash);
     write_journal();
     drop_job();
     parked_at.reset();
