@@ -7,7 +7,7 @@
 #include <charconv>
 #include <cmath>
 
-#include "hal/sim/gcode_words.hpp"
+#include "gcode/words.hpp"
 #include "machine_profiles/line_numbers.hpp"
 
 namespace trunnion::drivers {
@@ -120,7 +120,7 @@ void GrblStreamer::track_positions(const std::vector<double>& start) {
   positions_.reserve(commands_.size() + 1);
   bool absolute = true;
   for (const std::string& command : commands_) {
-    const hal::sim::Words words = hal::sim::parse_words(command);
+    const gcode::Words words = gcode::parse_words(command);
     if (words.letter == 'G') {
       if (words.code == 90) absolute = true;
       if (words.code == 91) absolute = false;
@@ -340,7 +340,7 @@ void GrblStreamer::on_settings_reply(const GrblReply& reply) {
 Seconds GrblStreamer::dwell_in_flight() const {
   Seconds total = 0.0;
   for (std::size_t index : in_flight_) {
-    const hal::sim::Words words = hal::sim::parse_words(commands_[index]);
+    const gcode::Words words = gcode::parse_words(commands_[index]);
     if (words.letter == 'G' && words.code == 4) total += std::max(0.0, words.get('P', 0.0));
   }
   return total;

@@ -5,7 +5,7 @@
 #include <algorithm>
 
 #include "drivers/marlin_reply.hpp"
-#include "hal/sim/gcode_words.hpp"
+#include "gcode/words.hpp"
 #include "machine_profiles/line_numbers.hpp"
 
 namespace trunnion::drivers {
@@ -14,7 +14,7 @@ namespace {
 // Commands during which RepRapFirmware stays silent for long: heating waits, homing, dwells,
 // waits for the moves, tool changes.
 bool command_waits(std::string_view command) {
-  const hal::sim::Words words = hal::sim::parse_words(command);
+  const gcode::Words words = gcode::parse_words(command);
   if (words.letter == 'T') return true;
   if (words.letter == 'G') return words.code == 28 || words.code == 4;
   if (words.letter == 'M') {
@@ -30,13 +30,13 @@ bool repeat_is_harmless(const std::vector<std::string>& commands, std::size_t in
   bool relative = false;    // G91
   bool e_relative = false;  // M83 (or G91)
   for (std::size_t i = 0; i < index; ++i) {
-    const hal::sim::Words w = hal::sim::parse_words(gcode_command(commands[i]));
+    const gcode::Words w = gcode::parse_words(gcode_command(commands[i]));
     if (w.letter == 'G' && w.code == 90) relative = false;
     if (w.letter == 'G' && w.code == 91) relative = true;
     if (w.letter == 'M' && w.code == 82) e_relative = false;
     if (w.letter == 'M' && w.code == 83) e_relative = true;
   }
-  const hal::sim::Words w = hal::sim::parse_words(gcode_command(commands[index]));
+  const gcode::Words w = gcode::parse_words(gcode_command(commands[index]));
   if (w.malformed) return false;
   if (w.letter == 'T') return true;  // selecting the active tool again does nothing
   if (w.letter == 'G') {
@@ -70,7 +70,7 @@ std::string numbered_line(long number, std::string_view command) {
 
 std::string numbered_line_crc(long number, std::string_view command) {
   std::string line = fmt::format("N{} {}", number, command);
-  return fmt::format("{}*{:05}", line, hal::sim::line_crc16(line));
+  return fmt::format("{}*{:05}", line, gcode::line_crc16(line));
 }
 
 StreamerConfig reprapfirmware_streamer(StreamerConfig base) {

@@ -17,7 +17,7 @@
 #include "drivers/board_profile.hpp"
 #include "drivers/line_streamer.hpp"
 #include "drivers/marlin_reply.hpp"
-#include "hal/sim/gcode_words.hpp"
+#include "gcode/words.hpp"
 #include "hal/sim/marlin_board.hpp"
 #include "host/simulated_rig.hpp"
 #include "planned_commands.hpp"
@@ -46,10 +46,10 @@ struct RrfBoard {
 };
 
 TEST(LinksRrf, LineCrcIsCrc16Xmodem) {
-  EXPECT_EQ(hal::sim::line_crc16("123456789"), 0x31C3);  // the CRC-16/XMODEM check value
-  EXPECT_EQ(hal::sim::line_crc16(""), 0);
+  EXPECT_EQ(gcode::line_crc16("123456789"), 0x31C3);  // the CRC-16/XMODEM check value
+  EXPECT_EQ(gcode::line_crc16(""), 0);
   const std::string line = numbered_line_crc(7, "G1 X1");
-  EXPECT_EQ(line, "N7 G1 X1*" + fmt::format("{:05}", hal::sim::line_crc16("N7 G1 X1")));
+  EXPECT_EQ(line, "N7 G1 X1*" + fmt::format("{:05}", gcode::line_crc16("N7 G1 X1")));
   EXPECT_EQ(line.size() - line.find('*'), 6u);  // always five digits
 }
 

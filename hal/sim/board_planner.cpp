@@ -128,4 +128,9 @@ std::optional<Seconds> BoardPlanner::next_event() const {
   return front.started ? front.end : front.start;
 }
 
+double trapezoid_seconds(double length, double speed, double acceleration) {
+  if (length <= 0.0 || speed <= 0.0) return 0.0;
+  return BoardPlanner::block_seconds(length, 0.0, 0.0, speed, acceleration);
+}
+
 }  // namespace trunnion::hal::sim

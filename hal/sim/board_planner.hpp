@@ -68,4 +68,7 @@ class BoardPlanner {
   std::deque<Block> blocks_;
 };
 
+// A trapezoid from rest to rest: the board's own acceleration, the feed as cruise speed.
+double trapezoid_seconds(double length, double speed, double acceleration);
+
 }  // namespace trunnion::hal::sim

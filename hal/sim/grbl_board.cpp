@@ -5,7 +5,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "hal/sim/gcode_words.hpp"
+#include "gcode/words.hpp"
 #include "hal/sim/marlin_board.hpp"  // split_received_line
 
 namespace trunnion::hal::sim {
@@ -253,7 +253,7 @@ bool GrblBoard::execute(std::string_view text, Seconds now) {
   }
   if (alarm_) return error(kAlarmLock);
   if (last_error_ != 0) return error(last_error_);  // the error lock
-  const Words words = parse_words(command);
+  const gcode::Words words = gcode::parse_words(command);
   if (words.malformed) return error(kBadNumberFormat);
   if (words.letter != 'G' && words.letter != 'M' && words.letter != 'T') {
     return error(kExpectedCommandLetter);

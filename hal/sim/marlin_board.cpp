@@ -7,7 +7,7 @@
 #include <cmath>
 #include <map>
 
-#include "hal/sim/gcode_words.hpp"
+#include "gcode/words.hpp"
 
 namespace trunnion::hal::sim {
 namespace {
@@ -36,7 +36,7 @@ ReceivedLine split_received_line(std::string_view line) {
   // Marlin's checksum covers every byte before '*' as it arrived.
   const std::string_view summed = star == std::string_view::npos ? rest : rest.substr(0, star);
   for (char c : summed) result.computed_checksum ^= static_cast<unsigned char>(c);
-  result.computed_crc16 = line_crc16(summed);
+  result.computed_crc16 = gcode::line_crc16(summed);
   if (star != std::string_view::npos) {
     result.star = true;
     const std::string_view digits = trim(rest.substr(star + 1));
@@ -270,8 +270,8 @@ void MarlinBoard::take_line(std::string line) {
     if (is_m110) {
       // The line number takes effect as the line is read, not when M110 runs, so the
       // next line is checked against it already.
-      const Words words = parse_words(parsed.command);
-      if (words.has('N')) last_line_ = whole(words.get('N', 0.0));
+      const gcode::Words words = gcode::parse_words(parsed.command);
+      if (words.has('N')) last_line_ = gcode::whole(words.get('N', 0.0));
     }
     queue_.push_back(Command{number, parsed.command, line_corrupted_});
     if (line_corrupted_) ++stats_.corrupted_lines_accepted;
@@ -297,8 +297,8 @@ void MarlinBoard::take_line(std::string line) {
   }
   if (parsed.command.empty()) return;
   if (parsed.command.rfind("M110", 0) == 0) {
-    const Words words = parse_words(parsed.command);
-    if (words.has('N')) last_line_ = whole(words.get('N', 0.0));
+    const gcode::Words words = gcode::parse_words(parsed.command);
+    if (words.has('N')) last_line_ = gcode::whole(words.get('N', 0.0));
   }
   queue_.push_back(Command{std::nullopt, parsed.command, line_corrupted_});
 }
@@ -385,9 +385,9 @@ std::optional<Seconds> MarlinBoard::next_event() const {
   if (next_keepalive_) consider(*next_keepalive_);
   if (next_heating_report_) consider(*next_heating_report_);
   if (!queue_.empty() && execute_stage_ == 1) {
-    const Words words = parse_words(queue_.front().text);
+    const gcode::Words words = gcode::parse_words(queue_.front().text);
     if (words.letter == 'M' && words.code == 109) {
-      const long extruder = whole(words.get('T', tool_));
+      const long extruder = gcode::whole(words.get('T', tool_));
       if (extruder >= 0 && extruder < static_cast<long>(heaters_.size())) {
         consider(heated_time(static_cast<int>(extruder)));
       }
@@ -505,7 +505,7 @@ void MarlinBoard::process(Seconds now) {
 }
 
 MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
-  const Words words = parse_words(command.text);
+  const gcode::Words words = gcode::parse_words(command.text);
   if (words.malformed) {
     send(reprapfirmware() ? fmt::format("Error: bad number in \"{}\"", command.text)
                           : fmt::format("echo:Malformed number in \"{}\"", command.text));
@@ -599,7 +599,7 @@ MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
         return Step::done;
       case 104:
       case 109: {
-        const long extruder = whole(words.get('T', tool_));
+        const long extruder = gcode::whole(words.get('T', tool_));
         if (extruder < 0 || extruder >= static_cast<long>(heaters_.size())) {
           send(fmt::format("echo:Invalid extruder {}", extruder));
           return Step::done;
@@ -661,9 +661,9 @@ MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
       case 575:
         // M575 P0 S<mode> on the USB channel: 1 and 3 require a checksum or CRC on every
         // line, 4 and 6 a CRC (RRF's GCode dictionary, M575).
-        if (!reprapfirmware() || whole(words.get('P', -1.0)) != 0) break;
+        if (!reprapfirmware() || gcode::whole(words.get('P', -1.0)) != 0) break;
         if (words.has('S')) {
-          const long mode = whole(words.get('S', 2.0));
+          const long mode = gcode::whole(words.get('S', 2.0));
           checksum_required_ = mode == 1 || mode == 3;
           crc_required_ = mode == 4 || mode == 6;
         }
@@ -691,7 +691,7 @@ MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
 }
 
 MarlinBoard::Step MarlinBoard::move(const Command& command, Seconds now) {
-  const Words words = parse_words(command.text);
+  const gcode::Words words = gcode::parse_words(command.text);
   const char letters[kJoints] = {'X', 'Y', 'Z', config_.tilt_letter, 'C', 'E'};
   JointPosition target = position_;
   for (std::size_t k = 0; k < kJoints; ++k) {

@@ -1,10 +1,11 @@
-// G-code words and move times shared by the simulated boards (Marlin, grbl).
+// G-code read word by word, and the line checksum: what the streamers and the simulated
+// boards both parse.
 #pragma once
 
 #include <map>
 #include <string_view>
 
-namespace trunnion::hal::sim {
+namespace trunnion::gcode {
 
 // A G-code number as a whole number, clamped: a line may say T1e300, and converting
 // an out-of-range double is undefined.
@@ -28,11 +29,7 @@ Words parse_words(std::string_view text);
 
 // CRC-16/XMODEM (polynomial 0x1021, initial value 0, not reflected) of `bytes`: the
 // 5-digit line checksum RepRapFirmware 3 accepts after '*' (its CRC16 class in
-// src/Storage/CRC16.h, StringParser::LineFinished()). Shared by the simulated board and the
-// host's streamer.
+// src/Storage/CRC16.h, StringParser::LineFinished()).
 int line_crc16(std::string_view bytes);
 
-// A trapezoid from rest to rest: the board's own acceleration, the feed as cruise speed.
-double trapezoid_seconds(double length, double speed, double acceleration);
-
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::gcode

@@ -1,12 +1,10 @@
-#include "hal/sim/gcode_words.hpp"
+#include "gcode/words.hpp"
 
 #include <algorithm>
 #include <charconv>
 #include <cmath>
 
-#include "hal/sim/board_planner.hpp"
-
-namespace trunnion::hal::sim {
+namespace trunnion::gcode {
 
 long whole(double value) {
   return static_cast<long>(std::clamp(value, -1e15, 1e15));
@@ -58,9 +56,4 @@ int line_crc16(std::string_view bytes) {
   return static_cast<int>(crc);
 }
 
-double trapezoid_seconds(double length, double speed, double acceleration) {
-  if (length <= 0.0 || speed <= 0.0) return 0.0;
-  return BoardPlanner::block_seconds(length, 0.0, 0.0, speed, acceleration);
-}
-
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::gcode
