@@ -10,8 +10,8 @@
 #include "drivers/line_streamer.hpp"
 #include "drivers/stream_session.hpp"
 #include "hal/clock.hpp"
-#include "hal/sim/board_runner.hpp"
-#include "hal/sim/marlin_board.hpp"
+#include "sim/board_runner.hpp"
+#include "sim/marlin_board.hpp"
 #include "hal/sim_link.hpp"
 
 namespace {
@@ -50,8 +50,8 @@ void BM_SimulatedStreamPerLine(benchmark::State& state) {
     boost::asio::io_context io;
     trunnion::hal::ManualClock clock;
     trunnion::hal::SimulatedLink link(io, clock, 115200);
-    trunnion::hal::sim::MarlinBoard board({});
-    trunnion::hal::sim::BoardRunner runner(board, link.b(), clock);
+    trunnion::sim::MarlinBoard board({});
+    trunnion::sim::BoardRunner runner(board, link.b(), clock);
     trunnion::drivers::LineStreamer streamer(commands);
     trunnion::drivers::StreamSession session(link.a(), clock, streamer);
     bool finished = false;

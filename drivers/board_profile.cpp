@@ -7,21 +7,21 @@
 
 namespace trunnion::drivers {
 
-hal::sim::BoardConfig simulated_board_config(const profile::MachineProfile& profile) {
+sim::BoardConfig simulated_board_config(const profile::MachineProfile& profile) {
   return simulated_board_config(profile, profile.board.dialect);
 }
 
-hal::sim::BoardConfig simulated_board_config(const profile::MachineProfile& profile,
+sim::BoardConfig simulated_board_config(const profile::MachineProfile& profile,
                                              profile::Dialect dialect) {
   constexpr double kDegree = 180.0 / std::numbers::pi;
-  hal::sim::BoardConfig config;
+  sim::BoardConfig config;
   config.tilt_letter = profile::tilt_letter(profile);
   const bool rotary = profile.geometry.type != motion::KinematicsType::cartesian;
   for (std::size_t k = 0; k < 5; ++k) {
     const motion::JointLimits& joint = profile.limits.joint[k];
     // Profiles keep rotary joints in radians; the board speaks degrees, as G-code does.
     const double scale = k < 3 ? 1.0 : kDegree;
-    hal::sim::AxisRange& range = config.soft_limits[k];
+    sim::AxisRange& range = config.soft_limits[k];
     range.limited = (k < 3 || rotary) && !joint.continuous && std::isfinite(joint.min) &&
                     std::isfinite(joint.max);
     if (range.limited) {
@@ -42,7 +42,7 @@ hal::sim::BoardConfig simulated_board_config(const profile::MachineProfile& prof
   if (rotary && rotary_accel > 0.0) config.rotary_acceleration_deg_s2 = rotary_accel;
   config.extruders = profile.support_extruder ? 2 : 1;
   config.rx_buffer_bytes = profile.board.rx_buffer_bytes;
-  if (dialect == profile::Dialect::reprapfirmware) return hal::sim::reprapfirmware_board(config);
+  if (dialect == profile::Dialect::reprapfirmware) return sim::reprapfirmware_board(config);
   return config;
 }
 
@@ -58,8 +58,8 @@ StreamerConfig streamer_config(const profile::MachineProfile& profile, profile::
   return config;
 }
 
-hal::sim::GrblBoardConfig simulated_grbl_config(const profile::MachineProfile& profile) {
-  hal::sim::GrblBoardConfig config;
+sim::GrblBoardConfig simulated_grbl_config(const profile::MachineProfile& profile) {
+  sim::GrblBoardConfig config;
   config.tilt_letter = profile::tilt_letter(profile);
   const double linear = profile.limits.joint[0].max_acceleration;
   if (linear > 0.0) config.acceleration = linear;

@@ -32,8 +32,8 @@
 #include "hal/clock.hpp"
 #include "hal/pty.hpp"
 #include "hal/serial_port.hpp"
-#include "hal/sim/board_runner.hpp"
-#include "hal/sim/marlin_board.hpp"
+#include "sim/board_runner.hpp"
+#include "sim/marlin_board.hpp"
 #include "hal/sim_link.hpp"
 #include "host/api.hpp"
 #include "host/api_server.hpp"
@@ -308,8 +308,8 @@ struct Daemon::Impl {
   std::unique_ptr<hal::Clock> clock;
   // The simulated board, when --simulate.
   std::unique_ptr<hal::SimulatedLink> sim_link;
-  std::unique_ptr<hal::sim::MarlinBoard> sim_board;
-  std::unique_ptr<hal::sim::BoardRunner> sim_runner;
+  std::unique_ptr<sim::MarlinBoard> sim_board;
+  std::unique_ptr<sim::BoardRunner> sim_runner;
   std::unique_ptr<hal::ByteStream> serial;
   std::unique_ptr<BoardPort> port;
   DaemonGpio gpio;  // the profile's e-stop input, runout sensor and PSU relay
@@ -520,14 +520,14 @@ struct Daemon::Impl {
     if (options.simulate) {
       if (!clock) clock = std::make_unique<ScaledClock>(io, options.sim_speed);
       if (sim_runner)
-        retired.push_back(std::shared_ptr<hal::sim::BoardRunner>(std::move(sim_runner)));
+        retired.push_back(std::shared_ptr<sim::BoardRunner>(std::move(sim_runner)));
       if (sim_board)
-        retired.push_back(std::shared_ptr<hal::sim::MarlinBoard>(std::move(sim_board)));
+        retired.push_back(std::shared_ptr<sim::MarlinBoard>(std::move(sim_board)));
       if (sim_link) retired.push_back(std::shared_ptr<hal::SimulatedLink>(std::move(sim_link)));
       sim_link = std::make_unique<hal::SimulatedLink>(io, *clock,
                                                       options.baud.value_or(profile.board.baud));
-      sim_board = std::make_unique<hal::sim::MarlinBoard>(drivers::simulated_board_config(profile));
-      sim_runner = std::make_unique<hal::sim::BoardRunner>(*sim_board, sim_link->b(), *clock);
+      sim_board = std::make_unique<sim::MarlinBoard>(drivers::simulated_board_config(profile));
+      sim_runner = std::make_unique<sim::BoardRunner>(*sim_board, sim_link->b(), *clock);
       sim_runner->start();
       port = std::make_unique<BoardPort>(sim_link->a());
     } else {

@@ -57,8 +57,8 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
   std::ofstream log;
   if (request.board_log) log.open(*request.board_log, std::ios::trunc);
   const char tilt = profile::tilt_letter(profile);
-  const auto log_to_file = [&log, tilt](const hal::sim::LogEntry& e) {
-    log << hal::sim::format_log_entry(e, tilt) << '\n';
+  const auto log_to_file = [&log, tilt](const sim::LogEntry& e) {
+    log << sim::format_log_entry(e, tilt) << '\n';
   };
   BoardRun& run = outcome.board.emplace();
   run.lines = lines.size();
@@ -72,7 +72,7 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
     if (request.board_log) rig.board.on_log(log_to_file);
     const bool finished = rig.run(limit_s);
     if (finished) rig.finish_moves(limit_s);  // the moves still in its planner
-    const hal::sim::GrblBoardStatistics& b = rig.board.statistics();
+    const sim::GrblBoardStatistics& b = rig.board.statistics();
     run.finished = finished && rig.streamer.state() == drivers::GrblState::done &&
                    rig.streamer.line_errors().empty();
     run.board_time_s = rig.clock.now();
@@ -92,7 +92,7 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
                      drivers::streamer_config(profile), baud);
     if (request.board_log) rig.board.on_log(log_to_file);
     const bool finished = rig.run(limit_s);
-    const hal::sim::BoardStatistics& b = rig.board.statistics();
+    const sim::BoardStatistics& b = rig.board.statistics();
     run.finished =
         finished && rig.streamer.state() == drivers::StreamState::done && b.limit_errors == 0;
     run.board_time_s = rig.clock.now();

@@ -12,9 +12,9 @@
 #include "drivers/line_streamer.hpp"
 #include "drivers/stream_session.hpp"
 #include "hal/clock.hpp"
-#include "hal/sim/board_runner.hpp"
-#include "hal/sim/grbl_board.hpp"
-#include "hal/sim/marlin_board.hpp"
+#include "sim/board_runner.hpp"
+#include "sim/grbl_board.hpp"
+#include "sim/marlin_board.hpp"
 #include "hal/sim_link.hpp"
 
 namespace trunnion::host {
@@ -63,18 +63,18 @@ struct BasicSimulatedRig {
   hal::SimulatedLink link;
   std::optional<hal::SimulatedLink> second_link;
   Board board;
-  hal::sim::BoardRunner runner;
+  sim::BoardRunner runner;
   Streamer streamer;
   Session session;
   bool finished = false;
 };
 
 using SimulatedRig =
-    BasicSimulatedRig<hal::sim::MarlinBoard, hal::sim::BoardConfig, drivers::LineStreamer,
+    BasicSimulatedRig<sim::MarlinBoard, sim::BoardConfig, drivers::LineStreamer,
                       drivers::StreamerConfig, drivers::StreamSession>;
 // The same for a grblHAL board: GrblStreamer and GrblSession against GrblBoard.
 using SimulatedGrblRig =
-    BasicSimulatedRig<hal::sim::GrblBoard, hal::sim::GrblBoardConfig, drivers::GrblStreamer,
+    BasicSimulatedRig<sim::GrblBoard, sim::GrblBoardConfig, drivers::GrblStreamer,
                       drivers::GrblStreamerConfig, drivers::GrblSession>;
 
 }  // namespace trunnion::host

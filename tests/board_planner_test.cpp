@@ -1,13 +1,13 @@
-// The simulated board's look-ahead (hal/sim/board_planner): junction deviation, the stop
+// The simulated board's look-ahead (sim/board_planner): junction deviation, the stop
 // planned after the last block, and a block's timing fixed when the stepper takes it.
-#include "hal/sim/board_planner.hpp"
+#include "sim/board_planner.hpp"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <numbers>
 
-namespace trunnion::hal::sim {
+namespace trunnion::sim {
 namespace {
 
 constexpr double kAccel = 1000.0;  // mm/s²
@@ -93,4 +93,4 @@ TEST(BoardPlanner, AFixedDurationBlockStartsAndEndsAtRest) {
 }
 
 }  // namespace
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::sim

@@ -6,10 +6,10 @@
 #include <string>
 
 #include "drivers/line_streamer.hpp"
-#include "hal/sim/fault_spec.hpp"
-#include "hal/sim/marlin_board.hpp"
+#include "sim/fault_spec.hpp"
+#include "sim/marlin_board.hpp"
 
-namespace trunnion::hal::sim {
+namespace trunnion::sim {
 namespace {
 
 using drivers::numbered_line;
@@ -241,4 +241,4 @@ TEST(LinksFaultSpec, ReceivedLinesSplitIntoNumberCommandAndChecksum) {
 }
 
 }  // namespace
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::sim

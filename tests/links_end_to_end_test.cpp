@@ -38,10 +38,10 @@ using trunnion::testing::final_joints;
 
 // Every numbered line exactly once and in order, each as it was planned — except the
 // lines whose corruption Marlin's XOR checksum could not see, which the board flags.
-void expect_log_holds_every_line_once_in_order(const hal::sim::MarlinBoard& board,
+void expect_log_holds_every_line_once_in_order(const sim::MarlinBoard& board,
                                                const std::vector<std::string>& commands) {
   std::size_t next = 1;
-  for (const hal::sim::LogEntry& entry : board.log()) {
+  for (const sim::LogEntry& entry : board.log()) {
     if (!entry.line_number || *entry.line_number == 0) continue;  // pokes, the M110
     ASSERT_EQ(*entry.line_number, static_cast<long>(next)) << "at " << entry.time << " s";
     if (!entry.corrupted) {
@@ -58,7 +58,7 @@ void expect_errors_name_corrupted_lines(const SimulatedRig& rig) {
     ASSERT_EQ(error.rfind("line ", 0), 0u) << error;
     const long number = std::stol(error.substr(5));
     bool corrupted = false;
-    for (const hal::sim::LogEntry& entry : rig.board.log()) {
+    for (const sim::LogEntry& entry : rig.board.log()) {
       corrupted = corrupted || (entry.line_number == number && entry.corrupted);
     }
     EXPECT_TRUE(corrupted) << error;
@@ -82,8 +82,8 @@ std::string figures(const SimulatedRig& rig) {
 
 TEST(LinksEndToEnd, Model1PlanSurvivesCorruptionDropsAndSpuriousResends) {
   const std::vector<std::string>& commands = model_1_commands();
-  hal::sim::BoardConfig config = drivers::simulated_board_config(reference_profile());
-  config.faults = *hal::sim::parse_fault_spec("corrupt=0.01,drop=0.005,resend=0.005").spec;
+  sim::BoardConfig config = drivers::simulated_board_config(reference_profile());
+  config.faults = *sim::parse_fault_spec("corrupt=0.01,drop=0.005,resend=0.005").spec;
   config.seed = 5;
   // A line the XOR checksum let through corrupted may not run as written; the stream would
   // stop at it (LinksExactlyOnce). Here the link is what is tested: such lines are counted.
@@ -113,9 +113,9 @@ TEST(LinksEndToEnd, EveryRateFaultAtOnceOnAPlanLikeJob) {
   // resends.
   const std::vector<std::string>& plan = model_1_commands();
   const std::vector<std::string> commands(plan.begin(), plan.begin() + 6000);
-  hal::sim::BoardConfig config = drivers::simulated_board_config(reference_profile());
+  sim::BoardConfig config = drivers::simulated_board_config(reference_profile());
   config.faults =
-      *hal::sim::parse_fault_spec("corrupt=0.01,drop=0.005,resend=0.005,lose-ok=0.01").spec;
+      *sim::parse_fault_spec("corrupt=0.01,drop=0.005,resend=0.005,lose-ok=0.01").spec;
   config.seed = 11;
   drivers::StreamerConfig streamer;
   streamer.stop_on_board_error = false;  // as above
@@ -152,8 +152,8 @@ std::vector<std::string> long_moves(int count) {
 }
 
 TEST(LinksEndToEnd, ABoardResetMidJobStopsTheStreamAndSaysWhy) {
-  hal::sim::BoardConfig config;
-  config.faults = *hal::sim::parse_fault_spec("reset-after=50").spec;
+  sim::BoardConfig config;
+  config.faults = *sim::parse_fault_spec("reset-after=50").spec;
   SimulatedRig rig(config, long_moves(200));
   ASSERT_TRUE(rig.run(1000.0));
   EXPECT_EQ(rig.streamer.state(), drivers::StreamState::failed);
@@ -164,8 +164,8 @@ TEST(LinksEndToEnd, ABoardResetMidJobStopsTheStreamAndSaysWhy) {
 }
 
 TEST(LinksEndToEnd, AStalledBoardMakesTheHostGiveUpWithAClearError) {
-  hal::sim::BoardConfig config;
-  config.faults = *hal::sim::parse_fault_spec("stall-after=30").spec;
+  sim::BoardConfig config;
+  config.faults = *sim::parse_fault_spec("stall-after=30").spec;
   SimulatedRig rig(config, long_moves(200));
   ASSERT_TRUE(rig.run(1000.0));
   EXPECT_EQ(rig.streamer.state(), drivers::StreamState::failed);
@@ -176,8 +176,8 @@ TEST(LinksEndToEnd, AStalledBoardMakesTheHostGiveUpWithAClearError) {
 }
 
 TEST(LinksEndToEnd, ADisconnectHoldsThenContinuesWithNothingLostOrDoubled) {
-  hal::sim::BoardConfig config;
-  config.faults = *hal::sim::parse_fault_spec("disconnect-after=80").spec;
+  sim::BoardConfig config;
+  config.faults = *sim::parse_fault_spec("disconnect-after=80").spec;
   const std::vector<std::string> commands = long_moves(200);
   SimulatedRig rig(config, commands);
   rig.reconnect_after_disconnect(1.0);  // a new cable, the same board
@@ -188,8 +188,8 @@ TEST(LinksEndToEnd, ADisconnectHoldsThenContinuesWithNothingLostOrDoubled) {
 }
 
 TEST(LinksEndToEnd, ALinkThatStaysAwayFailsTheStream) {
-  hal::sim::BoardConfig config;
-  config.faults = *hal::sim::parse_fault_spec("disconnect-after=30").spec;
+  sim::BoardConfig config;
+  config.faults = *sim::parse_fault_spec("disconnect-after=30").spec;
   SimulatedRig rig(config, long_moves(100));
   rig.session.reconnect_with([]() -> hal::ByteStream* { return nullptr; }, 0.5, 5.0);
   ASSERT_TRUE(rig.run(10000.0));
@@ -199,9 +199,9 @@ TEST(LinksEndToEnd, ALinkThatStaysAwayFailsTheStream) {
 }
 
 TEST(LinksEndToEnd, LostOksAreRecoveredByPokes) {
-  hal::sim::BoardConfig config;
+  sim::BoardConfig config;
   config.advanced_ok = false;  // plain ok counting: a lost ok is only found by a poke
-  config.faults = *hal::sim::parse_fault_spec("lose-ok=0.01").spec;
+  config.faults = *sim::parse_fault_spec("lose-ok=0.01").spec;
   const std::vector<std::string> commands = long_moves(300);
   SimulatedRig rig(config, commands);
   ASSERT_TRUE(rig.run(100000.0)) << rig.streamer.describe();
@@ -222,7 +222,7 @@ TEST(LinksEndToEnd, EmergencyStopReachesTheBoardAheadOfTheQueue) {
   EXPECT_TRUE(rig.board.statistics().killed);
   EXPECT_EQ(rig.streamer.state(), drivers::StreamState::stopped);
   // One line batch at most ahead of it, then 5 bytes at 115200 baud.
-  const hal::sim::LogEntry& kill = rig.board.log().back();
+  const sim::LogEntry& kill = rig.board.log().back();
   EXPECT_EQ(kill.command, "M112");
   EXPECT_LT(kill.time - 2.0, 0.02);
   std::cout << "M112 latency on the wire: " << (kill.time - 2.0) * 1000.0 << " ms\n";

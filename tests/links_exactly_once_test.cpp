@@ -7,8 +7,8 @@
 #include <vector>
 
 #include "drivers/line_streamer.hpp"
-#include "hal/sim/fault_spec.hpp"
-#include "hal/sim/marlin_board.hpp"
+#include "sim/fault_spec.hpp"
+#include "sim/marlin_board.hpp"
 #include "host/simulated_rig.hpp"
 
 namespace trunnion::drivers {
@@ -16,16 +16,16 @@ namespace {
 
 using host::SimulatedRig;
 
-hal::sim::BoardConfig rrf_board(const std::string& faults) {
-  hal::sim::BoardConfig config = hal::sim::reprapfirmware_board({});
-  config.faults = *hal::sim::parse_fault_spec(faults).spec;
+sim::BoardConfig rrf_board(const std::string& faults) {
+  sim::BoardConfig config = sim::reprapfirmware_board({});
+  config.faults = *sim::parse_fault_spec(faults).spec;
   return config;
 }
 
 // How many times each numbered line of the stream ran on the board.
-std::vector<int> runs_per_line(const hal::sim::MarlinBoard& board, std::size_t lines) {
+std::vector<int> runs_per_line(const sim::MarlinBoard& board, std::size_t lines) {
   std::vector<int> runs(lines + 1, 0);
-  for (const hal::sim::LogEntry& entry : board.log()) {
+  for (const sim::LogEntry& entry : board.log()) {
     if (!entry.line_number || *entry.line_number <= 0) continue;
     if (static_cast<std::size_t>(*entry.line_number) <= lines) {
       ++runs[static_cast<std::size_t>(*entry.line_number)];
@@ -96,7 +96,7 @@ TEST(LinksExactlyOnce, AnUnknownCommandStopsTheStreamLikeABoardError) {
   // `G13X...`: a corrupted line whose XOR checksum still passed.
   const std::vector<std::string> commands = {"G90",    "G1 X10 F3000", "G13X10", "G1 X20",
                                              "G1 X30", "G1 X40",       "G1 X50", "G1 X60"};
-  hal::sim::BoardConfig config;
+  sim::BoardConfig config;
   SimulatedRig rig(config, commands);
   ASSERT_TRUE(rig.run(1000.0)) << rig.streamer.describe();
   EXPECT_EQ(rig.streamer.state(), StreamState::failed);
@@ -108,7 +108,7 @@ TEST(LinksExactlyOnce, AnUnknownCommandStopsTheStreamLikeABoardError) {
             std::string::npos)
       << rig.streamer.failure();
   // Nothing after the refused line's window: the last line never reached the board.
-  for (const hal::sim::LogEntry& entry : rig.board.log()) EXPECT_NE(entry.command, "G1 X60");
+  for (const sim::LogEntry& entry : rig.board.log()) EXPECT_NE(entry.command, "G1 X60");
 }
 
 TEST(LinksExactlyOnce, UnknownCommandCountsOnlyForANumberedLine) {
@@ -133,7 +133,7 @@ TEST(LinksExactlyOnce, EveryBoardErrorIsCountedWhenTheStreamGoesOn) {
   StreamerConfig config;
   config.stop_on_board_error = false;  // a script the operator typed runs to its end
   std::vector<std::string> commands(250, "M999");
-  hal::sim::BoardConfig board;
+  sim::BoardConfig board;
   SimulatedRig rig(board, commands, config);
   ASSERT_TRUE(rig.run(1000.0)) << rig.streamer.describe();
   EXPECT_EQ(rig.streamer.state(), StreamState::done);
@@ -164,8 +164,8 @@ TEST(LinksExactlyOnce, ResendRequestsForLinesNotInFlightAreIgnored) {
 }
 
 TEST(LinksExactlyOnce, SpuriousResendsOfTheHandshakeDoNotFailTheStream) {
-  hal::sim::BoardConfig config;
-  config.faults = *hal::sim::parse_fault_spec("resend=0.5").spec;
+  sim::BoardConfig config;
+  config.faults = *sim::parse_fault_spec("resend=0.5").spec;
   std::vector<std::string> commands = {"G90"};
   for (int i = 0; i < 40; ++i) commands.push_back(i % 2 ? "G1 X5 F3000" : "G1 X-5 F3000");
   for (std::uint64_t seed = 1; seed <= 8; ++seed) {

@@ -158,7 +158,7 @@ TEST(LinksGpio, FilamentRunoutPausesTheStreamUntilUnpaused) {
   EXPECT_EQ(executed_later, executed_at_pause) << "lines went out while paused";
   EXPECT_EQ(rig.streamer.state(), drivers::StreamState::done) << rig.streamer.failure();
   std::size_t next = 1;
-  for (const hal::sim::LogEntry& entry : rig.board.log()) {
+  for (const sim::LogEntry& entry : rig.board.log()) {
     if (!entry.line_number || *entry.line_number == 0) continue;
     ASSERT_EQ(*entry.line_number, static_cast<long>(next));
     ++next;

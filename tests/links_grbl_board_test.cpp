@@ -11,12 +11,12 @@
 #include <vector>
 
 #include "drivers/grbl_streamer.hpp"
-#include "hal/sim/grbl_board.hpp"
+#include "sim/grbl_board.hpp"
 
 namespace trunnion::test {
 namespace {
 
-using hal::sim::GrblBoard;
+using sim::GrblBoard;
 
 std::vector<std::string> reply_lines(GrblBoard& board) {
   std::vector<std::string> lines;
@@ -77,7 +77,7 @@ TEST(LinksGrblBoard, ReportsTheLineNumberOfTheRunningBlock) {
 // The reset-after fault in motion: ALARM:3, the banner, the lock message; G-code refused
 // with error:9 until $X.
 TEST(LinksGrblBoard, AResetFaultInMotionRaisesAnAlarmUntilUnlocked) {
-  hal::sim::GrblBoardConfig config;
+  sim::GrblBoardConfig config;
   config.faults.reset_after_lines = 2;
   GrblBoard board(config);
   reply_lines(board);

@@ -19,7 +19,7 @@
 #include "drivers/grbl_streamer.hpp"
 #include "hal/clock.hpp"
 #include "hal/serial_port.hpp"
-#include "hal/sim/fault_spec.hpp"
+#include "sim/fault_spec.hpp"
 #include "hal/sim_link.hpp"
 #include "host/simulated_rig.hpp"
 #include "simboard_pty.hpp"
@@ -39,9 +39,9 @@ std::vector<std::string> distinct_moves(int count) {
   return commands;
 }
 
-hal::sim::GrblBoardConfig with_faults(const std::string& spec, std::uint64_t seed = 7) {
-  hal::sim::GrblBoardConfig config;
-  const hal::sim::FaultSpecResult parsed = hal::sim::parse_fault_spec(spec);
+sim::GrblBoardConfig with_faults(const std::string& spec, std::uint64_t seed = 7) {
+  sim::GrblBoardConfig config;
+  const sim::FaultSpecResult parsed = sim::parse_fault_spec(spec);
   EXPECT_TRUE(parsed.spec) << parsed.error;
   config.faults = *parsed.spec;
   config.seed = seed;
@@ -56,7 +56,7 @@ drivers::GrblStreamerConfig host_config() {
   return config;
 }
 
-void expect_every_line_once_in_order(const std::vector<hal::sim::LogEntry>& log,
+void expect_every_line_once_in_order(const std::vector<sim::LogEntry>& log,
                                      const std::vector<std::string>& commands) {
   ASSERT_EQ(log.size(), commands.size());
   for (std::size_t i = 0; i < commands.size(); ++i) {

@@ -11,12 +11,12 @@
 #include <vector>
 
 #include "drivers/grbl_streamer.hpp"
-#include "hal/sim/grbl_board.hpp"
+#include "sim/grbl_board.hpp"
 
 namespace trunnion::test {
 namespace {
 
-using hal::sim::GrblBoard;
+using sim::GrblBoard;
 
 const std::string kData = std::string(TRUNNION_SOURCE_DIR) + "/tests/data/grblhal/";
 
@@ -210,7 +210,7 @@ bool answers_dollar_i(const std::string& text) {
 
 void replay_on_board(const std::string& file, char tilt) {
   SCOPED_TRACE(file);
-  hal::sim::GrblBoardConfig config;
+  sim::GrblBoardConfig config;
   config.tilt_letter = tilt;
   config.extruder_letters = "";  // the 5-axis builds: no extruder axes
   config.rx_buffer_bytes = 1024;

@@ -28,8 +28,8 @@
 #include "drivers/line_streamer.hpp"
 #include "hal/clock.hpp"
 #include "hal/serial_port.hpp"
-#include "hal/sim/board_runner.hpp"
-#include "hal/sim/grbl_board.hpp"
+#include "sim/board_runner.hpp"
+#include "sim/grbl_board.hpp"
 #include "hal/sim_link.hpp"
 #include "host/plan_command.hpp"
 #include "machine_profiles/profile.hpp"
@@ -114,8 +114,8 @@ void expect_runs_whole_on_grbl_board(const std::vector<std::string>& commands) {
   boost::asio::io_context io;
   hal::ManualClock clock;
   hal::SimulatedLink link(io, clock, 115200);
-  hal::sim::GrblBoard board(drivers::simulated_grbl_config(grblhal_profile()));
-  hal::sim::BoardRunner runner(board, link.b(), clock);
+  sim::GrblBoard board(drivers::simulated_grbl_config(grblhal_profile()));
+  sim::BoardRunner runner(board, link.b(), clock);
   drivers::GrblStreamerConfig config;
   config.handshake = true;
   drivers::GrblStreamer streamer(commands, config);
@@ -193,8 +193,8 @@ TEST(LinksGrblWire, EmergencyStopIsCtrlXAheadOfEverything) {
   boost::asio::io_context io;
   hal::ManualClock clock;
   hal::SimulatedLink link(io, clock, 115200);
-  hal::sim::GrblBoard board;
-  hal::sim::BoardRunner runner(board, link.b(), clock);
+  sim::GrblBoard board;
+  sim::BoardRunner runner(board, link.b(), clock);
   drivers::GrblStreamerConfig config;
   config.handshake = true;
   drivers::GrblStreamer streamer(commands, config);

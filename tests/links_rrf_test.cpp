@@ -18,7 +18,7 @@
 #include "drivers/line_streamer.hpp"
 #include "drivers/marlin_reply.hpp"
 #include "gcode/words.hpp"
-#include "hal/sim/marlin_board.hpp"
+#include "sim/marlin_board.hpp"
 #include "host/simulated_rig.hpp"
 #include "planned_commands.hpp"
 #include "shipped_profile.hpp"
@@ -29,12 +29,12 @@ namespace {
 
 using drivers::numbered_line;
 using drivers::numbered_line_crc;
-using hal::sim::MarlinBoard;
+using sim::MarlinBoard;
 
 const std::string kSource = TRUNNION_SOURCE_DIR;
 
 struct RrfBoard {
-  RrfBoard() : board(hal::sim::reprapfirmware_board({})) {}
+  RrfBoard() : board(sim::reprapfirmware_board({})) {}
   std::string send_raw(const std::string& bytes, double now = 0.0) {
     board.receive(bytes, now);
     return board.take_output();
@@ -216,9 +216,9 @@ const std::vector<std::string>& head_table_model_1() {
 
 TEST(LinksRrf, Model1PlanSurvivesCorruptionAndDropsOnTheRrfBoard) {
   const std::vector<std::string>& commands = head_table_model_1();
-  hal::sim::BoardConfig config = drivers::simulated_board_config(head_table());
-  ASSERT_EQ(config.firmware, hal::sim::LineFirmware::reprapfirmware);
-  config.faults = *hal::sim::parse_fault_spec("corrupt=0.01,drop=0.005").spec;
+  sim::BoardConfig config = drivers::simulated_board_config(head_table());
+  ASSERT_EQ(config.firmware, sim::LineFirmware::reprapfirmware);
+  config.faults = *sim::parse_fault_spec("corrupt=0.01,drop=0.005").spec;
   config.seed = 5;
   drivers::StreamerConfig streamer = drivers::streamer_config(head_table());
   ASSERT_EQ(streamer.protocol, drivers::LineProtocol::reprapfirmware);
@@ -246,7 +246,7 @@ TEST(LinksRrf, Model1PlanSurvivesCorruptionAndDropsOnTheRrfBoard) {
   EXPECT_GT(b.lines_discarded, 1000u);
   EXPECT_EQ(b.duplicates_executed, 0u);
   std::size_t next = 1;
-  for (const hal::sim::LogEntry& entry : rig.board.log()) {
+  for (const sim::LogEntry& entry : rig.board.log()) {
     if (!entry.line_number || *entry.line_number == 0) continue;  // M575, pokes
     ASSERT_EQ(*entry.line_number, static_cast<long>(next)) << "at " << entry.time << " s";
     // Every line as planned, those the board flags as touched by the corrupt fault included:

@@ -13,8 +13,8 @@ set(TRUNNION_FUZZ_LIBS_gcode_job_fuzz trunnion_planner)
 set(TRUNNION_FUZZ_LIBS_tet_mesh_fuzz trunnion_planner)
 set(TRUNNION_FUZZ_LIBS_marlin_reply_fuzz trunnion_drivers)
 set(TRUNNION_FUZZ_LIBS_grbl_reply_fuzz trunnion_drivers)
-set(TRUNNION_FUZZ_LIBS_simboard_line_fuzz trunnion_hal_sim)
-set(TRUNNION_FUZZ_LIBS_grbl_board_fuzz trunnion_hal_sim)
+set(TRUNNION_FUZZ_LIBS_simboard_line_fuzz trunnion_sim)
+set(TRUNNION_FUZZ_LIBS_grbl_board_fuzz trunnion_sim)
 
 if(TRUNNION_FUZZ)
   # `cmake --build --preset fuzz --target fuzzers` builds the fuzz targets and nothing else.

@@ -7,11 +7,11 @@
 #include <string>
 #include <string_view>
 
-#include "hal/sim/grbl_board.hpp"
+#include "sim/grbl_board.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string_view text(reinterpret_cast<const char*>(data), size);
-  trunnion::hal::sim::GrblBoard board;
+  trunnion::sim::GrblBoard board;
   board.take_output();
   const std::size_t half = size / 2;
   board.receive(text.substr(0, half), 0.0);

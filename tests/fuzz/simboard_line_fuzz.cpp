@@ -6,26 +6,26 @@
 #include <string>
 #include <string_view>
 
-#include "hal/sim/fault_spec.hpp"
-#include "hal/sim/marlin_board.hpp"
+#include "sim/fault_spec.hpp"
+#include "sim/marlin_board.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string_view text(reinterpret_cast<const char*>(data), size);
-  const trunnion::hal::sim::ReceivedLine line = trunnion::hal::sim::split_received_line(text);
+  const trunnion::sim::ReceivedLine line = trunnion::sim::split_received_line(text);
   if (line.checksum && (*line.checksum < 0 || *line.checksum > 255)) __builtin_trap();
   if (line.computed_checksum < 0 || line.computed_checksum > 255) __builtin_trap();
   if (line.computed_crc16 < 0 || line.computed_crc16 > 0xFFFF) __builtin_trap();
   if (line.checksum_digits > 5 || (line.checksum_digits > 0 && !line.star)) __builtin_trap();
 
-  const trunnion::hal::sim::FaultSpecResult faults = trunnion::hal::sim::parse_fault_spec(text);
+  const trunnion::sim::FaultSpecResult faults = trunnion::sim::parse_fault_spec(text);
   if (faults.spec.has_value() == !faults.error.empty()) __builtin_trap();
 
-  trunnion::hal::sim::BoardConfig config;
+  trunnion::sim::BoardConfig config;
   config.soft_limits[0] = {true, -200.0, 200.0};
   // The same bytes to the Marlin board and to the RepRapFirmware one.
-  for (const trunnion::hal::sim::BoardConfig& c :
-       {config, trunnion::hal::sim::reprapfirmware_board(config)}) {
-    trunnion::hal::sim::MarlinBoard board(c);
+  for (const trunnion::sim::BoardConfig& c :
+       {config, trunnion::sim::reprapfirmware_board(config)}) {
+    trunnion::sim::MarlinBoard board(c);
     board.receive(text, 0.0);
     // Let simulated time run out whatever was queued (heaters, homing, moves), bounded.
     for (int step = 0; step < 10000; ++step) {

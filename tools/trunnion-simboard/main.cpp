@@ -1,11 +1,11 @@
 // trunnion-simboard: the simulated motor board on a pty, for any serial client. Thin: the
-// board and its pty live in hal/sim, the profile's limits come through drivers/.
+// board and its pty live in sim/, the profile's limits come through drivers/.
 #include <CLI/CLI.hpp>
 #include <iostream>
 
 #include "drivers/board_profile.hpp"
-#include "hal/sim/fault_spec.hpp"
-#include "hal/sim/pty_board.hpp"
+#include "sim/fault_spec.hpp"
+#include "sim/pty_board.hpp"
 #include "machine_profiles/profile.hpp"
 
 int main(int argc, char** argv) {
@@ -27,10 +27,10 @@ int main(int argc, char** argv) {
       ->check(CLI::ExistingFile);
   CLI11_PARSE(app, argc, argv);
 
-  trunnion::hal::sim::PtyBoardOptions options;
+  trunnion::sim::PtyBoardOptions options;
   options.link_path = link_path;
   const bool rrf = dialect == "reprapfirmware";
-  if (rrf) options.board = trunnion::hal::sim::reprapfirmware_board(options.board);
+  if (rrf) options.board = trunnion::sim::reprapfirmware_board(options.board);
   if (!profile_path.empty()) {
     trunnion::profile::LoadResult loaded = trunnion::profile::load_profile(profile_path);
     if (!loaded.profile) {
@@ -42,7 +42,7 @@ int main(int argc, char** argv) {
         rrf ? trunnion::profile::Dialect::reprapfirmware : trunnion::profile::Dialect::marlin);
     options.grbl = trunnion::drivers::simulated_grbl_config(*loaded.profile);
   }
-  const trunnion::hal::sim::FaultSpecResult parsed = trunnion::hal::sim::parse_fault_spec(faults);
+  const trunnion::sim::FaultSpecResult parsed = trunnion::sim::parse_fault_spec(faults);
   if (!parsed.spec) {
     std::cerr << "trunnion-simboard: --faults: " << parsed.error << '\n';
     return 2;
@@ -54,7 +54,7 @@ int main(int argc, char** argv) {
     return 2;
   };
   if (dialect == "grblhal") {
-    options.dialect = trunnion::hal::sim::PtyBoardOptions::Dialect::grblhal;
+    options.dialect = trunnion::sim::PtyBoardOptions::Dialect::grblhal;
     // grbl has no resend protocol: it never asks for a line again.
     if (parsed.spec->resend_per_line > 0.0) {
       return refuse("resend is", "grblhal",
@@ -72,5 +72,5 @@ int main(int argc, char** argv) {
   options.board.faults = *parsed.spec;
   options.board.seed = seed;
   if (!log_path.empty()) options.log_path = log_path;
-  return trunnion::hal::sim::serve_board_on_pty(options, std::cerr);
+  return trunnion::sim::serve_board_on_pty(options, std::cerr);
 }

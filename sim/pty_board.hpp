@@ -6,10 +6,10 @@
 #include <optional>
 #include <ostream>
 
-#include "hal/sim/grbl_board.hpp"
-#include "hal/sim/marlin_board.hpp"
+#include "sim/grbl_board.hpp"
+#include "sim/marlin_board.hpp"
 
-namespace trunnion::hal::sim {
+namespace trunnion::sim {
 
 struct PtyBoardOptions {
   std::filesystem::path link_path;  // symlink to the pty slave, for clients to open
@@ -23,4 +23,4 @@ struct PtyBoardOptions {
 // Returns the process exit status; reports what went wrong on `err`.
 int serve_board_on_pty(const PtyBoardOptions& options, std::ostream& err);
 
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::sim

@@ -12,13 +12,13 @@
 
 #include "hal/byte_stream.hpp"
 #include "hal/clock.hpp"
-#include "hal/sim/simulated_board.hpp"
+#include "sim/simulated_board.hpp"
 
-namespace trunnion::hal::sim {
+namespace trunnion::sim {
 
 class BoardRunner {
  public:
-  BoardRunner(SimulatedBoard& board, ByteStream& stream, Clock& clock);
+  BoardRunner(SimulatedBoard& board, hal::ByteStream& stream, hal::Clock& clock);
   ~BoardRunner();
   BoardRunner(const BoardRunner&) = delete;
   BoardRunner& operator=(const BoardRunner&) = delete;
@@ -29,7 +29,7 @@ class BoardRunner {
   // with attach().
   void on_fault_disconnect(std::function<void()> handler) { disconnected_ = std::move(handler); }
   // Continues on a new stream after a disconnect (the board keeps its state).
-  void attach(ByteStream& stream);
+  void attach(hal::ByteStream& stream);
 
  private:
   void read();
@@ -38,16 +38,16 @@ class BoardRunner {
   void step();
 
   SimulatedBoard& board_;
-  ByteStream* stream_;
-  Clock& clock_;
+  hal::ByteStream* stream_;
+  hal::Clock& clock_;
   std::array<std::uint8_t, 512> buffer_{};
   std::string writing_;
   std::string waiting_;
   bool write_busy_ = false;
-  std::optional<TimerId> timer_;
+  std::optional<hal::TimerId> timer_;
   std::optional<Seconds> timer_at_;
   std::function<void()> disconnected_;
   std::shared_ptr<bool> alive_ = std::make_shared<bool>(true);
 };
 
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::sim

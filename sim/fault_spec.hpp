@@ -7,7 +7,7 @@
 #include <string>
 #include <string_view>
 
-namespace trunnion::hal::sim {
+namespace trunnion::sim {
 
 struct FaultSpec {
   double corrupt_per_byte = 0.0;   // each received byte flipped to another value
@@ -30,4 +30,4 @@ struct FaultSpecResult {
 // numbers of accepted lines.
 FaultSpecResult parse_fault_spec(std::string_view text);
 
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::sim

@@ -15,7 +15,7 @@
 #include <deque>
 #include <optional>
 
-namespace trunnion::hal::sim {
+namespace trunnion::sim {
 
 using Seconds = double;
 
@@ -71,4 +71,4 @@ class BoardPlanner {
 // A trapezoid from rest to rest: the board's own acceleration, the feed as cruise speed.
 double trapezoid_seconds(double length, double speed, double acceleration);
 
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::sim

@@ -1,4 +1,4 @@
-#include "hal/sim/pty_board.hpp"
+#include "sim/pty_board.hpp"
 
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/signal_set.hpp>
@@ -9,9 +9,9 @@
 
 #include "hal/clock.hpp"
 #include "hal/pty.hpp"
-#include "hal/sim/board_runner.hpp"
+#include "sim/board_runner.hpp"
 
-namespace trunnion::hal::sim {
+namespace trunnion::sim {
 namespace {
 
 // Points link_path at the pty slave, replacing an earlier symlink (not a real file).
@@ -32,7 +32,7 @@ bool point_link(const std::filesystem::path& link_path, const std::string& targe
 
 int serve_board_on_pty(const PtyBoardOptions& options, std::ostream& err) {
   boost::asio::io_context io;
-  SteadyClock clock(io);
+  hal::SteadyClock clock(io);
   std::unique_ptr<SimulatedBoard> simulated;
   if (options.dialect == PtyBoardOptions::Dialect::grblhal) {
     simulated = std::make_unique<GrblBoard>(options.grbl);
@@ -54,17 +54,17 @@ int serve_board_on_pty(const PtyBoardOptions& options, std::ostream& err) {
     board.on_log(
         [&](const LogEntry& entry) { log << format_log_entry(entry, tilt_letter) << std::endl; });
   }
-  std::unique_ptr<PtyMaster> pty;
+  std::unique_ptr<hal::PtyMaster> pty;
   try {
     // Holding the slave open keeps the board alive between clients, as a USB board is.
-    pty = PtyMaster::open(io, /*hold_slave_open=*/true);
+    pty = hal::PtyMaster::open(io, /*hold_slave_open=*/true);
   } catch (const std::system_error& e) {
     err << "trunnion-simboard: cannot create a pty: " << e.what() << '\n';
     return 1;
   }
   if (!point_link(options.link_path, pty->slave_path(), err)) return 1;
   BoardRunner runner(board, *pty, clock);
-  std::unique_ptr<PtyMaster> retired;
+  std::unique_ptr<hal::PtyMaster> retired;
   runner.on_fault_disconnect([&] {
     // The pty goes away; a new one appears at the same path after the delay.
     std::error_code ec;
@@ -73,7 +73,7 @@ int serve_board_on_pty(const PtyBoardOptions& options, std::ostream& err) {
     clock.call_at(clock.now() + options.reconnect_delay_s, [&] {
       try {
         retired = std::move(pty);
-        pty = PtyMaster::open(io, true);
+        pty = hal::PtyMaster::open(io, true);
       } catch (const std::system_error& e) {
         err << "trunnion-simboard: cannot recreate the pty: " << e.what() << '\n';
         io.stop();
@@ -95,4 +95,4 @@ int serve_board_on_pty(const PtyBoardOptions& options, std::ostream& err) {
   return 0;
 }
 
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::sim

@@ -1,10 +1,10 @@
-#include "hal/sim/fault_spec.hpp"
+#include "sim/fault_spec.hpp"
 
 #include <charconv>
 #include <cmath>
 #include <string>
 
-namespace trunnion::hal::sim {
+namespace trunnion::sim {
 namespace {
 
 std::string_view trim(std::string_view text) {
@@ -67,4 +67,4 @@ FaultSpecResult parse_fault_spec(std::string_view text) {
   return {spec, {}};
 }
 
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::sim

@@ -11,9 +11,9 @@
 #include <string>
 #include <string_view>
 
-#include "hal/sim/board_planner.hpp"  // Seconds
+#include "sim/board_planner.hpp"  // Seconds
 
-namespace trunnion::hal::sim {
+namespace trunnion::sim {
 
 // Joint order everywhere in the board: X Y Z, tilt (B or A), C, E.
 constexpr std::size_t kJoints = 6;
@@ -59,4 +59,4 @@ class SimulatedBoard {
   SimulatedBoard& operator=(const SimulatedBoard&) = default;
 };
 
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::sim

@@ -16,11 +16,11 @@
 #include <string_view>
 #include <vector>
 
-#include "hal/sim/board_planner.hpp"
-#include "hal/sim/fault_spec.hpp"
-#include "hal/sim/simulated_board.hpp"
+#include "sim/board_planner.hpp"
+#include "sim/fault_spec.hpp"
+#include "sim/simulated_board.hpp"
 
-namespace trunnion::hal::sim {
+namespace trunnion::sim {
 
 struct AxisRange {
   bool limited = true;
@@ -205,4 +205,4 @@ class MarlinBoard final : public SimulatedBoard {
   std::optional<long> last_numbered_;  // RepRapFirmware: the last N seen, for duplicates
 };
 
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::sim

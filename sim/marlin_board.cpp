@@ -1,4 +1,4 @@
-#include "hal/sim/marlin_board.hpp"
+#include "sim/marlin_board.hpp"
 
 #include <fmt/format.h>
 
@@ -9,7 +9,7 @@
 
 #include "gcode/words.hpp"
 
-namespace trunnion::hal::sim {
+namespace trunnion::sim {
 namespace {
 
 std::string_view trim(std::string_view text) {
@@ -752,4 +752,4 @@ MarlinBoard::Step MarlinBoard::move(const Command& command, Seconds now) {
   return Step::done;
 }
 
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::sim

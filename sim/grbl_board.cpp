@@ -1,4 +1,4 @@
-#include "hal/sim/grbl_board.hpp"
+#include "sim/grbl_board.hpp"
 
 #include <fmt/format.h>
 
@@ -6,9 +6,9 @@
 #include <cmath>
 
 #include "gcode/words.hpp"
-#include "hal/sim/marlin_board.hpp"  // split_received_line
+#include "sim/marlin_board.hpp"  // split_received_line
 
-namespace trunnion::hal::sim {
+namespace trunnion::sim {
 namespace {
 
 // grbl's status codes (report.h / error_codes), those the simulation gives.
@@ -442,4 +442,4 @@ std::string GrblBoard::status_report() const {
                      config_.rx_buffer_bytes - 1 - rx_.size(), line, feed);
 }
 
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::sim

@@ -1,10 +1,10 @@
-#include "hal/sim/board_runner.hpp"
+#include "sim/board_runner.hpp"
 
 #include <boost/asio/error.hpp>
 
-namespace trunnion::hal::sim {
+namespace trunnion::sim {
 
-BoardRunner::BoardRunner(SimulatedBoard& board, ByteStream& stream, Clock& clock)
+BoardRunner::BoardRunner(SimulatedBoard& board, hal::ByteStream& stream, hal::Clock& clock)
     : board_(board), stream_(&stream), clock_(clock) {}
 
 BoardRunner::~BoardRunner() {
@@ -18,7 +18,7 @@ void BoardRunner::start() {
   schedule();
 }
 
-void BoardRunner::attach(ByteStream& stream) {
+void BoardRunner::attach(hal::ByteStream& stream) {
   stream_ = &stream;
   write_busy_ = false;
   writing_.clear();
@@ -27,7 +27,7 @@ void BoardRunner::attach(ByteStream& stream) {
 
 void BoardRunner::read() {
   std::weak_ptr<bool> alive = alive_;
-  ByteStream* stream = stream_;
+  hal::ByteStream* stream = stream_;
   stream->async_read_some(
       buffer_, [this, alive, stream](const boost::system::error_code& ec, std::size_t n) {
         if (alive.expired() || stream != stream_) return;
@@ -62,7 +62,7 @@ void BoardRunner::flush() {
   waiting_.clear();
   write_busy_ = true;
   std::weak_ptr<bool> alive = alive_;
-  ByteStream* stream = stream_;
+  hal::ByteStream* stream = stream_;
   stream->async_write(
       std::span(reinterpret_cast<const std::uint8_t*>(writing_.data()), writing_.size()),
       [this, alive, stream](const boost::system::error_code&, std::size_t) {
@@ -93,4 +93,4 @@ void BoardRunner::step() {
   schedule();
 }
 
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::sim

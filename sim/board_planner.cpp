@@ -1,10 +1,10 @@
-#include "hal/sim/board_planner.hpp"
+#include "sim/board_planner.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <limits>
 
-namespace trunnion::hal::sim {
+namespace trunnion::sim {
 namespace {
 
 // The speed at which a move may enter the next: grbl's and Marlin's junction deviation
@@ -133,4 +133,4 @@ double trapezoid_seconds(double length, double speed, double acceleration) {
   return BoardPlanner::block_seconds(length, 0.0, 0.0, speed, acceleration);
 }
 
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::sim

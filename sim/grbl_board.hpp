@@ -22,10 +22,10 @@
 #include <string_view>
 #include <vector>
 
-#include "hal/sim/fault_spec.hpp"
-#include "hal/sim/simulated_board.hpp"
+#include "sim/fault_spec.hpp"
+#include "sim/simulated_board.hpp"
 
-namespace trunnion::hal::sim {
+namespace trunnion::sim {
 
 struct GrblBoardConfig {
   char tilt_letter = 'B';
@@ -139,4 +139,4 @@ class GrblBoard final : public SimulatedBoard {
   bool wants_disconnect_ = false;
 };
 
-}  // namespace trunnion::hal::sim
+}  // namespace trunnion::sim
