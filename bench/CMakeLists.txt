@@ -10,7 +10,7 @@ target_link_libraries(plan_bench PRIVATE trunnion_planner benchmark::benchmark b
 target_compile_definitions(plan_bench PRIVATE TRUNNION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 add_executable(links_bench links_bench.cpp)
-target_link_libraries(links_bench PRIVATE trunnion_drivers benchmark::benchmark
+target_link_libraries(links_bench PRIVATE trunnion_drivers trunnion_sim benchmark::benchmark
                                           benchmark::benchmark_main)
 
 # A distribution, not a Google Benchmark figure: each trial is one edge.

@@ -10,9 +10,9 @@
 #include "drivers/line_streamer.hpp"
 #include "drivers/stream_session.hpp"
 #include "hal/clock.hpp"
+#include "hal/sim_link.hpp"
 #include "sim/board_runner.hpp"
 #include "sim/marlin_board.hpp"
-#include "hal/sim_link.hpp"
 
 namespace {
 

@@ -1,22 +1,12 @@
-// The simulated board configured like the profile's machine: soft limits, acceleration,
-// endstops and tilt letter (sim/ cannot see profiles; drivers sits above both).
+// The line streamers configured for the profile's board: receive buffer, dialect, and the
+// grblHAL settings its jobs need.
 #pragma once
 
 #include "drivers/grbl_streamer.hpp"
 #include "drivers/line_streamer.hpp"
-#include "sim/grbl_board.hpp"
-#include "sim/marlin_board.hpp"
 #include "machine_profiles/profile.hpp"
 
 namespace trunnion::drivers {
-
-// The line-protocol board (Marlin, or RepRapFirmware where the dialect says so).
-sim::BoardConfig simulated_board_config(const profile::MachineProfile& profile);
-sim::BoardConfig simulated_board_config(const profile::MachineProfile& profile,
-                                             profile::Dialect dialect);
-// The grblHAL board: the tilt letter and the linear acceleration (grbl has one per axis;
-// ours one for all).
-sim::GrblBoardConfig simulated_grbl_config(const profile::MachineProfile& profile);
 
 // The line streamer for the profile's board: bytes in flight within its receive buffer.
 StreamerConfig streamer_config(const profile::MachineProfile& profile);

@@ -32,8 +32,6 @@
 #include "hal/clock.hpp"
 #include "hal/pty.hpp"
 #include "hal/serial_port.hpp"
-#include "sim/board_runner.hpp"
-#include "sim/marlin_board.hpp"
 #include "hal/sim_link.hpp"
 #include "host/api.hpp"
 #include "host/api_server.hpp"
@@ -52,6 +50,9 @@
 #include "planner/gcode_writer.hpp"
 #include "planner/plan.hpp"
 #include "planner/timing.hpp"
+#include "sim/board_runner.hpp"
+#include "sim/marlin_board.hpp"
+#include "sim/profile_boards.hpp"
 
 namespace trunnion::host {
 
@@ -526,7 +527,7 @@ struct Daemon::Impl {
       if (sim_link) retired.push_back(std::shared_ptr<hal::SimulatedLink>(std::move(sim_link)));
       sim_link = std::make_unique<hal::SimulatedLink>(io, *clock,
                                                       options.baud.value_or(profile.board.baud));
-      sim_board = std::make_unique<sim::MarlinBoard>(drivers::simulated_board_config(profile));
+      sim_board = std::make_unique<sim::MarlinBoard>(sim::board_config(profile));
       sim_runner = std::make_unique<sim::BoardRunner>(*sim_board, sim_link->b(), *clock);
       sim_runner->start();
       port = std::make_unique<BoardPort>(sim_link->a());

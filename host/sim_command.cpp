@@ -68,7 +68,7 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
     // The grblHAL board with grbl's streamer: character counting, status polls.
     drivers::GrblStreamerConfig config = drivers::grbl_streamer_config(profile);
     config.handshake = true;
-    SimulatedGrblRig rig(drivers::simulated_grbl_config(profile), lines, config, baud);
+    SimulatedGrblRig rig(sim::grbl_board_config(profile), lines, config, baud);
     if (request.board_log) rig.board.on_log(log_to_file);
     const bool finished = rig.run(limit_s);
     if (finished) rig.finish_moves(limit_s);  // the moves still in its planner
@@ -88,7 +88,7 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
                             rig.streamer.line_errors().front());
     }
   } else {
-    SimulatedRig rig(drivers::simulated_board_config(profile), lines,
+    SimulatedRig rig(sim::board_config(profile), lines,
                      drivers::streamer_config(profile), baud);
     if (request.board_log) rig.board.on_log(log_to_file);
     const bool finished = rig.run(limit_s);

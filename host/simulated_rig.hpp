@@ -12,10 +12,11 @@
 #include "drivers/line_streamer.hpp"
 #include "drivers/stream_session.hpp"
 #include "hal/clock.hpp"
+#include "hal/sim_link.hpp"
 #include "sim/board_runner.hpp"
 #include "sim/grbl_board.hpp"
 #include "sim/marlin_board.hpp"
-#include "hal/sim_link.hpp"
+#include "sim/profile_boards.hpp"
 
 namespace trunnion::host {
 

@@ -3,6 +3,6 @@
 # a machine profile. Imported by tools/ and tests/, never by production libraries
 # (docs/architecture.md; the one exception is named in scripts/check_layers.py).
 trunnion_library(trunnion_sim
-  SOURCES fault_spec.cpp board_planner.cpp marlin_board.cpp grbl_board.cpp
+  SOURCES fault_spec.cpp board_planner.cpp marlin_board.cpp grbl_board.cpp profile_boards.cpp
           board_runner.cpp pty_board.cpp
-  DEPENDS trunnion_hal trunnion_gcode fmt::fmt)
+  DEPENDS trunnion_hal trunnion_gcode trunnion_profiles fmt::fmt)

@@ -16,6 +16,7 @@
 #include "machine_profiles/profile.hpp"
 #include "planned_commands.hpp"
 #include "shipped_profile.hpp"
+#include "sim/profile_boards.hpp"
 
 namespace trunnion::test {
 using host::SimulatedRig;
@@ -82,7 +83,7 @@ std::string figures(const SimulatedRig& rig) {
 
 TEST(LinksEndToEnd, Model1PlanSurvivesCorruptionDropsAndSpuriousResends) {
   const std::vector<std::string>& commands = model_1_commands();
-  sim::BoardConfig config = drivers::simulated_board_config(reference_profile());
+  sim::BoardConfig config = sim::board_config(reference_profile());
   config.faults = *sim::parse_fault_spec("corrupt=0.01,drop=0.005,resend=0.005").spec;
   config.seed = 5;
   // A line the XOR checksum let through corrupted may not run as written; the stream would
@@ -113,7 +114,7 @@ TEST(LinksEndToEnd, EveryRateFaultAtOnceOnAPlanLikeJob) {
   // resends.
   const std::vector<std::string>& plan = model_1_commands();
   const std::vector<std::string> commands(plan.begin(), plan.begin() + 6000);
-  sim::BoardConfig config = drivers::simulated_board_config(reference_profile());
+  sim::BoardConfig config = sim::board_config(reference_profile());
   config.faults =
       *sim::parse_fault_spec("corrupt=0.01,drop=0.005,resend=0.005,lose-ok=0.01").spec;
   config.seed = 11;
@@ -130,7 +131,7 @@ TEST(LinksEndToEnd, EveryRateFaultAtOnceOnAPlanLikeJob) {
 
 TEST(LinksEndToEnd, Model1PlanStreamsWithoutUnderrunsAt115200) {
   const std::vector<std::string>& commands = model_1_commands();
-  SimulatedRig rig(drivers::simulated_board_config(reference_profile()), commands);
+  SimulatedRig rig(sim::board_config(reference_profile()), commands);
   ASSERT_TRUE(rig.run(20000.0)) << rig.streamer.describe();
   ASSERT_EQ(rig.streamer.state(), drivers::StreamState::done) << rig.streamer.failure();
   std::cout << "model_1 clean: " << figures(rig) << ", "

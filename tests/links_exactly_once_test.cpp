@@ -7,9 +7,9 @@
 #include <vector>
 
 #include "drivers/line_streamer.hpp"
+#include "host/simulated_rig.hpp"
 #include "sim/fault_spec.hpp"
 #include "sim/marlin_board.hpp"
-#include "host/simulated_rig.hpp"
 
 namespace trunnion::drivers {
 namespace {

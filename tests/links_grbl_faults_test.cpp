@@ -19,9 +19,9 @@
 #include "drivers/grbl_streamer.hpp"
 #include "hal/clock.hpp"
 #include "hal/serial_port.hpp"
-#include "sim/fault_spec.hpp"
 #include "hal/sim_link.hpp"
 #include "host/simulated_rig.hpp"
+#include "sim/fault_spec.hpp"
 #include "simboard_pty.hpp"
 
 namespace trunnion::test {

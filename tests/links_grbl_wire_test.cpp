@@ -22,19 +22,19 @@
 #include <vector>
 
 #include "child_process.hpp"
-#include "drivers/board_profile.hpp"
 #include "drivers/grbl_session.hpp"
 #include "drivers/grbl_streamer.hpp"
 #include "drivers/line_streamer.hpp"
 #include "hal/clock.hpp"
 #include "hal/serial_port.hpp"
-#include "sim/board_runner.hpp"
-#include "sim/grbl_board.hpp"
 #include "hal/sim_link.hpp"
 #include "host/plan_command.hpp"
 #include "machine_profiles/profile.hpp"
 #include "planned_commands.hpp"
 #include "shipped_profile.hpp"
+#include "sim/board_runner.hpp"
+#include "sim/grbl_board.hpp"
+#include "sim/profile_boards.hpp"
 #include "sim_report.hpp"
 #include "simboard_pty.hpp"
 
@@ -114,7 +114,7 @@ void expect_runs_whole_on_grbl_board(const std::vector<std::string>& commands) {
   boost::asio::io_context io;
   hal::ManualClock clock;
   hal::SimulatedLink link(io, clock, 115200);
-  sim::GrblBoard board(drivers::simulated_grbl_config(grblhal_profile()));
+  sim::GrblBoard board(sim::grbl_board_config(grblhal_profile()));
   sim::BoardRunner runner(board, link.b(), clock);
   drivers::GrblStreamerConfig config;
   config.handshake = true;

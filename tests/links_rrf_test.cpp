@@ -18,10 +18,11 @@
 #include "drivers/line_streamer.hpp"
 #include "drivers/marlin_reply.hpp"
 #include "gcode/words.hpp"
-#include "sim/marlin_board.hpp"
 #include "host/simulated_rig.hpp"
 #include "planned_commands.hpp"
 #include "shipped_profile.hpp"
+#include "sim/marlin_board.hpp"
+#include "sim/profile_boards.hpp"
 #include "sim_report.hpp"
 
 namespace trunnion::test {
@@ -216,7 +217,7 @@ const std::vector<std::string>& head_table_model_1() {
 
 TEST(LinksRrf, Model1PlanSurvivesCorruptionAndDropsOnTheRrfBoard) {
   const std::vector<std::string>& commands = head_table_model_1();
-  sim::BoardConfig config = drivers::simulated_board_config(head_table());
+  sim::BoardConfig config = sim::board_config(head_table());
   ASSERT_EQ(config.firmware, sim::LineFirmware::reprapfirmware);
   config.faults = *sim::parse_fault_spec("corrupt=0.01,drop=0.005").spec;
   config.seed = 5;

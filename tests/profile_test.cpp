@@ -7,6 +7,7 @@
 
 #include "drivers/board_profile.hpp"
 #include "motion/trajectory.hpp"
+#include "sim/profile_boards.hpp"
 
 namespace trunnion::profile {
 namespace {
@@ -127,7 +128,7 @@ TEST(Profile, TheBoardsReceiveBufferIsAPowerOfTwoThatTheStreamerStaysWithin) {
   const LoadResult result = parse_profile(text, "rx.yaml");
   ASSERT_TRUE(result.profile) << format_diagnostics(result.errors);
   EXPECT_EQ(drivers::streamer_config(*result.profile).receive_buffer_bytes, 255u);
-  EXPECT_EQ(drivers::simulated_board_config(*result.profile).rx_buffer_bytes, 256u);
+  EXPECT_EQ(sim::board_config(*result.profile).rx_buffer_bytes, 256u);
   std::string bad = kMinimal;
   bad.replace(bad.find("  dialect: marlin"), 17, "  dialect: marlin\n  rx_buffer_bytes: 100");
   const auto errors = messages(parse_profile(bad, "bad.yaml"));

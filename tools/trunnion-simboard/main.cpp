@@ -3,10 +3,10 @@
 #include <CLI/CLI.hpp>
 #include <iostream>
 
-#include "drivers/board_profile.hpp"
-#include "sim/fault_spec.hpp"
-#include "sim/pty_board.hpp"
 #include "machine_profiles/profile.hpp"
+#include "sim/fault_spec.hpp"
+#include "sim/profile_boards.hpp"
+#include "sim/pty_board.hpp"
 
 int main(int argc, char** argv) {
   CLI::App app{"trunnion-simboard: a simulated motor board on a pseudo-terminal"};
@@ -37,10 +37,10 @@ int main(int argc, char** argv) {
       std::cerr << trunnion::format_diagnostics(loaded.errors);
       return 1;
     }
-    options.board = trunnion::drivers::simulated_board_config(
+    options.board = trunnion::sim::board_config(
         *loaded.profile,
         rrf ? trunnion::profile::Dialect::reprapfirmware : trunnion::profile::Dialect::marlin);
-    options.grbl = trunnion::drivers::simulated_grbl_config(*loaded.profile);
+    options.grbl = trunnion::sim::grbl_board_config(*loaded.profile);
   }
   const trunnion::sim::FaultSpecResult parsed = trunnion::sim::parse_fault_spec(faults);
   if (!parsed.spec) {
