@@ -12,7 +12,7 @@
 #include "hal/clock.hpp"
 #include "hal/sim_link.hpp"
 #include "sim/board_runner.hpp"
-#include "sim/marlin_board.hpp"
+#include "sim/line_board.hpp"
 
 namespace {
 
@@ -50,7 +50,7 @@ void BM_SimulatedStreamPerLine(benchmark::State& state) {
     boost::asio::io_context io;
     trunnion::hal::ManualClock clock;
     trunnion::hal::SimulatedLink link(io, clock, 115200);
-    trunnion::sim::MarlinBoard board({});
+    trunnion::sim::LineBoard board({});
     trunnion::sim::BoardRunner runner(board, link.b(), clock);
     trunnion::drivers::LineStreamer streamer(commands);
     trunnion::drivers::StreamSession session(link.a(), clock, streamer);

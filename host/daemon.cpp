@@ -51,7 +51,7 @@
 #include "planner/plan.hpp"
 #include "planner/timing.hpp"
 #include "sim/board_runner.hpp"
-#include "sim/marlin_board.hpp"
+#include "sim/line_board.hpp"
 #include "sim/profile_boards.hpp"
 
 namespace trunnion::host {
@@ -309,7 +309,7 @@ struct Daemon::Impl {
   std::unique_ptr<hal::Clock> clock;
   // The simulated board, when --simulate.
   std::unique_ptr<hal::SimulatedLink> sim_link;
-  std::unique_ptr<sim::MarlinBoard> sim_board;
+  std::unique_ptr<sim::LineBoard> sim_board;
   std::unique_ptr<sim::BoardRunner> sim_runner;
   std::unique_ptr<hal::ByteStream> serial;
   std::unique_ptr<BoardPort> port;
@@ -523,11 +523,11 @@ struct Daemon::Impl {
       if (sim_runner)
         retired.push_back(std::shared_ptr<sim::BoardRunner>(std::move(sim_runner)));
       if (sim_board)
-        retired.push_back(std::shared_ptr<sim::MarlinBoard>(std::move(sim_board)));
+        retired.push_back(std::shared_ptr<sim::LineBoard>(std::move(sim_board)));
       if (sim_link) retired.push_back(std::shared_ptr<hal::SimulatedLink>(std::move(sim_link)));
       sim_link = std::make_unique<hal::SimulatedLink>(io, *clock,
                                                       options.baud.value_or(profile.board.baud));
-      sim_board = std::make_unique<sim::MarlinBoard>(sim::board_config(profile));
+      sim_board = std::make_unique<sim::LineBoard>(sim::board_config(profile));
       sim_runner = std::make_unique<sim::BoardRunner>(*sim_board, sim_link->b(), *clock);
       sim_runner->start();
       port = std::make_unique<BoardPort>(sim_link->a());

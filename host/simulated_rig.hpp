@@ -15,12 +15,12 @@
 #include "hal/sim_link.hpp"
 #include "sim/board_runner.hpp"
 #include "sim/grbl_board.hpp"
-#include "sim/marlin_board.hpp"
+#include "sim/line_board.hpp"
 #include "sim/profile_boards.hpp"
 
 namespace trunnion::host {
 
-// A board (MarlinBoard, GrblBoard) behind a BoardRunner and a host streamer with its session
+// A board (LineBoard, GrblBoard) behind a BoardRunner and a host streamer with its session
 // on the two ends of one simulated link.
 template <class Board, class BoardConfig, class Streamer, class StreamerConfig, class Session>
 struct BasicSimulatedRig {
@@ -71,7 +71,7 @@ struct BasicSimulatedRig {
 };
 
 using SimulatedRig =
-    BasicSimulatedRig<sim::MarlinBoard, sim::BoardConfig, drivers::LineStreamer,
+    BasicSimulatedRig<sim::LineBoard, sim::BoardConfig, drivers::LineStreamer,
                       drivers::StreamerConfig, drivers::StreamSession>;
 // The same for a grblHAL board: GrblStreamer and GrblSession against GrblBoard.
 using SimulatedGrblRig =

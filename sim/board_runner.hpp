@@ -1,4 +1,4 @@
-// Connects a simulated board (MarlinBoard, GrblBoard) to a ByteStream and a Clock: received bytes
+// Connects a simulated board (LineBoard, GrblBoard) to a ByteStream and a Clock: received bytes
 // go in, replies go out, and the board is advanced whenever it has something due. The same runner
 // serves the in-process simulated link (ManualClock) and trunnion-simboard's pty (SteadyClock).
 #pragma once

@@ -6,7 +6,7 @@
 #include <cmath>
 
 #include "gcode/words.hpp"
-#include "sim/marlin_board.hpp"  // split_received_line
+#include "sim/line_board.hpp"  // split_received_line
 
 namespace trunnion::sim {
 namespace {

@@ -1,4 +1,4 @@
-// The simulated grblHAL board: a pure state machine like MarlinBoard (marlin_board.hpp),
+// The simulated grblHAL board: a pure state machine like LineBoard (line_board.hpp),
 // answering as grblHAL's Simulator does in the recordings of tests/data/grblhal/.
 // Character counting is real: received bytes wait in a receive buffer of a fixed size (128
 // on grbl, configurable on grblHAL; one byte of it kept free) until the line can be

@@ -4,7 +4,7 @@
 
 #include "machine_profiles/profile.hpp"
 #include "sim/grbl_board.hpp"
-#include "sim/marlin_board.hpp"
+#include "sim/line_board.hpp"
 
 namespace trunnion::sim {
 

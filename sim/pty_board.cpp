@@ -37,7 +37,7 @@ int serve_board_on_pty(const PtyBoardOptions& options, std::ostream& err) {
   if (options.dialect == PtyBoardOptions::Dialect::grblhal) {
     simulated = std::make_unique<GrblBoard>(options.grbl);
   } else {
-    simulated = std::make_unique<MarlinBoard>(options.board);
+    simulated = std::make_unique<LineBoard>(options.board);
   }
   SimulatedBoard& board = *simulated;
   const char tilt_letter = options.dialect == PtyBoardOptions::Dialect::grblhal

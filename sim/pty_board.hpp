@@ -7,7 +7,7 @@
 #include <ostream>
 
 #include "sim/grbl_board.hpp"
-#include "sim/marlin_board.hpp"
+#include "sim/line_board.hpp"
 
 namespace trunnion::sim {
 

@@ -1,6 +1,6 @@
 // What every simulated motor board is to the BoardRunner (board_runner.hpp): a pure state
 // machine fed received bytes and advanced by time, handing over its reply bytes and logging
-// each executed command. MarlinBoard (marlin_board.hpp) and GrblBoard (grbl_board.hpp)
+// each executed command. LineBoard (line_board.hpp) and GrblBoard (grbl_board.hpp)
 // implement it; the runner and trunnion-simboard never know which dialect they serve.
 #pragma once
 

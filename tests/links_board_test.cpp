@@ -7,7 +7,7 @@
 
 #include "drivers/line_streamer.hpp"
 #include "sim/fault_spec.hpp"
-#include "sim/marlin_board.hpp"
+#include "sim/line_board.hpp"
 
 namespace trunnion::sim {
 namespace {
@@ -29,7 +29,7 @@ struct Board {
     board.receive(numbered_line(number, command) + "\n", now);
     return board.take_output();
   }
-  MarlinBoard board;
+  LineBoard board;
 };
 
 TEST(LinksBoard, AnswersOkOnlyWhenAMoveEnteredThePlanner) {

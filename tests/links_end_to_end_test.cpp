@@ -39,7 +39,7 @@ using trunnion::testing::final_joints;
 
 // Every numbered line exactly once and in order, each as it was planned — except the
 // lines whose corruption Marlin's XOR checksum could not see, which the board flags.
-void expect_log_holds_every_line_once_in_order(const sim::MarlinBoard& board,
+void expect_log_holds_every_line_once_in_order(const sim::LineBoard& board,
                                                const std::vector<std::string>& commands) {
   std::size_t next = 1;
   for (const sim::LogEntry& entry : board.log()) {

@@ -9,7 +9,7 @@
 #include "drivers/line_streamer.hpp"
 #include "host/simulated_rig.hpp"
 #include "sim/fault_spec.hpp"
-#include "sim/marlin_board.hpp"
+#include "sim/line_board.hpp"
 
 namespace trunnion::drivers {
 namespace {
@@ -23,7 +23,7 @@ sim::BoardConfig rrf_board(const std::string& faults) {
 }
 
 // How many times each numbered line of the stream ran on the board.
-std::vector<int> runs_per_line(const sim::MarlinBoard& board, std::size_t lines) {
+std::vector<int> runs_per_line(const sim::LineBoard& board, std::size_t lines) {
   std::vector<int> runs(lines + 1, 0);
   for (const sim::LogEntry& entry : board.log()) {
     if (!entry.line_number || *entry.line_number <= 0) continue;

@@ -21,7 +21,7 @@
 #include "host/simulated_rig.hpp"
 #include "planned_commands.hpp"
 #include "shipped_profile.hpp"
-#include "sim/marlin_board.hpp"
+#include "sim/line_board.hpp"
 #include "sim/profile_boards.hpp"
 #include "sim_report.hpp"
 
@@ -30,7 +30,7 @@ namespace {
 
 using drivers::numbered_line;
 using drivers::numbered_line_crc;
-using sim::MarlinBoard;
+using sim::LineBoard;
 
 const std::string kSource = TRUNNION_SOURCE_DIR;
 
@@ -43,7 +43,7 @@ struct RrfBoard {
   std::string send(long number, const std::string& command, double now = 0.0) {
     return send_raw(numbered_line_crc(number, command) + "\n", now);
   }
-  MarlinBoard board;
+  LineBoard board;
 };
 
 TEST(LinksRrf, LineCrcIsCrc16Xmodem) {

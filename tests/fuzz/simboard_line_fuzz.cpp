@@ -7,7 +7,7 @@
 #include <string_view>
 
 #include "sim/fault_spec.hpp"
-#include "sim/marlin_board.hpp"
+#include "sim/line_board.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string_view text(reinterpret_cast<const char*>(data), size);
@@ -25,7 +25,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   // The same bytes to the Marlin board and to the RepRapFirmware one.
   for (const trunnion::sim::BoardConfig& c :
        {config, trunnion::sim::reprapfirmware_board(config)}) {
-    trunnion::sim::MarlinBoard board(c);
+    trunnion::sim::LineBoard board(c);
     board.receive(text, 0.0);
     // Let simulated time run out whatever was queued (heaters, homing, moves), bounded.
     for (int step = 0; step < 10000; ++step) {

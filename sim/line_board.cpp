@@ -1,4 +1,4 @@
-#include "sim/marlin_board.hpp"
+#include "sim/line_board.hpp"
 
 #include <fmt/format.h>
 
@@ -76,12 +76,12 @@ BoardConfig reprapfirmware_board(BoardConfig base) {
   return base;
 }
 
-MarlinBoard::MarlinBoard(BoardConfig config)
+LineBoard::LineBoard(BoardConfig config)
     : config_(std::move(config)), random_(config_.seed), planner_(config_.junction_deviation_mm) {
   boot(0.0);
 }
 
-void MarlinBoard::boot(Seconds now) {
+void LineBoard::boot(Seconds now) {
   rx_.clear();
   rx_corrupted_.clear();
   discarding_long_line_ = false;
@@ -113,7 +113,7 @@ void MarlinBoard::boot(Seconds now) {
   send("echo:Marlin 2.1 (trunnion-simboard)");
 }
 
-void MarlinBoard::emergency_stop(Seconds now) {
+void LineBoard::emergency_stop(Seconds now) {
   killed_ = true;
   stats_.killed = true;
   queue_.clear();
@@ -127,23 +127,23 @@ void MarlinBoard::emergency_stop(Seconds now) {
                         : "Error:Printer halted. kill() called!");
 }
 
-bool MarlinBoard::chance(double probability) {
+bool LineBoard::chance(double probability) {
   if (probability <= 0.0) return false;
   return std::uniform_real_distribution<double>(0.0, 1.0)(random_) < probability;
 }
 
-void MarlinBoard::send(std::string_view line) {
+void LineBoard::send(std::string_view line) {
   output_.append(line);
   output_.push_back('\n');
 }
 
-std::string MarlinBoard::take_output() {
+std::string LineBoard::take_output() {
   std::string out;
   out.swap(output_);
   return out;
 }
 
-void MarlinBoard::send_ok(const Command& command) {
+void LineBoard::send_ok(const Command& command) {
   if (chance(config_.faults.lose_ok_per_reply)) {
     ++stats_.lost_oks;
     return;
@@ -161,7 +161,7 @@ void MarlinBoard::send_ok(const Command& command) {
   send(ok);
 }
 
-void MarlinBoard::line_error(std::string_view message) {
+void LineBoard::line_error(std::string_view message) {
   // Marlin's gcode_line_error(): the error, then flush_and_request_resend(): Resend and ok.
   send(fmt::format("Error:{}, Last Line: {}", message, last_line_));
   send(fmt::format("Resend: {}", last_line_ + 1));
@@ -173,7 +173,7 @@ void MarlinBoard::line_error(std::string_view message) {
   }
 }
 
-void MarlinBoard::receive(std::string_view bytes, Seconds now) {
+void LineBoard::receive(std::string_view bytes, Seconds now) {
   advance(now);
   for (char original : bytes) {
     ++stats_.bytes_received;
@@ -208,7 +208,7 @@ void MarlinBoard::receive(std::string_view bytes, Seconds now) {
   process(now);
 }
 
-void MarlinBoard::count_accepted_line() {
+void LineBoard::count_accepted_line() {
   ++stats_.lines_accepted;
   const FaultSpec& f = config_.faults;
   if (f.stall_after_lines && !stall_done_ && stats_.lines_accepted >= *f.stall_after_lines) {
@@ -223,7 +223,7 @@ void MarlinBoard::count_accepted_line() {
   }
 }
 
-void MarlinBoard::take_line(std::string line) {
+void LineBoard::take_line(std::string line) {
   ++stats_.lines_received;
   if (chance(config_.faults.drop_per_line)) {
     ++stats_.dropped_lines;
@@ -303,7 +303,7 @@ void MarlinBoard::take_line(std::string line) {
   queue_.push_back(Command{std::nullopt, parsed.command, line_corrupted_});
 }
 
-void MarlinBoard::take_line_reprapfirmware(const ReceivedLine& parsed, std::string_view raw) {
+void LineBoard::take_line_reprapfirmware(const ReceivedLine& parsed, std::string_view raw) {
   // StringParser::LineFinished(): with an N, '*' starts a checksum: 1 to 3 digits are the
   // XOR (refused when M575 asked for a CRC), 5 digits the CRC-16; anything else is bad. A
   // bad checksum, or none where M575 requires one, drops the line without a word: no error,
@@ -360,7 +360,7 @@ void MarlinBoard::take_line_reprapfirmware(const ReceivedLine& parsed, std::stri
   }
 }
 
-void MarlinBoard::retire_blocks(Seconds now) {
+void LineBoard::retire_blocks(Seconds now) {
   const bool had_blocks = !planner_.empty();
   planner_.advance(now);
   // The planner ran dry while a job streams and nothing waits in the buffer: the host
@@ -368,14 +368,14 @@ void MarlinBoard::retire_blocks(Seconds now) {
   if (had_blocks && planner_.empty() && job_started_ && queue_.empty()) starving_ = true;
 }
 
-void MarlinBoard::advance(Seconds now) {
+void LineBoard::advance(Seconds now) {
   now_ = std::max(now_, now);
   if (stalled_ || killed_) return;
   retire_blocks(now_);
   process(now_);
 }
 
-std::optional<Seconds> MarlinBoard::next_event() const {
+std::optional<Seconds> LineBoard::next_event() const {
   if (stalled_ || killed_) return std::nullopt;
   std::optional<Seconds> next;
   const auto consider = [&](Seconds t) {
@@ -396,21 +396,21 @@ std::optional<Seconds> MarlinBoard::next_event() const {
   return next;
 }
 
-double MarlinBoard::temperature(int extruder, Seconds now) const {
+double LineBoard::temperature(int extruder, Seconds now) const {
   const Heater& h = heaters_.at(static_cast<std::size_t>(extruder));
   const double aim = std::max(h.target_c, config_.ambient_c);
   return aim + (h.reference_c - aim) *
                    std::exp(-(now - h.reference_time) / config_.heater_time_constant_s);
 }
 
-void MarlinBoard::set_heater(int extruder, double target_c, Seconds now) {
+void LineBoard::set_heater(int extruder, double target_c, Seconds now) {
   Heater& h = heaters_.at(static_cast<std::size_t>(extruder));
   h.reference_c = temperature(extruder, now);
   h.reference_time = now;
   h.target_c = target_c;
 }
 
-Seconds MarlinBoard::heated_time(int extruder) const {
+Seconds LineBoard::heated_time(int extruder) const {
   // First-order heater: T(t) = aim + (T0 - aim) e^(-t/tau); reached within the window.
   const Heater& h = heaters_.at(static_cast<std::size_t>(extruder));
   const double gap = h.target_c - h.reference_c;
@@ -419,7 +419,7 @@ Seconds MarlinBoard::heated_time(int extruder) const {
          config_.heater_time_constant_s * std::log(gap / config_.temperature_window_c);
 }
 
-std::string MarlinBoard::temperatures(Seconds now) const {
+std::string LineBoard::temperatures(Seconds now) const {
   if (reprapfirmware()) {
     // GCodes::GenerateTemperatureReport(): the current tool, every tool, then the bed.
     std::string text = fmt::format("T:{:.1f} /{:.1f}", temperature(tool_, now),
@@ -440,7 +440,7 @@ std::string MarlinBoard::temperatures(Seconds now) const {
   return text + " @:0 B@:0";
 }
 
-std::string MarlinBoard::describe() const {
+std::string LineBoard::describe() const {
   return fmt::format(
       "last line {}, {} commands buffered (head \"{}\", stage {}), {} planner blocks, {} bytes "
       "unparsed{}{}",
@@ -448,13 +448,13 @@ std::string MarlinBoard::describe() const {
       planner_.size(), rx_.size(), stalled_ ? ", stalled" : "", killed_ ? ", killed" : "");
 }
 
-void MarlinBoard::record(const Command& command, Seconds now) {
+void LineBoard::record(const Command& command, Seconds now) {
   ++stats_.commands_executed;
   log_.push_back({now, command.line_number, command.text, position_, command.corrupted});
   if (log_sink_) log_sink_(log_.back());
 }
 
-void MarlinBoard::process(Seconds now) {
+void LineBoard::process(Seconds now) {
   if (stalled_ || killed_) return;
   for (;;) {
     // Read lines from the serial buffer while the command buffer has room.
@@ -504,7 +504,7 @@ void MarlinBoard::process(Seconds now) {
   }
 }
 
-MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
+LineBoard::Step LineBoard::execute(const Command& command, Seconds now) {
   const gcode::Words words = gcode::parse_words(command.text);
   if (words.malformed) {
     send(reprapfirmware() ? fmt::format("Error: bad number in \"{}\"", command.text)
@@ -690,7 +690,7 @@ MarlinBoard::Step MarlinBoard::execute(const Command& command, Seconds now) {
   return Step::done;
 }
 
-MarlinBoard::Step MarlinBoard::move(const Command& command, Seconds now) {
+LineBoard::Step LineBoard::move(const Command& command, Seconds now) {
   const gcode::Words words = gcode::parse_words(command.text);
   const char letters[kJoints] = {'X', 'Y', 'Z', config_.tilt_letter, 'C', 'E'};
   JointPosition target = position_;

@@ -1,7 +1,7 @@
-// The simulated Marlin motor board: a pure state machine. Fed received bytes, advanced by
-// simulated time, it emits the reply bytes a Marlin 2.x board with ADVANCED_OK,
-// EMERGENCY_PARSER and HOST_KEEPALIVE would, executes moves in time with Marlin's feed rule
-// and its own acceleration, and logs every executed command. No threads, no I/O: the
+// The simulated line-protocol motor board, Marlin or RepRapFirmware (BoardConfig::firmware):
+// a pure state machine. Fed received bytes, advanced by simulated time, it emits the reply
+// bytes a Marlin 2.x board with ADVANCED_OK, EMERGENCY_PARSER and HOST_KEEPALIVE would (or
+// RepRapFirmware 3), executes moves in time with Marlin's feed rule and its own acceleration, and logs every executed command. No threads, no I/O: the
 // BoardRunner (board_runner.hpp) connects it to a ByteStream and a Clock.
 // docs/links.md describes the dialect, the faults and the log format.
 #pragma once
@@ -103,9 +103,9 @@ struct ReceivedLine {
 };
 ReceivedLine split_received_line(std::string_view line);
 
-class MarlinBoard final : public SimulatedBoard {
+class LineBoard final : public SimulatedBoard {
  public:
-  explicit MarlinBoard(BoardConfig config);
+  explicit LineBoard(BoardConfig config);
 
   // Bytes that arrived on the serial line at `now`.
   void receive(std::string_view bytes, Seconds now) override;
