@@ -36,6 +36,7 @@ pkg_check_modules(LIBSERIALPORT REQUIRED IMPORTED_TARGET libserialport)
 pkg_check_modules(LIBGPIOD REQUIRED IMPORTED_TARGET libgpiod>=1.6)
 
 # Libraries, lowest first: dependencies only point down this list.
+add_subdirectory(io)
 add_subdirectory(gcode)
 add_subdirectory(hal)
 add_subdirectory(motion)

@@ -8,7 +8,7 @@
 #include <cmath>
 
 #include "gcode/words.hpp"
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
 
 namespace trunnion::drivers {
 namespace {

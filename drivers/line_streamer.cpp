@@ -6,7 +6,7 @@
 
 #include "drivers/marlin_reply.hpp"
 #include "gcode/words.hpp"
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
 
 namespace trunnion::drivers {
 namespace {

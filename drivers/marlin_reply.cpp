@@ -3,7 +3,7 @@
 #include <charconv>
 #include <limits>
 
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
 
 namespace trunnion::drivers {
 namespace {

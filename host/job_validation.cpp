@@ -14,7 +14,8 @@
 #include "host/journal.hpp"
 #include "host/plan_command.hpp"
 #include "host/text_escape.hpp"
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
+#include "io/text_file.hpp"
 #include "planner/timing.hpp"
 
 namespace trunnion::host {

@@ -7,7 +7,7 @@
 #include <numbers>
 #include <string>
 
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
 #include "motion/kinematics.hpp"
 
 namespace trunnion::host {

@@ -9,7 +9,8 @@
 
 #include "drivers/board_profile.hpp"
 #include "host/simulated_rig.hpp"
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
+#include "io/text_file.hpp"
 
 namespace trunnion::host {
 int simulate_job(const profile::MachineProfile& profile, SimRequest request, std::ostream& out,

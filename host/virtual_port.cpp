@@ -6,7 +6,7 @@
 #include <charconv>
 
 #include "drivers/line_streamer.hpp"
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
 
 namespace trunnion::host {
 namespace {

@@ -17,7 +17,7 @@
 #include <utility>
 #include <vector>
 
-#include "machine_profiles/diagnostic.hpp"
+#include "io/diagnostic.hpp"
 
 namespace trunnion::checked_yaml {
 

@@ -1,4 +1,4 @@
-#include "machine_profiles/diagnostic.hpp"
+#include "io/diagnostic.hpp"
 
 #include <fmt/format.h>
 

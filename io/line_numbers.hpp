@@ -2,7 +2,6 @@
 #pragma once
 
 #include <cstddef>
-#include <filesystem>
 #include <optional>
 #include <span>
 #include <string>
@@ -41,6 +40,13 @@ inline std::string_view trim_whitespace(std::string_view text) {
   return text;
 }
 
+// `text` without the spaces and tabs around it (a '\r' or other control character stays).
+inline std::string_view trim_blanks(std::string_view text) {
+  while (!text.empty() && (text.front() == ' ' || text.front() == '\t')) text.remove_prefix(1);
+  while (!text.empty() && (text.back() == ' ' || text.back() == '\t')) text.remove_suffix(1);
+  return text;
+}
+
 // The next whitespace-separated field of `line` at or after `position`, which is moved past
 // it; nullopt when only white space is left. The field's 0-based offset in the line is
 // `field.data() - line.data()`.
@@ -64,9 +70,5 @@ void for_each_line(std::string_view text, Visit&& visit) {
     start = end + 1;
   }
 }
-
-// Replaces `text` with the bytes of the file; false when it cannot be read. Reusing one
-// string across files keeps its capacity, so reading many files allocates little.
-bool read_text_file(const std::filesystem::path& path, std::string& text);
 
 }  // namespace trunnion

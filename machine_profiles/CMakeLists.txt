@@ -1,3 +1,3 @@
 trunnion_library(trunnion_profiles HOT
-  SOURCES diagnostic.cpp line_numbers.cpp profile_loader.cpp
-  DEPENDS trunnion_motion yaml-cpp fmt::fmt)
+  SOURCES profile_loader.cpp
+  DEPENDS trunnion_motion trunnion_io yaml-cpp fmt::fmt)

@@ -11,7 +11,7 @@
 #include <string_view>
 #include <vector>
 
-#include "machine_profiles/diagnostic.hpp"
+#include "io/diagnostic.hpp"
 #include "motion/kinematics.hpp"
 #include "motion/limits.hpp"
 

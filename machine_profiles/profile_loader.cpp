@@ -11,7 +11,7 @@
 #include <sstream>
 #include <utility>
 
-#include "machine_profiles/checked_yaml.hpp"
+#include "io/checked_yaml.hpp"
 #include "machine_profiles/profile.hpp"
 
 namespace trunnion::profile {

@@ -9,7 +9,7 @@
 #include <system_error>
 #include <utility>
 
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
 
 namespace trunnion::planner {
 namespace {

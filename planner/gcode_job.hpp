@@ -15,7 +15,7 @@
 #include <string_view>
 #include <vector>
 
-#include "machine_profiles/diagnostic.hpp"
+#include "io/diagnostic.hpp"
 #include "planner/job.hpp"
 
 namespace trunnion::planner {

@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "machine_profiles/diagnostic.hpp"
+#include "io/diagnostic.hpp"
 
 namespace trunnion::planner {
 

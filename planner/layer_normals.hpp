@@ -6,7 +6,7 @@
 #include <numbers>
 #include <vector>
 
-#include "machine_profiles/diagnostic.hpp"
+#include "io/diagnostic.hpp"
 #include "planner/job.hpp"
 
 namespace trunnion::planner {

@@ -6,8 +6,9 @@
 #include <system_error>
 #include <utility>
 
-#include "machine_profiles/checked_yaml.hpp"
-#include "machine_profiles/line_numbers.hpp"
+#include "io/checked_yaml.hpp"
+#include "io/line_numbers.hpp"
+#include "io/text_file.hpp"
 
 namespace trunnion::planner {
 namespace {

@@ -10,7 +10,7 @@
 #include <string_view>
 #include <vector>
 
-#include "machine_profiles/diagnostic.hpp"
+#include "io/diagnostic.hpp"
 #include "planner/job.hpp"
 #include "planner/layer_normals.hpp"
 

@@ -9,7 +9,8 @@
 #include <string>
 #include <utility>
 
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
+#include "io/text_file.hpp"
 
 namespace trunnion::planner {
 namespace {

@@ -7,7 +7,8 @@
 #include <charconv>
 #include <system_error>
 
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
+#include "io/text_file.hpp"
 
 namespace trunnion::planner {
 namespace {

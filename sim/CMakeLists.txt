@@ -5,4 +5,4 @@
 trunnion_library(trunnion_sim
   SOURCES fault_spec.cpp board_planner.cpp line_board.cpp grbl_board.cpp profile_boards.cpp
           board_runner.cpp pty_board.cpp
-  DEPENDS trunnion_hal trunnion_gcode trunnion_profiles fmt::fmt)
+  DEPENDS trunnion_hal trunnion_gcode trunnion_io trunnion_profiles fmt::fmt)

@@ -4,16 +4,9 @@
 #include <cmath>
 #include <string>
 
+#include "io/line_numbers.hpp"
+
 namespace trunnion::sim {
-namespace {
-
-std::string_view trim(std::string_view text) {
-  while (!text.empty() && (text.front() == ' ' || text.front() == '\t')) text.remove_prefix(1);
-  while (!text.empty() && (text.back() == ' ' || text.back() == '\t')) text.remove_suffix(1);
-  return text;
-}
-
-}  // namespace
 
 bool FaultSpec::any() const {
   return corrupt_per_byte > 0 || drop_per_line > 0 || resend_per_line > 0 ||
@@ -22,17 +15,17 @@ bool FaultSpec::any() const {
 
 FaultSpecResult parse_fault_spec(std::string_view text) {
   FaultSpec spec;
-  text = trim(text);
+  text = trim_blanks(text);
   while (!text.empty()) {
     const std::size_t comma = text.find(',');
-    const std::string_view item = trim(text.substr(0, comma));
+    const std::string_view item = trim_blanks(text.substr(0, comma));
     text = comma == std::string_view::npos ? std::string_view{} : text.substr(comma + 1);
     const std::size_t equals = item.find('=');
     if (equals == std::string_view::npos) {
       return {std::nullopt, "fault '" + std::string(item) + "' has no '=value'"};
     }
-    const std::string_view name = trim(item.substr(0, equals));
-    const std::string_view value = trim(item.substr(equals + 1));
+    const std::string_view name = trim_blanks(item.substr(0, equals));
+    const std::string_view value = trim_blanks(item.substr(equals + 1));
     const auto bad_value = [&](const char* expected) {
       return FaultSpecResult{std::nullopt, "fault " + std::string(name) + "=" + std::string(value) +
                                                ": expected " + expected};

@@ -8,17 +8,9 @@
 #include <map>
 
 #include "gcode/words.hpp"
+#include "io/line_numbers.hpp"
 
 namespace trunnion::sim {
-namespace {
-
-std::string_view trim(std::string_view text) {
-  while (!text.empty() && (text.front() == ' ' || text.front() == '\t')) text.remove_prefix(1);
-  while (!text.empty() && (text.back() == ' ' || text.back() == '\t')) text.remove_suffix(1);
-  return text;
-}
-
-}  // namespace
 
 std::string format_log_entry(const LogEntry& entry, char tilt_letter) {
   const std::string number = entry.line_number ? fmt::format("N{}", *entry.line_number) : "-";
@@ -30,7 +22,7 @@ std::string format_log_entry(const LogEntry& entry, char tilt_letter) {
 
 ReceivedLine split_received_line(std::string_view line) {
   ReceivedLine result;
-  std::string_view rest = trim(line);
+  std::string_view rest = trim_blanks(line);
   const std::size_t star = rest.find('*');
   std::string_view body = rest.substr(0, star);
   // Marlin's checksum covers every byte before '*' as it arrived.
@@ -39,7 +31,7 @@ ReceivedLine split_received_line(std::string_view line) {
   result.computed_crc16 = gcode::line_crc16(summed);
   if (star != std::string_view::npos) {
     result.star = true;
-    const std::string_view digits = trim(rest.substr(star + 1));
+    const std::string_view digits = trim_blanks(rest.substr(star + 1));
     if (!digits.empty() && digits.size() <= 5 &&
         std::all_of(digits.begin(), digits.end(), [](char c) { return c >= '0' && c <= '9'; })) {
       result.checksum_digits = digits.size();
@@ -63,7 +55,7 @@ ReceivedLine split_received_line(std::string_view line) {
     body.remove_prefix(end);
   }
   const std::size_t comment = body.find(';');
-  result.command = std::string(trim(body.substr(0, comment)));
+  result.command = std::string(trim_blanks(body.substr(0, comment)));
   return result;
 }
 
@@ -229,7 +221,7 @@ void LineBoard::take_line(std::string line) {
     ++stats_.dropped_lines;
     return;
   }
-  if (trim(line).empty()) return;
+  if (trim_blanks(line).empty()) return;
   if (reprapfirmware()) {
     take_line_reprapfirmware(split_received_line(line), line);
     return;
@@ -340,7 +332,7 @@ void LineBoard::take_line_reprapfirmware(const ReceivedLine& parsed, std::string
   // Without an N the '*' and what follows are part of the command (a corrupted N, say).
   const std::string command = parsed.line_number || !parsed.star
                                   ? parsed.command
-                                  : std::string(trim(raw.substr(0, raw.find(';'))));
+                                  : std::string(trim_blanks(raw.substr(0, raw.find(';'))));
   if (command.empty()) return;
   if (command.size() > config_.max_line - 1) {
     // StringParser::CheckMetaCommand(): the command overflowed its buffer.

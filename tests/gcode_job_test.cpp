@@ -13,7 +13,8 @@
 
 #include "host/plan_command.hpp"
 #include "job_test_support.hpp"
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
+#include "io/text_file.hpp"
 #include "machine_profiles/profile.hpp"
 
 namespace trunnion::planner {

@@ -12,7 +12,7 @@
 #include <string_view>
 #include <vector>
 
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
 #include "shipped_profile.hpp"
 
 namespace trunnion::host {

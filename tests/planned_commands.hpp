@@ -13,7 +13,8 @@
 
 #include "drivers/line_streamer.hpp"
 #include "host/plan_command.hpp"
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
+#include "io/text_file.hpp"
 
 namespace trunnion::testing {
 

@@ -16,7 +16,8 @@
 #include "host/plan_command.hpp"
 #include "host/print_command.hpp"
 #include "job_test_support.hpp"
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
+#include "io/text_file.hpp"
 
 namespace trunnion::host {
 namespace {

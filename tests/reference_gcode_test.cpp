@@ -10,7 +10,7 @@
 #include <string>
 #include <vector>
 
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
 #include "machine_profiles/profile.hpp"
 #include "motion/kinematics.hpp"
 

@@ -13,7 +13,7 @@
 #include <sstream>
 #include <vector>
 
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
 #include "motion/kinematics.hpp"
 #include "motion/square_root.hpp"
 #include "planner/plan.hpp"

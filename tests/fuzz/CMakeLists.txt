@@ -6,7 +6,7 @@ set(TRUNNION_FUZZ_TARGETS profile_fuzz numbers_fuzz waypoint_line_fuzz job_manif
   tet_mesh_fuzz api_request_fuzz host_line_fuzz state_file_fuzz)
 # The lowest library each parser lives in, so the fuzz preset compiles only what it fuzzes.
 set(TRUNNION_FUZZ_LIBS_profile_fuzz trunnion_profiles)
-set(TRUNNION_FUZZ_LIBS_numbers_fuzz trunnion_profiles)
+set(TRUNNION_FUZZ_LIBS_numbers_fuzz trunnion_io)
 set(TRUNNION_FUZZ_LIBS_waypoint_line_fuzz trunnion_planner)
 set(TRUNNION_FUZZ_LIBS_job_manifest_fuzz trunnion_planner)
 set(TRUNNION_FUZZ_LIBS_gcode_job_fuzz trunnion_planner)

@@ -11,7 +11,7 @@
 #include <string>
 #include <string_view>
 
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string_view text(reinterpret_cast<const char*>(data), size);
