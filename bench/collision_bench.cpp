@@ -6,9 +6,9 @@
 #include <string>
 #include <vector>
 
+#include "jobs/waypoint_job.hpp"
 #include "machine_profiles/profile.hpp"
 #include "planner/collision.hpp"
-#include "planner/waypoint_job.hpp"
 
 namespace {
 

@@ -13,11 +13,11 @@
 #include <ostream>
 #include <streambuf>
 
+#include "jobs/waypoint_job.hpp"
 #include "machine_profiles/profile.hpp"
 #include "planner/gcode_writer.hpp"
 #include "planner/plan.hpp"
 #include "planner/timing.hpp"
-#include "planner/waypoint_job.hpp"
 #include "synthetic_dome.hpp"
 
 namespace {

@@ -10,11 +10,11 @@
 
 #include "host/dry_run_report.hpp"
 #include "host/text_escape.hpp"
-#include "planner/gcode_job.hpp"
+#include "jobs/gcode_job.hpp"
+#include "jobs/native_job.hpp"
+#include "jobs/waypoint_job.hpp"
 #include "planner/gcode_writer.hpp"
-#include "planner/native_job.hpp"
 #include "planner/timing.hpp"
-#include "planner/waypoint_job.hpp"
 
 namespace trunnion::host {
 namespace {

@@ -1,5 +1,5 @@
 trunnion_library(trunnion_planner HOT
-  SOURCES collision.cpp layer_normals.cpp waypoint_job.cpp native_job.cpp gcode_job.cpp rotary_path.cpp
+  SOURCES collision.cpp rotary_path.cpp
           plan.cpp timing.cpp gcode_writer.cpp
           tet_mesh.cpp iso_layers.cpp layer_toolpaths.cpp
-  DEPENDS trunnion_profiles trunnion_motion trunnion_hal_memory yaml-cpp fmt::fmt)
+  DEPENDS trunnion_jobs trunnion_profiles trunnion_motion trunnion_hal_memory yaml-cpp fmt::fmt)

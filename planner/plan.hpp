@@ -8,9 +8,9 @@
 #include <optional>
 #include <vector>
 
+#include "jobs/job.hpp"
 #include "machine_profiles/profile.hpp"
 #include "planner/collision.hpp"
-#include "planner/job.hpp"
 #include "planner/program.hpp"
 #include "planner/rotary_path.hpp"
 

@@ -4,8 +4,8 @@
 
 #include <cstdint>
 
+#include "jobs/job.hpp"
 #include "motion/kinematics.hpp"
-#include "planner/job.hpp"
 
 namespace trunnion::planner {
 

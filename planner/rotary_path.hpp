@@ -12,9 +12,9 @@
 #include <span>
 #include <vector>
 
+#include "jobs/job.hpp"
 #include "motion/kinematics.hpp"
 #include "motion/limits.hpp"
-#include "planner/job.hpp"
 
 namespace trunnion::planner {
 

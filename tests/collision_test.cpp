@@ -15,10 +15,10 @@
 #include <string>
 #include <vector>
 
+#include "jobs/waypoint_job.hpp"
 #include "machine_profiles/profile.hpp"
 #include "planner/plan.hpp"
 #include "planner/timing.hpp"
-#include "planner/waypoint_job.hpp"
 
 namespace trunnion::planner {
 namespace {

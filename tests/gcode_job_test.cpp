@@ -1,4 +1,4 @@
-#include "planner/gcode_job.hpp"
+#include "jobs/gcode_job.hpp"
 
 #include <fmt/format.h>
 #include <gtest/gtest.h>
@@ -12,9 +12,9 @@
 #include <vector>
 
 #include "host/plan_command.hpp"
-#include "job_test_support.hpp"
 #include "io/line_numbers.hpp"
 #include "io/text_file.hpp"
+#include "job_test_support.hpp"
 #include "machine_profiles/profile.hpp"
 
 namespace trunnion::planner {

@@ -1,4 +1,4 @@
-#include "planner/native_job.hpp"
+#include "jobs/native_job.hpp"
 
 #include <gtest/gtest.h>
 

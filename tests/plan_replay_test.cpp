@@ -15,11 +15,11 @@
 #include "drivers/line_streamer.hpp"
 #include "host/plan_command.hpp"
 #include "host/sim_command.hpp"
-#include "job_test_support.hpp"
 #include "io/line_numbers.hpp"
 #include "io/text_file.hpp"
+#include "job_test_support.hpp"
+#include "jobs/waypoint_job.hpp"
 #include "motion/kinematics.hpp"
-#include "planner/waypoint_job.hpp"
 #include "shipped_profile.hpp"
 #include "sim_report.hpp"
 

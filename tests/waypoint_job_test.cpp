@@ -1,4 +1,4 @@
-#include "planner/waypoint_job.hpp"
+#include "jobs/waypoint_job.hpp"
 
 #include <gtest/gtest.h>
 

@@ -7,9 +7,9 @@ set(TRUNNION_FUZZ_TARGETS profile_fuzz numbers_fuzz waypoint_line_fuzz job_manif
 # The lowest library each parser lives in, so the fuzz preset compiles only what it fuzzes.
 set(TRUNNION_FUZZ_LIBS_profile_fuzz trunnion_profiles)
 set(TRUNNION_FUZZ_LIBS_numbers_fuzz trunnion_io)
-set(TRUNNION_FUZZ_LIBS_waypoint_line_fuzz trunnion_planner)
-set(TRUNNION_FUZZ_LIBS_job_manifest_fuzz trunnion_planner)
-set(TRUNNION_FUZZ_LIBS_gcode_job_fuzz trunnion_planner)
+set(TRUNNION_FUZZ_LIBS_waypoint_line_fuzz trunnion_jobs)
+set(TRUNNION_FUZZ_LIBS_job_manifest_fuzz trunnion_jobs)
+set(TRUNNION_FUZZ_LIBS_gcode_job_fuzz trunnion_jobs)
 set(TRUNNION_FUZZ_LIBS_tet_mesh_fuzz trunnion_planner)
 set(TRUNNION_FUZZ_LIBS_marlin_reply_fuzz trunnion_drivers)
 set(TRUNNION_FUZZ_LIBS_grbl_reply_fuzz trunnion_drivers)

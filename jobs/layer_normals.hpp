@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "io/diagnostic.hpp"
-#include "planner/job.hpp"
+#include "jobs/job.hpp"
 
 namespace trunnion::planner {
 

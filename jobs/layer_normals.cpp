@@ -1,4 +1,4 @@
-#include "planner/layer_normals.hpp"
+#include "jobs/layer_normals.hpp"
 
 #include <fmt/format.h>
 

@@ -11,8 +11,8 @@
 #include <vector>
 
 #include "io/diagnostic.hpp"
-#include "planner/job.hpp"
-#include "planner/layer_normals.hpp"
+#include "jobs/job.hpp"
+#include "jobs/layer_normals.hpp"
 
 namespace trunnion::planner {
 

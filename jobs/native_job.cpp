@@ -1,4 +1,4 @@
-#include "planner/native_job.hpp"
+#include "jobs/native_job.hpp"
 
 #include <fmt/format.h>
 #include <yaml-cpp/yaml.h>

@@ -1,4 +1,4 @@
-#include "planner/gcode_job.hpp"
+#include "jobs/gcode_job.hpp"
 
 #include <fmt/format.h>
 
