@@ -10,7 +10,7 @@
 
 #include "host/slice_command.hpp"
 #include "machine_profiles/profile.hpp"
-#include "planner/iso_layers.hpp"
+#include "slicer/iso_layers.hpp"
 
 namespace {
 

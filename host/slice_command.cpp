@@ -8,7 +8,7 @@
 #include <numbers>
 #include <system_error>
 
-#include "planner/iso_layers.hpp"
+#include "slicer/iso_layers.hpp"
 
 namespace trunnion::host {
 

@@ -8,8 +8,8 @@
 #include <ostream>
 
 #include "machine_profiles/profile.hpp"
-#include "planner/layer_toolpaths.hpp"
-#include "planner/tet_mesh.hpp"
+#include "slicer/layer_toolpaths.hpp"
+#include "slicer/tet_mesh.hpp"
 
 namespace trunnion::host {
 

@@ -1,5 +1,4 @@
 trunnion_library(trunnion_planner HOT
   SOURCES collision.cpp rotary_path.cpp
           plan.cpp timing.cpp gcode_writer.cpp
-          tet_mesh.cpp iso_layers.cpp layer_toolpaths.cpp
   DEPENDS trunnion_jobs trunnion_profiles trunnion_motion trunnion_hal_memory yaml-cpp fmt::fmt)

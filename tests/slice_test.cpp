@@ -14,11 +14,11 @@
 #include "host/slice_command.hpp"
 #include "job_test_support.hpp"
 #include "jobs/native_job.hpp"
-#include "planner/iso_layers.hpp"
-#include "planner/layer_toolpaths.hpp"
-#include "planner/tet_mesh.hpp"
 #include "shipped_profile.hpp"
 #include "slice_test_support.hpp"
+#include "slicer/iso_layers.hpp"
+#include "slicer/layer_toolpaths.hpp"
+#include "slicer/tet_mesh.hpp"
 
 namespace trunnion::planner {
 namespace {

@@ -12,10 +12,10 @@
 #include <unordered_map>
 #include <vector>
 
-#include "planner/grid_cells.hpp"
-#include "planner/iso_layers.hpp"
-#include "planner/layer_toolpaths.hpp"
-#include "planner/tet_mesh.hpp"
+#include "slicer/grid_cells.hpp"
+#include "slicer/iso_layers.hpp"
+#include "slicer/layer_toolpaths.hpp"
+#include "slicer/tet_mesh.hpp"
 
 namespace trunnion::testing {
 

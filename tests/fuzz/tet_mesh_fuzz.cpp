@@ -1,4 +1,4 @@
-// The slicer's model and field readers (planner/tet_mesh.hpp): any bytes give either a mesh
+// The slicer's model and field readers (slicer/tet_mesh.hpp): any bytes give either a mesh
 // whose indices are all in range, or diagnostics, never a crash. The first byte picks the
 // reader: .tet, TetGen .node, TetGen .ele or a scalar field.
 #include <cmath>
@@ -7,7 +7,7 @@
 #include <string_view>
 #include <vector>
 
-#include "planner/tet_mesh.hpp"
+#include "jobs/tet_model.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   if (size == 0) return 0;

@@ -1,4 +1,4 @@
-#include "planner/layer_toolpaths.hpp"
+#include "slicer/layer_toolpaths.hpp"
 
 #include <Eigen/Geometry>
 #include <Eigen/SparseCholesky>
@@ -11,7 +11,7 @@
 #include <optional>
 #include <unordered_map>
 
-#include "planner/grid_cells.hpp"
+#include "slicer/grid_cells.hpp"
 
 namespace trunnion::planner {
 namespace {

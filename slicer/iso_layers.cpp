@@ -1,4 +1,4 @@
-#include "planner/iso_layers.hpp"
+#include "slicer/iso_layers.hpp"
 
 #include <fmt/format.h>
 

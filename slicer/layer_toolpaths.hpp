@@ -7,7 +7,7 @@
 #include <Eigen/Core>
 #include <vector>
 
-#include "planner/iso_layers.hpp"
+#include "slicer/iso_layers.hpp"
 
 namespace trunnion::planner {
 

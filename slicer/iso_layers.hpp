@@ -7,7 +7,7 @@
 #include <ostream>
 #include <vector>
 
-#include "planner/tet_mesh.hpp"
+#include "slicer/tet_mesh.hpp"
 
 namespace trunnion::planner {
 
