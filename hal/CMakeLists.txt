@@ -1,6 +1,5 @@
-# The lowest libraries: byte streams, GPIO lines and the clock; and, apart so that the pure
-# planner needs nothing else of them, memory backed by huge pages. Only system libraries below.
-trunnion_library(trunnion_hal_memory SOURCES huge_pages.cpp)
+# The lowest library for machines: byte streams, GPIO lines and the clock. Only system
+# libraries below.
 trunnion_library(trunnion_hal
   SOURCES clock.cpp descriptor_stream.cpp pty.cpp serial_port.cpp sim_link.cpp
           gpio.cpp gpiod_chip.cpp sim_gpio.cpp

@@ -253,7 +253,7 @@ std::optional<PrintedVolume::SubcellBit> PrintedVolume::place(const Vector3d& po
 std::size_t PrintedVolume::held_bytes() const {
   return index_.capacity() * sizeof(std::uint32_t) +
          column_bits_.capacity() * sizeof(std::uint64_t) +
-         hal::huge_page_rounded(blocks_.capacity() * sizeof(Block)) +
+         huge_page_rounded(blocks_.capacity() * sizeof(Block)) +
          summaries_.capacity() * sizeof(BlockSummary);
 }
 
@@ -272,7 +272,7 @@ std::size_t PrintedVolume::max_held_bytes(const Vector3d& extent_mm) const {
       static_cast<std::size_t>(std::ceil(extent_mm[2] / (kBlock * cell_))) + 1 + 8;
   const std::size_t column_words = slots / column_height * ((column_height + 63) / 64);
   return slots * sizeof(std::uint32_t) + column_words * sizeof(std::uint64_t) +
-         hal::huge_page_rounded(2 * blocks * sizeof(Block)) + 2 * blocks * sizeof(BlockSummary);
+         huge_page_rounded(2 * blocks * sizeof(Block)) + 2 * blocks * sizeof(BlockSummary);
 }
 
 bool PrintedVolume::head_touches(const profile::HeadModel& head, const Vector3d& tip,

@@ -15,8 +15,8 @@
 #include <span>
 #include <vector>
 
-#include "hal/huge_pages.hpp"
 #include "machine_profiles/profile.hpp"
+#include "planner/huge_pages.hpp"
 
 namespace trunnion::planner {
 
@@ -174,8 +174,8 @@ class PrintedVolume {
   double cell_;
   // 1 / cell_ when that is exact (cell_ a power of two): v · it is then v / cell_ to the bit.
   double inverse_cell_ = 0.0;
-  // 4 kB each, a few cache lines of each read per query: on huge pages (hal/huge_pages.hpp).
-  std::vector<Block, hal::HugePageAllocator<Block>> blocks_;
+  // 4 kB each, a few cache lines of each read per query: on huge pages (planner/huge_pages.hpp).
+  std::vector<Block, HugePageAllocator<Block>> blocks_;
   std::vector<BlockSummary> summaries_;  // one per block, in the same order
   // The indexed box of blocks: index_ holds 1 + the block's position in blocks_, 0 for none.
   CellIndex box_lo_{0, 0, 0};

@@ -1,5 +1,5 @@
-// hal/huge_pages.hpp: memory advised for huge pages behaves as ordinary memory.
-#include "hal/huge_pages.hpp"
+// planner/huge_pages.hpp: memory advised for huge pages behaves as ordinary memory.
+#include "planner/huge_pages.hpp"
 
 #include <gtest/gtest.h>
 
@@ -7,7 +7,7 @@
 #include <cstring>
 #include <vector>
 
-namespace trunnion::hal {
+namespace trunnion::planner {
 namespace {
 
 TEST(HugePages, AllocationsFromAHugePageUpAreWholeHugePages) {
@@ -50,4 +50,4 @@ TEST(HugePages, AVectorKeepsItsContentsAsItGrowsPastAHugePage) {
 }
 
 }  // namespace
-}  // namespace trunnion::hal
+}  // namespace trunnion::planner

@@ -1,10 +1,10 @@
-#include "hal/huge_pages.hpp"
+#include "planner/huge_pages.hpp"
 
 #include <sys/mman.h>
 
 #include <cstdlib>
 
-namespace trunnion::hal {
+namespace trunnion::planner {
 
 void* allocate_huge_page_backed(std::size_t bytes) {
   if (bytes < kHugePageBytes) return ::operator new(bytes);
@@ -24,4 +24,4 @@ void free_huge_page_backed(void* memory, std::size_t bytes) noexcept {
   }
 }
 
-}  // namespace trunnion::hal
+}  // namespace trunnion::planner

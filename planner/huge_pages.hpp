@@ -7,7 +7,7 @@
 #include <cstddef>
 #include <new>
 
-namespace trunnion::hal {
+namespace trunnion::planner {
 
 inline constexpr std::size_t kHugePageBytes = std::size_t{2} << 20;
 
@@ -44,4 +44,4 @@ struct HugePageAllocator {
   }
 };
 
-}  // namespace trunnion::hal
+}  // namespace trunnion::planner
