@@ -5,7 +5,10 @@
 #include <cmath>
 #include <numbers>
 
+#include "motion/units.hpp"
+
 namespace trunnion::drivers {
+using motion::kRadiansPerDegree;
 
 StreamerConfig streamer_config(const profile::MachineProfile& profile) {
   return streamer_config(profile, profile.board.dialect);
@@ -29,13 +32,13 @@ GrblStreamerConfig grbl_streamer_config(const profile::MachineProfile& profile) 
 
 std::vector<GrblSettingNeed> grbl_settings_needed(const profile::MachineProfile& profile) {
   std::vector<GrblSettingNeed> needs;
-  constexpr double kDegree = std::numbers::pi / 180.0;
   const std::string letters = std::string("XYZ") + profile::tilt_letter(profile) + "C";
   const char* names[] = {"x", "y", "z", profile::tilt_letter(profile) == 'A' ? "a" : "b", "c"};
   for (std::size_t k = 0; k < letters.size(); ++k) {
     const motion::JointLimits& joint = profile.limits.joint[k];
     const bool rotary = k >= 3;
-    const double scale = rotary ? 1.0 / kDegree : 1.0;  // grblHAL's rotary units are degrees
+    const double scale =
+        rotary ? 1.0 / kRadiansPerDegree : 1.0;  // grblHAL's rotary units are degrees
     const char* unit = rotary ? "°" : "mm";
     const int axis = static_cast<int>(k);
     if (joint.max_velocity > 0.0) {

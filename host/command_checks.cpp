@@ -6,10 +6,12 @@
 #include <cmath>
 #include <numbers>
 
+#include "motion/units.hpp"
+
 namespace trunnion::host {
+using motion::kRadiansPerDegree;
 namespace {
 
-constexpr double kDegree = std::numbers::pi / 180.0;
 
 }  // namespace
 
@@ -99,7 +101,7 @@ std::string CommandChecker::check_move(std::string_view command,
     if (!moved[k] && !at.joint_known(k)) continue;
     const motion::JointLimits& limit = profile_.limits.joint[k];
     if (limit.continuous) continue;
-    const double scale = k >= 3 ? 1.0 / kDegree : 1.0;
+    const double scale = k >= 3 ? 1.0 / kRadiansPerDegree : 1.0;
     const double min = limit.min * scale, max = limit.max * scale;
     const double value = target[k];
     const double slack = 1e-9 * std::max(1.0, std::abs(value));

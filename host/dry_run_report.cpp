@@ -9,19 +9,20 @@
 #include <string_view>
 
 #include "motion/kinematics.hpp"
+#include "motion/units.hpp"
 
 namespace trunnion::host {
+using motion::kRadiansPerDegree;
 namespace {
 
-constexpr double kDegree = std::numbers::pi / 180.0;
 constexpr const char* kJointNames[5] = {"X", "Y", "Z", "tilt", "C"};
 constexpr const char* kJointUnits[5] = {"mm", "mm", "mm", "deg", "deg"};
 constexpr const char* kModelColour = "#1f77b4";
 constexpr const char* kSupportColour = "#ff7f0e";
 
 std::array<double, 5> display(const motion::JointPosition& j) {
-  return {j.linear_mm.x(), j.linear_mm.y(), j.linear_mm.z(), j.tilt_rad / kDegree,
-          j.c_rad / kDegree};
+  return {j.linear_mm.x(), j.linear_mm.y(), j.linear_mm.z(), j.tilt_rad / kRadiansPerDegree,
+          j.c_rad / kRadiansPerDegree};
 }
 
 bool is_rotary(std::size_t joint) {
@@ -238,7 +239,7 @@ std::string bar_figure(const std::string& title, const std::string& x_label,
 std::string preview_figure(const std::string& title, const DryRunRecorder::Cloud& cloud,
                            double azimuth_deg, double elevation_deg, bool by_tool,
                            double max_tilt_deg) {
-  const double az = azimuth_deg * kDegree, el = elevation_deg * kDegree;
+  const double az = azimuth_deg * kRadiansPerDegree, el = elevation_deg * kRadiansPerDegree;
   const double size = 720, margin = 20, legend_w = 140;
   const auto project = [&](const DryRunRecorder::TipPoint& p) {
     const double u = -std::sin(az) * p.x + std::cos(az) * p.y;
@@ -450,7 +451,7 @@ void DryRunRecorder::move(const planner::Move& m) {
     const motion::JointLimits& l = profile_.limits.joint[j];
     if (l.continuous || !std::isfinite(l.min) || !std::isfinite(l.max)) continue;
     if (is_rotary(j) && profile_.geometry.type == motion::KinematicsType::cartesian) continue;
-    const double raw = is_rotary(j) ? b[j] * kDegree : b[j];
+    const double raw = is_rotary(j) ? b[j] * kRadiansPerDegree : b[j];
     const double margin = 0.02 * (l.max - l.min);
     if (raw < l.min + margin || raw > l.max - margin) {
       if (row.near_limit[j]++ == 0) row.near_limit_line[j] = m.source_line;
@@ -539,7 +540,7 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
     for (std::size_t j = 0; j < 5; ++j) {
       if (is_rotary(j) && !rotary) continue;
       const motion::JointLimits& l = profile_.limits.joint[j];
-      const double unit = is_rotary(j) ? 1.0 / kDegree : 1.0;
+      const double unit = is_rotary(j) ? 1.0 / kRadiansPerDegree : 1.0;
       Panel p{kJointNames[j], kJointUnits[j], &position_[j], {}, {}, {}};
       if (!l.continuous && std::isfinite(l.min)) p.lo = l.min * unit;
       if (!l.continuous && std::isfinite(l.max)) p.hi = l.max * unit;
@@ -572,7 +573,7 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
       const LayerRow& r = layers_[i];
       const std::string colour = r.tool == planner::Tool::model ? kModelColour : kSupportColour;
       time_bars.push_back({r.time_s, colour, fmt::format("{}", i)});
-      c_bars.push_back({r.c_travel_rad / kDegree, colour, fmt::format("{}", i)});
+      c_bars.push_back({r.c_travel_rad / kRadiansPerDegree, colour, fmt::format("{}", i)});
     }
     files.emplace_back("layer_time.svg", bar_figure("Time per layer", "layer (print order)", "s",
                                                     time_bars, tool_legend));
@@ -582,8 +583,8 @@ bool DryRunRecorder::write(const std::filesystem::path& dir, const PlanRequest& 
   {
     const auto& dev = outcome.stats.deviation;
     std::vector<Bar> bars;
-    const double bound = profile_.planning.max_normal_deviation_rad / kDegree;
-    for (double lo = 0.0; lo < std::max(dev.max() / kDegree, 0.5); lo += 0.5) {
+    const double bound = profile_.planning.max_normal_deviation_rad / kRadiansPerDegree;
+    for (double lo = 0.0; lo < std::max(dev.max() / kRadiansPerDegree, 0.5); lo += 0.5) {
       bars.push_back({static_cast<double>(dev.count_between(lo, lo + 0.5)),
                       lo + 0.5 > 0.8 * bound ? "#d62728" : kModelColour,
                       fmt::format("{:.1f}", lo)});

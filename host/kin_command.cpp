@@ -9,11 +9,11 @@
 
 #include "io/line_numbers.hpp"
 #include "motion/kinematics.hpp"
+#include "motion/units.hpp"
 
 namespace trunnion::host {
+using motion::kRadiansPerDegree;
 namespace {
-
-constexpr double kDegree = std::numbers::pi / 180.0;
 
 // Runs `convert` on each non-blank line's N numbers; `convert` returns an error or "".
 template <std::size_t N>
@@ -36,7 +36,7 @@ int filter_lines(std::istream& in, std::ostream& err,
 
 std::string format_joints(const motion::JointPosition& j) {
   return fmt::format("{:.6f} {:.6f} {:.6f} {:.6f} {:.6f}", j.linear_mm.x(), j.linear_mm.y(),
-                     j.linear_mm.z(), j.tilt_rad / kDegree, j.c_rad / kDegree);
+                     j.linear_mm.z(), j.tilt_rad / kRadiansPerDegree, j.c_rad / kRadiansPerDegree);
 }
 
 }  // namespace
@@ -44,7 +44,8 @@ std::string format_joints(const motion::JointPosition& j) {
 int kin_forward(const profile::MachineProfile& profile, std::istream& in, std::ostream& out,
                 std::ostream& err) {
   return filter_lines<5>(in, err, [&](const std::array<double, 5>& v) {
-    const motion::JointPosition joints{{v[0], v[1], v[2]}, v[3] * kDegree, v[4] * kDegree};
+    const motion::JointPosition joints{
+        {v[0], v[1], v[2]}, v[3] * kRadiansPerDegree, v[4] * kRadiansPerDegree};
     const motion::ToolPose pose = motion::forward(profile.geometry, joints);
     out << fmt::format("{:.6f} {:.6f} {:.6f} {:.9f} {:.9f} {:.9f}\n", pose.tip_mm.x(),
                        pose.tip_mm.y(), pose.tip_mm.z(), pose.axis.x(), pose.axis.y(),

@@ -9,12 +9,12 @@
 #include <numbers>
 
 #include "motion/kinematics.hpp"
+#include "motion/units.hpp"
 #include "planner/gcode_writer.hpp"
 
 namespace trunnion::host {
+using motion::kRadiansPerDegree;
 namespace {
-
-constexpr double kDegree = std::numbers::pi / 180.0;
 
 char upper(char c) {
   return static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
@@ -247,8 +247,8 @@ JogPlan plan_jog(const profile::MachineProfile& profile, const AxesPosition& at,
     }
     motion::JointPosition joints;
     joints.linear_mm = {at.joints[0], at.joints[1], at.joints[2]};
-    joints.tilt_rad = at.joints[3] * kDegree;
-    joints.c_rad = at.joints[4] * kDegree;
+    joints.tilt_rad = at.joints[3] * kRadiansPerDegree;
+    joints.c_rad = at.joints[4] * kRadiansPerDegree;
     Eigen::Vector3d tip = motion::forward(profile.geometry, joints).tip_mm;
     tip[static_cast<Eigen::Index>(k)] += jog.distance;
     const Eigen::Vector3d linear =
@@ -260,8 +260,8 @@ JogPlan plan_jog(const profile::MachineProfile& profile, const AxesPosition& at,
   const char letters[5] = {'X', 'Y', 'Z', tilt, 'C'};
   for (std::size_t j = 0; j < 5; ++j) {
     const motion::JointLimits& limit = profile.limits.joint[j];
-    const double scale = j >= 3 ? 1.0 / kDegree : 1.0;
-    const double value = j >= 3 ? target[j] * kDegree : target[j];
+    const double scale = j >= 3 ? 1.0 / kRadiansPerDegree : 1.0;
+    const double value = j >= 3 ? target[j] * kRadiansPerDegree : target[j];
     if (!limit.contains(value + (value > 0 ? -1e-9 : 1e-9))) {
       plan.error = fmt::format("jog: {} would go to {:.3f}, outside the soft limits [{:g}, {:g}]",
                                letters[j], target[j], limit.min * scale, limit.max * scale);
@@ -270,9 +270,10 @@ JogPlan plan_jog(const profile::MachineProfile& profile, const AxesPosition& at,
   }
   // Feed rule: mm/min of the XYZ length, or degrees/min for a rotary-only move.
   const motion::JointLimits& limit = profile.limits.joint[k];
-  double speed =
-      jog.speed > 0 ? jog.speed : 0.1 * limit.max_velocity * (k >= 3 ? 1.0 / kDegree : 1.0);
-  const double cap = limit.max_velocity * (k >= 3 ? 1.0 / kDegree : 1.0);
+  double speed = jog.speed > 0
+                     ? jog.speed
+                     : 0.1 * limit.max_velocity * (k >= 3 ? 1.0 / kRadiansPerDegree : 1.0);
+  const double cap = limit.max_velocity * (k >= 3 ? 1.0 / kRadiansPerDegree : 1.0);
   if (cap > 0) speed = std::min(speed, cap);
   if (speed <= 0) speed = k >= 3 ? 10.0 : 5.0;
   plan.commands.push_back("G90");

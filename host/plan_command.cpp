@@ -13,13 +13,14 @@
 #include "jobs/gcode_job.hpp"
 #include "jobs/native_job.hpp"
 #include "jobs/waypoint_job.hpp"
+#include "motion/units.hpp"
 #include "planner/gcode_writer.hpp"
 #include "planner/timing.hpp"
 
 namespace trunnion::host {
+using motion::kRadiansPerDegree;
 namespace {
 
-constexpr double kDegree = std::numbers::pi / 180.0;
 
 }  // namespace
 
@@ -47,7 +48,7 @@ std::string plan_report_json(const profile::MachineProfile& profile, const PlanR
   const planner::PlanStatistics& s = outcome.stats;
   const double planning_time_s = outcome.planning_time_s;
   const std::uint64_t gcode_lines = outcome.gcode_lines;
-  const auto degrees = [](double radians) { return radians / kDegree; };
+  const auto degrees = [](double radians) { return radians / kRadiansPerDegree; };
   const auto time_of = [&outcome](planner::MoveKind kind) {
     return outcome.time_by_kind[static_cast<std::size_t>(kind)];
   };
@@ -237,9 +238,9 @@ int plan_job(const profile::MachineProfile& profile, const PlanRequest& request,
       "deviation "
       "{:.2f} deg (p99 {:.2f}), max tip error {:.4f} mm, estimated {:.0f} s (least possible "
       "{:.0f} s: {:.0f} s velocity-limited + {:.0f} s forced acceleration), in {:.2f} s\n",
-      s.waypoints, s.layers, s.moves, s.breaks, s.tool_changes, s.deviation.max() / kDegree,
-      s.deviation.percentile(0.99) / kDegree, s.max_tip_error_mm, outcome.time_s,
-      outcome.bounds.least_s, outcome.bounds.velocity_limited_s,
+      s.waypoints, s.layers, s.moves, s.breaks, s.tool_changes,
+      s.deviation.max() / kRadiansPerDegree, s.deviation.percentile(0.99) / kRadiansPerDegree,
+      s.max_tip_error_mm, outcome.time_s, outcome.bounds.least_s, outcome.bounds.velocity_limited_s,
       outcome.bounds.least_s - outcome.bounds.velocity_limited_s, seconds);
   return 0;
 }

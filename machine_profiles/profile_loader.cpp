@@ -13,15 +13,15 @@
 
 #include "io/checked_yaml.hpp"
 #include "machine_profiles/profile.hpp"
+#include "motion/units.hpp"
 
 namespace trunnion::profile {
+using motion::kRadiansPerDegree;
 namespace {
 
 using Eigen::Vector3d;
 using motion::KinematicsType;
 using motion::TiltAxis;
-
-constexpr double kDegree = std::numbers::pi / 180.0;
 
 using checked_yaml::Range;
 using checked_yaml::Reporter;
@@ -74,7 +74,7 @@ void read_kinematics(Section& s, MachineProfile& p) {
 }
 
 motion::JointLimits read_joint(Section& s, bool rotary, bool may_be_continuous) {
-  const double scale = rotary ? kDegree : 1.0;
+  const double scale = rotary ? kRadiansPerDegree : 1.0;
   const std::string unit = rotary ? "deg" : "mm";
   motion::JointLimits j;
   j.continuous = may_be_continuous ? s.boolean("continuous", false) : false;
@@ -164,7 +164,8 @@ HeadModel read_head(Section& s) {
   h.nozzle_radius_mm = s.number("nozzle_radius", h.nozzle_radius_mm, Range{0.0, 10.0});
   h.radius_mm = s.number("radius", h.radius_mm, Range{0.0, 200.0, true});
   if (h.shape == HeadShape::cone) {
-    h.half_angle_rad = s.number("half_angle", h.half_angle_rad, Range{0.0, 80.0}, kDegree);
+    h.half_angle_rad =
+        s.number("half_angle", h.half_angle_rad, Range{0.0, 80.0}, kRadiansPerDegree);
   } else {
     s.forbid("half_angle", "applies to shape: cone only");
     h.half_angle_rad = 0.0;
@@ -303,10 +304,10 @@ void read_profile(Section& root, MachineProfile& p) {
   layers.finish();
 
   Section planning = root.child("planning", false);
-  p.planning.singular_cone_rad =
-      planning.number("singular_cone", 6.0 * kDegree, Range{0.0, 45.0}, kDegree);
-  p.planning.max_normal_deviation_rad =
-      planning.number("max_normal_deviation", 6.0 * kDegree, Range{0.0, 45.0}, kDegree);
+  p.planning.singular_cone_rad = planning.number("singular_cone", 6.0 * kRadiansPerDegree,
+                                                 Range{0.0, 45.0}, kRadiansPerDegree);
+  p.planning.max_normal_deviation_rad = planning.number(
+      "max_normal_deviation", 6.0 * kRadiansPerDegree, Range{0.0, 45.0}, kRadiansPerDegree);
   p.planning.tip_tolerance_mm = planning.number("tip_tolerance", 0.01, Range{0.0, 1.0, true});
   p.planning.travel_clearance_mm = planning.number("travel_clearance", 5.0, Range{0.0, 500.0});
   using OnHeadCollision = PlanningTolerances::OnHeadCollision;

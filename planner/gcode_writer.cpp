@@ -12,12 +12,12 @@
 #include <numbers>
 
 #include "motion/rounding.hpp"
+#include "motion/units.hpp"
 #include "planner/decimal_digits.hpp"
 
 namespace trunnion::planner {
+using motion::kRadiansPerDegree;
 namespace {
-
-constexpr double kDegree = std::numbers::pi / 180.0;
 
 // Calls step<K>() for each joint word K in order, X Y Z and, with five words, the tilt and C:
 // K a constant in each call, so the per-joint choices (decimals, linear or angular) cost no
@@ -379,7 +379,8 @@ double GcodeWriter::klipper_cruise_feed(double mean_feed, double length_moved,
   for (std::size_t k = 0; k < joint_words_; ++k) {
     const double step = std::abs(deltas[k]);  // mm or degrees, as written
     if (step <= 0.0) continue;
-    const double limit = k < 3 ? joint_velocity_[k] : joint_velocity_[k] / kDegree;  // per s
+    const double limit =
+        k < 3 ? joint_velocity_[k] : joint_velocity_[k] / kRadiansPerDegree;  // per s
     feed = std::min(feed, limit * 60.0 * length_moved / step);
   }
   return std::max(feed, mean_feed);
@@ -494,11 +495,12 @@ void GcodeWriter::move(const Move& m) {
     tool_change(m.tool);
     return;
   }
-  const std::array<double, 5> target = {whole_round(m.end.linear_mm.x(), kLinearDecimals),
-                                        whole_round(m.end.linear_mm.y(), kLinearDecimals),
-                                        whole_round(m.end.linear_mm.z(), kLinearDecimals),
-                                        whole_round(m.end.tilt_rad / kDegree, kAngleDecimals),
-                                        whole_round(m.end.c_rad / kDegree, kAngleDecimals)};
+  const std::array<double, 5> target = {
+      whole_round(m.end.linear_mm.x(), kLinearDecimals),
+      whole_round(m.end.linear_mm.y(), kLinearDecimals),
+      whole_round(m.end.linear_mm.z(), kLinearDecimals),
+      whole_round(m.end.tilt_rad / kRadiansPerDegree, kAngleDecimals),
+      whole_round(m.end.c_rad / kRadiansPerDegree, kAngleDecimals)};
   const char letters[5] = {'X', 'Y', 'Z', tilt_letter_, 'C'};
   // G1 for travel too: a rapid (G0) would ignore the planned duration. The line is built in
   // one reused buffer, kept longer than the longest line of fast words (8 of them): no
@@ -555,7 +557,7 @@ void GcodeWriter::move(const Move& m) {
     double seconds = m.duration_s;
     // Joint by joint in order, as the words (K a constant, not a loop's k).
     const auto feed_rule = [&]<std::size_t K>() {
-      const double step = K < 3 ? std::abs(deltas[K]) : std::abs(deltas[K]) * kDegree;
+      const double step = K < 3 ? std::abs(deltas[K]) : std::abs(deltas[K]) * kRadiansPerDegree;
       // step / v raises `seconds` only if step > seconds * v: when step is below that product
       // with a margin far above its rounding error (both normal, positive), the quotient
       // (rounded, monotone) is at most `seconds` and max() keeps `seconds`: no division.

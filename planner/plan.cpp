@@ -11,16 +11,17 @@
 #include <numbers>
 
 #include "motion/rounding.hpp"
+#include "motion/units.hpp"
 #include "planner/rotary_path.hpp"
 
 namespace trunnion::planner {
+using motion::kRadiansPerDegree;
 namespace {
 
 using Eigen::Vector3d;
 using motion::Joint;
 using motion::JointPosition;
 
-constexpr double kDegree = std::numbers::pi / 180.0;
 constexpr int kMaxSubdivisionDepth = 24;
 
 // Squared distances from points to the segment a-b, its direction and squared length computed
@@ -74,7 +75,7 @@ const profile::Extruder& extruder_of(const profile::MachineProfile& p, Tool tool
 }  // namespace
 
 void DeviationHistogram::add(double deviation_rad) {
-  const double degrees = deviation_rad / kDegree;
+  const double degrees = deviation_rad / kRadiansPerDegree;
   const auto bin = static_cast<std::size_t>(std::clamp(degrees * 100.0, 0.0, 4500.0));
   ++bins_[bin];
   ++count_;
@@ -90,7 +91,7 @@ const std::array<double, kLastDeviationBin + 1>& deviation_edge_cosines() {
   static const std::array<double, kLastDeviationBin + 1> cosines = [] {
     std::array<double, kLastDeviationBin + 1> c{};
     for (std::size_t k = 0; k <= kLastDeviationBin; ++k) {
-      c[k] = std::cos(static_cast<double>(k) / 100.0 * kDegree);
+      c[k] = std::cos(static_cast<double>(k) / 100.0 * kRadiansPerDegree);
     }
     return c;
   }();
@@ -119,7 +120,7 @@ void DeviationHistogram::add_cosine(double cos_deviation) {
     const double u = 1.0 - x;
     const double series =
         1.0 + u * (1.0 / 12.0 + u * (3.0 / 160.0 + u * (5.0 / 896.0 + u * (35.0 / 18432.0))));
-    constexpr double kHundredthsPerRadian = 100.0 / kDegree;
+    constexpr double kHundredthsPerRadian = 100.0 / kRadiansPerDegree;
     const double hundredths = std::sqrt(2.0 * u) * series * kHundredthsPerRadian;
     bin = static_cast<std::size_t>(std::min(hundredths, static_cast<double>(kLastDeviationBin)));
   }
@@ -150,7 +151,8 @@ double DeviationHistogram::percentile(double fraction) const {
   std::uint64_t seen = 0;
   for (std::size_t bin = 0; bin < bins_.size(); ++bin) {
     seen += bins_[bin];
-    if (seen >= rank) return std::min(max_, (static_cast<double>(bin) + 1.0) / 100.0 * kDegree);
+    if (seen >= rank)
+      return std::min(max_, (static_cast<double>(bin) + 1.0) / 100.0 * kRadiansPerDegree);
   }
   return max_;
 }
@@ -240,7 +242,7 @@ void Planner::check_soft_limits(const JointPosition& j) {
     if ((limit_reported_joints_ & joint_bit) == 0 && limit_errors_.size() < 20) {
       limit_reported_joints_ |= joint_bit;
       const bool angle = joint == Joint::tilt || joint == Joint::c;
-      const double shown = angle ? value / kDegree : value;
+      const double shown = angle ? value / kRadiansPerDegree : value;
       const char* names[] = {"X", "Y", "Z", "tilt", "C"};
       limit_errors_.push_back(
           {current_file_, current_line_, 0,
@@ -248,7 +250,8 @@ void Planner::check_soft_limits(const JointPosition& j) {
                "the move to this waypoint takes {} to {:.3f} {}, outside its soft limits "
                "[{:.3f}, {:.3f}]; expected a placement (part_origin, --translate) that fits",
                names[static_cast<std::size_t>(joint)], shown, angle ? "deg" : "mm",
-               angle ? limit.min / kDegree : limit.min, angle ? limit.max / kDegree : limit.max)});
+               angle ? limit.min / kRadiansPerDegree : limit.min,
+               angle ? limit.max / kRadiansPerDegree : limit.max)});
     }
   }
 }

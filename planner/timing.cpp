@@ -5,10 +5,11 @@
 #include <cmath>
 #include <numbers>
 
-namespace trunnion::planner {
-namespace {
+#include "motion/units.hpp"
 
-constexpr double kDegree = std::numbers::pi / 180.0;
+namespace trunnion::planner {
+using motion::kRadiansPerDegree;
+namespace {
 
 motion::JointVector joints_of(const motion::JointPosition& j) {
   return {j.linear_mm.x(), j.linear_mm.y(), j.linear_mm.z(), j.tilt_rad, j.c_rad};
@@ -134,8 +135,9 @@ void TrajectoryTiming::sample(const motion::JointPosition& start, const Move& m,
     motion::JointVector q{};
     for (std::size_t j = 0; j < motion::kJointCount; ++j) q[j] = a[j] + f * (b[j] - a[j]);
     *csv_ << fmt::format("{:.4f},{:.4f},{:.4f},{:.4f},{:.5f},{:.5f},{:.5f},{:.4f}\n",
-                         next_sample_s_, q[0], q[1], q[2], q[3] / kDegree, q[4] / kDegree,
-                         e_mm_ + f * m.extrusion_mm, motion::speed_at(segment, t) * tip_per_length);
+                         next_sample_s_, q[0], q[1], q[2], q[3] / kRadiansPerDegree,
+                         q[4] / kRadiansPerDegree, e_mm_ + f * m.extrusion_mm,
+                         motion::speed_at(segment, t) * tip_per_length);
   }
 }
 

@@ -16,6 +16,7 @@
 #include "drivers/line_streamer.hpp"
 #include "host/plan_command.hpp"
 #include "host/sim_command.hpp"
+#include "motion/units.hpp"
 #include "planner/gcode_writer.hpp"
 #include "tests/job_test_support.hpp"
 #include "tests/shipped_profile.hpp"
@@ -24,7 +25,7 @@ namespace trunnion {
 namespace {
 
 const std::string kSource = TRUNNION_SOURCE_DIR;
-constexpr double kDegree = std::numbers::pi / 180.0;
+using motion::kRadiansPerDegree;
 
 profile::MachineProfile klipper_profile() {
   profile::MachineProfile profile = testing::shipped_profile("bc-table-reference");
@@ -51,8 +52,8 @@ planner::Move move_to(double x, double y, double z, double b_deg, double c_deg, 
                       double seconds) {
   planner::Move m;
   m.end.linear_mm = {x, y, z};
-  m.end.tilt_rad = b_deg * kDegree;
-  m.end.c_rad = c_deg * kDegree;
+  m.end.tilt_rad = b_deg * kRadiansPerDegree;
+  m.end.c_rad = c_deg * kRadiansPerDegree;
   m.extrusion_mm = e;
   m.duration_s = seconds;
   return m;
@@ -270,7 +271,7 @@ TEST(KlipperBatch, Model1LayerEndsAreWhereKlippersStepsWere) {
                                                      {'B', motion::Joint::tilt},
                                                      {'C', motion::Joint::c}};
     for (const auto& [letter, joint] : joints) {
-      const double unit = letter == 'B' || letter == 'C' ? kDegree : 1.0;
+      const double unit = letter == 'B' || letter == 'C' ? kRadiansPerDegree : 1.0;
       const double velocity = std::abs(delta[letter]) / move_d * speed * unit;
       worst_velocity_ratio =
           std::max(worst_velocity_ratio, velocity / profile.limits[joint].max_velocity);

@@ -17,6 +17,7 @@
 #include <string>
 #include <vector>
 
+#include "motion/units.hpp"
 #include "planner/decimal_digits.hpp"
 #include "planner/gcode_writer.hpp"
 #include "shipped_profile.hpp"
@@ -829,7 +830,7 @@ TEST(GcodeWriter, MoveWordsReadAsFormatNumberGivesThem) {
         return v;
     }
   };
-  constexpr double kDegree = std::numbers::pi / 180.0;
+  using trunnion::motion::kRadiansPerDegree;
   const auto rounded = [](double v, int decimals) {
     const double scale = std::pow(10.0, decimals);
     return std::round(v * scale) / scale;
@@ -839,14 +840,14 @@ TEST(GcodeWriter, MoveWordsReadAsFormatNumberGivesThem) {
   for (int i = 0; i < 20000; ++i) {
     trunnion::planner::Move m;
     m.end.linear_mm = {value(), value(), value()};
-    m.end.tilt_rad = value() * kDegree;
-    m.end.c_rad = value() * kDegree;
+    m.end.tilt_rad = value() * kRadiansPerDegree;
+    m.end.c_rad = value() * kRadiansPerDegree;
     m.extrusion_mm = random() % 3 ? value() : 0.0;
     m.duration_s = 1.0;
     const std::array<double, 5> words = {
         rounded(m.end.linear_mm.x(), 3), rounded(m.end.linear_mm.y(), 3),
-        rounded(m.end.linear_mm.z(), 3), rounded(m.end.tilt_rad / kDegree, 4),
-        rounded(m.end.c_rad / kDegree, 4)};
+        rounded(m.end.linear_mm.z(), 3), rounded(m.end.tilt_rad / kRadiansPerDegree, 4),
+        rounded(m.end.c_rad / kRadiansPerDegree, 4)};
     const char letters[] = {'X', 'Y', 'Z', 'B', 'C'};
     std::string line = "G1";
     for (std::size_t k = 0; k < 5; ++k) {
@@ -904,8 +905,8 @@ TEST(GcodeWriter, EightDigitsAreTheDecimalDigits) {
 // joints' least time, in units-per-minute (Marlin) and inverse-time (RepRapFirmware)
 // dialects: every F as the plain rule gives it.
 TEST(GcodeWriter, FeedWordsFollowThePlainFeedRule) {
+  using trunnion::motion::kRadiansPerDegree;
   using trunnion::planner::format_number;
-  constexpr double kDegree = std::numbers::pi / 180.0;
   for (const char* name : {"bc-table-reference", "head-table"}) {
     const trunnion::profile::MachineProfile profile = trunnion::testing::shipped_profile(name);
     const bool inverse_time = profile.board.dialect != trunnion::profile::Dialect::marlin;
@@ -931,12 +932,13 @@ TEST(GcodeWriter, FeedWordsFollowThePlainFeedRule) {
       }
       trunnion::planner::Move m;
       m.end.linear_mm = {next[0], next[1], next[2]};
-      m.end.tilt_rad = next[3] * kDegree;
-      m.end.c_rad = next[4] * kDegree;
+      m.end.tilt_rad = next[3] * kRadiansPerDegree;
+      m.end.c_rad = next[4] * kRadiansPerDegree;
       m.extrusion_mm = random() % 2 ? 0.01 + unit(random) : 0.0;
       // The words as written, and the least time of their steps.
-      const std::array<double, 5> written = {next[0], next[1], next[2], m.end.tilt_rad / kDegree,
-                                             m.end.c_rad / kDegree};
+      const std::array<double, 5> written = {next[0], next[1], next[2],
+                                             m.end.tilt_rad / kRadiansPerDegree,
+                                             m.end.c_rad / kRadiansPerDegree};
       double least = 0.0, linear2 = 0.0, angular2 = 0.0;
       bool changed = first;
       for (std::size_t k = 0; k < 5; ++k) {
@@ -946,7 +948,7 @@ TEST(GcodeWriter, FeedWordsFollowThePlainFeedRule) {
         changed = changed || from != to;
         const double delta = first || from == to ? 0.0 : to - from;
         (k < 3 ? linear2 : angular2) += delta * delta;
-        least = std::max(least, std::abs(delta) * (k < 3 ? 1.0 : kDegree) /
+        least = std::max(least, std::abs(delta) * (k < 3 ? 1.0 : kRadiansPerDegree) /
                                     profile.limits[joints[k]].max_velocity);
       }
       switch (random() % 6) {
@@ -1009,7 +1011,7 @@ namespace {
 // continuous or bounded joints.
 TEST(RotaryPath, BoundedTiltGatesGiveThePlainChoicesBitForBit) {
   using Eigen::Vector3d;
-  constexpr double kDegree = std::numbers::pi / 180.0;
+  using trunnion::motion::kRadiansPerDegree;
   std::mt19937_64 rng(31);
   std::uniform_real_distribution<double> unit(-1.0, 1.0);
   std::uniform_real_distribution<double> fraction(0.0, 1.0);
@@ -1023,8 +1025,8 @@ TEST(RotaryPath, BoundedTiltGatesGiveThePlainChoicesBitForBit) {
     for (int trial = 0; trial < 1500; ++trial) {
       RotaryPathOptions options;
       const double bounds_deg[] = {0.0, 0.5, 2.0, 6.0, 6.0, 6.0, 15.0, 40.0, 60.0};
-      options.max_deviation_rad = bounds_deg[trial % 9] * kDegree;
-      options.singular_cone_rad = trial % 4 == 0 ? 0.0 : 2.0 * kDegree;
+      options.max_deviation_rad = bounds_deg[trial % 9] * kRadiansPerDegree;
+      options.singular_cone_rad = trial % 4 == 0 ? 0.0 : 2.0 * kRadiansPerDegree;
       options.feed_mm_s = trial % 3 == 0 ? 5.0 : 40.0;
       options.deviation_angles = trial % 2 == 0;
       options.tilt = profile.limits[motion::Joint::tilt];
@@ -1032,13 +1034,13 @@ TEST(RotaryPath, BoundedTiltGatesGiveThePlainChoicesBitForBit) {
       switch (trial % 5) {
         case 1:  // narrow: clips most gates, empties some
           options.tilt.continuous = false;
-          options.tilt.min = -12.0 * kDegree;
-          options.tilt.max = 12.0 * kDegree;
+          options.tilt.min = -12.0 * kRadiansPerDegree;
+          options.tilt.max = 12.0 * kRadiansPerDegree;
           break;
         case 2:  // one-sided, its edge at the vertical
           options.tilt.continuous = false;
           options.tilt.min = 0.0;
-          options.tilt.max = 95.0 * kDegree;
+          options.tilt.max = 95.0 * kRadiansPerDegree;
           break;
         case 3:
           options.tilt.continuous = true;
