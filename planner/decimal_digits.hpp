@@ -1,5 +1,5 @@
 // Decimal digits of a number below 10^8 without a loop or a table, for the G-code writer's
-// words (the reverse of the job parser's digits_value in machine_profiles/line_numbers.cpp).
+// words (the reverse of the job parser's digits_value in io/line_numbers.cpp).
 #pragma once
 
 #include <cstdint>
