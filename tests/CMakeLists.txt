@@ -60,6 +60,15 @@ if(TRUNNION_TESTS)
   endif()
   gtest_discover_tests(trunnion_serve_tests DISCOVERY_TIMEOUT 60)
 
+  # The include graph against the layer table of docs/architecture.md.
+  find_package(Python3 REQUIRED COMPONENTS Interpreter)
+  add_test(NAME layers.includes
+           COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/scripts/check_layers.py
+                   ${PROJECT_SOURCE_DIR})
+  add_test(NAME layers.self_test
+           COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/scripts/check_layers.py --self-test
+                   ${PROJECT_SOURCE_DIR})
+
   # The executable itself: exit codes and messages as a user sees them.
   add_test(NAME cli.profile_check_shipped
            COMMAND trunnion profile check
