@@ -5,46 +5,10 @@
 #include <cmath>
 #include <numbers>
 
+#include "motion/units.hpp"
+
 namespace trunnion::drivers {
-
-hal::sim::BoardConfig simulated_board_config(const profile::MachineProfile& profile) {
-  return simulated_board_config(profile, profile.board.dialect);
-}
-
-hal::sim::BoardConfig simulated_board_config(const profile::MachineProfile& profile,
-                                             profile::Dialect dialect) {
-  constexpr double kDegree = 180.0 / std::numbers::pi;
-  hal::sim::BoardConfig config;
-  config.tilt_letter = profile::tilt_letter(profile);
-  const bool rotary = profile.geometry.type != motion::KinematicsType::cartesian;
-  for (std::size_t k = 0; k < 5; ++k) {
-    const motion::JointLimits& joint = profile.limits.joint[k];
-    // Profiles keep rotary joints in radians; the board speaks degrees, as G-code does.
-    const double scale = k < 3 ? 1.0 : kDegree;
-    hal::sim::AxisRange& range = config.soft_limits[k];
-    range.limited = (k < 3 || rotary) && !joint.continuous && std::isfinite(joint.min) &&
-                    std::isfinite(joint.max);
-    if (range.limited) {
-      range.min = joint.min * scale;
-      range.max = joint.max * scale;
-    }
-  }
-  // Endstops: X and Y at their minimum, Z at its top, the rotaries at zero.
-  const auto at = [&](std::size_t k, bool top) {
-    const motion::JointLimits& joint = profile.limits.joint[k];
-    const double value = top ? joint.max : joint.min;
-    return std::isfinite(value) ? value : 0.0;
-  };
-  config.home_position = {at(0, false), at(1, false), at(2, true), 0.0, 0.0, 0.0};
-  const double linear = profile.limits.joint[0].max_acceleration;
-  if (linear > 0.0) config.linear_acceleration_mm_s2 = linear;
-  const double rotary_accel = profile.limits.joint[3].max_acceleration * kDegree;
-  if (rotary && rotary_accel > 0.0) config.rotary_acceleration_deg_s2 = rotary_accel;
-  config.extruders = profile.support_extruder ? 2 : 1;
-  config.rx_buffer_bytes = profile.board.rx_buffer_bytes;
-  if (dialect == profile::Dialect::reprapfirmware) return hal::sim::reprapfirmware_board(config);
-  return config;
-}
+using motion::kRadiansPerDegree;
 
 StreamerConfig streamer_config(const profile::MachineProfile& profile) {
   return streamer_config(profile, profile.board.dialect);
@@ -58,16 +22,6 @@ StreamerConfig streamer_config(const profile::MachineProfile& profile, profile::
   return config;
 }
 
-hal::sim::GrblBoardConfig simulated_grbl_config(const profile::MachineProfile& profile) {
-  hal::sim::GrblBoardConfig config;
-  config.tilt_letter = profile::tilt_letter(profile);
-  const double linear = profile.limits.joint[0].max_acceleration;
-  if (linear > 0.0) config.acceleration = linear;
-  config.rx_buffer_bytes = profile.board.rx_buffer_bytes;
-  config.extruder_letters = profile.board.extruder_axes;
-  return config;
-}
-
 GrblStreamerConfig grbl_streamer_config(const profile::MachineProfile& profile) {
   GrblStreamerConfig config;
   config.receive_buffer_bytes = profile.board.rx_buffer_bytes - 1;  // as grbl's ring keeps one
@@ -78,13 +32,13 @@ GrblStreamerConfig grbl_streamer_config(const profile::MachineProfile& profile) 
 
 std::vector<GrblSettingNeed> grbl_settings_needed(const profile::MachineProfile& profile) {
   std::vector<GrblSettingNeed> needs;
-  constexpr double kDegree = std::numbers::pi / 180.0;
   const std::string letters = std::string("XYZ") + profile::tilt_letter(profile) + "C";
   const char* names[] = {"x", "y", "z", profile::tilt_letter(profile) == 'A' ? "a" : "b", "c"};
   for (std::size_t k = 0; k < letters.size(); ++k) {
     const motion::JointLimits& joint = profile.limits.joint[k];
     const bool rotary = k >= 3;
-    const double scale = rotary ? 1.0 / kDegree : 1.0;  // grblHAL's rotary units are degrees
+    const double scale =
+        rotary ? 1.0 / kRadiansPerDegree : 1.0;  // grblHAL's rotary units are degrees
     const char* unit = rotary ? "°" : "mm";
     const int axis = static_cast<int>(k);
     if (joint.max_velocity > 0.0) {

@@ -10,7 +10,7 @@
 #include <system_error>
 
 #include "host/api.hpp"
-#include "machine_profiles/line_numbers.hpp"
+#include "io/text_file.hpp"
 
 namespace trunnion::host {
 

@@ -9,7 +9,8 @@
 
 #include "drivers/board_profile.hpp"
 #include "host/simulated_rig.hpp"
-#include "machine_profiles/line_numbers.hpp"
+#include "io/line_numbers.hpp"
+#include "io/text_file.hpp"
 
 namespace trunnion::host {
 int simulate_job(const profile::MachineProfile& profile, SimRequest request, std::ostream& out,
@@ -57,8 +58,8 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
   std::ofstream log;
   if (request.board_log) log.open(*request.board_log, std::ios::trunc);
   const char tilt = profile::tilt_letter(profile);
-  const auto log_to_file = [&log, tilt](const hal::sim::LogEntry& e) {
-    log << hal::sim::format_log_entry(e, tilt) << '\n';
+  const auto log_to_file = [&log, tilt](const sim::LogEntry& e) {
+    log << sim::format_log_entry(e, tilt) << '\n';
   };
   BoardRun& run = outcome.board.emplace();
   run.lines = lines.size();
@@ -68,11 +69,11 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
     // The grblHAL board with grbl's streamer: character counting, status polls.
     drivers::GrblStreamerConfig config = drivers::grbl_streamer_config(profile);
     config.handshake = true;
-    SimulatedGrblRig rig(drivers::simulated_grbl_config(profile), lines, config, baud);
+    SimulatedGrblRig rig(sim::grbl_board_config(profile), lines, config, baud);
     if (request.board_log) rig.board.on_log(log_to_file);
     const bool finished = rig.run(limit_s);
     if (finished) rig.finish_moves(limit_s);  // the moves still in its planner
-    const hal::sim::GrblBoardStatistics& b = rig.board.statistics();
+    const sim::GrblBoardStatistics& b = rig.board.statistics();
     run.finished = finished && rig.streamer.state() == drivers::GrblState::done &&
                    rig.streamer.line_errors().empty();
     run.board_time_s = rig.clock.now();
@@ -88,11 +89,11 @@ int simulate_job(const profile::MachineProfile& profile, SimRequest request, std
                             rig.streamer.line_errors().front());
     }
   } else {
-    SimulatedRig rig(drivers::simulated_board_config(profile), lines,
+    SimulatedRig rig(sim::board_config(profile), lines,
                      drivers::streamer_config(profile), baud);
     if (request.board_log) rig.board.on_log(log_to_file);
     const bool finished = rig.run(limit_s);
-    const hal::sim::BoardStatistics& b = rig.board.statistics();
+    const sim::BoardStatistics& b = rig.board.statistics();
     run.finished =
         finished && rig.streamer.state() == drivers::StreamState::done && b.limit_errors == 0;
     run.board_time_s = rig.clock.now();

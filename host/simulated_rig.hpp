@@ -12,14 +12,15 @@
 #include "drivers/line_streamer.hpp"
 #include "drivers/stream_session.hpp"
 #include "hal/clock.hpp"
-#include "hal/sim/board_runner.hpp"
-#include "hal/sim/grbl_board.hpp"
-#include "hal/sim/marlin_board.hpp"
 #include "hal/sim_link.hpp"
+#include "sim/board_runner.hpp"
+#include "sim/grbl_board.hpp"
+#include "sim/line_board.hpp"
+#include "sim/profile_boards.hpp"
 
 namespace trunnion::host {
 
-// A board (MarlinBoard, GrblBoard) behind a BoardRunner and a host streamer with its session
+// A board (LineBoard, GrblBoard) behind a BoardRunner and a host streamer with its session
 // on the two ends of one simulated link.
 template <class Board, class BoardConfig, class Streamer, class StreamerConfig, class Session>
 struct BasicSimulatedRig {
@@ -63,18 +64,18 @@ struct BasicSimulatedRig {
   hal::SimulatedLink link;
   std::optional<hal::SimulatedLink> second_link;
   Board board;
-  hal::sim::BoardRunner runner;
+  sim::BoardRunner runner;
   Streamer streamer;
   Session session;
   bool finished = false;
 };
 
 using SimulatedRig =
-    BasicSimulatedRig<hal::sim::MarlinBoard, hal::sim::BoardConfig, drivers::LineStreamer,
+    BasicSimulatedRig<sim::LineBoard, sim::BoardConfig, drivers::LineStreamer,
                       drivers::StreamerConfig, drivers::StreamSession>;
 // The same for a grblHAL board: GrblStreamer and GrblSession against GrblBoard.
 using SimulatedGrblRig =
-    BasicSimulatedRig<hal::sim::GrblBoard, hal::sim::GrblBoardConfig, drivers::GrblStreamer,
+    BasicSimulatedRig<sim::GrblBoard, sim::GrblBoardConfig, drivers::GrblStreamer,
                       drivers::GrblStreamerConfig, drivers::GrblSession>;
 
 }  // namespace trunnion::host

@@ -17,11 +17,12 @@
 #include "drivers/board_profile.hpp"
 #include "drivers/line_streamer.hpp"
 #include "drivers/marlin_reply.hpp"
-#include "hal/sim/gcode_words.hpp"
-#include "hal/sim/marlin_board.hpp"
+#include "gcode/words.hpp"
 #include "host/simulated_rig.hpp"
 #include "planned_commands.hpp"
 #include "shipped_profile.hpp"
+#include "sim/line_board.hpp"
+#include "sim/profile_boards.hpp"
 #include "sim_report.hpp"
 
 namespace trunnion::test {
@@ -29,12 +30,12 @@ namespace {
 
 using drivers::numbered_line;
 using drivers::numbered_line_crc;
-using hal::sim::MarlinBoard;
+using sim::LineBoard;
 
 const std::string kSource = TRUNNION_SOURCE_DIR;
 
 struct RrfBoard {
-  RrfBoard() : board(hal::sim::reprapfirmware_board({})) {}
+  RrfBoard() : board(sim::reprapfirmware_board({})) {}
   std::string send_raw(const std::string& bytes, double now = 0.0) {
     board.receive(bytes, now);
     return board.take_output();
@@ -42,14 +43,14 @@ struct RrfBoard {
   std::string send(long number, const std::string& command, double now = 0.0) {
     return send_raw(numbered_line_crc(number, command) + "\n", now);
   }
-  MarlinBoard board;
+  LineBoard board;
 };
 
 TEST(LinksRrf, LineCrcIsCrc16Xmodem) {
-  EXPECT_EQ(hal::sim::line_crc16("123456789"), 0x31C3);  // the CRC-16/XMODEM check value
-  EXPECT_EQ(hal::sim::line_crc16(""), 0);
+  EXPECT_EQ(gcode::line_crc16("123456789"), 0x31C3);  // the CRC-16/XMODEM check value
+  EXPECT_EQ(gcode::line_crc16(""), 0);
   const std::string line = numbered_line_crc(7, "G1 X1");
-  EXPECT_EQ(line, "N7 G1 X1*" + fmt::format("{:05}", hal::sim::line_crc16("N7 G1 X1")));
+  EXPECT_EQ(line, "N7 G1 X1*" + fmt::format("{:05}", gcode::line_crc16("N7 G1 X1")));
   EXPECT_EQ(line.size() - line.find('*'), 6u);  // always five digits
 }
 
@@ -216,9 +217,9 @@ const std::vector<std::string>& head_table_model_1() {
 
 TEST(LinksRrf, Model1PlanSurvivesCorruptionAndDropsOnTheRrfBoard) {
   const std::vector<std::string>& commands = head_table_model_1();
-  hal::sim::BoardConfig config = drivers::simulated_board_config(head_table());
-  ASSERT_EQ(config.firmware, hal::sim::LineFirmware::reprapfirmware);
-  config.faults = *hal::sim::parse_fault_spec("corrupt=0.01,drop=0.005").spec;
+  sim::BoardConfig config = sim::board_config(head_table());
+  ASSERT_EQ(config.firmware, sim::LineFirmware::reprapfirmware);
+  config.faults = *sim::parse_fault_spec("corrupt=0.01,drop=0.005").spec;
   config.seed = 5;
   drivers::StreamerConfig streamer = drivers::streamer_config(head_table());
   ASSERT_EQ(streamer.protocol, drivers::LineProtocol::reprapfirmware);
@@ -246,7 +247,7 @@ TEST(LinksRrf, Model1PlanSurvivesCorruptionAndDropsOnTheRrfBoard) {
   EXPECT_GT(b.lines_discarded, 1000u);
   EXPECT_EQ(b.duplicates_executed, 0u);
   std::size_t next = 1;
-  for (const hal::sim::LogEntry& entry : rig.board.log()) {
+  for (const sim::LogEntry& entry : rig.board.log()) {
     if (!entry.line_number || *entry.line_number == 0) continue;  // M575, pokes
     ASSERT_EQ(*entry.line_number, static_cast<long>(next)) << "at " << entry.time << " s";
     // Every line as planned, those the board flags as touched by the corrupt fault included:

@@ -11,7 +11,7 @@
 #include <vector>
 
 #include "host/daemon.hpp"
-#include "machine_profiles/line_numbers.hpp"
+#include "io/text_file.hpp"
 
 namespace trunnion::testing {
 
