@@ -65,6 +65,7 @@ hal::sim::GrblBoardConfig simulated_grbl_config(const profile::MachineProfile& p
   if (linear > 0.0) config.acceleration = linear;
   config.rx_buffer_bytes = profile.board.rx_buffer_bytes;
   config.extruder_letters = profile.board.extruder_axes;
+  config.home_position = simulated_board_config(profile).home_position;
   return config;
 }
 

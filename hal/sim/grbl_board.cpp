@@ -241,6 +241,26 @@ bool GrblBoard::execute(std::string_view text, Seconds now) {
     send_ok();
     return true;
   }
+  if (command.starts_with("$H")) {
+    // Homing once the moves before it have run: the named axes (all without letters) at
+    // their home, the alarm lock cleared; answered when done (instantly here).
+    if (!planner_.empty()) return false;
+    const std::string_view letters = std::string_view(command).substr(2);
+    const char axes[5] = {'X', 'Y', 'Z', config_.tilt_letter, 'C'};
+    for (std::size_t j = 0; j < 5; ++j) {
+      if (letters.empty() || letters.find(axes[j]) != std::string_view::npos) {
+        planned_[j] = config_.home_position[j];
+      }
+    }
+    current_ = planned_;
+    alarm_ = false;
+    last_error_ = 0;
+    ++stats_.lines;
+    log_.push_back({now, std::nullopt, command, planned_});
+    if (log_sink_) log_sink_(log_.back());
+    send_ok();
+    return true;
+  }
   if (command.starts_with('$')) {  // settings and $X are accepted; they end the error lock
     if (command == "$X" && alarm_) send("[MSG:Caution: Unlocked]");
     if (command == "$X") alarm_ = false;

@@ -38,6 +38,8 @@ struct GrblBoardConfig {
   double acceleration = 1500.0;       // units/s², every axis ($120...)
   double rapid_per_min = 6000.0;      // G0, units/min ($110...)
   std::string banner = "GrblHAL 1.1f ['$' or '$HELP' for help]";
+  // Where `$H` (homing, all axes or `$H<letters>`) leaves the axes: the profile's endstops.
+  JointPosition home_position{};
   // `|Ln:<N of the running block>` in the status report (grblHAL's `$10` line-number bit).
   bool report_line_numbers = true;
   // corrupt, drop, lose-ok, stall-after, reset-after, disconnect-after (no resend: grbl
