@@ -111,6 +111,17 @@ GrblStreamer::GrblStreamer(std::vector<std::string> commands, GrblStreamerConfig
       handshake_done_(!config.handshake),
       settings_checked_(config_.settings_needed.empty()) {
   track_positions(std::vector<double>(config_.mpos_axes.size(), 0.0));
+  if (commands_.empty() && config_.status_at_end) awaiting_final_status_ = true;
+}
+
+void GrblStreamer::all_answered() {
+  if (config_.status_at_end) {
+    awaiting_final_status_ = true;  // a report asked for from now on says where it stopped
+    status_requested_ = false;
+    next_status_ = 0.0;
+    return;
+  }
+  state_ = GrblState::done;
 }
 
 void GrblStreamer::track_positions(const std::vector<double>& start) {
@@ -195,13 +206,19 @@ void GrblStreamer::settle(std::size_t executed) {
     in_flight_bytes_ = 0;
     next_ = executed;
   }
-  if (acknowledged_ == commands_.size()) state_ = GrblState::done;
+  if (acknowledged_ == commands_.size() && !awaiting_final_status_) all_answered();
 }
 
 void GrblStreamer::on_status(const GrblReply& reply) {
   const GrblStatus& status = reply.status;
   status_ = status;
   status_requested_ = false;
+  if (awaiting_final_status_ && in_flight_.empty() && next_ == commands_.size()) {
+    const std::string& s = status.state;
+    const bool moving = s == "Run" || s == "Jog" || s == "Home" || s.rfind("Hold", 0) == 0;
+    if (!moving) state_ = GrblState::done;
+    return;
+  }
   if (status.buffer_free && status.state == "Idle" &&
       (!empty_buffer_free_ || *status.buffer_free > *empty_buffer_free_) && in_flight_.empty()) {
     empty_buffer_free_ = status.buffer_free;
@@ -269,7 +286,9 @@ void GrblStreamer::answered(bool refused, const GrblReply& reply, Seconds now) {
       error_line_ = index;
       error_text_ = reply.text;
       line_errors_.push_back(fmt::format("line {}: {}", index + 1, reply.text));
+      refused_lines_.push_back(index);
     } else {
+      refused_lines_.push_back(index);
       ++refused_by_lock_;
       line_errors_.push_back(
           fmt::format("line {}: {} (refused by the error lock)", index + 1, reply.text));
@@ -293,7 +312,7 @@ void GrblStreamer::answered(bool refused, const GrblReply& reply, Seconds now) {
         acknowledged_, commands_.size(), line + 1));
     return;
   }
-  if (acknowledged_ == commands_.size() && !error_line_) state_ = GrblState::done;
+  if (acknowledged_ == commands_.size() && !error_line_) all_answered();
 }
 
 void GrblStreamer::on_settings_reply(const GrblReply& reply) {
@@ -407,6 +426,9 @@ void GrblStreamer::on_reply(std::string_view line, Seconds now) {
   switch (reply.kind) {
     case GrblReplyKind::ok:
     case GrblReplyKind::error:
+      // A status read alone: answers still coming for lines another stream sent (a host
+      // that died, a link reopened) are not this stream's.
+      if (commands_.empty()) break;
       // grbl answers every line, in order: the oldest line in flight leaves its buffer.
       if (in_flight_.empty()) {
         fail(fmt::format("grbl answered '{}' with no line in flight", reply.text));
@@ -422,6 +444,11 @@ void GrblStreamer::on_reply(std::string_view line, Seconds now) {
       on_status(reply);
       break;
     case GrblReplyKind::welcome:
+      if (commands_.empty() && !reset_sent_) {
+        status_requested_ = false;  // booted before the one report asked for: ask again
+        next_status_ = now;
+        break;
+      }
       // The banner means grbl restarted and lost its buffer; after our own Ctrl-X it is
       // the expected answer.
       fail(reset_sent_ ? fmt::format("reset (Ctrl-X) sent after {} of {} lines", acknowledged_,

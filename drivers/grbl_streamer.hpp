@@ -71,6 +71,12 @@ struct GrblStreamerConfig {
   // Asked with `$$` after the handshake, before any line: the stream fails, one message per
   // setting too low, when grblHAL would run the job slower or shorter than planned.
   std::vector<GrblSettingNeed> settings_needed;
+  // Once every line is answered, poll `?` until grbl reports a state other than Run, Hold,
+  // Jog or Home (Idle, Alarm...), then be done with that report in last_status(): where the
+  // axes stopped (the host's M114). With no lines, only that report is asked for: a banner
+  // before it means the board booted and is asked again, and `ok`/`error:N` answers are
+  // those of lines sent before (by a host that died) and are let pass.
+  bool status_at_end = false;
 };
 
 // What grblHAL's error code means (errors.h names), for messages; empty when unknown.
@@ -114,6 +120,8 @@ class GrblStreamer {
   // later G-code line with the same code until `$X` (its error lock): nothing more is sent,
   // the lines already in its buffer come back refused, then the stream fails saying why.
   const std::vector<std::string>& line_errors() const { return line_errors_; }
+  // The indices of the lines grbl answered `error:N` (they did not run).
+  const std::vector<std::size_t>& refused_lines() const { return refused_lines_; }
   std::size_t acknowledged_lines() const { return acknowledged_; }
   std::size_t total_lines() const { return commands_.size(); }
   std::size_t bytes_in_flight() const { return in_flight_bytes_; }
@@ -136,6 +144,8 @@ class GrblStreamer {
   // grbl is Idle and has nothing in its receive buffer: all it received has run.
   bool drained(const GrblStatus& status) const;
   void settle(std::size_t executed);
+  // Every line answered: done, or with status_at_end first the final report.
+  void all_answered();
   void answered(bool refused, const GrblReply& reply, Seconds now);
   // A line of the `$$` answer; its `ok` checks the settings.
   void on_settings_reply(const GrblReply& reply);
@@ -149,6 +159,8 @@ class GrblStreamer {
   GrblState state_ = GrblState::streaming;
   std::string failure_;
   std::vector<std::string> line_errors_;
+  std::vector<std::size_t> refused_lines_;
+  bool awaiting_final_status_ = false;
   std::size_t next_ = 0;
   std::size_t acknowledged_ = 0;
   std::deque<std::size_t> in_flight_;  // line indices, oldest first

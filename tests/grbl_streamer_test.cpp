@@ -244,3 +244,57 @@ TEST(GrblStreamer, AnIdleReportBeforeAnOkIsNoLostAnswer) {
 
 }  // namespace
 }  // namespace trunnion::drivers
+
+namespace trunnion::drivers {
+namespace {
+
+// The daemon's M114 on grbl: once every line is answered, `?` until grbl no longer moves;
+// that report ends the stream and says where the axes stopped.
+TEST(GrblStreamer, StatusAtEndWaitsUntilGrblStopsMoving) {
+  GrblStreamerConfig config;
+  config.status_at_end = true;
+  GrblStreamer streamer({"G1 X10 F600"}, config);
+  EXPECT_EQ(streamer.next_bytes(0.0), "?G1 X10 F600\n");
+  streamer.on_reply("<Idle|MPos:0.000,0.000,0.000,0.000,0.000|Bf:15,127|FS:0,0>", 0.01);
+  streamer.on_reply("ok", 0.02);
+  EXPECT_EQ(streamer.state(), GrblState::streaming);
+  EXPECT_EQ(streamer.next_bytes(0.03), "?");
+  streamer.on_reply("<Run|MPos:4.000,0.000,0.000,0.000,0.000|Bf:14,127|FS:600,0>", 0.04);
+  EXPECT_EQ(streamer.state(), GrblState::streaming);
+  EXPECT_EQ(streamer.next_bytes(0.5), "?");
+  streamer.on_reply("<Idle|MPos:10.000,0.000,0.000,0.000,0.000|Bf:15,127|FS:0,0>", 1.1);
+  ASSERT_EQ(streamer.state(), GrblState::done);
+  EXPECT_EQ(streamer.last_status()->machine_position[0], 10.0);
+}
+
+// A status read alone, on a board still answering lines a host that died had sent: those
+// answers and a boot banner are not failures; an alarm report ends it (the host decides).
+TEST(GrblStreamer, AStatusReadAloneLetsOtherLinesAnswersPass) {
+  GrblStreamerConfig config;
+  config.status_at_end = true;
+  GrblStreamer streamer({}, config);
+  EXPECT_EQ(streamer.next_bytes(0.0), "?");
+  streamer.on_reply("ok", 0.01);
+  streamer.on_reply("error:20", 0.02);
+  streamer.on_reply("GrblHAL 1.1f ['$' or '$HELP' for help]", 0.03);
+  EXPECT_EQ(streamer.state(), GrblState::streaming) << streamer.failure();
+  EXPECT_EQ(streamer.next_bytes(0.04), "?");
+  streamer.on_reply("<Alarm|MPos:1.000,2.000,3.000,0.000,0.000|Bf:15,127|FS:0,0>", 0.05);
+  EXPECT_EQ(streamer.state(), GrblState::done);
+  EXPECT_EQ(streamer.last_status()->state, "Alarm");
+  EXPECT_TRUE(streamer.line_errors().empty());
+}
+
+// Which lines grbl refused, by index: the first error and those its error lock refused.
+TEST(GrblStreamer, RefusedLinesAreTheErrorAnswers) {
+  GrblStreamer streamer({"G1 X1 F600", "G1 X2 E1", "G1 X3"});
+  streamer.next_bytes(0.0);
+  streamer.on_reply("ok", 0.01);
+  streamer.on_reply("error:36", 0.02);
+  streamer.on_reply("error:36", 0.03);
+  EXPECT_EQ(streamer.state(), GrblState::failed);
+  EXPECT_EQ(streamer.refused_lines(), (std::vector<std::size_t>{1, 2}));
+}
+
+}  // namespace
+}  // namespace trunnion::drivers
