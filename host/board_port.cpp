@@ -38,8 +38,8 @@ void BoardPort::shut_down() {
   close();
 }
 
-void BoardPort::emergency_stop() {
-  writes_.push_front(Write{"M112\n", nullptr});
+void BoardPort::emergency_stop(std::string bytes) {
+  writes_.push_front(Write{std::move(bytes), nullptr});
   write_next();
 }
 

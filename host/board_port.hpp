@@ -33,8 +33,9 @@ class BoardPort final : public hal::ByteStream {
   void detach();
   // Done with this link (a reset replaces it): no more callbacks, and the link is closed.
   void shut_down();
-  // M112 on the wire as the next write, whatever is queued.
-  void emergency_stop();
+  // The board's emergency stop (M112; grbl's Ctrl-X) on the wire as the next write,
+  // whatever is queued.
+  void emergency_stop(std::string bytes = "M112\n");
   // Sees each write's bytes just before they go to the link (the daemon's write-ahead
   // journal: what may have reached the board).
   void before_write(std::function<void(std::string_view)> hook) { before_write_ = std::move(hook); }

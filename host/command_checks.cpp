@@ -48,6 +48,12 @@ CommandChecker::CommandChecker(const profile::MachineProfile& profile, double fl
 std::string CommandChecker::check(std::string_view command, const GcodePositionTracker& at) const {
   const std::string code = gcode_code(command);
   if (code == "G0" || code == "G1") return check_move(command, at);
+  if (profile_.board.heaters == profile::Board::Heaters::none &&
+      (code == "M104" || code == "M109" || code == "M140" || code == "M190" || code == "M105")) {
+    return fmt::format(
+        "{}: this board has no heaters (board.heaters: none); heat with their own controller",
+        code);
+  }
   if (code == "G2" || code == "G3") {
     return fmt::format("{}: arcs are not checked against the soft limits; expected G1 moves", code);
   }

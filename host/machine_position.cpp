@@ -111,10 +111,9 @@ void GcodePositionTracker::feed(std::string_view command) {
         if (!relative_) known_[k] = true;
       }
     }
-    if (const auto e = gcode_word(command, 'E')) {
-      const bool relative_e = relative_ || relative_e_;
-      position_.e = relative_e ? position_.e + *e : *e;
-      if (!relative_e) e_known_ = true;
+    if (const auto e = gcode_word(command, 'E')) extrude(*e, relative_ || relative_e_, 0);
+    for (std::size_t i = 0; i < extruder_letters_.size() && i < 2; ++i) {
+      if (const auto v = gcode_word(command, extruder_letters_[i])) extrude(*v, relative_, i);
     }
     if (const auto f = gcode_word(command, 'F')) feed_ = *f;
   } else if (code == "M114") {
@@ -137,9 +136,9 @@ void GcodePositionTracker::feed(std::string_view command) {
   } else if (code == "M83") {
     relative_e_ = true;
   } else if (code == "G92") {
-    if (const auto e = gcode_word(command, 'E')) {
-      position_.e = *e;
-      e_known_ = true;
+    if (const auto e = gcode_word(command, 'E')) extrude(*e, false, 0);
+    for (std::size_t i = 0; i < extruder_letters_.size() && i < 2; ++i) {
+      if (const auto v = gcode_word(command, extruder_letters_[i])) extrude(*v, false, i);
     }
     for (std::size_t k = 0; k < 5; ++k) {
       if (const auto v = gcode_word(command, letters[k])) {
@@ -157,6 +156,14 @@ void GcodePositionTracker::feed(std::string_view command) {
     }
     for (std::size_t k = 0; k < 5; ++k) {
       if (any && !named[k]) continue;
+      homed_[k] = true;
+      known_[k] = false;
+    }
+  } else if (command.rfind("$H", 0) == 0) {
+    // grbl's homing: the axes named after it (`$HX`), or all of them.
+    const std::string_view named = command.substr(2);
+    for (std::size_t k = 0; k < 5; ++k) {
+      if (!named.empty() && named.find(letters[k]) == std::string_view::npos) continue;
       homed_[k] = true;
       known_[k] = false;
     }
@@ -194,6 +201,29 @@ bool GcodePositionTracker::take_m114(std::string_view reply) {
   known_.fill(true);
   e_known_ = e_known_ || e;
   return true;
+}
+
+void GcodePositionTracker::extrude(double value, bool relative, std::size_t index) {
+  double& axis = index == 0 ? position_.e : second_e_;
+  axis = relative ? axis + value : value;
+  if (index == 0 && !relative) e_known_ = true;
+}
+
+void GcodePositionTracker::take_machine_position(const std::vector<double>& mpos) {
+  if (mpos.size() < 5) return;
+  for (std::size_t k = 0; k < 5; ++k) position_.joints[k] = mpos[k];
+  known_.fill(true);
+  if (mpos.size() > 5 && !extruder_letters_.empty()) {
+    position_.e = mpos[5];
+    e_known_ = true;
+  }
+  if (mpos.size() > 6 && extruder_letters_.size() > 1) second_e_ = mpos[6];
+}
+
+GcodePositionTracker board_tracker(const profile::MachineProfile& profile) {
+  return GcodePositionTracker(
+      profile::tilt_letter(profile),
+      profile.board.dialect == profile::Dialect::grblhal ? profile.board.extruder_axes : "");
 }
 
 void GcodePositionTracker::forget_position() {
@@ -280,6 +310,22 @@ JogPlan plan_jog(const profile::MachineProfile& profile, const AxesPosition& at,
   return plan;
 }
 
+namespace {
+
+// grblHAL's axis letter for the active tool's extruder; none on boards with E.
+std::optional<char> extruder_axis(const GcodePositionTracker& at) {
+  const std::string& letters = at.extruder_letters();
+  if (letters.empty()) return std::nullopt;
+  return letters[at.tool() == 1 && letters.size() > 1 ? 1 : 0];
+}
+
+double extruder_at(const GcodePositionTracker& at) {
+  return at.tool() == 1 && at.extruder_letters().size() > 1 ? at.second_extruder()
+                                                            : at.position().e;
+}
+
+}  // namespace
+
 std::vector<std::string> park_commands(const profile::MachineProfile& profile,
                                        const GcodePositionTracker& at, double retract_mm,
                                        double lift_mm) {
@@ -287,6 +333,17 @@ std::vector<std::string> park_commands(const profile::MachineProfile& profile,
   const double z_max = profile.limits.joint[2].max;
   const double lifted = std::min(p.joints[2] + lift_mm, std::isfinite(z_max) ? z_max : 1e9);
   std::vector<std::string> out;
+  if (const std::optional<char> axis = extruder_axis(at)) {
+    // grblHAL: the extruder is an axis in G90 like the others; the feeds per minute (G94),
+    // inverse time again after them where the job prints in it.
+    if (at.inverse_time()) out.push_back("G94");
+    out.push_back("G90");
+    out.push_back(fmt::format("G1 {}{} F2400", *axis,
+                              planner::format_number(extruder_at(at) - retract_mm, 5)));
+    out.push_back(fmt::format("G1 Z{} F600", planner::format_number(lifted, 3)));
+    if (at.inverse_time()) out.push_back("G93");
+    return out;
+  }
   out.push_back("M83");
   out.push_back(fmt::format("G1 E{} F2400", planner::format_number(-retract_mm, 3)));
   out.push_back("G90");
@@ -304,9 +361,23 @@ std::vector<std::string> unpark_commands(const profile::MachineProfile& profile,
   std::array<double, 5> over = p.joints;
   over[2] = std::min(p.joints[2] + lift_mm, std::isfinite(z_max) ? z_max : 1e9);
   std::vector<std::string> out;
+  const bool grbl_inverse_time = extruder_axis(at) && at.inverse_time();
+  if (grbl_inverse_time) out.push_back("G94");
   out.push_back("G90");
   out.push_back(move_line(over, tilt, 3000.0));     // XY and both rotaries, lifted
   out.push_back(move_line(p.joints, tilt, 600.0));  // descend
+  if (const std::optional<char> axis = extruder_axis(at)) {
+    // From wherever the axis stands (retracted, or reset to 0), primed by the retraction.
+    const double e = extruder_at(at);
+    out.push_back(fmt::format("G92 {}{}", *axis, planner::format_number(e - retract_mm, 5)));
+    out.push_back(fmt::format("G1 {}{} F2400", *axis, planner::format_number(e, 5)));
+    if (grbl_inverse_time) {
+      out.push_back("G93");  // every G1 of the job carries its F
+    } else if (at.feed_rate() > 0) {
+      out.push_back(fmt::format("G1 F{}", planner::format_number(at.feed_rate(), 2)));
+    }
+    return out;
+  }
   out.push_back("M83");
   out.push_back(fmt::format("G1 E{} F2400", planner::format_number(retract_mm, 3)));
   if (!at.relative_extrusion()) {

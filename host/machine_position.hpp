@@ -21,13 +21,19 @@ struct AxesPosition {
 
 class GcodePositionTracker {
  public:
-  explicit GcodePositionTracker(char tilt_letter = 'B') : tilt_(tilt_letter) {}
+  // `extruder_letters`: grblHAL's axis letters for the extruders (model, support), which it
+  // has instead of E; empty for boards with E.
+  explicit GcodePositionTracker(char tilt_letter = 'B', std::string extruder_letters = {})
+      : tilt_(tilt_letter), extruder_letters_(std::move(extruder_letters)) {}
   // A command the board took (no N, no checksum, no comment). An M114 applies the answer
   // that came before its ok again (a G28 fed before it in the same batch forgot it).
   void feed(std::string_view command);
   // An `X:1 Y:2 Z:3 B:4 C:5 E:6` reply (any order, E anywhere); false when it is not one.
   // Every joint is known after it.
   bool take_m114(std::string_view reply);
+  // A grbl status report's MPos (X Y Z tilt C, then the extruder axes): every joint known,
+  // E the model extruder's axis, the support extruder's after it.
+  void take_machine_position(const std::vector<double>& mpos);
   // The board's position is not known (a refused move, a reset, an e-stop, a reconnect)
   // until the next M114 answer.
   void forget_position();
@@ -35,6 +41,9 @@ class GcodePositionTracker {
   void forget_homing();
 
   const AxesPosition& position() const { return position_; }
+  // The support extruder's axis (grblHAL's second extruder letter); E is the model's.
+  double second_extruder() const { return second_e_; }
+  const std::string& extruder_letters() const { return extruder_letters_; }
   double feed_rate() const { return feed_; }  // the last F (mm/min)
   int tool() const { return tool_; }
   bool relative_extrusion() const { return relative_e_; }
@@ -53,7 +62,12 @@ class GcodePositionTracker {
   char tilt_letter() const { return tilt_; }
 
  private:
+  // A word for extruder `index`'s axis (E, or grbl's letter): its new value.
+  void extrude(double value, bool relative, std::size_t index);
+
   char tilt_;
+  std::string extruder_letters_;
+  double second_e_ = 0.0;
   AxesPosition position_;
   bool relative_ = false;
   bool relative_e_ = false;
@@ -74,6 +88,9 @@ class GcodePositionTracker {
 // again (M114): after a refusal or a G28.
 bool follow_board(GcodePositionTracker& tracker, const std::vector<std::string>& commands,
                   std::size_t confirmed, const std::vector<std::size_t>& refused);
+
+// A tracker for the profile's board: its tilt letter, and grblHAL's extruder axis letters.
+GcodePositionTracker board_tracker(const profile::MachineProfile& profile);
 
 // The value of word `letter` in a G-code command, if present and numeric.
 std::optional<double> gcode_word(std::string_view command, char letter);

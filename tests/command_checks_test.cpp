@@ -263,3 +263,57 @@ TEST(MachineModel, TheStatusCommandShowsAnUnknownPosition) {
 
 }  // namespace
 }  // namespace trunnion::host
+
+namespace trunnion::host {
+namespace {
+
+// grblHAL: the extruders are axes (U, V), the position the status report's MPos, homing $H;
+// the park retracts the active extruder's axis and the return primes it back exactly.
+TEST(MachineModel, GrblExtruderAxesStatusReportsAndPark) {
+  profile::MachineProfile p = testing::shipped_profile("bc-table-reference");
+  p.board.dialect = profile::Dialect::grblhal;
+  GcodePositionTracker t = board_tracker(p);
+  t.feed("$HX");
+  EXPECT_TRUE(t.axis_homed(0));
+  EXPECT_FALSE(t.axis_homed(1));
+  t.feed("$H");
+  EXPECT_TRUE(t.homed());
+  EXPECT_FALSE(t.position_known());
+  t.take_machine_position({1.0, 2.0, 30.0, 4.0, 5.0, 6.0, 7.0});
+  EXPECT_TRUE(t.position_known());
+  EXPECT_EQ(t.position().e, 6.0);
+  EXPECT_EQ(t.second_extruder(), 7.0);
+  t.feed("G92 U0 V0");
+  t.feed("G1 X2 U12.5 F600");
+  EXPECT_EQ(t.position().e, 12.5);
+  const std::vector<std::string> park = park_commands(p, t, 1.0, 5.0);
+  EXPECT_EQ(park, (std::vector<std::string>{"G90", "G1 U11.5 F2400", "G1 Z35 F600"}));
+  const GcodePositionTracker at = t;
+  for (const std::string& c : park) t.feed(c);
+  const std::vector<std::string> back = unpark_commands(p, at, 1.0, 5.0);
+  for (const std::string& c : back) t.feed(c);
+  EXPECT_NE(std::find(back.begin(), back.end(), "G92 U11.5"), back.end());
+  EXPECT_EQ(t.position().e, 12.5);
+  EXPECT_EQ(t.position().joints[2], 30.0);
+  for (const std::string& c : back) EXPECT_EQ(c.find('E'), std::string::npos) << c;
+  // T1 uses the second axis.
+  t.feed("T1");
+  t.feed("G1 V3");
+  EXPECT_EQ(park_commands(p, t, 1.0, 5.0)[1], "G1 V2 F2400");
+}
+
+// board.heaters: none (grblHAL): no heater command passes the checks.
+TEST(CommandChecks, NoHeaterCommandReachesABoardWithoutHeaters) {
+  profile::MachineProfile p = testing::shipped_profile("bc-table-reference");
+  p.board.dialect = profile::Dialect::grblhal;
+  p.board.heaters = profile::Board::Heaters::none;
+  const CommandChecker checks(p);
+  const GcodePositionTracker t = board_tracker(p);
+  for (const char* c : {"M104 S200", "M109 S200 T0", "M140 S60", "M190 S60", "M105"}) {
+    EXPECT_TRUE(contains(checks.check(c, t), "no heaters")) << c;
+  }
+  EXPECT_EQ(checks.check("G90", t), "");
+}
+
+}  // namespace
+}  // namespace trunnion::host
