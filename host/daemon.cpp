@@ -26,18 +26,20 @@
 #include <thread>
 
 #include "drivers/board_profile.hpp"
+#include "drivers/grbl_streamer.hpp"
 #include "drivers/line_streamer.hpp"
 #include "drivers/marlin_reply.hpp"
-#include "drivers/stream_session.hpp"
 #include "hal/clock.hpp"
 #include "hal/pty.hpp"
 #include "hal/serial_port.hpp"
 #include "hal/sim/board_runner.hpp"
+#include "hal/sim/grbl_board.hpp"
 #include "hal/sim/marlin_board.hpp"
 #include "hal/sim_link.hpp"
 #include "host/api.hpp"
 #include "host/api_server.hpp"
 #include "host/api_token.hpp"
+#include "host/board_op.hpp"
 #include "host/board_port.hpp"
 #include "host/command_checks.hpp"
 #include "host/daemon_gpio.hpp"
@@ -221,8 +223,8 @@ struct Daemon::Impl {
         profile(std::move(profile_)),
         options(std::move(options_)),
         log(log_),
-        tracker(profile::tilt_letter(profile)),
-        vexpected(profile::tilt_letter(profile)),
+        tracker(board_tracker(profile)),
+        vexpected(board_tracker(profile)),
         api(std::make_unique<ApiServer>(
             io_, log_, api_limits(options),
             [this](ApiConnection& c, const ApiRequest& r, ApiServer::Reply reply) {
@@ -240,7 +242,7 @@ struct Daemon::Impl {
   struct Op {
     std::string label;
     std::function<std::vector<std::string>()> make;  // the commands, computed when it starts
-    std::function<void(const drivers::LineStreamer&, std::vector<std::string> output)> done;
+    std::function<void(const BoardOp&, std::vector<std::string> output)> done;
     bool job_chunk = false;
   };
 
@@ -308,7 +310,9 @@ struct Daemon::Impl {
   std::unique_ptr<hal::Clock> clock;
   // The simulated board, when --simulate.
   std::unique_ptr<hal::SimulatedLink> sim_link;
-  std::unique_ptr<hal::sim::MarlinBoard> sim_board;
+  // A MarlinBoard, or a GrblBoard for a grblhal profile (kept across reconnects, as a
+  // board outlives its link: an alarm it raised is still there after `reset`).
+  std::unique_ptr<hal::sim::SimulatedBoard> sim_board;
   std::unique_ptr<hal::sim::BoardRunner> sim_runner;
   std::unique_ptr<hal::ByteStream> serial;
   std::unique_ptr<BoardPort> port;
@@ -330,8 +334,7 @@ struct Daemon::Impl {
   std::vector<std::size_t> refused_lines;
 
   std::deque<Op> ops;
-  std::unique_ptr<drivers::LineStreamer> streamer;
-  std::unique_ptr<drivers::StreamSession> session;
+  std::unique_ptr<BoardOp> link_op;  // the operation on the wire, with the dialect's streamer
   std::optional<Op> current;
   std::vector<std::string> current_commands;
   std::vector<std::string> current_output;
@@ -342,7 +345,12 @@ struct Daemon::Impl {
   std::vector<std::string> board_errors;    // the latest 100 messages
   std::uint64_t board_error_count = 0;      // every one since the daemon started
   std::optional<std::string> board_halted;  // the board's own word that it halted (M112, kill)
-  bool board_booted = false;                // Marlin's `start` banner seen since the port opened
+  bool board_booted = false;  // Marlin's `start`, grbl's welcome, seen since the port opened
+  // grblHAL: its latest status report (state Idle/Run/Hold/Alarm, MPos); lines written in
+  // the operation on the wire; its error lock, on after a refused line until an empty line.
+  std::optional<drivers::GrblStatus> grbl_status;
+  std::uint64_t op_lines_written = 0;
+  bool grbl_error_lock = false;
   // A journal was found and the board has no memory of the job: it reset (the banner, or it
   // reports the power-on origin where the journal's position is not). Resume needs homing.
   bool position_lost = false;
@@ -372,6 +380,9 @@ struct Daemon::Impl {
 
   // ---- state --------------------------------------------------------------------------------
   double now() const { return clock ? clock->now() : 0.0; }
+  bool grbl() const { return profile.board.dialect == profile::Dialect::grblhal; }
+  // board.heaters: none (grblHAL): nothing heats, so no heater command reaches the board.
+  bool no_heaters() const { return profile.board.heaters == profile::Board::Heaters::none; }
 
   bool event(PrinterEvent e, const std::string& reason) {
     const PrinterState from = machine.state();
@@ -388,7 +399,7 @@ struct Daemon::Impl {
   double heating_remaining_s(Job& j) const {
     const HeaterModel heater;
     const std::uint64_t n = j.heat_ups.load();
-    if (n == 0) return 0.0;
+    if (n == 0 || no_heaters()) return 0.0;  // none: nothing here waits for them
     double first = 0.0;
     if (j.heat_ups_done == 0) {
       first = j.heating_started
@@ -424,9 +435,10 @@ struct Daemon::Impl {
     }
     json temps = json::object();
     const char* names[3] = {"T0", "T1", "bed"};
+    if (no_heaters()) temps = nullptr;  // absent: status says `heaters: none`
     const std::array<double, 3> targets = {tracker.hotend_targets()[0], tracker.hotend_targets()[1],
                                            tracker.bed_target()};
-    for (int i = 0; i < 3; ++i) {
+    for (int i = 0; i < 3 && !no_heaters(); ++i) {
       const std::size_t k = static_cast<std::size_t>(i);
       temps[names[i]] = {
           {"target", targets[k]},
@@ -446,10 +458,15 @@ struct Daemon::Impl {
                 {"position_known", tracker.position_known()},
                 {"tool", tracker.tool()},
                 {"temperatures", temps},
+                {"heaters", no_heaters() ? "none" : "board"},
                 {"homed", tracker.homed()},
                 {"homed_axes", homed_axes},
                 {"board_errors", board_error_count},
                 {"board_halted", board_halted ? json(*board_halted) : json(nullptr)}};
+    if (grbl()) {
+      // grbl's own word: Idle, Run, Hold:0, Alarm (locked until homed or `$X`).
+      out["board_state"] = grbl_status ? json(grbl_status->state) : json(nullptr);
+    }
     if (!gpio.lines().empty()) {
       out["gpio"] = {{"lines", gpio.lines()}, {"estop_latched", gpio.estop_latched()}};
     }
@@ -521,12 +538,19 @@ struct Daemon::Impl {
       if (!clock) clock = std::make_unique<ScaledClock>(io, options.sim_speed);
       if (sim_runner)
         retired.push_back(std::shared_ptr<hal::sim::BoardRunner>(std::move(sim_runner)));
-      if (sim_board)
-        retired.push_back(std::shared_ptr<hal::sim::MarlinBoard>(std::move(sim_board)));
+      if (sim_board && !grbl())
+        retired.push_back(std::shared_ptr<hal::sim::SimulatedBoard>(std::move(sim_board)));
       if (sim_link) retired.push_back(std::shared_ptr<hal::SimulatedLink>(std::move(sim_link)));
       sim_link = std::make_unique<hal::SimulatedLink>(io, *clock,
                                                       options.baud.value_or(profile.board.baud));
-      sim_board = std::make_unique<hal::sim::MarlinBoard>(drivers::simulated_board_config(profile));
+      if (!sim_board && options.simulated_board) {
+        sim_board = options.simulated_board(profile);
+      } else if (!sim_board && grbl()) {
+        sim_board = std::make_unique<hal::sim::GrblBoard>(drivers::simulated_grbl_config(profile));
+      } else if (!sim_board) {
+        sim_board =
+            std::make_unique<hal::sim::MarlinBoard>(drivers::simulated_board_config(profile));
+      }
       sim_runner = std::make_unique<hal::sim::BoardRunner>(*sim_board, sim_link->b(), *clock);
       sim_runner->start();
       port = std::make_unique<BoardPort>(sim_link->a());
@@ -552,6 +576,12 @@ struct Daemon::Impl {
   // of a batch is line N(i+1): line 0 is the streamer's M110; a resent line raises nothing.
   void before_board_write(std::string_view bytes) {
     if (!job || !current || !current->job_chunk) return;
+    if (grbl()) {
+      // grbl's lines carry no number: each newline ends one (realtime bytes have none).
+      op_lines_written += static_cast<std::uint64_t>(std::count(bytes.begin(), bytes.end(), '\n'));
+      raise_sent_bound(op_lines_written);
+      return;
+    }
     std::uint64_t highest = 0;
     for (std::size_t at = 0; at < bytes.size();) {
       const std::size_t end = std::min(bytes.find('\n', at), bytes.size());
@@ -564,7 +594,12 @@ struct Daemon::Impl {
       }
       highest = std::max(highest, n);
     }
-    const std::uint64_t written = std::min<std::uint64_t>(highest, current_commands.size());
+    raise_sent_bound(highest);
+  }
+
+  // The first `lines` commands of the batch in flight may have reached the board.
+  void raise_sent_bound(std::uint64_t lines) {
+    const std::uint64_t written = std::min<std::uint64_t>(lines, current_commands.size());
     const std::uint64_t bound = job->lines_acknowledged + written;
     if (bound <= job->sent_bound) return;
     for (std::uint64_t i = job->sent_bound - job->lines_acknowledged; i < written; ++i) {
@@ -603,11 +638,15 @@ struct Daemon::Impl {
 
   void on_board_line(std::string_view line) {
     if (current) current_output.emplace_back(line);
+    if (grbl()) {
+      on_grbl_line(line);
+      return;
+    }
     tracker.take_m114(line);
     const drivers::MarlinReply reply = drivers::parse_marlin_reply(line);
     // An error about a command comes before its ok: it is the oldest line not confirmed.
-    if (reply.kind == drivers::ReplyKind::error && current && streamer) {
-      refused_lines.push_back(streamer->confirmed_lines());
+    if (reply.kind == drivers::ReplyKind::error && current && link_op) {
+      refused_lines.push_back(link_op->confirmed_lines());
     }
     if (reply.temperatures || reply.kind == drivers::ReplyKind::temperature) {
       parse_temperatures(line);
@@ -618,6 +657,25 @@ struct Daemon::Impl {
     }
     if (line.rfind("Error:", 0) == 0 && reply.halted) {
       board_halted = std::string(line);
+    }
+  }
+
+  // grblHAL's replies: its status reports say what state it is in (an alarm locks it until
+  // it is homed: nothing counts as homed then), an ALARM:N lost the position, the banner says
+  // it reset (which also ends its error lock).
+  void on_grbl_line(std::string_view line) {
+    const drivers::GrblReply reply = drivers::parse_grbl_reply(line);
+    if (reply.kind == drivers::GrblReplyKind::status) {
+      grbl_status = reply.status;
+      if (reply.status.state.rfind("Alarm", 0) == 0) tracker.forget_homing();
+    } else if (reply.kind == drivers::GrblReplyKind::alarm) {
+      forget_board_state();
+      board_halted = std::string(line);
+      if (grbl_status) grbl_status->state = "Alarm";
+    } else if (reply.kind == drivers::GrblReplyKind::welcome) {
+      board_booted = true;
+      grbl_error_lock = false;
+      if (recovered && !position_lost) note_position_lost("its welcome banner");
     }
   }
 
@@ -652,6 +710,7 @@ struct Daemon::Impl {
   // The temperatures are at most a second old: a board that reports them unasked (M109's
   // progress, M155) is not asked; one that does not gets an M105 between operations.
   void poll_temperatures() {
+    if (no_heaters()) return;
     const PrinterState s = machine.state();
     if (!port || !port->is_open() || s == PrinterState::disconnected ||
         s == PrinterState::connecting || s == PrinterState::error || s == PrinterState::e_stopped) {
@@ -713,7 +772,7 @@ struct Daemon::Impl {
     Op hello;
     hello.label = "connect";
     hello.make = [] { return std::vector<std::string>{"M105", "M114"}; };
-    hello.done = [this](const drivers::LineStreamer& s, std::vector<std::string>) {
+    hello.done = [this](const BoardOp& s, std::vector<std::string>) {
       if (s.state() == drivers::StreamState::done) {
         connected_at = tracker.position();
         if (recovered && !position_lost) {
@@ -727,6 +786,9 @@ struct Daemon::Impl {
             note_position_lost("M114 at the power-on origin, not where the journal left it");
           }
         }
+        // grbl may be in the error lock of a line sent before; an empty line ends it, sent
+        // now that the board is idle and every answer of those lines has come.
+        if (grbl()) grbl_error_lock = true;
         event(PrinterEvent::connected, "the board answered");
       } else {
         event(PrinterEvent::fault, "no answer from the board: " + s.failure());
@@ -739,23 +801,33 @@ struct Daemon::Impl {
   // ---- operations ---------------------------------------------------------------------------
   void abandon_session() {
     if (port) port->detach();
-    if (current && streamer) {
+    if (current && link_op) {
       // Whoever waits for the operation hears that it was cut short.
-      streamer->emergency_stop();
+      link_op->abandon();
       Op op = std::move(*current);
       current.reset();
-      if (op.done) op.done(*streamer, {});
+      if (op.done) op.done(*link_op, {});
     }
     // Never called from inside the session's own callbacks: it can go now (its pending
     // write completes into nothing, its read was dropped by detach()).
-    session.reset();
-    streamer.reset();
+    link_op.reset();
     current.reset();
     chunk_raw.clear();
   }
 
   void run_next() {
     if (current || !port || !port->is_open()) return;
+    if (grbl_error_lock) {
+      // grbl refuses every G-code line after an error until an empty line: that first.
+      Op unlock;
+      unlock.label = "unlock";
+      unlock.make = [] { return std::vector<std::string>{""}; };
+      unlock.done = [this](const BoardOp& s, std::vector<std::string>) {
+        if (s.state() == drivers::StreamState::done) grbl_error_lock = false;
+      };
+      start_op(std::move(unlock));
+      return;
+    }
     if (ops.empty()) {
       if (job && machine.state() == PrinterState::printing && !job->pause_requested) {
         feed_job();
@@ -771,49 +843,87 @@ struct Daemon::Impl {
     current_commands = op.make();
     current_output.clear();
     refused_lines.clear();
-    drivers::StreamerConfig config = drivers::streamer_config(profile);
-    config.reply_timeout_s = 5.0 * (options.simulate ? options.sim_speed : 1.0);
-    // A job stops at a line the board refused or did not know; a script runs to its end
-    // and its reply lists the errors.
-    config.stop_on_board_error = op.job_chunk;
-    streamer = std::make_unique<drivers::LineStreamer>(current_commands, config);
-    session = std::make_unique<drivers::StreamSession>(*port, *clock, *streamer);
+    op_lines_written = 0;
+    // Timeouts in wall seconds: the simulated board's clock runs sim_speed times faster.
+    const double scale = options.simulate ? options.sim_speed : 1.0;
+    if (grbl()) {
+      drivers::GrblStreamerConfig config = drivers::grbl_streamer_config(profile);
+      config.reply_timeout_s = 5.0 * scale;
+      config.status_interval_s = 0.1 * scale;
+      if (!op.job_chunk) current_commands = grbl_commands(current_commands, config);
+      link_op = BoardOp::grbl(current_commands, config, *port, *clock);
+    } else {
+      drivers::StreamerConfig config = drivers::streamer_config(profile);
+      config.reply_timeout_s = 5.0 * scale;
+      // A job stops at a line the board refused or did not know; a script runs to its end
+      // and its reply lists the errors.
+      config.stop_on_board_error = op.job_chunk;
+      link_op = BoardOp::line_protocol(current_commands, config, *port, *clock);
+    }
     current = std::move(op);
     if (options.trace) {
-      session->trace([this](char direction, hal::Seconds t, std::string_view text) {
+      link_op->trace([this](char direction, hal::Seconds t, std::string_view text) {
         log << fmt::format("serve: {:.3f} {} {}", t, direction, text) << std::endl;
       });
     }
     port->attach();
-    session->start([this] {
+    link_op->start([this] {
       // Inside the session's callback: finish from the loop.
       asio::post(io, [this] { finish_op(); });
     });
   }
 
+  // The daemon's own commands as grbl takes them: no heater or temperature command (it has
+  // no heaters), and an M114 becomes the status report asked for once the lines before it
+  // ran (`?` until grbl is no longer moving: its MPos is where they left the axes).
+  std::vector<std::string> grbl_commands(const std::vector<std::string>& commands,
+                                         drivers::GrblStreamerConfig& config) const {
+    std::vector<std::string> out;
+    for (const std::string& c : commands) {
+      const std::string code = gcode_code(c);
+      if (code == "M114") {
+        config.status_at_end = true;
+        continue;
+      }
+      if (code == "M105" || code == "M104" || code == "M109" || code == "M140" || code == "M190") {
+        continue;
+      }
+      out.push_back(c);
+    }
+    // Nothing to send (a cancel's heaters off): the status report, so the stream ends.
+    if (out.empty()) config.status_at_end = true;
+    return out;
+  }
+
   void finish_op() {
-    if (!current || !session || !session->finished()) return;
+    if (!current || !link_op || !link_op->finished()) return;
     Op op = std::move(*current);
     current.reset();
     port->detach();
     const std::vector<std::string> output = std::move(current_output);
-    std::unique_ptr<drivers::LineStreamer> done_streamer = std::move(streamer);
-    session.reset();
+    const std::unique_ptr<BoardOp> done_op = std::move(link_op);
+    if (grbl()) refused_lines = done_op->refused_lines();
     // What the board took (its ok without an error before it) moved the axes, whether or not
-    // the rest failed; after a refusal or a G28 only its M114 answer says where they are.
-    if (follow_board(tracker, current_commands, done_streamer->confirmed_lines(), refused_lines)) {
-      queue_position_read();
+    // the rest failed; after a refusal or a G28 only its M114 answer (grbl: the status
+    // report) says where they are.
+    const bool read =
+        follow_board(tracker, current_commands, done_op->confirmed_lines(), refused_lines);
+    if (const std::optional<drivers::GrblStatus> at = done_op->final_status()) {
+      tracker.take_machine_position(at->machine_position);
+      if (at->state.rfind("Alarm", 0) == 0) tracker.forget_homing();
     }
+    if (read && !tracker.position_known()) queue_position_read();
+    if (grbl() && !refused_lines.empty()) grbl_error_lock = true;
     refused_lines.clear();
-    board_error_count += done_streamer->statistics().board_errors;
-    for (const std::string& e : done_streamer->board_errors()) {
+    board_error_count += done_op->board_error_count();
+    for (const std::string& e : done_op->board_errors()) {
       board_errors.push_back(e);
       if (board_errors.size() > 100) board_errors.erase(board_errors.begin());  // the latest
     }
-    if (op.done) op.done(*done_streamer, output);
-    if (done_streamer->state() == drivers::StreamState::failed &&
+    if (op.done) op.done(*done_op, output);
+    if (done_op->state() == drivers::StreamState::failed &&
         machine.state() != PrinterState::e_stopped) {
-      event(PrinterEvent::fault, op.label + ": " + done_streamer->failure());
+      event(PrinterEvent::fault, op.label + ": " + done_op->failure());
       drop_job();
       ops.clear();
     }
@@ -821,7 +931,7 @@ struct Daemon::Impl {
   }
 
   void queue_op(std::string label, std::vector<std::string> commands,
-                std::function<void(const drivers::LineStreamer&, std::vector<std::string>)> done) {
+                std::function<void(const BoardOp&, std::vector<std::string>)> done) {
     Op op;
     op.label = std::move(label);
     op.make = [commands = std::move(commands)] { return commands; };
@@ -983,7 +1093,7 @@ struct Daemon::Impl {
     op.label = "job";
     op.job_chunk = true;
     op.make = [commands] { return commands; };
-    op.done = [this](const drivers::LineStreamer& s, std::vector<std::string>) {
+    op.done = [this](const BoardOp& s, std::vector<std::string>) {
       if (!job) return;
       const std::size_t taken = std::min(s.confirmed_lines(), current_commands.size());
       for (std::size_t i = 0; i < taken; ++i) {
@@ -1223,7 +1333,7 @@ struct Daemon::Impl {
                  Reply reply, std::function<void(bool)> after = {}) {
     queue_op(
         std::move(label), std::move(commands),
-        [id = r.id, reply, after](const drivers::LineStreamer& s, std::vector<std::string> output) {
+        [id = r.id, reply, after](const BoardOp& s, std::vector<std::string> output) {
           const bool ok = s.state() == drivers::StreamState::done && s.board_errors().empty();
           if (after) after(ok);
           if (!ok) {
@@ -1286,11 +1396,14 @@ struct Daemon::Impl {
       emergency_stop(r.params.value("reason", std::string("requested over the API")));
       if (!board_there) {
         reply(api_error(r.id, ApiError::failed,
-                        "emergency_stop: no board is connected, so no M112 reached one; the "
-                        "printer is e-stopped here. If the machine moves, cut its power"));
+                        fmt::format("emergency_stop: no board is connected, so no {} reached one; "
+                                    "the printer is e-stopped here. If the machine moves, cut its "
+                                    "power",
+                                    emergency_stop_name())));
         return;
       }
-      reply(api_result(r.id, {{"sent", "M112"}, {"state", state_name(machine.state())}}));
+      reply(api_result(r.id,
+                       {{"sent", emergency_stop_name()}, {"state", state_name(machine.state())}}));
     } else if (m == "connect") {
       if (machine.state() != PrinterState::disconnected) {
         reply(refuse(r, "only a disconnected printer connects (reset leaves an error)"));
@@ -1405,7 +1518,7 @@ struct Daemon::Impl {
         if (command.empty()) continue;
         if (command == "M112") {
           emergency_stop("M112 in a script");
-          reply(api_result(r.id, {{"sent", "M112"}}));
+          reply(api_result(r.id, {{"sent", emergency_stop_name()}}));
           return;
         }
         if (command.size() > 80) {
@@ -1428,7 +1541,9 @@ struct Daemon::Impl {
         return;
       }
       std::string axes = r.params.value("axes", std::string());
-      std::string command = "G28";
+      // grbl homes with `$H` (a G28 there goes to a stored position), `$H<axis>` for some.
+      std::string command = grbl() ? "$H" : "G28";
+      std::string named;
       for (const char c : axes) {
         const char u = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
         if (std::string("XYZABC").find(u) == std::string::npos) {
@@ -1436,9 +1551,19 @@ struct Daemon::Impl {
           reply(api_error(r.id, ApiError::invalid_params, "home: axes are letters of XYZABC"));
           return;
         }
-        command += std::string(" ") + u;
+        named += u;
+        if (!grbl()) command += std::string(" ") + u;
       }
-      script_op(r, "home", {command, "M114"}, reply,
+      std::vector<std::string> homing = {command};
+      const std::string all = std::string("XYZ") + profile::tilt_letter(profile) + "C";
+      if (grbl() && !named.empty() &&
+          !std::all_of(all.begin(), all.end(),
+                       [&](char a) { return named.find(a) != std::string::npos; })) {
+        homing.clear();
+        for (const char a : named) homing.push_back(std::string("$H") + a);
+      }
+      homing.push_back("M114");
+      script_op(r, "home", std::move(homing), reply,
                 [this](bool) { event(PrinterEvent::command_done, "homed"); });
     } else if (m == "jog") {
       if (const std::string why =
@@ -1487,6 +1612,12 @@ struct Daemon::Impl {
       const double target = r.params["target"].get<double>();
       const bool wait = r.params.value("wait", false);
       const PrinterState s = machine.state();
+      if (no_heaters()) {
+        reply(api_error(r.id, ApiError::refused,
+                        "temperature.set: this board has no heaters (board.heaters: none); "
+                        "heat them with their own controller"));
+        return;
+      }
       if (s == PrinterState::disconnected || s == PrinterState::connecting ||
           s == PrinterState::error || s == PrinterState::e_stopped || (wait && !ready())) {
         reply(refuse(r, ""));
@@ -1677,7 +1808,7 @@ struct Daemon::Impl {
         log << fmt::format("serve: resuming {} after line {} (layer {}) on a board that reset",
                            j.job, j.lines_sent, j.layer + 1)
             << std::endl;
-        tracker = GcodePositionTracker(profile::tilt_letter(profile));
+        tracker = board_tracker(profile);
         position_lost = false;
         begin_job(j.job, j.lines_sent, std::nullopt,
                   j.lines_sent > 0 ? std::optional(j.sent_hash) : std::nullopt);
@@ -1695,7 +1826,7 @@ struct Daemon::Impl {
                    "stopped",
                    j.job, j.lines_acknowledged, j.layer + 1)
             << std::endl;
-        tracker = GcodePositionTracker(profile::tilt_letter(profile));
+        tracker = board_tracker(profile);
         begin_job(j.job, j.lines_acknowledged, std::nullopt,
                   j.lines_acknowledged > 0 ? std::optional(j.lines_hash) : std::nullopt);
         if (job && j.lines_acknowledged > 0) {
@@ -1710,7 +1841,7 @@ struct Daemon::Impl {
       log << fmt::format("serve: resuming {} after line {} (layer {})", j.job, j.lines_acknowledged,
                          j.layer + 1)
           << std::endl;
-      tracker = GcodePositionTracker(profile::tilt_letter(profile));
+      tracker = board_tracker(profile);
       begin_job(j.job, j.lines_acknowledged, connected_at,
                 j.lines_acknowledged > 0 ? std::optional(j.lines_hash) : std::nullopt);
       if (job) {
@@ -1734,7 +1865,7 @@ struct Daemon::Impl {
           unpark_commands(profile, *parked_at, options.park_retract_mm, options.park_lift_mm);
       return c;
     };
-    back.done = [this](const drivers::LineStreamer&, std::vector<std::string>) {
+    back.done = [this](const BoardOp&, std::vector<std::string>) {
       parked_at.reset();
       if (job) {
         job->pause_requested = false;
@@ -1757,7 +1888,7 @@ struct Daemon::Impl {
       write_journal();
       return park_commands(profile, tracker, options.park_retract_mm, options.park_lift_mm);
     };
-    park.done = [this](const drivers::LineStreamer&, std::vector<std::string>) {
+    park.done = [this](const BoardOp&, std::vector<std::string>) {
       if (job) job->parked = true;
     };
     // Ahead of anything queued, after the chunk in flight.
@@ -1792,6 +1923,11 @@ struct Daemon::Impl {
       return;
     }
     write_journal();  // paused, nothing in flight: resume continues after exactly these lines
+    if (no_heaters()) {
+      log << "serve: stopping with the job parked (the board has no heaters)" << std::endl;
+      stop();
+      return;
+    }
     if (!profile.board.shutdown_heaters_off) {
       log << "serve: stopping with the job parked; heaters kept (board.shutdown_heaters: keep)"
           << std::endl;
@@ -1803,7 +1939,7 @@ struct Daemon::Impl {
     if (profile.support_extruder) off.push_back("M104 T1 S0");
     off.push_back("M140 S0");
     queue_op("shutdown", std::move(off),
-             [this, stop](const drivers::LineStreamer& s, std::vector<std::string>) {
+             [this, stop](const BoardOp& s, std::vector<std::string>) {
                log << "serve: stopping with the job parked; heaters "
                    << (s.state() == drivers::StreamState::done ? "off" : "NOT confirmed off")
                    << std::endl;
@@ -1811,8 +1947,13 @@ struct Daemon::Impl {
              });
   }
 
+  // What stops the board at once: M112, or grbl's realtime reset Ctrl-X (grbl has no M112;
+  // moving, it then raises an alarm and stays locked until homed).
+  std::string emergency_stop_bytes() const { return grbl() ? "\x18" : "M112\n"; }
+  std::string emergency_stop_name() const { return grbl() ? "Ctrl-X" : "M112"; }
+
   void emergency_stop(const std::string& reason) {
-    if (port && port->is_open()) port->emergency_stop();
+    if (port && port->is_open()) port->emergency_stop(emergency_stop_bytes());
     abandon_session();
     ops.clear();
     if (job) write_journal();
@@ -1899,7 +2040,7 @@ struct Daemon::Impl {
     v.hotend_target[1] = tracker.hotend_targets()[1];
     v.bed_target = tracker.bed_target();
     v.position_known = tracker.position_known() && tracker.e_known();
-    v.temperatures_known = measured[0].has_value();
+    v.temperatures_known = measured[0].has_value() || no_heaters();  // none: 0 °C
     return v;
   }
 
@@ -1934,7 +2075,7 @@ struct Daemon::Impl {
     const bool m114 = *reply.forward == "M114";
     queue_op(
         "virtual port", {*reply.forward},
-        [this, from_model, m114](const drivers::LineStreamer& s, std::vector<std::string> output) {
+        [this, from_model, m114](const BoardOp& s, std::vector<std::string> output) {
           if (from_model && s.state() == drivers::StreamState::done) {
             // Its answer is in the model now: in the format the host parses.
             const VirtualBoardState v = virtual_state();

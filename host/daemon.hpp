@@ -17,12 +17,20 @@
 #include "hal/gpio.hpp"
 #include "machine_profiles/profile.hpp"
 
+namespace trunnion::hal::sim {
+class SimulatedBoard;
+}
+
 namespace trunnion::host {
 
 struct DaemonOptions {
   std::filesystem::path profile_path;
   bool simulate = false;            // the in-process simulated board instead of a serial port
   double sim_speed = 1.0;           // simulated seconds per wall second (--simulate only)
+  // Makes the simulated board (--simulate); unset: the profile dialect's MarlinBoard or
+  // GrblBoard. A test hands in one it watches. Called from the daemon's loop.
+  std::function<std::unique_ptr<hal::sim::SimulatedBoard>(const profile::MachineProfile&)>
+      simulated_board;
   std::optional<std::string> port;  // the profile's board port unless given
   std::optional<unsigned> baud;
   std::filesystem::path socket_path;  // default_socket_path() unless given

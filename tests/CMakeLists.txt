@@ -44,7 +44,8 @@ if(TRUNNION_TESTS)
   add_executable(trunnion_serve_tests serve_logic_test.cpp command_checks_test.cpp serve_socket_test.cpp
                                       serve_recovery_test.cpp serve_tcp_test.cpp
                                       serve_console_test.cpp serve_robust_test.cpp serve_client_test.cpp
-                                      print_standalone_test.cpp serve_gpio_test.cpp)
+                                      print_standalone_test.cpp serve_gpio_test.cpp
+                                      serve_grbl_test.cpp)
   target_link_libraries(trunnion_serve_tests PRIVATE trunnion_host GTest::gtest GTest::gtest_main
                                              nlohmann_json::nlohmann_json)
   target_compile_definitions(trunnion_serve_tests PRIVATE
