@@ -329,8 +329,8 @@ TEST_F(ServeRecovery, BoardResetTooHomeThenResume) {
 namespace trunnion::host {
 namespace {
 
-// The kill -9 / SIGTERM matrix over the line-protocol dialects the daemon drives: every
-// planned line ran once on the board, in order (grblHAL: `serve` has no grbl link yet).
+// The kill -9 / SIGTERM matrix over the line-protocol dialects: every planned line ran once
+// on the board, in order (grblHAL's row: ServeRecoveryGrbl below).
 // Slow: each runs the job on a board in wall time, 10 to 15 s (names short: the socket's path
 // holds them and a unix socket's path has at most 107 bytes).
 class ServeRecoveryMatrix : public ServeRecovery,
@@ -496,6 +496,106 @@ INSTANTIATE_TEST_SUITE_P(Dialect, ServeRecoveryMatrix,
                          [](const ::testing::TestParamInfo<std::string>& info) {
                            return info.param;
                          });
+
+// The matrix's grblHAL row: trunnion-simboard --dialect grblhal, the daemon streaming with
+// grbl's character counting. Its board has no heaters, so no heating state and no heater
+// lines; the park retracts the extruder's axis (U). Every planned line ran once, in order.
+class ServeRecoveryGrbl : public ServeRecovery {
+ protected:
+  void SetUp() override {
+    ServeRecovery::SetUp();
+    use_dialect("grblhal");
+  }
+};
+
+TEST_F(ServeRecoveryGrbl, KillNinePrintingResume) {
+  const auto board_log = scratch.path() / "board.log";
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  const std::uint64_t killed_after = print_and_kill({"--journal-interval", "600"});
+  {
+    Daemon second;
+    start_daemon(second, {"--journal-interval", "600"});
+    const json recovered = recovery_once_idle(second);
+    ASSERT_TRUE(recovered.is_object()) << error;
+    EXPECT_FALSE(recovered["position_lost"].get<bool>());
+    EXPECT_LE(recovered["resumes_after_line"].get<std::uint64_t>(), killed_after);
+    const std::optional<json> resumed = second.client.call("print.resume", json::object(), error);
+    ASSERT_TRUE(resumed && resumed->contains("result")) << error;
+    json last;
+    ASSERT_TRUE(wait_until(second, [&](const json& s) {
+      last = s;
+      return s["state"] == "done" || s["state"] == "error";
+    })) << error;
+    EXPECT_EQ(last["state"], "done") << last.dump();
+    second.process->stop();
+  }
+  board->stop();
+  expect_every_line_once({board_log});
+}
+
+TEST_F(ServeRecoveryGrbl, KillNineParkedResume) {
+  const auto board_log = scratch.path() / "board.log";
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  std::uint64_t paused_after = 0;
+  {
+    Daemon first;
+    start_daemon(first);
+    print_until_40_lines(first);
+    ASSERT_TRUE(first.client.call("print.pause", {{"reason", "test"}}, error)) << error;
+    ASSERT_TRUE(wait_until(first, [&](const json& s) {
+      if (s["job"].is_null() || !s["job"]["parked"].get<bool>()) return false;
+      paused_after = s["job"]["lines_acknowledged"].get<std::uint64_t>();
+      return true;
+    })) << error;
+    first.process->kill_hard();
+  }
+  {
+    Daemon second;
+    start_daemon(second);
+    resume_to_done(second, paused_after);
+    second.process->stop();
+  }
+  board->stop();
+  expect_every_line_once({board_log});
+  const std::vector<std::string> logged = logged_commands(board_log);
+  EXPECT_EQ(std::find_if(logged.begin(), logged.end(),
+                         [](const std::string& c) { return c.rfind("M10", 0) == 0; }),
+            logged.end());
+}
+
+TEST_F(ServeRecoveryGrbl, SigtermParksResumes) {
+  const auto board_log = scratch.path() / "board.log";
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  {
+    Daemon first;
+    start_daemon(first);
+    print_until_40_lines(first);
+    EXPECT_EQ(first.process->stop(), 0);
+  }
+  std::string journal_text;
+  ASSERT_TRUE(read_text_file(scratch.path() / "state" / "journal.json", journal_text));
+  std::string journal_error;
+  const std::optional<JobJournal> journal = decode_journal(journal_text, journal_error);
+  ASSERT_TRUE(journal) << journal_error;
+  EXPECT_EQ(journal->state, "paused");
+  EXPECT_EQ(journal->lines_sent, journal->lines_acknowledged);
+  // The park after the job's last line: the extruder axis back by 1 mm, then Z lifted.
+  const std::vector<std::string> logged = logged_commands(board_log);
+  const auto retract = std::find_if(logged.rbegin(), logged.rend(), [](const std::string& c) {
+    return c.rfind("G1 U", 0) == 0 && c.find("F2400") != std::string::npos;
+  });
+  ASSERT_NE(retract, logged.rend());
+  ASSERT_NE(retract, logged.rbegin());
+  EXPECT_EQ(std::prev(retract)->rfind("G1 Z", 0), 0u) << *std::prev(retract);
+  {
+    Daemon second;
+    start_daemon(second);
+    resume_to_done(second, journal->lines_acknowledged);
+    second.process->stop();
+  }
+  board->stop();
+  expect_every_line_once({board_log});
+}
 
 // The board's port goes away (the board process ends): disconnected. `estop` then says no
 // board got the M112; once the board is back, `connect` leaves disconnected.
