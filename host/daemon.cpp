@@ -31,14 +31,10 @@
 #include "drivers/marlin_reply.hpp"
 #include "hal/clock.hpp"
 #include "hal/pty.hpp"
-#include "hal/serial_port.hpp"
-#include "hal/sim/board_runner.hpp"
-#include "hal/sim/grbl_board.hpp"
-#include "hal/sim/marlin_board.hpp"
-#include "hal/sim_link.hpp"
 #include "host/api.hpp"
 #include "host/api_server.hpp"
 #include "host/api_token.hpp"
+#include "host/board_link.hpp"
 #include "host/board_op.hpp"
 #include "host/board_port.hpp"
 #include "host/command_checks.hpp"
@@ -223,6 +219,7 @@ struct Daemon::Impl {
         profile(std::move(profile_)),
         options(std::move(options_)),
         log(log_),
+        link(io_, profile, board_link_options(profile, options)),
         tracker(board_tracker(profile)),
         vexpected(board_tracker(profile)),
         api(std::make_unique<ApiServer>(
@@ -231,6 +228,17 @@ struct Daemon::Impl {
               dispatch(r, c, std::move(reply));
             })),
         tick(io_) {}
+
+  static BoardLinkOptions board_link_options(const profile::MachineProfile& profile,
+                                             const DaemonOptions& options) {
+    BoardLinkOptions o;
+    o.simulate = options.simulate;
+    o.port = options.port.value_or(profile.board.port);
+    o.baud = options.baud.value_or(profile.board.baud);
+    o.simulated_board = options.simulated_board;
+    o.keep_simulated_board = profile.board.dialect == profile::Dialect::grblhal;
+    return o;
+  }
 
   static ApiServerLimits api_limits(const DaemonOptions& options) {
     ApiServerLimits limits;
@@ -308,17 +316,11 @@ struct Daemon::Impl {
   std::uint64_t profile_hash = 0;
 
   std::unique_ptr<hal::Clock> clock;
-  // The simulated board, when --simulate.
-  std::unique_ptr<hal::SimulatedLink> sim_link;
-  // A MarlinBoard, or a GrblBoard for a grblhal profile (kept across reconnects, as a
-  // board outlives its link: an alarm it raised is still there after `reset`).
-  std::unique_ptr<hal::sim::SimulatedBoard> sim_board;
-  std::unique_ptr<hal::sim::BoardRunner> sim_runner;
-  std::unique_ptr<hal::ByteStream> serial;
-  std::unique_ptr<BoardPort> port;
+  // The serial port, or under --simulate the simulated board (a grbl one kept across
+  // reconnects: an alarm it raised is still there after `reset`); `port` is the link's.
+  BoardLink link;
+  BoardPort* port = nullptr;
   DaemonGpio gpio;  // the profile's e-stop input, runout sensor and PSU relay
-  // Links replaced by a reset stay alive for handlers still pending on them.
-  std::vector<std::shared_ptr<void>> retired;
 
   PrinterStateMachine machine;
   GcodePositionTracker tracker;
@@ -530,42 +532,10 @@ struct Daemon::Impl {
   bool open_board(std::string& error) {
     board_halted.reset();
     board_booted = false;
-    if (port) {
-      port->shut_down();
-      retired.push_back(std::shared_ptr<BoardPort>(std::move(port)));
-    }
-    if (options.simulate) {
-      if (!clock) clock = std::make_unique<ScaledClock>(io, options.sim_speed);
-      if (sim_runner)
-        retired.push_back(std::shared_ptr<hal::sim::BoardRunner>(std::move(sim_runner)));
-      if (sim_board && !grbl())
-        retired.push_back(std::shared_ptr<hal::sim::SimulatedBoard>(std::move(sim_board)));
-      if (sim_link) retired.push_back(std::shared_ptr<hal::SimulatedLink>(std::move(sim_link)));
-      sim_link = std::make_unique<hal::SimulatedLink>(io, *clock,
-                                                      options.baud.value_or(profile.board.baud));
-      if (!sim_board && options.simulated_board) {
-        sim_board = options.simulated_board(profile);
-      } else if (!sim_board && grbl()) {
-        sim_board = std::make_unique<hal::sim::GrblBoard>(drivers::simulated_grbl_config(profile));
-      } else if (!sim_board) {
-        sim_board =
-            std::make_unique<hal::sim::MarlinBoard>(drivers::simulated_board_config(profile));
-      }
-      sim_runner = std::make_unique<hal::sim::BoardRunner>(*sim_board, sim_link->b(), *clock);
-      sim_runner->start();
-      port = std::make_unique<BoardPort>(sim_link->a());
-    } else {
-      if (!clock) clock = std::make_unique<hal::SteadyClock>(io);
-      if (serial) retired.push_back(std::shared_ptr<hal::ByteStream>(std::move(serial)));
-      try {
-        serial = hal::SerialPort::open(io, options.port.value_or(profile.board.port),
-                                       options.baud.value_or(profile.board.baud));
-      } catch (const std::exception& e) {
-        error = e.what();
-        return false;
-      }
-      port = std::make_unique<BoardPort>(*serial);
-    }
+    if (!clock && options.simulate) clock = std::make_unique<ScaledClock>(io, options.sim_speed);
+    if (!clock) clock = std::make_unique<hal::SteadyClock>(io);
+    port = link.open(*clock, error);
+    if (!port) return false;
     port->start([this](std::string_view line) { on_board_line(line); }, [this] { on_link_lost(); });
     port->before_write([this](std::string_view bytes) { before_board_write(bytes); });
     return true;
