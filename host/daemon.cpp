@@ -753,7 +753,8 @@ struct Daemon::Impl {
             note_position_lost("its boot banner (`start`)");
           } else if (at_origin(connected_at.joints, connected_at.e) &&
                      !at_origin(recovered->position, recovered->e)) {
-            note_position_lost("M114 at the power-on origin, not where the journal left it");
+            note_position_lost(std::string(grbl() ? "its status report" : "M114") +
+                               " at the power-on origin, not where the journal left it");
           }
         }
         // grbl may be in the error lock of a line sent before; an empty line ends it, sent
@@ -1506,7 +1507,7 @@ struct Daemon::Impl {
       }
       script_op(r, "gcode", std::move(commands), reply);
     } else if (m == "home") {
-      if (!ready() || !event(PrinterEvent::home, "G28")) {
+      if (!ready() || !event(PrinterEvent::home, grbl() ? "$H" : "G28")) {
         reply(refuse(r, ""));
         return;
       }

@@ -252,9 +252,15 @@ TEST_F(ServeGrbl, TheGpioEstopMidJobIsCtrlX) {
   }));
   ASSERT_TRUE(call("gpio.trip", {{"input", "estop"}}).contains("result"));
   ASSERT_TRUE(wait_until([](const json& s) { return s["state"] == "e-stopped"; }));
+  // The byte crosses the simulated wire after the daemon has stopped.
+  for (const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+       board_received().find('\x18') == std::string::npos &&
+       std::chrono::steady_clock::now() < give_up;) {
+    std::this_thread::yield();
+  }
   const std::string received = board_received();
   ASSERT_FALSE(received.empty());
-  EXPECT_EQ(received.back(), '\x18');
+  EXPECT_EQ(received.back(), '\x18');  // nothing after it
   EXPECT_EQ(received.find("M112"), std::string::npos);
   EXPECT_TRUE(std::filesystem::exists(scratch.path() / "state" / "journal.json"));
   const json s = status();

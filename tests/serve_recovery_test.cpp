@@ -597,6 +597,52 @@ TEST_F(ServeRecoveryGrbl, SigtermParksResumes) {
   expect_every_line_once({board_log});
 }
 
+// The grbl board was replaced while the daemon was dead (a power cycle): the new one stands at
+// its power-on origin, so the daemon makes the operator home ($H) and resumes after the
+// write-ahead bound with the full approach; both boards' logs hold every line once.
+TEST_F(ServeRecoveryGrbl, BoardResetTooHomeThenResume) {
+  const auto first_log = scratch.path() / "board1.log";
+  const auto second_log = scratch.path() / "board2.log";
+  std::unique_ptr<ChildProcess> board = start_board(first_log);
+  print_and_kill({});
+  std::uintmax_t size = 0;
+  for (int stable = 0; stable < 10;) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    const std::uintmax_t now = std::filesystem::file_size(first_log);
+    stable = now == size ? stable + 1 : 0;
+    size = now;
+  }
+  board->stop();
+  board = start_board(second_log);
+  {
+    Daemon second;
+    start_daemon(second);
+    const json recovered = recovery_once_idle(second);
+    ASSERT_TRUE(recovered.is_object()) << error;
+    EXPECT_TRUE(recovered["position_lost"].get<bool>()) << recovered.dump();
+    EXPECT_TRUE(recovered["needs_homing"].get<bool>()) << recovered.dump();
+    const std::optional<json> refused = second.client.call("print.resume", json::object(), error);
+    ASSERT_TRUE(refused && refused->contains("error")) << error;
+    const std::optional<json> homed = second.client.call("home", json::object(), error);
+    ASSERT_TRUE(homed && homed->contains("result")) << error << (homed ? homed->dump() : "");
+    const std::optional<json> resumed = second.client.call("print.resume", json::object(), error);
+    ASSERT_TRUE(resumed && resumed->contains("result"))
+        << error << (resumed ? resumed->dump() : "");
+    EXPECT_TRUE((*resumed)["result"]["board_reset"].get<bool>());
+    json last;
+    ASSERT_TRUE(wait_until(second, [&](const json& s) {
+      last = s;
+      return s["state"] == "done" || s["state"] == "error";
+    })) << error;
+    EXPECT_EQ(last["state"], "done") << last.dump();
+    second.process->stop();
+  }
+  board->stop();
+  const std::vector<std::string> logged = logged_commands(second_log);
+  EXPECT_NE(std::find(logged.begin(), logged.end(), "$H"), logged.end());
+  expect_every_line_once({first_log, second_log});
+}
+
 // The board's port goes away (the board process ends): disconnected. `estop` then says no
 // board got the M112; once the board is back, `connect` leaves disconnected.
 TEST_F(ServeRecovery, DisconnectedIsLeftByConnectAndEstopSaysNothingWasSent) {
