@@ -309,6 +309,12 @@ std::string format_status(const json& s) {
     }
     out << '\n';
   }
+  if (s.contains("board_state") && s["board_state"].is_string()) {
+    const std::string state = s["board_state"].get<std::string>();
+    out << "grbl: " << state
+        << (state.rfind("Alarm", 0) == 0 ? " (locked: `trunnion home` unlocks it)" : "") << '\n';
+  }
+  if (s.value("heaters", "") == "none") out << "heaters: none on this board\n";
   if (s.contains("temperatures") && s["temperatures"].is_object()) {
     out << "temperatures:";
     for (const auto& [heater, t] : s["temperatures"].items()) {

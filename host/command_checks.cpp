@@ -82,7 +82,8 @@ std::string CommandChecker::check_move(std::string_view command,
     const std::optional<double> v = gcode_word(command, letters[k]);
     if (!v) continue;
     if (!at.axis_homed(k)) {
-      return fmt::format("{}: {} is not homed; home it first (G28), then move", code, letters[k]);
+      return fmt::format("{}: {} is not homed; home it first ({}), then move", code, letters[k],
+                         profile_.board.dialect == profile::Dialect::grblhal ? "$H" : "G28");
     }
     moved[k] = true;
     if (at.relative()) {

@@ -234,6 +234,10 @@ TEST_F(ServeGrbl, EmergencyStopIsCtrlXAndTheAlarmNeedsHoming) {
   json s = status();
   EXPECT_EQ(s["board_state"], "Alarm") << s.dump();
   EXPECT_FALSE(s["homed"].get<bool>());
+  const std::string text = format_status(s);
+  EXPECT_NE(text.find("grbl: Alarm (locked: `trunnion home` unlocks it)"), std::string::npos)
+      << text;
+  EXPECT_NE(text.find("heaters: none"), std::string::npos) << text;
   EXPECT_NE(message(call("jog", {{"axis", "X"}, {"distance", 1.0}})).find("not homed"),
             std::string::npos);
   ASSERT_TRUE(call("home").contains("result")) << log.str();
