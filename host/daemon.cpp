@@ -788,8 +788,9 @@ struct Daemon::Impl {
 
   void run_next() {
     if (current || !port || !port->is_open()) return;
-    if (grbl_error_lock) {
-      // grbl refuses every G-code line after an error until an empty line: that first.
+    if (grbl_error_lock && machine.state() != PrinterState::e_stopped) {
+      // grbl refuses every G-code line after an error until an empty line: that first
+      // (nothing follows an e-stop's Ctrl-X, though; its reset ends the lock anyway).
       Op unlock;
       unlock.label = "unlock";
       unlock.make = [] { return std::vector<std::string>{""}; };
@@ -884,6 +885,9 @@ struct Daemon::Impl {
       if (at->state.rfind("Alarm", 0) == 0) tracker.forget_homing();
     }
     if (read && !tracker.position_known()) queue_position_read();
+    // grbl ends a stream at a refused line; for the operator's commands that is an answer
+    // (as Marlin's error is), not a fault of the printer.
+    const bool operator_refusal = grbl() && !op.job_chunk && !refused_lines.empty();
     if (grbl() && !refused_lines.empty()) grbl_error_lock = true;
     refused_lines.clear();
     board_error_count += done_op->board_error_count();
@@ -892,7 +896,7 @@ struct Daemon::Impl {
       if (board_errors.size() > 100) board_errors.erase(board_errors.begin());  // the latest
     }
     if (op.done) op.done(*done_op, output);
-    if (done_op->state() == drivers::StreamState::failed &&
+    if (done_op->state() == drivers::StreamState::failed && !operator_refusal &&
         machine.state() != PrinterState::e_stopped) {
       event(PrinterEvent::fault, op.label + ": " + done_op->failure());
       drop_job();

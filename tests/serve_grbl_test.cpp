@@ -209,6 +209,26 @@ TEST_F(ServeGrbl, HomesWithDollarHAndShowsTheBoardsPosition) {
   EXPECT_EQ(received.find("M114"), std::string::npos) << received;
 }
 
+// A line grbl refuses comes back with grbl's own text; its error lock, which would refuse
+// every later line, is ended (an empty line) before the next command, which runs.
+TEST_F(ServeGrbl, ARefusedLineReportsGrblsTextAndTheLockIsLifted) {
+  ASSERT_TRUE(call("home").contains("result"));
+  const json refused = call("gcode.script", {{"script", "G1 X-195 F600 E1"}});
+  ASSERT_TRUE(refused.contains("error")) << refused.dump();
+  EXPECT_NE(message(refused).find("error:36"), std::string::npos) << refused.dump();
+  EXPECT_NE(message(refused).find("grbl refused line 1 ('G1 X-195 F600 E1')"), std::string::npos)
+      << refused.dump();
+  EXPECT_EQ(status()["state"], "idle");
+  // After a refusal the position is the board's again once its status report came.
+  ASSERT_TRUE(wait_until([](const json& s) { return s["position_known"].get<bool>(); }));
+  const json jog = call("jog", {{"axis", "X"}, {"distance", 10.0}, {"speed", 50.0}});
+  ASSERT_TRUE(jog.contains("result")) << jog.dump() << log.str();
+  const std::vector<std::string> logged = board_commands();
+  ASSERT_FALSE(logged.empty());
+  EXPECT_EQ(logged.back().rfind("G1 X-190 ", 0), 0u) << logged.back();
+  EXPECT_EQ(status()["board_errors"], 1);
+}
+
 // Ctrl-X while a move runs: grbl raises an alarm and stays locked; after `reset` the daemon
 // shows it and nothing moves until the board is homed again.
 TEST_F(ServeGrbl, EmergencyStopIsCtrlXAndTheAlarmNeedsHoming) {
