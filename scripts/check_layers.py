@@ -36,7 +36,7 @@ LAYERS = [
 # Temporary: `serve --simulate` and `trunnion sim` build their simulated boards inside host/.
 # To go once the daemon takes its board through the link contract from tools/.
 EXCEPTIONS = {
-    ("host/daemon.cpp", "sim"),
+    ("host/board_link.cpp", "sim"),
     ("host/simulated_rig.hpp", "sim"),
 }
 
@@ -117,7 +117,7 @@ def self_test(doc):
                             '#include <fstream>\n// std::ifstream in a comment is fine\n'
                             'auto job = WaypointJob::open(path);\nstd::ifstream in(path);\n',
         "drivers/link.cpp": '#include "hal/clock.hpp"\n#include "sim/line_board.hpp"\n',
-        "host/daemon.cpp": '#include "sim/line_board.hpp"\n',
+        "host/board_link.cpp": '#include "sim/line_board.hpp"\n',
         "host/api.cpp": '#include "sim/line_board.hpp"\n#include "tools/x.hpp"\n',
         "slicer/mesh.cpp": 'int fd = ::open("m.tet", 0);\n',
     }

@@ -52,6 +52,7 @@ GrblBoardConfig grbl_board_config(const profile::MachineProfile& profile) {
   if (linear > 0.0) config.acceleration = linear;
   config.rx_buffer_bytes = profile.board.rx_buffer_bytes;
   config.extruder_letters = profile.board.extruder_axes;
+  config.home_position = board_config(profile).home_position;
   return config;
 }
 

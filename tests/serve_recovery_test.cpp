@@ -734,3 +734,199 @@ INSTANTIATE_TEST_SUITE_P(M, ServeRecoveryMatrix,
 
 }  // namespace
 }  // namespace trunnion::host
+
+namespace trunnion::host {
+namespace {
+
+// The matrix's grblHAL row: trunnion-simboard --dialect grblhal, the daemon streaming with
+// grbl's character counting. Its board has no heaters, so no heating state and no heater
+// lines; the park retracts the extruder's axis (U). Every planned line ran once, in order.
+class ServeRecoveryGrbl : public ServeRecovery {
+ protected:
+  void SetUp() override {
+    ServeRecovery::SetUp();
+    use_dialect("grblhal");
+  }
+
+  // Starts the job and kills the daemon (-9) once the board acknowledged at least 40 lines;
+  // the number it had acknowledged then.
+  std::uint64_t print_and_kill(std::vector<std::string> extra) {
+    std::uint64_t killed_after = 0;
+    Daemon first;
+    start_daemon(first, std::move(extra));
+    EXPECT_TRUE(wait_until(first, [](const json& s) { return s["state"] == "idle"; })) << error;
+    const std::optional<json> started = first.client.call("print.start", {{"job", "small"}}, error);
+    EXPECT_TRUE(started && started->contains("result")) << error;
+    EXPECT_TRUE(wait_until(first, [&](const json& s) {
+      if (s["job"].is_null()) return false;
+      killed_after = s["job"]["lines_acknowledged"].get<std::uint64_t>();
+      return killed_after >= 40;
+    })) << error;
+    first.process->kill_hard();
+    EXPECT_TRUE(std::filesystem::exists(scratch.path() / "state" / "journal.json"));
+    return killed_after;
+  }
+
+  // A restarted daemon resumes the journal's job and runs it to the end.
+  void resume_to_done(Daemon& d, std::uint64_t expected_after) {
+    const json recovered = recovery_once_idle(d);
+    ASSERT_TRUE(recovered.is_object()) << error;
+    EXPECT_FALSE(recovered["position_lost"].get<bool>());
+    EXPECT_EQ(recovered["resumes_after_line"].get<std::uint64_t>(), expected_after);
+    const std::optional<json> resumed = d.client.call("print.resume", json::object(), error);
+    ASSERT_TRUE(resumed && resumed->contains("result"))
+        << error << (resumed ? resumed->dump() : "");
+    EXPECT_TRUE((*resumed)["result"].value("was_paused", false)) << resumed->dump();
+    json last;
+    ASSERT_TRUE(wait_until(d, [&](const json& s) {
+      last = s;
+      return s["state"] == "done" || s["state"] == "error";
+    })) << error;
+    EXPECT_EQ(last["state"], "done") << last.dump();
+    EXPECT_FALSE(std::filesystem::exists(scratch.path() / "state" / "journal.json"));
+  }
+};
+
+TEST_F(ServeRecoveryGrbl, KillNinePrintingResume) {
+  const auto board_log = scratch.path() / "board.log";
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  const std::uint64_t killed_after = print_and_kill({"--journal-interval", "600"});
+  {
+    Daemon second;
+    start_daemon(second, {"--journal-interval", "600"});
+    const json recovered = recovery_once_idle(second);
+    ASSERT_TRUE(recovered.is_object()) << error;
+    EXPECT_FALSE(recovered["position_lost"].get<bool>());
+    EXPECT_LE(recovered["resumes_after_line"].get<std::uint64_t>(), killed_after);
+    const std::optional<json> resumed = second.client.call("print.resume", json::object(), error);
+    ASSERT_TRUE(resumed && resumed->contains("result")) << error;
+    json last;
+    ASSERT_TRUE(wait_until(second, [&](const json& s) {
+      last = s;
+      return s["state"] == "done" || s["state"] == "error";
+    })) << error;
+    EXPECT_EQ(last["state"], "done") << last.dump();
+    second.process->stop();
+  }
+  board->stop();
+  expect_every_line_once({board_log});
+}
+
+TEST_F(ServeRecoveryGrbl, KillNineParkedResume) {
+  const auto board_log = scratch.path() / "board.log";
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  std::uint64_t paused_after = 0;
+  {
+    Daemon first;
+    start_daemon(first);
+    print_until_40_lines(first);
+    ASSERT_TRUE(first.client.call("print.pause", {{"reason", "test"}}, error)) << error;
+    ASSERT_TRUE(wait_until(first, [&](const json& s) {
+      if (s["job"].is_null() || !s["job"]["parked"].get<bool>()) return false;
+      paused_after = s["job"]["lines_acknowledged"].get<std::uint64_t>();
+      return true;
+    })) << error;
+    first.process->kill_hard();
+  }
+  {
+    Daemon second;
+    start_daemon(second);
+    resume_to_done(second, paused_after);
+    second.process->stop();
+  }
+  board->stop();
+  expect_every_line_once({board_log});
+  const std::vector<std::string> logged = board_log_commands(board_log);
+  EXPECT_EQ(std::find_if(logged.begin(), logged.end(),
+                         [](const std::string& c) { return c.rfind("M10", 0) == 0; }),
+            logged.end());
+}
+
+TEST_F(ServeRecoveryGrbl, SigtermParksResumes) {
+  const auto board_log = scratch.path() / "board.log";
+  std::unique_ptr<ChildProcess> board = start_board(board_log);
+  {
+    Daemon first;
+    start_daemon(first);
+    print_until_40_lines(first);
+    EXPECT_EQ(first.process->stop(), 0);
+  }
+  std::string journal_text;
+  ASSERT_TRUE(read_text_file(scratch.path() / "state" / "journal.json", journal_text));
+  std::string journal_error;
+  const std::optional<JobJournal> journal = decode_journal(journal_text, journal_error);
+  ASSERT_TRUE(journal) << journal_error;
+  EXPECT_EQ(journal->state, "paused");
+  EXPECT_EQ(journal->lines_sent, journal->lines_acknowledged);
+  // The park after the job's last line: the tool's extruder axis (U, or V after the job's
+  // tool change) back by 1 mm, then Z lifted.
+  const std::vector<std::string> logged = board_log_commands(board_log);
+  const auto retract = std::find_if(logged.rbegin(), logged.rend(), [](const std::string& c) {
+    return (c.rfind("G1 U", 0) == 0 || c.rfind("G1 V", 0) == 0) &&
+           c.find("F2400") != std::string::npos;
+  });
+  std::string tail;
+  for (std::size_t i = logged.size() > 12 ? logged.size() - 12 : 0; i < logged.size(); ++i) {
+    tail += logged[i] + "\n";
+  }
+  ASSERT_NE(retract, logged.rend()) << tail;
+  ASSERT_NE(retract, logged.rbegin());
+  EXPECT_EQ(std::prev(retract)->rfind("G1 Z", 0), 0u) << *std::prev(retract);
+  {
+    Daemon second;
+    start_daemon(second);
+    resume_to_done(second, journal->lines_acknowledged);
+    second.process->stop();
+  }
+  board->stop();
+  expect_every_line_once({board_log});
+}
+
+// The grbl board was replaced while the daemon was dead (a power cycle): the new one stands at
+// its power-on origin, so the daemon makes the operator home ($H) and resumes after the
+// write-ahead bound with the full approach; both boards' logs hold every line once.
+TEST_F(ServeRecoveryGrbl, BoardResetTooHomeThenResume) {
+  const auto first_log = scratch.path() / "board1.log";
+  const auto second_log = scratch.path() / "board2.log";
+  std::unique_ptr<ChildProcess> board = start_board(first_log);
+  print_and_kill({});
+  std::uintmax_t size = 0;
+  for (int stable = 0; stable < 10;) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    const std::uintmax_t now = std::filesystem::file_size(first_log);
+    stable = now == size ? stable + 1 : 0;
+    size = now;
+  }
+  board->stop();
+  board = start_board(second_log);
+  {
+    Daemon second;
+    start_daemon(second);
+    const json recovered = recovery_once_idle(second);
+    ASSERT_TRUE(recovered.is_object()) << error;
+    EXPECT_TRUE(recovered["position_lost"].get<bool>()) << recovered.dump();
+    EXPECT_TRUE(recovered["needs_homing"].get<bool>()) << recovered.dump();
+    const std::optional<json> refused = second.client.call("print.resume", json::object(), error);
+    ASSERT_TRUE(refused && refused->contains("error")) << error;
+    const std::optional<json> homed = second.client.call("home", json::object(), error);
+    ASSERT_TRUE(homed && homed->contains("result")) << error << (homed ? homed->dump() : "");
+    const std::optional<json> resumed = second.client.call("print.resume", json::object(), error);
+    ASSERT_TRUE(resumed && resumed->contains("result"))
+        << error << (resumed ? resumed->dump() : "");
+    EXPECT_TRUE((*resumed)["result"]["board_reset"].get<bool>());
+    json last;
+    ASSERT_TRUE(wait_until(second, [&](const json& s) {
+      last = s;
+      return s["state"] == "done" || s["state"] == "error";
+    })) << error;
+    EXPECT_EQ(last["state"], "done") << last.dump();
+    second.process->stop();
+  }
+  board->stop();
+  const std::vector<std::string> logged = board_log_commands(second_log);
+  EXPECT_NE(std::find(logged.begin(), logged.end(), "$H"), logged.end());
+  expect_every_line_once({first_log, second_log});
+}
+
+}  // namespace
+}  // namespace trunnion::host
