@@ -80,22 +80,10 @@ class RecordedGrblBoard final : public sim::SimulatedBoard {
   std::shared_ptr<BoardRecord> record_;
 };
 
-// The first `lines` waypoints of model_1's first two layers.
-void write_small_job(const std::filesystem::path& dir, int lines) {
-  std::filesystem::create_directories(dir);
-  for (int layer = 1; layer <= 2; ++layer) {
-    std::ifstream in(std::string(TRUNNION_SOURCE_DIR) + "/examples/model_1/waypoint/" +
-                     std::to_string(layer) + ".txt");
-    std::ofstream out(dir / (std::to_string(layer) + ".txt"));
-    std::string line;
-    for (int i = 0; i < lines && std::getline(in, line); ++i) out << line << '\n';
-  }
-}
-
 class ServeGrbl : public ::testing::Test {
  protected:
   void SetUp() override {
-    write_small_job(scratch.path() / "jobs" / "small", 40);
+    testing::write_waypoint_layers(scratch.path() / "jobs" / "small", 40);
     DaemonOptions options = testing::simulated_daemon_options(scratch.path());
     options.chunk_lines = 8;
     options.job_scan_s = 0;
