@@ -52,7 +52,9 @@ class JobRecordsTest : public ::testing::Test {
   void run_until(const std::function<bool()>& done) {
     bool late = false;
     boost::asio::steady_timer deadline(io, std::chrono::seconds(60));
-    deadline.async_wait([&](const boost::system::error_code& ec) { late = !ec; });
+    deadline.async_wait([&](const boost::system::error_code& ec) {
+      if (!ec) late = true;  // a cancelled wait runs later, after this frame
+    });
     while (!done() && !late) io.run_one();
     deadline.cancel();
     EXPECT_TRUE(done()) << "not within 60 s";

@@ -63,7 +63,9 @@ class VirtualPortSessionTest : public ::testing::Test {
   std::vector<std::string> hear(std::size_t n) {
     bool late = false;
     boost::asio::steady_timer deadline(io, std::chrono::seconds(10));
-    deadline.async_wait([&](const boost::system::error_code& ec) { late = !ec; });
+    deadline.async_wait([&](const boost::system::error_code& ec) {
+      if (!ec) late = true;  // a cancelled wait runs later, after this frame
+    });
     while (heard.size() < n && !late) io.run_one();
     deadline.cancel();
     EXPECT_GE(heard.size(), n) << "the host heard too little in 10 s";
@@ -79,7 +81,9 @@ class VirtualPortSessionTest : public ::testing::Test {
   void await_submitted(std::size_t n) {
     bool late = false;
     boost::asio::steady_timer deadline(io, std::chrono::seconds(10));
-    deadline.async_wait([&](const boost::system::error_code& ec) { late = !ec; });
+    deadline.async_wait([&](const boost::system::error_code& ec) {
+      if (!ec) late = true;  // a cancelled wait runs later, after this frame
+    });
     while (submitted.size() + stops.size() < n && !late) io.run_one();
     deadline.cancel();
     ASSERT_GE(submitted.size() + stops.size(), n);
