@@ -1503,7 +1503,9 @@ struct Daemon::Impl {
     }
     homing.push_back("M114");
     script_op(r, "home", std::move(homing), reply,
-              [this](bool) { event(PrinterEvent::command_done, "homed"); });
+              [this](bool ok) {
+                event(PrinterEvent::command_done, ok ? "homed" : "the board refused homing");
+              });
   }
 
   void api_jog(const ApiRequest& r, ApiConnection&, Reply reply) {
