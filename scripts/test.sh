@@ -4,8 +4,9 @@
 # The ASan preset leaves out a few tests (CMakePresets.json), each run in the release build:
 # the two slowest replays, and the accept-errors test, which takes every descriptor from a
 # child daemon and so from the sanitizer runtime too (UBSan's vptr check opens a pipe).
-# And the link-lost recovery cases: under ASan's timing one run in three doubled a line
-# after the link came back (a known exactly-once hole, issue 20); the release run has them.
+# And the recovery matrix: under ASan's timing linklost_marlin doubled a line after the link
+# came back (a known exactly-once hole, issue 20) and reset_marlin missed its reheat, one run
+# in three each; the release run has every case.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
